@@ -371,9 +371,15 @@ def safe_yaml_load(text: str, what: str = "scenario") -> Any:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ScenarioError("", f"{what} is not valid YAML{where}: {problem}") from None
+    except RecursionError:
+        raise ScenarioError("", f"{what} is nested too deeply") from None
     if node is None:
         raise ScenarioError("", f"{what} is empty")
-    if _expanded_size(node, {}) > MAX_YAML_NODES:
+    try:
+        too_big = _expanded_size(node, {}) > MAX_YAML_NODES
+    except RecursionError:
+        raise ScenarioError("", f"{what} is nested too deeply") from None
+    if too_big:
         raise ScenarioError(
             "", f"{what} expands to more than {MAX_YAML_NODES} YAML nodes (alias bomb?)"
         )
