@@ -601,8 +601,12 @@ def _check_grid_file(path_field: str, path: str) -> None:
         raise ScenarioError(path_field, f"no such file {path}")
     try:
         arr = np.load(p, allow_pickle=False, mmap_mode="r")
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:
         raise ScenarioError(path_field, f"cannot read {path} as .npy: {exc}") from None
+    if not isinstance(arr, np.ndarray):  # an .npz archive loads as NpzFile
+        raise ScenarioError(path_field, f"{path} is not a single .npy array")
+    if arr.dtype.kind not in "iuf":
+        raise ScenarioError(path_field, f"array dtype {arr.dtype} is not real numbers")
     if arr.ndim != 3 or arr.shape[2] != 2 or arr.shape[0] < 2 or arr.shape[1] < 2:
         raise ScenarioError(path_field, f"array shape {arr.shape} is not (ny >= 2, nz >= 2, 2)")
     if not np.all(np.isfinite(arr)):
