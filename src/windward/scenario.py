@@ -443,7 +443,8 @@ def _loc(loc: Sequence[Any]) -> str:
     return ".".join(str(p) for p in loc if not (isinstance(p, str) and p in _UNION_TAGS))
 
 
-_UNION_TAGS = {"uniform", "jet", "vortex", "grid"}
+# pydantic puts union member tags in error locations; they are not field names
+_UNION_TAGS = {"uniform", "jet", "vortex", "grid", "float", "tuple[float, float]"}
 
 
 def _validate(data: Any, base_dir: Path | None) -> Scenario:
