@@ -321,13 +321,19 @@ def bundled_scenarios() -> list[str]:
 def _read_text(name_or_path: str | Path) -> tuple[str, Path | None]:
     """Text of a bundled scenario or file; the directory relative paths resolve against."""
     path = Path(name_or_path)
-    if not path.exists() and isinstance(name_or_path, str) and name_or_path in bundled_scenarios():
+    try:
+        exists = path.exists()
+    except (OSError, ValueError):  # e.g. a name too long for the file system
+        exists = False
+    if not exists and isinstance(name_or_path, str) and name_or_path in bundled_scenarios():
         res = resources.files("windward") / "scenarios" / f"{name_or_path}.yaml"
         return res.read_text(encoding="utf-8"), None
-    if not path.exists():
+    if not exists:
         known = ", ".join(bundled_scenarios())
         raise ScenarioError(
-            "", f"no scenario file or bundled scenario named {str(name_or_path)!r} (bundled: {known})"
+            "",
+            f"no scenario file or bundled scenario named {str(name_or_path)!r} "
+            f"(bundled: {known})",
         )
     if path.is_dir():
         raise ScenarioError("", f"{path} is a directory, not a scenario file")
