@@ -101,8 +101,8 @@ class WorldConfig(_Model):
 class _Component(_Model):
     gust_std_N: float | Vec2 = Field(
         0.0,
-        description="std of the gust noise (N) per axis (y, z), scaled by the component's "
-        "local envelope; one value for both axes or [y, z]",
+        description="std of the gust noise (N) per axis (y, z); its variance is multiplied by "
+        "the component's local envelope in [0, 1]; one value for both axes or [y, z]",
     )
 
     @field_validator("gust_std_N")
