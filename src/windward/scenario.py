@@ -455,7 +455,9 @@ _UNION_TAGS = {"uniform", "jet", "vortex", "grid", "float", "tuple[float, float]
 
 def _validate(data: Any, base_dir: Path | None) -> Scenario:
     if not isinstance(data, dict):
-        raise ScenarioError("", f"a scenario must be a mapping of sections, got {type(data).__name__}")
+        raise ScenarioError(
+            "", f"a scenario must be a mapping of sections, got {type(data).__name__}"
+        )
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
@@ -466,7 +468,8 @@ def _validate(data: Any, base_dir: Path | None) -> Scenario:
         elif msg.startswith("Value error, "):
             msg = msg[len("Value error, ") :]
         got = err.get("input")
-        if err["type"] != "extra_forbidden" and not isinstance(got, dict | list) and got is not None:
+        scalar_input = got is not None and not isinstance(got, dict | list)
+        if err["type"] != "extra_forbidden" and scalar_input:
             msg = f"{msg} (got {got!r})"
         raise ScenarioError(_loc(err["loc"]), msg) from None
     scenario = _resolve_paths(scenario, base_dir)
@@ -586,7 +589,9 @@ def check_consistency(s: Scenario) -> None:
             raise ScenarioError(f"belief.process_noise_regions.{i}.rect", "lies outside the bounds")
     mission = s.mission
     if mission.dt_s > 0.05:
-        raise ScenarioError("mission.dt_s", f"{mission.dt_s:g} s is too coarse for RK4 here (<= 0.05)")
+        raise ScenarioError(
+            "mission.dt_s", f"{mission.dt_s:g} s is too coarse for RK4 here (<= 0.05)"
+        )
     if mission.replan_period_s < mission.dt_s:
         raise ScenarioError("mission.replan_period_s", "must be >= mission.dt_s")
     if mission.duration_s < mission.dt_s:
