@@ -146,8 +146,13 @@ class DisturbanceBelief:
         ValueError
             If a point lies outside the grid, shapes disagree or values are not finite.
         """
-        p = np.asarray(points, dtype=float).reshape(-1, 2)
-        zz = np.asarray(z, dtype=float).reshape(-1, 2)
+        p = np.asarray(points, dtype=float)
+        zz = np.asarray(z, dtype=float)
+        if p.size and p.shape[-1:] != (2,) or zz.size and zz.shape[-1:] != (2,):
+            # reshaping e.g. a transposed (2, M) array would silently pair wrong coordinates
+            raise ValueError(f"points {p.shape} and z {zz.shape} must have shape (..., 2)")
+        p = p.reshape(-1, 2)
+        zz = zz.reshape(-1, 2)
         if p.shape != zz.shape:
             raise ValueError(f"points {p.shape} and z {zz.shape} must have the same shape")
         if not np.all(np.isfinite(zz)):
