@@ -181,6 +181,9 @@ class DisturbanceBelief:
             IK = eye - K
             P_new = IK @ P @ np.swapaxes(IK, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
             cov[cells] = 0.5 * (P_new + np.swapaxes(P_new, -1, -2))
+        # reshape() copies a non-contiguous array (e.g. an assigned view): write back
+        self.mean = mean.reshape(self.mean.shape)
+        self.cov = cov.reshape(self.cov.shape)
 
     # ------------------------------------------------------------------ read-outs
 
