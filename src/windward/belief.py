@@ -40,7 +40,7 @@ def _as_cell_matrices(value, grid: Grid, name: str, allow_zero: bool = False) ->
     target = (*grid.shape, 2, 2)
     if a.ndim == 0:
         a = a * np.eye(2)
-    elif a.shape == grid.shape:
+    elif a.shape == grid.shape and a.shape != (2, 2):  # on a 2 x 2 grid, (2, 2) is a matrix
         a = a[..., None, None] * np.eye(2)
     if a.shape == (2, 2):
         a = np.broadcast_to(a, target)
@@ -91,7 +91,8 @@ class DisturbanceBelief:
     prior_mean : (2,) or (ny, nz, 2) array_like, N
         Prior mean force, one value for all cells or one per cell.
     prior_cov : scalar, (2, 2), (ny, nz) or (ny, nz, 2, 2), N^2
-        Prior covariance (a scalar is a variance per axis).
+        Prior covariance (a scalar is a variance per axis; a (2, 2) array is one matrix
+        for all cells, even on a 2 x 2 grid).
     process_noise : scalar, (2, 2), (ny, nz) or (ny, nz, 2, 2), N^2/s
         Sigma_w, the growth rate of the covariance (Sect. 2.2); may vary by cell.
     measurement_noise : scalar or (2, 2), N^2
