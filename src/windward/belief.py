@@ -45,7 +45,9 @@ def _as_cell_matrices(value, grid: Grid, name: str, allow_zero: bool = False) ->
     if a.shape == (2, 2):
         a = np.broadcast_to(a, target)
     if a.shape != target:
-        raise ValueError(f"{name} must be a scalar, (2, 2), {grid.shape} or {target}; got {a.shape}")
+        raise ValueError(
+            f"{name} must be a scalar, (2, 2), {grid.shape} or {target}; got {a.shape}"
+        )
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} holds NaN or infinite values")
     if not np.allclose(a, np.swapaxes(a, -1, -2)):
@@ -123,9 +125,8 @@ class DisturbanceBelief:
         r = r * np.eye(2) if r.ndim == 0 else r
         if r.shape != (2, 2):
             raise ValueError(f"measurement_noise must be a scalar or (2, 2), got {r.shape}")
-        self.measurement_noise = _as_cell_matrices(r, Grid((0, 0), (1, 1), 1.0), "measurement_noise")[
-            0, 0
-        ]
+        one_cell = Grid((0, 0), (1, 1), 1.0)
+        self.measurement_noise = _as_cell_matrices(r, one_cell, "measurement_noise")[0, 0]
 
     # ------------------------------------------------------------------ filter
 

@@ -76,7 +76,7 @@ class Grid:
         return (p[..., 0] >= y0) & (p[..., 0] <= y1) & (p[..., 1] >= z0) & (p[..., 1] <= z1)
 
     def cell_of(self, points) -> np.ndarray:
-        """Cell indices (..., 2) int of the (..., 2) points; the upper edge belongs to the last cell.
+        """Cell indices (..., 2) int of the (..., 2) points; the upper edge is in the last cell.
 
         Raises
         ------
