@@ -39,7 +39,8 @@ def _summary_line(s) -> str:
     g = world_grid(s.world)
     return (
         f"ok: scenario {s.name!r}: {s.n_vehicles} vehicle(s), {len(s.targets)} targets, "
-        f"{len(s.world.obstacles)} obstacle(s), world {b.y_max - b.y_min:g} x {b.z_max - b.z_min:g} m "
+        f"{len(s.world.obstacles)} obstacle(s), "
+        f"world {b.y_max - b.y_min:g} x {b.z_max - b.z_min:g} m "
         f"({g.shape[0]} x {g.shape[1]} cells), {len(s.field.components)} field component(s), "
         f"mission {s.mission.duration_s:g} s"
     )
@@ -96,6 +97,165 @@ def cmd_show(args) -> int:
     return 0
 
 
+def _progress_bar(total: float, unit: str, desc: str):
+    """A tqdm bar on a terminal; None (quiet) otherwise."""
+    if not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, desc=desc, dynamic_ncols=True, leave=False)
+
+
+def _parse_seeds(text: str) -> list[int]:
+    """'0-9' or '0,3,5' or '4' -> list of seeds."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                a, b = part.split("-", 1)
+                lo, hi = int(a), int(b)
+                if hi < lo:
+                    raise ValueError
+                seeds.extend(range(lo, hi + 1))
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise UsageError(f"--seeds: {text!r} is not a seed list like 0-9 or 0,2,5") from None
+    if any(s < 0 for s in seeds) or not seeds:
+        raise UsageError(f"--seeds: {text!r}: seeds must be non-negative integers")
+    return seeds
+
+
+def _parse_strategies(text: str) -> list[str]:
+    from windward.mission import STRATEGIES
+
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [s for s in names if s not in STRATEGIES]
+    if bad or not names:
+        raise UsageError(
+            f"--strategies: unknown strategy {', '.join(bad) or text!r} "
+            f"(choose from {', '.join(STRATEGIES)})"
+        )
+    return names
+
+
+def _check_duration(value: float | None) -> None:
+    if value is not None and not (value > 0 and value < float("inf")):
+        raise UsageError(f"--duration: must be a positive number of seconds, got {value}")
+
+
+def _check_out_dir(path: Path) -> Path:
+    from windward.rundir import RunDirError, check_target_dir
+
+    try:
+        return check_target_dir(path)
+    except RunDirError as exc:
+        raise UsageError(f"--out: {exc}") from None
+
+
+def cmd_run(args) -> int:
+    from windward.mission import STRATEGIES, Mission
+    from windward.rundir import default_run_dir
+
+    if args.strategy not in STRATEGIES:
+        raise UsageError(f"--strategy: unknown strategy {args.strategy!r} "
+                         f"(choose from {', '.join(STRATEGIES)})")
+    _check_duration(args.duration)
+    s = _load(args)
+    seed = s.mission.seed if args.seed is None else args.seed
+    out = Path(args.out) if args.out else default_run_dir("runs", s.name, args.strategy, seed)
+    _check_out_dir(out)
+    duration = args.duration or s.mission.duration_s
+    bar = _progress_bar(round(duration), "sim s", f"{s.name}/{args.strategy}")
+    last = [0]
+
+    def progress(t: float, total: float) -> None:
+        if bar is not None:
+            bar.update(int(t) - last[0])
+            last[0] = int(t)
+
+    try:
+        result = Mission(s, args.strategy, seed).run(duration, progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if bar is not None:
+        print("writing figures and replay ...", file=sys.stderr)
+    result.save(out, figures=not args.no_figures, replay=not args.no_figures)
+    sm = result.summary
+    sep = sm["min_vehicle_separation"]
+    print(
+        f"{s.name}/{args.strategy} seed {seed}: {sm['sim_time_s']:.0f} s simulated in "
+        f"{sm['wall_time_s']:.1f} s ({sm['real_time_factor']:.1f}x real time); "
+        f"mean target uncertainty {sm['mean_target_uncertainty']:.3f}, "
+        f"tracking error {sm['mean_tracking_error']:.3f} m, "
+        + (f"min separation {sep:.2f} m, " if sep is not None else "")
+        + f"collisions {sm['collisions']}, fallbacks {sm['fallbacks']}, "
+        f"routing iterations {sm['routing_iterations']}"
+    )
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from windward import experiments
+
+    strategies = _parse_strategies(args.strategies)
+    seeds = _parse_seeds(args.seeds)
+    _check_duration(args.duration)
+    s = _load(args)
+    out = Path(args.out or f"compare-{s.name}")
+    _check_out_dir(out)
+    comp = _run_comparison(s, strategies, seeds, args)
+    experiments.write_comparison(comp, out)
+    print(comp.markdown())
+    print(f"wrote {out}/comparison.png, comparison.md, comparison.json")
+    return 0
+
+
+def _run_comparison(s, strategies, seeds, args):
+    from windward import experiments
+
+    total = len(strategies) * len(seeds)
+    bar = _progress_bar(total, "run", f"{s.name}")
+
+    def progress(done: int, total: int) -> None:
+        if bar is not None:
+            bar.update(1)
+
+    try:
+        return experiments.compare(s, strategies, seeds, args.duration, args.workers,
+                                   progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def cmd_paper(args) -> int:
+    from windward import experiments
+    from windward.scenario import load_scenario
+
+    _check_duration(args.duration)
+    if args.seeds < 2:
+        raise UsageError("--seeds: need at least 2 seeds for confidence intervals")
+    out = Path(args.out or "paper-results")
+    _check_out_dir(out)
+    seeds = list(range(args.seeds))
+    comps = {}
+    for name in ("paper", "paper-center3x"):
+        s = load_scenario(name, args.set)
+        strategies = ["adaptive", "tour", "random"] if name == "paper" else ["adaptive", "tour"]
+        comps[name] = _run_comparison(s, strategies, seeds, args)
+        experiments.write_comparison(comps[name], out / name)
+    res = experiments.paper_report(comps, out)
+    for key, value in res.items():
+        if "met" in value:
+            print(f"{key}: {'met' if value['met'] else 'NOT met'} ({value['target']})")
+    print(f"wrote {out}/report.md and paper_results.json")
+    return 0
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -148,6 +308,56 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="FILE", help="PNG file to write (default NAME-WHAT.png)")
     _add_set(p)
     p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser(
+        "run", help="run one mission and write its run directory",
+        description="Run a persistent-surveillance mission and write a run directory: the "
+        "resolved scenario, summary.json, timeseries.parquet, events.json, figures/ (the "
+        "paper's Figs. 6-10) and replay.gif. With no arguments: the bundled 'paper' scenario, "
+        "adaptive routing, into a new directory under ./runs/.",
+    )
+    p.add_argument("scenario", metavar="SCENARIO", nargs="?", default="paper",
+                   help="bundled name or YAML file (default: paper)")
+    p.add_argument("--strategy", default="adaptive",
+                   help="routing goal selection: adaptive, tour or random (default adaptive)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of every random stream (default: the scenario's mission.seed)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated seconds (default: the scenario's mission.duration_s)")
+    p.add_argument("--out", metavar="DIR",
+                   help="the run directory itself (must not exist or be empty)")
+    p.add_argument("--no-figures", action="store_true", help="skip figures and the replay")
+    _add_set(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser(
+        "compare", help="compare routing strategies over seeds (Fig. 9 with 95 %% bands)",
+        description="Run SCENARIO for every strategy and seed (in parallel processes) and "
+        "write comparison.png (mean uncertainty over time, 95 %% band per strategy), "
+        "comparison.md and comparison.json (summary metrics with 95 %% CIs).",
+    )
+    p.add_argument("scenario", metavar="SCENARIO")
+    p.add_argument("--strategies", default="adaptive,tour,random",
+                   help="comma-separated strategies (default adaptive,tour,random)")
+    p.add_argument("--seeds", default="0-9", help="seed list, e.g. 0-9 or 0,3,5 (default 0-9)")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds per run")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default compare-SCENARIO)")
+    _add_set(p)
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser(
+        "paper", help="reproduce the paper's Sect. 4 experiments and write report.md",
+        description="Run paper (adaptive, tour, random) and paper-center3x (adaptive, tour) "
+        "over --seeds seeds and write report.md and paper_results.json: the paper's claims "
+        "beside ours with 95 %% CIs, plus the comparison figures and tables.",
+    )
+    p.add_argument("--seeds", type=int, default=10, help="number of seeds, 0..N-1 (default 10)")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds per run")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default paper-results)")
+    _add_set(p)
+    p.set_defaults(func=cmd_paper)
 
     return parser
 

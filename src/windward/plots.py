@@ -130,3 +130,124 @@ def scenario_figure(scenario):
     axes[1].legend(loc="upper right", fontsize=7, framealpha=0.7)
     fig.suptitle(f"scenario {scenario.name}: {scenario.description}", fontsize=10)
     return fig
+
+
+# --------------------------------------------------------------------------- mission figures
+
+
+def _vehicle_colors(n: int):
+    cmap = plt.get_cmap("tab10")
+    return [cmap(i % 10) for i in range(n)]
+
+
+def edge_cost_error_figure(result):
+    """The paper's Fig. 8: mean edge cost error at each run of the routing algorithm."""
+    err = [e.edge_cost_error for e in result.events]
+    fig, ax = plt.subplots(figsize=(6, 3.2), constrained_layout=True)
+    ax.plot(np.arange(1, len(err) + 1), err, "o-", ms=3)
+    ax.set_xlabel("routing iteration")
+    ax.set_ylabel("mean edge cost error")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"Fig. 8: edge cost error ({result.strategy}, seed {result.seed})")
+    return fig
+
+
+def uncertainty_figure(result):
+    """The paper's Fig. 9 for one run: trace(Sigma_D) at each target over time, and the mean."""
+    ts = result.timeseries
+    t, unc = ts["t"], ts["target_uncertainty"]
+    names = [tg.name or str(j) for j, tg in enumerate(result.scenario.targets)]
+    fig, ax = plt.subplots(figsize=(7, 3.6), constrained_layout=True)
+    cmap = plt.get_cmap("tab20")
+    for j in range(unc.shape[1]):
+        ax.plot(t, unc[:, j], lw=0.8, color=cmap(j % 20), label=f"{j} {names[j]}")
+    ax.plot(t, unc.mean(axis=1), "k", lw=2, label="mean")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(r"trace($\Sigma_D$) at target (N$^2$)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=2, loc="upper right")
+    ax.set_title(f"Fig. 9: uncertainty per target ({result.strategy}, seed {result.seed})")
+    return fig
+
+
+def separation_figure(result):
+    """The paper's Fig. 10: distance between each pair of vehicles over time."""
+    ts = result.timeseries
+    n = ts["positions"].shape[1]
+    fig, ax = plt.subplots(figsize=(7, 3.2), constrained_layout=True)
+    ii, jj = np.triu_indices(n, k=1)
+    for k, (a, b) in enumerate(zip(ii, jj, strict=True)):
+        ax.plot(ts["t"], ts["pair_distance"][:, k], lw=1, label=f"vehicles {a}-{b}")
+    r = result.scenario.vehicle.radius_m
+    ax.axhline(2 * r, color="r", ls="--", lw=1, label="2 radii (contact)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("distance (m)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"Fig. 10: vehicle separation ({result.strategy}, seed {result.seed})")
+    return fig
+
+
+def _draw_paths(ax, paths: np.ndarray, upto: int | None = None, lw: float = 1.0) -> None:
+    colors = _vehicle_colors(paths.shape[1])
+    p = paths[: upto if upto is not None else len(paths)]
+    for i in range(p.shape[1]):
+        ax.plot(p[:, i, 0], p[:, i, 1], color=colors[i], lw=lw, alpha=0.9)
+        ax.plot(p[-1, i, 0], p[-1, i, 1], "o", color=colors[i], mec="k", ms=6, zorder=7)
+
+
+def _draw_goals(ax, scenario, goals) -> None:
+    pts = np.array([scenario.targets[g].position for g in goals if g >= 0])
+    if len(pts):
+        ax.scatter(pts[:, 0], pts[:, 1], s=160, facecolors="none", edgecolors="c", lw=2,
+                   zorder=6)
+
+
+def replay_gif(result, path, max_frames: int = 80, fps: int = 8) -> Path:
+    """An animation of the mission: vehicles with 10 s trails over the truth cost map,
+    targets coloured by their current uncertainty trace(Sigma_D), current goals circled."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    ts = result.timeseries
+    t, pos, unc, goals = ts["t"], ts["positions"], ts["target_uncertainty"], ts["goals"]
+    scenario = result.scenario
+    grid = result.grid
+    frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
+    trail = max(1, int(round(10.0 / max(scenario.mission.record_period_s, 1e-9))))
+    fig, ax = plt.subplots(figsize=(7, 3.9), constrained_layout=True)
+    draw_cost_map(ax, grid, result.truth_cost_map)
+    draw_obstacles(ax, scenario.world.obstacles)
+    tp = np.array([tg.position for tg in scenario.targets])
+    vmax = float(np.percentile(unc, 99)) or 1.0
+    sc = ax.scatter(tp[:, 0], tp[:, 1], c=unc[0], cmap="cool", vmin=0, vmax=vmax, marker="s",
+                    s=50, edgecolors="k", zorder=5)
+    fig.colorbar(sc, ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
+    colors = _vehicle_colors(pos.shape[1])
+    lines = [ax.plot([], [], color=c, lw=1.5)[0] for c in colors]
+    dots = [ax.plot([], [], "o", color=c, mec="k", ms=7, zorder=7)[0] for c in colors]
+    rings = ax.scatter([], [], s=180, facecolors="none", edgecolors="c", lw=2, zorder=6)
+    title = ax.set_title("")
+    y0, y1, z0, z1 = grid.extent
+    ax.set_xlim(y0, y1)
+    ax.set_ylim(z0, z1)
+
+    def draw(k):
+        lo = max(0, k - trail)
+        for i in range(pos.shape[1]):
+            lines[i].set_data(pos[lo : k + 1, i, 0], pos[lo : k + 1, i, 1])
+            dots[i].set_data([pos[k, i, 0]], [pos[k, i, 1]])
+        sc.set_array(unc[k])
+        g = [int(v) for v in goals[k] if v >= 0]
+        rings.set_offsets(tp[g] if g else np.empty((0, 2)))
+        title.set_text(f"{scenario.name} / {result.strategy}: t = {t[k]:5.1f} s, "
+                       f"mean uncertainty {unc[k].mean():.2f}")
+        return [*lines, *dots, sc, rings, title]
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    path = Path(path)
+    anim.save(path, writer=PillowWriter(fps=fps), dpi=70)
+    plt.close(fig)
+    return path
