@@ -1,0 +1,287 @@
+"""The navigation graph of Sect. 2.2 and its adjacency matrix A (Sect. 3.1).
+
+Vertices 0..m-1 are the targets; each has directed edges to its k nearest
+targets (Euclidean). At a routing event the vehicles' current positions join as
+start vertices m..m+n-1, each with edges to its k nearest targets. Edge weights
+are optimal traversal costs on the current cost map (:mod:`windward.routing.costs`),
+computed by one multi-source Dijkstra from the target cells per routing event
+(the step cost is symmetric, so the same search also gives vehicle -> target
+costs). The k-NN structure and the grid's step list depend only on the target
+positions and the obstacles, so they are computed once.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from windward.routing.costs import _check_maps, _weighted_graph, grid_edges, shortest_costs
+from windward.world import Grid
+
+__all__ = ["NavigationGraph", "edge_cost_error"]
+
+log = logging.getLogger(__name__)
+
+
+class NavigationGraph:
+    """Targets joined to their k nearest targets; vehicles joined as start vertices.
+
+    Parameters
+    ----------
+    grid : Grid
+        The world grid the cost map lives on.
+    free : (ny, nz) bool
+        True where a cell is passable (``~occupancy_grid(...)``).
+    targets : (m, 2) array_like
+        Target positions (m), vertices 0..m-1.
+    k : int
+        Edges from each vertex to its k nearest targets (Sect. 2.2); capped at
+        m - 1 for targets and m for vehicles.
+    beta : float
+        Weight of the cost map in the traversal cost, 1/N.
+
+    Attributes
+    ----------
+    m : int
+        Number of targets.
+    neighbors : (m, k') int
+        ``neighbors[i]`` = the k' = min(k, m - 1) nearest other targets of target i.
+    edge_mask : (m, m) bool
+        ``edge_mask[i, j]`` = target i has an edge to target j.
+
+    Raises
+    ------
+    ValueError
+        If a target lies outside the grid or in a blocked cell, or k < 1.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from windward.world import Grid
+    >>> g = Grid((0, 0), (8, 4), 0.5)
+    >>> nav = NavigationGraph(g, np.ones(g.shape, bool), [[0.2, 0.2], [3.8, 0.2], [2, 1.8]], 1, 0)
+    >>> A = nav.adjacency(np.zeros(g.shape), [[0.2, 1.8]], [1.0, 1.0, 1.0])
+    >>> A.shape
+    (4, 4)
+    """
+
+    def __init__(self, grid: Grid, free, targets, k: int, beta: float):
+        self.grid = grid
+        self.free = np.asarray(free)
+        if self.free.shape != grid.shape or self.free.dtype != bool:
+            raise ValueError(
+                f"free must be a bool array of the grid's shape {grid.shape}, "
+                f"got {self.free.dtype} {self.free.shape}"
+            )
+        t = np.asarray(targets, dtype=float)
+        if t.ndim != 2 or t.shape[1] != 2 or len(t) < 1:
+            raise ValueError(f"targets must be an (m >= 1, 2) array, got shape {t.shape}")
+        if int(k) != k or k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {k}")
+        if not (np.isfinite(beta) and beta >= 0):
+            raise ValueError(f"beta must be finite and >= 0, got {beta}")
+        self.targets = t
+        self.m = len(t)
+        self.k = int(k)
+        self.beta = float(beta)
+        self.target_cells = grid.cell_of(t)
+        blocked = ~self.free[self.target_cells[:, 0], self.target_cells[:, 1]]
+        if np.any(blocked):
+            raise ValueError(f"targets {np.flatnonzero(blocked).tolist()} lie in blocked cells")
+        self._target_flat = grid.flat_index(self.target_cells)
+        self._edges = grid_edges(self.free, grid.cell_size)
+        self._tree = cKDTree(t)
+        kt = min(self.k, self.m - 1)
+        if kt > 0:
+            # query k + 1: the nearest target of a target is itself
+            _, idx = self._tree.query(t, k=kt + 1)
+            idx = np.asarray(idx).reshape(self.m, kt + 1)
+            self.neighbors = np.array(
+                [[j for j in row if j != i][:kt] for i, row in enumerate(idx)], dtype=np.intp
+            ).reshape(self.m, kt)
+        else:
+            self.neighbors = np.zeros((self.m, 0), dtype=np.intp)
+        self.edge_mask = np.zeros((self.m, self.m), dtype=bool)
+        rows = np.repeat(np.arange(self.m), self.neighbors.shape[1])
+        self.edge_mask[rows, self.neighbors.ravel()] = True
+        self._free_centres = grid.centers()[self.free]
+        self._free_flat = np.flatnonzero(self.free.ravel())
+
+    @classmethod
+    def from_scenario(cls, scenario) -> NavigationGraph:
+        """The navigation graph of a scenario: its targets, k_nearest and beta,
+        free cells = grid cells not blocked by the obstacles inflated by the vehicle radius."""
+        from windward.world import occupancy_grid, world_grid
+
+        grid = world_grid(scenario.world)
+        free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
+        targets = [t.position for t in scenario.targets]
+        return cls(grid, free, targets, scenario.routing.k_nearest, scenario.routing.beta)
+
+    # ------------------------------------------------------------------ structure
+
+    def vehicle_neighbors(self, vehicle_positions) -> np.ndarray:
+        """(n, min(k, m)) indices of the nearest targets of each vehicle (Euclidean)."""
+        p = self._positions(vehicle_positions)
+        kv = min(self.k, self.m)
+        _, idx = self._tree.query(p, k=kv)
+        return np.asarray(idx, dtype=np.intp).reshape(len(p), kv)
+
+    def _positions(self, vehicle_positions) -> np.ndarray:
+        p = np.asarray(vehicle_positions, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise ValueError(f"vehicle_positions must be an (n, 2) array, got shape {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("vehicle_positions hold NaN or infinite values")
+        return p
+
+    def vehicle_cells(self, vehicle_positions) -> np.ndarray:
+        """Flat cell index of each vehicle; a vehicle in a blocked cell (pushed into an
+        obstacle's inflation margin) is placed in the nearest free cell."""
+        p = self._positions(vehicle_positions)
+        flat = self.grid.flat_index(self.grid.cell_of(p))
+        blocked = ~self.free.ravel()[flat]
+        if np.any(blocked):
+            if len(self._free_flat) == 0:
+                raise ValueError("the grid has no free cell")
+            d = np.linalg.norm(self._free_centres[None] - p[blocked][:, None], axis=-1)
+            flat = flat.copy()
+            flat[blocked] = self._free_flat[np.argmin(d, axis=1)]
+            log.debug("vehicles %s in blocked cells moved to the nearest free cell",
+                      np.flatnonzero(blocked).tolist())
+        return flat
+
+    # ------------------------------------------------------------------ weights
+
+    def vertex_costs(self, cost_map, vehicle_positions) -> np.ndarray:
+        """Traversal cost from every vertex to every target, (m + n, m).
+
+        Row i < m is target i, row m + v is vehicle v. One multi-source Dijkstra
+        from the m target cells (symmetric step cost). ``inf`` = unreachable.
+        """
+        mp, _ = _check_maps(cost_map, self.free, self.grid.cell_size, self.beta)
+        if mp.shape != self.grid.shape:
+            raise ValueError(f"cost_map shape {mp.shape} must equal the grid's {self.grid.shape}")
+        veh = self.vehicle_cells(vehicle_positions) if len(vehicle_positions) else np.zeros(0, int)
+        graph = _weighted_graph(mp.ravel(), self._edges, self.beta, mp.size)
+        # rows: targets then vehicles; columns: targets
+        src = np.concatenate([self._target_flat, veh])
+        return shortest_costs(graph, src, self._target_flat)
+
+    def target_adjacency(self, cost_map) -> np.ndarray:
+        """Target-only edge weights (m, m): traversal cost on the k-NN edges, inf elsewhere
+        (including the diagonal). The cheap input of :func:`edge_cost_error` (Fig. 8)."""
+        costs = self.vertex_costs(cost_map, np.zeros((0, 2)))
+        return np.where(self.edge_mask, costs[: self.m], np.inf)
+
+    def adjacency_from_costs(
+        self, costs, vehicle_positions, vertex_weights, extra_edges=()
+    ) -> np.ndarray:
+        """Adjacency A (m + n, m + n) from :meth:`vertex_costs` output.
+
+        Parameters
+        ----------
+        costs : (m + n, m)
+            Output of :meth:`vertex_costs` for the same vehicle positions.
+        vehicle_positions : (n, 2)
+            Vehicle positions (m), for their k nearest targets.
+        vertex_weights : (m,)
+            delta_i, the diagonal of A for the targets (Sect. 3.1, eq. 5).
+        extra_edges : iterable of (i, j)
+            Further edges i -> j (vertex indices, j < m) weighted by ``costs[i, j]``;
+            used to add direct start -> goal edges when the k-NN graph has no
+            vertex-disjoint route system.
+
+        Returns
+        -------
+        (m + n, m + n) ndarray
+            A[i, j] = edge weight, inf = no edge; A[i, i] = vertex_weights[i] for
+            targets, 0 for vehicles (unused by the router). No edge enters a vehicle.
+        """
+        p = self._positions(vehicle_positions)
+        n, m = len(p), self.m
+        c = np.asarray(costs, dtype=float)
+        if c.shape != (m + n, m):
+            raise ValueError(f"costs must have shape {(m + n, m)}, got {c.shape}")
+        w = np.asarray(vertex_weights, dtype=float)
+        if w.shape != (m,):
+            raise ValueError(f"vertex_weights must have shape ({m},), got {w.shape}")
+        if not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError("vertex_weights must be finite and >= 0")
+        A = np.full((m + n, m + n), np.inf)
+        A[:m, :m] = np.where(self.edge_mask, c[:m], np.inf)
+        if n:
+            vn = self.vehicle_neighbors(p)
+            rows = np.repeat(np.arange(m, m + n), vn.shape[1])
+            A[rows, vn.ravel()] = c[rows, vn.ravel()]
+        for i, j in extra_edges:
+            if not (0 <= j < m and 0 <= i < m + n and i != j):
+                raise ValueError(f"extra edge ({i}, {j}) must go from a vertex to another target")
+            A[i, j] = c[i, j]
+        A[np.arange(m), np.arange(m)] = w
+        A[np.arange(m, m + n), np.arange(m, m + n)] = 0.0
+        return A
+
+    def adjacency(self, cost_map, vehicle_positions, vertex_weights) -> np.ndarray:
+        """Adjacency matrix A (m + n, m + n) on the given cost map (Sect. 3.1).
+
+        Parameters
+        ----------
+        cost_map : (ny, nz), N
+            The (belief) cost map.
+        vehicle_positions : (n, 2), m
+            Current vehicle positions: start vertices m..m+n-1.
+        vertex_weights : (m,)
+            delta_i per target, the diagonal A[i, i] (e.g. delta * lambda_i, Sect. 3.3).
+
+        Returns
+        -------
+        (m + n, m + n) ndarray
+            inf = no edge (see :meth:`adjacency_from_costs`).
+        """
+        costs = self.vertex_costs(cost_map, vehicle_positions)
+        return self.adjacency_from_costs(costs, vehicle_positions, vertex_weights)
+
+
+def edge_cost_error(A, A_truth) -> float:
+    """Mean absolute edge-cost error over the graph's edges (the paper's Fig. 8 metric).
+
+    Parameters
+    ----------
+    A, A_truth : (N, N) array_like
+        Adjacency matrices of the same graph (inf = no edge), e.g. from the
+        belief and from the true cost map. The diagonal (vertex weights) is ignored.
+
+    Returns
+    -------
+    float
+        mean over off-diagonal entries finite in both of ``|A - A_truth|``.
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ, an entry is NaN, the two disagree on which edges
+        exist, or there is no edge.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> inf = np.inf
+    >>> edge_cost_error([[0, 1.0], [inf, 0]], [[0, 1.5], [inf, 0]])
+    0.5
+    """
+    a = np.asarray(A, dtype=float)
+    b = np.asarray(A_truth, dtype=float)
+    if a.shape != b.shape or a.ndim != 2 or a.shape[0] != a.shape[1]:
+        raise ValueError(f"A {a.shape} and A_truth {b.shape} must be equal square matrices")
+    if np.isnan(a).any() or np.isnan(b).any():
+        raise ValueError("adjacency matrices hold NaN")
+    off = ~np.eye(len(a), dtype=bool)
+    fa, fb = np.isfinite(a) & off, np.isfinite(b) & off
+    if np.any(fa != fb):
+        raise ValueError("A and A_truth disagree on which edges exist")
+    if not fa.any():
+        raise ValueError("the graph has no edge")
+    return float(np.mean(np.abs(a[fa] - b[fa])))
