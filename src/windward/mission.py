@@ -130,9 +130,9 @@ class Mission:
         self.truth_cost_map = np.linalg.norm(self.truth.on_grid(self.grid), axis=-1)
         self.targets = np.array([t.position for t in scenario.targets], dtype=float)
         self.graph = NavigationGraph(
-            self.targets, scenario.routing.k_nearest, self.grid, self.free, scenario.routing.beta
+            self.grid, self.free, self.targets, scenario.routing.k_nearest, scenario.routing.beta
         )
-        self.truth_target_edges = self.graph.target_edge_weights(self.truth_cost_map)
+        self.truth_target_edges = self.graph.target_adjacency(self.truth_cost_map)
         self.fleet = Fleet(scenario, self.truth, self.grid, self.free)
         self.dt = scenario.mission.dt_s
         self.record_every = max(1, int(round(scenario.mission.record_period_s / self.dt)))
@@ -175,7 +175,7 @@ class Mission:
         decision = state.strategy.route(
             positions, arrived.copy(), self.target_uncertainty(state), cost_map
         )
-        belief_edges = self.graph.target_edge_weights(cost_map)
+        belief_edges = self.graph.target_adjacency(cost_map)
         error = edge_cost_error(belief_edges, self.truth_target_edges)
         old_next = [r[0] if r else None for r in state.routes]
         state.routes = [list(r) for r in decision.routes]
@@ -227,7 +227,7 @@ class Mission:
         return Snapshot(
             t=state.t,
             cost_map=cost_map,
-            target_edges=self.graph.target_edge_weights(cost_map),
+            target_edges=self.graph.target_adjacency(cost_map),
             goals=list(state.goals),
             routes=[list(r) for r in state.routes],
             positions=state.fleet.x[:, :2].copy(),

@@ -1,0 +1,104 @@
+"""The mission loop end to end: run directories, determinism, routing events."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from windward import load_scenario
+from windward.mission import Mission, run_mission
+from windward.rundir import read_parquet
+
+SHORT = ["mission.duration_s=6", "mission.record_period_s=0.5"]
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario("paper", SHORT)
+
+
+@pytest.mark.parametrize("strategy", ["adaptive", "tour", "random"])
+def test_short_mission_writes_complete_run_dir(paper, strategy, tmp_path):
+    result = run_mission(paper, strategy, seed=1)
+    out = result.save(tmp_path / "run", replay=(strategy == "adaptive"))
+    names = {p.name for p in out.iterdir()}
+    assert {"scenario.yaml", "summary.json", "timeseries.parquet", "events.json", "figures"} <= names
+    summary = json.loads((out / "summary.json").read_text())
+    for key in (
+        "mean_target_uncertainty", "per_target_mean_uncertainty", "edge_cost_error_first",
+        "edge_cost_error_last", "min_vehicle_separation", "mean_tracking_error", "collisions",
+        "fallbacks", "routing_iterations", "sim_time_s", "wall_time_s",
+    ):
+        assert key in summary, key
+    assert len(summary["per_target_mean_uncertainty"]) == len(paper.targets)
+    assert summary["sim_time_s"] == pytest.approx(6.0)
+    assert summary["routing_iterations"] >= 1
+    # the resolved scenario loads back to the same scenario
+    assert load_scenario(out / "scenario.yaml") == paper
+    table = read_parquet(out / "timeseries.parquet")
+    assert len(table["t"]) == len(result.timeseries["t"])
+    assert np.all(np.isfinite(table["uncertainty_mean"]))
+    figs = {p.name for p in (out / "figures").iterdir()}
+    assert {"fig6_environment.png", "fig8_edge_cost_error.png", "fig9_uncertainty.png",
+            "fig10_separation.png", "fig7_snapshots.png"} <= figs
+    if strategy == "adaptive":
+        assert (out / "replay.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def test_same_seed_same_summary(paper):
+    a = run_mission(paper, "adaptive", seed=3, duration=3.0).summary
+    b = run_mission(paper, "adaptive", seed=3, duration=3.0).summary
+    c = run_mission(paper, "adaptive", seed=4, duration=3.0).summary
+    drop = {k for k in a if k.startswith("time_") or k in ("wall_time_s", "real_time_factor")}
+    strip = lambda s: {k: v for k, v in s.items() if k not in drop}  # noqa: E731
+    assert strip(a) == strip(b)
+    assert strip(a) != strip(c)
+
+
+def test_uncertainty_grows_by_process_noise_where_nobody_looks(paper):
+    """A target no vehicle comes near gains exactly trace(Sigma_w) * t (Sect. 2.2)."""
+    mission = Mission(paper, "adaptive", seed=0)
+    state = mission.initial_state()
+    u0 = mission.target_uncertainty(state)
+    for _ in range(100):
+        mission.step(state)
+    u1 = mission.target_uncertainty(state)
+    pos = state.fleet.x[:, :2]
+    far = [j for j, p in enumerate(mission.targets)
+           if np.min(np.hypot(*(np.asarray(state.paths)[:, :, :] - p).reshape(-1, 2).T)) > 1.5]
+    assert far, "some target should be far from every vehicle after 1 s"
+    rate = 2 * paper.belief.process_noise_N2_per_s
+    np.testing.assert_allclose(u1[far] - u0[far], rate * state.t, rtol=1e-9)
+    assert pos.shape == (paper.n_vehicles, 2)
+
+
+def test_routing_event_keeps_unvisited_goals(paper):
+    mission = Mission(paper, "adaptive", seed=0)
+    state = mission.initial_state()
+    old = list(state.goals)
+    arrived = np.zeros(paper.n_vehicles, dtype=bool)
+    arrived[0] = True
+    mission._route(state, arrived)
+    assert set(old[1:]) <= set(state.goals)
+    assert len(set(state.goals)) == paper.n_vehicles
+    assert state.goals != old  # vehicle 0 got a new goal
+    for route, goal in zip(state.routes, state.goals, strict=True):
+        assert route[-1] == goal
+    assert len(state.events) == 2
+
+
+def test_interrupted_save_leaves_no_complete_looking_dir(paper, tmp_path, monkeypatch):
+    from windward import plots
+
+    result = run_mission(paper, "tour", seed=0, duration=1.0)
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plots, "replay_gif", boom)
+    with pytest.raises(KeyboardInterrupt):
+        result.save(tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+    assert list(tmp_path.iterdir()) == []
