@@ -256,6 +256,9 @@ class CLRRTConfig(_Model):
     max_saturation_s: NonNegFloat = Field(
         0.5, description="longest time thrust may sit at a limit in a feasible branch (s)"
     )
+    segment_s: PositiveFloat = Field(
+        1.0, description="longest straight reference segment of one expansion (s at nominal speed)"
+    )
 
 
 class PlanningConfig(_Model):

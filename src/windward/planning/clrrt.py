@@ -1,0 +1,486 @@
+"""Closed-loop RRT local planner (Kuwata et al. 2009; the paper's Sect. 3.2, Fig. 5).
+
+The planner is built from parts (STYLE.md, OMPL): a :class:`ClosedLoopPropagator`
+(the closed loop of eq. (1) from :mod:`windward.quadrotor` plus a disturbance
+sampler, ``belief.sample`` or zero), a :class:`ValidityChecker` (the world) and,
+per request, a root, a local goal and guide points along the global trajectory.
+It knows nothing of missions.
+
+One replan, for each request (vehicle), reads top to bottom as:
+
+1. Root the tree at the committed state: the vehicle's state and the point of its
+   committed reference at this instant.
+2. Expand in rounds of ``batch_size``, all requests at once: sample a point near
+   the global trajectory ahead (guide points + N(0, sample_std^2), some samples on
+   the local goal), take the nearest node (by reference point), steer a straight
+   reference segment from it toward the sample at the nominal speed (at most
+   ``segment_s`` long) and simulate the closed loop along it, drawing the
+   disturbance from the sampler at every rollout step. All branches of a round
+   are one vectorized rollout.
+3. Keep a branch when it stays in bounds and out of the inflated obstacles, within
+   the pitch limit, and does not hold thrust at a limit longer than
+   ``max_saturation_s``.
+4. The best node minimizes its time from the root plus the estimated time from its
+   simulated position to the local goal; the root-to-node chain is the plan: a
+   piecewise-straight reference and the predicted (simulated) states.
+5. No feasible branch: fall back to braking and hovering at the vehicle's position
+   (logged and counted by the caller), never an exception.
+
+The default budget is the deterministic number of expansions; an optional wall-clock
+budget stops after the round that exceeds it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from windward.quadrotor import QuadrotorParams, rk4_step
+from windward.scenario import Rect
+from windward.world import point_in_obstacle
+
+__all__ = [
+    "ClosedLoopPropagator",
+    "ValidityChecker",
+    "PlanRequest",
+    "LocalPlan",
+    "PiecewiseLinearReference",
+    "CLRRT",
+    "zero_disturbance",
+]
+
+log = logging.getLogger(__name__)
+
+DisturbanceSampler = Callable[[np.ndarray, np.random.Generator], np.ndarray]
+
+
+def zero_disturbance(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The disturbance-unaware sampler: zero force (..., 2) at every point."""
+    return np.zeros(np.shape(points))
+
+
+# --------------------------------------------------------------------------- parts
+
+
+@dataclass(frozen=True)
+class ClosedLoopPropagator:
+    """Closed-loop model of eq. (1) driven by straight reference segments and sampled D.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+    disturbance : callable
+        ``disturbance(points (B, 2), rng) -> (B, 2)`` N, e.g. ``belief.sample`` (points are
+        clipped to ``bounds`` first) or :func:`zero_disturbance`.
+    dt : float
+        Rollout step (s), ``planning.clrrt.rollout_dt_s``.
+    bounds : (y_min, y_max, z_min, z_max)
+        Extent that sample points are clipped into (the belief's grid).
+    """
+
+    params: QuadrotorParams
+    disturbance: DisturbanceSampler
+    dt: float
+    bounds: tuple[float, float, float, float]
+
+    def rollout(self, x0, ref_start, ref_vel, n_steps, rng: np.random.Generator):
+        """Simulate B branches along straight references, vectorized.
+
+        Branch b follows ``p_d(tau) = ref_start[b] + ref_vel[b] tau`` (v_d = ref_vel, a_d = 0)
+        for ``n_steps[b]`` steps and then holds its end point (v_d = 0).
+
+        Parameters
+        ----------
+        x0 : (B, 6) ndarray
+        ref_start, ref_vel : (B, 2) ndarray, m and m/s
+        n_steps : (B,) int ndarray, >= 1
+        rng : numpy.random.Generator
+            Drives the disturbance sampler.
+
+        Returns
+        -------
+        states : (S + 1, B, 6) ndarray
+            S = max(n_steps); ``states[0] = x0``.
+        saturated : (S, B) bool ndarray
+            Thrust at a limit at the start of each step.
+        """
+        x = np.asarray(x0, dtype=float)
+        n_steps = np.asarray(n_steps)
+        s_max = int(n_steps.max())
+        dt = self.dt
+        # reference at every half step, (2 S + 1, B, 3, 2)
+        tau = np.arange(2 * s_max + 1)[:, None] * (0.5 * dt)
+        seg_t = n_steps * dt
+        on = tau <= seg_t[None, :] + 1e-12
+        ref = np.zeros((len(tau), len(x), 3, 2))
+        ref[:, :, 0, :] = ref_start + ref_vel * np.minimum(tau, seg_t)[..., None]
+        ref[:, :, 1, :] = np.where(on[..., None], ref_vel, 0.0)
+        lo = np.array([self.bounds[0], self.bounds[2]])
+        hi = np.array([self.bounds[1], self.bounds[3]])
+        states = np.empty((s_max + 1, *x.shape))
+        saturated = np.empty((s_max, len(x)), dtype=bool)
+        states[0] = x
+        aware = self.disturbance is not zero_disturbance
+        zero = np.zeros((len(x), 2))
+        for k in range(s_max):
+            d = self.disturbance(np.clip(x[:, :2], lo, hi), rng) if aware else zero
+            x, saturated[k] = rk4_step(
+                self.params, x, ref[2 * k], ref[2 * k + 1], ref[2 * k + 2], d, dt
+            )
+            states[k + 1] = x
+        return states, saturated
+
+
+@dataclass(frozen=True)
+class ValidityChecker:
+    """The world as the planner sees it: bounds, inflated obstacles, pitch limit.
+
+    Parameters
+    ----------
+    bounds : Rect
+        Workspace bounds (m).
+    obstacles : sequence of Rect
+    radius_m : float
+        Vehicle radius; obstacles are inflated by it.
+    max_pitch_rad : float
+    """
+
+    bounds: Rect
+    obstacles: tuple[Rect, ...]
+    radius_m: float
+    max_pitch_rad: float
+
+    def collides(self, points) -> np.ndarray:
+        """Bool (...,): the (..., 2) points lie out of bounds or within ``radius_m`` of an
+        obstacle. The executor counts collisions with this same test."""
+        p = np.asarray(points, dtype=float)
+        b = self.bounds
+        out = (p[..., 0] < b.y_min) | (p[..., 0] > b.y_max) | (p[..., 1] < b.z_min) | (
+            p[..., 1] > b.z_max
+        )
+        return out | point_in_obstacle(p, self.obstacles, self.radius_m)
+
+    def valid_states(self, states) -> np.ndarray:
+        """Bool (...,): the (..., 6) states are collision-free and within the pitch limit."""
+        s = np.asarray(states, dtype=float)
+        return ~self.collides(s[..., :2]) & (np.abs(s[..., 2]) <= self.max_pitch_rad)
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What one vehicle asks of a replan.
+
+    Attributes
+    ----------
+    root_state : (6,) ndarray
+        The vehicle's state now.
+    root_ref : (2,) ndarray
+        Its committed reference point now (m); the new reference starts here.
+    goal : (2,) ndarray
+        Local goal (m): the point of the global trajectory ``horizon_s`` ahead.
+    guide : (G, 2) ndarray
+        Points of the global trajectory ahead of the vehicle, around which samples fall.
+    """
+
+    root_state: np.ndarray
+    root_ref: np.ndarray
+    goal: np.ndarray
+    guide: np.ndarray
+
+
+@dataclass(frozen=True)
+class PiecewiseLinearReference:
+    """A piecewise-straight reference: knots (t_k, p_k); holds the last point afterwards.
+
+    Velocity is the slope of the current piece (zero after the end), acceleration zero:
+    the reference CL-RRT commits to (straight segments at nominal speed).
+    """
+
+    times: np.ndarray
+    points: np.ndarray
+
+    def reference(self, t) -> np.ndarray:
+        """Reference rows (p_d, v_d, a_d), shape (..., 3, 2), at absolute times ``t``."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros((*t.shape, 3, 2))
+        kt, kp = self.times, self.points
+        if len(kt) == 1:
+            out[..., 0, :] = kp[0]
+            return out
+        out[..., 0, 0] = np.interp(t, kt, kp[:, 0])
+        out[..., 0, 1] = np.interp(t, kt, kp[:, 1])
+        slope = np.diff(kp, axis=0) / np.diff(kt)[:, None]
+        piece = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, len(kt) - 2)
+        moving = (t >= kt[0]) & (t < kt[-1])
+        out[..., 1, :] = np.where(moving[..., None], slope[piece], 0.0)
+        return out
+
+    def position(self, t) -> np.ndarray:
+        """Reference position (..., 2) at absolute times ``t``."""
+        return self.reference(t)[..., 0, :]
+
+
+@dataclass(frozen=True)
+class LocalPlan:
+    """The outcome of one replan for one vehicle.
+
+    Attributes
+    ----------
+    reference : PiecewiseLinearReference
+        The committed reference, times relative to the replan instant.
+    predicted_t : (M,) ndarray
+        Times (s, relative) of the predicted states.
+    predicted_x : (M, 6) ndarray
+        The closed-loop states the planner simulated along the reference.
+    fallback : bool
+        True when no feasible branch existed and the plan brakes and hovers.
+    score : float
+        Time from the root plus estimated time to the goal of the chosen node (s).
+    tree_parent : (N,) int
+        Parent of every node (-1 for the root).
+    tree_paths : (N, S + 1, 2) ndarray
+        Simulated positions along each node's incoming edge (root: its position).
+    tree_steps : (N,) int
+        Valid length of each edge in ``tree_paths`` (root: 0).
+    chosen : (C,) int
+        Node indices of the chosen branch, root first.
+    expansions : int
+        Samples tried.
+    """
+
+    reference: PiecewiseLinearReference
+    predicted_t: np.ndarray
+    predicted_x: np.ndarray
+    fallback: bool
+    score: float
+    tree_parent: np.ndarray
+    tree_paths: np.ndarray
+    tree_steps: np.ndarray
+    chosen: np.ndarray
+    expansions: int
+
+    def predicted_position(self, t) -> np.ndarray:
+        """Predicted position (..., 2) at relative times ``t``; the last one after the end."""
+        t = np.asarray(t, dtype=float)
+        out = np.empty((*t.shape, 2))
+        out[..., 0] = np.interp(t, self.predicted_t, self.predicted_x[:, 0])
+        out[..., 1] = np.interp(t, self.predicted_t, self.predicted_x[:, 1])
+        return out
+
+
+# --------------------------------------------------------------------------- planner
+
+
+class CLRRT:
+    """Closed-loop RRT over a batch of requests (one per vehicle), expanded in lockstep.
+
+    Parameters
+    ----------
+    propagator : ClosedLoopPropagator
+    checker : ValidityChecker
+    nominal_speed : float
+        Reference speed of the straight segments (m/s), ``planning.nominal_speed_mps``.
+    expansions : int
+        Samples per request and replan (deterministic budget).
+    batch_size : int
+        Samples per request simulated at once.
+    sample_std_m : float
+        Spread of the samples around the guide points (m).
+    segment_s : float
+        Longest reference segment (s at nominal speed).
+    max_saturation_s : float
+        Longest run of thrust at its limit in a feasible branch (s).
+    goal_bias : float
+        Fraction of the samples placed on the local goal.
+    fallback_horizon_s : float
+        Length of the predicted hover of a fallback plan (s).
+    wall_clock_budget_s : float, optional
+        Stop after the round that exceeds this time (not deterministic).
+    """
+
+    def __init__(
+        self,
+        propagator: ClosedLoopPropagator,
+        checker: ValidityChecker,
+        nominal_speed: float,
+        expansions: int = 200,
+        batch_size: int = 50,
+        sample_std_m: float = 1.0,
+        segment_s: float = 1.0,
+        max_saturation_s: float = 0.5,
+        goal_bias: float = 0.1,
+        fallback_horizon_s: float = 1.0,
+        wall_clock_budget_s: float | None = None,
+    ):
+        if expansions < 1 or batch_size < 1:
+            raise ValueError(f"expansions and batch_size must be >= 1, got {expansions}, "
+                             f"{batch_size}")
+        if not nominal_speed > 0:
+            raise ValueError(f"nominal_speed must be > 0, got {nominal_speed}")
+        self.propagator = propagator
+        self.checker = checker
+        self.nominal_speed = float(nominal_speed)
+        self.expansions = int(expansions)
+        self.batch_size = int(batch_size)
+        self.sample_std_m = float(sample_std_m)
+        self.segment_s = float(segment_s)
+        self.max_saturation_s = float(max_saturation_s)
+        self.goal_bias = float(goal_bias)
+        self.fallback_horizon_s = float(fallback_horizon_s)
+        self.wall_clock_budget_s = wall_clock_budget_s
+
+    @property
+    def max_edge_steps(self) -> int:
+        return max(1, int(np.ceil(self.segment_s / self.propagator.dt - 1e-9)))
+
+    def plan(self, requests: Sequence[PlanRequest], rng: np.random.Generator) -> list[LocalPlan]:
+        """Replan every request; returns one :class:`LocalPlan` each (same order).
+
+        Parameters
+        ----------
+        requests : sequence of PlanRequest
+        rng : numpy.random.Generator
+            The only source of randomness (samples and disturbance draws): same seed,
+            same plans.
+        """
+        n_req = len(requests)
+        if n_req == 0:
+            return []
+        started = time.perf_counter()
+        dt = self.propagator.dt
+        v = self.nominal_speed
+        s_edge = self.max_edge_steps
+        cap = 1 + self.expansions
+        # ---- 1. the trees, padded arrays over (request, node)
+        ref = np.zeros((n_req, cap, 2))
+        state = np.zeros((n_req, cap, 6))
+        node_t = np.zeros((n_req, cap))
+        parent = np.full((n_req, cap), -1)
+        sat_run = np.zeros((n_req, cap))
+        paths = np.zeros((n_req, cap, s_edge + 1, 6))
+        steps = np.zeros((n_req, cap), dtype=int)
+        count = np.ones(n_req, dtype=int)
+        for i, r in enumerate(requests):
+            ref[i, 0] = r.root_ref
+            state[i, 0] = r.root_state
+            paths[i, 0, 0] = r.root_state
+        goals = np.stack([np.asarray(r.goal, float) for r in requests])
+        rows = np.arange(n_req)[:, None]
+        tried = 0
+        # ---- 2. expansions in rounds
+        while tried < self.expansions:
+            b = min(self.batch_size, self.expansions - tried)
+            samples = self._samples(requests, goals, b, rng)  # (P, B, 2)
+            d2 = np.sum((ref[:, None, :, :] - samples[:, :, None, :]) ** 2, axis=-1)
+            d2 = np.where((np.arange(cap) < count[:, None])[:, None, :], d2, np.inf)
+            par = np.argmin(d2, axis=2)  # (P, B)
+            start = ref[rows, par]
+            delta = samples - start
+            length = np.linalg.norm(delta, axis=-1)
+            seg_len = np.minimum(length, v * self.segment_s)
+            n_steps = np.clip(np.ceil(seg_len / (v * dt) - 1e-9).astype(int), 1, s_edge)
+            direction = np.where(length[..., None] > 1e-12, delta / np.maximum(length, 1e-12)[
+                ..., None], 0.0)
+            vel = direction * (seg_len / (n_steps * dt))[..., None]
+            x0 = state[rows, par]
+            xs, sat = self.propagator.rollout(
+                x0.reshape(-1, 6), start.reshape(-1, 2), vel.reshape(-1, 2),
+                n_steps.ravel(), rng,
+            )
+            # ---- 3. feasibility along each edge's own steps
+            k_idx = np.arange(xs.shape[0])[:, None]
+            # the root state is where the vehicle already is: judge each edge on its own steps
+            within = (k_idx >= 1) & (k_idx <= n_steps.ravel()[None, :])
+            valid = (self.checker.valid_states(xs) | ~within).all(axis=0)
+            run = sat_run[rows, par].ravel().copy()
+            worst = run.copy()
+            for k in range(xs.shape[0] - 1):
+                active = k < n_steps.ravel()
+                run = np.where(active, np.where(sat[k], run + dt, 0.0), run)
+                worst = np.maximum(worst, run)
+            valid &= worst <= self.max_saturation_s + 1e-12
+            valid = valid.reshape(n_req, b)
+            # ---- append feasible children
+            pos = count[:, None] + np.cumsum(valid, axis=1) - 1
+            pi, bi = np.nonzero(valid)
+            slot = pos[pi, bi]
+            flat = pi * b + bi
+            ns = n_steps[pi, bi]
+            end_state = xs[ns, flat]
+            ref[pi, slot] = start[pi, bi] + vel[pi, bi] * (ns * dt)[:, None]
+            state[pi, slot] = end_state
+            node_t[pi, slot] = node_t[pi, par[pi, bi]] + ns * dt
+            parent[pi, slot] = par[pi, bi]
+            sat_run[pi, slot] = run.reshape(n_req, b)[pi, bi]
+            edge = np.swapaxes(xs[:, flat], 0, 1)  # (F, S+1, 6)
+            paths[pi, slot, : edge.shape[1]] = edge
+            steps[pi, slot] = ns
+            count += valid.sum(axis=1)
+            tried += b
+            if (
+                self.wall_clock_budget_s is not None
+                and time.perf_counter() - started > self.wall_clock_budget_s
+            ):
+                break
+        # ---- 4. best node per request; 5. fallback
+        plans = []
+        fallback_ids = [i for i in range(n_req) if count[i] == 1]
+        hover = self._hover(requests, fallback_ids, rng)
+        for i in range(n_req):
+            n = count[i]
+            tree_paths = paths[i, :n, :, :2]
+            if n == 1:
+                log.warning("CL-RRT: no feasible branch from %s; braking to hover",
+                            np.round(requests[i].root_state[:2], 3).tolist())
+                ref_i, pt, px = hover[i]
+                plans.append(LocalPlan(ref_i, pt, px, True, np.inf, parent[i, :1].copy(),
+                                       tree_paths, steps[i, :1].copy(), np.array([0]), tried))
+                continue
+            score = node_t[i, 1:n] + np.linalg.norm(state[i, 1:n, :2] - goals[i], axis=1) / v
+            best = 1 + int(np.argmin(score))
+            chain = [best]
+            while chain[-1] != 0:
+                chain.append(int(parent[i, chain[-1]]))
+            chain = np.asarray(chain[::-1])
+            reference = PiecewiseLinearReference(node_t[i, chain].copy(), ref[i, chain].copy())
+            pt_parts = [np.zeros(1)]
+            px_parts = [state[i, :1]]
+            for c in chain[1:]:
+                k = steps[i, c]
+                t0 = node_t[i, parent[i, c]]
+                pt_parts.append(t0 + dt * np.arange(1, k + 1))
+                px_parts.append(paths[i, c, 1 : k + 1])
+            plans.append(LocalPlan(reference, np.concatenate(pt_parts), np.concatenate(px_parts),
+                                   False, float(score[best - 1]), parent[i, :n].copy(),
+                                   tree_paths, steps[i, :n].copy(), chain, tried))
+        return plans
+
+    def _samples(self, requests, goals, b: int, rng: np.random.Generator) -> np.ndarray:
+        """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal."""
+        out = np.empty((len(requests), b, 2))
+        for i, r in enumerate(requests):
+            g = np.asarray(r.guide, float)
+            pick = rng.integers(0, len(g), b)
+            out[i] = g[pick] + self.sample_std_m * rng.standard_normal((b, 2))
+        on_goal = rng.random((len(requests), b)) < self.goal_bias
+        out = np.where(on_goal[..., None], goals[:, None, :], out)
+        return out
+
+    def _hover(self, requests, ids, rng):
+        """Fallback plans: brake and hover at each vehicle's position (predicted by rollout)."""
+        if not ids:
+            return {}
+        dt = self.propagator.dt
+        n = max(1, int(np.ceil(self.fallback_horizon_s / dt)))
+        x0 = np.stack([requests[i].root_state for i in ids])
+        hold = x0[:, :2].copy()
+        xs, _ = self.propagator.rollout(x0, hold, np.zeros_like(hold), np.full(len(ids), n), rng)
+        t = dt * np.arange(n + 1)
+        return {
+            i: (PiecewiseLinearReference(np.zeros(1), hold[j : j + 1]), t, xs[:, j])
+            for j, i in enumerate(ids)
+        }

@@ -1,0 +1,439 @@
+"""Executing plans: a team of vehicles flying CL-RRT references in the TRUE field.
+
+:class:`Fleet` holds parameters only (Drake's System); :class:`FleetState` is the
+changing state the caller owns (Drake's Context). Per simulation step of
+``mission.dt_s``, for all n vehicles at once:
+
+* every ``mission.replan_period_s`` each vehicle with a goal replans with CL-RRT
+  (all vehicles in one batched call), rooted at its state and committed reference;
+* the true closed loop (RK4, batched over vehicles) flies the committed reference,
+  pushed by a draw of the TRUE field (``truth_field.sample``) held over the step;
+* at the measurement rate each vehicle observes that force plus sensor noise and
+  the shared belief fuses it (``belief.predict`` for the elapsed time, then
+  ``belief.update``, in time order);
+* tracking error = |actual position - position the committed plan predicted|;
+  collisions (entering an inflated obstacle or leaving the bounds) and fallbacks
+  are counted.
+
+Between replans the committed references are known, so :meth:`Fleet.advance`
+evaluates them for the whole interval at once and runs a tight loop of RK4 steps.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.planning.clrrt import (
+    CLRRT,
+    ClosedLoopPropagator,
+    LocalPlan,
+    PlanRequest,
+    ValidityChecker,
+    zero_disturbance,
+)
+from windward.planning.global_planner import NoPathError, plan_global
+from windward.planning.trajectory import Trajectory
+from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
+from windward.scenario import Scenario
+from windward.world import DisturbanceField, Grid, field_from_config, occupancy_grid, world_grid
+
+__all__ = ["Fleet", "FleetState", "fly_route"]
+
+log = logging.getLogger(__name__)
+
+_GUIDE_POINTS = 12
+_PROGRESS_STEP_S = 0.05
+
+
+@dataclass
+class FleetState:
+    """The changing state of n vehicles (owned by the caller; :class:`Fleet` mutates it).
+
+    Attributes
+    ----------
+    t : float
+        Simulation time (s).
+    k : int
+        Steps taken.
+    x : (n, 6) ndarray
+        True states.
+    goal : (n, 2) ndarray
+        Current goal of each vehicle (NaN: none, the vehicle hovers).
+    global_trajectories : list of Trajectory or None
+        Each vehicle's current global trajectory (for figures).
+    progress_s : (n,) ndarray
+        Time along its global trajectory of the point nearest the vehicle.
+    plans : list of LocalPlan or None
+        The committed CL-RRT plan of each vehicle (tree and chosen branch, Fig. 5).
+    plan_t0 : (n,) ndarray
+        When each plan was committed (s).
+    hold : (n, 2) ndarray
+        Hover point of vehicles without a plan.
+    replan_due : (n,) bool
+        Replan at the next step regardless of the period (after ``set_goal``).
+    tracking_error : (n,) ndarray
+        Latest |actual - predicted| position (m).
+    tracking_error_sum : (n,) ndarray
+        Sum of tracking errors over the steps flown with a plan (m).
+    tracking_steps : (n,) int ndarray
+        Steps counted in ``tracking_error_sum``.
+    collisions : (n,) int ndarray
+        Collision events so far (entering an inflated obstacle or leaving the bounds).
+    in_collision : (n,) bool ndarray
+    fallbacks : (n,) int ndarray
+        CL-RRT fallbacks so far.
+    replans : int
+        CL-RRT calls so far.
+    pending_dt : float
+        Belief prediction time not yet applied (s).
+    """
+
+    t: float
+    k: int
+    x: np.ndarray
+    goal: np.ndarray
+    global_trajectories: list
+    progress_s: np.ndarray
+    plans: list
+    plan_t0: np.ndarray
+    hold: np.ndarray
+    replan_due: np.ndarray
+    tracking_error: np.ndarray
+    tracking_error_sum: np.ndarray
+    tracking_steps: np.ndarray
+    collisions: np.ndarray
+    in_collision: np.ndarray
+    fallbacks: np.ndarray
+    replans: int = 0
+    pending_dt: float = 0.0
+    timing: dict = field(default_factory=lambda: {"replan_s": 0.0, "dynamics_s": 0.0})
+
+    @property
+    def n(self) -> int:
+        return len(self.x)
+
+    @property
+    def mean_tracking_error(self) -> np.ndarray:
+        """(n,) mean tracking error so far (m); NaN for a vehicle that never flew a plan."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return self.tracking_error_sum / self.tracking_steps
+
+
+class Fleet:
+    """Parameters of a team's execution harness: no mutable mission state.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    truth_field : DisturbanceField
+        The TRUE disturbance the vehicles fly in.
+    grid : Grid
+        The planning / belief grid.
+    free : (ny, nz) bool
+        Passable cells (obstacles inflated by the vehicle radius are False).
+
+    Examples
+    --------
+    >>> from windward import load_scenario
+    >>> s = load_scenario("crossing", ["planning.clrrt.expansions=20"])
+    >>> from windward.world import world_grid, occupancy_grid, field_from_config
+    >>> g = world_grid(s.world)
+    >>> fleet = Fleet(s, field_from_config(s.field), g,
+    ...               ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m))
+    >>> fs = fleet.init_state(np.array(s.team.starts))
+    >>> fs.x.shape
+    (1, 6)
+    """
+
+    def __init__(self, scenario: Scenario, truth_field: DisturbanceField, grid: Grid, free):
+        self.scenario = scenario
+        self.truth = truth_field
+        self.grid = grid
+        self.free = np.asarray(free, dtype=bool)
+        if self.free.shape != grid.shape:
+            raise ValueError(f"free mask shape {self.free.shape} != grid shape {grid.shape}")
+        v = scenario.vehicle
+        self.params = QuadrotorParams.from_config(v)
+        self.checker = ValidityChecker(
+            scenario.world.bounds, tuple(scenario.world.obstacles), v.radius_m, v.max_pitch_rad
+        )
+        m = scenario.mission
+        self.dt = m.dt_s
+        self.replan_steps = max(1, int(round(m.replan_period_s / m.dt_s)))
+        rate_hz = scenario.belief.measurement_rate_hz
+        self.measure_steps = max(1, int(round(1.0 / (rate_hz * m.dt_s))))
+        self.aware = scenario.planning.disturbance_aware
+        self.sensor_std = v.sensor_noise_std_N
+
+    # ------------------------------------------------------------------ state
+
+    def init_state(self, starts) -> FleetState:
+        """n vehicles at rest at ``starts`` (n, 2) m, t = 0, no goals (they hover)."""
+        p = np.asarray(starts, dtype=float).reshape(-1, 2)
+        n = len(p)
+        return FleetState(
+            t=0.0, k=0, x=hover_state(p), goal=np.full((n, 2), np.nan),
+            global_trajectories=[None] * n, progress_s=np.zeros(n), plans=[None] * n,
+            plan_t0=np.zeros(n), hold=p.copy(), replan_due=np.zeros(n, bool),
+            tracking_error=np.zeros(n), tracking_error_sum=np.zeros(n),
+            tracking_steps=np.zeros(n, int), collisions=np.zeros(n, int),
+            in_collision=self.checker.collides(p), fallbacks=np.zeros(n, int),
+        )
+
+    def cost_map(self, belief: DisturbanceBelief) -> np.ndarray:
+        """The cost map the planners use: the belief's, or zeros when disturbance-unaware."""
+        return belief.cost_map() if self.aware else np.zeros(self.grid.shape)
+
+    def set_goal(self, fs: FleetState, i: int, goal_point, belief: DisturbanceBelief) -> FleetState:
+        """Give vehicle ``i`` a global trajectory from where it is to ``goal_point`` (2,) m.
+
+        Unreachable goals are logged and leave the vehicle hovering (no goal).
+        """
+        goal = np.asarray(goal_point, dtype=float).reshape(2)
+        s = self.scenario
+        try:
+            plan = plan_global(
+                self.grid, self.free, self.cost_map(belief), s.routing.beta, fs.x[i, :2], goal,
+                s.planning.nominal_speed_mps, s.planning.max_accel_mps2,
+            )
+        except NoPathError as exc:
+            log.warning("vehicle %d: no global path to %s (%s); hovering", i, goal.tolist(), exc)
+            self._clear_goal(fs, i)
+            return fs
+        fs.goal[i] = goal
+        fs.global_trajectories[i] = plan.trajectory
+        fs.progress_s[i] = 0.0
+        fs.replan_due[i] = True
+        return fs
+
+    def clear_goal(self, fs: FleetState, i: int) -> FleetState:
+        """Vehicle ``i`` drops its goal and hovers where it is."""
+        self._clear_goal(fs, i)
+        return fs
+
+    def _clear_goal(self, fs: FleetState, i: int) -> None:
+        fs.goal[i] = np.nan
+        fs.global_trajectories[i] = None
+        fs.plans[i] = None
+        fs.hold[i] = fs.x[i, :2]
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
+             rng_plan: np.random.Generator) -> FleetState:
+        """Advance all vehicles by one ``mission.dt_s`` (see :meth:`advance`)."""
+        return self.advance(fs, belief, rng_truth, rng_plan, 1)
+
+    def advance(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
+                rng_plan: np.random.Generator, n_steps: int) -> FleetState:
+        """Advance all vehicles by ``n_steps`` steps of ``mission.dt_s``.
+
+        Same result as ``n_steps`` calls of :meth:`step` (the belief's pending prediction is
+        applied before every update and at the end). Mutates and returns ``fs``; mutates
+        ``belief`` (observations are fused into it).
+
+        Raises
+        ------
+        ValueError
+            If the simulated state becomes non-finite.
+        """
+        remaining = int(n_steps)
+        while remaining > 0:
+            if fs.k % self.replan_steps == 0 or fs.replan_due.any():
+                self._replan(fs, belief, rng_plan, due_only=fs.k % self.replan_steps != 0)
+            to_next = self.replan_steps - fs.k % self.replan_steps
+            chunk = min(remaining, to_next)
+            self._fly(fs, belief, rng_truth, chunk)
+            remaining -= chunk
+        if fs.pending_dt > 0:
+            belief.predict(fs.pending_dt)
+            fs.pending_dt = 0.0
+        return fs
+
+    def _replan(self, fs: FleetState, belief, rng_plan, due_only: bool) -> None:
+        started = time.perf_counter()
+        has_goal = ~np.isnan(fs.goal[:, 0])
+        ids = np.flatnonzero(has_goal & (fs.replan_due if due_only else True))
+        fs.replan_due[:] = False
+        if len(ids) == 0:
+            return
+        cfg = self.scenario.planning
+        c = cfg.clrrt
+        requests = []
+        for i in ids:
+            traj: Trajectory = fs.global_trajectories[i]
+            fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], c.horizon_s)
+            ahead = fs.progress_s[i] + np.linspace(0.0, c.horizon_s, _GUIDE_POINTS)
+            guide = traj.position(ahead)
+            root_ref = (
+                fs.plans[i].reference.position(fs.t - fs.plan_t0[i])
+                if fs.plans[i] is not None else fs.x[i, :2].copy()
+            )
+            requests.append(PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide))
+        sampler = belief.sample if self.aware else zero_disturbance
+        g = self.grid
+        planner = CLRRT(
+            ClosedLoopPropagator(self.params, sampler, c.rollout_dt_s, g.extent),
+            self.checker, cfg.nominal_speed_mps, expansions=c.expansions,
+            batch_size=c.batch_size, sample_std_m=c.sample_std_m, segment_s=c.segment_s,
+            max_saturation_s=c.max_saturation_s,
+            fallback_horizon_s=max(self.scenario.mission.replan_period_s, c.rollout_dt_s),
+            wall_clock_budget_s=c.wall_clock_budget_s,
+        )
+        plans = planner.plan(requests, rng_plan)
+        for i, plan in zip(ids, plans, strict=True):
+            fs.plans[i] = plan
+            fs.plan_t0[i] = fs.t
+            if plan.fallback:
+                fs.fallbacks[i] += 1
+                log.warning("vehicle %d at t = %.2f s: CL-RRT fallback (brake and hover)", i, fs.t)
+        fs.replans += 1
+        fs.timing["replan_s"] += time.perf_counter() - started
+
+    @staticmethod
+    def _progress(traj: Trajectory, position, previous: float, horizon: float) -> float:
+        """Time along ``traj`` of the point nearest ``position``, searched forward of
+        ``previous`` within two horizons (monotone, so loops do not jump back)."""
+        window = np.arange(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
+                           _PROGRESS_STEP_S)
+        if len(window) == 0:
+            return float(min(previous, traj.duration))
+        d = np.linalg.norm(traj.position(window) - position, axis=-1)
+        return float(window[int(np.argmin(d))])
+
+    def _references(self, fs: FleetState, times: np.ndarray):
+        """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times."""
+        n = fs.n
+        ref = np.zeros((len(times), n, 3, 2))
+        pred = np.empty((len(times), n, 2))
+        for i in range(n):
+            plan: LocalPlan | None = fs.plans[i]
+            if plan is None:
+                ref[:, i, 0, :] = fs.hold[i]
+                pred[:, i] = fs.hold[i]
+            else:
+                rel = times - fs.plan_t0[i]
+                ref[:, i] = plan.reference.reference(rel)
+                pred[:, i] = plan.predicted_position(rel)
+        return ref, pred
+
+    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int) -> None:
+        started = time.perf_counter()
+        dt = self.dt
+        n = fs.n
+        half = fs.t + 0.5 * dt * np.arange(2 * chunk + 1)
+        ref, pred = self._references(fs, half)
+        positions = np.empty((chunk, n, 2))
+        x = fs.x
+        params = self.params
+        truth = self.truth
+        obs_points, obs_z, obs_k = [], [], []
+        k0 = fs.k
+        for j in range(chunk):
+            d = truth.sample(x[:, :2], rng_truth)
+            if (k0 + j) % self.measure_steps == 0:
+                obs_points.append(x[:, :2].copy())
+                obs_z.append(d + self.sensor_std * rng_truth.standard_normal((n, 2)))
+                obs_k.append(j)
+            x, _ = rk4_step(params, x, ref[2 * j], ref[2 * j + 1], ref[2 * j + 2], d, dt)
+            positions[j] = x[:, :2]
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"vehicle state became non-finite at t = {fs.t + chunk * dt:.3f} s")
+        fs.x = x
+        # belief: predict up to each observation instant, then fuse it (time order)
+        elapsed = 0
+        for j, p, z in zip(obs_k, obs_points, obs_z, strict=True):
+            belief.predict(fs.pending_dt + (j - elapsed) * dt)
+            fs.pending_dt = 0.0
+            elapsed = j
+            inside = self.grid.contains(p)
+            if inside.any():
+                belief.update(p[inside], z[inside])
+        fs.pending_dt += (chunk - elapsed) * dt
+        # tracking error against the committed prediction, collisions
+        err = np.linalg.norm(positions - pred[2::2], axis=-1)  # (chunk, n)
+        flying = np.array([p is not None for p in fs.plans])
+        fs.tracking_error = err[-1]
+        fs.tracking_error_sum += np.where(flying, err.sum(axis=0), 0.0)
+        fs.tracking_steps += np.where(flying, chunk, 0)
+        hit = self.checker.collides(positions)
+        entering = hit & ~np.vstack([fs.in_collision[None], hit[:-1]])
+        fs.collisions += entering.sum(axis=0)
+        fs.in_collision = hit[-1]
+        fs.k += chunk
+        fs.t = fs.k * dt
+        fs.timing["dynamics_s"] += time.perf_counter() - started
+
+
+def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
+              max_time_s: float | None = None, record: bool = False) -> dict:
+    """Fly one vehicle (the scenario's first start) through ``waypoints`` on :class:`Fleet`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    waypoints : (W, 2) array_like, optional
+        Goals in order (m); default: the scenario's first target.
+    seed : int, optional
+        Default ``scenario.mission.seed``; truth and planner generators are spawned from it.
+    max_time_s : float, optional
+        Time limit (default ``mission.duration_s``).
+    record : bool
+        Also return the executed path, the first global trajectory and the first plan.
+
+    Returns
+    -------
+    dict
+        ``mean_tracking_error`` (m), ``collisions``,
+        ``fallbacks``, ``reached`` (all waypoints within ``routing.visit_radius_m``),
+        ``sim_time_s``, ``wall_time_s``, ``replans``; with ``record``: ``path`` (K, 2),
+        ``global_trajectory``, ``plans`` (list of (t, LocalPlan)), ``belief``.
+    """
+    started = time.perf_counter()
+    seed = scenario.mission.seed if seed is None else int(seed)
+    rng_truth, rng_plan = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    grid = world_grid(scenario.world)
+    free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
+    fleet = Fleet(scenario, field_from_config(scenario.field), grid, free)
+    belief = belief_from_scenario(scenario)
+    fs = fleet.init_state(np.asarray(scenario.team.starts[:1], dtype=float))
+    goals = (np.asarray([scenario.targets[0].position]) if waypoints is None
+             else np.asarray(waypoints, dtype=float).reshape(-1, 2))
+    t_max = scenario.mission.duration_s if max_time_s is None else float(max_time_s)
+    radius = scenario.routing.visit_radius_m
+    path, plans, first_traj = [fs.x[0, :2].copy()], [], None
+    reached = 0
+    for goal in goals:
+        fleet.set_goal(fs, 0, goal, belief)
+        if first_traj is None:
+            first_traj = fs.global_trajectories[0]
+        while fs.t < t_max:
+            fleet.advance(fs, belief, rng_truth, rng_plan, fleet.replan_steps)
+            if record:
+                path.append(fs.x[0, :2].copy())
+                plans.append((fs.plan_t0[0], fs.plans[0]))
+            if np.linalg.norm(fs.x[0, :2] - goal) <= radius and np.linalg.norm(fs.x[0, 3:5]) < 0.3:
+                reached += 1
+                break
+        else:
+            break
+    out = {
+        "mean_tracking_error": float(fs.mean_tracking_error[0]),
+        "collisions": int(fs.collisions[0]),
+        "fallbacks": int(fs.fallbacks[0]),
+        "reached": reached == len(goals),
+        "sim_time_s": fs.t,
+        "wall_time_s": time.perf_counter() - started,
+        "replans": fs.replans,
+        "replan_wall_s": fs.timing["replan_s"],
+        "dynamics_wall_s": fs.timing["dynamics_s"],
+    }
+    if record:
+        out.update(path=np.asarray(path), global_trajectory=first_traj, plans=plans,
+                   belief=belief)
+    return out

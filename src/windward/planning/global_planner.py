@@ -1,0 +1,228 @@
+"""Global trajectory planner (Sect. 3.2): optimal grid path on the cost map, shortcut, C2 spline.
+
+1. The cheapest 8-connected cell path under DESIGN.md's traversal cost, searched on
+   the very graph the routing level uses (:func:`windward.routing.costs.traversal_graph`),
+   with SciPy's compiled Dijkstra (the paper's A* finds the same optimum). Its cost
+   therefore equals ``grid_path_costs`` between the same cells.
+2. The cell path is shortened greedily: from each kept waypoint, jump to the farthest
+   later cell whose straight segment stays in free cells and costs no more than the
+   grid path it replaces (so shortcuts never cut through a high-cost region).
+3. A C2 spline through the waypoints, time-parameterized at the nominal speed within
+   the acceleration limit (:meth:`Trajectory.through_waypoints`).
+
+With ``planning.disturbance_aware = false`` the caller passes a zero cost map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse.csgraph import dijkstra
+
+from windward.planning.trajectory import Trajectory
+from windward.routing.costs import traversal_graph
+from windward.world import Grid
+
+__all__ = ["GlobalPlan", "NoPathError", "plan_global", "grid_path", "shortcut"]
+
+
+class NoPathError(ValueError):
+    """No free grid path joins the start and the goal."""
+
+
+@dataclass(frozen=True)
+class GlobalPlan:
+    """Result of :func:`plan_global`.
+
+    Attributes
+    ----------
+    cells : (K, 2) int
+        The optimal cell path (iy, iz), start cell first.
+    cost : float
+        Its traversal cost (DESIGN.md), equal to ``grid_path_costs`` between its end cells.
+    waypoints : (W, 2) float
+        The shortened polyline (m), from the start point to the goal point.
+    trajectory : Trajectory
+        The C2 trajectory along the waypoints.
+    """
+
+    cells: np.ndarray
+    cost: float
+    waypoints: np.ndarray
+    trajectory: Trajectory
+
+
+def _nearest_free_cell(grid: Grid, free: np.ndarray, point: np.ndarray) -> np.ndarray:
+    lo = [grid.extent[0], grid.extent[2]]
+    cell = grid.cell_of(np.clip(point, lo, [grid.extent[1], grid.extent[3]]))
+    if free[cell[0], cell[1]]:
+        return cell
+    idx = np.argwhere(free)
+    if len(idx) == 0:
+        raise NoPathError("the grid has no free cell")
+    d = np.linalg.norm(grid.center_of(idx) - point, axis=1)
+    return idx[int(np.argmin(d))]
+
+
+def grid_path(cost_map, free, cell_size: float, beta: float, start_cell, goal_cell):
+    """The optimal cell path between two cells under the traversal cost.
+
+    Parameters
+    ----------
+    cost_map : (ny, nz) array_like, N
+        Cost map m (Sect. 2.2).
+    free : (ny, nz) bool
+        Passable cells.
+    cell_size : float
+        Cell edge (m).
+    beta : float
+        Weight of the cost map (1/N).
+    start_cell, goal_cell : (2,) int
+        (iy, iz).
+
+    Returns
+    -------
+    cells : (K, 2) int ndarray
+        The path, both end cells included.
+    cumulative_cost : (K,) ndarray
+        Cost from the start cell to each cell of the path.
+
+    Raises
+    ------
+    NoPathError
+        If the goal is unreachable.
+    """
+    m = np.asarray(cost_map, dtype=float)
+    graph = traversal_graph(m, free, cell_size, beta)
+    nz = m.shape[1]
+    s = int(start_cell[0]) * nz + int(start_cell[1])
+    g = int(goal_cell[0]) * nz + int(goal_cell[1])
+    dist, pred = dijkstra(graph, directed=True, indices=s, return_predecessors=True)
+    if not np.isfinite(dist[g]):
+        raise NoPathError(f"no free path from cell {tuple(start_cell)} to cell {tuple(goal_cell)}")
+    path = [g]
+    while path[-1] != s:
+        path.append(int(pred[path[-1]]))
+    flat = np.asarray(path[::-1])
+    return np.stack([flat // nz, flat % nz], axis=1), dist[flat]
+
+
+def _segment_costs(grid: Grid, free, cost_map, beta, a: np.ndarray, b: np.ndarray):
+    """(valid, cost) of the straight segments a[j] -> b[j]: all samples in free cells, and
+    the integral of (1 + beta m) ds by the midpoint rule (the continuous traversal cost)."""
+    length = np.linalg.norm(b - a, axis=1)
+    n = max(int(np.ceil(length.max() / (0.25 * grid.cell_size))), 1)
+    frac = (np.arange(n) + 0.5) / n
+    pts = a[:, None, :] + frac[None, :, None] * (b - a)[:, None, :]
+    cells = grid.cell_of(pts)
+    ok = free[cells[..., 0], cells[..., 1]].all(axis=1)
+    cost = length * (1.0 + beta * cost_map[cells[..., 0], cells[..., 1]].mean(axis=1))
+    return ok, cost
+
+
+def shortcut(grid: Grid, free, cost_map, beta: float, points, cumulative_cost) -> np.ndarray:
+    """Indices of the kept points of a path after greedy shortcutting.
+
+    From each kept point, the farthest later point is taken whose straight segment lies in
+    free cells and costs (continuous traversal cost) no more than the path it replaces.
+
+    Parameters
+    ----------
+    grid : Grid
+    free : (ny, nz) bool
+    cost_map : (ny, nz) N
+    beta : float
+    points : (K, 2) float
+        Path points (m).
+    cumulative_cost : (K,) float
+        Path cost from the first point to each.
+
+    Returns
+    -------
+    (W,) int ndarray
+        Increasing indices into ``points``, first and last included.
+    """
+    p = np.asarray(points, dtype=float)
+    c = np.asarray(cumulative_cost, dtype=float)
+    m = np.asarray(cost_map, dtype=float)
+    keep = [0]
+    i = 0
+    last = len(p) - 1
+    while i < last:
+        j = np.arange(i + 1, last + 1)
+        ok, seg = _segment_costs(grid, free, m, beta, np.repeat(p[i : i + 1], len(j), 0), p[j])
+        ok &= seg <= (c[j] - c[i]) * (1 + 1e-9) + 1e-9
+        ok[0] = True  # the next grid step is always allowed
+        i = int(j[np.flatnonzero(ok)[-1]])
+        keep.append(i)
+    return np.asarray(keep)
+
+
+def plan_global(
+    grid: Grid,
+    free,
+    cost_map,
+    beta: float,
+    start,
+    goal,
+    speed: float,
+    max_accel: float,
+) -> GlobalPlan:
+    """Global trajectory from ``start`` to ``goal`` over the cost map (Sect. 3.2, Fig. 5).
+
+    Parameters
+    ----------
+    grid : Grid
+        The planning grid (the belief's grid).
+    free : (ny, nz) bool
+        Passable cells (obstacles inflated by the vehicle radius are False).
+    cost_map : (ny, nz) array_like, N
+        ``belief.cost_map()``, or zeros for the disturbance-unaware ablation.
+    beta : float
+        Weight of the cost map in the traversal cost (``routing.beta``), 1/N.
+    start, goal : (2,) array_like, m
+        A start in a blocked cell (a vehicle pushed near an obstacle) starts the grid
+        search from the nearest free cell.
+    speed, max_accel : float
+        Nominal speed (m/s) and acceleration limit (m/s^2).
+
+    Returns
+    -------
+    GlobalPlan
+
+    Raises
+    ------
+    NoPathError
+        If no free path exists.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = Grid((0, 0), (10, 4), 0.5)
+    >>> plan = plan_global(g, np.ones((10, 4), bool), np.zeros((10, 4)), 1.0,
+    ...                    [0.25, 0.25], [4.75, 0.25], 1.0, 1.0)
+    >>> round(plan.cost, 3), len(plan.waypoints)
+    (4.5, 2)
+    """
+    free = np.asarray(free, dtype=bool)
+    m = np.asarray(cost_map, dtype=float)
+    start = np.asarray(start, dtype=float)
+    goal = np.asarray(goal, dtype=float)
+    s_cell = _nearest_free_cell(grid, free, start)
+    g_cell = _nearest_free_cell(grid, free, goal)
+    cells, cum = grid_path(m, free, grid.cell_size, beta, s_cell, g_cell)
+    pts = grid.center_of(cells)
+    lo = [grid.extent[0], grid.extent[2]]
+    hi = [grid.extent[1], grid.extent[3]]
+    start_cell_free = bool(free[tuple(grid.cell_of(np.clip(start, lo, hi)))])
+    # the exact end points replace the end cell centres
+    if start_cell_free:
+        pts[0] = start
+    pts[-1] = goal
+    keep = shortcut(grid, free, m, beta, pts, cum)
+    waypoints = pts[keep]
+    if not start_cell_free:
+        waypoints = np.vstack([start, waypoints])
+    traj = Trajectory.through_waypoints(waypoints, speed, max_accel)
+    return GlobalPlan(cells, float(cum[-1]), waypoints, traj)
