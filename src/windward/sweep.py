@@ -27,7 +27,8 @@ restarted sweep recognises finished tasks whatever the number of workers or the
 order they finished in, and a changed sweep file reruns exactly the tasks whose
 inputs changed. The randomness of a run comes from its seed only (DESIGN.md:
 seeds derive from the task seed by ``SeedSequence``), so the table is the same
-with 1 or N workers and across resumes; only ``wall_time_s`` differs.
+with 1 or N workers and across resumes; only the wall-clock metrics
+(``wall_time_s``, ``real_time_factor``, ``time_*``) differ.
 
 Failed runs are recorded (``error`` column, metrics null) and the sweep goes
 on; a restarted sweep retries them.
@@ -82,6 +83,7 @@ __all__ = [
     "run_sweep",
     "run_one_mission",
     "flatten_summary",
+    "is_wall_clock_metric",
     "read_records",
     "build_table",
     "aggregate",
@@ -96,7 +98,6 @@ MAX_TASKS = 100_000
 MAX_SEED = 2**32 - 1
 RECORD_FORMAT = 1  # bump when the meaning of a task record changes
 RESERVED_COLUMNS = ("task_id", "strategy", "seed", "error")
-DEFAULT_EXCLUDED_METRICS = ("wall_time_s",)  # timing, not an outcome: kept in the table only
 Runner = Callable[..., Mapping[str, Any]]
 
 # --------------------------------------------------------------------------- schema
@@ -194,7 +195,7 @@ class SweepSpec(BaseModel):
         Mission duration (s) passed to ``run_mission``; ``null``: the scenario's.
     metrics
         Columns shown in ``summary.md`` and the figure; default: every top-level
-        numeric summary metric except ``wall_time_s``.
+        numeric summary metric except the wall-clock ones (:func:`is_wall_clock_metric`).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
@@ -731,22 +732,34 @@ def _write_table(table: pa.Table, path: Path) -> None:
 
 
 def _mean_ci(values: Sequence[float]) -> tuple[float, float, int]:
-    """Mean, half-width of the 95 % Student-t interval (nan for n < 2), n."""
-    from scipy import stats
+    """Mean, half-width of the 95 % Student-t interval (nan for n < 2), n.
+
+    The interval is :func:`windward.experiments.mean_ci` (one definition for
+    ``compare``, ``paper`` and sweeps).
+    """
+    from windward.experiments import mean_ci
 
     n = len(values)
     if n == 0:
         return math.nan, math.nan, 0
-    mean = math.fsum(values) / n
-    if n < 2:
-        return mean, math.nan, n
-    var = math.fsum((v - mean) ** 2 for v in values) / (n - 1)
-    return mean, float(stats.t.ppf(0.975, n - 1)) * math.sqrt(var / n), n
+    mean, lo, hi = mean_ci(values, 0.95)
+    return mean, (hi - lo) / 2 if n >= 2 else math.nan, n
+
+
+def is_wall_clock_metric(name: str) -> bool:
+    """Metrics measured on the wall clock, which differ between otherwise equal runs.
+
+    ``wall_time_s``, ``real_time_factor`` and the per-level timers ``time_*``;
+    they are kept in the table but left out of ``summary.md`` and the figure by
+    default, and out of the "same results" guarantee.
+    """
+    return name in ("wall_time_s", "real_time_factor") or name.startswith("time_")
 
 
 def _default_metrics(table: pa.Table, spec: SweepSpec) -> list[str]:
-    fixed = set(spec.parameters) | set(RESERVED_COLUMNS) | set(DEFAULT_EXCLUDED_METRICS)
-    return [c for c in table.column_names if c not in fixed and "." not in c]
+    fixed = set(spec.parameters) | set(RESERVED_COLUMNS)
+    return [c for c in table.column_names
+            if c not in fixed and "." not in c and not is_wall_clock_metric(c)]
 
 
 def _metrics_of(table: pa.Table, spec: SweepSpec) -> list[str]:
@@ -991,8 +1004,6 @@ def _available_cores() -> int:
 
 @contextmanager
 def _dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
-    import importlib.util
-
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -1005,9 +1016,10 @@ def _dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
             yield client
         return
     n = workers or _available_cores()
-    dashboard = ":0" if importlib.util.find_spec("bokeh") else None
+    # ":0": a free port for the scheduler's HTTP server (and the dashboard if bokeh is
+    # installed), so concurrent sweeps on one machine do not fight over 8787
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=dashboard, silence_logs=logging.WARNING) as cluster, \
+                      dashboard_address=":0", silence_logs=logging.WARNING) as cluster, \
             Client(cluster) as client:
         log.info("local Dask cluster with %d worker processes: %s", n, client.dashboard_link)
         yield client

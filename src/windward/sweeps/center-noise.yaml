@@ -25,3 +25,4 @@ metrics:
   - collisions
   - fallbacks
   - routing_iterations
+  - visits
