@@ -23,6 +23,9 @@ vertices become unvisited and are paid. A short local search (insertion,
 removal, relocation, swap with an unvisited vertex, exchange of two visited
 vertices, or-opt of short segments, and tail exchange between routes) then
 polishes the plan, so ``cost - lower_bound`` is the plan's own optimality gap.
+On small instances (the paper's size) a deterministic perturbation round and a
+branch and bound on the subtours (assignment relaxation, as for the asymmetric
+TSP) follow, which usually prove the plan optimal.
 """
 
 from __future__ import annotations
@@ -42,6 +45,9 @@ log = logging.getLogger(__name__)
 
 _EPS = 1e-9  # a move must gain more than this (relative to the cost scale) to be taken
 _DENSE_MAX = 256  # up to this size the dense solver is faster than the sparse one
+_KICK_MAX_INTERIOR = 30  # perturbation rounds (one local search per vertex) up to this size
+_BNB_MAX_INTERIOR = 60  # exact branch and bound on subtours up to this size ...
+_BNB_MAX_NODES = 200  # ... within this many assignment solves
 
 
 class NoRouteError(ValueError):
@@ -73,12 +79,16 @@ class RoutePlan:
         Optimal value of the assignment on the bipartite graph of Sect. 3.1 (eq. 7), <= cost.
     unvisited : list of int
         Interior vertices on no route, ascending.
+    proven_optimal : bool
+        True when the plan is known to be optimal (the assignment closed no
+        subtour, or the branch and bound on subtours finished).
     """
 
     routes: list[list[int]]
     cost: float
     lower_bound: float
     unvisited: list[int]
+    proven_optimal: bool = False
 
     @property
     def gap(self) -> float:
@@ -265,8 +275,21 @@ class _Plan:
             out.append(p)
         return out
 
-    def w(self, u: int, v: int) -> float:
-        return self.out[u].get(v, np.inf)
+    def cost(self) -> float:
+        total = 0.0
+        for v in range(self.N):
+            if self.route[v] >= 0:
+                if self.nxt[v] != -1:
+                    total += self.out[v][self.nxt[v]]
+            elif self.is_interior[v]:
+                total += self.prize[v]
+        return total
+
+    def snapshot(self) -> tuple[list[int], list[int], list[int]]:
+        return self.nxt[:], self.prv[:], self.route[:]
+
+    def restore(self, state: tuple[list[int], list[int], list[int]]) -> None:
+        self.nxt, self.prv, self.route = (x[:] for x in state)
 
     # -- elementary edits (callers check feasibility and gain) -----------------
 
@@ -318,10 +341,27 @@ def _try_vertex_moves(P: _Plan, i: int) -> bool:
     """Best improving move for interior vertex i; applies it. True if one was applied."""
     eps = P.eps
     if P.route[i] < 0:
-        # insertion of an unvisited vertex
+        # insertion of an unvisited vertex, alone or followed by an unvisited successor j
         d, u = _insertion_cost(P, i)
-        if u >= 0 and d - P.prize[i] < -eps:
-            P.insert(i, u)
+        best, move = d - P.prize[i], (u, -1)
+        for j, wij in P.out[i].items():
+            if P.route[j] >= 0 or not P.is_interior[j]:
+                continue
+            out_j = P.out[j]
+            for x, wxi in P.inn[i].items():
+                if P.route[x] < 0:
+                    continue
+                y = P.nxt[x]
+                wjy = out_j.get(y)
+                if wjy is None:
+                    continue
+                d2 = wxi + wij + wjy - P.out[x][y] - P.prize[i] - P.prize[j]
+                if d2 < best:
+                    best, move = d2, (x, j)
+        if move[0] >= 0 and best < -eps:
+            P.insert(i, move[0])
+            if move[1] >= 0:
+                P.insert(move[1], i)
             return True
         return False
     u, v = P.prv[i], P.nxt[i]
@@ -387,14 +427,17 @@ def _try_vertex_moves(P: _Plan, i: int) -> bool:
     return True
 
 
-def _try_tail_exchange(P: _Plan, a: int) -> bool:
-    """2-opt* between routes: a -> b and c -> d become a -> d and c -> b (tails swapped)."""
+def _try_tail_exchange(P: _Plan, a: int, force: bool = False) -> bool:
+    """2-opt* between routes: a -> b and c -> d become a -> d and c -> b (tails swapped).
+
+    With ``force`` the best exchange is applied even when it does not improve (a kick).
+    """
     b = P.nxt[a]
     if b == -1:
         return False
     ra = P.route[a]
     wab = P.out[a][b]
-    best, best_d = -P.eps, -1
+    best, best_d = (np.inf if force else -P.eps), -1
     for d, wad in P.out[a].items():
         rd = P.route[d]
         if rd < 0 or rd == ra:
@@ -494,6 +537,41 @@ def _local_search(P: _Plan, interior: list[int], max_passes: int = 50) -> int:
     return passes
 
 
+def _kick_descent(P: _Plan, interior: list[int]) -> int:
+    """Deterministic perturbation: for each interior vertex, force it onto (or off) the
+    routes, descend, and keep the result when it beats the best plan so far.
+
+    Escapes the local optima where a chain of unvisited vertices only pays when
+    inserted together. Returns the number of kicks that improved the plan.
+    """
+    best_cost = P.cost()
+    best_state = P.snapshot()
+    improved = 0
+    kicks = [("vertex", i) for i in interior] + [("tails", v) for v in range(P.N)]
+    for kind, i in kicks:
+        if kind == "tails":
+            if P.route[i] < 0 or not _try_tail_exchange(P, i, force=True):
+                continue
+        elif P.route[i] < 0:
+            d, u = _insertion_cost(P, i)
+            if u < 0:
+                continue
+            P.insert(i, u)
+        else:
+            u, v = P.prv[i], P.nxt[i]
+            if v not in P.out[u]:
+                continue
+            P.remove(i)
+        _local_search(P, interior)
+        c = P.cost()
+        if c < best_cost - P.eps:
+            best_cost, best_state = c, P.snapshot()
+            improved += 1
+        else:
+            P.restore(best_state)
+    return improved
+
+
 def _splice_cycles(P: _Plan, cycles: list[list[int]], a: np.ndarray) -> int:
     """Splice every subtour into the cheapest route position when that beats paying its
     vertex weights; returns how many were spliced (the rest stays unvisited)."""
@@ -523,6 +601,85 @@ def _splice_cycles(P: _Plan, cycles: list[list[int]], a: np.ndarray) -> int:
                 u = x
             spliced += 1
     return spliced
+
+
+def _matching_cycles(col: np.ndarray, n_interior: int) -> list[list[int]]:
+    """Cycles of length >= 2 among the interior rows of a matching (row r -> column col[r];
+    interior vertex r has row r and column r)."""
+    seen = np.zeros(n_interior, dtype=bool)
+    cycles = []
+    for r in range(n_interior):
+        if seen[r] or col[r] == r:
+            continue
+        path = [r]
+        seen[r] = True
+        x = int(col[r])
+        while x < n_interior and not seen[x]:
+            seen[x] = True
+            path.append(x)
+            x = int(col[x])
+        if x < n_interior and x in path:
+            cycles.append(path[path.index(x):])
+    return cycles
+
+
+def _branch_and_bound(
+    C: np.ndarray, n_interior: int, upper: float, max_nodes: int, eps: float
+) -> tuple[np.ndarray | None, bool]:
+    """Assignment-based branch and bound on subtours (Carpaneto-Toth style, as for the ATSP).
+
+    Each node solves the assignment with some bipartite edges forbidden or forced;
+    a node whose matching has no subtour is a route system whose cost equals the
+    matching's value. Children of a node split its shortest subtour e_1..e_L: child
+    t forbids e_t and forces e_1..e_{t-1}, a partition of the node's solutions.
+
+    Returns
+    -------
+    col : ndarray or None
+        The best subtour-free matching found cheaper than ``upper`` (None if none).
+    proven : bool
+        True when the search finished: nothing cheaper than the result exists.
+    """
+    import heapq
+
+    best = None
+    col0 = _solve_assignment(C)
+    heap = [(float(C[np.arange(len(C)), col0].sum()), 0, (), (), col0)]
+    counter = 1
+    nodes = 0
+    while heap:
+        lb, _, forbid, force, col = heapq.heappop(heap)
+        if lb >= upper - eps:
+            return best, True
+        nodes += 1
+        if nodes > max_nodes:
+            return best, False
+        cycles = _matching_cycles(col, n_interior)
+        cyc = min(cycles, key=len)
+        edges = [(cyc[t], cyc[(t + 1) % len(cyc)]) for t in range(len(cyc))]
+        for t, e in enumerate(edges):
+            child_forbid = forbid + (e,)
+            child_force = force + tuple(edges[:t])
+            Cm = C.copy()
+            for r, c in child_force:
+                keep = Cm[r, c]
+                Cm[r, :] = np.inf
+                Cm[:, c] = np.inf
+                Cm[r, c] = keep
+            for r, c in child_forbid:
+                Cm[r, c] = np.inf
+            child = _solve_assignment(Cm)
+            if child is None:
+                continue
+            value = float(C[np.arange(len(C)), child].sum())
+            if value >= upper - eps:
+                continue
+            if not _matching_cycles(child, n_interior):
+                best, upper = child, value
+            else:
+                heapq.heappush(heap, (value, counter, child_forbid, child_force, child))
+                counter += 1
+    return best, True
 
 
 # --------------------------------------------------------------------------- the router
@@ -561,13 +718,27 @@ def _assignment_plan(
     if cycles:
         n_spliced = _splice_cycles(P, cycles, a)
         log.debug("assignment closed %d subtours; %d spliced", len(cycles), n_spliced)
-    if improve:
+    proven = not cycles  # a subtour-free matching is an optimal route system
+    if improve and not proven:
         _local_search(P, interior)
+        if len(interior) <= _KICK_MAX_INTERIOR:
+            _kick_descent(P, interior)
+        if len(interior) <= _BNB_MAX_INTERIOR:
+            col_bb, proven = _branch_and_bound(C, len(interior), P.cost(), _BNB_MAX_NODES, P.eps)
+            if col_bb is not None:
+                succ = {rows[r]: cols[c] for r, c in enumerate(col_bb)}
+                for v in interior:
+                    P.nxt[v] = P.prv[v] = P.route[v] = -1
+                for rid, s in enumerate(starts):
+                    path = [s]
+                    while path[-1] not in P.goals:
+                        path.append(succ[path[-1]])
+                    P.set_route(rid, path)
     routes = P.paths()
     unvisited = [v for v in interior if P.route[v] < 0]
     cost = route_cost(a, routes, unvisited)
     # the bound holds exactly; guard against float round-off in the sums
-    return RoutePlan(routes, cost, min(lower_bound, cost), unvisited)
+    return RoutePlan(routes, cost, min(lower_bound, cost), unvisited, proven)
 
 
 def plan_routes(

@@ -1,0 +1,158 @@
+"""The routing problem of Sect. 3.1 solved by OR-Tools routing: a peer and a backend.
+
+Same problem as :mod:`windward.routing.assignment`: n vertex-disjoint paths,
+each from a start to a distinct goal, interior vertices optional at penalty
+delta_i = A[i, i]. The model: one vehicle per start; all vehicles end at one
+extra dummy node; a goal's only successor is the dummy end, so every goal ends
+exactly one route (goals are mandatory and a vehicle cannot pass a goal);
+starts cannot go straight to the end; interior vertices are optional
+(disjunction with penalty delta_i); missing edges are removed from the
+successor domains. Costs are scaled to integers (OR-Tools works in int64); the
+returned plan's cost is recomputed in floating point from A.
+
+OR-Tools is imported here only, so the package works without it
+(``pip install windward[ortools]``).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from windward.routing.assignment import (
+    RoutePlan,
+    _bipartite,
+    _raise_no_route,
+    _solve_assignment,
+    route_cost,
+)
+
+__all__ = ["ortools_plan"]
+
+log = logging.getLogger(__name__)
+
+_INT_SCALE = 1e7  # largest finite weight maps to this many integer units
+
+
+def ortools_plan(
+    a: np.ndarray,
+    starts: list[int],
+    goals: list[int],
+    interior: list[int],
+    *,
+    time_limit_s: float = 1.0,
+    first_solution_only: bool = False,
+    stats: dict | None = None,
+) -> RoutePlan:
+    """Solve the prize-collecting multi-path problem with OR-Tools routing.
+
+    Parameters
+    ----------
+    a : (N, N) ndarray
+        Validated adjacency matrix (see :func:`windward.routing.plan_routes`).
+    starts, goals, interior : lists of int
+        Vertex roles (validated, disjoint).
+    time_limit_s : float
+        Search time limit (s), guided local search after the first solution.
+    first_solution_only : bool
+        Stop at OR-Tools' first solution (path-cheapest-arc), for the benchmark.
+    stats : dict, optional
+        If given, receives ``build_s`` (model construction) and ``solve_s`` (search) times.
+
+    Returns
+    -------
+    RoutePlan
+        With the assignment's optimum (eq. 7) as ``lower_bound``.
+
+    Raises
+    ------
+    NoRouteError
+        If no vertex-disjoint start-goal system exists (checked by the assignment first).
+    RuntimeError
+        If OR-Tools finds no solution within the time limit.
+    ImportError
+        If OR-Tools is not installed.
+    """
+    if not (np.isfinite(time_limit_s) and time_limit_s > 0):
+        raise ValueError(f"time_limit_s must be finite and > 0, got {time_limit_s}")
+    try:
+        from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise ImportError(
+            "backend='ortools' needs OR-Tools: pip install 'windward[ortools]'"
+        ) from exc
+
+    C, _, _ = _bipartite(a, starts, goals, interior)
+    col = _solve_assignment(C)
+    if col is None:
+        _raise_no_route(C, starts)
+    lower_bound = float(C[np.arange(len(C)), col].sum())
+
+    t0 = time.perf_counter()
+    N, n = len(a), len(starts)
+    end = N
+    finite = np.isfinite(a)
+    np.fill_diagonal(finite, False)
+    finite[:, starts] = False  # nothing enters a start
+    scale_ref = max(float(a[finite].max()) if finite.any() else 1.0,
+                    float(np.diag(a)[interior].max()) if interior else 1.0, 1e-12)
+    scale = _INT_SCALE / scale_ref
+    M = np.zeros((N + 1, N + 1), dtype=np.int64)
+    M[:N, :N] = np.where(finite, np.rint(np.where(finite, a, 0.0) * scale), 0).astype(np.int64)
+    # goal -> dummy end costs 0 (M is already 0 there)
+
+    manager = pywrapcp.RoutingIndexManager(N + 1, n, list(starts), [end] * n)
+    routing = pywrapcp.RoutingModel(manager)
+    transit = routing.RegisterTransitMatrix(M.tolist())
+    routing.SetArcCostEvaluatorOfAllVehicles(transit)
+    for i in interior:
+        penalty = int(np.rint(a[i, i] * scale))
+        routing.AddDisjunction([manager.NodeToIndex(i)], penalty)
+    end_indices = [routing.End(k) for k in range(n)]
+    goal_set = set(goals)
+    interior_set = set(interior)
+    for u in range(N):
+        idx = manager.NodeToIndex(u)
+        if u in goal_set:
+            routing.NextVar(idx).SetValues(end_indices)
+            continue
+        allowed = [manager.NodeToIndex(int(v)) for v in np.flatnonzero(finite[u])]
+        if u in interior_set:
+            allowed.append(idx)  # an inactive (dropped) node points to itself
+        routing.NextVar(idx).SetValues(allowed)
+
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    if first_solution_only:
+        params.solution_limit = 1
+    else:
+        params.local_search_metaheuristic = (
+            routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+        )
+    params.time_limit.FromMilliseconds(max(1, int(round(time_limit_s * 1000))))
+    t1 = time.perf_counter()
+    solution = routing.SolveWithParameters(params)
+    t2 = time.perf_counter()
+    if stats is not None:
+        stats["build_s"] = t1 - t0
+        stats["solve_s"] = t2 - t1
+    if solution is None:
+        raise RuntimeError(
+            f"OR-Tools found no routing solution within {time_limit_s:g} s "
+            f"(status {routing.status()}) although the assignment shows one exists"
+        )
+    routes = []
+    for k in range(n):
+        index = routing.Start(k)
+        path = []
+        while not routing.IsEnd(index):
+            path.append(int(manager.IndexToNode(index)))
+            index = solution.Value(routing.NextVar(index))
+        routes.append(path)
+    visited = {v for r in routes for v in r}
+    unvisited = [v for v in interior if v not in visited]
+    cost = route_cost(a, routes, unvisited)
+    log.debug("OR-Tools: cost %.6g, bound %.6g, %.3f s", cost, lower_bound, t2 - t1)
+    return RoutePlan(routes, cost, min(lower_bound, cost), unvisited)
