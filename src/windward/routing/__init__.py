@@ -6,6 +6,7 @@ repair (OR-Tools as an alternative backend), and the goal-selection strategies.
 from windward.routing.assignment import NoRouteError, RoutePlan, plan_routes
 from windward.routing.costs import grid_path_costs, traversal_graph
 from windward.routing.graph import NavigationGraph, edge_cost_error
+from windward.routing.strategies import RoutingDecision, make_strategy
 
 __all__ = [
     "grid_path_costs",
@@ -15,4 +16,6 @@ __all__ = [
     "plan_routes",
     "RoutePlan",
     "NoRouteError",
+    "make_strategy",
+    "RoutingDecision",
 ]

@@ -1,0 +1,407 @@
+"""Goal selection and the three routing strategies of Sect. 4 (Sect. 3.3).
+
+All three meet one interface, called by the mission loop at every routing event::
+
+    strategy = make_strategy(name, scenario, graph, rng)
+    decision = strategy.route(positions, arrived, target_uncertainty, cost_map)
+
+``decision.routes[k]`` is the list of target indices vehicle k visits in order
+(its start excluded); its last entry is the vehicle's goal ``decision.goals[k]``.
+
+adaptive (Sect. 3.3)
+    The goals are the most uncertain targets (largest trace(Sigma_D)). When n'
+    vehicles reach their goals, n' new goals are chosen among the targets that
+    are not kept goals, and the other vehicles' unvisited goals are kept. The
+    vertex weights are delta_i = delta * lambda_i with
+    lambda_i = trace_i / sum_j trace_j (the paper prints the sum to n; we sum
+    over all m targets so the lambda_i form a distribution). Every vehicle is
+    then re-routed from its current position by :func:`plan_routes`. The
+    router decides which vehicle serves which goal: the *set* of goals is kept,
+    but a vehicle that has not arrived may be given another goal of the set
+    when that lowers the team's cost (the paper re-routes all vehicles too).
+random
+    As adaptive, but the new goals are drawn uniformly (with the given
+    generator) from the targets that are not current goals.
+tour
+    Vehicles follow a cyclic tour of the targets (the scenario's manual tour
+    or, when none is given, a 2-opt / or-opt tour of the Euclidean distances
+    computed once); each first heads to the tour vertex nearest to it
+    (distinct vertices, by assignment) and then to the next tour vertex after
+    each arrival. No router is involved: the route is the next vertex only.
+
+Goal rules shared by adaptive and random: goals are distinct, and a target a
+vehicle is currently sitting on (within ``routing.visit_radius_m``) is chosen
+only when no other target is available.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from windward.routing.assignment import NoRouteError, RoutePlan, plan_routes
+from windward.routing.graph import NavigationGraph
+
+__all__ = [
+    "RoutingDecision",
+    "make_strategy",
+    "vertex_weights",
+    "euclidean_tour",
+    "AdaptiveStrategy",
+    "RandomStrategy",
+    "TourStrategy",
+    "STRATEGY_NAMES",
+]
+
+log = logging.getLogger(__name__)
+
+STRATEGY_NAMES = ("adaptive", "tour", "random")
+
+
+@dataclass(frozen=True)
+class RoutingDecision:
+    """The outcome of one routing event.
+
+    Attributes
+    ----------
+    routes : list of n lists of int
+        Target indices each vehicle visits in order (start excluded); never
+        empty; the last entry is the goal.
+    goals : list of n int
+        The goal target of each vehicle (distinct for adaptive and random).
+    adjacency : (m + n, m + n) ndarray or None
+        The adjacency matrix A the router used (None for tour).
+    plan : RoutePlan or None
+        The router's plan, over vertex indices (targets 0..m-1, vehicle k = m + k);
+        None for tour.
+    """
+
+    routes: list[list[int]]
+    goals: list[int]
+    adjacency: np.ndarray | None
+    plan: RoutePlan | None
+
+
+def vertex_weights(target_uncertainty, delta: float) -> np.ndarray:
+    """delta_i = delta * lambda_i, lambda_i = trace_i / sum_j trace_j (Sect. 3.3).
+
+    Parameters
+    ----------
+    target_uncertainty : (m,) array_like, N^2
+        trace(Sigma_D) at each target, >= 0.
+    delta : float
+        The vertex weight scale delta (>= 0), ``scenario.routing.delta``.
+
+    Returns
+    -------
+    (m,) ndarray
+        The vertex weights; uniform delta / m when every trace is 0.
+
+    Examples
+    --------
+    >>> vertex_weights([1.0, 3.0], 20.0).tolist()
+    [5.0, 15.0]
+    """
+    t = _check_uncertainty(target_uncertainty, None)
+    if not (np.isfinite(delta) and delta >= 0):
+        raise ValueError(f"delta must be finite and >= 0, got {delta}")
+    total = t.sum()
+    lam = t / total if total > 0 else np.full(len(t), 1.0 / len(t))
+    return delta * lam
+
+
+def _check_uncertainty(target_uncertainty, m: int | None) -> np.ndarray:
+    t = np.asarray(target_uncertainty, dtype=float)
+    if t.ndim != 1 or (m is not None and len(t) != m) or len(t) == 0:
+        want = f"({m},)" if m is not None else "(m,)"
+        raise ValueError(f"target_uncertainty must have shape {want}, got {t.shape}")
+    if not np.all(np.isfinite(t)) or np.any(t < 0):
+        raise ValueError("target_uncertainty must be finite and >= 0 (a trace of a covariance)")
+    return t
+
+
+def euclidean_tour(points) -> list[int]:
+    """A short closed tour of the points: nearest neighbour, then 2-opt and or-opt to a local
+    optimum (deterministic).
+
+    Parameters
+    ----------
+    points : (m, 2) array_like
+        Positions (m).
+
+    Returns
+    -------
+    list of int
+        A permutation of 0..m-1 starting at 0; no 2-opt or segment move (1-3
+        vertices) shortens the cycle.
+    """
+    p = np.asarray(points, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or len(p) == 0:
+        raise ValueError(f"points must be an (m >= 1, 2) array, got shape {p.shape}")
+    m = len(p)
+    if m <= 3:
+        return list(range(m))
+    D = np.linalg.norm(p[:, None] - p[None], axis=-1)
+    tour = [0]
+    left = set(range(1, m))
+    while left:
+        last = tour[-1]
+        nxt = min(left, key=lambda j: (D[last, j], j))
+        tour.append(nxt)
+        left.remove(nxt)
+    eps = 1e-12 * max(float(D.max()), 1.0)
+    improved = True
+    while improved:
+        improved = False
+        # 2-opt: reverse tour[i+1 .. j]
+        for i in range(m - 1):
+            for j in range(i + 2, m if i > 0 else m - 1):
+                a, b = tour[i], tour[i + 1]
+                c, d = tour[j], tour[(j + 1) % m]
+                if D[a, c] + D[b, d] < D[a, b] + D[c, d] - eps:
+                    tour[i + 1 : j + 1] = tour[i + 1 : j + 1][::-1]
+                    improved = True
+        # or-opt: move a segment of 1-3 vertices elsewhere (either orientation)
+        for length in (1, 2, 3):
+            for i in range(m):
+                if length >= m - 1:
+                    break
+                seg = [tour[(i + k) % m] for k in range(length)]
+                rest = [v for v in tour if v not in seg]
+                prev_v = tour[(i - 1) % m]
+                next_v = tour[(i + length) % m]
+                removed = D[prev_v, seg[0]] + D[seg[-1], next_v] - D[prev_v, next_v]
+                best, where = -eps, None
+                for k in range(len(rest)):
+                    x, y = rest[k], rest[(k + 1) % len(rest)]
+                    if x == prev_v:
+                        continue
+                    for s in (seg, seg[::-1]):
+                        gain = D[x, s[0]] + D[s[-1], y] - D[x, y] - removed
+                        if gain < best:
+                            best, where = gain, (k, s)
+                if where is not None:
+                    k, s = where
+                    tour = rest[: k + 1] + list(s) + rest[k + 1 :]
+                    improved = True
+    start = tour.index(0)
+    return tour[start:] + tour[:start]
+
+
+# --------------------------------------------------------------------------- strategies
+
+
+class _Strategy:
+    """Common input checks and the scenario's routing settings."""
+
+    def __init__(self, scenario, graph: NavigationGraph, rng: np.random.Generator):
+        self.graph = graph
+        self.rng = rng
+        self.n = scenario.n_vehicles
+        self.m = graph.m
+        cfg = scenario.routing
+        self.delta = float(cfg.delta)
+        self.backend = cfg.backend
+        self.time_limit_s = float(cfg.ortools_time_limit_s)
+        self.visit_radius_m = float(cfg.visit_radius_m)
+        self.goals: list[int] | None = None  # current goal of each vehicle
+
+    def _check(self, positions, arrived, target_uncertainty, cost_map):
+        p = np.asarray(positions, dtype=float)
+        if p.shape != (self.n, 2):
+            raise ValueError(f"positions must have shape ({self.n}, 2), got {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("positions hold NaN or infinite values")
+        a = np.asarray(arrived)
+        if a.shape != (self.n,) or a.dtype != bool:
+            raise ValueError(f"arrived must be a bool array of shape ({self.n},), got "
+                             f"{a.dtype} {a.shape}")
+        t = _check_uncertainty(target_uncertainty, self.m)
+        c = np.asarray(cost_map, dtype=float)
+        if c.shape != self.graph.grid.shape:
+            raise ValueError(f"cost_map must have the grid's shape {self.graph.grid.shape}, "
+                             f"got {c.shape}")
+        if self.goals is None:
+            a = np.ones(self.n, dtype=bool)  # first event: no vehicle has a goal yet
+        return p, a, t, c
+
+    def _sitting(self, positions: np.ndarray) -> np.ndarray:
+        """(m,) bool: targets some vehicle is sitting on (within the visit radius)."""
+        d = np.linalg.norm(self.graph.targets[:, None] - positions[None], axis=-1)
+        return np.any(d <= self.visit_radius_m, axis=1)
+
+
+class _RoutedStrategy(_Strategy):
+    """Keep unvisited goals, choose new ones, re-route everyone with :func:`plan_routes`."""
+
+    def route(self, positions, arrived, target_uncertainty, cost_map) -> RoutingDecision:
+        """One routing event (Sect. 3.3).
+
+        Parameters
+        ----------
+        positions : (n, 2), m
+            Current vehicle positions.
+        arrived : (n,) bool
+            Vehicles that reached their goal (all True on the first call).
+        target_uncertainty : (m,), N^2
+            trace(Sigma_D) at each target.
+        cost_map : (ny, nz), N
+            Current belief cost map.
+
+        Returns
+        -------
+        RoutingDecision
+
+        Raises
+        ------
+        ValueError
+            On inputs of the wrong shape or value.
+        NoRouteError
+            If even with direct start -> goal edges no route system exists
+            (a goal walled off from the vehicles).
+        """
+        p, a, trace, cost_map = self._check(positions, arrived, target_uncertainty, cost_map)
+        if self.goals is None:
+            kept: list[int] = []
+            previous: list[int] = []
+        else:
+            kept = [g for g, done in zip(self.goals, a, strict=True) if not done]
+            previous = [g for g, done in zip(self.goals, a, strict=True) if done]
+        new = self._new_goals(self.n - len(kept), kept, previous, trace, self._sitting(p))
+        goals = kept + new
+        weights = vertex_weights(trace, self.delta)
+        plan, A = self._plan(p, goals, weights, cost_map)
+        routes = [list(r[1:]) for r in plan.routes]
+        chosen = [r[-1] for r in routes]
+        self.goals = chosen
+        return RoutingDecision(routes, chosen, A, plan)
+
+    def _new_goals(self, count, kept, previous, trace, sitting) -> list[int]:
+        raise NotImplementedError
+
+    def _plan(self, positions, goals, weights, cost_map) -> tuple[RoutePlan, np.ndarray]:
+        g = self.graph
+        costs = g.vertex_costs(cost_map, positions)
+        A = g.adjacency_from_costs(costs, positions, weights)
+        starts = list(range(self.m, self.m + self.n))
+        try:
+            return self._solve(A, starts, goals), A
+        except NoRouteError as exc:
+            # the k-NN graph has no vertex-disjoint system to these goals (a goal with
+            # few in-edges, vehicles sharing their nearest targets): add direct edges
+            # from every start to every goal, which always admit one
+            extra = [(s, goal) for s in starts for goal in goals if np.isfinite(costs[s, goal])]
+            log.info("routing: %s; adding direct start -> goal edges", exc)
+            A = g.adjacency_from_costs(costs, positions, weights, extra_edges=extra)
+            return self._solve(A, starts, goals), A
+
+    def _solve(self, A, starts, goals) -> RoutePlan:
+        return plan_routes(A, starts, goals, backend=self.backend, time_limit_s=self.time_limit_s)
+
+
+class AdaptiveStrategy(_RoutedStrategy):
+    """Goals = the most uncertain targets (Sect. 3.3); unvisited goals kept."""
+
+    def _new_goals(self, count, kept, previous, trace, sitting) -> list[int]:
+        kept_set = set(kept)
+        candidates = [i for i in range(self.m) if i not in kept_set]
+        # not sitting first, then the largest trace(Sigma_D), ties by index
+        candidates.sort(key=lambda i: (bool(sitting[i]), -trace[i], i))
+        return candidates[:count]
+
+
+class RandomStrategy(_RoutedStrategy):
+    """Goals drawn uniformly from the targets that are not current goals (Sect. 4 baseline)."""
+
+    def _new_goals(self, count, kept, previous, trace, sitting) -> list[int]:
+        if count == 0:
+            return []
+        kept_set, prev_set = set(kept), set(previous)
+        eligible = [i for i in range(self.m) if i not in kept_set]
+        first = [i for i in eligible if i not in prev_set and not sitting[i]]
+        if len(first) >= count:
+            return [int(i) for i in self.rng.choice(first, size=count, replace=False)]
+        # too few: all of them, the rest drawn from the remaining eligible targets
+        rest = [i for i in eligible if i not in set(first)]
+        more = self.rng.choice(rest, size=count - len(first), replace=False)
+        return first + [int(i) for i in more]
+
+
+class TourStrategy(_Strategy):
+    """Vehicles spread along a cyclic tour, each heading to its next tour vertex."""
+
+    def __init__(self, scenario, graph: NavigationGraph, rng: np.random.Generator):
+        super().__init__(scenario, graph, rng)
+        if scenario.tour is not None:
+            self.tour = [int(i) for i in scenario.tour]
+            if sorted(self.tour) != list(range(self.m)):
+                raise ValueError(f"scenario.tour must be a permutation of 0..{self.m - 1}")
+        else:
+            self.tour = euclidean_tour(graph.targets)
+        self.position: list[int] | None = None  # index into the tour of each vehicle's goal
+
+    def route(self, positions, arrived, target_uncertainty, cost_map) -> RoutingDecision:
+        """Next tour vertex for each arrived vehicle (see :class:`_RoutedStrategy.route`
+        for the parameters); ``adjacency`` and ``plan`` are None."""
+        p, a, _, _ = self._check(positions, arrived, target_uncertainty, cost_map)
+        m = self.m
+        if self.position is None:
+            # each vehicle takes the tour vertex nearest to it, all distinct
+            pts = self.graph.targets[self.tour]
+            d = np.linalg.norm(p[:, None] - pts[None], axis=-1)
+            _, cols = linear_sum_assignment(d)
+            self.position = [int(c) for c in cols]
+        else:
+            for k in np.flatnonzero(a):
+                others = {self.tour[q] for j, q in enumerate(self.position) if j != k}
+                step = 1
+                # the next tour vertex that is not another vehicle's goal (if any)
+                while step < m and self.tour[(self.position[k] + step) % m] in others:
+                    step += 1
+                if step == m:
+                    step = 1
+                self.position[k] = (self.position[k] + step) % m
+        goals = [self.tour[q] for q in self.position]
+        self.goals = goals
+        return RoutingDecision([[g] for g in goals], list(goals), None, None)
+
+
+def make_strategy(name: str, scenario, graph: NavigationGraph, rng: np.random.Generator):
+    """The routing strategy ``name`` for a scenario (Sect. 3.3, Sect. 4's baselines).
+
+    Parameters
+    ----------
+    name : {"adaptive", "tour", "random"}
+    scenario : Scenario
+        Supplies n (team.starts), routing.delta, routing.backend,
+        routing.ortools_time_limit_s, routing.visit_radius_m and the tour.
+    graph : NavigationGraph
+        The scenario's navigation graph (its targets, k and beta).
+    rng : numpy.random.Generator
+        The only source of randomness (random strategy's goal draws).
+
+    Returns
+    -------
+    AdaptiveStrategy, TourStrategy or RandomStrategy
+        An object with ``route(positions, arrived, target_uncertainty, cost_map)
+        -> RoutingDecision``; it keeps its own goal bookkeeping between calls.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, a graph whose targets do not match the scenario,
+        or an rng that is not a ``numpy.random.Generator``.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if graph.m != len(scenario.targets):
+        raise ValueError(f"graph has {graph.m} targets, the scenario {len(scenario.targets)}")
+    if scenario.n_vehicles > graph.m:
+        raise ValueError(f"{scenario.n_vehicles} vehicles need at least as many targets")
+    classes = {"adaptive": AdaptiveStrategy, "tour": TourStrategy, "random": RandomStrategy}
+    if name not in classes:
+        raise ValueError(f"strategy must be one of {', '.join(STRATEGY_NAMES)}; got {name!r}")
+    return classes[name](scenario, graph, rng)

@@ -1,0 +1,235 @@
+"""plan_routes against brute force, networkx min-cost flow and its own invariants."""
+
+from __future__ import annotations
+
+import itertools
+
+import networkx as nx
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from windward.routing import NoRouteError, RoutePlan, plan_routes
+
+inf = np.inf
+
+
+def plan_cost(A, routes, interior):
+    visited = {v for r in routes for v in r}
+    edges = sum(A[u, v] for r in routes for u, v in zip(r[:-1], r[1:], strict=True))
+    return edges + sum(A[i, i] for i in interior if i not in visited)
+
+
+def brute_force(A, starts, goals):
+    """Optimal cost by enumerating every system of vertex-disjoint start-goal paths."""
+    N = len(A)
+    interior = [v for v in range(N) if v not in starts and v not in goals]
+    best = inf
+
+    def extend(k, used, routes, free_goals):
+        nonlocal best
+        if k == len(starts):
+            best = min(best, plan_cost(A, routes, interior))
+            return
+        rest = [v for v in interior if v not in used]
+        for g in free_goals:
+            for length in range(len(rest) + 1):
+                for seq in itertools.permutations(rest, length):
+                    path = [starts[k], *seq, g]
+                    if all(np.isfinite(A[u, v]) for u, v in zip(path[:-1], path[1:], strict=True)):
+                        extend(k + 1, used | set(seq), routes + [path], free_goals - {g})
+
+    extend(0, set(), [], set(goals))
+    return best
+
+
+def random_instance(rng, N, n, p_edge, delta_scale):
+    A = rng.random((N, N)) * 10
+    A[rng.random((N, N)) > p_edge] = inf
+    np.fill_diagonal(A, rng.random(N) * delta_scale)
+    perm = rng.permutation(N)
+    return A, [int(v) for v in perm[:n]], [int(v) for v in perm[n : 2 * n]]
+
+
+def check_plan(plan: RoutePlan, A, starts, goals):
+    """The RoutePlan contract of issue 3."""
+    N = len(A)
+    interior = [v for v in range(N) if v not in starts and v not in goals]
+    assert len(plan.routes) == len(starts)
+    seen = []
+    for k, r in enumerate(plan.routes):
+        assert r[0] == starts[k]
+        assert r[-1] in goals
+        assert all(v not in starts and v not in goals for v in r[1:-1])
+        for u, v in zip(r[:-1], r[1:], strict=True):
+            assert np.isfinite(A[u, v]) and u != v
+        seen += r
+    assert len(seen) == len(set(seen))  # no shared vertex, no repeat
+    assert sorted(r[-1] for r in plan.routes) == sorted(goals)
+    assert plan.unvisited == sorted(set(interior) - set(seen))
+    assert plan.cost == pytest.approx(plan_cost(A, plan.routes, interior), rel=1e-9, abs=1e-12)
+    assert plan.lower_bound <= plan.cost + 1e-9
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    N=st.integers(2, 7),
+    n=st.integers(1, 3),
+    p_edge=st.floats(0.3, 1.0),
+    delta_scale=st.sampled_from([0.0, 1.0, 5.0, 30.0]),
+)
+def test_plan_properties_and_optimality_on_random_graphs(seed, N, n, p_edge, delta_scale):
+    n = min(n, N // 2)
+    rng = np.random.default_rng(seed)
+    A, starts, goals = random_instance(rng, N, n, p_edge, delta_scale)
+    best = brute_force(A, starts, goals)
+    if not np.isfinite(best):
+        with pytest.raises(NoRouteError):
+            plan_routes(A, starts, goals)
+        return
+    plan = plan_routes(A, starts, goals)
+    check_plan(plan, A, starts, goals)
+    assert plan.lower_bound <= best + 1e-9 <= plan.cost + 2e-9
+    if plan.proven_optimal:
+        assert plan.cost == pytest.approx(best, rel=1e-9, abs=1e-12)
+    raw = plan_routes(A, starts, goals, improve=False)  # spliced assignment, no local search
+    check_plan(raw, A, starts, goals)
+    assert raw.lower_bound == pytest.approx(plan.lower_bound)
+
+
+def min_cost_disjoint_paths(A, starts, goals):
+    """Minimum total weight of n vertex-disjoint start-goal paths: networkx min-cost flow
+    on the node-split graph (each vertex has capacity 1)."""
+    G = nx.DiGraph()
+    N = len(A)
+    for v in range(N):
+        G.add_edge(("in", v), ("out", v), capacity=1, weight=0)
+    for u, v in zip(*np.nonzero(np.isfinite(A)), strict=True):
+        if u != v and u not in goals and v not in starts:
+            G.add_edge(("out", int(u)), ("in", int(v)), capacity=1, weight=int(A[u, v]))
+    for s in starts:
+        G.add_edge("S", ("in", s), capacity=1, weight=0)
+    for g in goals:
+        G.add_edge(("out", g), "T", capacity=1, weight=0)
+    G.nodes["S"]["demand"] = -len(starts)
+    G.nodes["T"]["demand"] = len(starts)
+    try:
+        return nx.min_cost_flow_cost(G)
+    except nx.NetworkXUnfeasible:
+        return None
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_zero_delta_gives_minimum_cost_disjoint_paths(seed):
+    rng = np.random.default_rng(100 + seed)
+    N = int(rng.integers(8, 40))
+    n = min(int(rng.integers(1, 6)), N // 2)
+    A = rng.integers(1, 50, size=(N, N)).astype(float)
+    A[rng.random((N, N)) > 0.25] = inf
+    np.fill_diagonal(A, 0.0)
+    perm = rng.permutation(N)
+    starts, goals = [int(v) for v in perm[:n]], [int(v) for v in perm[n : 2 * n]]
+    want = min_cost_disjoint_paths(A, starts, goals)
+    if want is None:
+        with pytest.raises(NoRouteError):
+            plan_routes(A, starts, goals)
+        return
+    for improve in (True, False):
+        plan = plan_routes(A, starts, goals, improve=improve)
+        check_plan(plan, A, starts, goals)
+        assert plan.cost == pytest.approx(want)
+        assert plan.lower_bound == pytest.approx(want)
+
+
+def test_subtour_is_spliced_when_it_pays():
+    # s=0 -> 1 -> g=4 directly; interior 2, 3 form a cheap 2-cycle reachable from 1
+    A = np.full((5, 5), inf)
+    A[0, 1] = 1.0
+    A[1, 4] = 1.0
+    A[2, 3] = A[3, 2] = 0.5
+    A[1, 2] = 1.0
+    A[3, 4] = 1.0
+    A[1, 1], A[2, 2], A[3, 3] = 10.0, 10.0, 10.0
+    plan = plan_routes(A, [0], [4], improve=False)
+    # matching: 0->1->4 plus the cycle 2<->3 (value 3); splicing 1->2->3->4 costs 3.5 < 20
+    assert plan.lower_bound == pytest.approx(3.0)
+    assert plan.routes == [[0, 1, 2, 3, 4]]
+    assert plan.cost == pytest.approx(3.5)
+    assert plan.unvisited == []
+
+
+def test_subtour_left_unvisited_and_paid_when_splicing_does_not_pay():
+    A = np.full((5, 5), inf)
+    A[0, 1] = A[1, 4] = 1.0
+    A[1, 2] = A[3, 4] = 50.0
+    A[2, 3] = A[3, 2] = 0.5
+    A[1, 1], A[2, 2], A[3, 3] = 10.0, 2.0, 2.0
+    plan = plan_routes(A, [0], [4])
+    assert plan.routes == [[0, 1, 4]]
+    assert plan.unvisited == [2, 3]
+    assert plan.cost == pytest.approx(2.0 + 4.0)  # the cycle's vertices are paid
+    assert plan.lower_bound == pytest.approx(3.0)
+
+
+def test_no_route_error_names_the_unserved_start():
+    # starts 0 and 1 both have their only edge into vertex 2
+    A = np.full((5, 5), inf)
+    A[0, 2] = A[1, 2] = 1.0
+    A[2, 3] = A[2, 4] = 1.0
+    np.fill_diagonal(A, 1.0)
+    with pytest.raises(NoRouteError, match="cannot be served") as info:
+        plan_routes(A, [0, 1], [3, 4])
+    assert len(info.value.unserved) == 1 and info.value.unserved[0] in (0, 1)
+    assert isinstance(info.value, ValueError)
+    # a start with no edge at all is always the one named
+    B = np.full((4, 4), inf)
+    B[0, 2] = 1.0
+    with pytest.raises(NoRouteError) as info:
+        plan_routes(B, [0, 1], [2, 3])
+    assert info.value.unserved == [1]
+
+
+@pytest.mark.parametrize(
+    "A, starts, goals, match",
+    [
+        (np.zeros((3, 4)), [0], [1], "square"),
+        (np.array([[0, np.nan], [1, 0]]), [0], [1], "NaN"),
+        (np.array([[0, -1.0], [1, 0]]), [0], [1], ">= 0"),
+        (np.zeros((3, 3)), [0, 0], [1, 2], "distinct"),
+        (np.zeros((3, 3)), [0], [0], "disjoint"),
+        (np.zeros((3, 3)), [0], [5], "out of range"),
+        (np.zeros((3, 3)), [0, 1], [2], "as many"),
+        (np.zeros((3, 3)), [], [], "non-empty"),
+        (np.zeros((3, 3)), [0.5], [1], "integer"),
+        (np.array([[0, 1, 1], [1, inf, 1], [1, 1, 0]]), [0], [2], "finite"),
+    ],
+)
+def test_bad_input_raises_value_error(A, starts, goals, match):
+    with pytest.raises(ValueError, match=match):
+        plan_routes(A, starts, goals)
+
+
+def test_unknown_backend():
+    with pytest.raises(ValueError, match="backend"):
+        plan_routes(np.zeros((2, 2)), [0], [1], backend="magic")
+
+
+def test_ortools_backend_solves_the_same_problem():
+    pytest.importorskip("ortools")
+    rng = np.random.default_rng(7)
+    solved = 0
+    for _ in range(6):
+        A, starts, goals = random_instance(rng, 7, 2, 0.6, 8.0)
+        best = brute_force(A, starts, goals)
+        if not np.isfinite(best):
+            with pytest.raises(NoRouteError):
+                plan_routes(A, starts, goals, backend="ortools", time_limit_s=0.05)
+            continue
+        plan = plan_routes(A, starts, goals, backend="ortools", time_limit_s=0.1)
+        check_plan(plan, A, starts, goals)
+        assert plan.cost >= best - 1e-9
+        assert plan.lower_bound == pytest.approx(plan_routes(A, starts, goals).lower_bound)
+        solved += 1
+    assert solved >= 1
