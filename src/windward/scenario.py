@@ -394,8 +394,13 @@ def safe_yaml_load(text: str, what: str = "scenario") -> Any:
         )
     try:
         return yaml.safe_load(text)
-    except (yaml.YAMLError, RecursionError) as exc:
-        raise ScenarioError("", f"{what} is not valid YAML: {exc}") from None
+    except (yaml.YAMLError, RecursionError, ValueError, TypeError) as exc:
+        # constructors raise ValueError too (e.g. ``!!int abc``, a date 2001-13-45);
+        # the message must stay on one line
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or (str(exc).splitlines() or [repr(exc)])[0]
+        raise ScenarioError("", f"{what} is not valid YAML{where}: {problem}") from None
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
@@ -409,7 +414,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         raise ScenarioError("--set", f"{text!r} has an empty key")
     try:
         value = yaml.safe_load(value_text) if value_text.strip() else None
-    except yaml.YAMLError:
+    except (yaml.YAMLError, ValueError, TypeError, RecursionError):  # e.g. !!int abc
         raise ScenarioError(key, f"value {value_text!r} is not valid YAML") from None
     return parts, value
 
