@@ -411,6 +411,47 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path, scheduler, w
             assert r["score"] == (None if want is None else want["score"])
 
 
+INTERRUPT_SCRIPT = textwrap.dedent("""
+    import signal, sys, time
+    from windward.sweep import load_sweep, run_sweep
+
+    def slow(scenario, strategy, seed, duration, run_dir):
+        time.sleep(0.3)
+        return {"score": float(seed)}
+
+    if __name__ == "__main__":
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal
+        try:
+            run_sweep(load_sweep(sys.argv[1]), sys.argv[2], workers=2, runner=slow)
+        except KeyboardInterrupt:
+            sys.exit(130)
+""")
+
+
+def test_ctrl_c_saves_every_finished_task(tmp_path, write_yaml):
+    sweep_file = write_yaml({"base": "paper", "seeds": "0-29"}, "s.yaml")
+    script = tmp_path / "interrupt_me.py"
+    script.write_text(INTERRUPT_SCRIPT)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([PYTHON, str(script), str(sweep_file), str(out)],
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not ((out / "tasks").is_dir() and len(list((out / "tasks").glob("*.json"))) >= 3):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err  # the workers ignore SIGINT; the client shuts down
+    tasks = expand_tasks(load_sweep(sweep_file))
+    records = read_records(out, tasks)
+    table = pq.read_table(out / "results.parquet").to_pylist()
+    assert 3 <= len(records) < len(tasks)
+    assert sorted(r["task_id"] for r in table) == sorted(records)  # the table is up to date
+    assert all(r["error"] is None for r in table)
+
+
 # --------------------------------------------------------------------------- CLI
 
 

@@ -150,7 +150,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Stand-alone entry point: ``python -m windward.cli_sweep SWEEP ...``."""
     parser = configure_parser(argparse.ArgumentParser(prog="windward sweep"))
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    handler = logging.StreamHandler()
+    handler.setFormatter(logging.Formatter("windward sweep: %(levelname)s: %(message)s"))
+    logger = logging.getLogger("windward")
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING)
     try:
         return run_from_args(args)
     except ScenarioError as exc:

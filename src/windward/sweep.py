@@ -50,6 +50,8 @@ import math
 import os
 import re
 import shutil
+import signal
+import threading
 import time
 import traceback
 import uuid
@@ -1016,11 +1018,21 @@ def _dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
             yield client
         return
     n = workers or _available_cores()
-    # ":0": a free port for the scheduler's HTTP server (and the dashboard if bokeh is
-    # installed), so concurrent sweeps on one machine do not fight over 8787
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", silence_logs=logging.WARNING) as cluster, \
-            Client(cluster) as client:
+    # Ctrl-C in a terminal signals the whole process group. The worker processes
+    # ignore SIGINT (inherited at spawn) so that only this process handles it: it
+    # saves what has finished and closes the cluster, instead of every worker
+    # dying with a traceback while tasks are in flight.
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main else None
+    try:
+        # ":0": a free port for the scheduler's HTTP server (and the dashboard if bokeh
+        # is installed), so concurrent sweeps on one machine do not fight over 8787
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.WARNING)
+    finally:
+        if in_main:
+            signal.signal(signal.SIGINT, previous)
+    with cluster, Client(cluster) as client:
         log.info("local Dask cluster with %d worker processes: %s", n, client.dashboard_link)
         yield client
 
