@@ -209,6 +209,7 @@ def test_override_yaml_typing_reaches_the_schema():
         ("team.starts.first=[1, 1]", "team.starts.first"),  # not an index
         ("mission.seed.x=1", "mission.seed.x"),  # a key inside a number
         ("mission.seed=[1", "mission.seed"),  # invalid YAML value
+        ("mission.seed=!!int abc", "mission.seed"),  # a YAML constructor error
     ],
 )
 def test_bad_override_strings(override, path):
@@ -291,6 +292,21 @@ def test_duration_accepted_iff_finite_and_at_least_dt(value):
         ("world.obstacles.0.y_max=4", "world.obstacles.0"),  # y_max < y_min
         ("world.cell_size_m=0.3", "world.cell_size_m"),  # 20 m is not whole cells
         ("world.obstacles.0.y_max=21", "world.obstacles.0"),  # outside the bounds
+        ("vehicle.max_pitch_rad=1.6", "vehicle.max_pitch_rad"),  # >= pi / 2
+        ("mission.dt_s=0.1", "mission.dt_s"),  # too coarse for the dynamics
+        ("mission.replan_period_s=0.001", "mission.replan_period_s"),  # < dt
+        ("planning.clrrt.rollout_dt_s=0.5", "planning.clrrt.rollout_dt_s"),
+        ("planning.clrrt.expansions=0", "planning.clrrt.expansions"),
+        (
+            "belief.process_noise_regions=[{rect: {y_min: 30, y_max: 31, z_min: 0, z_max: 1},"
+            " multiplier: 2}]",
+            "belief.process_noise_regions.0.rect",
+        ),
+        (
+            "belief.process_noise_regions=[{rect: {y_min: 1, y_max: 2, z_min: 0, z_max: 1},"
+            " multiplier: 0}]",
+            "belief.process_noise_regions.0.multiplier",
+        ),
         # unstable gains: attitude slower than position, or (almost) undamped loops
         ("vehicle.kR=0.001", "vehicle.kR"),
         ("vehicle.kv=0.01", "vehicle.kv"),
@@ -403,6 +419,10 @@ def test_unknown_keys_and_non_finite_numbers_in_a_file(write_yaml, paper_data):
         "a: 1\n---\nb: 2\n",  # two documents
         "team: [1,\n",  # not YAML
         "a: &x [*x]\n",  # a recursive alias
+        "team: !!int abc\n",  # YAML constructor errors
+        "mission: {seed: 2001-13-45}\n",
+        "? [a, b]\n: 1\n",  # an unhashable key
+        "name: !!python/object:os.system x\n",  # no arbitrary objects
         "[" * 100_000 + "]" * 100_000,  # nested too deeply for a recursive parser
     ],
 )
