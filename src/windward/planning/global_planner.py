@@ -121,7 +121,8 @@ def _segment_costs(grid: Grid, free, cost_map, beta, a: np.ndarray, b: np.ndarra
     return ok, cost
 
 
-def shortcut(grid: Grid, free, cost_map, beta: float, points, cumulative_cost) -> np.ndarray:
+def shortcut(grid: Grid, free, cost_map, beta: float, points, cumulative_cost,
+             lookahead: int = 48) -> np.ndarray:
     """Indices of the kept points of a path after greedy shortcutting.
 
     From each kept point, the farthest later point is taken whose straight segment lies in
@@ -137,6 +138,9 @@ def shortcut(grid: Grid, free, cost_map, beta: float, points, cumulative_cost) -
         Path points (m).
     cumulative_cost : (K,) float
         Path cost from the first point to each.
+    lookahead : int
+        Candidates considered from each kept point (bounds the work on long paths; the
+        greedy jumps repeat, so an open stretch longer than this is still straightened).
 
     Returns
     -------
@@ -150,7 +154,7 @@ def shortcut(grid: Grid, free, cost_map, beta: float, points, cumulative_cost) -
     i = 0
     last = len(p) - 1
     while i < last:
-        j = np.arange(i + 1, last + 1)
+        j = np.arange(i + 1, min(last, i + lookahead) + 1)
         ok, seg = _segment_costs(grid, free, m, beta, np.repeat(p[i : i + 1], len(j), 0), p[j])
         ok &= seg <= (c[j] - c[i]) * (1 + 1e-9) + 1e-9
         ok[0] = True  # the next grid step is always allowed

@@ -1,0 +1,189 @@
+"""Planning benchmarks (issue 4): replan latency, batched rollouts, global planner, mission speed,
+and the aware / unaware tracking ablation on ``crossing``.
+
+Run: ``/work/venv/bin/python benchmarks/planning.py`` (``--seeds N`` for the ablation).
+Every timing is printed with a baseline measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import networkx as nx
+import numpy as np
+
+from windward import load_scenario
+from windward.belief import belief_from_scenario
+from windward.planning.clrrt import CLRRT, ClosedLoopPropagator, PlanRequest, ValidityChecker
+from windward.planning.executor import Fleet, fly_route
+from windward.planning.global_planner import grid_path, plan_global
+from windward.quadrotor import QuadrotorParams, hover_state
+from windward.routing.costs import traversal_graph
+from windward.world import Grid, field_from_config, occupancy_grid, world_grid
+
+
+def _timeit(fn, repeat):
+    out = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return np.asarray(out)
+
+
+def replan_latency(n_vehicles: int, repeat: int = 40):
+    s = load_scenario("paper")
+    c = s.planning.clrrt
+    grid = world_grid(s.world)
+    belief = belief_from_scenario(s)
+    v = s.vehicle
+    params = QuadrotorParams.from_config(v)
+    prop = ClosedLoopPropagator(params, belief.sample, c.rollout_dt_s, grid.extent)
+    checker = ValidityChecker(s.world.bounds, tuple(s.world.obstacles), v.radius_m,
+                              v.max_pitch_rad)
+    planner = CLRRT(prop, checker, s.planning.nominal_speed_mps, c.expansions, c.batch_size,
+                    c.sample_std_m, c.segment_s, c.max_saturation_s)
+    starts = np.asarray(s.team.starts[:n_vehicles])
+    goals = np.asarray([s.targets[i + 3].position for i in range(n_vehicles)])
+    reqs = []
+    for a, g in zip(starts, goals, strict=True):
+        d = g - a
+        goal = a + d / np.linalg.norm(d) * 3.0
+        reqs.append(PlanRequest(hover_state(a), a, goal, a + np.linspace(0, 1, 12)[:, None]
+                                * (goal - a)))
+    rng = np.random.default_rng(0)
+    planner.plan(reqs, rng)
+    times = _timeit(lambda: planner.plan(reqs, rng), repeat)
+    return times, c.expansions
+
+
+def rollout_rate(batch: int, steps: int = 20):
+    s = load_scenario("paper")
+    grid = world_grid(s.world)
+    belief = belief_from_scenario(s)
+    params = QuadrotorParams.from_config(s.vehicle)
+    rng = np.random.default_rng(0)
+    prop = ClosedLoopPropagator(params, belief.sample, 0.05, grid.extent)
+    x0 = hover_state(rng.uniform([1, 1], [19, 9], (batch, 2)))
+    vel = rng.normal(0, 1, (batch, 2))
+    n = np.full(batch, steps)
+    prop.rollout(x0, x0[:, :2], vel, n, rng)
+    t = np.median(_timeit(lambda: prop.rollout(x0, x0[:, :2], vel, n, rng), 5))
+    # baseline: the same branches one at a time (unbatched Python loop), on a subset
+    sub = 200
+    t1 = np.median(_timeit(lambda: [prop.rollout(x0[i:i + 1], x0[i:i + 1, :2], vel[i:i + 1],
+                                                 n[i:i + 1], rng) for i in range(sub)], 2))
+    return batch * steps / t, sub * steps / t1
+
+
+def global_planner_times():
+    rows = []
+    s = load_scenario("paper")
+    grid = world_grid(s.world)
+    free = ~occupancy_grid(grid, s.world.obstacles, s.vehicle.radius_m)
+    cost = belief_from_scenario(s).cost_map()
+    cases = [("paper 40x20", grid, free, cost, s.team.starts[0], s.targets[7].position)]
+    rng = np.random.default_rng(1)
+    g200 = Grid((0, 0), (200, 200), 0.5)
+    free200 = rng.random((200, 200)) > 0.2
+    free200[:3, :3] = free200[-3:, -3:] = True
+    cost200 = rng.exponential(1.0, (200, 200))
+    cases.append(("random 200x200", g200, free200, cost200, (0.25, 0.25), (99.75, 99.75)))
+    for name, g, f, m, a, b in cases:
+        full = np.median(_timeit(lambda g=g, f=f, m=m, a=a, b=b: plan_global(
+            g, f, m, 1.0, a, b, 1.0, 1.0), 5))
+        ca, cb = g.cell_of(a), g.cell_of(b)
+        search = np.median(_timeit(lambda m=m, f=f, g=g, ca=ca, cb=cb: grid_path(
+            m, f, g.cell_size, 1.0, ca, cb), 5))
+        # peer: networkx A* (Euclidean heuristic, admissible since every step costs >= length)
+        graph = traversal_graph(m, f, g.cell_size, 1.0)
+        nxg = nx.from_scipy_sparse_array(graph)
+        nz = g.shape[1]
+        centers = g.centers().reshape(-1, 2)
+
+        def heuristic(u, v, centers=centers):
+            return float(np.hypot(*(centers[u] - centers[v])))
+
+        src, dst = int(ca[0] * nz + ca[1]), int(cb[0] * nz + cb[1])
+        peer = np.median(_timeit(lambda nxg=nxg, src=src, dst=dst, h=heuristic: nx.astar_path(
+            nxg, src, dst, heuristic=h, weight="weight"), 3))
+        rows.append((name, full, search, peer))
+    return rows
+
+
+def mission_speed(sim_s: float = 60.0):
+    s = load_scenario("paper")
+    grid = world_grid(s.world)
+    free = ~occupancy_grid(grid, s.world.obstacles, s.vehicle.radius_m)
+    fleet = Fleet(s, field_from_config(s.field), grid, free)
+    belief = belief_from_scenario(s)
+    rt, rp = (np.random.default_rng(q) for q in np.random.SeedSequence(0).spawn(2))
+    fs = fleet.init_state(np.asarray(s.team.starts))
+    targets = [s.targets[i].position for i in (3, 7, 0, 5, 9, 1)]
+    for i in range(fs.n):
+        fleet.set_goal(fs, i, targets[i], belief)
+    t = time.perf_counter()
+    steps = int(round(sim_s / s.mission.dt_s))
+    done = 0
+    while done < steps:
+        fleet.advance(fs, belief, rt, rp, fleet.replan_steps)
+        done += fleet.replan_steps
+        for i in range(fs.n):  # new goal when reached, as a mission would
+            if np.linalg.norm(fs.x[i, :2] - fs.goal[i]) < 0.5:
+                fleet.set_goal(fs, i, targets[(i + 3 * (fs.replans % 2)) % 6], belief)
+    wall = time.perf_counter() - t
+    return sim_s, wall, fs.timing, fs.replans
+
+
+def ablation(seeds: int):
+    res = {}
+    for flag in ("true", "false"):
+        s = load_scenario("crossing", [f"planning.disturbance_aware={flag}"])
+        res[flag] = [fly_route(s, seed=k) for k in range(seeds)]
+    return res
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seeds", type=int, default=10)
+    args = ap.parse_args()
+
+    print("## CL-RRT replan latency (paper scenario, default budget, belief sampler)")
+    for n in (1, 3):
+        t, exp = replan_latency(n)
+        print(f"  {n} vehicle(s) x {exp} expansions in one batched call: "
+              f"median {1e3 * np.median(t):.1f} ms, p95 {1e3 * np.percentile(t, 95):.1f} ms")
+
+    print("## closed-loop rollout rate (belief.sample at every step, 20 steps of 0.05 s)")
+    for batch in (1_000, 10_000, 50_000):
+        rate, base = rollout_rate(batch)
+        print(f"  batch {batch:6d}: {rate / 1e6:.2f} M vehicle-steps/s; unbatched loop "
+              f"{base / 1e6:.3f} M/s; ratio {rate / base:.0f}x")
+
+    print("## global planner (Dijkstra on routing's traversal graph + shortcut + spline)")
+    for name, full, search, peer in global_planner_times():
+        print(f"  {name}: plan_global {1e3 * full:.1f} ms (search {1e3 * search:.1f} ms); "
+              f"networkx A* search {1e3 * peer:.1f} ms; search ratio {peer / search:.1f}x")
+
+    print("## mission speed (paper, 3 vehicles, dt 0.01, replan 0.5 s)")
+    sim_s, wall, timing, replans = mission_speed()
+    print(f"  {sim_s:.0f} s simulated in {wall:.2f} s wall: {sim_s / wall:.1f}x real time "
+          f"(replans {timing['replan_s']:.2f} s over {replans} calls, "
+          f"dynamics {timing['dynamics_s']:.2f} s); 600 s mission ~ {600 / sim_s * wall:.0f} s")
+
+    print(f"## tracking ablation on crossing, {args.seeds} seeds")
+    res = ablation(args.seeds)
+    for flag, rows in res.items():
+        e = np.array([r["mean_tracking_error"] for r in rows])
+        print(f"  aware={flag}: mean tracking error {e.mean():.4f} m (per seed min {e.min():.4f},"
+              f" max {e.max():.4f}); collisions {sum(r['collisions'] for r in rows)}; fallbacks "
+              f"{sum(r['fallbacks'] for r in rows)}; reached {sum(r['reached'] for r in rows)}"
+              f"/{len(rows)}")
+    ratio = np.mean([r["mean_tracking_error"] for r in res["true"]]) / np.mean(
+        [r["mean_tracking_error"] for r in res["false"]])
+    print(f"  ratio aware / unaware = {ratio:.3f} (target <= 0.70)")
+
+
+if __name__ == "__main__":
+    main()

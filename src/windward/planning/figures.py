@@ -1,0 +1,129 @@
+"""The paper's Fig. 5 for one planning step: cost map, route, global trajectory, CL-RRT tree,
+chosen branch and executed path.
+
+:func:`draw_planning_step` draws into a matplotlib ``Axes``; :func:`planning_step_png`
+runs one vehicle on a scenario (``crossing`` by default) with :func:`fly_route` and
+writes the picture (Agg backend, no display needed).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from windward.planning.clrrt import LocalPlan
+from windward.planning.trajectory import Trajectory
+from windward.scenario import Scenario
+from windward.world import Grid
+
+__all__ = ["draw_planning_step", "planning_step_png"]
+
+
+def draw_planning_step(
+    ax,
+    grid: Grid,
+    cost_map: np.ndarray,
+    scenario: Scenario,
+    global_trajectory: Trajectory | None,
+    plan: LocalPlan | None,
+    plan_origin: np.ndarray | None = None,
+    executed: np.ndarray | None = None,
+    route: np.ndarray | None = None,
+):
+    """Draw Fig. 5 into ``ax``.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+    grid : Grid
+    cost_map : (ny, nz) ndarray, N
+        Background (the belief's cost map).
+    scenario : Scenario
+        Obstacles and targets.
+    global_trajectory : Trajectory or None
+        Drawn red.
+    plan : LocalPlan or None
+        Its tree (orange) and chosen branch (blue).
+    plan_origin : (2,) ndarray, optional
+        Unused offset hook; tree positions are absolute already.
+    executed : (K, 2) ndarray, optional
+        Executed path (magenta).
+    route : (R, 2) ndarray, optional
+        Route through the targets (dashed).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    from matplotlib.patches import Rectangle
+
+    y0, y1, z0, z1 = grid.extent
+    im = ax.imshow(cost_map.T, origin="lower", extent=(y0, y1, z0, z1), cmap="Greys",
+                   interpolation="nearest")
+    ax.figure.colorbar(im, ax=ax, label="cost map |mean D| (N)", shrink=0.8)
+    for ob in scenario.world.obstacles:
+        ax.add_patch(Rectangle((ob.y_min, ob.z_min), ob.y_max - ob.y_min, ob.z_max - ob.z_min,
+                               color="saddlebrown", alpha=0.8))
+    targets = np.array([t.position for t in scenario.targets])
+    ax.scatter(targets[:, 0], targets[:, 1], c="magenta", s=40, zorder=5, label="targets")
+    if route is not None:
+        ax.plot(route[:, 0], route[:, 1], "k--", lw=1, label="route")
+    if global_trajectory is not None:
+        t = np.linspace(0, global_trajectory.duration, 400)
+        p = global_trajectory.position(t)
+        ax.plot(p[:, 0], p[:, 1], "r-", lw=2, label="global trajectory")
+        ax.scatter(*p[-1], c="lime", s=80, edgecolors="k", zorder=6, label="goal")
+    if plan is not None:
+        first = True
+        for path, k in zip(plan.tree_paths[1:], plan.tree_steps[1:], strict=True):
+            ax.plot(path[: k + 1, 0], path[: k + 1, 1], color="orange", lw=0.6, alpha=0.8,
+                    label="CL-RRT tree" if first else None)
+            first = False
+        px = plan.predicted_x
+        ax.plot(px[:, 0], px[:, 1], "b-", lw=2.5, label="chosen branch")
+        ax.plot(plan.reference.points[:, 0], plan.reference.points[:, 1], "b:", lw=1,
+                label="its reference")
+    if executed is not None and len(executed) > 1:
+        ax.plot(executed[:, 0], executed[:, 1], "m-", lw=1.5, label="executed")
+    ax.set_xlim(y0, y1)
+    ax.set_ylim(z0, z1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("y (m)")
+    ax.set_ylabel("z (m)")
+    ax.legend(loc="lower right", fontsize=7)
+    return ax
+
+
+def planning_step_png(path, scenario: Scenario | None = None, seed: int = 0,
+                      at_time_s: float = 8.0) -> Path:
+    """Fly ``scenario`` (default: bundled ``crossing``) and save Fig. 5 for the plan
+    committed at ``at_time_s`` (the executed path up to then), PNG at ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from windward import load_scenario
+    from windward.planning.executor import fly_route
+    from windward.world import world_grid
+
+    s = scenario if scenario is not None else load_scenario("crossing")
+    out = fly_route(s, seed=seed, record=True)
+    plans = out["plans"]
+    idx = int(np.argmin([abs(t - at_time_s) for t, _ in plans]))
+    t_plan, plan = plans[idx]
+    executed = out["path"][: idx + 2]
+    grid = world_grid(s.world)
+    cost = out["belief"].cost_map() if s.planning.disturbance_aware else np.zeros(grid.shape)
+    fig, ax = plt.subplots(figsize=(10, 5.5))
+    route = np.array([s.team.starts[0], s.targets[0].position])
+    draw_planning_step(ax, grid, cost, s, out["global_trajectory"], plan,
+                       executed=executed, route=route)
+    ax.set_title(f"{s.name}: planning step at t = {t_plan:.1f} s "
+                 f"(aware = {s.planning.disturbance_aware})")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
