@@ -158,16 +158,19 @@ def _as_cells(cells, shape: tuple[int, int], name: str) -> np.ndarray:
     return c
 
 
-def shortest_costs(graph: sp.csr_matrix, src_flat: np.ndarray, dst_flat: np.ndarray) -> np.ndarray:
+def shortest_costs(
+    graph: sp.csr_matrix, src_flat: np.ndarray, dst_flat: np.ndarray, from_smaller: bool = True
+) -> np.ndarray:
     """(len(src), len(dst)) optimal costs on the undirected ``graph`` by one multi-source Dijkstra.
 
-    Searches from whichever side has fewer distinct cells (the graph is symmetric).
+    Searches from whichever side has fewer distinct cells (the graph is symmetric),
+    or always from the sources when ``from_smaller`` is False.
     """
     src_u, src_inv = np.unique(src_flat, return_inverse=True)
     dst_u, dst_inv = np.unique(dst_flat, return_inverse=True)
     if len(src_u) == 0 or len(dst_u) == 0:
         return np.zeros((len(src_flat), len(dst_flat)))
-    if len(src_u) <= len(dst_u):
+    if len(src_u) <= len(dst_u) or not from_smaller:
         d = dijkstra(graph, directed=True, indices=src_u)[:, dst_u]
     else:
         d = dijkstra(graph, directed=True, indices=dst_u)[:, src_u].T

@@ -166,9 +166,10 @@ class NavigationGraph:
             raise ValueError(f"cost_map shape {mp.shape} must equal the grid's {self.grid.shape}")
         veh = self.vehicle_cells(vehicle_positions) if len(vehicle_positions) else np.zeros(0, int)
         graph = _weighted_graph(mp.ravel(), self._edges, self.beta, mp.size)
-        # rows: targets then vehicles; columns: targets
+        # always search from the target cells (so every caller sees the same round-off);
+        # the step cost is symmetric: cost(cell -> target j) = dist_j(cell)
         src = np.concatenate([self._target_flat, veh])
-        return shortest_costs(graph, src, self._target_flat)
+        return shortest_costs(graph, self._target_flat, src, from_smaller=False).T
 
     def target_adjacency(self, cost_map) -> np.ndarray:
         """Target-only edge weights (m, m): traversal cost on the k-NN edges, inf elsewhere
