@@ -508,7 +508,7 @@ def check_consistency(s: Scenario) -> None:
     ScenarioError
         naming the first offending field.
     """
-    from windward.world import occupancy_grid, world_grid  # world imports scenario
+    from windward.world import occupancy_grid, point_in_obstacle, world_grid  # world imports us
 
     b = s.world.bounds
     cell = s.world.cell_size_m
@@ -565,7 +565,7 @@ def check_consistency(s: Scenario) -> None:
                 f"y [{b.y_min:g}, {b.y_max:g}], z [{b.z_min:g}, {b.z_max:g}]",
             )
         for j, ob in enumerate(s.world.obstacles):
-            if ob.contains(y, z, margin=v.radius_m):
+            if point_in_obstacle((y, z), [ob], v.radius_m):  # Euclidean, as in occupancy
                 label = ob.name or f"#{j}"
                 raise ScenarioError(
                     path,
