@@ -1,0 +1,266 @@
+"""Figures of the routing level: the paper's Fig. 4 (routing demo) and Fig. 6(c)(d).
+
+Functions named ``draw_*`` draw into given matplotlib Axes (to compose
+multi-panel figures); ``routing_demo_figure`` and ``navigation_graph_figure``
+also accept a path and save a PNG. Matplotlib runs on the Agg backend.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from windward.routing.assignment import plan_routes  # noqa: E402
+from windward.routing.graph import NavigationGraph  # noqa: E402
+
+__all__ = [
+    "lattice_graph",
+    "draw_routes",
+    "routing_demo_figure",
+    "draw_navigation_graph",
+    "draw_adjacency",
+    "navigation_graph_figure",
+]
+
+
+def lattice_graph(rows: int = 8, cols: int = 8, jitter: float = 0.12, seed: int = 0):
+    """A grid-like graph: lattice vertices (slightly jittered), 4-neighbour edges both ways.
+
+    Returns
+    -------
+    positions : (rows * cols, 2) ndarray
+        Vertex v = r * cols + c sits near (c, r).
+    A : (N, N) ndarray
+        Euclidean edge lengths, inf = no edge, zero diagonal.
+    """
+    rng = np.random.default_rng(seed)
+    rr, cc = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    pos = np.stack([cc.ravel(), rr.ravel()], axis=1).astype(float)
+    pos += rng.uniform(-jitter, jitter, pos.shape)
+    N = rows * cols
+    A = np.full((N, N), np.inf)
+    for r in range(rows):
+        for c in range(cols):
+            v = r * cols + c
+            for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0)):
+                if 0 <= r + dr < rows and 0 <= c + dc < cols:
+                    u = (r + dr) * cols + c + dc
+                    A[v, u] = np.linalg.norm(pos[v] - pos[u])
+    np.fill_diagonal(A, 0.0)
+    return pos, A
+
+
+def draw_routes(ax, positions, A, routes, *, color="tab:red", lw=2.0, starts=(), goals=(),
+                weighted=None, title=None):
+    """Draw a graph's edges (light), its routes and start / goal markers into ``ax``."""
+    ii, jj = np.nonzero(np.isfinite(A) & ~np.eye(len(A), dtype=bool))
+    for i, j in zip(ii, jj, strict=True):
+        if i < j or not np.isfinite(A[j, i]):
+            ax.plot(*positions[[i, j]].T, color="0.85", lw=0.6, zorder=1)
+    face = "white" if weighted is None else np.where(weighted, "0.35", "white")
+    ax.scatter(*positions.T, s=14, c=face, edgecolors="0.4", linewidths=0.6, zorder=2)
+    for r in routes:
+        ax.plot(*positions[r].T, color=color, lw=lw, zorder=3, solid_capstyle="round")
+    if len(starts):
+        ax.scatter(*positions[list(starts)].T, s=50, marker="s", c="tab:green", zorder=4)
+    if len(goals):
+        ax.scatter(*positions[list(goals)].T, s=60, marker="*", c="tab:cyan",
+                   edgecolors="k", linewidths=0.5, zorder=4)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if title:
+        ax.set_title(title, fontsize=9)
+
+
+def _demo_panels(axes, delta: float = 1.6, seed: int = 0) -> None:
+    rows = cols = 8
+    pos, A = lattice_graph(rows, cols, seed=seed)
+    N = len(pos)
+    s, g = [0], [N - 1]
+
+    def with_diag(d):
+        B = A.copy()
+        np.fill_diagonal(B, d)
+        return B
+
+    shortest = plan_routes(A, s, g)
+    everywhere = np.full(N, delta)
+    bottom = np.where(np.arange(N) // cols < rows // 2, delta, 0.0)
+    panels = [
+        (everywhere, s, g, "(a) weighted diagonal (red) vs zero diagonal (blue)"),
+        (bottom, s, g, "(b) only the bottom half weighted"),
+        (np.zeros(N), None, None, "(c) five interference-free paths"),
+        (everywhere, None, None, "(d) five paths, weighted diagonal"),
+    ]
+    five_s = [r * cols for r in (0, 2, 4, 5, 7)]
+    five_g = [r * cols + cols - 1 for r in (0, 1, 3, 5, 7)]
+    for ax, (diag, st, gl, title) in zip(axes, panels, strict=True):
+        st = five_s if st is None else st
+        gl = five_g if gl is None else gl
+        plan = plan_routes(with_diag(diag), st, gl)
+        base = plan_routes(A, st, gl)
+        draw_routes(ax, pos, A, [], weighted=diag > 0)
+        for r in base.routes if len(st) == 1 else []:
+            ax.plot(*pos[r].T, color="tab:blue", lw=4, alpha=0.6, zorder=3)
+        draw_routes(ax, pos, np.full_like(A, np.inf), plan.routes, starts=st, goals=gl,
+                    weighted=diag > 0, title=title)
+        ax.text(0.0, -0.07, f"cost {plan.cost:.1f}, bound {plan.lower_bound:.1f}, "
+                f"{N - 2 * len(st) - len(plan.unvisited)} interior visited",
+                transform=ax.transAxes, fontsize=7, va="top")
+    del shortest
+
+
+def routing_demo_figure(path_or_axes, *, delta: float = 1.6, seed: int = 0):
+    """The paper's Fig. 4: routes from an adjacency matrix with non-zero diagonal entries.
+
+    On a grid-like graph (8 x 8 lattice, Euclidean edge weights): (a) one path
+    with every vertex weight delta_i = ``delta`` (red) beside the zero-diagonal
+    shortest path (blue); (b) only the bottom half weighted; (c) five
+    interference-free paths from five starts (zero diagonal); (d) the same five
+    with the weighted diagonal, covering more vertices. Filled vertices carry a
+    non-zero weight.
+
+    Parameters
+    ----------
+    path_or_axes : str or Path, or a sequence of 4 Axes
+        Where to save the PNG, or the four Axes to draw into.
+    delta : float
+        The vertex weight of the weighted panels (edge lengths are about 1).
+    seed : int
+        Seed of the lattice jitter.
+
+    Returns
+    -------
+    Path or None
+        The saved file when a path was given.
+    """
+    if isinstance(path_or_axes, (str, Path)):
+        fig, axes = plt.subplots(1, 4, figsize=(14, 4.2))
+        _demo_panels(axes.ravel(), delta, seed)
+        fig.tight_layout()
+        path = Path(path_or_axes)
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        return path
+    _demo_panels(list(path_or_axes), delta, seed)
+    return None
+
+
+def draw_navigation_graph(ax, graph: NavigationGraph, cost_map, A=None, *, vehicle_positions=None,
+                          routes=None, names=None, title="navigation graph over the cost map"):
+    """Fig. 6(c): the cost map, obstacles, targets and the k-NN edges (arrows) in ``ax``.
+
+    Parameters
+    ----------
+    graph : NavigationGraph
+    cost_map : (ny, nz), N
+    A : (m [+ n], m [+ n]), optional
+        Adjacency whose finite entries are drawn as edges; default: the target edges.
+    vehicle_positions : (n, 2), optional
+        Drawn as start vertices (their edges come from ``A`` when it includes them).
+    routes : list of vertex lists, optional
+        Drawn over the graph (vertex m + k = vehicle k).
+    names : list of str, optional
+        Target labels (default: indices).
+    """
+    y0, y1, z0, z1 = graph.grid.extent
+    cm = np.asarray(cost_map, dtype=float)
+    im = ax.imshow(cm.T, origin="lower", extent=(y0, y1, z0, z1), cmap="viridis")
+    blocked = np.ma.masked_where(graph.free.T, np.ones_like(cm.T))
+    ax.imshow(blocked, origin="lower", extent=(y0, y1, z0, z1), cmap="gray", vmin=0, vmax=2)
+    pts = graph.targets
+    if vehicle_positions is not None:
+        pts = np.concatenate([pts, np.asarray(vehicle_positions, float)])
+    if A is None:
+        A = np.where(graph.edge_mask, 1.0, np.inf)
+    ii, jj = np.nonzero(np.isfinite(A) & ~np.eye(len(A), dtype=bool))
+    for i, j in zip(ii, jj, strict=True):
+        ax.annotate("", xy=pts[j], xytext=pts[i],
+                    arrowprops=dict(arrowstyle="-|>", color="w", lw=0.8, alpha=0.8,
+                                    shrinkA=4, shrinkB=4))
+    for r in routes or []:
+        ax.plot(*pts[r].T, color="tab:red", lw=2.2)
+    ax.scatter(*graph.targets.T, s=40, c="tab:orange", edgecolors="k", zorder=5)
+    for i, p in enumerate(graph.targets):
+        label = names[i] if names is not None else str(i)
+        ax.annotate(label, p, xytext=(4, 4), textcoords="offset points", color="w", fontsize=7)
+    if vehicle_positions is not None:
+        ax.scatter(*np.asarray(vehicle_positions, float).T, s=45, marker="s", c="tab:green",
+                   edgecolors="k", zorder=5)
+    ax.set_xlim(y0, y1)
+    ax.set_ylim(z0, z1)
+    ax.set_xlabel("y (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_title(title, fontsize=9)
+    return im
+
+
+def draw_adjacency(ax, A, *, title="adjacency matrix (black: no edge)"):
+    """Fig. 6(d): the adjacency matrix as an image; missing edges (inf) in black."""
+    a = np.asarray(A, dtype=float)
+    masked = np.ma.masked_invalid(np.where(np.isfinite(a), a, np.nan))
+    cmap = plt.get_cmap("viridis").copy()
+    cmap.set_bad("black")
+    im = ax.imshow(masked, cmap=cmap, interpolation="nearest")
+    ax.set_xlabel("to vertex j")
+    ax.set_ylabel("from vertex i")
+    ax.set_title(title, fontsize=9)
+    return im
+
+
+def navigation_graph_figure(path_or_axes, scenario=None, *, graph=None, cost_map=None):
+    """The paper's Fig. 6(c)(d): the navigation graph over a cost map and its adjacency matrix.
+
+    Parameters
+    ----------
+    path_or_axes : str or Path, or a pair of Axes
+        Where to save the PNG, or the (graph, matrix) Axes to draw into.
+    scenario : Scenario, optional
+        Supplies the graph and, by default, the cost map of the TRUE field
+        (Fig. 6 uses perfect information).
+    graph : NavigationGraph, optional
+        Instead of the scenario's.
+    cost_map : (ny, nz), optional
+        Instead of the true cost map.
+
+    Returns
+    -------
+    Path or None
+        The saved file when a path was given.
+    """
+    names = None
+    if graph is None:
+        if scenario is None:
+            raise ValueError("navigation_graph_figure needs a scenario or a graph")
+        graph = NavigationGraph.from_scenario(scenario)
+    if scenario is not None:
+        names = [t.name or str(i) for i, t in enumerate(scenario.targets)]
+    if cost_map is None:
+        if scenario is None:
+            raise ValueError("navigation_graph_figure needs a cost_map or a scenario")
+        from windward.world import field_from_config
+
+        cost_map = np.linalg.norm(field_from_config(scenario.field).on_grid(graph.grid), axis=-1)
+    T = graph.target_adjacency(cost_map)
+    if isinstance(path_or_axes, (str, Path)):
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 4.5),
+                                       gridspec_kw={"width_ratios": [1.7, 1]})
+        im1 = draw_navigation_graph(ax1, graph, cost_map, names=names)
+        fig.colorbar(im1, ax=ax1, label="cost map |mean force| (N)", shrink=0.8)
+        im2 = draw_adjacency(ax2, T)
+        fig.colorbar(im2, ax=ax2, label="edge cost", shrink=0.8)
+        fig.tight_layout()
+        path = Path(path_or_axes)
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        return path
+    ax1, ax2 = path_or_axes
+    draw_navigation_graph(ax1, graph, cost_map, names=names)
+    draw_adjacency(ax2, T)
+    return None
