@@ -20,10 +20,12 @@ import windward
 from windward.scenario import (
     MAX_FILE_BYTES,
     MAX_YAML_NODES,
+    Rect,
     Scenario,
     ScenarioError,
     apply_overrides,
     bundled_scenarios,
+    check_consistency,
     load_scenario,
     parse_override,
     scenario_json_schema,
@@ -361,30 +363,68 @@ def _rect_distance(p, r) -> float:
     return math.hypot(dy, dz)
 
 
+def _small_world(obstacle: dict, target) -> dict:
+    """10 m x 5 m, 0.5 m cells, one obstacle kept within y [2, 8]; the start and the
+    second target sit in far corners, so only the first target can collide."""
+    return {
+        "world": {
+            "bounds": {"y_min": 0.0, "y_max": 10.0, "z_min": 0.0, "z_max": 5.0},
+            "cell_size_m": 0.5,
+            "obstacles": [obstacle],
+        },
+        "team": {"starts": [[0.25, 0.25]]},
+        "targets": [{"position": list(target)}, {"position": [9.75, 4.75]}],
+        "routing": {"k_nearest": 1},
+    }
+
+
 @SETTINGS
-@given(st.floats(-1.0, 21.0), st.floats(-1.0, 11.0))
-def test_target_position_accepted_iff_free(y, z):
-    """Oracle (independent geometry): a target must be rejected when it is outside the
-    bounds or within the vehicle radius of an obstacle; it must be accepted when it is
-    inside the bounds and its whole grid cell keeps at least the radius from every
-    obstacle (dense sampling of the cell, 1-Lipschitz distance)."""
-    base = load_scenario("paper")
-    b, r, cell = base.world.bounds, base.vehicle.radius_m, base.world.cell_size_m
-    override = [f"targets.0.position=[{y!r}, {z!r}]"]
-    inside = b.y_min <= y <= b.y_max and b.z_min <= z <= b.z_max
-    near = any(_rect_distance((y, z), ob) <= r for ob in base.world.obstacles)
-    if not inside or near:
-        assert_rejected("targets.0.position", load_scenario, "paper", override)
+@given(
+    st.floats(2.0, 6.0),
+    st.floats(0.0, 3.0),
+    st.floats(0.1, 2.0),
+    st.floats(0.1, 2.0),
+    st.floats(-0.5, 10.5),
+    st.floats(-0.5, 5.5),
+)
+def test_target_position_accepted_iff_free(oy, oz, ow, oh, y, z):
+    """Oracle (independent geometry, radius r = 0.2 m): a target must be rejected when
+    it is outside the bounds, within r of the obstacle, or in a cell that some sample
+    shows within r; it must be accepted when it is inside and every point of its cell
+    keeps more than r (dense samples, 1-Lipschitz distance)."""
+    obstacle = {"y_min": oy, "y_max": oy + ow, "z_min": oz, "z_max": min(oz + oh, 5.0)}
+    data = _small_world(obstacle, (y, z))
+    ob = Rect(**obstacle)
+    r, cell = 0.2, 0.5
+    inside = 0.0 <= y <= 10.0 and 0.0 <= z <= 5.0
+    if not inside or _rect_distance((y, z), ob) <= r:
+        assert_rejected("targets.0.position", _checked, data)
         return
-    iy = min(int((y - b.y_min) // cell), round((b.y_max - b.y_min) / cell) - 1)
-    iz = min(int((z - b.z_min) // cell), round((b.z_max - b.z_min) / cell) - 1)
+    iy, iz = min(int(y // cell), 19), min(int(z // cell), 9)
     ticks = np.linspace(0.0, cell, 11)
     step = ticks[1] * math.sqrt(2) / 2  # every cell point is within this of a sample
-    corners = [(b.y_min + iy * cell + u, b.z_min + iz * cell + v) for u in ticks for v in ticks]
-    clearance = min(_rect_distance(c, ob) for c in corners for ob in base.world.obstacles)
-    if clearance - step > r:
-        assert load_scenario("paper", override).targets[0].position == (y, z)
-    # otherwise the cell is (or may be) blocked: either answer is consistent with the rule
+    samples = [(iy * cell + u, iz * cell + v) for u in ticks for v in ticks]
+    clearance = min(_rect_distance(c, ob) for c in samples)
+    if clearance < r:
+        assert_rejected("targets.0.position", _checked, data)
+    elif clearance - step > r:
+        assert _checked(data).targets[0].position == (y, z)
+    # otherwise the cell is within sampling error of the radius: either answer is right
+
+
+def _checked(data: dict) -> Scenario:
+    """Schema validation, then the cross-field checks load_scenario runs."""
+    scenario = Scenario.model_validate(data)
+    check_consistency(scenario)
+    return scenario
+
+
+def test_point_near_an_obstacle_corner_uses_euclidean_inflation():
+    # corner (5.82, 3.32); the target is 0.19 m off along both axes (0.27 m away) and its
+    # cell [6, 6.5] x [3.5, 4] keeps 0.25 m > r = 0.2 m: free, so accepted
+    obstacle = {"y_min": 5.0, "y_max": 5.82, "z_min": 0.0, "z_max": 3.32}
+    assert _checked(_small_world(obstacle, (6.01, 3.51))).targets[0].position == (6.01, 3.51)
+    assert_rejected("targets.0.position", _checked, _small_world(obstacle, (5.95, 3.45)))
 
 
 # --------------------------------------------------------------------------- files
