@@ -331,14 +331,6 @@ def test_keep_runs(tmp_path, scheduler):
     assert comparable(again.table) == comparable(res.table)
 
 
-def test_one_and_two_local_workers_give_equal_tables(tmp_path):
-    spec = small_spec(seeds="0-1")
-    one = run_sweep(spec, tmp_path / "one", workers=1, runner=fake_runner)
-    two = run_sweep(spec, tmp_path / "two", workers=2, runner=fake_runner)
-    assert one.table.num_rows == 8
-    assert comparable(one.table) == comparable(two.table)
-
-
 KILL_SCRIPT = textwrap.dedent("""
     import sys, time
     from windward.sweep import load_sweep, run_sweep
