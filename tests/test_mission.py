@@ -24,9 +24,10 @@ def test_short_mission_writes_complete_run_dir(paper, strategy, tmp_path):
     result = run_mission(paper, strategy, seed=1)
     out = result.save(tmp_path / "run", replay=(strategy == "adaptive"))
     names = {p.name for p in out.iterdir()}
-    assert {"scenario.yaml", "summary.json", "timeseries.parquet", "events.json", "figures"} <= names
+    expected = {"scenario.yaml", "summary.json", "timeseries.parquet", "events.json", "figures"}
+    assert expected <= names
     summary = json.loads((out / "summary.json").read_text())
-    for key in (
+    for key in (  # issue 5's list
         "mean_target_uncertainty", "per_target_mean_uncertainty", "edge_cost_error_first",
         "edge_cost_error_last", "min_vehicle_separation", "mean_tracking_error", "collisions",
         "fallbacks", "routing_iterations", "sim_time_s", "wall_time_s",
@@ -78,6 +79,9 @@ def test_routing_event_keeps_unvisited_goals(paper):
     mission = Mission(paper, "adaptive", seed=0)
     state = mission.initial_state()
     old = list(state.goals)
+    # vehicle 0 reached its goal: the goal's cell has just been observed many times
+    goal_point = mission.targets[old[0]]
+    state.belief.update(np.repeat(goal_point[None], 20, axis=0), np.zeros((20, 2)))
     arrived = np.zeros(paper.n_vehicles, dtype=bool)
     arrived[0] = True
     mission._route(state, arrived)

@@ -88,11 +88,11 @@ def cmd_show(args) -> int:
     if what == "scenario":
         plots.save(plots.scenario_figure(s), out)
     elif what == "graph":
-        plots.save(plots.navigation_figure(s), out)
+        plots.save(plots.environment_figure_for(s), out)
     elif what == "plan":
-        from windward.planning.figures import planning_step_figure
+        from windward.planning.figures import planning_step_png
 
-        planning_step_figure(s, out, seed=args.seed)
+        planning_step_png(out, s, seed=args.seed)
     print(f"wrote {out}")
     return 0
 

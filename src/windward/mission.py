@@ -18,6 +18,7 @@ vehicle from where it is.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -101,6 +102,7 @@ class MissionState:
     tracking_error_sum: float = 0.0
     tracking_error_count: int = 0
     routing_wall_s: float = 0.0
+    global_wall_s: float = 0.0
     records: dict[str, list] = field(default_factory=dict)
     paths: list[np.ndarray] = field(default_factory=list)  # (n, 2) every PATH_RECORD_PERIOD_S
 
@@ -180,12 +182,10 @@ class Mission:
         old_next = [r[0] if r else None for r in state.routes]
         state.routes = [list(r) for r in decision.routes]
         state.goals = list(decision.goals)
+        wall = time.perf_counter() - t0
         for i, route in enumerate(state.routes):
             if route[0] != old_next[i]:
-                state.fleet = self.fleet.set_goal(
-                    state.fleet, i, self.targets[route[0]], state.belief
-                )
-        wall = time.perf_counter() - t0
+                self._set_goal(state, i, route[0])
         state.routing_wall_s += wall
         plan = getattr(decision, "plan", None)
         state.events.append(
@@ -216,9 +216,14 @@ class Mission:
             if not route:
                 arrived[i] = True
             elif moved:
-                state.fleet = self.fleet.set_goal(state.fleet, i, self.targets[route[0]],
-                                                  state.belief)
+                self._set_goal(state, i, route[0])
         return arrived
+
+    def _set_goal(self, state: MissionState, i: int, target: int) -> None:
+        """Global planning (Sect. 3.2) for vehicle ``i`` towards ``target``."""
+        t0 = time.perf_counter()
+        state.fleet = self.fleet.set_goal(state.fleet, i, self.targets[target], state.belief)
+        state.global_wall_s += time.perf_counter() - t0
 
     # ------------------------------------------------------------------ records
 
@@ -296,11 +301,16 @@ class Mission:
         return MissionResult.from_state(self, state, time.perf_counter() - wall0)
 
 
+@functools.cache
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n, k=1)
+
+
 def _pair_distances(pos: np.ndarray) -> np.ndarray:
     """Distances of all vehicle pairs (i < j), (n (n - 1) / 2,)."""
-    n = len(pos)
-    i, j = np.triu_indices(n, k=1)
-    return np.hypot(*(pos[i] - pos[j]).T)
+    i, j = _pairs(len(pos))
+    d = pos[i] - pos[j]
+    return np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
 
 
 # --------------------------------------------------------------------------- results
@@ -341,6 +351,8 @@ class MissionResult:
     truth_target_edges: np.ndarray
     grid: object
     global_trajectories: list = field(default_factory=list)
+    final_plans: list = field(default_factory=list)
+    final_routes: list = field(default_factory=list)
 
     @classmethod
     def from_state(cls, mission: Mission, state: MissionState, wall_time_s: float):
@@ -350,8 +362,12 @@ class MissionResult:
         per_target = _time_mean(t, unc)
         fs = state.fleet
         n = len(state.routes)
-        timers = dict(getattr(fs, "timers", {}) or {})
-        timers["routing_wall_s"] = state.routing_wall_s
+        timers = {
+            "routing_s": state.routing_wall_s,
+            "global_planner_s": state.global_wall_s,
+            "local_planner_s": fs.timing.get("replan_s", 0.0),
+            "dynamics_and_belief_s": fs.timing.get("dynamics_s", 0.0),
+        }
         summary = {
             "scenario": mission.scenario.name,
             "strategy": mission.strategy_name,
@@ -386,7 +402,9 @@ class MissionResult:
             truth_cost_map=mission.truth_cost_map,
             truth_target_edges=mission.truth_target_edges,
             grid=mission.grid,
-            global_trajectories=list(getattr(fs, "global_trajectories", []) or []),
+            global_trajectories=list(fs.global_trajectories),
+            final_plans=list(fs.plans),
+            final_routes=[list(r) for r in state.routes],
         )
 
     def timeseries_columns(self) -> dict[str, np.ndarray]:

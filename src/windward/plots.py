@@ -251,3 +251,147 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8) -> Path:
     anim.save(path, writer=PillowWriter(fps=fps), dpi=70)
     plt.close(fig)
     return path
+
+
+def draw_graph(ax, points: np.ndarray, A: np.ndarray, color="w", lw: float = 0.8) -> None:
+    """Directed edges of the navigation graph (finite off-diagonal entries of A (m, m))
+    between the (m, 2) vertex positions; a pair joined both ways is drawn once, solid,
+    a one-way edge dashed (Fig. 6(c))."""
+    m = len(points)
+    finite = np.isfinite(A[:m, :m]) & ~np.eye(m, dtype=bool)
+    for i, j in zip(*np.nonzero(finite), strict=True):
+        both = finite[j, i]
+        if both and j < i:
+            continue
+        ax.plot(*zip(points[i], points[j], strict=True), color=color, lw=lw, alpha=0.8,
+                ls="-" if both else "--", zorder=4)
+
+
+def draw_adjacency(ax, A: np.ndarray, title: str | None = None, vmax=None):
+    """Adjacency matrix as an image, black where there is no edge (Fig. 6(d))."""
+    cmap = plt.get_cmap("viridis").with_extremes(bad="k")
+    masked = np.ma.masked_invalid(np.where(np.eye(len(A), dtype=bool), np.nan, A))
+    im = ax.imshow(masked, cmap=cmap, vmin=0, vmax=vmax, interpolation="nearest")
+    ax.set_xlabel("to vertex j")
+    ax.set_ylabel("from vertex i")
+    ax.set_xticks(range(len(A)))
+    ax.set_yticks(range(len(A)))
+    ax.tick_params(labelsize=6)
+    if title:
+        ax.set_title(title)
+    return im
+
+
+def environment_figure(scenario, grid: Grid, truth_cost_map: np.ndarray, A_truth: np.ndarray):
+    """The paper's Fig. 6: (a) true field, (b) its cost map, (c) the navigation graph,
+    (d) the adjacency matrix with the true edge costs."""
+    from windward.world import field_from_config
+
+    force = field_from_config(scenario.field).on_grid(grid)
+    fig, axes = plt.subplots(2, 2, figsize=(12, 6.6), constrained_layout=True,
+                             gridspec_kw={"width_ratios": [1.6, 1]})
+    every = max(1, int(round(max(grid.shape) / 30)))
+    im = draw_field(axes[0, 0], grid, force, every=every, title="(a) true disturbance force")
+    fig.colorbar(im, ax=axes[0, 0], label="|D| (N)", shrink=0.8)
+    im = draw_cost_map(axes[1, 0], grid, truth_cost_map, title="(b, c) cost map of the truth "
+                       "and navigation graph")
+    fig.colorbar(im, ax=axes[1, 0], label="cost (N)", shrink=0.8)
+    pts = np.array([t.position for t in scenario.targets])
+    draw_graph(axes[1, 0], pts, A_truth)
+    for ax in (axes[0, 0], axes[1, 0]):
+        draw_obstacles(ax, scenario.world.obstacles, scenario.vehicle.radius_m)
+        draw_targets(ax, scenario.targets, scenario.team.starts)
+        y0, y1, z0, z1 = grid.extent
+        ax.set_xlim(y0, y1)
+        ax.set_ylim(z0, z1)
+    im = draw_adjacency(axes[1, 1], A_truth, title="(d) adjacency, true edge costs")
+    fig.colorbar(im, ax=axes[1, 1], label="edge cost", shrink=0.8)
+    axes[0, 1].axis("off")
+    axes[0, 1].text(0.0, 0.9, f"scenario {scenario.name}\n{scenario.description}\n\n"
+                    f"{scenario.n_vehicles} vehicles, {len(scenario.targets)} targets, "
+                    f"k = {scenario.routing.k_nearest}\nbeta = {scenario.routing.beta:g}, "
+                    f"delta = {scenario.routing.delta:g}", va="top", fontsize=9,
+                    transform=axes[0, 1].transAxes)
+    return fig
+
+
+def snapshots_figure(result):
+    """The paper's Fig. 7: executed trajectories, current goals and routes over the belief's
+    cost map (top) and the adjacency on the belief (bottom), at the start, middle and end."""
+    snaps = result.snapshots
+    scenario, grid = result.scenario, result.grid
+    fig, axes = plt.subplots(2, len(snaps), figsize=(5.2 * len(snaps), 6.4),
+                             constrained_layout=True, squeeze=False,
+                             gridspec_kw={"height_ratios": [1, 1.1]})
+    vmax = float(max(result.truth_cost_map.max(), max(s.cost_map.max() for s in snaps)))
+    finite = np.concatenate([s.target_edges[np.isfinite(s.target_edges)] for s in snaps])
+    amax = float(finite.max()) if finite.size else None
+    pts = np.array([t.position for t in scenario.targets])
+    path_t = np.arange(len(result.paths)) * 0.1
+    colors = _vehicle_colors(scenario.n_vehicles)
+    for k, snap in enumerate(snaps):
+        ax = axes[0, k]
+        draw_cost_map(ax, grid, snap.cost_map, vmax=vmax, title=f"t = {snap.t:.0f} s")
+        draw_obstacles(ax, scenario.world.obstacles)
+        draw_targets(ax, scenario.targets, labels=False)
+        upto = int(np.searchsorted(path_t, snap.t, side="right"))
+        _draw_paths(ax, result.paths, upto=max(upto, 1))
+        _draw_goals(ax, scenario, snap.goals)
+        for i, route in enumerate(snap.routes):
+            seq = np.vstack([snap.positions[i][None], pts[route]]) if route else None
+            if seq is not None:
+                ax.plot(seq[:, 0], seq[:, 1], ls=":", color=colors[i], lw=1.5)
+        y0, y1, z0, z1 = grid.extent
+        ax.set_xlim(y0, y1)
+        ax.set_ylim(z0, z1)
+        im = draw_adjacency(axes[1, k], snap.target_edges, vmax=amax)
+    fig.colorbar(im, ax=axes[1, :].tolist(), label="edge cost on the belief", shrink=0.8)
+    fig.suptitle(f"Fig. 7: {scenario.name} / {result.strategy}, seed {result.seed} "
+                 "(cyan rings: current goals; dotted: routes)", fontsize=10)
+    return fig
+
+
+def environment_figure_for(scenario):
+    """Fig. 6 for a scenario without a mission: truth, cost map, graph, true adjacency."""
+    from windward.routing import NavigationGraph
+    from windward.world import field_from_config, world_grid
+
+    grid = world_grid(scenario.world)
+    cost = np.linalg.norm(field_from_config(scenario.field).on_grid(grid), axis=-1)
+    graph = NavigationGraph.from_scenario(scenario)
+    return environment_figure(scenario, grid, cost, graph.target_adjacency(cost))
+
+
+def final_plan_figure(result, vehicle: int = 0):
+    """The paper's Fig. 5 at the end of a mission for one vehicle: the belief's cost map,
+    its route, global trajectory, CL-RRT tree, chosen branch and executed path."""
+    from windward.planning.figures import draw_planning_step
+
+    fig, ax = plt.subplots(figsize=(10, 5.2), constrained_layout=True)
+    pts = np.array([t.position for t in result.scenario.targets])
+    route = result.final_routes[vehicle] if result.final_routes else []
+    start = result.paths[-1, vehicle]
+    route_pts = np.vstack([start[None], pts[route]]) if route else None
+    draw_planning_step(
+        ax, result.grid, result.snapshots[-1].cost_map, result.scenario,
+        result.global_trajectories[vehicle] if result.global_trajectories else None,
+        result.final_plans[vehicle] if result.final_plans else None,
+        executed=result.paths[-min(len(result.paths), 200):, vehicle], route=route_pts,
+    )
+    ax.set_title(f"Fig. 5: vehicle {vehicle} at t = {result.snapshots[-1].t:.0f} s "
+                 f"({result.scenario.name} / {result.strategy}); last 20 s executed")
+    return fig
+
+
+def mission_figures(result, directory) -> list[Path]:
+    """Write the paper's Figs. 5-10 for one mission into ``directory``."""
+    d = Path(directory)
+    return [
+        save(final_plan_figure(result), d / "fig5_planning_step.png"),
+        save(environment_figure(result.scenario, result.grid, result.truth_cost_map,
+                                result.truth_target_edges), d / "fig6_environment.png"),
+        save(snapshots_figure(result), d / "fig7_snapshots.png"),
+        save(edge_cost_error_figure(result), d / "fig8_edge_cost_error.png"),
+        save(uncertainty_figure(result), d / "fig9_uncertainty.png"),
+        save(separation_figure(result), d / "fig10_separation.png"),
+    ]

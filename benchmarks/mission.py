@@ -1,0 +1,68 @@
+"""Mission speed: simulated seconds per wall second on one core, and where the time goes.
+
+Usage::
+
+    python benchmarks/mission.py [--duration 600] [--scenario paper] [--strategy adaptive]
+
+Runs one mission pinned to one core (``os.sched_setaffinity``; BLAS threads
+limited to 1) and prints the real-time factor (simulated / wall seconds: the
+baseline is real time itself), the wall time of each planning level from the
+mission's own timers, and the top functions of a cProfile run of the same mission.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import os
+import pstats
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper")
+    ap.add_argument("--strategy", default="adaptive")
+    ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--profile-duration", type=float, default=60.0,
+                    help="simulated seconds of the profiled run (profiling slows it)")
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+    from windward import load_scenario
+    from windward.mission import run_mission
+
+    scenario = load_scenario(args.scenario)
+    run_mission(scenario, args.strategy, args.seed, duration=2.0)  # warm up (JIT, imports)
+    t0 = time.perf_counter()
+    result = run_mission(scenario, args.strategy, args.seed, duration=args.duration)
+    wall = time.perf_counter() - t0
+    s = result.summary
+    print(f"{args.scenario}/{args.strategy} seed {args.seed}: {s['sim_time_s']:.0f} s simulated "
+          f"in {wall:.2f} s wall on one core -> {s['sim_time_s'] / wall:.1f}x real time "
+          f"(target >= 50x)")
+    levels = {k: v for k, v in s.items() if k.startswith("time_")}
+    for k, v in sorted(levels.items(), key=lambda kv: -kv[1]):
+        print(f"  {k[5:]:<22} {v:8.2f} s  {100 * v / wall:5.1f} %")
+    print(f"  routing iterations {s['routing_iterations']}, visits {s['visits']}, "
+          f"fallbacks {s['fallbacks']}")
+
+    prof = cProfile.Profile()
+    prof.enable()
+    run_mission(scenario, args.strategy, args.seed, duration=args.profile_duration)
+    prof.disable()
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(15)
+    print(f"\ncProfile of a {args.profile_duration:g} s mission, top functions by own time:")
+    print("\n".join(buf.getvalue().splitlines()[6:26]))
+
+
+if __name__ == "__main__":
+    main()
