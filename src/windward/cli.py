@@ -359,6 +359,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_set(p)
     p.set_defaults(func=cmd_paper)
 
+    from windward import cli_sweep
+
+    p = sub.add_parser(
+        "sweep", help="parameter sweeps over scenarios, strategies and seeds on Dask",
+        description="Run a sweep file (a base scenario, a grid or zip of --set-style "
+        "overrides, strategies, seeds) as one Dask task per run: a local cluster by default, "
+        "or an existing scheduler with --scheduler. Results land in DIR/results.parquet with "
+        "an aggregate figure and table; a sweep started again with the same arguments runs "
+        "only the missing tasks. Bundled sweep: center-noise.",
+    )
+    cli_sweep.configure_parser(p)
+    p.set_defaults(func=cli_sweep.run_from_args)
+
     return parser
 
 

@@ -668,6 +668,8 @@ def load_scenario(name_or_path: str | Path, overrides: Iterable[str] = ()) -> Sc
     >>> s.mission.duration_s
     60.0
     """
+    if isinstance(overrides, str):
+        overrides = [overrides]  # one override given as a plain string
     text, base_dir = _read_text(name_or_path)
     data = safe_yaml_load(text)
     if not isinstance(data, dict):
