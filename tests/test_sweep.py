@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import itertools
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -68,6 +69,8 @@ def fake_runner(scenario, strategy, seed, duration, run_dir):
         raise RuntimeError("planned failure")
     rng = np.random.default_rng([seed, int(delta), STRATEGIES.index(strategy)])
     time.sleep(float(rng.uniform(0.0, 0.03)))  # tasks finish out of submission order
+    if seed == 2:
+        logging.getLogger("windward.fake").warning("seed 2 is noisy")
     if run_dir is not None:
         run_dir.mkdir()
         (run_dir / "summary.json").write_text("{}")
@@ -287,6 +290,7 @@ def test_sweep_table_matches_direct_calls(tmp_path, scheduler):
         else:
             assert row["error"] is None
             assert {k: row[k] for k in want} == want
+            assert row["warnings"] == (task.seed == 2)  # counted, not printed
     assert "label" not in res.table.column_names
     assert pq.read_table(res.results_path).equals(res.table)
     assert sorted(p.stem for p in (tmp_path / "tasks").glob("*.json")) == sorted(

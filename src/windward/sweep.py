@@ -31,7 +31,9 @@ with 1 or N workers and across resumes; only the wall-clock metrics
 (``wall_time_s``, ``real_time_factor``, ``time_*``) differ.
 
 Failed runs are recorded (``error`` column, metrics null) and the sweep goes
-on; a restarted sweep retries them.
+on; a restarted sweep retries them. Warnings a run logs are counted in the
+``warnings`` column (the first messages kept in its record) instead of filling
+the terminal.
 
 Summary metrics to columns: numbers (and booleans, as 0/1) become one column
 each; a list of numbers such as ``per_target_mean_uncertainty`` is expanded
@@ -99,7 +101,8 @@ MAX_SWEEP_BYTES = 1 << 20
 MAX_TASKS = 100_000
 MAX_SEED = 2**32 - 1
 RECORD_FORMAT = 1  # bump when the meaning of a task record changes
-RESERVED_COLUMNS = ("task_id", "strategy", "seed", "error")
+RESERVED_COLUMNS = ("task_id", "strategy", "seed", "warnings", "error")
+MAX_KEPT_WARNINGS = 20
 Runner = Callable[..., Mapping[str, Any]]
 
 # --------------------------------------------------------------------------- schema
@@ -554,8 +557,49 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
+class _Collect(logging.Handler):
+    """Keeps the warnings a run logs (they go into its record, not the worker's stderr)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.count = 0
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.count += 1
+        if len(self.messages) < MAX_KEPT_WARNINGS:
+            self.messages.append(f"{record.name}: {record.getMessage()}"[:500])
+
+
+@contextmanager
+def _collect_warnings() -> Iterator[_Collect]:
+    # a sweep's terminal would otherwise fill with every run's warnings; one worker
+    # thread per process (the default cluster) keeps the runs' messages apart
+    logger = logging.getLogger("windward")
+    handler, propagate = _Collect(), logger.propagate
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        yield handler
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = propagate
+
+
 def _execute_task(task: SweepTask, runner: Runner, run_dir: str | None) -> dict[str, Any]:
-    """Run one task on a worker; a failure becomes a record with ``error``."""
+    """Run one task on a worker; a failure becomes a record with ``error``.
+
+    Warnings logged under ``windward`` during the run are counted in the record's
+    ``warnings`` (the first few messages kept in ``warning_messages``).
+    """
+    with _collect_warnings() as collected:
+        record = _execute_quietly(task, runner, run_dir)
+    record["warnings"] = collected.count
+    record["warning_messages"] = collected.messages
+    return record
+
+
+def _execute_quietly(task: SweepTask, runner: Runner, run_dir: str | None) -> dict[str, Any]:
     record: dict[str, Any] = {
         "format": RECORD_FORMAT,
         "task_id": task.task_id,
@@ -717,6 +761,7 @@ def build_table(
             [None if v is None else (v if is_int else float(v)) for v in vals],
             pa.int64() if is_int else pa.float64(),
         )
+    columns["warnings"] = pa.array([rec.get("warnings") for _, rec in rows], pa.int64())
     columns["error"] = pa.array([rec.get("error") for _, rec in rows], pa.string())
     return pa.table(columns)
 
