@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -31,12 +32,24 @@ examples:
   windward sweep center-noise
   windward sweep center-noise --seeds 0-1 --set mission.duration_s=60
   windward sweep my-sweep.yaml --scheduler tcp://login-node:8786 --out /scratch/me/sweep1
+
+exit status: 0 every run succeeded; 1 some run failed (its error is in the table,
+a rerun retries it); 2 bad input (one line on stderr); 130 interrupted (finished
+runs are kept; rerun the same command to resume)
 """
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add the ``sweep`` arguments to ``parser`` (a sub-command parser) and return it."""
-    parser.description = DESCRIPTION
+    """Add the ``sweep`` arguments to ``parser`` (a sub-command parser) and return it.
+
+    A description the caller already gave is kept (wrapped to 78 columns); the
+    examples go in the epilog.
+    """
+    if parser.description:
+        parser.description = "\n\n".join(
+            textwrap.fill(par, 78) for par in parser.description.split("\n\n"))
+    else:
+        parser.description = DESCRIPTION
     parser.epilog = EPILOG
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument(
