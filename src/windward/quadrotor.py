@@ -82,6 +82,12 @@ class QuadrotorParams:
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"QuadrotorParams.{name} must be finite and > 0, got {value}")
 
+    def as_array(self) -> np.ndarray:
+        """(9,) float64: mass, inertia, kp, kv, kR, kOmega, max_thrust, max_moment, gravity
+        (the packed form the compiled kernels of :mod:`windward._kernels` take)."""
+        return np.array([self.mass, self.inertia, self.kp, self.kv, self.kR, self.kOmega,
+                         self.max_thrust, self.max_moment, self.gravity], dtype=float)
+
     @classmethod
     def from_config(cls, vehicle: VehicleConfig) -> QuadrotorParams:
         """Parameters of a scenario's ``vehicle`` section."""

@@ -36,9 +36,12 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
+from windward import _kernels
+from windward.belief import DisturbanceBelief
 from windward.quadrotor import QuadrotorParams, rk4_step
 from windward.scenario import Rect
 from windward.world import point_in_obstacle
@@ -80,18 +83,44 @@ class ClosedLoopPropagator:
         Rollout step (s), ``planning.clrrt.rollout_dt_s``.
     bounds : (y_min, y_max, z_min, z_max)
         Extent that sample points are clipped into (the belief's grid).
+    backend : {"numba", "numpy"}
+        ``"numba"`` (default) runs the compiled kernel :func:`windward._kernels.rollout_branches`
+        when the sampler is ``belief.sample`` or :func:`zero_disturbance`; ``"numpy"`` (and
+        any other sampler) the vectorized numpy reference. Both give the same result from the
+        same generator state: the kernel applies ``belief.sample``'s ``mean + chol(cov) e``
+        to the standard normals ``e`` the reference would draw.
     """
 
     params: QuadrotorParams
     disturbance: DisturbanceSampler
     dt: float
     bounds: tuple[float, float, float, float]
+    backend: str = "numba"
+
+    def __post_init__(self):
+        if self.backend not in ("numba", "numpy"):
+            raise ValueError(f"backend must be 'numba' or 'numpy', got {self.backend!r}")
+
+    def _compiled_belief(self):
+        """(aware, belief) when the compiled kernel can stand in for the sampler, else None."""
+        if self.backend != "numba":
+            return None
+        if self.disturbance is zero_disturbance:
+            return False, None
+        belief = getattr(self.disturbance, "__self__", None)
+        if not (isinstance(belief, DisturbanceBelief)
+                and getattr(self.disturbance, "__func__", None) is DisturbanceBelief.sample):
+            return None
+        y0, y1, z0, z1 = self.bounds
+        if not belief.grid.contains(np.array([[y0, z0], [y1, z1]])).all():
+            return None  # the reference raises cell_of's error for points off the grid
+        return True, belief
 
     def rollout(self, x0, ref_start, ref_vel, n_steps, rng: np.random.Generator):
         """Simulate B branches along straight references, vectorized.
 
         Branch b follows ``p_d(tau) = ref_start[b] + ref_vel[b] tau`` (v_d = ref_vel, a_d = 0)
-        for ``n_steps[b]`` steps and then holds its end point (v_d = 0).
+        for ``n_steps[b]`` steps; after that its states repeat the end state.
 
         Parameters
         ----------
@@ -99,15 +128,45 @@ class ClosedLoopPropagator:
         ref_start, ref_vel : (B, 2) ndarray, m and m/s
         n_steps : (B,) int ndarray, >= 1
         rng : numpy.random.Generator
-            Drives the disturbance sampler.
+            Drives the disturbance sampler: S = max(n_steps) draws of (B, 2), one per step.
 
         Returns
         -------
         states : (S + 1, B, 6) ndarray
-            S = max(n_steps); ``states[0] = x0``.
+            ``states[0] = x0``; ``states[k] = states[n_steps[b]]`` for k > n_steps[b].
         saturated : (S, B) bool ndarray
-            Thrust at a limit at the start of each step.
+            Thrust at a limit at the start of each step (False after the branch's end).
+
+        Raises
+        ------
+        ValueError
+            If a state turns non-finite (the sampler cannot place it in a cell).
         """
+        compiled = self._compiled_belief()
+        if compiled is None:
+            return self._rollout_numpy(x0, ref_start, ref_vel, n_steps, rng)
+        aware, belief = compiled
+        x = np.ascontiguousarray(x0, dtype=float)
+        n_steps = np.ascontiguousarray(n_steps, dtype=np.int64)
+        lo = np.array([self.bounds[0], self.bounds[2]])
+        hi = np.array([self.bounds[1], self.bounds[3]])
+        if aware:
+            e = rng.standard_normal((int(n_steps.max()), len(x), 2))
+            mean = np.ascontiguousarray(belief.mean, dtype=float)
+            cov = np.ascontiguousarray(belief.cov, dtype=float)
+            origin = np.asarray(belief.grid.origin, dtype=float)
+            cell = belief.grid.cell_size
+        else:
+            e, mean, cov = np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2))
+            origin, cell = lo, 1.0
+        return _kernels.rollout_branches(
+            self.params.as_array(), x, np.ascontiguousarray(ref_start, dtype=float),
+            np.ascontiguousarray(ref_vel, dtype=float), n_steps, float(self.dt), lo, hi, e,
+            mean, cov, origin, float(cell), aware,
+        )
+
+    def _rollout_numpy(self, x0, ref_start, ref_vel, n_steps, rng):
+        """The numpy reference of :meth:`rollout` (any sampler)."""
         x = np.asarray(x0, dtype=float)
         n_steps = np.asarray(n_steps)
         s_max = int(n_steps.max())
@@ -132,6 +191,10 @@ class ClosedLoopPropagator:
                 self.params, x, ref[2 * k], ref[2 * k + 1], ref[2 * k + 2], d, dt
             )
             states[k + 1] = x
+        # a branch ends after its own steps: repeat its end state
+        k_idx = np.arange(s_max + 1)[:, None]
+        states = states[np.minimum(k_idx, n_steps[None, :]), np.arange(len(x))[None, :]]
+        saturated &= k_idx[:-1] < n_steps[None, :]
         return states, saturated
 
 
@@ -153,6 +216,14 @@ class ValidityChecker:
     obstacles: tuple[Rect, ...]
     radius_m: float
     max_pitch_rad: float
+
+    @cached_property
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds (4,) and obstacles (K, 4), rows (y_min, y_max, z_min, z_max), for the
+        compiled kernels."""
+        b = self.bounds
+        return (np.array([b.y_min, b.y_max, b.z_min, b.z_max], dtype=float),
+                _kernels.pack_rects(self.obstacles))
 
     def collides(self, points) -> np.ndarray:
         """Bool (...,): the (..., 2) points lie out of bounds or within ``radius_m`` of an
@@ -375,9 +446,7 @@ class CLRRT:
         while tried < self.expansions:
             b = min(self.batch_size, self.expansions - tried)
             samples = self._samples(requests, goals, b, rng)  # (P, B, 2)
-            d2 = np.sum((ref[:, None, :, :] - samples[:, :, None, :]) ** 2, axis=-1)
-            d2 = np.where((np.arange(cap) < count[:, None])[:, None, :], d2, np.inf)
-            par = np.argmin(d2, axis=2)  # (P, B)
+            par = self._nearest(ref, count, samples)  # (P, B)
             start = ref[rows, par]
             delta = samples - start
             length = np.linalg.norm(delta, axis=-1)
@@ -392,17 +461,7 @@ class CLRRT:
                 n_steps.ravel(), rng,
             )
             # ---- 3. feasibility along each edge's own steps
-            k_idx = np.arange(xs.shape[0])[:, None]
-            # the root state is where the vehicle already is: judge each edge on its own steps
-            within = (k_idx >= 1) & (k_idx <= n_steps.ravel()[None, :])
-            valid = (self.checker.valid_states(xs) | ~within).all(axis=0)
-            run = sat_run[rows, par].ravel().copy()
-            worst = run.copy()
-            for k in range(xs.shape[0] - 1):
-                active = k < n_steps.ravel()
-                run = np.where(active, np.where(sat[k], run + dt, 0.0), run)
-                worst = np.maximum(worst, run)
-            valid &= worst <= self.max_saturation_s + 1e-12
+            valid, run = self._feasible(xs, sat, n_steps.ravel(), sat_run[rows, par].ravel())
             valid = valid.reshape(n_req, b)
             # ---- append feasible children
             pos = count[:, None] + np.cumsum(valid, axis=1) - 1
@@ -458,6 +517,42 @@ class CLRRT:
                                    False, float(score[best - 1]), parent[i, :n].copy(),
                                    tree_paths, steps[i, :n].copy(), chain, tried))
         return plans
+
+    def _nearest(self, ref, count, samples):
+        """(P, B) index of the tree node (by reference point) nearest each sample, among the
+        ``count[p]`` nodes of tree p."""
+        if self.propagator.backend == "numba":
+            return _kernels.nearest_nodes(ref, count, samples)
+        d2 = np.sum((ref[:, None, :, :] - samples[:, :, None, :]) ** 2, axis=-1)
+        d2 = np.where((np.arange(ref.shape[1]) < count[:, None])[:, None, :], d2, np.inf)
+        return np.argmin(d2, axis=2)
+
+    def _feasible(self, xs, sat, n_steps, run0):
+        """Per branch (B,): feasible, and its thrust-saturation run at the end (s).
+
+        Feasible: every state of the edge's own steps 1..n_steps passes
+        ``checker.valid_states`` (the root state is where the vehicle already is) and no run
+        of saturated steps, continuing the parent's ``run0``, exceeds ``max_saturation_s``.
+        """
+        dt = self.propagator.dt
+        if self.propagator.backend == "numba":
+            bounds, obstacles = self.checker.packed
+            return _kernels.branch_feasibility(
+                xs, sat, np.ascontiguousarray(n_steps, dtype=np.int64),
+                np.ascontiguousarray(run0, dtype=float), float(dt), bounds, obstacles,
+                float(self.checker.radius_m), float(self.checker.max_pitch_rad),
+                float(self.max_saturation_s),
+            )
+        k_idx = np.arange(xs.shape[0])[:, None]
+        within = (k_idx >= 1) & (k_idx <= n_steps[None, :])
+        valid = (self.checker.valid_states(xs) | ~within).all(axis=0)
+        run = run0.copy()
+        worst = run.copy()
+        for k in range(xs.shape[0] - 1):
+            active = k < n_steps
+            run = np.where(active, np.where(sat[k], run + dt, 0.0), run)
+            worst = np.maximum(worst, run)
+        return valid & (worst <= self.max_saturation_s + 1e-12), run
 
     def _samples(self, requests, goals, b: int, rng: np.random.Generator) -> np.ndarray:
         """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal."""

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from windward import _kernels
 from windward.belief import DisturbanceBelief, belief_from_scenario
 from windward.planning.clrrt import (
     CLRRT,
@@ -48,6 +49,26 @@ log = logging.getLogger(__name__)
 
 _GUIDE_POINTS = 12
 _PROGRESS_STEP_S = 0.05
+
+
+@dataclass(frozen=True)
+class ReferenceCache:
+    """Committed references of all vehicles at the half steps of steps ``k0 .. k1 - 1``.
+
+    Attributes
+    ----------
+    k0, k1 : int
+        First step covered and the step (a replan instant) where the cache ends.
+    ref : (2 (k1 - k0) + 1, n, 3, 2) ndarray
+        Reference rows (p_d, v_d, a_d) at ``t_k0 + j dt / 2``.
+    pred : (2 (k1 - k0) + 1, n, 2) ndarray
+        Positions the committed plans predicted at the same instants.
+    """
+
+    k0: int
+    k1: int
+    ref: np.ndarray
+    pred: np.ndarray
 
 
 @dataclass
@@ -91,6 +112,9 @@ class FleetState:
         CL-RRT calls so far.
     pending_dt : float
         Belief prediction time not yet applied (s).
+    references : ReferenceCache or None
+        The committed references evaluated from some step to the next replan instant
+        (derived from ``plans`` / ``hold``; rebuilt when they change).
     """
 
     t: float
@@ -112,6 +136,7 @@ class FleetState:
     replans: int = 0
     pending_dt: float = 0.0
     timing: dict = field(default_factory=lambda: {"replan_s": 0.0, "dynamics_s": 0.0})
+    references: ReferenceCache | None = None
 
     @property
     def n(self) -> int:
@@ -136,6 +161,11 @@ class Fleet:
         The planning / belief grid.
     free : (ny, nz) bool
         Passable cells (obstacles inflated by the vehicle radius are False).
+    backend : {"numba", "numpy"}
+        ``"numba"`` (default): the flying loop between replans and the CL-RRT rollouts run
+        as compiled kernels (:mod:`windward._kernels`, the true field evaluated exactly);
+        ``"numpy"``: the vectorized numpy reference. Same generator state, same flight
+        (to rounding).
 
     Examples
     --------
@@ -150,7 +180,11 @@ class Fleet:
     (1, 6)
     """
 
-    def __init__(self, scenario: Scenario, truth_field: DisturbanceField, grid: Grid, free):
+    def __init__(self, scenario: Scenario, truth_field: DisturbanceField, grid: Grid, free,
+                 backend: str = "numba"):
+        if backend not in ("numba", "numpy"):
+            raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
+        self.backend = backend
         self.scenario = scenario
         self.truth = truth_field
         self.grid = grid
@@ -169,6 +203,12 @@ class Fleet:
         self.measure_steps = max(1, int(round(1.0 / (rate_hz * m.dt_s))))
         self.aware = scenario.planning.disturbance_aware
         self.sensor_std = v.sensor_noise_std_N
+        # the compiled loop evaluates a DisturbanceField exactly; other fields: numpy loop
+        self._compiled = backend == "numba" and isinstance(truth_field, DisturbanceField)
+        if self._compiled:
+            self._params = self.params.as_array()
+            self._field = _kernels.pack_field(truth_field)
+            self._bounds, self._obstacles = self.checker.packed
 
     # ------------------------------------------------------------------ state
 
@@ -221,6 +261,7 @@ class Fleet:
         fs.global_trajectories[i] = None
         fs.plans[i] = None
         fs.hold[i] = fs.x[i, :2]
+        fs.references = None
 
     # ------------------------------------------------------------------ stepping
 
@@ -278,7 +319,7 @@ class Fleet:
         sampler = belief.sample if self.aware else zero_disturbance
         g = self.grid
         planner = CLRRT(
-            ClosedLoopPropagator(self.params, sampler, c.rollout_dt_s, g.extent),
+            ClosedLoopPropagator(self.params, sampler, c.rollout_dt_s, g.extent, self.backend),
             self.checker, cfg.nominal_speed_mps, expansions=c.expansions,
             batch_size=c.batch_size, sample_std_m=c.sample_std_m, segment_s=c.segment_s,
             max_saturation_s=c.max_saturation_s,
@@ -286,6 +327,7 @@ class Fleet:
             wall_clock_budget_s=c.wall_clock_budget_s,
         )
         plans = planner.plan(requests, rng_plan)
+        fs.references = None
         for i, plan in zip(ids, plans, strict=True):
             fs.plans[i] = plan
             fs.plan_t0[i] = fs.t
@@ -322,52 +364,101 @@ class Fleet:
                 pred[:, i] = plan.predicted_position(rel)
         return ref, pred
 
+    def _cached_references(self, fs: FleetState, chunk: int) -> tuple[ReferenceCache, int]:
+        """The reference cache covering steps ``fs.k .. fs.k + chunk - 1`` and the half-step
+        row of ``fs.k`` in it; rebuilt up to the next replan instant when it does not cover
+        them (after a replan or a cleared goal)."""
+        c = fs.references
+        if c is None or not (c.k0 <= fs.k and fs.k + chunk <= c.k1):
+            k1 = fs.k + self.replan_steps - fs.k % self.replan_steps
+            k1 = max(k1, fs.k + chunk)
+            half = fs.t + 0.5 * self.dt * np.arange(2 * (k1 - fs.k) + 1)
+            ref, pred = self._references(fs, half)
+            c = fs.references = ReferenceCache(fs.k, k1, ref, pred)
+        return c, 2 * (fs.k - c.k0)
+
     def _fly(self, fs: FleetState, belief, rng_truth, chunk: int) -> None:
+        """Fly ``chunk`` steps: true dynamics, observations into the belief, bookkeeping.
+
+        The truth generator gives, per step, the gust draw (n, 2) and, at measurement
+        steps, then the sensor noise (n, 2); both loops consume it in this order.
+        """
         started = time.perf_counter()
         dt = self.dt
-        n = fs.n
-        half = fs.t + 0.5 * dt * np.arange(2 * chunk + 1)
-        ref, pred = self._references(fs, half)
-        positions = np.empty((chunk, n, 2))
-        x = fs.x
-        params = self.params
-        truth = self.truth
-        obs_points, obs_z, obs_k = [], [], []
-        k0 = fs.k
-        for j in range(chunk):
-            d = truth.sample(x[:, :2], rng_truth)
-            if (k0 + j) % self.measure_steps == 0:
-                obs_points.append(x[:, :2].copy())
-                obs_z.append(d + self.sensor_std * rng_truth.standard_normal((n, 2)))
-                obs_k.append(j)
-            x, _ = rk4_step(params, x, ref[2 * j], ref[2 * j + 1], ref[2 * j + 2], d, dt)
-            positions[j] = x[:, :2]
+        cache, j0 = self._cached_references(fs, chunk)
+        measure = (fs.k + np.arange(chunk)) % self.measure_steps == 0
+        if self._compiled:
+            before, force, after, hit, x, sensor = self._fly_compiled(fs, cache, j0, chunk,
+                                                                       measure, rng_truth)
+        else:
+            before, force, after, hit, x, sensor = self._fly_numpy(fs, cache, j0, chunk,
+                                                                    measure, rng_truth)
         if not np.all(np.isfinite(x)):
             raise ValueError(f"vehicle state became non-finite at t = {fs.t + chunk * dt:.3f} s")
         fs.x = x
         # belief: predict up to each observation instant, then fuse it (time order)
         elapsed = 0
-        for j, p, z in zip(obs_k, obs_points, obs_z, strict=True):
+        for o, j in enumerate(np.flatnonzero(measure)):
             belief.predict(fs.pending_dt + (j - elapsed) * dt)
             fs.pending_dt = 0.0
             elapsed = j
+            p = before[j]
+            z = force[j] + self.sensor_std * sensor[o]
             inside = self.grid.contains(p)
-            if inside.any():
+            if inside.all():
+                belief.update(p, z)
+            elif inside.any():
                 belief.update(p[inside], z[inside])
         fs.pending_dt += (chunk - elapsed) * dt
         # tracking error against the committed prediction, collisions
-        err = np.linalg.norm(positions - pred[2::2], axis=-1)  # (chunk, n)
+        pred = cache.pred[j0 + 2 : j0 + 2 * chunk + 1 : 2]
+        err = np.sqrt(np.sum((after - pred) ** 2, axis=-1))  # (chunk, n)
         flying = np.array([p is not None for p in fs.plans])
         fs.tracking_error = err[-1]
         fs.tracking_error_sum += np.where(flying, err.sum(axis=0), 0.0)
         fs.tracking_steps += np.where(flying, chunk, 0)
-        hit = self.checker.collides(positions)
-        entering = hit & ~np.vstack([fs.in_collision[None], hit[:-1]])
-        fs.collisions += entering.sum(axis=0)
+        previous = np.concatenate([fs.in_collision[None], hit[:-1]])
+        fs.collisions += (hit & ~previous).sum(axis=0)
         fs.in_collision = hit[-1]
         fs.k += chunk
         fs.t = fs.k * dt
         fs.timing["dynamics_s"] += time.perf_counter() - started
+
+    def _fly_compiled(self, fs, cache, j0, chunk, measure, rng_truth):
+        """The flying loop as one kernel call (:func:`windward._kernels.fly_steps`)."""
+        n = fs.n
+        draws = rng_truth.standard_normal((chunk + int(measure.sum()), n, 2))
+        # draw rows in the numpy loop's order: step j's gust, then its sensor noise
+        gust_row = np.arange(chunk) + np.cumsum(measure) - measure
+        gust = draws if chunk == len(draws) else draws[gust_row]
+        sensor = draws[gust_row[measure] + 1]
+        x = np.array(fs.x, dtype=float, order="C")
+        table, values = self._field
+        before, force, after, hit = _kernels.fly_steps(
+            self._params, x, cache.ref, j0, chunk, self.dt, table, values, gust,
+            self._bounds, self._obstacles, float(self.checker.radius_m),
+        )
+        return before, force, after, hit, x, sensor
+
+    def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth):
+        """The numpy reference of the flying loop: RK4 and ``truth.sample`` per step."""
+        n = fs.n
+        x = fs.x
+        ref = cache.ref
+        before = np.empty((chunk, n, 2))
+        force = np.empty((chunk, n, 2))
+        after = np.empty((chunk, n, 2))
+        sensor = []
+        for j in range(chunk):
+            before[j] = x[:, :2]
+            force[j] = d = self.truth.sample(x[:, :2], rng_truth)
+            if measure[j]:
+                sensor.append(rng_truth.standard_normal((n, 2)))
+            r = j0 + 2 * j
+            x, _ = rk4_step(self.params, x, ref[r], ref[r + 1], ref[r + 2], d, self.dt)
+            after[j] = x[:, :2]
+        hit = self.checker.collides(after)
+        return before, force, after, hit, x, np.asarray(sensor).reshape(-1, n, 2)
 
 
 def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,

@@ -1,0 +1,477 @@
+"""Compiled (numba) kernels for the hot loops; the numpy code they mirror is the reference.
+
+Each kernel is an exact transcription, scalar by scalar and in the same order of
+operations, of a numpy reference elsewhere in the package; ``tests/test_kernels.py``
+checks every one against its reference to ~1e-12 on random batches:
+
+============================  ==================================================
+kernel                        numpy reference
+============================  ==================================================
+:func:`rk4_batch`             :func:`windward.quadrotor.rk4_step` (eq. 1, limits)
+:func:`rollout_branches`      :meth:`windward.planning.clrrt.ClosedLoopPropagator.rollout`
+                              with ``backend="numpy"`` (``belief.sample`` per step)
+:func:`field_sample`          :meth:`windward.world.DisturbanceField.sample`
+:func:`nearest_nodes`         the nearest-node search of ``CLRRT.plan`` (numpy backend)
+:func:`branch_feasibility`    the feasibility test of ``CLRRT.plan`` (numpy backend)
+:func:`collides`              :meth:`windward.planning.clrrt.ValidityChecker.collides`
+:func:`fly_steps`             the numpy loop of :class:`windward.planning.executor.Fleet`
+============================  ==================================================
+
+Randomness stays with the caller's ``numpy.random.Generator``: kernels take the standard
+normal draws ``e`` as an array and apply ``mean + chol(cov) e`` (belief) or
+``mean + sqrt(var) e`` (field) themselves, so the draws are the very numbers the numpy
+reference would have drawn from the same generator state.
+
+All kernels take float64 C-contiguous arrays (int64 step counts, bool flags) so that each
+compiles to one signature, cached on disk (``cache=True``); ``fastmath`` is off so the
+arithmetic is the reference's.
+
+Packed parameters
+-----------------
+``params`` (9,): mass, inertia, kp, kv, kR, kOmega, max_thrust, max_moment, gravity
+(:meth:`windward.quadrotor.QuadrotorParams.as_array`).
+
+``field`` (T, 12) rows, one per component of a :class:`~windward.world.DisturbanceField`
+(:func:`pack_field`): ``[kind, gust_var_y, gust_var_z, a0 .. a8]`` with kind 0 uniform
+``(fy, fz)``, 1 jet ``(cy, cz, uy, uz, ny, nz, strength, width, length)``, 2 vortex
+``(cy, cz, strength, core)``, 3 grid ``(offset, ny, nz, oy, oz, spacing, peak)`` whose
+(ny, nz, 2) samples start at ``offset`` in the flat ``grid_values`` array.
+
+Obstacles (K, 4): rows ``(y_min, y_max, z_min, z_max)``; bounds (4,) the same order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = [
+    "rk4_batch",
+    "rollout_branches",
+    "nearest_nodes",
+    "branch_feasibility",
+    "field_sample",
+    "collides",
+    "fly_steps",
+    "pack_field",
+    "pack_rects",
+]
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+KIND_UNIFORM, KIND_JET, KIND_VORTEX, KIND_GRID = 0, 1, 2, 3
+FIELD_WIDTH = 12
+
+
+# --------------------------------------------------------------------------- eq. (1)
+
+
+@_jit
+def _derivative(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, ay, az, dy, dz):
+    """Closed-loop derivative of one state (quadrotor._control + closed_loop_derivative)."""
+    m = pr[0]
+    kp = pr[2]
+    kv = pr[3]
+    g = pr[8]
+    fy = m * ay - kp * (x0 - py) - kv * (x3 - vy)
+    fz = m * (az + g) - kp * (x1 - pz) - kv * (x4 - vz)
+    s = math.sin(x2)
+    c = math.cos(x2)
+    raw = c * fz - s * fy
+    # np.clip(raw, 0, F_max), NaN passes through
+    thrust = raw
+    if raw < 0.0:
+        thrust = 0.0
+    elif raw > pr[6]:
+        thrust = pr[6]
+    saturated = raw != thrust
+    theta_d = math.atan2(-fy, fz)
+    moment = pr[4] * (theta_d - x2) - pr[5] * x5
+    if moment < -pr[7]:
+        moment = -pr[7]
+    elif moment > pr[7]:
+        moment = pr[7]
+    inv_m = 1.0 / m
+    return (
+        x3,
+        x4,
+        x5,
+        (dy - thrust * s) * inv_m,
+        (dz + thrust * c) * inv_m - g,
+        moment * (1.0 / pr[1]),
+        saturated,
+    )
+
+
+@_jit
+def _rk4(pr, x, r0, rm, r1, dy, dz, dt):
+    """One RK4 step of one state; r0, rm, r1 are (3, 2) reference rows. Updates x in place,
+    returns the saturation flag at the start of the step (quadrotor.rk4_step)."""
+    x0, x1, x2, x3, x4, x5 = x[0], x[1], x[2], x[3], x[4], x[5]
+    a0, a1, a2, a3, a4, a5, sat = _derivative(
+        pr, x0, x1, x2, x3, x4, x5, r0[0, 0], r0[0, 1], r0[1, 0], r0[1, 1], r0[2, 0], r0[2, 1],
+        dy, dz,
+    )
+    h = 0.5 * dt
+    b0, b1, b2, b3, b4, b5, _ = _derivative(
+        pr, x0 + h * a0, x1 + h * a1, x2 + h * a2, x3 + h * a3, x4 + h * a4, x5 + h * a5,
+        rm[0, 0], rm[0, 1], rm[1, 0], rm[1, 1], rm[2, 0], rm[2, 1], dy, dz,
+    )
+    c0, c1, c2, c3, c4, c5, _ = _derivative(
+        pr, x0 + h * b0, x1 + h * b1, x2 + h * b2, x3 + h * b3, x4 + h * b4, x5 + h * b5,
+        rm[0, 0], rm[0, 1], rm[1, 0], rm[1, 1], rm[2, 0], rm[2, 1], dy, dz,
+    )
+    d0, d1, d2, d3, d4, d5, _ = _derivative(
+        pr, x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3, x4 + dt * c4, x5 + dt * c5,
+        r1[0, 0], r1[0, 1], r1[1, 0], r1[1, 1], r1[2, 0], r1[2, 1], dy, dz,
+    )
+    w = dt / 6.0
+    x[0] = x0 + w * (a0 + 2.0 * (b0 + c0) + d0)
+    x[1] = x1 + w * (a1 + 2.0 * (b1 + c1) + d1)
+    x[2] = x2 + w * (a2 + 2.0 * (b2 + c2) + d2)
+    x[3] = x3 + w * (a3 + 2.0 * (b3 + c3) + d3)
+    x[4] = x4 + w * (a4 + 2.0 * (b4 + c4) + d4)
+    x[5] = x5 + w * (a5 + 2.0 * (b5 + c5) + d5)
+    return sat
+
+
+@_jit
+def rk4_batch(params, x, ref_t0, ref_mid, ref_t1, disturbance, dt):
+    """RK4 step of B states at once: (B, 6), refs (B, 3, 2), D (B, 2) -> x_next, saturated.
+
+    Mirrors :func:`windward.quadrotor.rk4_step` (no broadcasting: all arrays have B rows).
+    """
+    n = x.shape[0]
+    out = x.copy()
+    sat = np.empty(n, dtype=np.bool_)
+    for b in range(n):
+        sat[b] = _rk4(params, out[b], ref_t0[b], ref_mid[b], ref_t1[b],
+                      disturbance[b, 0], disturbance[b, 1], dt)
+    return out, sat
+
+
+# --------------------------------------------------------------------------- CL-RRT rollouts
+
+
+@_jit
+def _belief_draw(p0, p1, lo, hi, origin, cell_size, mean, cov, e0, e1):
+    """belief.sample at np.clip(p, lo, hi): mean + chol(cov) e of the point's cell."""
+    if not (math.isfinite(p0) and math.isfinite(p1)):
+        raise ValueError("rollout: a sample point is not finite (the state diverged)")
+    q0 = min(max(p0, lo[0]), hi[0])
+    q1 = min(max(p1, lo[1]), hi[1])
+    f0 = math.floor((q0 - origin[0]) / cell_size)
+    f1 = math.floor((q1 - origin[1]) / cell_size)
+    ny = mean.shape[0]
+    nz = mean.shape[1]
+    i = min(int(f0), ny - 1)
+    j = min(int(f1), nz - 1)
+    if i < 0 or j < 0:
+        raise ValueError("rollout: a sample point lies outside the belief grid")
+    # belief._chol2, closed form
+    l11 = math.sqrt(cov[i, j, 0, 0])
+    l21 = cov[i, j, 1, 0] / l11
+    v = cov[i, j, 1, 1] - l21 * l21
+    if v < 0.0:
+        v = 0.0
+    l22 = math.sqrt(v)
+    return mean[i, j, 0] + (l11 * e0 + 0.0 * e1), mean[i, j, 1] + (l21 * e0 + l22 * e1)
+
+
+@_jit
+def rollout_branches(params, x0, ref_start, ref_vel, n_steps, dt, lo, hi, e, mean, cov, origin,
+                     cell_size, aware):
+    """Roll out B branches along straight references (ClosedLoopPropagator.rollout).
+
+    Branch b follows ``p_d = ref_start[b] + ref_vel[b] tau`` for ``n_steps[b]`` steps; at
+    each step D is drawn from the belief cell (``mean`` (ny, nz, 2), ``cov`` (ny, nz, 2, 2))
+    holding the state's position clipped to [lo, hi], with the standard normals
+    ``e[k, b]`` (S, B, 2); ``aware`` False means D = 0. Steps after ``n_steps[b]`` repeat
+    the end state (``saturated`` False).
+
+    Returns states (S + 1, B, 6) and saturated (S, B).
+    """
+    n = x0.shape[0]
+    s_max = 0
+    for b in range(n):
+        s_max = max(s_max, n_steps[b])
+    states = np.empty((s_max + 1, n, 6))
+    saturated = np.zeros((s_max, n), dtype=np.bool_)
+    ref = np.zeros((3, 3, 2))
+    x = np.empty(6)
+    hdt = 0.5 * dt
+    for b in range(n):
+        x[:] = x0[b]
+        states[0, b] = x
+        k_end = n_steps[b]
+        seg_t = k_end * dt
+        for k in range(k_end):
+            for r in range(3):
+                tau = (2 * k + r) * hdt
+                ref[r, 0, 0] = ref_start[b, 0] + ref_vel[b, 0] * min(tau, seg_t)
+                ref[r, 0, 1] = ref_start[b, 1] + ref_vel[b, 1] * min(tau, seg_t)
+                on = tau <= seg_t + 1e-12
+                ref[r, 1, 0] = ref_vel[b, 0] if on else 0.0
+                ref[r, 1, 1] = ref_vel[b, 1] if on else 0.0
+            dy = 0.0
+            dz = 0.0
+            if aware:
+                dy, dz = _belief_draw(x[0], x[1], lo, hi, origin, cell_size, mean, cov,
+                                      e[k, b, 0], e[k, b, 1])
+            saturated[k, b] = _rk4(params, x, ref[0], ref[1], ref[2], dy, dz, dt)
+            states[k + 1, b] = x
+        for k in range(k_end, s_max):
+            states[k + 1, b] = x
+    return states, saturated
+
+
+@_jit
+def nearest_nodes(ref, count, samples):
+    """Index (P, B) of the node nearest each sample among the first ``count[p]`` nodes of
+    tree p (``ref`` (P, N, 2) node reference points, ``samples`` (P, B, 2)); ties go to the
+    lower index, as ``np.argmin`` over squared distances (the CL-RRT nearest-node search)."""
+    n_req = samples.shape[0]
+    n_b = samples.shape[1]
+    out = np.zeros((n_req, n_b), dtype=np.int64)
+    for p in range(n_req):
+        for b in range(n_b):
+            s0 = samples[p, b, 0]
+            s1 = samples[p, b, 1]
+            best = np.inf
+            arg = 0
+            for node in range(count[p]):
+                d2 = (ref[p, node, 0] - s0) ** 2 + (ref[p, node, 1] - s1) ** 2
+                if d2 < best:
+                    best = d2
+                    arg = node
+            out[p, b] = arg
+    return out
+
+
+# --------------------------------------------------------------------------- the true field
+
+
+def pack_field(field) -> tuple[np.ndarray, np.ndarray]:
+    """Pack a :class:`~windward.world.DisturbanceField` into (T, 12) rows and grid values.
+
+    Reads the field's evaluated components (``world._Term``: kind, parameters, gust
+    variance); :func:`field_sample` evaluates them exactly as ``_Term.evaluate`` does.
+    """
+    rows, chunks = [], []
+    offset = 0
+    for term in field._terms:
+        row = np.zeros(FIELD_WIDTH)
+        row[1:3] = term.gust_var
+        q = term.params
+        if term.kind == "uniform":
+            row[0] = KIND_UNIFORM
+            row[3:5] = q["force"]
+        elif term.kind == "jet":
+            row[0] = KIND_JET
+            row[3:12] = [*q["center"], *q["u"], *q["n"], q["strength"], q["width"], q["length"]]
+        elif term.kind == "vortex":
+            row[0] = KIND_VORTEX
+            row[3:7] = [*q["center"], q["strength"], q["core"]]
+        elif term.kind == "grid":
+            values = np.ascontiguousarray(q["values"], dtype=float)
+            row[0] = KIND_GRID
+            row[3:10] = [offset, values.shape[0], values.shape[1], *q["origin"], q["spacing"],
+                         q["peak"]]
+            chunks.append(values.ravel())
+            offset += values.size
+        else:
+            raise ValueError(f"pack_field: unknown component kind {term.kind!r}")
+        rows.append(row)
+    table = np.array(rows, dtype=float).reshape(-1, FIELD_WIDTH)
+    values = np.concatenate(chunks) if chunks else np.zeros(0)
+    return table, values
+
+
+@_jit
+def _bilinear(values, off, ny, nz, oy, oz, spacing, p0, p1):
+    """world._bilinear at one point, clamped; Python's negative indexing for 1-cell axes."""
+    u = min(max((p0 - oy) / spacing, 0.0), ny - 1.0)
+    v = min(max((p1 - oz) / spacing, 0.0), nz - 1.0)
+    i0 = min(int(math.floor(u)), ny - 2)
+    j0 = min(int(math.floor(v)), nz - 2)
+    fu = u - i0
+    fv = v - j0
+    ia = i0 % ny
+    ib = (i0 + 1) % ny
+    ja = j0 % nz
+    jb = (j0 + 1) % nz
+    out0 = 0.0
+    out1 = 0.0
+    for c in range(2):
+        val = (
+            values[off + (ia * nz + ja) * 2 + c] * (1 - fu) * (1 - fv)
+            + values[off + (ib * nz + ja) * 2 + c] * fu * (1 - fv)
+            + values[off + (ia * nz + jb) * 2 + c] * (1 - fu) * fv
+            + values[off + (ib * nz + jb) * 2 + c] * fu * fv
+        )
+        if c == 0:
+            out0 = val
+        else:
+            out1 = val
+    return out0, out1
+
+
+@_jit
+def _field_at(table, values, p0, p1):
+    """Mean force and per-axis gust variance at one point (DisturbanceField.sample)."""
+    m0 = 0.0
+    m1 = 0.0
+    v0 = 0.0
+    v1 = 0.0
+    for t in range(table.shape[0]):
+        row = table[t]
+        kind = int(row[0])
+        if kind == KIND_UNIFORM:
+            f0 = row[3]
+            f1 = row[4]
+            env = 1.0
+        elif kind == KIND_JET:
+            d0 = p0 - row[3]
+            d1 = p1 - row[4]
+            along = d0 * row[5] + d1 * row[6]
+            perp = d0 * row[7] + d1 * row[8]
+            env = math.exp(-0.5 * (perp / row[10]) ** 2 - 0.5 * (along / row[11]) ** 2)
+            f0 = row[9] * env * row[5]
+            f1 = row[9] * env * row[6]
+        elif kind == KIND_VORTEX:
+            d0 = p0 - row[3]
+            d1 = p1 - row[4]
+            r2 = d0 * d0 + d1 * d1
+            rc = row[6]
+            scale = row[5] * 2 * rc / (r2 + rc * rc)
+            f0 = scale * -d1
+            f1 = scale * d0
+            env = abs(scale) * math.sqrt(r2) / max(abs(row[5]), 1e-300)
+        else:
+            off = int(row[3])
+            ny = int(row[4])
+            nz = int(row[5])
+            f0, f1 = _bilinear(values, off, ny, nz, row[6], row[7], row[8], p0, p1)
+            env = math.sqrt(f0 * f0 + f1 * f1) / row[9] if row[9] > 0 else 0.0
+        m0 += f0
+        m1 += f1
+        v0 += env * row[1]
+        v1 += env * row[2]
+    return m0, m1, v0, v1
+
+
+@_jit
+def field_sample(table, values, points, e):
+    """Draws (N, 2) of the field at (N, 2) points with standard normals e (N, 2):
+    mean + sqrt(var) e, as DisturbanceField.sample."""
+    n = points.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        m0, m1, v0, v1 = _field_at(table, values, points[i, 0], points[i, 1])
+        out[i, 0] = m0 + math.sqrt(v0) * e[i, 0]
+        out[i, 1] = m1 + math.sqrt(v1) * e[i, 1]
+    return out
+
+
+# --------------------------------------------------------------------------- validity
+
+
+def pack_rects(rects) -> np.ndarray:
+    """(K, 4) float rows (y_min, y_max, z_min, z_max) of ``Rect``-like objects."""
+    return np.array([[r.y_min, r.y_max, r.z_min, r.z_max] for r in rects],
+                    dtype=float).reshape(-1, 4)
+
+
+@_jit
+def _collides(bounds, obstacles, radius, p0, p1):
+    if p0 < bounds[0] or p0 > bounds[1] or p1 < bounds[2] or p1 > bounds[3]:
+        return True
+    r2 = radius * radius
+    for o in range(obstacles.shape[0]):
+        dy = max(0.0, max(obstacles[o, 0] - p0, p0 - obstacles[o, 1]))
+        dz = max(0.0, max(obstacles[o, 2] - p1, p1 - obstacles[o, 3]))
+        if dy * dy + dz * dz <= r2:
+            return True
+    return False
+
+
+@_jit
+def collides(bounds, obstacles, radius, points):
+    """Bool (N,): the (N, 2) points are out of bounds or within ``radius`` of an obstacle."""
+    n = points.shape[0]
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        out[i] = _collides(bounds, obstacles, radius, points[i, 0], points[i, 1])
+    return out
+
+
+@_jit
+def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, radius,
+                       max_pitch, max_saturation):
+    """Per branch (B,): valid flag and the thrust-saturation run at its end.
+
+    Valid: every state of steps 1..n_steps[b] is in bounds, clear of the inflated
+    obstacles and within the pitch limit, and the longest run of saturated steps
+    (continuing ``run0[b]``, s) stays within ``max_saturation`` (+1e-12). Mirrors the
+    numpy feasibility test of CLRRT.plan.
+    """
+    n = states.shape[1]
+    valid = np.empty(n, dtype=np.bool_)
+    run_end = np.empty(n)
+    for b in range(n):
+        ok = True
+        for k in range(1, n_steps[b] + 1):
+            x = states[k, b]
+            if _collides(bounds, obstacles, radius, x[0], x[1]) or not (abs(x[2]) <= max_pitch):
+                ok = False
+                break
+        run = run0[b]
+        worst = run
+        for k in range(n_steps[b]):
+            run = run + dt if saturated[k, b] else 0.0
+            worst = max(worst, run)
+        valid[b] = ok and worst <= max_saturation + 1e-12
+        run_end[b] = run
+    return valid, run_end
+
+
+# --------------------------------------------------------------------------- executor
+
+
+@_jit
+def fly_steps(params, x, ref, j0, n_steps, dt, table, values, e_gust, bounds, obstacles,
+              radius):
+    """Fly n vehicles ``n_steps`` RK4 steps in the TRUE field (the executor's inner loop).
+
+    ``x`` (n, 6) is advanced in place. Step j uses reference rows ``ref[j0 + 2 j + r]``
+    (r = 0, 1, 2 for t, t + dt/2, t + dt; ref is (T, n, 3, 2)) and the force
+    ``field_sample`` at the state's position with ``e_gust[j]`` (n_steps, n, 2), held over
+    the step.
+
+    Returns ``before`` (n_steps, n, 2) positions at the start of each step, ``force``
+    (n_steps, n, 2) the forces drawn, ``after`` (n_steps, n, 2) positions at the end of
+    each step and ``hit`` (n_steps, n) whether ``after`` collides.
+    """
+    n = x.shape[0]
+    before = np.empty((n_steps, n, 2))
+    force = np.empty((n_steps, n, 2))
+    after = np.empty((n_steps, n, 2))
+    hit = np.empty((n_steps, n), dtype=np.bool_)
+    for j in range(n_steps):
+        k = j0 + 2 * j
+        for i in range(n):
+            xi = x[i]
+            m0, m1, v0, v1 = _field_at(table, values, xi[0], xi[1])
+            dy = m0 + math.sqrt(v0) * e_gust[j, i, 0]
+            dz = m1 + math.sqrt(v1) * e_gust[j, i, 1]
+            before[j, i, 0] = xi[0]
+            before[j, i, 1] = xi[1]
+            force[j, i, 0] = dy
+            force[j, i, 1] = dz
+            _rk4(params, xi, ref[k, i], ref[k + 1, i], ref[k + 2, i], dy, dz, dt)
+            after[j, i, 0] = xi[0]
+            after[j, i, 1] = xi[1]
+            hit[j, i] = _collides(bounds, obstacles, radius, xi[0], xi[1])
+    return before, force, after, hit
