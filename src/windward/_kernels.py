@@ -441,37 +441,58 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
 
 
 @_jit
-def fly_steps(params, x, ref, j0, n_steps, dt, table, values, e_gust, bounds, obstacles,
-              radius):
+def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measure, sensor_std,
+              bounds, obstacles, radius, flying, in_collision, collisions, error_sum,
+              error_steps, error_last):
     """Fly n vehicles ``n_steps`` RK4 steps in the TRUE field (the executor's inner loop).
 
-    ``x`` (n, 6) is advanced in place. Step j uses reference rows ``ref[j0 + 2 j + r]``
-    (r = 0, 1, 2 for t, t + dt/2, t + dt; ref is (T, n, 3, 2)) and the force
-    ``field_sample`` at the state's position with ``e_gust[j]`` (n_steps, n, 2), held over
-    the step.
+    Step j uses reference rows ``ref[j0 + 2 j + r]`` (r = 0, 1, 2 for t, t + dt/2, t + dt;
+    ``ref`` (T, n, 3, 2)) and the force drawn from the field at the state's position,
+    held over the step. ``draws`` (R, n, 2) are the standard normals in the numpy loop's
+    order: per step the gust draw, then, where ``measure[j]``, the sensor noise of the
+    observation ``force + sensor_std e`` taken at the start of the step.
 
-    Returns ``before`` (n_steps, n, 2) positions at the start of each step, ``force``
-    (n_steps, n, 2) the forces drawn, ``after`` (n_steps, n, 2) positions at the end of
-    each step and ``hit`` (n_steps, n) whether ``after`` collides.
+    In place: ``x`` (n, 6) advanced; per vehicle the tracking error against ``pred``
+    (T, n, 2) at the end of each step (``error_last``; ``error_sum`` and ``error_steps``
+    accumulate where ``flying``), ``collisions`` counts entries into a colliding position
+    (``in_collision`` holds the latest state).
+
+    Returns the observation points and values, each (number of measure steps, n, 2).
     """
     n = x.shape[0]
-    before = np.empty((n_steps, n, 2))
-    force = np.empty((n_steps, n, 2))
-    after = np.empty((n_steps, n, 2))
-    hit = np.empty((n_steps, n), dtype=np.bool_)
+    n_obs = 0
+    for j in range(n_steps):
+        if measure[j]:
+            n_obs += 1
+    obs_p = np.empty((n_obs, n, 2))
+    obs_z = np.empty((n_obs, n, 2))
+    row = 0
+    o = 0
     for j in range(n_steps):
         k = j0 + 2 * j
         for i in range(n):
             xi = x[i]
             m0, m1, v0, v1 = _field_at(table, values, xi[0], xi[1])
-            dy = m0 + math.sqrt(v0) * e_gust[j, i, 0]
-            dz = m1 + math.sqrt(v1) * e_gust[j, i, 1]
-            before[j, i, 0] = xi[0]
-            before[j, i, 1] = xi[1]
-            force[j, i, 0] = dy
-            force[j, i, 1] = dz
+            dy = m0 + math.sqrt(v0) * draws[row, i, 0]
+            dz = m1 + math.sqrt(v1) * draws[row, i, 1]
+            if measure[j]:
+                obs_p[o, i, 0] = xi[0]
+                obs_p[o, i, 1] = xi[1]
+                obs_z[o, i, 0] = dy + sensor_std * draws[row + 1, i, 0]
+                obs_z[o, i, 1] = dz + sensor_std * draws[row + 1, i, 1]
             _rk4(params, xi, ref[k, i], ref[k + 1, i], ref[k + 2, i], dy, dz, dt)
-            after[j, i, 0] = xi[0]
-            after[j, i, 1] = xi[1]
-            hit[j, i] = _collides(bounds, obstacles, radius, xi[0], xi[1])
-    return before, force, after, hit
+            e0 = xi[0] - pred[k + 2, i, 0]
+            e1 = xi[1] - pred[k + 2, i, 1]
+            err = math.sqrt(e0 * e0 + e1 * e1)
+            error_last[i] = err
+            if flying[i]:
+                error_sum[i] += err
+                error_steps[i] += 1
+            hit = _collides(bounds, obstacles, radius, xi[0], xi[1])
+            if hit and not in_collision[i]:
+                collisions[i] += 1
+            in_collision[i] = hit
+        row += 2 if measure[j] else 1
+        if measure[j]:
+            o += 1
+    return obs_p, obs_z

@@ -387,39 +387,22 @@ class Fleet:
         dt = self.dt
         cache, j0 = self._cached_references(fs, chunk)
         measure = (fs.k + np.arange(chunk)) % self.measure_steps == 0
-        if self._compiled:
-            before, force, after, hit, x, sensor = self._fly_compiled(fs, cache, j0, chunk,
-                                                                       measure, rng_truth)
-        else:
-            before, force, after, hit, x, sensor = self._fly_numpy(fs, cache, j0, chunk,
-                                                                    measure, rng_truth)
-        if not np.all(np.isfinite(x)):
+        fly = self._fly_compiled if self._compiled else self._fly_numpy
+        obs_points, obs_z = fly(fs, cache, j0, chunk, measure, rng_truth)
+        if not np.all(np.isfinite(fs.x)):
             raise ValueError(f"vehicle state became non-finite at t = {fs.t + chunk * dt:.3f} s")
-        fs.x = x
         # belief: predict up to each observation instant, then fuse it (time order)
         elapsed = 0
-        for o, j in enumerate(np.flatnonzero(measure)):
+        for j, p, z in zip(np.flatnonzero(measure), obs_points, obs_z, strict=True):
             belief.predict(fs.pending_dt + (j - elapsed) * dt)
             fs.pending_dt = 0.0
             elapsed = j
-            p = before[j]
-            z = force[j] + self.sensor_std * sensor[o]
             inside = self.grid.contains(p)
             if inside.all():
                 belief.update(p, z)
             elif inside.any():
                 belief.update(p[inside], z[inside])
         fs.pending_dt += (chunk - elapsed) * dt
-        # tracking error against the committed prediction, collisions
-        pred = cache.pred[j0 + 2 : j0 + 2 * chunk + 1 : 2]
-        err = np.sqrt(np.sum((after - pred) ** 2, axis=-1))  # (chunk, n)
-        flying = np.array([p is not None for p in fs.plans])
-        fs.tracking_error = err[-1]
-        fs.tracking_error_sum += np.where(flying, err.sum(axis=0), 0.0)
-        fs.tracking_steps += np.where(flying, chunk, 0)
-        previous = np.concatenate([fs.in_collision[None], hit[:-1]])
-        fs.collisions += (hit & ~previous).sum(axis=0)
-        fs.in_collision = hit[-1]
         fs.k += chunk
         fs.t = fs.k * dt
         fs.timing["dynamics_s"] += time.perf_counter() - started
@@ -428,37 +411,50 @@ class Fleet:
         """The flying loop as one kernel call (:func:`windward._kernels.fly_steps`)."""
         n = fs.n
         draws = rng_truth.standard_normal((chunk + int(measure.sum()), n, 2))
-        # draw rows in the numpy loop's order: step j's gust, then its sensor noise
-        gust_row = np.arange(chunk) + np.cumsum(measure) - measure
-        gust = draws if chunk == len(draws) else draws[gust_row]
-        sensor = draws[gust_row[measure] + 1]
         x = np.array(fs.x, dtype=float, order="C")
+        flying = np.array([p is not None for p in fs.plans])
         table, values = self._field
-        before, force, after, hit = _kernels.fly_steps(
-            self._params, x, cache.ref, j0, chunk, self.dt, table, values, gust,
-            self._bounds, self._obstacles, float(self.checker.radius_m),
+        in_collision = np.array(fs.in_collision, dtype=bool)
+        fs.tracking_error = np.empty(n)
+        obs_points, obs_z = _kernels.fly_steps(
+            self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values, draws,
+            measure, float(self.sensor_std), self._bounds, self._obstacles,
+            float(self.checker.radius_m), flying, in_collision, fs.collisions,
+            fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error,
         )
-        return before, force, after, hit, x, sensor
+        fs.x = x
+        fs.in_collision = in_collision
+        return obs_points, obs_z
 
     def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth):
-        """The numpy reference of the flying loop: RK4 and ``truth.sample`` per step."""
+        """The numpy reference of the flying loop: RK4 and ``truth.sample`` per step, then
+        tracking error and collisions over the chunk."""
         n = fs.n
         x = fs.x
         ref = cache.ref
-        before = np.empty((chunk, n, 2))
-        force = np.empty((chunk, n, 2))
         after = np.empty((chunk, n, 2))
-        sensor = []
+        obs_points, obs_z = [], []
         for j in range(chunk):
-            before[j] = x[:, :2]
-            force[j] = d = self.truth.sample(x[:, :2], rng_truth)
+            d = self.truth.sample(x[:, :2], rng_truth)
             if measure[j]:
-                sensor.append(rng_truth.standard_normal((n, 2)))
+                obs_points.append(x[:, :2].copy())
+                obs_z.append(d + self.sensor_std * rng_truth.standard_normal((n, 2)))
             r = j0 + 2 * j
             x, _ = rk4_step(self.params, x, ref[r], ref[r + 1], ref[r + 2], d, self.dt)
             after[j] = x[:, :2]
+        fs.x = x
+        # tracking error against the committed prediction, collisions
+        pred = cache.pred[j0 + 2 : j0 + 2 * chunk + 1 : 2]
+        err = np.linalg.norm(after - pred, axis=-1)  # (chunk, n)
+        flying = np.array([p is not None for p in fs.plans])
+        fs.tracking_error = err[-1]
+        fs.tracking_error_sum += np.where(flying, err.sum(axis=0), 0.0)
+        fs.tracking_steps += np.where(flying, chunk, 0)
         hit = self.checker.collides(after)
-        return before, force, after, hit, x, np.asarray(sensor).reshape(-1, n, 2)
+        entering = hit & ~np.vstack([fs.in_collision[None], hit[:-1]])
+        fs.collisions += entering.sum(axis=0)
+        fs.in_collision = hit[-1]
+        return obs_points, obs_z
 
 
 def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
