@@ -106,34 +106,48 @@ def _derivative(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, ay, az, dy, dz):
 
 
 @_jit
-def _rk4(pr, x, r0, rm, r1, dy, dz, dt):
-    """One RK4 step of one state; r0, rm, r1 are (3, 2) reference rows. Updates x in place,
-    returns the saturation flag at the start of the step (quadrotor.rk4_step)."""
-    x0, x1, x2, x3, x4, x5 = x[0], x[1], x[2], x[3], x[4], x[5]
+def _rk4_scalar(pr, x0, x1, x2, x3, x4, x5, p0y, p0z, v0y, v0z, a0y, a0z, pmy, pmz, vmy, vmz,
+                amy, amz, p1y, p1z, v1y, v1z, a1y, a1z, dy, dz, dt):
+    """One RK4 step of one state (quadrotor.rk4_step): the reference (p, v, a) at t,
+    t + dt/2 and t + dt; returns the next state's six values and the saturation flag
+    at the start of the step."""
     a0, a1, a2, a3, a4, a5, sat = _derivative(
-        pr, x0, x1, x2, x3, x4, x5, r0[0, 0], r0[0, 1], r0[1, 0], r0[1, 1], r0[2, 0], r0[2, 1],
-        dy, dz,
+        pr, x0, x1, x2, x3, x4, x5, p0y, p0z, v0y, v0z, a0y, a0z, dy, dz
     )
     h = 0.5 * dt
     b0, b1, b2, b3, b4, b5, _ = _derivative(
         pr, x0 + h * a0, x1 + h * a1, x2 + h * a2, x3 + h * a3, x4 + h * a4, x5 + h * a5,
-        rm[0, 0], rm[0, 1], rm[1, 0], rm[1, 1], rm[2, 0], rm[2, 1], dy, dz,
+        pmy, pmz, vmy, vmz, amy, amz, dy, dz,
     )
     c0, c1, c2, c3, c4, c5, _ = _derivative(
         pr, x0 + h * b0, x1 + h * b1, x2 + h * b2, x3 + h * b3, x4 + h * b4, x5 + h * b5,
-        rm[0, 0], rm[0, 1], rm[1, 0], rm[1, 1], rm[2, 0], rm[2, 1], dy, dz,
+        pmy, pmz, vmy, vmz, amy, amz, dy, dz,
     )
     d0, d1, d2, d3, d4, d5, _ = _derivative(
         pr, x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3, x4 + dt * c4, x5 + dt * c5,
-        r1[0, 0], r1[0, 1], r1[1, 0], r1[1, 1], r1[2, 0], r1[2, 1], dy, dz,
+        p1y, p1z, v1y, v1z, a1y, a1z, dy, dz,
     )
     w = dt / 6.0
-    x[0] = x0 + w * (a0 + 2.0 * (b0 + c0) + d0)
-    x[1] = x1 + w * (a1 + 2.0 * (b1 + c1) + d1)
-    x[2] = x2 + w * (a2 + 2.0 * (b2 + c2) + d2)
-    x[3] = x3 + w * (a3 + 2.0 * (b3 + c3) + d3)
-    x[4] = x4 + w * (a4 + 2.0 * (b4 + c4) + d4)
-    x[5] = x5 + w * (a5 + 2.0 * (b5 + c5) + d5)
+    return (
+        x0 + w * (a0 + 2.0 * (b0 + c0) + d0),
+        x1 + w * (a1 + 2.0 * (b1 + c1) + d1),
+        x2 + w * (a2 + 2.0 * (b2 + c2) + d2),
+        x3 + w * (a3 + 2.0 * (b3 + c3) + d3),
+        x4 + w * (a4 + 2.0 * (b4 + c4) + d4),
+        x5 + w * (a5 + 2.0 * (b5 + c5) + d5),
+        sat,
+    )
+
+
+@_jit
+def _rk4(pr, x, r0, rm, r1, dy, dz, dt):
+    """:func:`_rk4_scalar` on a (6,) state updated in place; r0, rm, r1 are (3, 2) rows."""
+    x[0], x[1], x[2], x[3], x[4], x[5], sat = _rk4_scalar(
+        pr, x[0], x[1], x[2], x[3], x[4], x[5],
+        r0[0, 0], r0[0, 1], r0[1, 0], r0[1, 1], r0[2, 0], r0[2, 1],
+        rm[0, 0], rm[0, 1], rm[1, 0], rm[1, 1], rm[2, 0], rm[2, 1],
+        r1[0, 0], r1[0, 1], r1[1, 0], r1[1, 1], r1[2, 0], r1[2, 1], dy, dz, dt,
+    )
     return sat
 
 
@@ -181,7 +195,7 @@ def _belief_draw(p0, p1, lo, hi, origin, cell_size, mean, cov, e0, e1):
 
 
 @_jit
-def rollout_branches(params, x0, ref_start, ref_vel, n_steps, dt, lo, hi, e, mean, cov, origin,
+def rollout_branches(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, e, mean, cov, origin,
                      cell_size, aware):
     """Roll out B branches along straight references (ClosedLoopPropagator.rollout).
 
@@ -193,37 +207,56 @@ def rollout_branches(params, x0, ref_start, ref_vel, n_steps, dt, lo, hi, e, mea
 
     Returns states (S + 1, B, 6) and saturated (S, B).
     """
-    n = x0.shape[0]
+    n = x0s.shape[0]
     s_max = 0
     for b in range(n):
         s_max = max(s_max, n_steps[b])
     states = np.empty((s_max + 1, n, 6))
     saturated = np.zeros((s_max, n), dtype=np.bool_)
-    ref = np.zeros((3, 3, 2))
-    x = np.empty(6)
     hdt = 0.5 * dt
     for b in range(n):
-        x[:] = x0[b]
-        states[0, b] = x
+        x0, x1, x2, x3, x4, x5 = x0s[b, 0], x0s[b, 1], x0s[b, 2], x0s[b, 3], x0s[b, 4], x0s[b, 5]
+        states[0, b] = x0s[b]
         k_end = n_steps[b]
         seg_t = k_end * dt
+        sy = ref_start[b, 0]
+        sz = ref_start[b, 1]
+        vy = ref_vel[b, 0]
+        vz = ref_vel[b, 1]
         for k in range(k_end):
-            for r in range(3):
-                tau = (2 * k + r) * hdt
-                ref[r, 0, 0] = ref_start[b, 0] + ref_vel[b, 0] * min(tau, seg_t)
-                ref[r, 0, 1] = ref_start[b, 1] + ref_vel[b, 1] * min(tau, seg_t)
-                on = tau <= seg_t + 1e-12
-                ref[r, 1, 0] = ref_vel[b, 0] if on else 0.0
-                ref[r, 1, 1] = ref_vel[b, 1] if on else 0.0
+            # reference at tau = (2k + r) dt / 2, r = 0, 1, 2: p_d = start + vel min(tau, T)
+            t0 = (2 * k) * hdt
+            tm = (2 * k + 1) * hdt
+            t1 = (2 * k + 2) * hdt
+            u0 = min(t0, seg_t)
+            um = min(tm, seg_t)
+            u1 = min(t1, seg_t)
+            # v_d = vel while tau <= T (+1e-12), else 0
+            v0y, v0z = (vy, vz) if t0 <= seg_t + 1e-12 else (0.0, 0.0)
+            vmy, vmz = (vy, vz) if tm <= seg_t + 1e-12 else (0.0, 0.0)
+            v1y, v1z = (vy, vz) if t1 <= seg_t + 1e-12 else (0.0, 0.0)
             dy = 0.0
             dz = 0.0
             if aware:
-                dy, dz = _belief_draw(x[0], x[1], lo, hi, origin, cell_size, mean, cov,
+                dy, dz = _belief_draw(x0, x1, lo, hi, origin, cell_size, mean, cov,
                                       e[k, b, 0], e[k, b, 1])
-            saturated[k, b] = _rk4(params, x, ref[0], ref[1], ref[2], dy, dz, dt)
-            states[k + 1, b] = x
+            x0, x1, x2, x3, x4, x5, sat = _rk4_scalar(
+                params, x0, x1, x2, x3, x4, x5,
+                sy + vy * u0, sz + vz * u0, v0y, v0z, 0.0, 0.0,
+                sy + vy * um, sz + vz * um, vmy, vmz, 0.0, 0.0,
+                sy + vy * u1, sz + vz * u1, v1y, v1z, 0.0, 0.0,
+                dy, dz, dt,
+            )
+            saturated[k, b] = sat
+            st = states[k + 1, b]
+            st[0] = x0
+            st[1] = x1
+            st[2] = x2
+            st[3] = x3
+            st[4] = x4
+            st[5] = x5
         for k in range(k_end, s_max):
-            states[k + 1, b] = x
+            states[k + 1, b] = states[k_end, b]
     return states, saturated
 
 
