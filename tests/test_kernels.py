@@ -1,0 +1,273 @@
+"""Compiled kernels against their numpy references (the oracle), on random batches.
+
+Every kernel in :mod:`windward._kernels` transcribes a numpy reference kept in the
+package; here both run on the same random inputs (and the same generator state where
+draws are involved) and must agree to ~1e-12, including saturating and edge cases.
+"""
+
+import numpy as np
+import pytest
+
+from windward import _kernels, load_scenario
+from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.planning.clrrt import (
+    CLRRT,
+    ClosedLoopPropagator,
+    PlanRequest,
+    ValidityChecker,
+    zero_disturbance,
+)
+from windward.planning.executor import Fleet
+from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
+from windward.scenario import (
+    GridComponent,
+    JetComponent,
+    Rect,
+    UniformComponent,
+    VortexComponent,
+)
+from windward.world import DisturbanceField, Grid, field_from_config, occupancy_grid, world_grid
+
+PARAMS = QuadrotorParams(0.5, 0.0025, 4.0, 3.0, 0.5, 0.06, 9.0, 0.5)
+ATOL = 1e-12
+
+
+def _random_states(rng, n, spread=1.0):
+    x = np.empty((n, 6))
+    x[:, :2] = rng.uniform([0.5, 0.5], [19.5, 9.5], (n, 2))
+    x[:, 2] = rng.normal(0, 0.4 * spread, n)
+    x[:, 3:5] = rng.normal(0, 1.5 * spread, (n, 2))
+    x[:, 5] = rng.normal(0, 2.0 * spread, n)
+    return x
+
+
+def _random_spd_belief(rng, grid):
+    a = rng.normal(0, 0.7, (*grid.shape, 2, 2))
+    cov = a @ np.swapaxes(a, -1, -2) + 0.05 * np.eye(2)
+    return DisturbanceBelief(grid, rng.normal(0, 1.0, (*grid.shape, 2)), cov, 0.01, 0.09)
+
+
+# --------------------------------------------------------------------------- eq. (1), RK4
+
+
+def test_rk4_batch_equals_rk4_step_including_saturation():
+    rng = np.random.default_rng(0)
+    n = 4000
+    x = _random_states(rng, n, spread=3.0)
+    refs = [np.stack([x[:, :2] + rng.normal(0, s, (n, 2)), rng.normal(0, s, (n, 2)),
+                      rng.normal(0, s, (n, 2))], axis=1) for s in (0.5, 2.0, 4.0)]
+    # large reference errors push thrust above F_max and below 0 and the moment to its limit
+    d = rng.normal(0, 3.0, (n, 2))
+    want, want_sat = rk4_step(PARAMS, x, *refs, d, 0.02)
+    got, got_sat = _kernels.rk4_batch(PARAMS.as_array(), x, *refs, d, 0.02)
+    np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
+    np.testing.assert_array_equal(got_sat, want_sat)
+    assert 0.05 < want_sat.mean() < 0.95  # both clipped and free thrust were exercised
+
+
+# --------------------------------------------------------------------------- rollouts
+
+
+@pytest.mark.parametrize("aware", [True, False])
+def test_rollout_kernel_equals_numpy_rollout(aware):
+    rng = np.random.default_rng(1)
+    grid = Grid((0.0, 0.0), (40, 20), 0.5)
+    belief = _random_spd_belief(rng, grid)
+    sampler = belief.sample if aware else zero_disturbance
+    n = 300
+    x0 = _random_states(rng, n)
+    start = x0[:, :2] + rng.normal(0, 0.2, (n, 2))
+    vel = rng.normal(0, 1.5, (n, 2))  # some branches leave the grid: draws use clipped points
+    steps = rng.integers(1, 25, n)
+    props = [ClosedLoopPropagator(PARAMS, sampler, 0.05, grid.extent, backend)
+             for backend in ("numba", "numpy")]
+    rngs = [np.random.default_rng(9), np.random.default_rng(9)]
+    (xs_k, sat_k), (xs_n, sat_n) = (p.rollout(x0, start, vel, steps, r)
+                                    for p, r in zip(props, rngs, strict=True))
+    assert xs_k.shape == xs_n.shape == (steps.max() + 1, n, 6)
+    np.testing.assert_allclose(xs_k, xs_n, rtol=0, atol=ATOL)
+    np.testing.assert_array_equal(sat_k, sat_n)
+    # both consumed the same draws from the generator
+    assert rngs[0].standard_normal() == rngs[1].standard_normal()
+    left = ~grid.contains(xs_n[-1, :, :2])
+    assert not aware or left.any()
+    assert sat_n.any() and not sat_n.all()
+
+
+def test_rollout_of_a_diverging_state_raises_in_both_backends():
+    grid = Grid((0.0, 0.0), (40, 20), 0.5)
+    belief = _random_spd_belief(np.random.default_rng(2), grid)
+    x0 = hover_state(np.array([[3.0, 3.0], [4.0, 4.0]]))
+    x0[1, 3] = np.nan
+    for backend in ("numba", "numpy"):
+        prop = ClosedLoopPropagator(PARAMS, belief.sample, 0.05, grid.extent, backend)
+        with pytest.raises(ValueError):
+            prop.rollout(x0, x0[:, :2], np.zeros((2, 2)), np.array([3, 3]),
+                         np.random.default_rng(0))
+
+
+def test_other_samplers_use_the_numpy_rollout():
+    """A sampler the kernel cannot transcribe runs the reference: same result, no error."""
+    grid = Grid((0.0, 0.0), (40, 20), 0.5)
+
+    def constant(points, rng):
+        return np.broadcast_to([0.7, -0.2], np.shape(points)).copy()
+
+    x0 = hover_state(np.array([[3.0, 3.0]]))
+    out = [ClosedLoopPropagator(PARAMS, constant, 0.05, grid.extent, b).rollout(
+        x0, x0[:, :2], np.array([[1.0, 0.0]]), np.array([10]), np.random.default_rng(0))[0]
+        for b in ("numba", "numpy")]
+    np.testing.assert_array_equal(out[0], out[1])
+
+
+def test_nearest_nodes_equals_argmin_with_ties_and_counts():
+    rng = np.random.default_rng(3)
+    ref = rng.integers(0, 4, (3, 60, 2)).astype(float)  # integer points: many exact ties
+    count = np.array([1, 17, 60])
+    samples = rng.integers(0, 4, (3, 80, 2)).astype(float) + rng.choice([0, 0.5], (3, 80, 2))
+    d2 = np.sum((ref[:, None] - samples[:, :, None]) ** 2, axis=-1)
+    d2 = np.where((np.arange(60) < count[:, None])[:, None, :], d2, np.inf)
+    np.testing.assert_array_equal(_kernels.nearest_nodes(ref, count, samples),
+                                  np.argmin(d2, axis=2))
+
+
+def _planner(backend, obstacles, sampler, max_saturation_s=0.5):
+    b = Rect(y_min=0.0, y_max=20.0, z_min=0.0, z_max=10.0)
+    checker = ValidityChecker(b, tuple(obstacles), 0.2, 0.6)
+    prop = ClosedLoopPropagator(PARAMS, sampler, 0.05, (0.0, 20.0, 0.0, 10.0), backend)
+    return CLRRT(prop, checker, 1.0, expansions=150, batch_size=50,
+                 max_saturation_s=max_saturation_s)
+
+
+def test_branch_feasibility_equals_the_numpy_test():
+    rng = np.random.default_rng(4)
+    obstacles = [Rect(y_min=5.0, y_max=6.0, z_min=0.0, z_max=3.5),
+                 Rect(y_min=9.0, y_max=9.5, z_min=4.0, z_max=7.0)]
+    n = 400
+    x0 = _random_states(rng, n, spread=1.0)
+    vel = rng.normal(0, 1.5, (n, 2))
+    steps = rng.integers(1, 21, n)
+    prop = ClosedLoopPropagator(PARAMS, zero_disturbance, 0.05, (0.0, 20.0, 0.0, 10.0))
+    xs, sat = prop.rollout(x0, x0[:, :2] + rng.normal(0, 1.0, (n, 2)), vel, steps, rng)
+    run0 = rng.choice([0.0, 0.1, 0.3], n)
+    results = []
+    for backend in ("numba", "numpy"):
+        planner = _planner(backend, obstacles, zero_disturbance, max_saturation_s=0.2)
+        results.append(planner._feasible(xs, sat, steps, run0))
+    (valid_k, run_k), (valid_n, run_n) = results
+    np.testing.assert_array_equal(valid_k, valid_n)
+    np.testing.assert_allclose(run_k, run_n, rtol=0, atol=ATOL)
+    assert 0.1 < valid_n.mean() < 0.9 and (run_n > 0).any()
+
+
+def test_clrrt_trees_equal_across_backends():
+    """The whole planner: same generator state, same trees and plans from both backends."""
+    s = load_scenario("paper")
+    belief = belief_from_scenario(s)
+    reqs = []
+    for a, g in ((np.array([1.0, 5.0]), np.array([4.0, 5.5])),
+                 (np.array([4.5, 1.5]), np.array([7.0, 1.2]))):  # past the pillar
+        reqs.append(PlanRequest(hover_state(a), a, g, a + np.linspace(0, 1, 12)[:, None] * (g - a)))
+    plans = [_planner(b, s.world.obstacles, belief.sample).plan(reqs, np.random.default_rng(5))
+             for b in ("numba", "numpy")]
+    for pk, pn in zip(*plans, strict=True):
+        np.testing.assert_array_equal(pk.tree_parent, pn.tree_parent)
+        np.testing.assert_array_equal(pk.chosen, pn.chosen)
+        np.testing.assert_allclose(pk.predicted_x, pn.predicted_x, rtol=0, atol=ATOL)
+        np.testing.assert_allclose(pk.reference.points, pn.reference.points, rtol=0, atol=ATOL)
+        assert pk.score == pytest.approx(pn.score, abs=ATOL)
+
+
+# --------------------------------------------------------------------------- the true field
+
+
+def _every_component_field(tmp_path):
+    rng = np.random.default_rng(6)
+    values = rng.normal(0, 1.0, (9, 6, 2))
+    path = tmp_path / "field.npy"
+    np.save(path, values)
+    return DisturbanceField([
+        UniformComponent(type="uniform", force_N=(0.3, -0.1), gust_std_N=0.05),
+        JetComponent(type="jet", center=(10.0, 5.0), direction=(1.0, -0.5), strength_N=2.5,
+                     width_m=1.5, length_m=2.5, gust_std_N=(0.3, 0.1)),
+        VortexComponent(type="vortex", center=(16.5, 6.0), strength_N=-0.6, core_radius_m=1.5,
+                        gust_std_N=0.1),
+        GridComponent(type="grid", path=str(path), origin=(2.0, 1.0), spacing_m=1.5,
+                      gust_std_N=0.2),
+    ])
+
+
+def test_field_sample_equals_disturbance_field_sample(tmp_path):
+    field = _every_component_field(tmp_path)
+    rng = np.random.default_rng(7)
+    # inside and well outside the gridded component (its clamped edges), the vortex centre
+    points = np.vstack([rng.uniform([-5, -5], [25, 15], (3000, 2)), [[16.5, 6.0]]])
+    table, values = _kernels.pack_field(field)
+    want = field.sample(points, np.random.default_rng(8))
+    got = _kernels.field_sample(table, values, points,
+                                np.random.default_rng(8).standard_normal(points.shape))
+    np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
+    np.testing.assert_allclose(_kernels.field_sample(table, values, points, np.zeros_like(points)),
+                               field.mean(points), rtol=0, atol=ATOL)
+
+
+def test_collides_equals_validity_checker(tmp_path):
+    rng = np.random.default_rng(10)
+    obstacles = (Rect(y_min=5.0, y_max=6.0, z_min=0.0, z_max=3.5),
+                 Rect(y_min=14.0, y_max=15.0, z_min=6.5, z_max=10.0))
+    checker = ValidityChecker(Rect(y_min=0.0, y_max=20.0, z_min=0.0, z_max=10.0), obstacles,
+                              0.2, 0.6)
+    corner = np.array([6.0, 3.5]) + 0.2 * np.array([np.cos(0.7), np.sin(0.7)])
+    points = np.vstack([rng.uniform([-1, -1], [21, 11], (5000, 2)), corner, [[20.0, 10.0]]])
+    bounds, obs = checker.packed
+    np.testing.assert_array_equal(_kernels.collides(bounds, obs, 0.2, points),
+                                  checker.collides(points))
+
+
+# --------------------------------------------------------------------------- the executor
+
+
+def _flight(backend, overrides, n_steps, stepwise=False):
+    s = load_scenario("paper", ["planning.clrrt.expansions=40", "planning.clrrt.batch_size=20",
+                                *overrides])
+    g = world_grid(s.world)
+    fleet = Fleet(s, field_from_config(s.field), g,
+                  ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
+    belief = belief_from_scenario(s)
+    rt, rp = (np.random.default_rng(q) for q in np.random.SeedSequence(3).spawn(2))
+    fs = fleet.init_state(np.asarray(s.team.starts))
+    for i in range(fs.n - 1):  # the last vehicle keeps hovering (no plan)
+        fleet.set_goal(fs, i, s.targets[i + 3].position, belief)
+    if stepwise:
+        for _ in range(n_steps):
+            fleet.step(fs, belief, rt, rp)
+    else:
+        fleet.advance(fs, belief, rt, rp, n_steps)
+    return fs, belief, rt
+
+
+@pytest.mark.parametrize("overrides", [
+    [],
+    # a gale pushes the vehicles into the walls: collision counting on both paths
+    ["field.components=[{type: uniform, force_N: [-7.0, 3.0], gust_std_N: 0.5}]"],
+])
+def test_fleet_flight_equals_across_backends(overrides):
+    (fk, bk, rk), (fn, bn, rn) = (_flight(b, overrides, 150) for b in ("numba", "numpy"))
+    np.testing.assert_allclose(fk.x, fn.x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(bk.mean, bn.mean, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(bk.cov, bn.cov, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fk.tracking_error_sum, fn.tracking_error_sum, rtol=1e-10)
+    np.testing.assert_array_equal(fk.tracking_steps, fn.tracking_steps)
+    np.testing.assert_array_equal(fk.collisions, fn.collisions)
+    np.testing.assert_array_equal(fk.in_collision, fn.in_collision)
+    assert rk.standard_normal() == rn.standard_normal()  # same draws consumed
+    if overrides:
+        assert fn.collisions.sum() > 0
+
+
+def test_compiled_step_equals_compiled_advance():
+    (a, ba, _), (b, bb, _) = (_flight("numba", [], 120, stepwise=w) for w in (False, True))
+    np.testing.assert_array_equal(a.x, b.x)
+    # the belief's prediction is applied in other splits of the same time: rounding only
+    np.testing.assert_allclose(ba.cov, bb.cov, rtol=1e-12)
+    np.testing.assert_allclose(ba.mean, bb.mean, rtol=1e-12)
