@@ -168,7 +168,8 @@ def test_overrides_apply_in_order_and_reach_nested_lists():
         ],
     )
     assert s.mission.seed == 5
-    assert s.targets[2].position == (7.5, 6.0)
+    base = load_scenario("paper")
+    assert s.targets[2].position == (base.targets[2].position[0], 6.0)
     assert s.team.starts[-1] == (12.0, 1.0)
     assert s.planning.clrrt.expansions == 17
     assert s.routing.backend == "ortools"

@@ -38,6 +38,8 @@ def _as_cell_vectors(value, grid: Grid, name: str) -> np.ndarray:
 def _as_cell_matrices(value, grid: Grid, name: str, allow_zero: bool = False) -> np.ndarray:
     a = np.asarray(value, dtype=float)
     target = (*grid.shape, 2, 2)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} holds NaN or infinite values")
     if a.ndim == 0:
         a = a * np.eye(2)
     elif a.shape == grid.shape and a.shape != (2, 2):  # on a 2 x 2 grid, (2, 2) is a matrix

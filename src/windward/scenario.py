@@ -239,7 +239,11 @@ class RoutingConfig(_Model):
     )
     backend: Literal["assignment", "ortools"] = "assignment"
     ortools_time_limit_s: PositiveFloat = 1.0
-    visit_radius_m: PositiveFloat = Field(0.5, description="a target is visited within this (m)")
+    visit_radius_m: PositiveFloat = Field(
+        0.25,
+        description="a target is visited within this distance of its cell centre (m); "
+        "at most half the cell size, so a visit observes the target's cell",
+    )
 
 
 class CLRRTConfig(_Model):
@@ -595,6 +599,12 @@ def check_consistency(s: Scenario) -> None:
         r = region.rect
         if r.y_max <= b.y_min or r.y_min >= b.y_max or r.z_max <= b.z_min or r.z_min >= b.z_max:
             raise ScenarioError(f"belief.process_noise_regions.{i}.rect", "lies outside the bounds")
+    if s.routing.visit_radius_m > cell / 2 + 1e-12:
+        raise ScenarioError(
+            "routing.visit_radius_m",
+            f"{s.routing.visit_radius_m:g} m exceeds half the cell size ({cell / 2:g} m): a "
+            "visit could miss the target's cell, whose uncertainty it should reduce",
+        )
     mission = s.mission
     if mission.dt_s > 0.05:
         raise ScenarioError(

@@ -28,8 +28,8 @@ belief:
 team:
   starts: [[2.0, 5.0]]
 targets:
-  - {name: goal, position: [18.0, 5.0]}
-  - {name: home, position: [2.0, 5.5]}
+  - {name: goal, position: [18.25, 5.25]}
+  - {name: home, position: [2.25, 5.75]}
 routing:
   k_nearest: 1
 mission:

@@ -43,22 +43,22 @@ vehicle:
 team:
   starts: [[1.0, 5.0], [19.0, 4.5], [10.0, 1.0]]
 targets:
-  - {name: west-low, position: [2.0, 2.0]}
-  - {name: west-high, position: [3.0, 8.0]}
-  - {name: inner-west, position: [7.5, 5.5]}
-  - {name: centre, position: [10.0, 5.0]}
-  - {name: south, position: [12.0, 2.0]}
-  - {name: north, position: [10.0, 8.5]}
-  - {name: east-low, position: [16.5, 2.5]}
-  - {name: east-high, position: [18.0, 8.0]}
-  - {name: south-west, position: [8.0, 1.5]}
-  - {name: inner-east, position: [13.5, 5.0]}
+  - {name: west-low, position: [2.25, 2.25]}
+  - {name: west-high, position: [3.25, 8.25]}
+  - {name: inner-west, position: [7.75, 5.75]}
+  - {name: centre, position: [10.25, 5.25]}
+  - {name: south, position: [12.25, 2.25]}
+  - {name: north, position: [10.25, 8.75]}
+  - {name: east-low, position: [16.75, 2.75]}
+  - {name: east-high, position: [18.25, 8.25]}
+  - {name: south-west, position: [8.25, 1.75]}
+  - {name: inner-east, position: [13.75, 5.25]}
 tour: [0, 1, 2, 5, 7, 9, 6, 4, 3, 8]
 routing:
   k_nearest: 4
   beta: 1.0
   delta: 20.0
-  visit_radius_m: 0.5
+  visit_radius_m: 0.25
 planning:
   disturbance_aware: true
   nominal_speed_mps: 1.0
