@@ -11,7 +11,9 @@ kernel                        numpy reference
 :func:`rollout_branches`      :meth:`windward.planning.clrrt.ClosedLoopPropagator.rollout`
                               with ``backend="numpy"`` (``belief.sample`` per step)
 :func:`field_sample`          :meth:`windward.world.DisturbanceField.sample`
-:func:`nearest_nodes`         the nearest-node search of ``CLRRT.plan`` (numpy backend)
+:func:`nearest_nodes`         the nearest-node search of ``CLRRT._steer`` (numpy backend)
+:func:`steer_branches`        ``CLRRT._steer``: nearest node and straight segment
+:func:`append_branches`       ``CLRRT._append``: feasible branches into the trees
 :func:`branch_feasibility`    the feasibility test of ``CLRRT.plan`` (numpy backend)
 :func:`collides`              :meth:`windward.planning.clrrt.ValidityChecker.collides`
 :func:`fly_steps`             the numpy loop of :class:`windward.planning.executor.Fleet`
@@ -51,6 +53,8 @@ __all__ = [
     "rk4_batch",
     "rollout_branches",
     "nearest_nodes",
+    "steer_branches",
+    "append_branches",
     "branch_feasibility",
     "field_sample",
     "collides",
@@ -281,6 +285,73 @@ def nearest_nodes(ref, count, samples):
                     arg = node
             out[p, b] = arg
     return out
+
+
+@_jit
+def steer_branches(ref, count, samples, max_len, step_len, dt, max_steps):
+    """CL-RRT steering (CLRRT._steer): for each sample (P, B, 2) its nearest node among the
+    first ``count[p]`` of ``ref`` (P, N, 2), and a straight segment from that node's point
+    toward the sample of length min(|delta|, ``max_len``) in ceil(length / ``step_len``)
+    steps (clipped to [1, ``max_steps``]) of ``dt``.
+
+    Returns par (P, B) int64, start (P, B, 2), vel (P, B, 2), n_steps (P, B) int64.
+    """
+    par = nearest_nodes(ref, count, samples)
+    n_req = samples.shape[0]
+    n_b = samples.shape[1]
+    start = np.empty((n_req, n_b, 2))
+    vel = np.empty((n_req, n_b, 2))
+    n_steps = np.empty((n_req, n_b), dtype=np.int64)
+    for p in range(n_req):
+        for b in range(n_b):
+            s0 = ref[p, par[p, b], 0]
+            s1 = ref[p, par[p, b], 1]
+            d0 = samples[p, b, 0] - s0
+            d1 = samples[p, b, 1] - s1
+            length = math.sqrt(d0 * d0 + d1 * d1)
+            seg = min(length, max_len)
+            k = int(math.ceil(seg / step_len - 1e-9))
+            k = min(max(k, 1), max_steps)
+            scale = seg / (k * dt)
+            if length > 1e-12:
+                inv = max(length, 1e-12)
+                vel[p, b, 0] = d0 / inv * scale
+                vel[p, b, 1] = d1 / inv * scale
+            else:
+                vel[p, b, 0] = 0.0
+                vel[p, b, 1] = 0.0
+            start[p, b, 0] = s0
+            start[p, b, 1] = s1
+            n_steps[p, b] = k
+    return par, start, vel, n_steps
+
+
+@_jit
+def append_branches(valid, run, par, start, vel, n_steps, xs, dt, ref, state, node_t, parent,
+                    sat_run, paths, steps, count):
+    """Append the feasible branches of a round to the padded trees, in sample order
+    (CLRRT._append): ``valid``, ``run`` (P, B); rollout ``xs`` (S + 1, P B, 6); the tree
+    arrays (P, N, ...) and ``count`` (P,) are updated in place."""
+    n_req = valid.shape[0]
+    n_b = valid.shape[1]
+    s1 = xs.shape[0]
+    for p in range(n_req):
+        for b in range(n_b):
+            if not valid[p, b]:
+                continue
+            slot = count[p]
+            count[p] += 1
+            flat = p * n_b + b
+            ns = n_steps[p, b]
+            ref[p, slot, 0] = start[p, b, 0] + vel[p, b, 0] * (ns * dt)
+            ref[p, slot, 1] = start[p, b, 1] + vel[p, b, 1] * (ns * dt)
+            state[p, slot] = xs[ns, flat]
+            node_t[p, slot] = node_t[p, par[p, b]] + ns * dt
+            parent[p, slot] = par[p, b]
+            sat_run[p, slot] = run[p, b]
+            for k in range(s1):
+                paths[p, slot, k] = xs[k, flat]
+            steps[p, slot] = ns
 
 
 # --------------------------------------------------------------------------- the true field

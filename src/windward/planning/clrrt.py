@@ -430,11 +430,11 @@ class CLRRT:
         ref = np.zeros((n_req, cap, 2))
         state = np.zeros((n_req, cap, 6))
         node_t = np.zeros((n_req, cap))
-        parent = np.full((n_req, cap), -1)
+        parent = np.full((n_req, cap), -1, dtype=np.int64)
         sat_run = np.zeros((n_req, cap))
         paths = np.zeros((n_req, cap, s_edge + 1, 6))
-        steps = np.zeros((n_req, cap), dtype=int)
-        count = np.ones(n_req, dtype=int)
+        steps = np.zeros((n_req, cap), dtype=np.int64)
+        count = np.ones(n_req, dtype=np.int64)
         for i, r in enumerate(requests):
             ref[i, 0] = r.root_ref
             state[i, 0] = r.root_state
@@ -446,39 +446,17 @@ class CLRRT:
         while tried < self.expansions:
             b = min(self.batch_size, self.expansions - tried)
             samples = self._samples(requests, goals, b, rng)  # (P, B, 2)
-            par = self._nearest(ref, count, samples)  # (P, B)
-            start = ref[rows, par]
-            delta = samples - start
-            length = np.linalg.norm(delta, axis=-1)
-            seg_len = np.minimum(length, v * self.segment_s)
-            n_steps = np.clip(np.ceil(seg_len / (v * dt) - 1e-9).astype(int), 1, s_edge)
-            direction = np.where(length[..., None] > 1e-12, delta / np.maximum(length, 1e-12)[
-                ..., None], 0.0)
-            vel = direction * (seg_len / (n_steps * dt))[..., None]
-            x0 = state[rows, par]
+            # nearest node (by reference point), straight segment toward the sample
+            par, start, vel, n_steps = self._steer(ref, count, samples)  # (P, B, ...)
             xs, sat = self.propagator.rollout(
-                x0.reshape(-1, 6), start.reshape(-1, 2), vel.reshape(-1, 2),
+                state[rows, par].reshape(-1, 6), start.reshape(-1, 2), vel.reshape(-1, 2),
                 n_steps.ravel(), rng,
             )
             # ---- 3. feasibility along each edge's own steps
             valid, run = self._feasible(xs, sat, n_steps.ravel(), sat_run[rows, par].ravel())
-            valid = valid.reshape(n_req, b)
             # ---- append feasible children
-            pos = count[:, None] + np.cumsum(valid, axis=1) - 1
-            pi, bi = np.nonzero(valid)
-            slot = pos[pi, bi]
-            flat = pi * b + bi
-            ns = n_steps[pi, bi]
-            end_state = xs[ns, flat]
-            ref[pi, slot] = start[pi, bi] + vel[pi, bi] * (ns * dt)[:, None]
-            state[pi, slot] = end_state
-            node_t[pi, slot] = node_t[pi, par[pi, bi]] + ns * dt
-            parent[pi, slot] = par[pi, bi]
-            sat_run[pi, slot] = run.reshape(n_req, b)[pi, bi]
-            edge = np.swapaxes(xs[:, flat], 0, 1)  # (F, S+1, 6)
-            paths[pi, slot, : edge.shape[1]] = edge
-            steps[pi, slot] = ns
-            count += valid.sum(axis=1)
+            self._append(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
+                         n_steps, xs, (ref, state, node_t, parent, sat_run, paths, steps, count))
             tried += b
             if (
                 self.wall_clock_budget_s is not None
@@ -518,14 +496,59 @@ class CLRRT:
                                    tree_paths, steps[i, :n].copy(), chain, tried))
         return plans
 
-    def _nearest(self, ref, count, samples):
-        """(P, B) index of the tree node (by reference point) nearest each sample, among the
-        ``count[p]`` nodes of tree p."""
+    def _steer(self, ref, count, samples):
+        """Parent, segment start, reference velocity and step count of every new branch.
+
+        The parent is the node (among the ``count[p]`` of tree p) whose reference point is
+        nearest the sample; the segment runs from that point toward the sample at the
+        nominal speed for at most ``segment_s``, in whole rollout steps.
+
+        Returns par (P, B) int, start (P, B, 2) m, vel (P, B, 2) m/s, n_steps (P, B) int.
+        """
+        dt = self.propagator.dt
+        v = self.nominal_speed
         if self.propagator.backend == "numba":
-            return _kernels.nearest_nodes(ref, count, samples)
+            return _kernels.steer_branches(ref, count, samples, v * self.segment_s, v * dt,
+                                           float(dt), self.max_edge_steps)
         d2 = np.sum((ref[:, None, :, :] - samples[:, :, None, :]) ** 2, axis=-1)
         d2 = np.where((np.arange(ref.shape[1]) < count[:, None])[:, None, :], d2, np.inf)
-        return np.argmin(d2, axis=2)
+        par = np.argmin(d2, axis=2)
+        start = ref[np.arange(len(ref))[:, None], par]
+        delta = samples - start
+        length = np.linalg.norm(delta, axis=-1)
+        seg_len = np.minimum(length, v * self.segment_s)
+        n_steps = np.clip(np.ceil(seg_len / (v * dt) - 1e-9).astype(int), 1, self.max_edge_steps)
+        direction = np.where(length[..., None] > 1e-12, delta / np.maximum(length, 1e-12)[
+            ..., None], 0.0)
+        vel = direction * (seg_len / (n_steps * dt))[..., None]
+        return par, start, vel, n_steps
+
+    def _append(self, valid, run, par, start, vel, n_steps, xs, trees) -> None:
+        """Append the feasible branches (``valid`` (P, B)) to the trees, in sample order.
+
+        ``trees`` = (ref, state, node_t, parent, sat_run, paths, steps, count), the padded
+        (P, N, ...) tree arrays, updated in place; ``xs`` (S + 1, P B, 6) the rollout.
+        """
+        dt = self.propagator.dt
+        if self.propagator.backend == "numba":
+            _kernels.append_branches(valid, run, par, start, vel, n_steps, xs, float(dt), *trees)
+            return
+        ref, state, node_t, parent, sat_run, paths, steps, count = trees
+        b = valid.shape[1]
+        pos = count[:, None] + np.cumsum(valid, axis=1) - 1
+        pi, bi = np.nonzero(valid)
+        slot = pos[pi, bi]
+        flat = pi * b + bi
+        ns = n_steps[pi, bi]
+        ref[pi, slot] = start[pi, bi] + vel[pi, bi] * (ns * dt)[:, None]
+        state[pi, slot] = xs[ns, flat]
+        node_t[pi, slot] = node_t[pi, par[pi, bi]] + ns * dt
+        parent[pi, slot] = par[pi, bi]
+        sat_run[pi, slot] = run[pi, bi]
+        edge = np.swapaxes(xs[:, flat], 0, 1)  # (F, S+1, 6)
+        paths[pi, slot, : edge.shape[1]] = edge
+        steps[pi, slot] = ns
+        count += valid.sum(axis=1)
 
     def _feasible(self, xs, sat, n_steps, run0):
         """Per branch (B,): feasible, and its thrust-saturation run at the end (s).
