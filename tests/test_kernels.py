@@ -131,6 +131,23 @@ def test_nearest_nodes_equals_argmin_with_ties_and_counts():
                                   np.argmin(d2, axis=2))
 
 
+def test_steer_kernel_equals_numpy_steering():
+    """Including samples on a node (zero-length segment: one step at rest) and samples far
+    beyond the longest segment (clipped to segment_s at nominal speed)."""
+    rng = np.random.default_rng(11)
+    ref = rng.uniform(0, 10, (2, 30, 2))
+    count = np.array([5, 30])
+    samples = rng.uniform(-5, 15, (2, 40, 2))
+    samples[0, :3] = ref[0, :3]
+    out = [_planner(b, [], zero_disturbance)._steer(ref, count, samples)
+           for b in ("numba", "numpy")]
+    for got, want in zip(*out, strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
+    par, _, vel, n_steps = out[1]
+    assert (n_steps[0, :3] == 1).all() and (vel[0, :3] == 0).all()
+    assert (n_steps == 20).any() and (n_steps < 20).any() and (par[0] < 5).all()
+
+
 def _planner(backend, obstacles, sampler, max_saturation_s=0.5):
     b = Rect(y_min=0.0, y_max=20.0, z_min=0.0, z_max=10.0)
     checker = ValidityChecker(b, tuple(obstacles), 0.2, 0.6)
