@@ -205,8 +205,7 @@ def draw_adjacency(ax, A, *, title="adjacency matrix (black: no edge)"):
     """Fig. 6(d): the adjacency matrix as an image; missing edges (inf) in black."""
     a = np.asarray(A, dtype=float)
     masked = np.ma.masked_invalid(np.where(np.isfinite(a), a, np.nan))
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("black")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="black")
     im = ax.imshow(masked, cmap=cmap, interpolation="nearest")
     ax.set_xlabel("to vertex j")
     ax.set_ylabel("from vertex i")

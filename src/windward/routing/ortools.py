@@ -6,8 +6,10 @@ delta_i = A[i, i]. The model: one vehicle per start; all vehicles end at one
 extra dummy node; a goal's only successor is the dummy end, so every goal ends
 exactly one route (goals are mandatory and a vehicle cannot pass a goal);
 starts cannot go straight to the end; interior vertices are optional
-(disjunction with penalty delta_i); missing edges are removed from the
-successor domains. Costs are scaled to integers (OR-Tools works in int64); the
+(disjunction with penalty delta_i); a missing edge costs more than any real
+route system (removing it from the successor domains makes OR-Tools'
+first-solution search fail on sparse graphs), and a plan that still uses one
+is rejected. Costs are scaled to integers (OR-Tools works in int64); the
 returned plan's cost is recomputed in floating point from A.
 
 OR-Tools is imported here only, so the package works without it
@@ -44,6 +46,7 @@ def ortools_plan(
     *,
     time_limit_s: float = 1.0,
     first_solution_only: bool = False,
+    first_solution_strategy: str = "PATH_CHEAPEST_ARC",
     stats: dict | None = None,
 ) -> RoutePlan:
     """Solve the prize-collecting multi-path problem with OR-Tools routing.
@@ -57,9 +60,13 @@ def ortools_plan(
     time_limit_s : float
         Search time limit (s), guided local search after the first solution.
     first_solution_only : bool
-        Stop at OR-Tools' first solution (path-cheapest-arc), for the benchmark.
+        Stop at OR-Tools' first feasible solution (no missing edge), for the benchmark.
+    first_solution_strategy : str
+        Name of an OR-Tools ``FirstSolutionStrategy`` (default path-cheapest-arc).
     stats : dict, optional
-        If given, receives ``build_s`` (model construction) and ``solve_s`` (search) times.
+        If given, receives ``build_s`` (model construction), ``solve_s`` (search) and
+        ``first_feasible_s`` (search time to the first feasible solution, None if none)
+        and ``first_solution_s`` (to the first solution, which may price missing edges).
 
     Returns
     -------
@@ -71,7 +78,8 @@ def ortools_plan(
     NoRouteError
         If no vertex-disjoint start-goal system exists (checked by the assignment first).
     RuntimeError
-        If OR-Tools finds no solution within the time limit.
+        If OR-Tools finds no solution within the time limit, or its best one
+        still uses a missing edge (missing edges are priced, not forbidden, see below).
     ImportError
         If OR-Tools is not installed.
     """
@@ -99,9 +107,14 @@ def ortools_plan(
     scale_ref = max(float(a[finite].max()) if finite.any() else 1.0,
                     float(np.diag(a)[interior].max()) if interior else 1.0, 1e-12)
     scale = _INT_SCALE / scale_ref
-    M = np.zeros((N + 1, N + 1), dtype=np.int64)
-    M[:N, :N] = np.where(finite, np.rint(np.where(finite, a, 0.0) * scale), 0).astype(np.int64)
-    # goal -> dummy end costs 0 (M is already 0 there)
+    # a missing edge is not removed from the successor domains but costs more than any
+    # real route system: with hard domains OR-Tools' first-solution search fails on
+    # sparse k-NN graphs (measured: no solution in 5 s on 50 targets); a plan that
+    # still uses one is rejected below
+    big = int(10 * (N + 2) * _INT_SCALE)
+    M = np.full((N + 1, N + 1), big, dtype=np.int64)
+    M[:N, :N][finite] = np.rint(a[finite] * scale).astype(np.int64)
+    M[:, end] = 0  # X -> dummy end: only goals may take it (domains below)
 
     manager = pywrapcp.RoutingIndexManager(N + 1, n, list(starts), [end] * n)
     routing = pywrapcp.RoutingModel(manager)
@@ -112,32 +125,46 @@ def ortools_plan(
         routing.AddDisjunction([manager.NodeToIndex(i)], penalty)
     end_indices = [routing.End(k) for k in range(n)]
     goal_set = set(goals)
+    start_set = set(starts)
     interior_set = set(interior)
+    successors = [manager.NodeToIndex(v) for v in range(N) if v not in start_set]
     for u in range(N):
         idx = manager.NodeToIndex(u)
         if u in goal_set:
-            routing.NextVar(idx).SetValues(end_indices)
-            continue
-        allowed = [manager.NodeToIndex(int(v)) for v in np.flatnonzero(finite[u])]
-        if u in interior_set:
-            allowed.append(idx)  # an inactive (dropped) node points to itself
-        routing.NextVar(idx).SetValues(allowed)
+            routing.NextVar(idx).SetValues(end_indices)  # a goal ends its route
+        else:
+            # never straight to the end; an inactive (dropped) interior node points to itself
+            routing.NextVar(idx).SetValues([v for v in successors if v != idx or u in interior_set])
 
     params = pywrapcp.DefaultRoutingSearchParameters()
-    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
-    if first_solution_only:
-        params.solution_limit = 1
-    else:
-        params.local_search_metaheuristic = (
-            routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
-        )
+    params.first_solution_strategy = getattr(
+        routing_enums_pb2.FirstSolutionStrategy, first_solution_strategy
+    )
+    params.local_search_metaheuristic = (
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    )
     params.time_limit.FromMilliseconds(max(1, int(round(time_limit_s * 1000))))
+    first_feasible: list[float] = []
+    first_any: list[float] = []
+
+    def on_solution():
+        if not first_any:
+            first_any.append(time.perf_counter())
+        # the first solution without a priced missing edge is the first feasible one
+        if not first_feasible and routing.CostVar().Value() < big:
+            first_feasible.append(time.perf_counter())
+            if first_solution_only:
+                routing.solver().FinishCurrentSearch()
+
+    routing.AddAtSolutionCallback(on_solution)
     t1 = time.perf_counter()
     solution = routing.SolveWithParameters(params)
     t2 = time.perf_counter()
     if stats is not None:
         stats["build_s"] = t1 - t0
         stats["solve_s"] = t2 - t1
+        stats["first_feasible_s"] = first_feasible[0] - t1 if first_feasible else None
+        stats["first_solution_s"] = first_any[0] - t1 if first_any else None
     if solution is None:
         raise RuntimeError(
             f"OR-Tools found no routing solution within {time_limit_s:g} s "
@@ -151,6 +178,16 @@ def ortools_plan(
             path.append(int(manager.IndexToNode(index)))
             index = solution.Value(routing.NextVar(index))
         routes.append(path)
+    missing = sum(
+        1 for r in routes for u, v in zip(r[:-1], r[1:], strict=True) if not finite[u, v]
+    )
+    if stats is not None:
+        stats["missing_edges"] = missing
+    if missing:
+        raise RuntimeError(
+            f"OR-Tools' best plan within {time_limit_s:g} s still uses {missing} missing "
+            "edge(s); give it more time"
+        )
     visited = {v for r in routes for v in r}
     unvisited = [v for v in interior if v not in visited]
     cost = route_cost(a, routes, unvisited)

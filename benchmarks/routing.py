@@ -1,0 +1,143 @@
+"""Routing benchmark: the assignment router against OR-Tools on the same random k-NN instances.
+
+Instances: m targets on a jittered lattice (spacing 4 m, like the paper's ten
+targets in 20 m x 10 m), k-NN edges (k = 4) made symmetric so that every goal can
+be entered, edge weight = Euclidean length x U(1, 2.5) (a stand-in for the
+disturbance-dependent traversal cost), n vehicles at random positions joined to
+their k nearest targets, goals = the n targets of largest random trace, vertex
+weights delta * lambda_i (Sect. 3.3). Instances without a vertex-disjoint
+route system are redrawn.
+
+Run:  /work/venv/bin/python benchmarks/routing.py            (about 1-2 minutes)
+      /work/venv/bin/python benchmarks/routing.py --quick    (fewer instances)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from windward.routing import NoRouteError, plan_routes
+from windward.routing.assignment import _validate
+from windward.routing.ortools import ortools_plan
+
+
+def instance(rng, m, n, k=4, delta=20.0, spacing=4.0):
+    cols = int(np.ceil(np.sqrt(2 * m)))
+    cells = np.array([(i % cols, i // cols) for i in range(m)], float)
+    T = (cells + 0.5 + rng.uniform(-0.35, 0.35, (m, 2))) * spacing
+    lo, hi = T.min(0), T.max(0)
+    V = lo + rng.random((n, 2)) * (hi - lo)
+    tree = cKDTree(T)
+    A = np.full((m + n, m + n), np.inf)
+    _, idx = tree.query(T, k=min(k, m - 1) + 1)
+    for i in range(m):
+        for j in idx[i, 1:]:
+            d = np.linalg.norm(T[i] - T[j])
+            A[i, j] = d * rng.uniform(1, 2.5)
+            A[j, i] = d * rng.uniform(1, 2.5)
+    _, idx = tree.query(V, k=k)
+    for v in range(n):
+        for j in np.atleast_1d(idx[v]):
+            A[m + v, j] = np.linalg.norm(V[v] - T[j]) * rng.uniform(1, 2.5)
+    trace = rng.uniform(0.2, 2.0, m)
+    A[np.arange(m), np.arange(m)] = delta * trace / trace.sum()
+    goals = [int(g) for g in np.argsort(-trace, kind="stable")[:n]]
+    return A, list(range(m, m + n)), goals
+
+
+def feasible_instance(rng, m, n, delta):
+    for _ in range(100):
+        A, s, g = instance(rng, m, n, delta=delta)
+        try:
+            plan_routes(A, s, g, improve=False)
+            return A, s, g
+        except NoRouteError:
+            continue
+    raise RuntimeError(f"no feasible instance for m={m}, n={n}")
+
+
+def timed(fn, *args, repeat=1, **kwargs):
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn(*args, **kwargs)
+        best = min(best, time.perf_counter() - t)
+    return out, best
+
+
+def quality(rng, trials, ortools_s):
+    """Paper-size instances: 7-10 targets + 3 vehicles (10-13 vertices), k = 4."""
+    rows = []
+    for t in range(trials):
+        m = 7 + t % 4
+        delta = [0.0, 5.0, 20.0, 50.0, 100.0][t % 5]
+        A, s, g = feasible_instance(rng, m, 3, delta)
+        ours, t_ours = timed(plan_routes, A, s, g, repeat=3)
+        peer = plan_routes(A, s, g, backend="ortools", time_limit_s=ortools_s)
+        rows.append((m, delta, ours.cost, peer.cost, ours.lower_bound, t_ours, ours.proven_optimal))
+    r = np.array([x[2] / x[3] for x in rows])
+    gap = np.array([(x[2] - x[4]) / x[2] if x[2] > 0 else 0.0 for x in rows])
+    print(f"\n## quality: paper-size instances (10-13 vertices, 3 vehicles, k = 4), {trials} "
+          f"instances, delta in {{0, 5, 20, 50, 100}}, OR-Tools GLS {ortools_s:g} s")
+    print(f"cost ratio ours / OR-Tools: mean {r.mean():.4f}, worst {r.max():.4f}, "
+          f"best {r.min():.4f}")
+    print(f"instances where ours is cheaper / equal / dearer: {(r < 1 - 1e-9).sum()} / "
+          f"{(abs(r - 1) <= 1e-9).sum()} / {(r > 1 + 1e-9).sum()}")
+    print(f"proven optimal by the assignment router: {sum(x[6] for x in rows)} / {trials}")
+    print(f"gap to the assignment lower bound: mean {gap.mean():.2%}, max {gap.max():.2%}")
+    print(f"assignment router time: median {np.median([x[5] for x in rows]) * 1e3:.2f} ms")
+
+
+def scaling(rng, sizes, gls_s, feasible_cap_s):
+    print(f"\n## scaling: OR-Tools first solution / first feasible solution (capped at "
+          f"{feasible_cap_s:g} s) and GLS {gls_s:g} s for cost")
+    print("| targets | vehicles | delta | ours ms | OR-Tools build ms | OR-Tools 1st sol. ms "
+          "(missing edges priced) | OR-Tools 1st feasible ms | feasible / ours time "
+          "| cost ours / OR-Tools GLS | ours gap to bound |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for m, n, delta in sizes:
+        A, s, g = feasible_instance(rng, m, n, delta)
+        ours, t_ours = timed(plan_routes, A, s, g, repeat=3 if m < 1000 else 5)
+        a, ss, gg, interior = _validate(A, s, g)
+        stats: dict = {}
+        try:
+            ortools_plan(a, ss, gg, interior, time_limit_s=feasible_cap_s,
+                         first_solution_only=True, stats=stats)
+        except RuntimeError:
+            pass
+        ff = stats.get("first_feasible_s")
+        ff_txt = f"{ff * 1e3:.0f}" if ff is not None else f"> {feasible_cap_s * 1e3:.0f}"
+        ratio = f"{ff / t_ours:.0f}x" if ff is not None else f"> {feasible_cap_s / t_ours:.0f}x"
+        first = stats.get("first_solution_s")
+        first_txt = f"{first * 1e3:.0f}" if first is not None else "none"
+        if m <= 200:
+            try:
+                gls = plan_routes(A, s, g, backend="ortools", time_limit_s=gls_s)
+                gls_ratio = f"{ours.cost / gls.cost:.4f}"
+            except RuntimeError:
+                gls_ratio = f"OR-Tools: no feasible plan in {gls_s:g} s"
+        else:
+            gls_ratio = "not run"
+        gap = (ours.cost - ours.lower_bound) / ours.cost
+        print(f"| {m} | {n} | {delta:g} | {t_ours * 1e3:.1f} | {stats['build_s'] * 1e3:.0f} "
+              f"| {first_txt} | {ff_txt} | {ratio} | {gls_ratio} | {gap:.2%} |", flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer instances, shorter OR-Tools runs")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    quality(rng, 10 if args.quick else 40, 1.0)
+    sizes = [(10, 3, 20.0), (50, 5, 50.0), (50, 10, 200.0), (200, 10, 200.0), (200, 20, 1000.0),
+             (1000, 50, 20.0), (1000, 50, 1000.0), (1000, 50, 5000.0)]
+    scaling(rng, sizes, 1.0 if args.quick else 5.0, 10.0 if args.quick else 30.0)
+
+
+if __name__ == "__main__":
+    main()
