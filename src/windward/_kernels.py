@@ -220,7 +220,8 @@ def rollout_branches(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, e, me
     hdt = 0.5 * dt
     for b in range(n):
         x0, x1, x2, x3, x4, x5 = x0s[b, 0], x0s[b, 1], x0s[b, 2], x0s[b, 3], x0s[b, 4], x0s[b, 5]
-        states[0, b] = x0s[b]
+        for c in range(6):
+            states[0, b, c] = x0s[b, c]
         k_end = n_steps[b]
         seg_t = k_end * dt
         sy = ref_start[b, 0]
@@ -252,15 +253,15 @@ def rollout_branches(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, e, me
                 dy, dz, dt,
             )
             saturated[k, b] = sat
-            st = states[k + 1, b]
-            st[0] = x0
-            st[1] = x1
-            st[2] = x2
-            st[3] = x3
-            st[4] = x4
-            st[5] = x5
+            states[k + 1, b, 0] = x0
+            states[k + 1, b, 1] = x1
+            states[k + 1, b, 2] = x2
+            states[k + 1, b, 3] = x3
+            states[k + 1, b, 4] = x4
+            states[k + 1, b, 5] = x5
         for k in range(k_end, s_max):
-            states[k + 1, b] = states[k_end, b]
+            for c in range(6):
+                states[k + 1, b, c] = states[k_end, b, c]
     return states, saturated
 
 
@@ -345,12 +346,14 @@ def append_branches(valid, run, par, start, vel, n_steps, xs, dt, ref, state, no
             ns = n_steps[p, b]
             ref[p, slot, 0] = start[p, b, 0] + vel[p, b, 0] * (ns * dt)
             ref[p, slot, 1] = start[p, b, 1] + vel[p, b, 1] * (ns * dt)
-            state[p, slot] = xs[ns, flat]
+            for c in range(6):
+                state[p, slot, c] = xs[ns, flat, c]
             node_t[p, slot] = node_t[p, par[p, b]] + ns * dt
             parent[p, slot] = par[p, b]
             sat_run[p, slot] = run[p, b]
             for k in range(s1):
-                paths[p, slot, k] = xs[k, flat]
+                for c in range(6):
+                    paths[p, slot, k, c] = xs[k, flat, c]
             steps[p, slot] = ns
 
 
@@ -527,8 +530,8 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     for b in range(n):
         ok = True
         for k in range(1, n_steps[b] + 1):
-            x = states[k, b]
-            if _collides(bounds, obstacles, radius, x[0], x[1]) or not (abs(x[2]) <= max_pitch):
+            if (_collides(bounds, obstacles, radius, states[k, b, 0], states[k, b, 1])
+                    or not (abs(states[k, b, 2]) <= max_pitch)):
                 ok = False
                 break
         run = run0[b]
