@@ -1,8 +1,10 @@
-"""Planning benchmarks (issue 4): replan latency, batched rollouts, global planner, mission speed,
+"""Planning benchmarks (issues 4, 5): replan latency, batched rollouts, global planner, Fleet speed,
 and the aware / unaware tracking ablation on ``crossing``.
 
 Run: ``/work/venv/bin/python benchmarks/planning.py`` (``--seeds N`` for the ablation).
-Every timing is printed with a baseline measured in the same run.
+Every timing is printed with a baseline measured in the same run: the compiled kernels
+(``backend="numba"``, the default) against the numpy reference (``backend="numpy"``).
+The whole-mission real-time factor is ``benchmarks/mission.py``.
 """
 
 from __future__ import annotations
@@ -32,14 +34,14 @@ def _timeit(fn, repeat):
     return np.asarray(out)
 
 
-def replan_latency(n_vehicles: int, repeat: int = 40):
+def replan_latency(n_vehicles: int, backend: str = "numba", repeat: int = 40):
     s = load_scenario("paper")
     c = s.planning.clrrt
     grid = world_grid(s.world)
     belief = belief_from_scenario(s)
     v = s.vehicle
     params = QuadrotorParams.from_config(v)
-    prop = ClosedLoopPropagator(params, belief.sample, c.rollout_dt_s, grid.extent)
+    prop = ClosedLoopPropagator(params, belief.sample, c.rollout_dt_s, grid.extent, backend)
     checker = ValidityChecker(s.world.bounds, tuple(s.world.obstacles), v.radius_m,
                               v.max_pitch_rad)
     planner = CLRRT(prop, checker, s.planning.nominal_speed_mps, c.expansions, c.batch_size,
@@ -59,22 +61,22 @@ def replan_latency(n_vehicles: int, repeat: int = 40):
 
 
 def rollout_rate(batch: int, steps: int = 20):
+    """Vehicle-steps/s of the compiled rollout and of the numpy reference, same branches."""
     s = load_scenario("paper")
     grid = world_grid(s.world)
     belief = belief_from_scenario(s)
     params = QuadrotorParams.from_config(s.vehicle)
     rng = np.random.default_rng(0)
-    prop = ClosedLoopPropagator(params, belief.sample, 0.05, grid.extent)
     x0 = hover_state(rng.uniform([1, 1], [19, 9], (batch, 2)))
     vel = rng.normal(0, 1, (batch, 2))
     n = np.full(batch, steps)
-    prop.rollout(x0, x0[:, :2], vel, n, rng)
-    t = np.median(_timeit(lambda: prop.rollout(x0, x0[:, :2], vel, n, rng), 5))
-    # baseline: the same branches one at a time (unbatched Python loop), on a subset
-    sub = 200
-    t1 = np.median(_timeit(lambda: [prop.rollout(x0[i:i + 1], x0[i:i + 1, :2], vel[i:i + 1],
-                                                 n[i:i + 1], rng) for i in range(sub)], 2))
-    return batch * steps / t, sub * steps / t1
+    rates = []
+    for backend, repeat in (("numba", 7), ("numpy", 3)):
+        prop = ClosedLoopPropagator(params, belief.sample, 0.05, grid.extent, backend)
+        prop.rollout(x0, x0[:, :2], vel, n, rng)
+        t = np.median(_timeit(lambda p=prop: p.rollout(x0, x0[:, :2], vel, n, rng), repeat))
+        rates.append(batch * steps / t)
+    return tuple(rates)
 
 
 def global_planner_times():
@@ -112,11 +114,11 @@ def global_planner_times():
     return rows
 
 
-def mission_speed(sim_s: float = 60.0):
+def mission_speed(sim_s: float = 60.0, backend: str = "numba"):
     s = load_scenario("paper")
     grid = world_grid(s.world)
     free = ~occupancy_grid(grid, s.world.obstacles, s.vehicle.radius_m)
-    fleet = Fleet(s, field_from_config(s.field), grid, free)
+    fleet = Fleet(s, field_from_config(s.field), grid, free, backend)
     belief = belief_from_scenario(s)
     rt, rp = (np.random.default_rng(q) for q in np.random.SeedSequence(0).spawn(2))
     fs = fleet.init_state(np.asarray(s.team.starts))
@@ -151,26 +153,32 @@ def main():
 
     print("## CL-RRT replan latency (paper scenario, default budget, belief sampler)")
     for n in (1, 3):
-        t, exp = replan_latency(n)
+        (tk, exp), (tn, _) = (replan_latency(n, b) for b in ("numba", "numpy"))
         print(f"  {n} vehicle(s) x {exp} expansions in one batched call: "
-              f"median {1e3 * np.median(t):.1f} ms, p95 {1e3 * np.percentile(t, 95):.1f} ms")
+              f"median {1e3 * np.median(tk):.2f} ms, p95 {1e3 * np.percentile(tk, 95):.2f} ms; "
+              f"numpy reference median {1e3 * np.median(tn):.1f} ms; "
+              f"ratio {np.median(tn) / np.median(tk):.1f}x")
 
     print("## closed-loop rollout rate (belief.sample at every step, 20 steps of 0.05 s)")
     for batch in (1_000, 10_000, 50_000):
         rate, base = rollout_rate(batch)
-        print(f"  batch {batch:6d}: {rate / 1e6:.2f} M vehicle-steps/s; unbatched loop "
-              f"{base / 1e6:.3f} M/s; ratio {rate / base:.0f}x")
+        print(f"  batch {batch:6d}: {rate / 1e6:.2f} M vehicle-steps/s; numpy reference "
+              f"{base / 1e6:.2f} M/s; ratio {rate / base:.1f}x")
 
     print("## global planner (Dijkstra on routing's traversal graph + shortcut + spline)")
     for name, full, search, peer in global_planner_times():
         print(f"  {name}: plan_global {1e3 * full:.1f} ms (search {1e3 * search:.1f} ms); "
               f"networkx A* search {1e3 * peer:.1f} ms; search ratio {peer / search:.1f}x")
 
-    print("## mission speed (paper, 3 vehicles, dt 0.01, replan 0.5 s)")
-    sim_s, wall, timing, replans = mission_speed()
-    print(f"  {sim_s:.0f} s simulated in {wall:.2f} s wall: {sim_s / wall:.1f}x real time "
-          f"(replans {timing['replan_s']:.2f} s over {replans} calls, "
-          f"dynamics {timing['dynamics_s']:.2f} s); 600 s mission ~ {600 / sim_s * wall:.0f} s")
+    print("## Fleet speed (paper, 3 vehicles, dt 0.01, replan 0.5 s, fixed goals)")
+    walls = {}
+    for backend in ("numba", "numpy"):
+        sim_s, wall, timing, replans = mission_speed(backend=backend)
+        walls[backend] = wall
+        print(f"  {backend}: {sim_s:.0f} s simulated in {wall:.2f} s wall: "
+              f"{sim_s / wall:.1f}x real time (replans {timing['replan_s']:.2f} s over {replans} "
+              f"calls, dynamics {timing['dynamics_s']:.2f} s)")
+    print(f"  ratio numpy / numba wall {walls['numpy'] / walls['numba']:.1f}x")
 
     print(f"## tracking ablation on crossing, {args.seeds} seeds")
     res = ablation(args.seeds)
