@@ -288,3 +288,25 @@ def test_compiled_step_equals_compiled_advance():
     # the belief's prediction is applied in other splits of the same time: rounding only
     np.testing.assert_allclose(ba.cov, bb.cov, rtol=1e-12)
     np.testing.assert_allclose(ba.mean, bb.mean, rtol=1e-12)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")
+def test_diverging_flight_raises(tmp_path):
+    """A non-finite state is reported (ValueError), never indexed into the gridded field."""
+    field = _every_component_field(tmp_path)
+    table, values = _kernels.pack_field(field)
+    got = _kernels.field_sample(table, values, np.array([[np.nan, 1.0]]), np.zeros((1, 2)))
+    assert np.isnan(got).all()
+    s = load_scenario("paper")
+    g = world_grid(s.world)
+    # (world._bilinear itself raises IndexError on NaN points: the numpy loop flies the
+    # scenario's analytic field)
+    for backend, truth in (("numba", field), ("numba", field_from_config(s.field)),
+                           ("numpy", field_from_config(s.field))):
+        fleet = Fleet(s, truth, g, ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m),
+                      backend)
+        fs = fleet.init_state(np.asarray(s.team.starts))
+        fs.x[1, 4] = np.inf
+        with pytest.raises(ValueError, match="non-finite"):
+            fleet.advance(fs, belief_from_scenario(s), np.random.default_rng(0),
+                          np.random.default_rng(1), 5)

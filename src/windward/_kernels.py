@@ -399,6 +399,8 @@ def pack_field(field) -> tuple[np.ndarray, np.ndarray]:
 @_jit
 def _bilinear(values, off, ny, nz, oy, oz, spacing, p0, p1):
     """world._bilinear at one point, clamped; Python's negative indexing for 1-cell axes."""
+    if not (math.isfinite(p0) and math.isfinite(p1)):
+        return math.nan, math.nan  # never index with a NaN (the caller reports divergence)
     u = min(max((p0 - oy) / spacing, 0.0), ny - 1.0)
     v = min(max((p1 - oz) / spacing, 0.0), nz - 1.0)
     i0 = min(int(math.floor(u)), ny - 2)
@@ -564,7 +566,8 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measu
     accumulate where ``flying``), ``collisions`` counts entries into a colliding position
     (``in_collision`` holds the latest state).
 
-    Returns the observation points and values, each (number of measure steps, n, 2).
+    Returns the observation points and values, each (number of measure steps, n, 2), and
+    whether every state stayed finite.
     """
     n = x.shape[0]
     n_obs = 0
@@ -602,4 +605,8 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measu
         row += 2 if measure[j] else 1
         if measure[j]:
             o += 1
-    return obs_p, obs_z
+    finite = True
+    for i in range(n):
+        for c in range(6):
+            finite = finite and math.isfinite(x[i, c])
+    return obs_p, obs_z, finite

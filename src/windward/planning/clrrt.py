@@ -101,8 +101,10 @@ class ClosedLoopPropagator:
         if self.backend not in ("numba", "numpy"):
             raise ValueError(f"backend must be 'numba' or 'numpy', got {self.backend!r}")
 
+    @cached_property
     def _compiled_belief(self):
-        """(aware, belief) when the compiled kernel can stand in for the sampler, else None."""
+        """(aware, belief) when the compiled kernel can stand in for the sampler, else None
+        (fixed for the propagator's lifetime: the belief's arrays are read at every call)."""
         if self.backend != "numba":
             return None
         if self.disturbance is zero_disturbance:
@@ -115,6 +117,10 @@ class ClosedLoopPropagator:
         if not belief.grid.contains(np.array([[y0, z0], [y1, z1]])).all():
             return None  # the reference raises cell_of's error for points off the grid
         return True, belief
+
+    @cached_property
+    def _params_array(self) -> np.ndarray:
+        return self.params.as_array()
 
     def rollout(self, x0, ref_start, ref_vel, n_steps, rng: np.random.Generator):
         """Simulate B branches along straight references, vectorized.
@@ -142,7 +148,7 @@ class ClosedLoopPropagator:
         ValueError
             If a state turns non-finite (the sampler cannot place it in a cell).
         """
-        compiled = self._compiled_belief()
+        compiled = self._compiled_belief
         if compiled is None:
             return self._rollout_numpy(x0, ref_start, ref_vel, n_steps, rng)
         aware, belief = compiled
@@ -160,7 +166,7 @@ class ClosedLoopPropagator:
             e, mean, cov = np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2))
             origin, cell = lo, 1.0
         return _kernels.rollout_branches(
-            self.params.as_array(), x, np.ascontiguousarray(ref_start, dtype=float),
+            self._params_array, x, np.ascontiguousarray(ref_start, dtype=float),
             np.ascontiguousarray(ref_vel, dtype=float), n_steps, float(self.dt), lo, hi, e,
             mean, cov, origin, float(cell), aware,
         )

@@ -386,14 +386,15 @@ class Fleet:
         started = time.perf_counter()
         dt = self.dt
         cache, j0 = self._cached_references(fs, chunk)
-        measure = (fs.k + np.arange(chunk)) % self.measure_steps == 0
+        measure = np.arange(fs.k, fs.k + chunk) % self.measure_steps == 0
         fly = self._fly_compiled if self._compiled else self._fly_numpy
-        obs_points, obs_z = fly(fs, cache, j0, chunk, measure, rng_truth)
-        if not np.all(np.isfinite(fs.x)):
+        obs_points, obs_z, finite = fly(fs, cache, j0, chunk, measure, rng_truth)
+        if not finite:
             raise ValueError(f"vehicle state became non-finite at t = {fs.t + chunk * dt:.3f} s")
         # belief: predict up to each observation instant, then fuse it (time order)
         elapsed = 0
-        for j, p, z in zip(np.flatnonzero(measure), obs_points, obs_z, strict=True):
+        obs_steps = np.flatnonzero(measure) if len(obs_points) else ()
+        for j, p, z in zip(obs_steps, obs_points, obs_z, strict=True):
             belief.predict(fs.pending_dt + (j - elapsed) * dt)
             fs.pending_dt = 0.0
             elapsed = j
@@ -416,7 +417,7 @@ class Fleet:
         table, values = self._field
         in_collision = np.array(fs.in_collision, dtype=bool)
         fs.tracking_error = np.empty(n)
-        obs_points, obs_z = _kernels.fly_steps(
+        obs_points, obs_z, finite = _kernels.fly_steps(
             self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values, draws,
             measure, float(self.sensor_std), self._bounds, self._obstacles,
             float(self.checker.radius_m), flying, in_collision, fs.collisions,
@@ -424,7 +425,7 @@ class Fleet:
         )
         fs.x = x
         fs.in_collision = in_collision
-        return obs_points, obs_z
+        return obs_points, obs_z, finite
 
     def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth):
         """The numpy reference of the flying loop: RK4 and ``truth.sample`` per step, then
@@ -454,7 +455,7 @@ class Fleet:
         entering = hit & ~np.vstack([fs.in_collision[None], hit[:-1]])
         fs.collisions += entering.sum(axis=0)
         fs.in_collision = hit[-1]
-        return obs_points, obs_z
+        return obs_points, obs_z, bool(np.all(np.isfinite(x)))
 
 
 def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
