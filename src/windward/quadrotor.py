@@ -19,7 +19,9 @@ circle test in ``tests/test_quadrotor.py`` derives that bound.
 
 Everything is batched over any leading dimensions (vehicles x branches) with
 plain numpy broadcasting, no Python loop over the batch. RK4 holds the
-disturbance constant over a step.
+disturbance constant over a step. This numpy code is the readable reference; the
+hot loops (CL-RRT rollouts, the executor's flight) run its scalar transcription in
+:mod:`windward._kernels`, tested against it.
 """
 
 from __future__ import annotations

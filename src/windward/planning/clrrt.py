@@ -28,6 +28,11 @@ One replan, for each request (vehicle), reads top to bottom as:
 
 The default budget is the deterministic number of expansions; an optional wall-clock
 budget stops after the round that exceeds it.
+
+The propagator's ``backend`` selects how the steps run: ``"numba"`` (default) compiled
+kernels (:mod:`windward._kernels`) for the rollout, steering, feasibility and appending;
+``"numpy"`` the vectorized numpy code of this file, their reference. Same generator
+state, same trees.
 """
 
 from __future__ import annotations

@@ -15,8 +15,10 @@ changing state the caller owns (Drake's Context). Per simulation step of
   collisions (entering an inflated obstacle or leaving the bounds) and fallbacks
   are counted.
 
-Between replans the committed references are known, so :meth:`Fleet.advance`
-evaluates them for the whole interval at once and runs a tight loop of RK4 steps.
+Between replans the committed references are known, so they are evaluated once for the
+whole interval (:class:`ReferenceCache`) and the steps run as one compiled loop
+(:func:`windward._kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the numpy
+reference loop instead, with the same draws from the same generators).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
 from windward.scenario import Scenario
 from windward.world import DisturbanceField, Grid, field_from_config, occupancy_grid, world_grid
 
-__all__ = ["Fleet", "FleetState", "fly_route"]
+__all__ = ["Fleet", "FleetState", "ReferenceCache", "fly_route"]
 
 log = logging.getLogger(__name__)
 
