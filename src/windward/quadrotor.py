@@ -168,8 +168,8 @@ def control(params: QuadrotorParams, x, ref_pos, ref_vel, ref_acc) -> Control:
     --------
     >>> p = QuadrotorParams(0.5, 0.0025, 4.0, 3.0, 0.5, 0.06, 9.0, 0.5)
     >>> u = control(p, hover_state([1.0, 2.0]), [1.0, 2.0], [0, 0], [0, 0])
-    >>> round(float(u.thrust), 3), float(u.moment)
-    (4.905, 0.0)
+    >>> round(float(u.thrust), 3), float(u.moment) == 0.0  # hover: F = m g, no moment
+    (4.905, True)
     """
     x = np.asarray(x, dtype=float)
     pos, vel, acc = (np.asarray(r, dtype=float) for r in (ref_pos, ref_vel, ref_acc))
