@@ -269,17 +269,9 @@ def draw_graph(ax, points: np.ndarray, A: np.ndarray, color="w", lw: float = 0.8
 
 def draw_adjacency(ax, A: np.ndarray, title: str | None = None, vmax=None):
     """Adjacency matrix as an image, black where there is no edge (Fig. 6(d))."""
-    cmap = plt.get_cmap("viridis").with_extremes(bad="k")
-    masked = np.ma.masked_invalid(np.where(np.eye(len(A), dtype=bool), np.nan, A))
-    im = ax.imshow(masked, cmap=cmap, vmin=0, vmax=vmax, interpolation="nearest")
-    ax.set_xlabel("to vertex j")
-    ax.set_ylabel("from vertex i")
-    ax.set_xticks(range(len(A)))
-    ax.set_yticks(range(len(A)))
-    ax.tick_params(labelsize=6)
-    if title:
-        ax.set_title(title)
-    return im
+    from windward.routing.figures import draw_adjacency as draw
+
+    return draw(ax, A, title=title or "", vmax=vmax, diagonal=False)
 
 
 def environment_figure(scenario, grid: Grid, truth_cost_map: np.ndarray, A_truth: np.ndarray):

@@ -201,12 +201,22 @@ def draw_navigation_graph(ax, graph: NavigationGraph, cost_map, A=None, *, vehic
     return im
 
 
-def draw_adjacency(ax, A, *, title="adjacency matrix (black: no edge)"):
-    """Fig. 6(d): the adjacency matrix as an image; missing edges (inf) in black."""
+def draw_adjacency(ax, A, *, title="adjacency matrix (black: no edge)", vmax=None,
+                   diagonal: bool = True):
+    """Fig. 6(d): the adjacency matrix as an image; missing edges (inf) in black.
+
+    ``vmax`` fixes the colour scale (to compare matrices); ``diagonal=False`` blacks out
+    the diagonal (vertex weights are not edges)."""
     a = np.asarray(A, dtype=float)
+    if not diagonal:
+        a = np.where(np.eye(len(a), dtype=bool), np.nan, a)
     masked = np.ma.masked_invalid(np.where(np.isfinite(a), a, np.nan))
     cmap = plt.get_cmap("viridis").with_extremes(bad="black")
-    im = ax.imshow(masked, cmap=cmap, interpolation="nearest")
+    im = ax.imshow(masked, cmap=cmap, interpolation="nearest", vmin=0, vmax=vmax)
+    if len(a) <= 20:
+        ax.set_xticks(range(len(a)))
+        ax.set_yticks(range(len(a)))
+        ax.tick_params(labelsize=6)
     ax.set_xlabel("to vertex j")
     ax.set_ylabel("from vertex i")
     ax.set_title(title, fontsize=9)
