@@ -375,13 +375,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _configure_logging(verbose: bool) -> None:
+    """windward's messages at INFO with -v (else WARNING); other libraries' (Dask's
+    chatty INFO lines) only from WARNING up, whatever levels they set themselves."""
+    handler = logging.StreamHandler()
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    floor = logging.INFO if verbose else logging.WARNING
+    handler.addFilter(
+        lambda r: r.levelno >= logging.WARNING
+        or (r.levelno >= floor and r.name.startswith("windward"))
+    )
+    root = logging.getLogger()
+    root.addHandler(handler)
+    root.setLevel(logging.WARNING)
+    logging.getLogger("windward").setLevel(floor)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(levelname)s %(name)s: %(message)s",
-    )
+    _configure_logging(args.verbose)
     try:
         return int(args.func(args) or 0)
     except (ScenarioError, UsageError) as exc:
