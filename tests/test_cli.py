@@ -141,3 +141,15 @@ def test_run_unwritable_out(tmp_path, capsys):
     blocker.write_text("x")
     assert main(["run", "crossing", "--duration", "1", "--out", str(blocker / "run")]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+def test_run_crossing_writes_run_dir(tmp_path, capsys):
+    out = tmp_path / "crossing-run"
+    assert main(["run", "crossing", "--seed", "2", "--duration", "3", "--no-figures",
+                 "--out", str(out)]) == 0
+    assert "wrote" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("mean_tracking_error", "collisions", "fallbacks", "sim_time_s", "wall_time_s"):
+        assert key in summary
+    assert summary["seed"] == 2 and summary["sim_time_s"] == pytest.approx(3.0)
+    assert not list(tmp_path.glob(".*partial*"))
