@@ -148,33 +148,70 @@ def test_steer_kernel_equals_numpy_steering():
     assert (n_steps == 20).any() and (n_steps < 20).any() and (par[0] < 5).all()
 
 
-def _planner(backend, obstacles, sampler, max_saturation_s=0.5):
+def _planner(backend, obstacles, sampler, max_saturation_s=0.5, clearance_m=0.0,
+             separation_m=0.0):
     b = Rect(y_min=0.0, y_max=20.0, z_min=0.0, z_max=10.0)
-    checker = ValidityChecker(b, tuple(obstacles), 0.2, 0.6)
+    checker = ValidityChecker(b, tuple(obstacles), 0.2, 0.6, clearance_m, separation_m)
     prop = ClosedLoopPropagator(PARAMS, sampler, 0.05, (0.0, 20.0, 0.0, 10.0), backend)
     return CLRRT(prop, checker, 1.0, expansions=150, batch_size=50,
                  max_saturation_s=max_saturation_s)
 
 
 def test_branch_feasibility_equals_the_numpy_test():
+    """Margin, escape floors, separation from time-aligned others (different counts and
+    lengths per request, held after their ends), saturation and the violation."""
     rng = np.random.default_rng(4)
     obstacles = [Rect(y_min=5.0, y_max=6.0, z_min=0.0, z_max=3.5),
                  Rect(y_min=9.0, y_max=9.5, z_min=4.0, z_max=7.0)]
-    n = 400
+    n_req, per = 4, 150
+    n = n_req * per
     x0 = _random_states(rng, n, spread=1.0)
+    # roots near the obstacles, three inside the margin (escape floors)
+    roots = [np.array([5.5, 3.8]), np.array([8.7, 5.0]), np.array([9.25, 3.75]),
+             np.array([3.0, 6.0])]
+    for p, r in enumerate(roots):
+        x0[p * per : (p + 1) * per, :2] = r + rng.normal(0, 0.3, (per, 2))
+        x0[p * per, :2] = r
     vel = rng.normal(0, 1.5, (n, 2))
     steps = rng.integers(1, 21, n)
     prop = ClosedLoopPropagator(PARAMS, zero_disturbance, 0.05, (0.0, 20.0, 0.0, 10.0))
     xs, sat = prop.rollout(x0, x0[:, :2] + rng.normal(0, 1.0, (n, 2)), vel, steps, rng)
     run0 = rng.choice([0.0, 0.1, 0.3], n)
+    shapes = [(2, 30), (1, 5), (0, 1), (2, 12)]
+    requests = []
+    for p, (q, t) in enumerate(shapes):
+        others = roots[p] + rng.normal(0, 0.8, (q, 1, 2)) + np.cumsum(
+            rng.normal(0, 0.05, (q, t, 2)), axis=1)
+        requests.append(PlanRequest(x0[p * per], roots[p], roots[p], roots[p][None], others))
+    owner = np.repeat(np.arange(n_req), per)
+    t0 = rng.integers(0, 25, n)
     results = []
     for backend in ("numba", "numpy"):
-        planner = _planner(backend, obstacles, zero_disturbance, max_saturation_s=0.2)
-        results.append(planner._feasible(xs, sat, steps, run0))
-    (valid_k, run_k), (valid_n, run_n) = results
+        planner = _planner(backend, obstacles, zero_disturbance, max_saturation_s=0.2,
+                           clearance_m=0.25, separation_m=0.8)
+        limits = planner._limits(requests)
+        results.append(planner._feasible(xs, sat, steps, run0, owner, t0, limits))
+    (valid_k, run_k, viol_k), (valid_n, run_n, viol_n) = results
     np.testing.assert_array_equal(valid_k, valid_n)
     np.testing.assert_allclose(run_k, run_n, rtol=0, atol=ATOL)
-    assert 0.1 < valid_n.mean() < 0.9 and (run_n > 0).any()
+    np.testing.assert_allclose(viol_k, viol_n, rtol=0, atol=ATOL)
+    assert 0.05 < valid_n.mean() < 0.9 and (run_n > 0).any()
+    assert (viol_n == 0).any() and ((viol_n > 0) & (viol_n < 1.0)).any()
+    assert (viol_n > 1e3).any()  # real collisions closer than the floor are penalized
+    active = np.arange(2)[None, :] < limits.n_others[:, None]
+    assert (limits.clear_floor < 0.25).any() and (limits.sep_floor[active] < 0.8).any()
+
+
+def test_clearance_kernel_equals_numpy_clearance():
+    rng = np.random.default_rng(12)
+    obstacles = (Rect(y_min=5.0, y_max=6.0, z_min=0.0, z_max=3.5),
+                 Rect(y_min=14.0, y_max=15.0, z_min=6.5, z_max=10.0))
+    checker = ValidityChecker(Rect(y_min=0.0, y_max=20.0, z_min=0.0, z_max=10.0), obstacles,
+                              0.2, 0.6, 0.25, 0.7)
+    points = np.vstack([rng.uniform([-1, -1], [21, 11], (5000, 2)), [[5.5, 1.0], [6.0, 3.5]]])
+    bounds, obs = checker.packed
+    np.testing.assert_allclose(_kernels.clearance(bounds, obs, 0.2, points),
+                               checker.clearance(points), rtol=0, atol=ATOL)
 
 
 def test_clrrt_trees_equal_across_backends():
@@ -265,8 +302,9 @@ def _flight(backend, overrides, n_steps, stepwise=False):
 
 @pytest.mark.parametrize("overrides", [
     [],
-    # a gale pushes the vehicles into the walls: collision counting on both paths
-    ["field.components=[{type: uniform, force_N: [-7.0, 3.0], gust_std_N: 0.5}]"],
+    # a downdraught beyond the thrust limit (m g + 5 N > 9 N) pushes the vehicles into the
+    # floor whatever they plan: collision counting on both paths
+    ["field.components=[{type: uniform, force_N: [-7.0, -5.0], gust_std_N: 0.5}]"],
 ])
 def test_fleet_flight_equals_across_backends(overrides):
     (fk, bk, rk), (fn, bn, rn) = (_flight(b, overrides, 150) for b in ("numba", "numpy"))

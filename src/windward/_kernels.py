@@ -14,7 +14,9 @@ kernel                        numpy reference
 :func:`nearest_nodes`         the nearest-node search of ``CLRRT._steer`` (numpy backend)
 :func:`steer_branches`        ``CLRRT._steer``: nearest node and straight segment
 :func:`append_branches`       ``CLRRT._append``: feasible branches into the trees
-:func:`branch_feasibility`    the feasibility test of ``CLRRT.plan`` (numpy backend)
+:func:`branch_feasibility`    the feasibility test of ``CLRRT.plan`` (numpy backend):
+                              clearance margin, separation, violation
+:func:`clearance`             :meth:`windward.planning.clrrt.ValidityChecker.clearance`
 :func:`collides`              :meth:`windward.planning.clrrt.ValidityChecker.collides`
 :func:`fly_steps`             the numpy loop of :class:`windward.planning.executor.Fleet`
 ============================  ==================================================
@@ -56,6 +58,7 @@ __all__ = [
     "steer_branches",
     "append_branches",
     "branch_feasibility",
+    "clearance",
     "field_sample",
     "collides",
     "fly_steps",
@@ -517,33 +520,87 @@ def collides(bounds, obstacles, radius, points):
 
 
 @_jit
+def _clearance(bounds, obstacles, radius, p0, p1):
+    """Signed clearance of one point (ValidityChecker.clearance): the least of its signed
+    distance to every obstacle rectangle and to the bounds' walls, minus ``radius``."""
+    c = min(min(p0 - bounds[0], bounds[1] - p0), min(p1 - bounds[2], bounds[3] - p1)) - radius
+    for o in range(obstacles.shape[0]):
+        qy = max(obstacles[o, 0] - p0, p0 - obstacles[o, 1])
+        qz = max(obstacles[o, 2] - p1, p1 - obstacles[o, 3])
+        oy = max(qy, 0.0)
+        oz = max(qz, 0.0)
+        d = math.sqrt(oy * oy + oz * oz) + min(max(qy, qz), 0.0) - radius
+        c = min(c, d)
+    return c
+
+
+@_jit
+def clearance(bounds, obstacles, radius, points):
+    """Signed clearance (N,) of the (N, 2) points (ValidityChecker.clearance), m."""
+    n = points.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = _clearance(bounds, obstacles, radius, points[i, 0], points[i, 1])
+    return out
+
+
+@_jit
 def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, radius,
-                       max_pitch, max_saturation):
-    """Per branch (B,): valid flag and the thrust-saturation run at its end.
+                       max_pitch, max_saturation, clear_floor, t0_step, owner, others, n_others,
+                       sep_floor, unsafe_penalty):
+    """Per branch (B,): valid flag, the thrust-saturation run at its end and its violation.
 
     Valid: every state of steps 1..n_steps[b] is in bounds, clear of the inflated
-    obstacles and within the pitch limit, and the longest run of saturated steps
-    (continuing ``run0[b]``, s) stays within ``max_saturation`` (+1e-12). Mirrors the
-    numpy feasibility test of CLRRT.plan.
+    obstacles, within the pitch limit, keeps a clearance (:func:`_clearance`) of at least
+    ``clear_floor[b]`` and a distance of at least ``sep_floor[p, q]`` from each other
+    vehicle q < ``n_others[p]`` of its request p = ``owner[b]``, whose predicted position
+    at step k is ``others[p, q, min(t0_step[b] + k, T - 1)]`` (``others`` (P, Q, T, 2):
+    time-aligned on the rollout step, held after its end); and the longest run of
+    saturated steps (continuing ``run0[b]``, s) stays within ``max_saturation`` (+1e-12).
+
+    Violation (m): the largest deficit over the steps, max(0, clear_floor - clearance,
+    sep_floor - distance), plus ``unsafe_penalty`` if a step is in real collision and
+    closer than ``clear_floor`` (the fallback's ranking; pitch and saturation ignored).
+    Mirrors the numpy feasibility test of CLRRT.plan.
     """
     n = states.shape[1]
+    t_len = others.shape[2]
     valid = np.empty(n, dtype=np.bool_)
     run_end = np.empty(n)
+    violation = np.empty(n)
     for b in range(n):
+        p = owner[b]
+        floor = clear_floor[b]
         ok = True
+        worst = 0.0
+        unsafe = False
         for k in range(1, n_steps[b] + 1):
-            if (_collides(bounds, obstacles, radius, states[k, b, 0], states[k, b, 1])
-                    or not (abs(states[k, b, 2]) <= max_pitch)):
+            y = states[k, b, 0]
+            z = states[k, b, 1]
+            hit = _collides(bounds, obstacles, radius, y, z)
+            c = _clearance(bounds, obstacles, radius, y, z)
+            if hit or not (abs(states[k, b, 2]) <= max_pitch) or not (c >= floor):
                 ok = False
-                break
+            if hit and c < floor:
+                unsafe = True
+            worst = max(worst, floor - c)
+            j = min(t0_step[b] + k, t_len - 1)
+            for q in range(n_others[p]):
+                dy = y - others[p, q, j, 0]
+                dz = z - others[p, q, j, 1]
+                s = math.sqrt(dy * dy + dz * dz)
+                if not (s >= sep_floor[p, q]):
+                    ok = False
+                worst = max(worst, sep_floor[p, q] - s)
         run = run0[b]
-        worst = run
+        worst_run = run
         for k in range(n_steps[b]):
             run = run + dt if saturated[k, b] else 0.0
-            worst = max(worst, run)
-        valid[b] = ok and worst <= max_saturation + 1e-12
+            worst_run = max(worst_run, run)
+        valid[b] = ok and worst_run <= max_saturation + 1e-12
         run_end[b] = run
-    return valid, run_end
+        violation[b] = worst + (unsafe_penalty if unsafe else 0.0)
+    return valid, run_end, violation
 
 
 # --------------------------------------------------------------------------- executor

@@ -263,6 +263,14 @@ class CLRRTConfig(_Model):
     segment_s: PositiveFloat = Field(
         1.0, description="longest straight reference segment of one expansion (s at nominal speed)"
     )
+    clearance_m: NonNegFloat = Field(
+        0.25, description="safety margin: least gap between a branch's body and an obstacle or "
+        "wall (m); a root inside it may only move away"
+    )
+    separation_m: NonNegFloat = Field(
+        0.7, description="least distance between a branch and another vehicle's committed "
+        "predicted trajectory (m, centre to centre)"
+    )
 
 
 class PlanningConfig(_Model):

@@ -18,13 +18,28 @@ One replan, for each request (vehicle), reads top to bottom as:
    disturbance from the sampler at every rollout step. All branches of a round
    are one vectorized rollout.
 3. Keep a branch when it stays in bounds and out of the inflated obstacles, within
-   the pitch limit, and does not hold thrust at a limit longer than
-   ``max_saturation_s``.
+   the pitch limit, does not hold thrust at a limit longer than ``max_saturation_s``,
+   keeps a safety margin and keeps apart from the other vehicles:
+
+   * clearance (distance to the obstacles and walls minus the radius) >=
+     ``checker.clearance_m`` at every step, because the real vehicle deviates from the
+     prediction by its tracking error. A root already closer than the margin (gusts
+     pushed it there) lowers its own floor to its clearance minus ``ESCAPE_EPS_M``: a
+     branch may not get closer than the root was, so a vehicle inside the margin can
+     always move out (otherwise every branch would fail from its first step);
+   * distance >= ``checker.separation_m`` from every other vehicle's committed predicted
+     trajectory (``PlanRequest.others``, time-aligned step by step, held after its end),
+     with the same relaxation when the root is already closer.
 4. The best node minimizes its time from the root plus the estimated time from its
    simulated position to the local goal; the root-to-node chain is the plan: a
    piecewise-straight reference and the predicted (simulated) states.
-5. No feasible branch: fall back to braking and hovering at the vehicle's position
-   (logged and counted by the caller), never an exception.
+5. No feasible branch: fall back (logged and counted by the caller), never an
+   exception. The candidates are braking to hover at the committed reference point
+   (``root_ref``: during consecutive fallbacks that is the hold point where the first one
+   began, so the vehicle does not creep with the wind) and ``ESCAPE_DIRECTIONS`` straight
+   escape segments from it; the candidate of least violation (shortfall below the
+   clearance and separation floors; entering a real collision deeper than the root costs
+   ``UNSAFE_PENALTY_M``) is flown, the hover on ties.
 
 The default budget is the deterministic number of expansions; an optional wall-clock
 budget stops after the round that exceeds it.
@@ -42,6 +57,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,6 +68,9 @@ from windward.scenario import Rect
 from windward.world import point_in_obstacle
 
 __all__ = [
+    "ESCAPE_EPS_M",
+    "ESCAPE_DIRECTIONS",
+    "UNSAFE_PENALTY_M",
     "ClosedLoopPropagator",
     "ValidityChecker",
     "PlanRequest",
@@ -64,6 +83,13 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 DisturbanceSampler = Callable[[np.ndarray, np.random.Generator], np.ndarray]
+
+#: A root closer than the margin may lose at most this much clearance (m): rounding, not room.
+ESCAPE_EPS_M = 1e-3
+#: Straight escape segments a fallback tries besides hovering (evenly spaced headings).
+ESCAPE_DIRECTIONS = 8
+#: Added to a fallback candidate's violation when it enters a real collision (m).
+UNSAFE_PENALTY_M = 1e3
 
 
 def zero_disturbance(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -211,7 +237,7 @@ class ClosedLoopPropagator:
 
 @dataclass(frozen=True)
 class ValidityChecker:
-    """The world as the planner sees it: bounds, inflated obstacles, pitch limit.
+    """The world as the planner sees it: bounds, inflated obstacles, pitch limit, margins.
 
     Parameters
     ----------
@@ -221,12 +247,26 @@ class ValidityChecker:
     radius_m : float
         Vehicle radius; obstacles are inflated by it.
     max_pitch_rad : float
+    clearance_m : float
+        Safety margin: a feasible branch keeps :meth:`clearance` >= ``clearance_m`` (unless
+        its root is already closer, see :class:`CLRRT`), ``planning.clrrt.clearance_m``.
+    separation_m : float
+        Least distance between the centres of two vehicles' predicted trajectories,
+        ``planning.clrrt.separation_m``.
     """
 
     bounds: Rect
     obstacles: tuple[Rect, ...]
     radius_m: float
     max_pitch_rad: float
+    clearance_m: float = 0.0
+    separation_m: float = 0.0
+
+    def __post_init__(self):
+        for name in ("radius_m", "clearance_m", "separation_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value}")
 
     @cached_property
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
@@ -245,6 +285,29 @@ class ValidityChecker:
             p[..., 1] > b.z_max
         )
         return out | point_in_obstacle(p, self.obstacles, self.radius_m)
+
+    def clearance(self, points) -> np.ndarray:
+        """Signed clearance (...,) of the (..., 2) points, m.
+
+        The least of the signed distance (negative inside) to every obstacle rectangle and
+        to the walls of the bounds, minus ``radius_m``: the gap between the vehicle's body
+        and the nearest surface. A point with clearance < 0 near an obstacle is within
+        the inflated obstacle (:meth:`collides`); the bounds count as walls here, whereas
+        :meth:`collides` flags only centres outside them.
+        """
+        p = np.asarray(points, dtype=float)
+        y, z = p[..., 0], p[..., 1]
+        b = self.bounds
+        c = np.minimum(np.minimum(y - b.y_min, b.y_max - y),
+                       np.minimum(z - b.z_min, b.z_max - z)) - self.radius_m
+        for o in self.obstacles:
+            qy = np.maximum(o.y_min - y, y - o.y_max)
+            qz = np.maximum(o.z_min - z, z - o.z_max)
+            oy = np.maximum(qy, 0.0)
+            oz = np.maximum(qz, 0.0)
+            d = np.sqrt(oy * oy + oz * oz) + np.minimum(np.maximum(qy, qz), 0.0) - self.radius_m
+            c = np.minimum(c, d)
+        return c
 
     def valid_states(self, states) -> np.ndarray:
         """Bool (...,): the (..., 6) states are collision-free and within the pitch limit."""
@@ -266,12 +329,17 @@ class PlanRequest:
         Local goal (m): the point of the global trajectory ``horizon_s`` ahead.
     guide : (G, 2) ndarray
         Points of the global trajectory ahead of the vehicle, around which samples fall.
+    others : (Q, T, 2) ndarray, optional
+        Predicted positions of Q other vehicles (their committed plans) at the times
+        ``k * rollout dt`` after the replan instant, k = 0 .. T - 1; each holds its last
+        position after T - 1. Branches keep ``checker.separation_m`` from them.
     """
 
     root_state: np.ndarray
     root_ref: np.ndarray
     goal: np.ndarray
     guide: np.ndarray
+    others: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -332,6 +400,9 @@ class LocalPlan:
         Node indices of the chosen branch, root first.
     expansions : int
         Samples tried.
+    violation : float
+        Largest shortfall (m) of the chosen plan below the clearance and separation floors
+        (0 for a feasible plan; a fallback's may be > 0, see :meth:`CLRRT.plan`).
     """
 
     reference: PiecewiseLinearReference
@@ -344,6 +415,7 @@ class LocalPlan:
     tree_steps: np.ndarray
     chosen: np.ndarray
     expansions: int
+    violation: float = 0.0
 
     def predicted_position(self, t) -> np.ndarray:
         """Predicted position (..., 2) at relative times ``t``; the last one after the end."""
@@ -352,6 +424,15 @@ class LocalPlan:
         out[..., 0] = np.interp(t, self.predicted_t, self.predicted_x[:, 0])
         out[..., 1] = np.interp(t, self.predicted_t, self.predicted_x[:, 1])
         return out
+
+
+class _Limits(NamedTuple):
+    """Per-request floors of one replan (see :meth:`CLRRT._limits`)."""
+
+    clear_floor: np.ndarray  # (P,) m: min(clearance_m, root clearance - ESCAPE_EPS_M)
+    others: np.ndarray  # (P, Q, T, 2) m: other vehicles' predicted positions, padded
+    n_others: np.ndarray  # (P,) int64
+    sep_floor: np.ndarray  # (P, Q) m: min(separation_m, root distance - ESCAPE_EPS_M)
 
 
 # --------------------------------------------------------------------------- planner
@@ -433,6 +514,7 @@ class CLRRT:
         if n_req == 0:
             return []
         started = time.perf_counter()
+        limits = self._limits(requests)
         dt = self.propagator.dt
         v = self.nominal_speed
         s_edge = self.max_edge_steps
@@ -463,8 +545,11 @@ class CLRRT:
                 state[rows, par].reshape(-1, 6), start.reshape(-1, 2), vel.reshape(-1, 2),
                 n_steps.ravel(), rng,
             )
-            # ---- 3. feasibility along each edge's own steps
-            valid, run = self._feasible(xs, sat, n_steps.ravel(), sat_run[rows, par].ravel())
+            # ---- 3. feasibility along each edge's own steps (time-aligned with the others)
+            owner = np.repeat(np.arange(n_req), b)
+            t0 = np.rint(node_t[rows, par] / dt).astype(np.int64).ravel()
+            valid, run, _ = self._feasible(xs, sat, n_steps.ravel(), sat_run[rows, par].ravel(),
+                                           owner, t0, limits)
             # ---- append feasible children
             self._append(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
                          n_steps, xs, (ref, state, node_t, parent, sat_run, paths, steps, count))
@@ -477,16 +562,18 @@ class CLRRT:
         # ---- 4. best node per request; 5. fallback
         plans = []
         fallback_ids = [i for i in range(n_req) if count[i] == 1]
-        hover = self._hover(requests, fallback_ids, rng)
+        fallback = self._fallback(requests, fallback_ids, limits, rng)
         for i in range(n_req):
             n = count[i]
             tree_paths = paths[i, :n, :, :2]
             if n == 1:
-                log.warning("CL-RRT: no feasible branch from %s; braking to hover",
-                            np.round(requests[i].root_state[:2], 3).tolist())
-                ref_i, pt, px = hover[i]
+                ref_i, pt, px, violation = fallback[i]
+                log.debug("CL-RRT: no feasible branch from %s; %s (violation %.3f m)",
+                          np.round(requests[i].root_state[:2], 3).tolist(),
+                          "hover" if len(ref_i.times) == 1 else "escape", violation)
                 plans.append(LocalPlan(ref_i, pt, px, True, np.inf, parent[i, :1].copy(),
-                                       tree_paths, steps[i, :1].copy(), np.array([0]), tried))
+                                       tree_paths, steps[i, :1].copy(), np.array([0]), tried,
+                                       violation))
                 continue
             score = node_t[i, 1:n] + np.linalg.norm(state[i, 1:n, :2] - goals[i], axis=1) / v
             best = 1 + int(np.argmin(score))
@@ -561,32 +648,93 @@ class CLRRT:
         steps[pi, slot] = ns
         count += valid.sum(axis=1)
 
-    def _feasible(self, xs, sat, n_steps, run0):
-        """Per branch (B,): feasible, and its thrust-saturation run at the end (s).
+    def _limits(self, requests) -> _Limits:
+        """The clearance floor of every request and the other vehicles it keeps apart from."""
+        n_req = len(requests)
+        roots = np.stack([np.asarray(r.root_state, dtype=float) for r in requests])
+        if roots.shape != (n_req, 6) or not np.all(np.isfinite(roots)):
+            raise ValueError("root_state must be finite (6,) states")
+        eps = ESCAPE_EPS_M
+        clear_floor = np.minimum(self.checker.clearance_m,
+                                 self.checker.clearance(roots[:, :2]) - eps)
+        given = []
+        for r in requests:
+            o = np.zeros((0, 1, 2)) if r.others is None else np.asarray(r.others, dtype=float)
+            if o.ndim != 3 or o.shape[2] != 2 or (len(o) and o.shape[1] < 1):
+                raise ValueError(f"others must have shape (Q, T >= 1, 2), got {o.shape}")
+            if not np.all(np.isfinite(o)):
+                raise ValueError("others must be finite")
+            given.append(o)
+        q_max = max(len(o) for o in given)
+        t_max = max([o.shape[1] for o in given if len(o)] or [1])
+        others = np.zeros((n_req, q_max, t_max, 2))
+        sep_floor = np.zeros((n_req, q_max))
+        n_others = np.zeros(n_req, dtype=np.int64)
+        for i, o in enumerate(given):
+            q, t = len(o), o.shape[1]
+            if q == 0:
+                continue
+            others[i, :q, :t] = o
+            others[i, :q, t:] = o[:, -1:]  # held after its end
+            n_others[i] = q
+            d0 = np.linalg.norm(roots[i, :2] - o[:, 0], axis=1)
+            sep_floor[i, :q] = np.minimum(self.checker.separation_m, d0 - eps)
+        return _Limits(clear_floor, others, n_others, sep_floor)
+
+    def _feasible(self, xs, sat, n_steps, run0, owner, t0_step, limits: _Limits):
+        """Per branch (B,): feasible, its thrust-saturation run at the end (s), violation (m).
 
         Feasible: every state of the edge's own steps 1..n_steps passes
-        ``checker.valid_states`` (the root state is where the vehicle already is) and no run
-        of saturated steps, continuing the parent's ``run0``, exceeds ``max_saturation_s``.
+        ``checker.valid_states`` (the root state is where the vehicle already is), keeps
+        clearance >= the floor of its request ``owner`` and distance >= the separation
+        floor from each other vehicle at the same instant (step ``t0_step + k`` of
+        ``limits.others``), and no run of saturated steps, continuing the parent's
+        ``run0``, exceeds ``max_saturation_s``. Violation: the largest shortfall below the
+        floors, plus ``UNSAFE_PENALTY_M`` for entering a real collision closer than the
+        floor (the fallback's ranking).
         """
         dt = self.propagator.dt
+        owner = np.ascontiguousarray(owner, dtype=np.int64)
+        floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
         if self.propagator.backend == "numba":
             bounds, obstacles = self.checker.packed
             return _kernels.branch_feasibility(
                 xs, sat, np.ascontiguousarray(n_steps, dtype=np.int64),
                 np.ascontiguousarray(run0, dtype=float), float(dt), bounds, obstacles,
                 float(self.checker.radius_m), float(self.checker.max_pitch_rad),
-                float(self.max_saturation_s),
+                float(self.max_saturation_s), floor,
+                np.ascontiguousarray(t0_step, dtype=np.int64), owner, limits.others,
+                limits.n_others, limits.sep_floor, float(UNSAFE_PENALTY_M),
             )
         k_idx = np.arange(xs.shape[0])[:, None]
         within = (k_idx >= 1) & (k_idx <= n_steps[None, :])
-        valid = (self.checker.valid_states(xs) | ~within).all(axis=0)
+        pos = xs[..., :2]
+        hit = self.checker.collides(pos)
+        c = self.checker.clearance(pos)
+        ok = self.checker.valid_states(xs) & (c >= floor[None, :])
+        deficit = floor[None, :] - c
+        unsafe = (hit & (c < floor[None, :]) & within).any(axis=0)
+        q_max = limits.others.shape[1]
+        if q_max:
+            j = np.minimum(t0_step[None, :] + k_idx, limits.others.shape[2] - 1)
+            o = limits.others[owner[None, :], :, j]  # (S + 1, B, Q, 2)
+            dy = pos[..., None, 0] - o[..., 0]
+            dz = pos[..., None, 1] - o[..., 1]
+            sep = np.sqrt(dy * dy + dz * dz)
+            active = np.arange(q_max)[None, None, :] < limits.n_others[owner][None, :, None]
+            sep_floor = limits.sep_floor[owner][None]
+            ok &= ((sep >= sep_floor) | ~active).all(axis=-1)
+            deficit = np.maximum(deficit, np.where(active, sep_floor - sep, -np.inf).max(axis=-1))
+        valid = (ok | ~within).all(axis=0)
+        worst_deficit = np.maximum(np.where(within, deficit, 0.0).max(axis=0), 0.0)
+        violation = worst_deficit + np.where(unsafe, UNSAFE_PENALTY_M, 0.0)
         run = run0.copy()
         worst = run.copy()
         for k in range(xs.shape[0] - 1):
             active = k < n_steps
             run = np.where(active, np.where(sat[k], run + dt, 0.0), run)
             worst = np.maximum(worst, run)
-        return valid & (worst <= self.max_saturation_s + 1e-12), run
+        return valid & (worst <= self.max_saturation_s + 1e-12), run, violation
 
     def _samples(self, requests, goals, b: int, rng: np.random.Generator) -> np.ndarray:
         """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal."""
@@ -599,17 +747,45 @@ class CLRRT:
         out = np.where(on_goal[..., None], goals[:, None, :], out)
         return out
 
-    def _hover(self, requests, ids, rng):
-        """Fallback plans: brake and hover at each vehicle's position (predicted by rollout)."""
+    def _fallback(self, requests, ids, limits: _Limits, rng):
+        """Fallback plans for the requests ``ids``: {i: (reference, t, x, violation)}.
+
+        Candidates per request, all rolled out in one call: brake and hover at its
+        committed reference point ``root_ref`` (``fallback_horizon_s``), and
+        ``ESCAPE_DIRECTIONS`` straight segments from that point at the nominal speed for
+        ``segment_s`` (then holding their end). The least violation wins (pitch and
+        saturation limits are not enforced in this emergency manoeuvre), the hover on ties.
+        """
         if not ids:
             return {}
         dt = self.propagator.dt
-        n = max(1, int(np.ceil(self.fallback_horizon_s / dt)))
-        x0 = np.stack([requests[i].root_state for i in ids])
-        hold = x0[:, :2].copy()
-        xs, _ = self.propagator.rollout(x0, hold, np.zeros_like(hold), np.full(len(ids), n), rng)
-        t = dt * np.arange(n + 1)
-        return {
-            i: (PiecewiseLinearReference(np.zeros(1), hold[j : j + 1]), t, xs[:, j])
-            for j, i in enumerate(ids)
-        }
+        v = self.nominal_speed
+        n_hover = max(1, int(np.ceil(self.fallback_horizon_s / dt - 1e-9)))
+        n_escape = self.max_edge_steps
+        n_cand = 1 + ESCAPE_DIRECTIONS
+        angle = 2 * np.pi * np.arange(ESCAPE_DIRECTIONS) / ESCAPE_DIRECTIONS
+        headings = np.vstack([np.zeros((1, 2)),
+                              v * np.column_stack([np.cos(angle), np.sin(angle)])])
+        hold = np.stack([np.asarray(requests[i].root_ref, dtype=float) for i in ids])
+        x0 = np.repeat(np.stack([requests[i].root_state for i in ids]), n_cand, axis=0)
+        start = np.repeat(hold, n_cand, axis=0)
+        vel = np.tile(headings, (len(ids), 1))
+        steps = np.tile(np.r_[n_hover, np.full(ESCAPE_DIRECTIONS, n_escape)], len(ids))
+        xs, sat = self.propagator.rollout(x0, start, vel, steps, rng)
+        owner = np.repeat(np.asarray(ids, dtype=np.int64), n_cand)
+        _, _, violation = self._feasible(xs, sat, steps, np.zeros(len(steps)), owner,
+                                         np.zeros(len(steps), dtype=np.int64), limits)
+        out = {}
+        for j, i in enumerate(ids):
+            rows = slice(j * n_cand, (j + 1) * n_cand)
+            c = int(np.argmin(violation[rows]))  # first minimum: the hover on ties
+            flat = j * n_cand + c
+            k = int(steps[flat])
+            if c == 0:
+                reference = PiecewiseLinearReference(np.zeros(1), hold[j : j + 1].copy())
+            else:
+                reference = PiecewiseLinearReference(
+                    np.array([0.0, k * dt]), np.stack([hold[j], hold[j] + vel[flat] * (k * dt)]))
+            out[i] = (reference, dt * np.arange(k + 1), xs[: k + 1, flat].copy(),
+                      float(violation[flat]))
+        return out

@@ -5,7 +5,15 @@ changing state the caller owns (Drake's Context). Per simulation step of
 ``mission.dt_s``, for all n vehicles at once:
 
 * every ``mission.replan_period_s`` each vehicle with a goal replans with CL-RRT
-  (all vehicles in one batched call), rooted at its state and committed reference;
+  (all vehicles in one batched call), rooted at its state and committed reference.
+  Each keeps ``planning.clrrt.separation_m`` from the other vehicles' committed
+  predicted trajectories (:func:`future_positions`): those committed before this
+  replan. Then, in vehicle order (priority), a new plan that conflicts with the new
+  plan of a vehicle before it is replanned once against those new plans (the others'
+  of this batch being adapted in their own turn); a vehicle left without a feasible
+  branch falls back (:class:`windward.planning.clrrt.CLRRT`, step 5). Fallbacks are
+  logged at INFO; one WARNING when a vehicle stays in fallback longer than
+  ``LONG_FALLBACK_S``;
 * the true closed loop (RK4, batched over vehicles) flies the committed reference,
   pushed by a draw of the TRUE field (``truth_field.sample``) held over the step;
 * at the measurement rate each vehicle observes that force plus sensor noise and
@@ -25,7 +33,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -33,6 +41,7 @@ from windward import _kernels
 from windward.belief import DisturbanceBelief, belief_from_scenario
 from windward.planning.clrrt import (
     CLRRT,
+    ESCAPE_EPS_M,
     ClosedLoopPropagator,
     LocalPlan,
     PlanRequest,
@@ -45,12 +54,15 @@ from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
 from windward.scenario import Scenario
 from windward.world import DisturbanceField, Grid, field_from_config, occupancy_grid, world_grid
 
-__all__ = ["Fleet", "FleetState", "ReferenceCache", "fly_route"]
+__all__ = ["Fleet", "FleetState", "ReferenceCache", "fly_route", "future_positions",
+           "LONG_FALLBACK_S"]
 
 log = logging.getLogger(__name__)
 
 _GUIDE_POINTS = 12
 _PROGRESS_STEP_S = 0.05
+#: A vehicle in consecutive fallbacks for longer than this (s) is reported once at WARNING.
+LONG_FALLBACK_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -117,6 +129,10 @@ class FleetState:
     references : ReferenceCache or None
         The committed references evaluated from some step to the next replan instant
         (derived from ``plans`` / ``hold``; rebuilt when they change).
+    fallback_since : (n,) ndarray
+        When each vehicle's current run of consecutive fallbacks began (s; NaN: none).
+    fallback_warned : (n,) bool ndarray
+        That run has been reported at WARNING.
     """
 
     t: float
@@ -139,6 +155,14 @@ class FleetState:
     pending_dt: float = 0.0
     timing: dict = field(default_factory=lambda: {"replan_s": 0.0, "dynamics_s": 0.0})
     references: ReferenceCache | None = None
+    fallback_since: np.ndarray | None = None
+    fallback_warned: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.fallback_since is None:
+            self.fallback_since = np.full(len(self.x), np.nan)
+        if self.fallback_warned is None:
+            self.fallback_warned = np.zeros(len(self.x), dtype=bool)
 
     @property
     def n(self) -> int:
@@ -195,8 +219,10 @@ class Fleet:
             raise ValueError(f"free mask shape {self.free.shape} != grid shape {grid.shape}")
         v = scenario.vehicle
         self.params = QuadrotorParams.from_config(v)
+        c = scenario.planning.clrrt
         self.checker = ValidityChecker(
-            scenario.world.bounds, tuple(scenario.world.obstacles), v.radius_m, v.max_pitch_rad
+            scenario.world.bounds, tuple(scenario.world.obstacles), v.radius_m, v.max_pitch_rad,
+            c.clearance_m, c.separation_m,
         )
         m = scenario.mission
         self.dt = m.dt_s
@@ -328,14 +354,53 @@ class Fleet:
             fallback_horizon_s=max(self.scenario.mission.replan_period_s, c.rollout_dt_s),
             wall_clock_budget_s=c.wall_clock_budget_s,
         )
+        # the others' plans committed before this replan, time-aligned on the rollout step
+        rdt = c.rollout_dt_s
+        future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt)
+        every = np.arange(fs.n)
+        requests = [replace(r, others=future[every != i]) for r, i in
+                    zip(requests, ids, strict=True)]
         plans = planner.plan(requests, rng_plan)
-        fs.references = None
+        # priority within the batch: a plan conflicting with an earlier vehicle's new plan
+        # is replanned against the new plans (one single-vehicle call, rare)
+        new_plans = list(fs.plans)
+        new_t0 = fs.plan_t0.copy()
+        new_t0[ids] = fs.t
         for i, plan in zip(ids, plans, strict=True):
+            new_plans[i] = plan
+        for a, i in enumerate(ids):
+            earlier = ids[:a]
+            if len(earlier) == 0 or new_plans[i].fallback:
+                continue
+            mine = future_positions([new_plans[i]], fs.t, fs.x[i : i + 1, :2], fs.t, rdt)[0]
+            theirs = future_positions([new_plans[j] for j in earlier], new_t0[earlier],
+                                      fs.hold[earlier], fs.t, rdt)
+            if not _conflicts(mine, theirs, self.checker.separation_m):
+                continue
+            future = future_positions(new_plans, new_t0, fs.hold, fs.t, rdt)
+            retry = replace(requests[a], others=future[every != i])
+            new_plans[i] = planner.plan([retry], rng_plan)[0]
+            log.debug("vehicle %d at t = %.2f s: replanned after a conflict with %s", i, fs.t,
+                      earlier.tolist())
+        fs.references = None
+        for i in ids:
+            plan = new_plans[i]
             fs.plans[i] = plan
             fs.plan_t0[i] = fs.t
-            if plan.fallback:
-                fs.fallbacks[i] += 1
-                log.warning("vehicle %d at t = %.2f s: CL-RRT fallback (brake and hover)", i, fs.t)
+            if not plan.fallback:
+                fs.fallback_since[i] = np.nan
+                fs.fallback_warned[i] = False
+                continue
+            fs.fallbacks[i] += 1
+            if np.isnan(fs.fallback_since[i]):
+                fs.fallback_since[i] = fs.t
+            log.info("vehicle %d at t = %.2f s: CL-RRT fallback (%s, violation %.3f m)", i, fs.t,
+                     "hover" if len(plan.reference.times) == 1 else "escape", plan.violation)
+            since = fs.fallback_since[i]
+            if fs.t - since > LONG_FALLBACK_S and not fs.fallback_warned[i]:
+                fs.fallback_warned[i] = True
+                log.warning("vehicle %d: in CL-RRT fallback since t = %.2f s (%.1f s) at %s",
+                            i, since, fs.t - since, np.round(fs.x[i, :2], 3).tolist())
         fs.replans += 1
         fs.timing["replan_s"] += time.perf_counter() - started
 
@@ -458,6 +523,53 @@ class Fleet:
         fs.collisions += entering.sum(axis=0)
         fs.in_collision = hit[-1]
         return obs_points, obs_z, bool(np.all(np.isfinite(x)))
+
+
+def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
+    """Predicted positions (n, T, 2) of n vehicles at ``t + k dt``, k = 0 .. T - 1.
+
+    Parameters
+    ----------
+    plans : sequence of LocalPlan or None
+        Each vehicle's committed plan (None: it hovers at its ``hold`` point).
+    plan_t0 : (n,) array_like or float
+        When each plan was committed (s).
+    hold : (n, 2) array_like
+        Hover points of the vehicles without a plan (m).
+    t : float
+        Now (s).
+    dt : float
+        Time step (s), the CL-RRT rollout step.
+
+    Returns
+    -------
+    (n, T, 2) ndarray
+        T covers the longest remaining plan (at least 1); each plan holds its last
+        predicted position after its end (:meth:`LocalPlan.predicted_position`).
+    """
+    n = len(plans)
+    t0 = np.broadcast_to(np.asarray(plan_t0, dtype=float), (n,))
+    hold = np.asarray(hold, dtype=float).reshape(n, 2)
+    remaining = [p.predicted_t[-1] - (t - t0[i]) for i, p in enumerate(plans) if p is not None]
+    steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1
+    tau = dt * np.arange(steps)
+    out = np.empty((n, steps, 2))
+    for i, plan in enumerate(plans):
+        out[i] = hold[i] if plan is None else plan.predicted_position(t - t0[i] + tau)
+    return out
+
+
+def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> bool:
+    """Whether the (T, 2) predicted positions come closer to any of ``theirs`` (Q, T', 2)
+    (same time grid, each held after its end) than the separation floor of the CL-RRT:
+    min(separation_m, distance at k = 0 - ESCAPE_EPS_M)."""
+    t_len = max(len(mine), theirs.shape[1])
+    a = np.concatenate([mine, np.repeat(mine[-1:], t_len - len(mine), axis=0)])
+    b = np.concatenate([theirs, np.repeat(theirs[:, -1:], t_len - theirs.shape[1], axis=1)],
+                       axis=1)
+    d = np.linalg.norm(a[None] - b, axis=-1)  # (Q, T)
+    floor = np.minimum(separation_m, d[:, 0] - ESCAPE_EPS_M)
+    return bool((d < floor[:, None]).any())
 
 
 def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
