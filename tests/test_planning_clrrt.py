@@ -62,6 +62,15 @@ def test_zero_disturbance_branch_equals_direct_simulation(scenario):
         sim = simulate(params, x, segment, n, 0.05)
         want.append(sim.x[1:])
         x = sim.x[-1]
+    # the braking tail: hover at the last reference point (the safe stop)
+    end = ref.points[-1]
+
+    def hold(t, end=end):
+        out = np.zeros((len(t), 3, 2))
+        out[:, 0] = end
+        return out
+
+    want.append(simulate(params, x, hold, planner.brake_steps, 0.05).x[1:])
     want = np.concatenate(want)
     np.testing.assert_allclose(plan.predicted_x, want, rtol=0, atol=1e-10)
     np.testing.assert_allclose(plan.predicted_t, 0.05 * np.arange(len(want)), atol=1e-12)
@@ -123,3 +132,152 @@ def test_disturbance_sampler_moves_the_prediction(scenario):
     ref_pos = plan.reference.position(plan.predicted_t)
     offset = plan.predicted_x[-1, :2] - ref_pos[-1]
     assert offset[0] > 0.5 * d[0] / scenario.vehicle.kp
+
+
+# --------------------------------------------------------------------------- safety margin
+
+PILLAR = Rect(y_min=5.0, y_max=6.0, z_min=0.0, z_max=3.5)
+BOUNDS = Rect(y_min=0.0, y_max=20.0, z_min=0.0, z_max=10.0)
+
+
+def _margin_planner(backend, clearance_m=0.25, separation_m=0.7, obstacles=(PILLAR,)):
+    checker = ValidityChecker(BOUNDS, tuple(obstacles), 0.2, 0.6, clearance_m, separation_m)
+    prop = ClosedLoopPropagator(QuadrotorParams.from_config(load_scenario("paper").vehicle),
+                                zero_disturbance, 0.05, (0.0, 20.0, 0.0, 10.0), backend)
+    return CLRRT(prop, checker, 1.0, expansions=120, batch_size=40)
+
+
+def test_clearance_is_the_gap_to_the_nearest_surface():
+    """Oracle: distance to densely sampled rectangle edges and walls, minus the radius,
+    negative inside (point_in_obstacle / outside the bounds)."""
+    from windward.world import point_in_obstacle
+
+    checker = ValidityChecker(BOUNDS, (PILLAR,), 0.2, 0.6)
+    rng = np.random.default_rng(0)
+    points = np.vstack([rng.uniform([3.0, 0.5], [8.0, 6.0], (400, 2)),
+                        [[5.5, 1.0], [6.3, 3.9], [0.1, 9.95]]])
+    s = np.linspace(0.0, 1.0, 4001)[:, None]
+
+    def edges(y0, y1, z0, z1):
+        corners = np.array([[y0, z0], [y1, z0], [y1, z1], [y0, z1], [y0, z0]])
+        return np.vstack([a + s * (b - a) for a, b in zip(corners[:-1], corners[1:],
+                                                          strict=True)])
+
+    surface = np.vstack([edges(5.0, 6.0, 0.0, 3.5), edges(0.0, 20.0, 0.0, 10.0)])
+    dist = np.min(np.linalg.norm(points[:, None] - surface[None], axis=-1), axis=1)
+    inside = point_in_obstacle(points, [PILLAR], 0.0)
+    want = np.where(inside, -dist, dist) - 0.2
+    np.testing.assert_allclose(checker.clearance(points), want, atol=3e-3)  # edge sampling
+
+
+def _line_states(z, y0=4.0, y1=7.0, n=40):
+    """Hover-like states along a horizontal line at height z, as a (n + 1, 1, 6) rollout."""
+    x = hover_state(np.column_stack([np.linspace(y0, y1, n + 1), np.full(n + 1, z)]))
+    x[:, 3] = (y1 - y0) / (n * 0.05)
+    return x[:, None, :]
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_branch_grazing_the_pillar_within_the_margin_is_rejected(backend):
+    """Hand-made branches over the pillar's top (z_max 3.5, radius 0.2): at clearance 0.1 m
+    (within the 0.25 m margin) rejected, at 0.35 m accepted; with no margin both pass.
+    The root (y = 4, clearance > 1 m) is outside the margin, so its floor is the margin."""
+    results = {}
+    for margin in (0.25, 0.0):
+        planner = _margin_planner(backend, clearance_m=margin)
+        for gap in (0.1, 0.35):
+            xs = _line_states(3.5 + 0.2 + gap)
+            req = _request(xs[0, 0, :2], [7.0, xs[0, 0, 1]])
+            limits = planner._limits([req])
+            valid, _, violation = planner._feasible(
+                xs, np.zeros((len(xs) - 1, 1), bool), np.array([len(xs) - 1]), np.zeros(1),
+                np.zeros(1, np.int64), np.zeros(1, np.int64), limits)
+            results[margin, gap] = (bool(valid[0]), float(violation[0]))
+    assert results[0.25, 0.1][0] is False and results[0.25, 0.35][0] is True
+    assert results[0.25, 0.1][1] == pytest.approx(0.25 - 0.1, abs=1e-9)  # the shortfall
+    assert results[0.0, 0.1][0] is True and results[0.0, 0.35][0] is True
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_root_inside_the_margin_may_not_get_closer(backend):
+    """Root at clearance 0.05 m over the pillar: a branch keeping 0.05 m (or more) is
+    feasible, one dipping to 0.03 m is not (floor = root clearance - ESCAPE_EPS_M)."""
+    planner = _margin_planner(backend)
+    root = hover_state(np.array([5.3, 3.5 + 0.2 + 0.05]))
+    out = []
+    for dip in (0.0, -0.02, 0.2):
+        xs = _line_states(3.75, y0=5.3, y1=5.9, n=12)
+        xs[1:, 0, 1] += dip * np.sin(np.linspace(0, np.pi, len(xs) - 1))  # dip mid-way
+        xs[0, 0] = root
+        limits = planner._limits([PlanRequest(root, root[:2], np.array([7.0, 4.0]),
+                                              np.array([[7.0, 4.0]]))])
+        valid, _, _ = planner._feasible(xs, np.zeros((len(xs) - 1, 1), bool),
+                                        np.array([len(xs) - 1]), np.zeros(1),
+                                        np.zeros(1, np.int64), np.zeros(1, np.int64), limits)
+        out.append(bool(valid[0]))
+    assert limits.clear_floor[0] == pytest.approx(0.05 - 1e-3)
+    assert out == [True, False, True]
+
+
+def test_fallback_holds_the_committed_point_not_the_drifted_position(scenario):
+    """Boxed in (every branch collides), the vehicle pushed 3 cm off its committed point:
+    the fallback brakes back to the committed point (no creep with the wind)."""
+    c = np.array([10.0, 2.0])
+    w = 0.15
+    box = [
+        Rect(y_min=c[0] - w - 0.1, y_max=c[0] - w, z_min=c[1] - 0.5, z_max=c[1] + 0.5),
+        Rect(y_min=c[0] + w, y_max=c[0] + w + 0.1, z_min=c[1] - 0.5, z_max=c[1] + 0.5),
+        Rect(y_min=c[0] - 0.5, y_max=c[0] + 0.5, z_min=c[1] - w - 0.1, z_max=c[1] - w),
+        Rect(y_min=c[0] - 0.5, y_max=c[0] + 0.5, z_min=c[1] + w, z_max=c[1] + w + 0.1),
+    ]
+    for backend in ("numba", "numpy"):
+        planner = _margin_planner(backend, obstacles=box)
+        drifted = hover_state(c + np.array([0.03, 0.0]))
+        req = PlanRequest(drifted, c, np.array([15.0, 5.0]), np.array([[15.0, 5.0]]))
+        plan = planner.plan([req], np.random.default_rng(0))[0]
+        assert plan.fallback and len(plan.reference.times) == 1  # the hover won
+        np.testing.assert_allclose(plan.reference.position(np.array([0.0, 9.0])), [c, c])
+        # still air: the closed loop brings the vehicle back toward the hold point
+        assert np.linalg.norm(plan.predicted_x[-1, :2] - c) < 0.03
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_fallback_prefers_an_escape_out_of_a_collision(backend):
+    """A vehicle pushed into the pillar's inflated top (clearance -0.1 m): every branch
+    fails its first steps, and the fallback flies an escape that never gets closer than
+    the root and ends out of the margin, not a hover inside the obstacle."""
+    planner = _margin_planner(backend)
+    root = hover_state(np.array([5.5, 3.5 + 0.1]))
+    req = PlanRequest(root, root[:2], np.array([7.75, 5.75]), np.array([[7.75, 5.75]]))
+    plan = planner.plan([req], np.random.default_rng(1))[0]
+    assert plan.fallback and len(plan.reference.times) == 2 and plan.violation == 0.0
+    assert np.diff(plan.reference.points, axis=0)[0, 1] > 0  # upward, out of the pillar
+    c = planner.checker.clearance(plan.predicted_x[:, :2])
+    assert c.min() >= c[0] - 1e-3 and c[-1] >= 0.25
+
+
+# --------------------------------------------------------------------------- separation
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_branches_keep_separation_from_another_vehicles_plan(backend):
+    """Another vehicle's committed plan comes head-on along the same line: every branch of
+    the tree keeps separation_m from it at the same instants (brute force over the tree)."""
+    planner = _margin_planner(backend, obstacles=())
+    t = 0.05 * np.arange(80)
+    other = np.column_stack([8.0 - 1.0 * t, np.full_like(t, 5.0)])[None]  # (1, T, 2)
+    start, goal = np.array([2.0, 5.0]), np.array([8.0, 5.0])
+    req = PlanRequest(hover_state(start), start, goal,
+                      start + np.linspace(0, 1, 12)[:, None] * (goal - start), other)
+    plan = planner.plan([req], np.random.default_rng(2))[0]
+    assert not plan.fallback and len(plan.tree_parent) > 20
+    node_step = np.zeros(len(plan.tree_parent), int)
+    for n in range(1, len(plan.tree_parent)):  # parents come before children
+        node_step[n] = node_step[plan.tree_parent[n]] + plan.tree_steps[n]
+    for n in range(1, len(plan.tree_parent)):
+        k = plan.tree_steps[n]
+        idx = np.minimum(node_step[plan.tree_parent[n]] + np.arange(1, k + 1), 79)
+        d = np.linalg.norm(plan.tree_paths[n, 1 : k + 1] - other[0, idx], axis=1)
+        assert d.min() >= 0.7 - 1e-12
+    idx = np.minimum(np.rint(plan.predicted_t / 0.05).astype(int), 79)
+    assert np.linalg.norm(plan.predicted_x[:, :2] - other[0, idx], axis=1).min() >= 0.7 - 1e-12

@@ -31,15 +31,21 @@ One replan, for each request (vehicle), reads top to bottom as:
      trajectory (``PlanRequest.others``, time-aligned step by step, held after its end),
      with the same relaxation when the root is already closer.
 4. The best node minimizes its time from the root plus the estimated time from its
-   simulated position to the local goal; the root-to-node chain is the plan: a
-   piecewise-straight reference and the predicted (simulated) states.
+   simulated position to the local goal, among the nodes whose branch comes to a safe
+   stop (CL-RRT's safety condition, Kuwata et al.): braking to hover at the node's
+   reference point for ``fallback_horizon_s`` passes step 3, and the vehicle held
+   there keeps apart from the others for as long as their predictions run (the
+   ``STOP_CANDIDATES`` best nodes are tried in one rollout). The root-to-node chain is
+   the plan: a piecewise-straight reference and the predicted (simulated) states,
+   braking tail included, so the prediction stays true after the reference ends.
 5. No feasible branch: fall back (logged and counted by the caller), never an
    exception. The candidates are braking to hover at the committed reference point
    (``root_ref``: during consecutive fallbacks that is the hold point where the first one
    began, so the vehicle does not creep with the wind) and ``ESCAPE_DIRECTIONS`` straight
    escape segments from it; the candidate of least violation (shortfall below the
    clearance and separation floors; entering a real collision deeper than the root costs
-   ``UNSAFE_PENALTY_M``) is flown, the hover on ties.
+   ``UNSAFE_PENALTY_M``) plus shortfall of its end below the full margins is flown, the
+   hover on ties: an escape wins when it gets out of the margin or away from a vehicle.
 
 The default budget is the deterministic number of expansions; an optional wall-clock
 budget stops after the round that exceeds it.
@@ -71,6 +77,7 @@ __all__ = [
     "ESCAPE_EPS_M",
     "ESCAPE_DIRECTIONS",
     "UNSAFE_PENALTY_M",
+    "STOP_CANDIDATES",
     "ClosedLoopPropagator",
     "ValidityChecker",
     "PlanRequest",
@@ -90,6 +97,8 @@ ESCAPE_EPS_M = 1e-3
 ESCAPE_DIRECTIONS = 8
 #: Added to a fallback candidate's violation when it enters a real collision (m).
 UNSAFE_PENALTY_M = 1e3
+#: Best nodes per request whose braking tail is checked in the one batched rollout.
+STOP_CANDIDATES = 8
 
 
 def zero_disturbance(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -559,24 +568,51 @@ class CLRRT:
                 and time.perf_counter() - started > self.wall_clock_budget_s
             ):
                 break
-        # ---- 4. best node per request; 5. fallback
+        # ---- 4. best node per request: its branch must come to a safe stop (Kuwata et al.):
+        # braking to hover at its last reference point keeps the floors and, held there,
+        # stays apart from the others; the STOP_CANDIDATES best nodes are tried at once
+        cand_req, cand_node = [], []
+        for i in range(n_req):
+            n = count[i]
+            score = node_t[i, 1:n] + np.linalg.norm(state[i, 1:n, :2] - goals[i], axis=1) / v
+            tail = self._tail_shortfall(state[i, 1:n, :2], np.rint(node_t[i, 1:n] / dt),
+                                        np.full(n - 1, i), limits, limits.sep_floor)
+            score = np.where(tail > 0, np.inf, score)
+            for node in 1 + np.argsort(score, kind="stable")[:STOP_CANDIDATES]:
+                if np.isfinite(score[node - 1]):
+                    cand_req.append(i)
+                    cand_node.append(int(node))
+        chosen_node = {}
+        stops = {}
+        if cand_req:
+            req_idx = np.asarray(cand_req, dtype=np.int64)
+            node_idx = np.asarray(cand_node, dtype=np.int64)
+            t0 = np.rint(node_t[req_idx, node_idx] / dt).astype(np.int64)
+            xs_b, ok, _, _ = self._brake(state[req_idx, node_idx], ref[req_idx, node_idx], t0,
+                                         req_idx, sat_run[req_idx, node_idx], limits, rng,
+                                         limits.sep_floor)
+            for j in range(len(req_idx)):  # candidates of a request in score order
+                i = int(req_idx[j])
+                if ok[j] and i not in chosen_node:
+                    chosen_node[i] = int(node_idx[j])
+                    stops[i] = xs_b[1:, j]
+        # ---- 5. fallback
         plans = []
-        fallback_ids = [i for i in range(n_req) if count[i] == 1]
+        fallback_ids = [i for i in range(n_req) if i not in chosen_node]
         fallback = self._fallback(requests, fallback_ids, limits, rng)
         for i in range(n_req):
             n = count[i]
             tree_paths = paths[i, :n, :, :2]
-            if n == 1:
+            if i in fallback:
                 ref_i, pt, px, violation = fallback[i]
                 log.debug("CL-RRT: no feasible branch from %s; %s (violation %.3f m)",
                           np.round(requests[i].root_state[:2], 3).tolist(),
                           "hover" if len(ref_i.times) == 1 else "escape", violation)
-                plans.append(LocalPlan(ref_i, pt, px, True, np.inf, parent[i, :1].copy(),
-                                       tree_paths, steps[i, :1].copy(), np.array([0]), tried,
+                plans.append(LocalPlan(ref_i, pt, px, True, np.inf, parent[i, :n].copy(),
+                                       tree_paths, steps[i, :n].copy(), np.array([0]), tried,
                                        violation))
                 continue
-            score = node_t[i, 1:n] + np.linalg.norm(state[i, 1:n, :2] - goals[i], axis=1) / v
-            best = 1 + int(np.argmin(score))
+            best = chosen_node[i]
             chain = [best]
             while chain[-1] != 0:
                 chain.append(int(parent[i, chain[-1]]))
@@ -589,10 +625,48 @@ class CLRRT:
                 t0 = node_t[i, parent[i, c]]
                 pt_parts.append(t0 + dt * np.arange(1, k + 1))
                 px_parts.append(paths[i, c, 1 : k + 1])
+            pt_parts.append(node_t[i, best] + dt * np.arange(1, len(stops[i]) + 1))
+            px_parts.append(stops[i])
+            score = node_t[i, best] + np.linalg.norm(state[i, best, :2] - goals[i]) / v
             plans.append(LocalPlan(reference, np.concatenate(pt_parts), np.concatenate(px_parts),
-                                   False, float(score[best - 1]), parent[i, :n].copy(),
+                                   False, float(score), parent[i, :n].copy(),
                                    tree_paths, steps[i, :n].copy(), chain, tried))
         return plans
+
+    @property
+    def brake_steps(self) -> int:
+        """Rollout steps of the braking tail of every plan (``fallback_horizon_s``)."""
+        return max(1, int(np.ceil(self.fallback_horizon_s / self.propagator.dt - 1e-9)))
+
+    def _brake(self, x_end, ref_end, t0_step, owner, run0, limits: _Limits, rng, sep_floor):
+        """Brake to hover at ``ref_end`` (B, 2) from the states ``x_end`` (B, 6) reached at
+        rollout step ``t0_step`` (B,): the rollout (S + 1, B, 6), feasible (the floors,
+        limits and, held at its end, apart from the others by ``sep_floor``), violation and
+        the held end's separation shortfall against ``sep_floor``."""
+        n = np.full(len(x_end), self.brake_steps, dtype=np.int64)
+        xs, sat = self.propagator.rollout(x_end, ref_end, np.zeros_like(ref_end), n, rng)
+        valid, _, violation = self._feasible(xs, sat, n, run0, owner, t0_step, limits)
+        tail = self._tail_shortfall(xs[-1, :, :2], t0_step + n, owner, limits, sep_floor)
+        return xs, valid & (tail <= 0), violation, tail
+
+    @staticmethod
+    def _tail_shortfall(pos, step, owner, limits: _Limits, sep_floor) -> np.ndarray:
+        """(B,) largest shortfall (m) below ``sep_floor`` (P, Q) of vehicles holding ``pos``
+        (B, 2) from rollout step ``step`` (B,) on, against the other vehicles of their
+        requests ``owner`` (B,) from that step to the end of ``limits.others`` (the plans
+        are predicted to hold their last points: CL-RRT's branch ends and the others')."""
+        q_max = limits.others.shape[1]
+        if q_max == 0 or len(pos) == 0:
+            return np.zeros(len(pos))
+        t_len = limits.others.shape[2]
+        owner = np.asarray(owner, dtype=np.int64)
+        o = limits.others[owner]  # (B, Q, T, 2)
+        d = np.linalg.norm(np.asarray(pos, dtype=float)[:, None, None, :] - o, axis=-1)
+        k = np.arange(t_len)[None, None, :]
+        later = (k >= np.asarray(step)[:, None, None]) | (k == t_len - 1)
+        active = (np.arange(q_max)[None, :] < limits.n_others[owner][:, None])[..., None]
+        short = np.where(later & active, sep_floor[owner][..., None] - d, 0.0)
+        return np.maximum(short.max(axis=(1, 2)), 0.0)
 
     def _steer(self, ref, count, samples):
         """Parent, segment start, reference velocity and step count of every new branch.
@@ -753,14 +827,17 @@ class CLRRT:
         Candidates per request, all rolled out in one call: brake and hover at its
         committed reference point ``root_ref`` (``fallback_horizon_s``), and
         ``ESCAPE_DIRECTIONS`` straight segments from that point at the nominal speed for
-        ``segment_s`` (then holding their end). The least violation wins (pitch and
-        saturation limits are not enforced in this emergency manoeuvre), the hover on ties.
+        ``segment_s``; each then brakes to hover at its end (:meth:`_brake`). Each is
+        ranked by its violation (see :meth:`_feasible`) plus its end's shortfall below the
+        full margins (``clearance_m``; ``separation_m`` from the others while it holds
+        there), so that a way out of the margin beats staying in it; the lowest rank wins,
+        the hover on ties. Pitch and saturation limits are not enforced in this emergency
+        manoeuvre.
         """
         if not ids:
             return {}
         dt = self.propagator.dt
         v = self.nominal_speed
-        n_hover = max(1, int(np.ceil(self.fallback_horizon_s / dt - 1e-9)))
         n_escape = self.max_edge_steps
         n_cand = 1 + ESCAPE_DIRECTIONS
         angle = 2 * np.pi * np.arange(ESCAPE_DIRECTIONS) / ESCAPE_DIRECTIONS
@@ -770,22 +847,31 @@ class CLRRT:
         x0 = np.repeat(np.stack([requests[i].root_state for i in ids]), n_cand, axis=0)
         start = np.repeat(hold, n_cand, axis=0)
         vel = np.tile(headings, (len(ids), 1))
-        steps = np.tile(np.r_[n_hover, np.full(ESCAPE_DIRECTIONS, n_escape)], len(ids))
+        steps = np.tile(np.r_[1, np.full(ESCAPE_DIRECTIONS, n_escape)], len(ids))
         xs, sat = self.propagator.rollout(x0, start, vel, steps, rng)
         owner = np.repeat(np.asarray(ids, dtype=np.int64), n_cand)
         _, _, violation = self._feasible(xs, sat, steps, np.zeros(len(steps)), owner,
                                          np.zeros(len(steps), dtype=np.int64), limits)
+        lanes = np.arange(len(steps))
+        end_ref = start + vel * (steps * dt)[:, None]
+        full = np.full(limits.sep_floor.shape, self.checker.separation_m)
+        xs_b, _, violation_b, tail = self._brake(xs[steps, lanes], end_ref, steps, owner,
+                                                 np.zeros(len(steps)), limits, rng, full)
+        violation = np.maximum(violation, violation_b)
+        end = xs_b[-1, :, :2]
+        rank = violation + np.maximum(self.checker.clearance_m - self.checker.clearance(end),
+                                      0.0) + tail
         out = {}
         for j, i in enumerate(ids):
             rows = slice(j * n_cand, (j + 1) * n_cand)
-            c = int(np.argmin(violation[rows]))  # first minimum: the hover on ties
+            c = int(np.argmin(rank[rows]))  # first minimum: the hover on ties
             flat = j * n_cand + c
             k = int(steps[flat])
             if c == 0:
                 reference = PiecewiseLinearReference(np.zeros(1), hold[j : j + 1].copy())
             else:
                 reference = PiecewiseLinearReference(
-                    np.array([0.0, k * dt]), np.stack([hold[j], hold[j] + vel[flat] * (k * dt)]))
-            out[i] = (reference, dt * np.arange(k + 1), xs[: k + 1, flat].copy(),
-                      float(violation[flat]))
+                    np.array([0.0, k * dt]), np.stack([hold[j], end_ref[flat]]))
+            x = np.concatenate([xs[: k + 1, flat], xs_b[1:, flat]])
+            out[i] = (reference, dt * np.arange(len(x)), x, float(violation[flat]))
         return out
