@@ -52,6 +52,8 @@ BAD_SETS = [
      "team.starts"),
     (["--set", "tour=[0, 0, 1]"], "tour"),
     (["--set", "no_equals_sign"], "--set"),
+    (["--set", "mission.seed=true"], "mission.seed"),
+    (["--set", "planning.clrrt.expansions=2.5"], "planning.clrrt.expansions"),
     (["--set", "team.starts.7=[1, 1]"], "team.starts.7"),
 ]
 

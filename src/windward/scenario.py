@@ -18,7 +18,15 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictInt,
+    ValidationError,
+    field_validator,
+)
 
 __all__ = [
     "ScenarioError",
@@ -228,7 +236,7 @@ class Target(_Model):
 class RoutingConfig(_Model):
     """Top level: navigation graph and assignment router (Sects. 2.2, 3.1, 3.3)."""
 
-    k_nearest: int = Field(4, ge=1, description="edges from each vertex to its k nearest targets")
+    k_nearest: StrictInt = Field(4, ge=1, description="edges from each vertex to its k nearest targets")
     beta: NonNegFloat = Field(
         1.0,
         description="weight of the cost map in the traversal cost "
@@ -249,8 +257,8 @@ class RoutingConfig(_Model):
 class CLRRTConfig(_Model):
     """Closed-loop RRT local planner (Kuwata et al. 2009)."""
 
-    expansions: int = Field(200, ge=1, description="expansions per replan (deterministic budget)")
-    batch_size: int = Field(50, ge=1, description="expansions simulated at once")
+    expansions: StrictInt = Field(200, ge=1, description="expansions per replan (deterministic budget)")
+    batch_size: StrictInt = Field(50, ge=1, description="expansions simulated at once")
     wall_clock_budget_s: PositiveFloat | None = Field(
         None, description="optional time budget per replan (s); not deterministic"
     )
@@ -276,7 +284,7 @@ class CLRRTConfig(_Model):
 class PlanningConfig(_Model):
     """Per-vehicle trajectory planning (Sect. 3.2)."""
 
-    disturbance_aware: bool = Field(
+    disturbance_aware: StrictBool = Field(
         True, description="false: both planners assume zero disturbance and a zero cost map"
     )
     nominal_speed_mps: PositiveFloat = 1.0
@@ -289,7 +297,7 @@ class MissionConfig(_Model):
     dt_s: PositiveFloat = Field(0.01, description="simulation step of the true dynamics (s)")
     replan_period_s: PositiveFloat = Field(0.5, description="CL-RRT replan period (s)")
     record_period_s: PositiveFloat = Field(0.5, description="time-series sampling period (s)")
-    seed: int = Field(0, ge=0)
+    seed: StrictInt = Field(0, ge=0)
 
 
 class Scenario(_Model):
