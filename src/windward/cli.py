@@ -267,6 +267,14 @@ def _add_set(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_batch_options(p: argparse.ArgumentParser, default_out: str) -> None:
+    """Options shared by the commands that run many missions."""
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds per run")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    p.add_argument("--out", metavar="DIR", help=f"output directory (default {default_out})")
+    _add_set(p)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="windward",
@@ -340,10 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strategies", default="adaptive,tour,random",
                    help="comma-separated strategies (default adaptive,tour,random)")
     p.add_argument("--seeds", default="0-9", help="seed list, e.g. 0-9 or 0,3,5 (default 0-9)")
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds per run")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
-    p.add_argument("--out", metavar="DIR", help="output directory (default compare-SCENARIO)")
-    _add_set(p)
+    _add_batch_options(p, "compare-SCENARIO")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser(
@@ -353,10 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
         "beside ours with 95 %% CIs, plus the comparison figures and tables.",
     )
     p.add_argument("--seeds", type=int, default=10, help="number of seeds, 0..N-1 (default 10)")
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds per run")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
-    p.add_argument("--out", metavar="DIR", help="output directory (default paper-results)")
-    _add_set(p)
+    _add_batch_options(p, "paper-results")
     p.set_defaults(func=cmd_paper)
 
     from windward import cli_sweep
