@@ -123,6 +123,7 @@ def test_help_for_every_command():
         (["run", "paper", "--duration", "-3"], "--duration"),
         (["compare", "paper", "--strategies", "adaptive,bogus"], "--strategies"),
         (["compare", "paper", "--seeds", "9-1"], "--seeds"),
+        (["compare", "paper", "--seeds", "0-1", "--workers", "0"], "--workers"),
     ],
 )
 def test_run_and_compare_bad_input(args, fragment, capsys):

@@ -217,6 +217,8 @@ def cmd_compare(args) -> int:
 def _run_comparison(s, strategies, seeds, args):
     from windward import experiments
 
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers: must be >= 1, got {args.workers}")
     total = len(strategies) * len(seeds)
     bar = _progress_bar(total, "run", f"{s.name}")
 
