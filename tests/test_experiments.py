@@ -39,3 +39,33 @@ def test_centre_target_is_the_target_in_the_fast_region():
     assert s.targets[j].name == "centre"
     r = s.belief.process_noise_regions[0].rect
     assert r.contains(*s.targets[j].position)
+
+
+def test_paper_report_figures_agree_with_the_runs(tmp_path):
+    import json
+
+    from windward.experiments import compare, paper_report
+
+    comps = {}
+    for name, strategies in (("paper", ["adaptive", "tour", "random"]),
+                             ("paper-center3x", ["adaptive", "tour"])):
+        comps[name] = compare(load_scenario(name), strategies, [0, 1], duration=3.0, workers=1)
+    res = paper_report(comps, tmp_path)
+    saved = json.loads((tmp_path / "paper_results.json").read_text())
+    report = (tmp_path / "report.md").read_text()
+    for heading in ("## (a)", "## (b)", "## (c)", "## (d)"):
+        assert heading in report
+    assert (tmp_path / "fig9_paper.png").exists()
+    # the centre figures are the means of the runs' per-target values (independent recomputation)
+    c3 = comps["paper-center3x"]
+    j = saved["b_centre_vertex"]["target_index"]
+    tour = [r.summary["per_target_mean_uncertainty"][j] for r in c3.runs["tour"]]
+    adaptive = [r.summary["per_target_mean_uncertainty"][j] for r in c3.runs["adaptive"]]
+    assert saved["b_centre_vertex"]["tour"]["mean"] == pytest.approx(np.mean(tour))
+    assert saved["b_centre_vertex"]["reduction"] == pytest.approx(
+        (np.mean(tour) - np.mean(adaptive)) / np.mean(tour))
+    ratio = np.array(comps["paper"].metric("adaptive", "mean_target_uncertainty")) / np.array(
+        comps["paper"].metric("random", "mean_target_uncertainty"))
+    assert saved["a_mean_target_uncertainty"]["adaptive_over_random"]["mean"] == pytest.approx(
+        ratio.mean())
+    assert res["d_separation"]["met"] == saved["d_separation"]["met"]

@@ -291,15 +291,26 @@ def paper_report(
         "met": bool(ratio_err[0] <= 0.5),
     }
     radius = base.scenario.vehicle.radius_m
-    both = [(comp, s) for comp in (base, c3) for s in comp.runs]
-    seps = [v for comp, s in both for v in comp.metric(s, "min_vehicle_separation")]
-    cols = [v for comp, s in both for v in comp.metric(s, "collisions")]
+    per_strategy = {}
+    for comp in (base, c3):
+        for s in comp.runs:
+            seps = comp.metric(s, "min_vehicle_separation")
+            cols = comp.metric(s, "collisions")
+            per_strategy[f"{comp.scenario.name}/{s}"] = {
+                "min_vehicle_separation": float(np.min(seps)),
+                "collisions_total": int(np.sum(cols)),
+                "fallbacks_total": int(np.sum(comp.metric(s, "fallbacks"))),
+            }
+    method = [v for k, v in per_strategy.items() if k.endswith("/adaptive")]
+    sep_min = min(v["min_vehicle_separation"] for v in method)
+    col_total = sum(v["collisions_total"] for v in method)
     res["d_separation"] = {
-        "min_vehicle_separation_over_all_runs": float(np.min(seps)),
+        "min_vehicle_separation_adaptive": sep_min,
+        "collisions_adaptive": col_total,
         "two_radii": 2 * radius,
-        "collisions_total": int(np.sum(cols)),
-        "target": "min separation >= 2 radii; zero collisions",
-        "met": bool(np.min(seps) >= 2 * radius and np.sum(cols) == 0),
+        "per_strategy": per_strategy,
+        "target": "adaptive (the method): min separation >= 2 radii, zero collisions",
+        "met": bool(sep_min >= 2 * radius and col_total == 0),
     }
     rtf = [v for s in base.runs for v in base.metric(s, "real_time_factor")]
     res["speed"] = {"real_time_factor": dict(zip(("mean", "ci_low", "ci_high"), mean_ci(rtf),
@@ -387,9 +398,15 @@ def _report_markdown(res: dict, base: Comparison, c3: Comparison) -> str:
         "",
         "## (d) Vehicles stay apart (Fig. 10)",
         "",
-        f"Smallest separation over all runs: {d['min_vehicle_separation_over_all_runs']:.3g} m "
-        f"(2 radii = {d['two_radii']:.3g} m); collisions: {d['collisions_total']}. "
-        f"Target ({d['target']}): {_verdict(d['met'])}.",
+        f"Adaptive routing, all runs of both scenarios: smallest separation "
+        f"{d['min_vehicle_separation_adaptive']:.3g} m (2 radii = {d['two_radii']:.3g} m), "
+        f"{d['collisions_adaptive']} obstacle collisions. Target ({d['target']}): "
+        f"{_verdict(d['met'])}.",
+        "",
+        "| scenario / strategy | min separation (m) | collisions | fallbacks |",
+        "|---|---|---|---|",
+        *[f"| {k} | {v['min_vehicle_separation']:.3g} | {v['collisions_total']} | "
+          f"{v['fallbacks_total']} |" for k, v in d["per_strategy"].items()],
         "",
         "## All metrics",
         "",
