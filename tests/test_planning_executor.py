@@ -5,7 +5,7 @@ import pytest
 
 from windward import load_scenario
 from windward.belief import belief_from_scenario
-from windward.planning.executor import Fleet, fly_route
+from windward.planning.executor import Fleet, fly_route, future_positions
 from windward.world import field_from_config, occupancy_grid, world_grid
 
 FAST = ["planning.clrrt.expansions=60", "planning.clrrt.batch_size=30"]
@@ -89,3 +89,126 @@ def test_aware_tracks_better_than_unaware_on_crossing():
     ratio = np.mean([r["mean_tracking_error"] for r in aware]) / np.mean(
         [r["mean_tracking_error"] for r in unaware])
     assert ratio <= 0.70
+
+
+# --------------------------------------------------------------------------- safety
+
+STILL = ["field.components=[]", "planning.disturbance_aware=false"]  # predictions exact
+
+
+def _fleet_at(starts, goals, overrides=(), seed=0):
+    s, fleet = _fleet(overrides)
+    belief = belief_from_scenario(s)
+    fs = fleet.init_state(np.asarray(starts, dtype=float))
+    for i, g in enumerate(goals):
+        fleet.set_goal(fs, i, g, belief)
+    rt, rp = (np.random.default_rng(q) for q in np.random.SeedSequence(seed).spawn(2))
+    return s, fleet, fs, belief, rt, rp
+
+
+@pytest.mark.parametrize("z0", [3.8, 3.6])
+def test_vehicle_started_inside_the_margin_escapes(z0):
+    """Over the pillar's top (z_max 3.5, radius 0.2) at clearance 0.1 m (inside the 0.25 m
+    margin) or -0.1 m (in the inflated obstacle), heading for (7.75, 5.75) in still air.
+
+    No fallback loop: inside the margin no fallback at all (the escape floor lets branches
+    move away), inside the obstacle one fallback (its escape), then none; clearance never
+    drops below where it started; and the vehicle is out of the margin within
+    T = 2 (D / sin(theta) + e_lag) / v (+ one replan period for the fallback): the margin
+    deficit D = 0.25 - c0 is gained at v sin(theta) along the straight line to the goal
+    (theta = its angle to the pillar's top), e_lag = v / (e omega_n) is the most a
+    critically damped closed loop (omega_n = sqrt(kp / m)) lags a ramp started from rest,
+    and the factor 2 allows for the tree's detours.
+    """
+    s, fleet, fs, belief, rt, rp = _fleet_at([[5.5, z0]], [[7.75, 5.75]], STILL)
+    c = [fleet.checker.clearance(fs.x[0, :2])]
+    for _ in range(300):
+        fleet.step(fs, belief, rt, rp)
+        c.append(fleet.checker.clearance(fs.x[0, :2]))
+    c = np.array(c)
+    v = s.planning.nominal_speed_mps
+    margin = s.planning.clrrt.clearance_m
+    theta = np.arctan2(5.75 - z0, 7.75 - 5.5)
+    e_lag = v / (np.e * np.sqrt(s.vehicle.kp / s.vehicle.mass_kg))
+    bound = 2 * ((margin - c[0]) / np.sin(theta) + e_lag) / v
+    if c[0] < 0:
+        bound += s.mission.replan_period_s
+    assert fs.fallbacks[0] == (1 if c[0] < 0 else 0)
+    assert fs.collisions[0] == 0
+    assert c.min() >= c[0] - 2e-3  # escape floor (1 mm) + still-air prediction error
+    t_out = np.flatnonzero(c >= margin)[0] * s.mission.dt_s
+    assert t_out <= bound
+    assert (c[int(round(t_out / s.mission.dt_s)):] >= margin - 2e-3).all()
+
+
+def test_boxed_in_fallback_holds_its_point_against_the_wind(caplog):
+    """Walls 0.15 m around (12, 5) (every branch collides) and a steady 0.4 N side wind:
+    every replan falls back to hovering at the SAME point, so the vehicle settles at the
+    closed loop's steady offset D / kp from it instead of creeping downwind; fallbacks
+    are logged at INFO, and one WARNING once the run exceeds LONG_FALLBACK_S."""
+    import logging
+
+    from windward.planning.executor import LONG_FALLBACK_S
+
+    p, w = np.array([12.0, 5.0]), 0.15
+    box = (f"world.obstacles=["
+           f"{{y_min: {p[0] - w - 0.1}, y_max: {p[0] - w}, z_min: 4.5, z_max: 5.5}}, "
+           f"{{y_min: {p[0] + w}, y_max: {p[0] + w + 0.1}, z_min: 4.5, z_max: 5.5}}, "
+           f"{{y_min: 11.5, y_max: 12.5, z_min: {p[1] - w - 0.1}, z_max: {p[1] - w}}}, "
+           f"{{y_min: 11.5, y_max: 12.5, z_min: {p[1] + w}, z_max: {p[1] + w + 0.1}}}]")
+    wind = np.array([0.4, 0.0])
+    s, fleet, fs, belief, rt, rp = _fleet_at(
+        [p], [[13.75, 5.25]],
+        [box, "planning.disturbance_aware=false",
+         f"field.components=[{{type: uniform, force_N: [{wind[0]}, {wind[1]}]}}]"])
+    holds = []
+    with caplog.at_level(logging.INFO, logger="windward.planning.executor"):
+        for _ in range(10):  # 5 s, one replan each
+            fleet.advance(fs, belief, rt, rp, fleet.replan_steps)
+            assert fs.plans[0].fallback
+            holds.append(fs.plans[0].reference.points.copy())
+    np.testing.assert_array_equal(np.vstack(holds), np.tile(p, (10, 1)))
+    np.testing.assert_allclose(fs.x[0, :2], p + wind / s.vehicle.kp, atol=2e-3)
+    info = [r for r in caplog.records if r.levelno == logging.INFO and "fallback" in r.message]
+    warn = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(info) == fs.fallbacks[0] == 10
+    assert len(warn) == 1 and "fallback since t = 0.00" in warn[0].message
+    assert 5.0 > LONG_FALLBACK_S  # the run was long enough to be reported
+
+
+def _head_on(overrides, seed, duration_s=20.0):
+    s, fleet, fs, belief, rt, rp = _fleet_at([[3.0, 5.0], [17.0, 5.0]],
+                                             [[17.0, 5.0], [3.0, 5.0]],
+                                             ["world.obstacles=[]", *overrides], seed)
+    rdt = s.planning.clrrt.rollout_dt_s
+    planned, flown = np.inf, np.inf
+    for _ in range(int(round(duration_s / s.mission.replan_period_s))):
+        fleet.step(fs, belief, rt, rp)  # the replan instant
+        f = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.plan_t0.max(), rdt)
+        planned = min(planned, np.linalg.norm(f[0] - f[1], axis=1).min())
+        for _ in range(fleet.replan_steps - 1):
+            flown = min(flown, np.linalg.norm(fs.x[0, :2] - fs.x[1, :2]))
+            fleet.step(fs, belief, rt, rp)
+    return s, fs, planned, flown
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_head_on_vehicles_keep_separation_in_plans_and_flight(seed):
+    """Two vehicles swap ends along the same line z = 5 in still air (exact predictions):
+    at every replan the committed predicted trajectories, time-aligned (brute force over
+    the rollout steps, each held after its end), stay >= separation_m apart (the 1 mm
+    escape floor and still-air integration error aside), the flown ones >= 2 radii, and
+    both arrive within the visit radius in 20 s (they pass each other, no deadlock)."""
+    s, fs, planned, flown = _head_on(STILL, seed)
+    assert planned >= s.planning.clrrt.separation_m - 2e-3
+    assert flown >= 2 * s.vehicle.radius_m
+    arrived = np.linalg.norm(fs.x[:, :2] - [[17.0, 5.0], [3.0, 5.0]], axis=1)
+    assert (arrived <= s.routing.visit_radius_m).all()
+
+
+def test_head_on_through_the_draught_keeps_two_radii():
+    """The same crossing through the paper's true field (the jet at (10, 5), gusts), the
+    planner sampling the belief: the executed distance stays >= 2 radii."""
+    s, fs, planned, flown = _head_on([], 0, duration_s=16.0)
+    assert flown >= 2 * s.vehicle.radius_m
+    assert (fs.collisions == 0).all()

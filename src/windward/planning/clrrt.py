@@ -44,8 +44,9 @@ One replan, for each request (vehicle), reads top to bottom as:
    began, so the vehicle does not creep with the wind) and ``ESCAPE_DIRECTIONS`` straight
    escape segments from it; the candidate of least violation (shortfall below the
    clearance and separation floors; entering a real collision deeper than the root costs
-   ``UNSAFE_PENALTY_M``) plus shortfall of its end below the full margins is flown, the
-   hover on ties: an escape wins when it gets out of the margin or away from a vehicle.
+   ``UNSAFE_PENALTY_M``) is flown; among equally safe ones the one whose end is least
+   short of the full margins (so an escape out of the margin or away from a vehicle
+   beats staying), the hover on full ties.
 
 The default budget is the deterministic number of expansions; an optional wall-clock
 budget stops after the round that exceeds it.
@@ -640,14 +641,17 @@ class CLRRT:
 
     def _brake(self, x_end, ref_end, t0_step, owner, run0, limits: _Limits, rng, sep_floor):
         """Brake to hover at ``ref_end`` (B, 2) from the states ``x_end`` (B, 6) reached at
-        rollout step ``t0_step`` (B,): the rollout (S + 1, B, 6), feasible (the floors,
-        limits and, held at its end, apart from the others by ``sep_floor``), violation and
-        the held end's separation shortfall against ``sep_floor``."""
+        rollout step ``t0_step`` (B,): the rollout (S + 1, B, 6), safe (out of collision,
+        the clearance and separation floors kept and, held at its end, apart from the
+        others by ``sep_floor``; the pitch and saturation limits are a planning comfort,
+        not safety, and do not apply to the stop), violation and the held end's separation
+        shortfall against ``sep_floor``."""
         n = np.full(len(x_end), self.brake_steps, dtype=np.int64)
         xs, sat = self.propagator.rollout(x_end, ref_end, np.zeros_like(ref_end), n, rng)
-        valid, _, violation = self._feasible(xs, sat, n, run0, owner, t0_step, limits)
+        _, _, violation = self._feasible(xs, sat, n, run0, owner, t0_step, limits)
         tail = self._tail_shortfall(xs[-1, :, :2], t0_step + n, owner, limits, sep_floor)
-        return xs, valid & (tail <= 0), violation, tail
+        safe = (violation <= 0) & (tail <= 0) & ~self.checker.collides(xs[1:, :, :2]).any(axis=0)
+        return xs, safe, violation, tail
 
     @staticmethod
     def _tail_shortfall(pos, step, owner, limits: _Limits, sep_floor) -> np.ndarray:
@@ -827,12 +831,12 @@ class CLRRT:
         Candidates per request, all rolled out in one call: brake and hover at its
         committed reference point ``root_ref`` (``fallback_horizon_s``), and
         ``ESCAPE_DIRECTIONS`` straight segments from that point at the nominal speed for
-        ``segment_s``; each then brakes to hover at its end (:meth:`_brake`). Each is
-        ranked by its violation (see :meth:`_feasible`) plus its end's shortfall below the
-        full margins (``clearance_m``; ``separation_m`` from the others while it holds
-        there), so that a way out of the margin beats staying in it; the lowest rank wins,
-        the hover on ties. Pitch and saturation limits are not enforced in this emergency
-        manoeuvre.
+        ``segment_s``; each then brakes to hover at its end (:meth:`_brake`). The least
+        violation wins (see :meth:`_feasible`; holding the end counts too), then the least
+        shortfall of its end below the full margins (``clearance_m``; ``separation_m`` from
+        the others while it holds there), so that among equally safe ways a way out of the
+        margin beats staying in it; the hover on full ties. Pitch and saturation limits
+        are not enforced in this emergency manoeuvre.
         """
         if not ids:
             return {}
@@ -854,17 +858,19 @@ class CLRRT:
                                          np.zeros(len(steps), dtype=np.int64), limits)
         lanes = np.arange(len(steps))
         end_ref = start + vel * (steps * dt)[:, None]
-        full = np.full(limits.sep_floor.shape, self.checker.separation_m)
         xs_b, _, violation_b, tail = self._brake(xs[steps, lanes], end_ref, steps, owner,
-                                                 np.zeros(len(steps)), limits, rng, full)
-        violation = np.maximum(violation, violation_b)
+                                                 np.zeros(len(steps)), limits, rng,
+                                                 limits.sep_floor)
+        violation = np.maximum(np.maximum(violation, violation_b), tail)
         end = xs_b[-1, :, :2]
-        rank = violation + np.maximum(self.checker.clearance_m - self.checker.clearance(end),
-                                      0.0) + tail
+        full = np.full(limits.sep_floor.shape, self.checker.separation_m)
+        short = (np.maximum(self.checker.clearance_m - self.checker.clearance(end), 0.0)
+                 + self._tail_shortfall(end, steps + self.brake_steps, owner, limits, full))
         out = {}
         for j, i in enumerate(ids):
             rows = slice(j * n_cand, (j + 1) * n_cand)
-            c = int(np.argmin(rank[rows]))  # first minimum: the hover on ties
+            # least violation, then least shortfall of the end; the hover on full ties
+            c = int(np.lexsort((np.arange(n_cand), short[rows], violation[rows]))[0])
             flat = j * n_cand + c
             k = int(steps[flat])
             if c == 0:
