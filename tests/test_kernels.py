@@ -214,22 +214,60 @@ def test_clearance_kernel_equals_numpy_clearance():
                                checker.clearance(points), rtol=0, atol=ATOL)
 
 
-def test_clrrt_trees_equal_across_backends():
-    """The whole planner: same generator state, same trees and plans from both backends."""
+@pytest.mark.parametrize("safety", [False, True])
+def test_clrrt_trees_equal_across_backends(safety):
+    """The whole planner: same generator state, same trees and plans from both backends;
+    with ``safety`` the margin, the separation from other vehicles' plans (one of them
+    coming head-on), the safe stops and a fallback (a root boxed in by another vehicle
+    and the pillar) are exercised too."""
     s = load_scenario("paper")
     belief = belief_from_scenario(s)
     reqs = []
-    for a, g in ((np.array([1.0, 5.0]), np.array([4.0, 5.5])),
-                 (np.array([4.5, 1.5]), np.array([7.0, 1.2]))):  # past the pillar
-        reqs.append(PlanRequest(hover_state(a), a, g, a + np.linspace(0, 1, 12)[:, None] * (g - a)))
-    plans = [_planner(b, s.world.obstacles, belief.sample).plan(reqs, np.random.default_rng(5))
-             for b in ("numba", "numpy")]
+    tau = 0.05 * np.arange(60)[:, None]
+    cases = [(np.array([1.0, 5.0]), np.array([4.0, 5.5]),
+              np.array([4.0, 5.3]) + tau * np.array([-1.0, 0.0])),  # head-on
+             (np.array([4.5, 1.5]), np.array([7.0, 1.2]),  # past the pillar
+              np.array([4.6, 4.0]) + 0 * tau),
+             (np.array([4.6, 1.0]), np.array([4.6, 3.0]),  # between the pillar and a vehicle
+              np.array([4.0, 1.0]) + 0 * tau)]
+    for a, g, other in cases:
+        guide = a + np.linspace(0, 1, 12)[:, None] * (g - a)
+        others = other[None] if safety else None
+        root = hover_state(a)
+        if len(reqs) == 2:
+            root[3] = 1.0  # flying at the pillar: every branch gets closer first
+        reqs.append(PlanRequest(root, a, g, guide, others))
+    margins = dict(clearance_m=0.25, separation_m=0.7) if safety else {}
+    plans = [_planner(b, s.world.obstacles, belief.sample, **margins).plan(
+        reqs, np.random.default_rng(5)) for b in ("numba", "numpy")]
     for pk, pn in zip(*plans, strict=True):
         np.testing.assert_array_equal(pk.tree_parent, pn.tree_parent)
         np.testing.assert_array_equal(pk.chosen, pn.chosen)
         np.testing.assert_allclose(pk.predicted_x, pn.predicted_x, rtol=0, atol=ATOL)
         np.testing.assert_allclose(pk.reference.points, pn.reference.points, rtol=0, atol=ATOL)
         assert pk.score == pytest.approx(pn.score, abs=ATOL)
+        assert pk.fallback == pn.fallback and pk.violation == pytest.approx(pn.violation,
+                                                                             abs=ATOL)
+    if safety:
+        assert [p.fallback for p in plans[1]] == [False, False, True]
+
+
+def test_tail_shortfall_kernel_equals_numpy():
+    rng = np.random.default_rng(13)
+    others = rng.uniform(0, 5, (3, 2, 40, 2))
+    n_others = np.array([2, 1, 0])
+    sep_floor = rng.uniform(0.3, 1.5, (3, 2))
+    pos = rng.uniform(0, 5, (500, 2))
+    step = rng.integers(-2, 50, 500)  # before the start and past the end too
+    owner = rng.integers(0, 3, 500)
+    from windward.planning.clrrt import _Limits
+
+    limits = _Limits(np.zeros(3), others, n_others, sep_floor)
+    got, want = (_planner(b, [], zero_disturbance)._tail_shortfall(pos, step, owner, limits,
+                                                                   sep_floor)
+                 for b in ("numba", "numpy"))
+    np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
+    assert (want[owner == 2] == 0).all() and (want > 0).any() and (want == 0).any()
 
 
 # --------------------------------------------------------------------------- the true field

@@ -17,6 +17,7 @@ kernel                        numpy reference
 :func:`branch_feasibility`    the feasibility test of ``CLRRT.plan`` (numpy backend):
                               clearance margin, separation, violation
 :func:`clearance`             :meth:`windward.planning.clrrt.ValidityChecker.clearance`
+:func:`tail_shortfall`        ``CLRRT._tail_shortfall``: separation of a held end point
 :func:`collides`              :meth:`windward.planning.clrrt.ValidityChecker.collides`
 :func:`fly_steps`             the numpy loop of :class:`windward.planning.executor.Fleet`
 ============================  ==================================================
@@ -59,6 +60,7 @@ __all__ = [
     "append_branches",
     "branch_feasibility",
     "clearance",
+    "tail_shortfall",
     "field_sample",
     "collides",
     "fly_steps",
@@ -601,6 +603,28 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
         run_end[b] = run
         violation[b] = worst + (unsafe_penalty if unsafe else 0.0)
     return valid, run_end, violation
+
+
+@_jit
+def tail_shortfall(pos, step, owner, others, n_others, sep_floor):
+    """Per point (B,): the largest shortfall (m, >= 0) below ``sep_floor[p, q]`` of a
+    vehicle holding ``pos[b]`` from step ``step[b]`` on against each other vehicle q of its
+    request p = ``owner[b]`` (``others`` (P, Q, T, 2), from that step to T - 1 and always
+    at T - 1). Mirrors ``CLRRT._tail_shortfall`` (numpy backend)."""
+    n = pos.shape[0]
+    t_len = others.shape[2]
+    out = np.zeros(n)
+    for b in range(n):
+        p = owner[b]
+        worst = 0.0
+        first = min(max(step[b], 0), t_len - 1)
+        for q in range(n_others[p]):
+            for j in range(first, t_len):
+                dy = pos[b, 0] - others[p, q, j, 0]
+                dz = pos[b, 1] - others[p, q, j, 1]
+                worst = max(worst, sep_floor[p, q] - math.sqrt(dy * dy + dz * dz))
+        out[b] = worst
+    return out
 
 
 # --------------------------------------------------------------------------- executor

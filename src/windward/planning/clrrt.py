@@ -573,12 +573,15 @@ class CLRRT:
         # braking to hover at its last reference point keeps the floors and, held there,
         # stays apart from the others; the STOP_CANDIDATES best nodes are tried at once
         cand_req, cand_node = [], []
+        owners = np.repeat(np.arange(n_req), count - 1)
+        nodes = np.concatenate([np.arange(1, n) for n in count])
+        tails = self._tail_shortfall(state[owners, nodes, :2],
+                                     np.rint(node_t[owners, nodes] / dt), owners, limits,
+                                     limits.sep_floor)
         for i in range(n_req):
             n = count[i]
             score = node_t[i, 1:n] + np.linalg.norm(state[i, 1:n, :2] - goals[i], axis=1) / v
-            tail = self._tail_shortfall(state[i, 1:n, :2], np.rint(node_t[i, 1:n] / dt),
-                                        np.full(n - 1, i), limits, limits.sep_floor)
-            score = np.where(tail > 0, np.inf, score)
+            score = np.where(tails[owners == i] > 0, np.inf, score)
             for node in 1 + np.argsort(score, kind="stable")[:STOP_CANDIDATES]:
                 if np.isfinite(score[node - 1]):
                     cand_req.append(i)
@@ -653,8 +656,7 @@ class CLRRT:
         safe = (violation <= 0) & (tail <= 0) & ~self.checker.collides(xs[1:, :, :2]).any(axis=0)
         return xs, safe, violation, tail
 
-    @staticmethod
-    def _tail_shortfall(pos, step, owner, limits: _Limits, sep_floor) -> np.ndarray:
+    def _tail_shortfall(self, pos, step, owner, limits: _Limits, sep_floor) -> np.ndarray:
         """(B,) largest shortfall (m) below ``sep_floor`` (P, Q) of vehicles holding ``pos``
         (B, 2) from rollout step ``step`` (B,) on, against the other vehicles of their
         requests ``owner`` (B,) from that step to the end of ``limits.others`` (the plans
@@ -663,7 +665,12 @@ class CLRRT:
         if q_max == 0 or len(pos) == 0:
             return np.zeros(len(pos))
         t_len = limits.others.shape[2]
-        owner = np.asarray(owner, dtype=np.int64)
+        owner = np.ascontiguousarray(owner, dtype=np.int64)
+        if self.propagator.backend == "numba":
+            return _kernels.tail_shortfall(
+                np.ascontiguousarray(pos, dtype=float),
+                np.ascontiguousarray(step, dtype=np.int64), owner, limits.others,
+                limits.n_others, np.ascontiguousarray(sep_floor, dtype=float))
         o = limits.others[owner]  # (B, Q, T, 2)
         d = np.linalg.norm(np.asarray(pos, dtype=float)[:, None, None, :] - o, axis=-1)
         k = np.arange(t_len)[None, None, :]
