@@ -273,11 +273,13 @@ class CLRRTConfig(_Model):
     )
     clearance_m: NonNegFloat = Field(
         0.25, description="safety margin: least gap between a branch's body and an obstacle or "
-        "wall (m); a root inside it may only move away"
+        "wall (m); a root inside it may only move away. 0.25: above the 99th percentile of "
+        "the tracking error on `paper` (0.15-0.20 m) and <= visit_radius_m (targets reachable)"
     )
     separation_m: NonNegFloat = Field(
         0.7, description="least distance between a branch and another vehicle's committed "
-        "predicted trajectory (m, centre to centre)"
+        "predicted trajectory (m, centre to centre). 0.7: two radii (0.4) + sqrt(2) x the "
+        "99th-percentile tracking error (0.2 m) of two independent vehicles"
     )
 
 

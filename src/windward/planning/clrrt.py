@@ -395,9 +395,11 @@ class LocalPlan:
     predicted_t : (M,) ndarray
         Times (s, relative) of the predicted states.
     predicted_x : (M, 6) ndarray
-        The closed-loop states the planner simulated along the reference.
+        The closed-loop states the planner simulated along the reference, then braking to
+        hover at its last point for ``fallback_horizon_s`` (the safe stop).
     fallback : bool
-        True when no feasible branch existed and the plan brakes and hovers.
+        True when no feasible branch existed: the plan brakes and hovers at the committed
+        reference point, or flies a straight escape (``CLRRT`` step 5).
     score : float
         Time from the root plus estimated time to the goal of the chosen node (s).
     tree_parent : (N,) int
@@ -470,7 +472,7 @@ class CLRRT:
     goal_bias : float
         Fraction of the samples placed on the local goal.
     fallback_horizon_s : float
-        Length of the predicted hover of a fallback plan (s).
+        Length of the braking tail of every plan and of a fallback's hover (s).
     wall_clock_budget_s : float, optional
         Stop after the round that exceeds this time (not deterministic).
     """
