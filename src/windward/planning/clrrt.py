@@ -574,25 +574,24 @@ class CLRRT:
         # ---- 4. best node per request: its branch must come to a safe stop (Kuwata et al.):
         # braking to hover at its last reference point keeps the floors and, held there,
         # stays apart from the others; the STOP_CANDIDATES best nodes are tried at once
-        cand_req, cand_node = [], []
-        owners = np.repeat(np.arange(n_req), count - 1)
-        nodes = np.concatenate([np.arange(1, n) for n in count])
+        grown = np.arange(cap)[None, :] < count[:, None]
+        grown[:, 0] = False  # the root is no plan
+        owners, nodes = np.nonzero(grown)
         tails = self._tail_shortfall(state[owners, nodes, :2],
                                      np.rint(node_t[owners, nodes] / dt), owners, limits,
                                      limits.sep_floor)
-        for i in range(n_req):
-            n = count[i]
-            score = node_t[i, 1:n] + np.linalg.norm(state[i, 1:n, :2] - goals[i], axis=1) / v
-            score = np.where(tails[owners == i] > 0, np.inf, score)
-            for node in 1 + np.argsort(score, kind="stable")[:STOP_CANDIDATES]:
-                if np.isfinite(score[node - 1]):
-                    cand_req.append(i)
-                    cand_node.append(int(node))
+        score = np.full((n_req, cap), np.inf)
+        score[owners, nodes] = np.where(
+            tails > 0, np.inf,
+            node_t[owners, nodes] + np.linalg.norm(state[owners, nodes, :2] - goals[owners],
+                                                   axis=1) / v)
+        best_k = np.argsort(score, axis=1, kind="stable")[:, :STOP_CANDIDATES]  # (P, K)
+        finite = np.isfinite(np.take_along_axis(score, best_k, axis=1))
+        req_idx, slot = np.nonzero(finite)  # request-major, score order within a request
+        node_idx = best_k[req_idx, slot]
         chosen_node = {}
         stops = {}
-        if cand_req:
-            req_idx = np.asarray(cand_req, dtype=np.int64)
-            node_idx = np.asarray(cand_node, dtype=np.int64)
+        if len(req_idx):
             t0 = np.rint(node_t[req_idx, node_idx] / dt).astype(np.int64)
             xs_b, ok, _, _ = self._brake(state[req_idx, node_idx], ref[req_idx, node_idx], t0,
                                          req_idx, sat_run[req_idx, node_idx], limits, rng,
@@ -749,9 +748,17 @@ class CLRRT:
             o = np.zeros((0, 1, 2)) if r.others is None else np.asarray(r.others, dtype=float)
             if o.ndim != 3 or o.shape[2] != 2 or (len(o) and o.shape[1] < 1):
                 raise ValueError(f"others must have shape (Q, T >= 1, 2), got {o.shape}")
-            if not np.all(np.isfinite(o)):
-                raise ValueError("others must be finite")
             given.append(o)
+        shapes = {o.shape for o in given}
+        if len(shapes) == 1 and len(given[0]):  # the executor's case: stack at once
+            others = np.stack(given)
+            if not np.all(np.isfinite(others)):
+                raise ValueError("others must be finite")
+            d0 = np.linalg.norm(roots[:, None, :2] - others[:, :, 0], axis=-1)
+            return _Limits(clear_floor, others, np.full(n_req, others.shape[1], dtype=np.int64),
+                           np.minimum(self.checker.separation_m, d0 - eps))
+        if not all(np.all(np.isfinite(o)) for o in given):
+            raise ValueError("others must be finite")
         q_max = max(len(o) for o in given)
         t_max = max([o.shape[1] for o in given if len(o)] or [1])
         others = np.zeros((n_req, q_max, t_max, 2))
@@ -825,11 +832,18 @@ class CLRRT:
 
     def _samples(self, requests, goals, b: int, rng: np.random.Generator) -> np.ndarray:
         """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal."""
-        out = np.empty((len(requests), b, 2))
-        for i, r in enumerate(requests):
-            g = np.asarray(r.guide, float)
-            pick = rng.integers(0, len(g), b)
-            out[i] = g[pick] + self.sample_std_m * rng.standard_normal((b, 2))
+        guides = [np.asarray(r.guide, float) for r in requests]
+        n_req = len(requests)
+        if len({len(g) for g in guides}) == 1:  # the usual case: all at once
+            g = np.stack(guides)
+            pick = rng.integers(0, g.shape[1], (n_req, b))
+            out = g[np.arange(n_req)[:, None], pick] + self.sample_std_m * rng.standard_normal(
+                (n_req, b, 2))
+        else:
+            out = np.empty((n_req, b, 2))
+            for i, g in enumerate(guides):
+                pick = rng.integers(0, len(g), b)
+                out[i] = g[pick] + self.sample_std_m * rng.standard_normal((b, 2))
         on_goal = rng.random((len(requests), b)) < self.goal_bias
         out = np.where(on_goal[..., None], goals[:, None, :], out)
         return out

@@ -372,6 +372,9 @@ class Fleet:
             earlier = ids[:a]
             if len(earlier) == 0 or new_plans[i].fallback:
                 continue
+            sep = self.checker.separation_m
+            if all(_far_apart(new_plans[i], new_plans[j], sep) for j in earlier):
+                continue  # their predicted paths' boxes are farther apart than sep
             mine = future_positions([new_plans[i]], fs.t, fs.x[i : i + 1, :2], fs.t, rdt)[0]
             theirs = future_positions([new_plans[j] for j in earlier], new_t0[earlier],
                                       fs.hold[earlier], fs.t, rdt)
@@ -557,6 +560,14 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
     for i, plan in enumerate(plans):
         out[i] = hold[i] if plan is None else plan.predicted_position(t - t0[i] + tau)
     return out
+
+
+def _far_apart(a: LocalPlan, b: LocalPlan, distance: float) -> bool:
+    """The bounding boxes of two plans' predicted positions are more than ``distance``
+    apart (so no two of their points can be closer)."""
+    pa, pb = a.predicted_x[:, :2], b.predicted_x[:, :2]
+    gap = np.maximum(pa.min(axis=0) - pb.max(axis=0), pb.min(axis=0) - pa.max(axis=0))
+    return bool(np.hypot(*np.maximum(gap, 0.0)) > distance)
 
 
 def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> bool:
