@@ -200,6 +200,9 @@ def test_head_on_vehicles_keep_separation_in_plans_and_flight(seed):
     escape floor and still-air integration error aside), the flown ones >= 2 radii, and
     both arrive within the visit radius in 20 s (they pass each other, no deadlock)."""
     s, fs, planned, flown = _head_on(STILL, seed)
+    again = _head_on(STILL, seed)[1]  # determinism, repairs and fallbacks included
+    np.testing.assert_array_equal(fs.x, again.x)
+    np.testing.assert_array_equal(fs.fallbacks, again.fallbacks)
     assert planned >= s.planning.clrrt.separation_m - 2e-3
     assert flown >= 2 * s.vehicle.radius_m
     arrived = np.linalg.norm(fs.x[:, :2] - [[17.0, 5.0], [3.0, 5.0]], axis=1)
