@@ -654,7 +654,11 @@ class CLRRT:
         xs, sat = self.propagator.rollout(x_end, ref_end, np.zeros_like(ref_end), n, rng)
         _, _, violation = self._feasible(xs, sat, n, run0, owner, t0_step, limits)
         tail = self._tail_shortfall(xs[-1, :, :2], t0_step + n, owner, limits, sep_floor)
-        safe = (violation <= 0) & (tail <= 0) & ~self.checker.collides(xs[1:, :, :2]).any(axis=0)
+        safe = (violation <= 0) & (tail <= 0)
+        # clearance >= a floor > 0 already keeps out of collision; check the others
+        check = safe & (limits.clear_floor[owner] <= 0)
+        if check.any():
+            safe[check] = ~self.checker.collides(xs[1:, check, :2]).any(axis=0)
         return xs, safe, violation, tail
 
     def _tail_shortfall(self, pos, step, owner, limits: _Limits, sep_floor) -> np.ndarray:
