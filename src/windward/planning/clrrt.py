@@ -297,13 +297,30 @@ class ValidityChecker:
         return out | point_in_obstacle(p, self.obstacles, self.radius_m)
 
     def clearance(self, points) -> np.ndarray:
-        """Signed clearance (...,) of the (..., 2) points, m.
+        """Signed clearance of vehicle centres: the gap between body and nearest surface.
 
         The least of the signed distance (negative inside) to every obstacle rectangle and
-        to the walls of the bounds, minus ``radius_m``: the gap between the vehicle's body
-        and the nearest surface. A point with clearance < 0 near an obstacle is within
-        the inflated obstacle (:meth:`collides`); the bounds count as walls here, whereas
-        :meth:`collides` flags only centres outside them.
+        to the walls of the bounds, minus ``radius_m``. A point with clearance < 0 near an
+        obstacle is within the inflated obstacle (:meth:`collides`); the bounds count as
+        walls here, whereas :meth:`collides` flags only centres outside them.
+
+        Parameters
+        ----------
+        points : (..., 2) array_like
+            Positions (y, z), m.
+
+        Returns
+        -------
+        (...,) ndarray
+            Clearance, m.
+
+        Examples
+        --------
+        >>> from windward.scenario import Rect
+        >>> c = ValidityChecker(Rect(y_min=0, y_max=20, z_min=0, z_max=10),
+        ...                     (Rect(y_min=5, y_max=6, z_min=0, z_max=3.5),), 0.2, 0.6)
+        >>> c.clearance([[5.5, 4.0], [5.5, 3.0]]).round(3).tolist()
+        [0.3, -0.7]
         """
         p = np.asarray(points, dtype=float)
         y, z = p[..., 0], p[..., 1]
