@@ -281,3 +281,34 @@ def test_branches_keep_separation_from_another_vehicles_plan(backend):
         assert d.min() >= 0.7 - 1e-12
     idx = np.minimum(np.rint(plan.predicted_t / 0.05).astype(int), 79)
     assert np.linalg.norm(plan.predicted_x[:, :2] - other[0, idx], axis=1).min() >= 0.7 - 1e-12
+
+
+# ------------------------------------------------------------------ steady offset (no integral)
+
+def _uniform_belief(force, std=1e-3):
+    s = load_scenario("crossing", [
+        f"belief.prior.components=[{{type: uniform, force_N: [{force[0]}, {force[1]}]}}]",
+        f"belief.prior_std_N={std}"])
+    return s, belief_from_scenario(s)
+
+
+def test_settled_point_is_the_analytic_offset_and_steady_reference_inverts_it():
+    d = np.array([1.2, -0.8])
+    s, belief = _uniform_belief(d)
+    params = QuadrotorParams.from_config(s.vehicle)
+    prop = ClosedLoopPropagator(params, belief.sample, 0.05, belief.grid.extent)
+    p = np.array([[4.0, 5.0], [7.3, 2.2]])
+    np.testing.assert_allclose(prop.settled(p), p + d / params.kp, atol=1e-12)
+    np.testing.assert_allclose(prop.steady_reference(p), p - d / params.kp, atol=1e-12)
+    # a varying mean (the paper's prior draught): settled(steady_reference(g)) returns to g
+    bp = belief_from_scenario(load_scenario("paper"))
+    prop = ClosedLoopPropagator(params, bp.sample, 0.05, bp.grid.extent)
+    g = np.array([[8.75, 6.25], [7.75, 5.75], [9.9, 6.1]])
+    assert np.abs(prop.mean_force(g)).max() > 0.5  # inside the prior's jet
+    back = prop.settled(prop.steady_reference(g, iterations=6), iterations=6)
+    assert np.abs(back - g).max() < 1e-6
+    # zero sampler: the reference is where the vehicle rests
+    zero = ClosedLoopPropagator(params, zero_disturbance, 0.05, belief.grid.extent)
+    np.testing.assert_array_equal(zero.settled(p), p)
+    np.testing.assert_array_equal(zero.steady_reference(p), p)
+

@@ -215,3 +215,32 @@ def test_head_on_through_the_draught_keeps_two_radii():
     s, fs, planned, flown = _head_on([], 0, duration_s=16.0)
     assert flown >= 2 * s.vehicle.radius_m
     assert (fs.collisions == 0).all()
+
+
+# ------------------------------------------------------------------ steady offset (no integral)
+
+
+@pytest.mark.parametrize("d", [(1.6, 0.0), (1.2, -1.2)])
+def test_goal_in_a_steady_wind_is_reached_only_by_the_aware_planner(d):
+    # a uniform constant field D, belief = truth with tiny covariance, no gusts: the
+    # controller (no integral action) rests at p_d + D/kp (eq. (1) at hover). The aware
+    # planner offsets its reference upwind and ends on the goal; the unaware one puts the
+    # reference on the goal and rests |D|/kp (> the visit radius) downwind of it.
+    field = f"[{{type: uniform, force_N: [{d[0]}, {d[1]}]}}]"
+    base = ["world.obstacles=[]", f"field.components={field}",
+            f"belief.prior.components={field}", "belief.prior_std_N=0.001",
+            "belief.process_noise_N2_per_s=1e-6", "planning.clrrt.expansions=100",
+            "team.starts=[[6.0, 5.0]]"]
+    goal = np.array([10.0, 5.0])
+    out = {}
+    for flag in ("true", "false"):
+        s = load_scenario("paper", [*base, f"planning.disturbance_aware={flag}"])
+        out[flag] = fly_route(s, waypoints=[goal], seed=0, max_time_s=15.0, record=True)
+    radius = s.routing.visit_radius_m
+    offset = np.asarray(d) / s.vehicle.kp
+    assert np.linalg.norm(offset) > radius
+    aware, unaware = out["true"], out["false"]
+    assert aware["reached"] and aware["collisions"] == 0 and aware["fallbacks"] == 0
+    assert np.linalg.norm(aware["path"][-1] - goal) <= radius
+    assert not unaware["reached"]
+    np.testing.assert_allclose(unaware["path"][-1], goal + offset, atol=0.05)

@@ -12,7 +12,9 @@ One replan, for each request (vehicle), reads top to bottom as:
    committed reference at this instant.
 2. Expand in rounds of ``batch_size``, all requests at once: sample a point near
    the global trajectory ahead (guide points + N(0, sample_std^2), some samples on
-   the local goal), take the nearest node (by reference point), steer a straight
+   the local goal's steady reference: the point whose held closed loop settles on the
+   goal, ``goal - D(goal) / kp`` with D the sampler's mean, because the controller has no
+   integral action), take the nearest node (by reference point), steer a straight
    reference segment from it toward the sample at the nominal speed (at most
    ``segment_s`` long) and simulate the closed loop along it, drawing the
    disturbance from the sampler at every rollout step. All branches of a round
@@ -30,8 +32,10 @@ One replan, for each request (vehicle), reads top to bottom as:
    * distance >= ``checker.separation_m`` from every other vehicle's committed predicted
      trajectory (``PlanRequest.others``, time-aligned step by step, held after its end),
      with the same relaxation when the root is already closer.
-4. The best node minimizes its time from the root plus the estimated time from its
-   simulated position to the local goal, among the nodes whose branch comes to a safe
+4. The best node minimizes its time from the root plus the estimated time from where
+   its closed loop comes to rest (its reference point held: ``p_d + D / kp``,
+   :meth:`ClosedLoopPropagator.settled`; the reference itself when disturbance-unaware)
+   to the local goal, among the nodes whose branch comes to a safe
    stop (CL-RRT's safety condition, Kuwata et al.): braking to hover at the node's
    reference point for ``fallback_horizon_s`` passes step 3, and the vehicle held
    there keeps apart from the others for as long as their predictions run (the
@@ -162,6 +166,62 @@ class ClosedLoopPropagator:
     @cached_property
     def _params_array(self) -> np.ndarray:
         return self.params.as_array()
+
+    def mean_force(self, points) -> np.ndarray:
+        """Expected disturbance (..., 2) N the sampler draws at the (..., 2) points.
+
+        ``belief.mean_at`` for ``belief.sample`` (points clipped into ``bounds``, as the
+        rollout clips them), zero for :func:`zero_disturbance` or any other sampler (whose
+        mean the planner does not know).
+        """
+        p = np.asarray(points, dtype=float)
+        belief = getattr(self.disturbance, "__self__", None)
+        if not (isinstance(belief, DisturbanceBelief)
+                and getattr(self.disturbance, "__func__", None) is DisturbanceBelief.sample):
+            return np.zeros(p.shape)
+        lo = np.array([self.bounds[0], self.bounds[2]])
+        hi = np.array([self.bounds[1], self.bounds[3]])
+        return belief.mean_at(np.clip(p, lo, hi))
+
+    def settled(self, ref_points, iterations: int = 2) -> np.ndarray:
+        """Where the closed loop comes to rest holding the reference points (..., 2), m.
+
+        At hover on a held reference p_d, eq. (1) balances ``-kp (p - p_d) + D(p) = 0``,
+        so ``p = p_d + D(p) / kp`` with D the sampler's mean (:meth:`mean_force`): the
+        steady offset of a controller without integral action, solved by fixed-point
+        iteration from ``p = p_d`` (exact after one step where D is constant between p_d
+        and p).
+
+        Examples
+        --------
+        >>> from windward import load_scenario
+        >>> from windward.belief import belief_from_scenario
+        >>> s = load_scenario("paper", ["belief.prior.components=[{type: uniform, "
+        ...                             "force_N: [2.0, 0.0]}]"])  # kp = 4 N/m
+        >>> b = belief_from_scenario(s)
+        >>> prop = ClosedLoopPropagator(QuadrotorParams.from_config(s.vehicle), b.sample,
+        ...                             0.05, b.grid.extent)
+        >>> prop.settled(np.array([10.0, 5.0])).tolist()
+        [10.5, 5.0]
+        """
+        p_d = np.asarray(ref_points, dtype=float)
+        p = p_d
+        for _ in range(iterations):
+            p = p_d + self.mean_force(p) / self.params.kp
+        return p
+
+    def steady_reference(self, goals, iterations: int = 2) -> np.ndarray:
+        """The reference points (..., 2) m whose held closed loop settles on ``goals``.
+
+        ``p_d = goal - D(goal) / kp`` (the inverse of :meth:`settled`), refined by
+        ``iterations`` corrections of the remaining settled error ``settled(p_d) - goal``.
+        With the zero sampler it is the goal itself.
+        """
+        goal = np.asarray(goals, dtype=float)
+        p_d = goal - self.mean_force(goal) / self.params.kp
+        for _ in range(iterations):
+            p_d = p_d - (self.settled(p_d) - goal)
+        return p_d
 
     def rollout(self, x0, ref_start, ref_vel, n_steps, rng: np.random.Generator):
         """Simulate B branches along straight references, vectorized.
@@ -487,7 +547,8 @@ class CLRRT:
     max_saturation_s : float
         Longest run of thrust at its limit in a feasible branch (s).
     goal_bias : float
-        Fraction of the samples placed on the local goal.
+        Fraction of the samples placed on the local goal's steady reference
+        (:meth:`ClosedLoopPropagator.steady_reference`).
     fallback_horizon_s : float
         Length of the braking tail of every plan and of a fallback's hover (s).
     wall_clock_budget_s : float, optional
@@ -562,12 +623,14 @@ class CLRRT:
             state[i, 0] = r.root_state
             paths[i, 0, 0] = r.root_state
         goals = np.stack([np.asarray(r.goal, float) for r in requests])
+        # goal-directed samples aim at the reference that settles the closed loop on the goal
+        goal_refs = self.propagator.steady_reference(goals)
         rows = np.arange(n_req)[:, None]
         tried = 0
         # ---- 2. expansions in rounds
         while tried < self.expansions:
             b = min(self.batch_size, self.expansions - tried)
-            samples = self._samples(requests, goals, b, rng)  # (P, B, 2)
+            samples = self._samples(requests, goal_refs, b, rng)  # (P, B, 2)
             # nearest node (by reference point), straight segment toward the sample
             par, start, vel, n_steps = self._steer(ref, count, samples)  # (P, B, ...)
             xs, sat = self.propagator.rollout(
@@ -597,11 +660,13 @@ class CLRRT:
         tails = self._tail_shortfall(state[owners, nodes, :2],
                                      np.rint(node_t[owners, nodes] / dt), owners, limits,
                                      limits.sep_floor)
+        # score by where the closed loop comes to rest after the safe stop (the held
+        # reference's settled point), not by where the reference ends
+        rest = self.propagator.settled(ref[owners, nodes])
         score = np.full((n_req, cap), np.inf)
         score[owners, nodes] = np.where(
             tails > 0, np.inf,
-            node_t[owners, nodes] + np.linalg.norm(state[owners, nodes, :2] - goals[owners],
-                                                   axis=1) / v)
+            node_t[owners, nodes] + np.linalg.norm(rest - goals[owners], axis=1) / v)
         best_k = np.argsort(score, axis=1, kind="stable")[:, :STOP_CANDIDATES]  # (P, K)
         finite = np.isfinite(np.take_along_axis(score, best_k, axis=1))
         req_idx, slot = np.nonzero(finite)  # request-major, score order within a request
@@ -649,7 +714,8 @@ class CLRRT:
                 px_parts.append(paths[i, c, 1 : k + 1])
             pt_parts.append(node_t[i, best] + dt * np.arange(1, len(stops[i]) + 1))
             px_parts.append(stops[i])
-            score = node_t[i, best] + np.linalg.norm(state[i, best, :2] - goals[i]) / v
+            score = node_t[i, best] + np.linalg.norm(
+                self.propagator.settled(ref[i, best]) - goals[i]) / v
             plans.append(LocalPlan(reference, np.concatenate(pt_parts), np.concatenate(px_parts),
                                    False, float(score), parent[i, :n].copy(),
                                    tree_paths, steps[i, :n].copy(), chain, tried))
