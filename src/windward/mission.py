@@ -345,7 +345,8 @@ class MissionResult:
     snapshots : list of Snapshot
         Start, middle and end of the mission (Fig. 7).
     paths : (P, n, 2) ndarray
-        Executed positions every 0.1 s.
+        Executed positions every ``path_period_s``.
+    path_period_s : float
     """
 
     scenario: Scenario
@@ -359,6 +360,7 @@ class MissionResult:
     truth_cost_map: np.ndarray
     truth_target_edges: np.ndarray
     grid: object
+    path_period_s: float = PATH_RECORD_PERIOD_S
     global_trajectories: list = field(default_factory=list)
     final_plans: list = field(default_factory=list)
     final_routes: list = field(default_factory=list)
@@ -411,6 +413,7 @@ class MissionResult:
             truth_cost_map=mission.truth_cost_map,
             truth_target_edges=mission.truth_target_edges,
             grid=mission.grid,
+            path_period_s=mission.path_every * mission.dt,
             global_trajectories=list(fs.global_trajectories),
             final_plans=list(fs.plans),
             final_routes=[list(r) for r in state.routes],

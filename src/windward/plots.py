@@ -319,7 +319,7 @@ def snapshots_figure(result):
     finite = np.concatenate([s.target_edges[np.isfinite(s.target_edges)] for s in snaps])
     amax = float(finite.max()) if finite.size else None
     pts = np.array([t.position for t in scenario.targets])
-    path_t = np.arange(len(result.paths)) * 0.1
+    path_t = np.arange(len(result.paths)) * result.path_period_s
     colors = _vehicle_colors(scenario.n_vehicles)
     for k, snap in enumerate(snaps):
         ax = axes[0, k]
@@ -360,6 +360,7 @@ def final_plan_figure(result, vehicle: int = 0):
     from windward.planning.figures import draw_planning_step
 
     fig, ax = plt.subplots(figsize=(10, 5.2), constrained_layout=True)
+    last = max(1, int(round(20.0 / result.path_period_s)))  # the last 20 s executed
     pts = np.array([t.position for t in result.scenario.targets])
     route = result.final_routes[vehicle] if result.final_routes else []
     start = result.paths[-1, vehicle]
@@ -368,7 +369,7 @@ def final_plan_figure(result, vehicle: int = 0):
         ax, result.grid, result.snapshots[-1].cost_map, result.scenario,
         result.global_trajectories[vehicle] if result.global_trajectories else None,
         result.final_plans[vehicle] if result.final_plans else None,
-        executed=result.paths[-min(len(result.paths), 200):, vehicle], route=route_pts,
+        executed=result.paths[-min(len(result.paths), last):, vehicle], route=route_pts,
     )
     ax.set_title(f"Fig. 5: vehicle {vehicle} at t = {result.snapshots[-1].t:.0f} s "
                  f"({result.scenario.name} / {result.strategy}); last 20 s executed")
