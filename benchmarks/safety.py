@@ -30,6 +30,23 @@ def _seeds(text: str) -> list[int]:
     return [int(s) for s in text.split(",")]
 
 
+def _longest_stall(ts, targets, near_m: float, visit_m: float, period_s: float):
+    """Longest time (s) a vehicle stays near a target, farther than ``visit_m`` (not visiting
+    it) but within ``near_m`` of it, over consecutive record samples; and that target."""
+    pos = np.asarray(ts["positions"])  # (T, n, 2)
+    d = np.linalg.norm(pos[:, :, None, :] - targets[None, None], axis=-1)  # (T, n, M)
+    near = (d > visit_m) & (d <= near_m)
+    best, where = 0.0, "-"
+    for i in range(pos.shape[1]):
+        for g in range(len(targets)):
+            run = 0
+            for k in range(len(pos)):
+                run = run + 1 if near[k, i, g] else 0
+                if run * period_s > best:
+                    best, where = run * period_s, str(g)
+    return best, where
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper")
@@ -42,13 +59,18 @@ def main() -> None:
     import windward
     from windward import load_scenario
     from windward.mission import run_mission
+    from windward.world import world_grid
 
     scenario = load_scenario(args.scenario)
     radius = scenario.vehicle.radius_m
+    grid = world_grid(scenario.world)
+    targets = grid.center_of(grid.cell_of(np.array([t.position for t in scenario.targets])))
+    period = scenario.mission.record_period_s
     print(f"windward from {windward.__file__}")
     print("| strategy | seed | collisions | fallbacks | min separation (m) | mean target "
-          "uncertainty | real-time factor | tracking error p50 / p99 / max (m) |")
-    print("|---|---|---|---|---|---|---|---|")
+          "uncertainty | real-time factor | tracking error p50 / p99 / max (m) | visits | "
+          "longest stall 0.25-1 m from a target (s, target) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for strategy in args.strategies.split(","):
         rows = []
         for seed in _seeds(args.seeds):
@@ -56,16 +78,19 @@ def main() -> None:
             s = r.summary
             te = np.asarray(r.timeseries["tracking_error"])
             p50, p99 = np.percentile(te, [50, 99])
+            stall, where = _longest_stall(r.timeseries, targets, 1.0,
+                                         scenario.routing.visit_radius_m, period)
             rows.append((s["collisions"], s["fallbacks"], s["min_vehicle_separation"],
                          s["mean_target_uncertainty"], s["real_time_factor"], p50, p99,
-                         te.max()))
+                         te.max(), s["visits"], stall))
             print(f"| {strategy} | {seed} | {rows[-1][0]} | {rows[-1][1]} | {rows[-1][2]:.3f} | "
                   f"{rows[-1][3]:.3f} | {rows[-1][4]:.1f} | {p50:.3f} / {p99:.3f} / "
-                  f"{te.max():.3f} |", flush=True)
+                  f"{te.max():.3f} | {s['visits']} | {stall:.1f} ({where}) |", flush=True)
         a = np.array(rows, dtype=float)
         print(f"| **{strategy}** | mean | {a[:, 0].mean():.2f} | {a[:, 1].mean():.1f} | "
               f"min {a[:, 2].min():.3f} | {a[:, 3].mean():.3f} | {a[:, 4].mean():.1f} | "
-              f"{a[:, 5].mean():.3f} / {a[:, 6].mean():.3f} / {a[:, 7].max():.3f} |")
+              f"{a[:, 5].mean():.3f} / {a[:, 6].mean():.3f} / {a[:, 7].max():.3f} | "
+              f"{a[:, 8].mean():.1f} | max {a[:, 9].max():.1f} |")
     print(f"(2 vehicle radii = {2 * radius:.2f} m)")
 
 

@@ -312,3 +312,35 @@ def test_settled_point_is_the_analytic_offset_and_steady_reference_inverts_it():
     np.testing.assert_array_equal(zero.settled(p), p)
     np.testing.assert_array_equal(zero.steady_reference(p), p)
 
+
+
+def test_rest_bias_is_the_observed_rest_error_near_the_goal_only():
+    d = np.array([0.8, 0.4])
+    s, belief = _uniform_belief(d)
+    params = QuadrotorParams.from_config(s.vehicle)
+    v = s.vehicle
+    checker = ValidityChecker(s.world.bounds, (), v.radius_m, v.max_pitch_rad)
+    goal = np.array([10.0, 5.0])
+    ref = goal - d / params.kp  # the model says the vehicle rests on the goal
+    err = np.array([0.3, -0.2])  # but it rests here (a model error)
+
+    def request(pos, vel=(0.0, 0.0)):
+        x = hover_state(np.asarray(pos, float))
+        x[3:5] = vel
+        return PlanRequest(x, ref, goal, np.repeat(goal[None], 12, axis=0))
+
+    aware = CLRRT(ClosedLoopPropagator(params, belief.sample, 0.05, belief.grid.extent),
+                  checker, 1.0, expansions=160, batch_size=40, accel_mps2=1.0)
+    reqs = [request(goal + err), request(goal + err, (0.5, 0.0)), request(goal + [1.5, 0.0])]
+    bias = aware.rest_bias(reqs)
+    np.testing.assert_allclose(bias[0], err, atol=1e-12)  # at rest near the goal
+    np.testing.assert_array_equal(bias[1:], 0.0)  # moving; far from the goal
+    unaware = CLRRT(ClosedLoopPropagator(params, zero_disturbance, 0.05, belief.grid.extent),
+                    checker, 1.0)
+    np.testing.assert_array_equal(unaware.rest_bias(reqs), 0.0)
+    # the plan moves its reference by the rest error: its predicted rest is on the goal
+    plan = aware.plan(reqs[:1], np.random.default_rng(0))[0]
+    end = plan.reference.points[-1]
+    corrected = aware.propagator.settled(end) + err
+    assert np.linalg.norm(corrected - goal) <= s.routing.visit_radius_m
+    assert np.linalg.norm(aware.propagator.settled(end) - goal) > s.routing.visit_radius_m

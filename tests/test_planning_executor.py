@@ -244,3 +244,25 @@ def test_goal_in_a_steady_wind_is_reached_only_by_the_aware_planner(d):
     assert np.linalg.norm(aware["path"][-1] - goal) <= radius
     assert not unaware["reached"]
     np.testing.assert_allclose(unaware["path"][-1], goal + offset, atol=0.05)
+
+
+def test_rest_error_corrects_a_belief_that_never_learns_the_wind():
+    # the belief's mean is zero and (std 1 mN) never moves: the model predicts the vehicle
+    # rests on its reference, the truth pushes it D/kp downwind. Only the planner's observed
+    # rest error (CLRRT.rest_bias, aware only) brings it onto the goal.
+    d = (1.2, -1.2)
+    field = f"[{{type: uniform, force_N: [{d[0]}, {d[1]}]}}]"
+    base = ["world.obstacles=[]", f"field.components={field}", "belief.prior.components=[]",
+            "belief.prior_std_N=0.001", "belief.process_noise_N2_per_s=1e-6",
+            "planning.clrrt.expansions=100",
+            "team.starts=[[6.0, 5.0]]"]
+    goal = np.array([10.0, 5.0])
+    out = {}
+    for flag in ("true", "false"):
+        s = load_scenario("paper", [*base, f"planning.disturbance_aware={flag}"])
+        out[flag] = fly_route(s, waypoints=[goal], seed=0, max_time_s=15.0, record=True)
+    assert np.abs(out["true"]["belief"].mean_at(goal)).max() < 0.01  # it learned nothing
+    assert out["true"]["reached"] and out["true"]["collisions"] == 0
+    assert not out["false"]["reached"]
+    np.testing.assert_allclose(out["false"]["path"][-1], goal + np.asarray(d) / s.vehicle.kp,
+                               atol=0.05)

@@ -32,10 +32,11 @@ One replan, for each request (vehicle), reads top to bottom as:
    * distance >= ``checker.separation_m`` from every other vehicle's committed predicted
      trajectory (``PlanRequest.others``, time-aligned step by step, held after its end),
      with the same relaxation when the root is already closer.
-4. The best node minimizes its time from the root plus the estimated time from where
-   its closed loop comes to rest (its reference point held: ``p_d + D / kp``,
-   :meth:`ClosedLoopPropagator.settled`; the reference itself when disturbance-unaware)
-   to the local goal, among the nodes whose branch comes to a safe
+4. The best node minimizes its time from the root plus the estimated time to go
+   (:meth:`CLRRT.time_to_go`, from rest) from where its closed loop comes to rest (its
+   reference point held: ``p_d + D / kp``, :meth:`ClosedLoopPropagator.settled`, plus the
+   observed rest error :meth:`CLRRT.rest_bias`; the reference itself when
+   disturbance-unaware) to the local goal, among the nodes whose branch comes to a safe
    stop (CL-RRT's safety condition, Kuwata et al.): braking to hover at the node's
    reference point for ``fallback_horizon_s`` passes step 3, and the vehicle held
    there keeps apart from the others for as long as their predictions run (the
@@ -83,6 +84,8 @@ __all__ = [
     "ESCAPE_DIRECTIONS",
     "UNSAFE_PENALTY_M",
     "STOP_CANDIDATES",
+    "REST_SPEED_MPS",
+    "REST_NEAR_GOAL_M",
     "ClosedLoopPropagator",
     "ValidityChecker",
     "PlanRequest",
@@ -104,6 +107,11 @@ ESCAPE_DIRECTIONS = 8
 UNSAFE_PENALTY_M = 1e3
 #: Best nodes per request whose braking tail is checked in the one batched rollout.
 STOP_CANDIDATES = 8
+#: A root slower than this (m/s) within ``REST_NEAR_GOAL_M`` of its goal is at rest: its
+#: offset from the predicted rest point corrects the model (:meth:`CLRRT.rest_bias`).
+REST_SPEED_MPS = 0.2
+#: Distance to the local goal (m) within which a resting vehicle's rest error is used.
+REST_NEAR_GOAL_M = 1.0
 
 
 def zero_disturbance(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -167,6 +175,13 @@ class ClosedLoopPropagator:
     def _params_array(self) -> np.ndarray:
         return self.params.as_array()
 
+    @property
+    def aware(self) -> bool:
+        """True when the sampler is ``belief.sample`` (its mean is known, :meth:`mean_force`)."""
+        belief = getattr(self.disturbance, "__self__", None)
+        return (isinstance(belief, DisturbanceBelief)
+                and getattr(self.disturbance, "__func__", None) is DisturbanceBelief.sample)
+
     def mean_force(self, points) -> np.ndarray:
         """Expected disturbance (..., 2) N the sampler draws at the (..., 2) points.
 
@@ -175,10 +190,9 @@ class ClosedLoopPropagator:
         mean the planner does not know).
         """
         p = np.asarray(points, dtype=float)
-        belief = getattr(self.disturbance, "__self__", None)
-        if not (isinstance(belief, DisturbanceBelief)
-                and getattr(self.disturbance, "__func__", None) is DisturbanceBelief.sample):
+        if not self.aware:
             return np.zeros(p.shape)
+        belief = self.disturbance.__self__
         lo = np.array([self.bounds[0], self.bounds[2]])
         hi = np.array([self.bounds[1], self.bounds[3]])
         return belief.mean_at(np.clip(p, lo, hi))
@@ -553,6 +567,9 @@ class CLRRT:
         Length of the braking tail of every plan and of a fallback's hover (s).
     wall_clock_budget_s : float, optional
         Stop after the round that exceeds this time (not deterministic).
+    accel_mps2 : float, optional
+        Acceleration (m/s^2, ``planning.max_accel_mps2``) of the time-to-go estimate from a
+        node's rest point to the goal (:meth:`time_to_go`); None: distance / nominal speed.
     """
 
     def __init__(
@@ -568,6 +585,7 @@ class CLRRT:
         goal_bias: float = 0.1,
         fallback_horizon_s: float = 1.0,
         wall_clock_budget_s: float | None = None,
+        accel_mps2: float | None = None,
     ):
         if expansions < 1 or batch_size < 1:
             raise ValueError(f"expansions and batch_size must be >= 1, got {expansions}, "
@@ -585,6 +603,31 @@ class CLRRT:
         self.goal_bias = float(goal_bias)
         self.fallback_horizon_s = float(fallback_horizon_s)
         self.wall_clock_budget_s = wall_clock_budget_s
+        if accel_mps2 is not None and not (np.isfinite(accel_mps2) and accel_mps2 > 0):
+            raise ValueError(f"accel_mps2 must be finite and > 0, got {accel_mps2}")
+        self.accel_mps2 = None if accel_mps2 is None else float(accel_mps2)
+
+    def time_to_go(self, distance) -> np.ndarray:
+        """Estimated time (s) to fly ``distance`` (...,) m from rest to rest.
+
+        With ``accel_mps2`` = a: accelerate at a to the nominal speed v, cruise, brake at a:
+        ``d / v + v / a`` for ``d >= v^2 / a``, else ``2 sqrt(d / a)`` (never reaching v).
+        So the last few decimetres to a goal cost what they cost a vehicle at rest, and a
+        branch that comes to rest on the goal beats one that stops short of it and flies the
+        rest later. Without it ``d / v``.
+
+        Examples
+        --------
+        >>> planner = CLRRT(None, None, 1.0, accel_mps2=1.0)
+        >>> planner.time_to_go(np.array([0.25, 1.0, 3.0])).tolist()
+        [1.0, 2.0, 4.0]
+        """
+        d = np.asarray(distance, dtype=float)
+        v = self.nominal_speed
+        if self.accel_mps2 is None:
+            return d / v
+        a = self.accel_mps2
+        return np.where(d >= v * v / a, d / v + v / a, 2.0 * np.sqrt(np.maximum(d, 0.0) / a))
 
     @property
     def max_edge_steps(self) -> int:
@@ -606,7 +649,6 @@ class CLRRT:
         started = time.perf_counter()
         limits = self._limits(requests)
         dt = self.propagator.dt
-        v = self.nominal_speed
         s_edge = self.max_edge_steps
         cap = 1 + self.expansions
         # ---- 1. the trees, padded arrays over (request, node)
@@ -623,8 +665,10 @@ class CLRRT:
             state[i, 0] = r.root_state
             paths[i, 0, 0] = r.root_state
         goals = np.stack([np.asarray(r.goal, float) for r in requests])
-        # goal-directed samples aim at the reference that settles the closed loop on the goal
-        goal_refs = self.propagator.steady_reference(goals)
+        # goal-directed samples aim at the reference that settles the closed loop on the goal,
+        # corrected by the rest error a vehicle at rest near its goal shows
+        bias = self.rest_bias(requests)  # (P, 2)
+        goal_refs = self.propagator.steady_reference(goals - bias)
         rows = np.arange(n_req)[:, None]
         tried = 0
         # ---- 2. expansions in rounds
@@ -662,11 +706,12 @@ class CLRRT:
                                      limits.sep_floor)
         # score by where the closed loop comes to rest after the safe stop (the held
         # reference's settled point), not by where the reference ends
-        rest = self.propagator.settled(ref[owners, nodes])
+        rest = self.propagator.settled(ref[owners, nodes]) + bias[owners]
         score = np.full((n_req, cap), np.inf)
         score[owners, nodes] = np.where(
             tails > 0, np.inf,
-            node_t[owners, nodes] + np.linalg.norm(rest - goals[owners], axis=1) / v)
+            node_t[owners, nodes] + self.time_to_go(np.linalg.norm(rest - goals[owners],
+                                                                   axis=1)))
         best_k = np.argsort(score, axis=1, kind="stable")[:, :STOP_CANDIDATES]  # (P, K)
         finite = np.isfinite(np.take_along_axis(score, best_k, axis=1))
         req_idx, slot = np.nonzero(finite)  # request-major, score order within a request
@@ -714,12 +759,38 @@ class CLRRT:
                 px_parts.append(paths[i, c, 1 : k + 1])
             pt_parts.append(node_t[i, best] + dt * np.arange(1, len(stops[i]) + 1))
             px_parts.append(stops[i])
-            score = node_t[i, best] + np.linalg.norm(
-                self.propagator.settled(ref[i, best]) - goals[i]) / v
+            score = node_t[i, best] + float(self.time_to_go(np.linalg.norm(
+                self.propagator.settled(ref[i, best]) + bias[i] - goals[i])))
             plans.append(LocalPlan(reference, np.concatenate(pt_parts), np.concatenate(px_parts),
                                    False, float(score), parent[i, :n].copy(),
                                    tree_paths, steps[i, :n].copy(), chain, tried))
         return plans
+
+    def rest_bias(self, requests: Sequence[PlanRequest]) -> np.ndarray:
+        """Observed rest error (P, 2) m of each request: the planner's integral action.
+
+        A vehicle at rest (speed < ``REST_SPEED_MPS``) within ``REST_NEAR_GOAL_M`` of its goal
+        rests at ``x`` while the model predicts ``settled(root_ref)``
+        (:meth:`ClosedLoopPropagator.settled`); the difference is the part of the steady
+        offset D/kp the belief's mean gets wrong (typically a goal cell the vehicle never
+        entered: it is still the prior, while the vehicle stops short of it in the cell it
+        does observe). It is added to every predicted rest point of the request, so the goal
+        reference moves upwind by it and the next rest lands on the goal (one step for a
+        constant model error). Zero elsewhere and when disturbance-unaware (the ablation
+        assumes D = 0 everywhere).
+        """
+        out = np.zeros((len(requests), 2))
+        if not self.propagator.aware:
+            return out
+        x = np.stack([np.asarray(r.root_state, dtype=float) for r in requests])
+        root_ref = np.stack([np.asarray(r.root_ref, dtype=float) for r in requests])
+        goals = np.stack([np.asarray(r.goal, dtype=float) for r in requests])
+        at_rest = ((np.linalg.norm(x[:, 3:5], axis=1) < REST_SPEED_MPS)
+                   & (np.linalg.norm(x[:, :2] - goals, axis=1) < REST_NEAR_GOAL_M))
+        if at_rest.any():
+            err = x[at_rest, :2] - self.propagator.settled(root_ref[at_rest])
+            out[at_rest] = err
+        return out
 
     @property
     def brake_steps(self) -> int:

@@ -352,7 +352,7 @@ class Fleet:
             batch_size=c.batch_size, sample_std_m=c.sample_std_m, segment_s=c.segment_s,
             max_saturation_s=c.max_saturation_s,
             fallback_horizon_s=max(self.scenario.mission.replan_period_s, c.rollout_dt_s),
-            wall_clock_budget_s=c.wall_clock_budget_s,
+            wall_clock_budget_s=c.wall_clock_budget_s, accel_mps2=cfg.max_accel_mps2,
         )
         # the others' plans committed before this replan, time-aligned on the rollout step
         rdt = c.rollout_dt_s
