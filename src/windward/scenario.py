@@ -236,7 +236,9 @@ class Target(_Model):
 class RoutingConfig(_Model):
     """Top level: navigation graph and assignment router (Sects. 2.2, 3.1, 3.3)."""
 
-    k_nearest: StrictInt = Field(4, ge=1, description="edges from each vertex to its k nearest targets")
+    k_nearest: StrictInt = Field(
+        4, ge=1, description="edges from each vertex to its k nearest targets"
+    )
     beta: NonNegFloat = Field(
         1.0,
         description="weight of the cost map in the traversal cost "
@@ -257,7 +259,9 @@ class RoutingConfig(_Model):
 class CLRRTConfig(_Model):
     """Closed-loop RRT local planner (Kuwata et al. 2009)."""
 
-    expansions: StrictInt = Field(200, ge=1, description="expansions per replan (deterministic budget)")
+    expansions: StrictInt = Field(
+        200, ge=1, description="expansions per replan (deterministic budget)"
+    )
     batch_size: StrictInt = Field(50, ge=1, description="expansions simulated at once")
     wall_clock_budget_s: PositiveFloat | None = Field(
         None, description="optional time budget per replan (s); not deterministic"
