@@ -305,6 +305,10 @@ def test_settled_point_is_the_analytic_offset_and_steady_reference_inverts_it():
     prop = ClosedLoopPropagator(params, bp.sample, 0.05, bp.grid.extent)
     g = np.array([[8.75, 6.25], [7.75, 5.75], [9.9, 6.1]])
     assert np.abs(prop.mean_force(g)).max() > 0.5  # inside the prior's jet
+    y0, y1, z0, z1 = bp.grid.extent
+    pts = np.random.default_rng(0).uniform([y0, z0], [y1, z1], (500, 2))
+    pts = np.vstack([pts, [[y0, z0], [y1, z1], [y1, z0], [10.0, 5.0]]])  # edges, a corner
+    np.testing.assert_array_equal(prop.mean_force(pts), bp.mean_at(pts))
     back = prop.settled(prop.steady_reference(g, iterations=6), iterations=6)
     assert np.abs(back - g).max() < 1e-6
     # zero sampler: the reference is where the vehicle rests

@@ -195,7 +195,21 @@ class ClosedLoopPropagator:
         belief = self.disturbance.__self__
         lo = np.array([self.bounds[0], self.bounds[2]])
         hi = np.array([self.bounds[1], self.bounds[3]])
-        return belief.mean_at(np.clip(p, lo, hi))
+        q = np.clip(p, lo, hi)
+        if not self._bounds_on_grid:
+            return belief.mean_at(q)  # raises cell_of's error for points off the grid
+        g = belief.grid  # bounds within the grid: Grid.cell_of without its checks
+        idx = np.floor((q - np.asarray(g.origin)) / g.cell_size).astype(np.intp)
+        i = np.minimum(idx[..., 0], g.shape[0] - 1)
+        j = np.minimum(idx[..., 1], g.shape[1] - 1)
+        return belief.mean[i, j]
+
+    @cached_property
+    def _bounds_on_grid(self) -> bool:
+        """The sampler's belief grid holds ``bounds`` (so clipped points need no check)."""
+        g = self.disturbance.__self__.grid
+        y0, y1, z0, z1 = self.bounds
+        return bool(g.contains(np.array([[y0, z0], [y1, z1]])).all())
 
     def settled(self, ref_points, iterations: int = 2) -> np.ndarray:
         """Where the closed loop comes to rest holding the reference points (..., 2), m.
@@ -712,6 +726,7 @@ class CLRRT:
             tails > 0, np.inf,
             node_t[owners, nodes] + self.time_to_go(np.linalg.norm(rest - goals[owners],
                                                                    axis=1)))
+        node_score = score
         best_k = np.argsort(score, axis=1, kind="stable")[:, :STOP_CANDIDATES]  # (P, K)
         finite = np.isfinite(np.take_along_axis(score, best_k, axis=1))
         req_idx, slot = np.nonzero(finite)  # request-major, score order within a request
@@ -759,8 +774,7 @@ class CLRRT:
                 px_parts.append(paths[i, c, 1 : k + 1])
             pt_parts.append(node_t[i, best] + dt * np.arange(1, len(stops[i]) + 1))
             px_parts.append(stops[i])
-            score = node_t[i, best] + float(self.time_to_go(np.linalg.norm(
-                self.propagator.settled(ref[i, best]) + bias[i] - goals[i])))
+            score = node_score[i, best]
             plans.append(LocalPlan(reference, np.concatenate(pt_parts), np.concatenate(px_parts),
                                    False, float(score), parent[i, :n].copy(),
                                    tree_paths, steps[i, :n].copy(), chain, tried))
