@@ -262,6 +262,9 @@ def test_rest_error_corrects_a_belief_that_never_learns_the_wind():
         s = load_scenario("paper", [*base, f"planning.disturbance_aware={flag}"])
         out[flag] = fly_route(s, waypoints=[goal], seed=0, max_time_s=15.0, record=True)
     assert np.abs(out["true"]["belief"].mean_at(goal)).max() < 0.01  # it learned nothing
+    again = fly_route(load_scenario("paper", [*base, "planning.disturbance_aware=true"]),
+                      waypoints=[goal], seed=0, max_time_s=15.0, record=True)
+    np.testing.assert_array_equal(again["path"], out["true"]["path"])  # deterministic
     assert out["true"]["reached"] and out["true"]["collisions"] == 0
     assert not out["false"]["reached"]
     np.testing.assert_allclose(out["false"]["path"][-1], goal + np.asarray(d) / s.vehicle.kp,
