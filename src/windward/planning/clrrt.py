@@ -175,7 +175,7 @@ class ClosedLoopPropagator:
     def _params_array(self) -> np.ndarray:
         return self.params.as_array()
 
-    @property
+    @cached_property
     def aware(self) -> bool:
         """True when the sampler is ``belief.sample`` (its mean is known, :meth:`mean_force`)."""
         belief = getattr(self.disturbance, "__self__", None)
@@ -193,23 +193,23 @@ class ClosedLoopPropagator:
         if not self.aware:
             return np.zeros(p.shape)
         belief = self.disturbance.__self__
-        lo = np.array([self.bounds[0], self.bounds[2]])
-        hi = np.array([self.bounds[1], self.bounds[3]])
-        q = np.clip(p, lo, hi)
-        if not self._bounds_on_grid:
+        lo, hi, origin, cell, last, on_grid = self._mean_lookup
+        q = np.minimum(np.maximum(p, lo), hi)
+        if not on_grid:
             return belief.mean_at(q)  # raises cell_of's error for points off the grid
-        g = belief.grid  # bounds within the grid: Grid.cell_of without its checks
-        idx = np.floor((q - np.asarray(g.origin)) / g.cell_size).astype(np.intp)
-        i = np.minimum(idx[..., 0], g.shape[0] - 1)
-        j = np.minimum(idx[..., 1], g.shape[1] - 1)
-        return belief.mean[i, j]
+        # bounds within the grid: Grid.cell_of without its checks
+        idx = np.minimum(((q - origin) / cell).astype(np.intp), last)
+        return belief.mean[idx[..., 0], idx[..., 1]]
 
     @cached_property
-    def _bounds_on_grid(self) -> bool:
-        """The sampler's belief grid holds ``bounds`` (so clipped points need no check)."""
+    def _mean_lookup(self):
+        """(lo, hi, grid origin, cell size, last cell index, bounds on the grid) of the
+        sampler's belief, fixed for the propagator's lifetime."""
         g = self.disturbance.__self__.grid
         y0, y1, z0, z1 = self.bounds
-        return bool(g.contains(np.array([[y0, z0], [y1, z1]])).all())
+        on_grid = bool(g.contains(np.array([[y0, z0], [y1, z1]])).all())
+        return (np.array([y0, z0]), np.array([y1, z1]), np.asarray(g.origin, dtype=float),
+                float(g.cell_size), np.array(g.shape, dtype=np.intp) - 1, on_grid)
 
     def settled(self, ref_points, iterations: int = 2) -> np.ndarray:
         """Where the closed loop comes to rest holding the reference points (..., 2), m.
