@@ -214,9 +214,15 @@ class Mission:
 
     def _visit(self, state: MissionState) -> np.ndarray:
         """Advance routes past targets within the visit radius; which vehicles reached goals."""
-        arrived = np.zeros(len(state.routes), dtype=bool)
         pos = state.fleet.x[:, :2]
-        for i, route in enumerate(state.routes):
+        nxt = np.array([r[0] if r else -1 for r in state.routes])
+        d = pos - self.targets[nxt]
+        near = (d[:, 0] ** 2 + d[:, 1] ** 2 <= self.visit_radius**2) | (nxt < 0)
+        arrived = np.zeros(len(state.routes), dtype=bool)
+        if not near.any():  # the common case: one vectorized test per tick
+            return arrived
+        for i in np.flatnonzero(near):
+            route = state.routes[i]
             moved = False
             while route and np.hypot(*(pos[i] - self.targets[route[0]])) <= self.visit_radius:
                 route.pop(0)
