@@ -132,11 +132,29 @@ class DisturbanceBelief:
 
     # ------------------------------------------------------------------ filter
 
+    @property
+    def cov(self) -> np.ndarray:
+        """Covariance (ny, nz, 2, 2), N^2, with every prediction so far applied."""
+        if self._pending_dt:
+            self._cov += self.process_noise * self._pending_dt
+            self._pending_dt = 0.0
+        return self._cov
+
+    @cov.setter
+    def cov(self, value) -> None:
+        self._cov = value
+        self._pending_dt = 0.0
+
     def predict(self, dt: float) -> None:
-        """Advance every cell by ``dt`` seconds: ``cov += Sigma_w dt`` (the mean is unchanged)."""
+        """Advance every cell by ``dt`` seconds: ``cov += Sigma_w dt`` (the mean is unchanged).
+
+        The random walk adds the same Sigma_w dt whatever the steps, so predictions are
+        summed and applied once when the covariance is next read (a mission predicts
+        every 0.01 s but reads the covariance far less often).
+        """
         if not (np.isfinite(dt) and dt >= 0):
             raise ValueError(f"dt must be finite and >= 0, got {dt}")
-        self.cov += self.process_noise * dt
+        self._pending_dt += float(dt)
 
     def update(self, points, z) -> None:
         """Fuse direct observations ``z`` (M, 2) N taken at ``points`` (M, 2) m.
@@ -223,7 +241,7 @@ class DisturbanceBelief:
         new = object.__new__(DisturbanceBelief)
         new.grid = self.grid
         new.mean = self.mean.copy()
-        new.cov = self.cov.copy()
+        new.cov = self.cov.copy()  # applies pending predictions to both
         new.process_noise = self.process_noise
         new.measurement_noise = self.measurement_noise
         return new
