@@ -99,8 +99,6 @@ class MissionState:
     snapshots: list[Snapshot] = field(default_factory=list)
     visits: int = 0
     min_separation: float = np.inf
-    tracking_error_sum: float = 0.0
-    tracking_error_count: int = 0
     routing_wall_s: float = 0.0
     global_wall_s: float = 0.0
     records: dict[str, list] = field(default_factory=dict)
@@ -274,10 +272,7 @@ class Mission:
         state.t = state.tick * self.dt
         pos = state.fleet.x[:, :2]
         if len(pos) > 1:
-            state.min_separation = min(state.min_separation, float(_pair_distances(pos).min()))
-        err = np.asarray(state.fleet.tracking_error)
-        state.tracking_error_sum += float(err.sum())
-        state.tracking_error_count += err.size
+            state.min_separation = min(state.min_separation, _min_pair_distance(pos))
         arrived = self._visit(state)
         if arrived.any():
             self._route(state, arrived)
@@ -314,6 +309,19 @@ class Mission:
         if state.tick % self.record_every != 0:
             self._record(state)
         return MissionResult.from_state(self, state, time.perf_counter() - wall0)
+
+
+def _min_pair_distance(pos: np.ndarray) -> float:
+    """Smallest distance between two vehicles (called every tick: plain Python for a few
+    vehicles is several times faster than numpy's fancy indexing)."""
+    if len(pos) > 8:
+        return float(_pair_distances(pos).min())
+    p = pos.tolist()
+    best = min(
+        (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2
+        for k, a in enumerate(p) for b in p[k + 1:]
+    )
+    return best**0.5
 
 
 @functools.cache
@@ -397,7 +405,8 @@ class MissionResult:
             "edge_cost_error_first": state.events[0].edge_cost_error,
             "edge_cost_error_last": state.events[-1].edge_cost_error,
             "min_vehicle_separation": float(state.min_separation) if n > 1 else None,
-            "mean_tracking_error": state.tracking_error_sum / max(state.tracking_error_count, 1),
+            "mean_tracking_error": float(np.sum(fs.tracking_error_sum))
+            / max(int(np.sum(fs.tracking_steps)), 1),
             "collisions": int(np.sum(fs.collisions)),
             "fallbacks": int(np.sum(fs.fallbacks)),
             "routing_iterations": len(state.events),
