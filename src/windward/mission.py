@@ -184,7 +184,13 @@ class Mission:
         decision = state.strategy.route(
             positions, arrived.copy(), self.target_uncertainty(state), cost_map
         )
-        belief_edges = self.graph.target_adjacency(cost_map)
+        m = len(self.targets)
+        if decision.adjacency is not None:
+            # the router's A holds the same target edges (same cost map, same Dijkstra);
+            # edge_cost_error ignores the diagonal (vertex weights)
+            belief_edges = decision.adjacency[:m, :m]
+        else:
+            belief_edges = self.graph.target_adjacency(cost_map)
         error = edge_cost_error(belief_edges, self.truth_target_edges)
         old_next = [r[0] if r else None for r in state.routes]
         state.routes = [list(r) for r in decision.routes]
