@@ -12,7 +12,7 @@ obstacles, ``k`` against the number of targets, ...). Every rejection is a
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -479,12 +479,28 @@ def _apply_raw_overrides(data: dict, overrides: Iterable[str]) -> dict:
     return data
 
 
-def _loc(loc: Sequence[Any]) -> str:
-    return ".".join(str(p) for p in loc if not (isinstance(p, str) and p in _UNION_TAGS))
-
-
 # pydantic puts union member tags in error locations; they are not field names
-_UNION_TAGS = {"uniform", "jet", "vortex", "grid", "float", "tuple[float, float]"}
+_UNION_TAGS = frozenset({"uniform", "jet", "vortex", "grid", "float", "tuple[float, float]"})
+
+
+def scenario_error_from(
+    exc: ValidationError, note: str = "", union_tags: frozenset[str] = frozenset()
+) -> ScenarioError:
+    """The first error of a pydantic ``ValidationError`` as a one-line :class:`ScenarioError`
+    (field path without the ``union_tags`` pydantic inserts, reason, the offending scalar
+    value; ``note`` appended in brackets)."""
+    err = exc.errors()[0]
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    got = err.get("input")
+    scalar_input = got is not None and not isinstance(got, dict | list)
+    if err["type"] not in ("extra_forbidden", "missing") and scalar_input:
+        msg = f"{msg} (got {got!r})"
+    path = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p in union_tags))
+    return ScenarioError(path, f"{msg} [{note}]" if note else msg)
 
 
 def _validate(data: Any, base_dir: Path | None) -> Scenario:
@@ -495,17 +511,7 @@ def _validate(data: Any, base_dir: Path | None) -> Scenario:
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        elif msg.startswith("Value error, "):
-            msg = msg[len("Value error, ") :]
-        got = err.get("input")
-        scalar_input = got is not None and not isinstance(got, dict | list)
-        if err["type"] != "extra_forbidden" and scalar_input:
-            msg = f"{msg} (got {got!r})"
-        raise ScenarioError(_loc(err["loc"]), msg) from None
+        raise scenario_error_from(exc, union_tags=_UNION_TAGS) from None
     scenario = _resolve_paths(scenario, base_dir)
     check_consistency(scenario)
     return scenario

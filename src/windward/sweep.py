@@ -67,7 +67,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from windward.scenario import ScenarioError, safe_yaml_load
+from windward.scenario import ScenarioError, safe_yaml_load, scenario_error_from
 
 if TYPE_CHECKING:
     import pyarrow as pa
@@ -278,20 +278,6 @@ class SweepSpec(BaseModel):
         return yaml.safe_dump(data, sort_keys=False)
 
 
-def _raise_from_validation(exc: ValidationError, what: str) -> None:
-    err = exc.errors()[0]
-    msg = err["msg"]
-    if err["type"] == "extra_forbidden":
-        msg = "unknown key"
-    elif msg.startswith("Value error, "):
-        msg = msg[len("Value error, "):]
-    got = err.get("input")
-    if err["type"] not in ("extra_forbidden", "missing") and not isinstance(got, dict | list):
-        msg = f"{msg} (got {got!r})"
-    loc = ".".join(str(p) for p in err["loc"])
-    raise ScenarioError(loc, f"{msg} [{what}]" if what else msg) from None
-
-
 def bundled_sweeps() -> list[str]:
     """Names of the sweeps shipped inside the package (``windward/sweeps/*.yaml``)."""
     root = resources.files("windward") / "sweeps"
@@ -359,7 +345,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as exc:
-        _raise_from_validation(exc, "")
+        raise scenario_error_from(exc) from None
         raise AssertionError("unreachable") from None
     log.debug("loaded sweep %s", where)
     return spec
@@ -408,7 +394,7 @@ def narrow_sweep(
             {("set" if k == "fixed" else "zip" if k == "zipped" else k): v for k, v in data.items()}
         )
     except ValidationError as exc:
-        _raise_from_validation(exc, "after --seeds/--set")
+        raise scenario_error_from(exc, "after --seeds/--set") from None
         raise AssertionError("unreachable") from None
 
 
