@@ -10,8 +10,6 @@ vertex's tour-vs-adaptive difference uses the paired seeds (same gusts).
 
 from __future__ import annotations
 
-import json
-import logging
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -25,7 +23,6 @@ from windward.scenario import Scenario
 
 __all__ = ["RunDigest", "Comparison", "compare", "mean_ci", "paired_diff_ci", "paper_report"]
 
-log = logging.getLogger(__name__)
 
 SUMMARY_METRICS = (
     "mean_target_uncertainty",
@@ -414,7 +411,3 @@ def _report_markdown(res: dict, base: Comparison, c3: Comparison) -> str:
         c3.markdown(),
     ]
     return "\n".join(lines) + "\n"
-
-
-def load_results(path: Path) -> dict:
-    return json.loads(Path(path).read_text())
