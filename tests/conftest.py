@@ -34,3 +34,25 @@ def write_yaml(tmp_path):
         return path
 
     return write
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--slow",
+        action="store_true",
+        default=False,
+        help="run the slow oracles at their large size (tests marked 'slow')",
+    )
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: a large-size oracle, run only with --slow")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--slow"):
+        return
+    skip = pytest.mark.skip(reason="large oracle: run with --slow")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
