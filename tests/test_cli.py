@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+from PIL import Image
+from scipy import stats
 
 from windward.cli import main
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
@@ -102,12 +108,6 @@ def test_schema_is_json_schema(capsys):
     assert {"world", "field", "belief", "vehicle", "team", "targets"} <= set(schema["properties"])
 
 
-def test_show_writes_png(tmp_path):
-    out = tmp_path / "fig.png"
-    assert main(["show", "paper", "--out", str(out)]) == 0
-    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
 def test_help_for_every_command():
     for cmd in ("run", "compare", "paper", "validate", "schema", "show"):
         proc = run_cli(cmd, "--help")
@@ -156,3 +156,245 @@ def test_run_crossing_writes_run_dir(tmp_path, capsys):
         assert key in summary
     assert summary["seed"] == 2 and summary["sim_time_s"] == pytest.approx(3.0)
     assert not list(tmp_path.glob(".*partial*"))
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def png_pixels(path) -> np.ndarray:
+    """Decode the PNG at ``path`` with Pillow (not matplotlib, which wrote it) as (H, W, 3).
+
+    Fails if the file is not a complete, valid PNG.
+    """
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC, path
+    with Image.open(path) as im:
+        im.verify()  # checksums of every chunk: a truncated file fails here
+    with Image.open(path) as im:
+        assert im.format == "PNG"
+        return np.asarray(im.convert("RGB"))
+
+
+def assert_drawn(path) -> np.ndarray:
+    """``path`` is a valid PNG of a real figure: a few hundred pixels across, and not a blank
+    or near-blank canvas (an empty matplotlib axes inks ~2 % of the pixels in 2 colours)."""
+    px = png_pixels(path)
+    h, w, _ = px.shape
+    assert h >= 300 and w >= 300, px.shape
+    inked = np.any(px < 235, axis=-1).mean()  # not white or the palest grey
+    colours = len(np.unique(px.reshape(-1, 3), axis=0))
+    assert inked >= 0.05, f"{path.name}: only {inked:.1%} of the pixels are drawn"
+    assert colours >= 100, f"{path.name}: only {colours} colours"
+    return px
+
+
+def assert_has_a_curve(path) -> None:
+    """A comparison figure draws its curves: some strategy's line colour (matplotlib's first
+    three cycle colours) covers a line's length of pixels, not just a legend handle (~30 px).
+    Which colour is not checked: on a 2-3 s mission the strategies' curves coincide and the
+    last one drawn hides the others."""
+    px = png_pixels(path).astype(int)
+    counts = [
+        int(np.count_nonzero(np.abs(px - rgb).max(axis=-1) <= 8))
+        for rgb in ([0x1F, 0x77, 0xB4], [0xFF, 0x7F, 0x0E], [0x2C, 0xA0, 0x2C])
+    ]
+    assert max(counts) >= 300, f"{path.name}: no curve drawn (pixels per colour {counts})"
+
+
+@pytest.mark.parametrize("what", ["scenario", "graph", "plan"])
+def test_show_every_what_writes_a_figure(what, tmp_path, monkeypatch, capsys):
+    # no --out: the default name is NAME-WHAT.png in the working directory
+    monkeypatch.chdir(tmp_path)
+    assert main(["show", "crossing", "--what", what]) == 0
+    out = tmp_path / f"crossing-{what}.png"
+    assert capsys.readouterr().out.strip() == f"wrote {out.name}"
+    assert_drawn(out)
+
+
+def test_show_figures_differ_by_what(tmp_path):
+    # each --what draws its own figure, not the same one under three names
+    pix = {}
+    for what in ("scenario", "graph"):
+        out = tmp_path / f"{what}.png"
+        assert main(["show", "crossing", "--what", what, "--out", str(out)]) == 0
+        pix[what] = png_pixels(out)
+    assert pix["scenario"].shape != pix["graph"].shape or np.any(
+        pix["scenario"] != pix["graph"])
+
+
+def test_show_routing_demo(tmp_path, capsys):
+    out = tmp_path / "sub" / "demo.png"
+    out.parent.mkdir()
+    assert main(["show", "routing-demo", "--out", str(out)]) == 0
+    assert capsys.readouterr().out.strip() == f"wrote {out}"
+    assert_drawn(out)
+
+
+def test_show_out_is_a_directory(tmp_path, capsys):
+    assert main(["show", "crossing", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "directory" in err[0]
+
+
+# --------------------------------------------------------------------------- compare, paper
+
+
+def _runs(comparison_json) -> dict[tuple[str, int], dict]:
+    """The per-run summaries of a comparison.json by (strategy, seed)."""
+    runs = json.loads(comparison_json.read_text())["runs"]
+    by_key = {(r["strategy"], r["seed"]): r for r in runs}
+    assert len(by_key) == len(runs), "a (strategy, seed) ran twice"
+    return by_key
+
+
+def _t_interval(values) -> tuple[float, float, float]:
+    """Mean and 95 % Student-t interval, from SciPy (the oracle of the CLI's tables)."""
+    x = np.asarray(values, float)
+    lo, hi = stats.t.interval(0.95, len(x) - 1, loc=x.mean(), scale=stats.sem(x))
+    return float(x.mean()), float(lo), float(hi)
+
+
+def test_compare_two_strategies_two_seeds(tmp_path):
+    out = tmp_path / "cmp"
+    proc = run_cli("compare", "crossing", "--strategies", "adaptive,random", "--seeds", "0-1",
+                   "--duration", "3", "--workers", "1", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    runs = _runs(out / "comparison.json")
+    assert set(runs) == {(s, k) for s in ("adaptive", "random") for k in (0, 1)}
+    for r in runs.values():
+        assert r["scenario"] == "crossing" and r["sim_time_s"] == pytest.approx(3.0)
+    table = json.loads((out / "comparison.json").read_text())["table"]
+    assert set(table) == {"adaptive", "random"}
+    lines = proc.stdout.splitlines()
+    assert "Scenario `crossing`, 2 seeds" in lines[0]
+    assert "| metric | adaptive | random |" in lines
+    assert lines[-1] == f"wrote {out}/comparison.png, comparison.md, comparison.json"
+    # the table's numbers are the seeds' means and t intervals of the per-run summaries
+    for s in ("adaptive", "random"):
+        for metric, v in table[s].items():
+            assert v["n"] == 2, (s, metric)
+        x = [runs[(s, k)]["mean_tracking_error"] for k in (0, 1)]
+        assert x[0] != x[1], "the seeds must differ for the interval to be checked"
+        m, lo, hi = _t_interval(x)
+        v = table[s]["mean_tracking_error"]
+        assert (v["mean"], v["ci_low"], v["ci_high"]) == pytest.approx((m, lo, hi))
+        col = ["adaptive", "random"].index(s)
+        row = next(ln for ln in lines if ln.startswith("| mean_tracking_error |"))
+        assert row.split(" | ")[1 + col].strip(" |") == f"{m:.3g} [{lo:.3g}, {hi:.3g}]"
+    assert (out / "comparison.md").read_text() in proc.stdout
+    assert_drawn(out / "comparison.png")
+    assert_has_a_curve(out / "comparison.png")
+    # a second run into the same directory refuses before running anything
+    again = run_cli("compare", "crossing", "--strategies", "adaptive", "--seeds", "0-1",
+                    "--duration", "3", "--out", str(out))
+    assert_one_line_error(again, "--out")
+
+
+def test_paper_tiny(tmp_path):
+    out = tmp_path / "paper"
+    proc = run_cli("paper", "--seeds", "2", "--duration", "2", "--workers", "1",
+                   "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    res = json.loads((out / "paper_results.json").read_text())
+    # one verdict line per claim, the same verdict as the results file
+    verdicts = {}
+    for line in proc.stdout.splitlines()[:-1]:
+        key, rest = line.split(": ", 1)
+        verdicts[key] = rest.startswith("met ")
+    assert verdicts == {k: res[k]["met"] for k in
+                        ("a_mean_target_uncertainty", "b_centre_vertex", "c_edge_cost_error",
+                         "d_separation")}
+    assert proc.stdout.splitlines()[-1] == f"wrote {out}/report.md and paper_results.json"
+    # every (strategy, seed) of both scenarios ran for the requested 2 s
+    paper = _runs(out / "paper" / "comparison.json")
+    c3 = _runs(out / "paper-center3x" / "comparison.json")
+    assert set(paper) == {(s, k) for s in ("adaptive", "tour", "random") for k in (0, 1)}
+    assert set(c3) == {(s, k) for s in ("adaptive", "tour") for k in (0, 1)}
+    for r in [*paper.values(), *c3.values()]:
+        assert r["sim_time_s"] == pytest.approx(2.0)
+    # a figure of the report recomputed from the runs' summaries
+    ratio = [paper[("adaptive", k)]["mean_target_uncertainty"]
+             / paper[("random", k)]["mean_target_uncertainty"] for k in (0, 1)]
+    assert res["a_mean_target_uncertainty"]["adaptive_over_random"]["mean"] == pytest.approx(
+        np.mean(ratio))
+    assert "2 seeds per strategy and scenario" in (out / "report.md").read_text()
+    for fig in ("fig9_paper.png", "fig9_center3x_centre_vertex.png",
+                "paper/comparison.png", "paper-center3x/comparison.png"):
+        assert_drawn(out / fig)
+        assert_has_a_curve(out / fig)
+
+
+def test_paper_needs_two_seeds(tmp_path):
+    proc = run_cli("paper", "--seeds", "1", "--duration", "2", "--out", str(tmp_path / "p"))
+    assert_one_line_error(proc, "--seeds")
+    assert not (tmp_path / "p").exists()
+
+
+# --------------------------------------------------------------------------- interruption, errors
+
+
+def test_ctrl_c_exits_130_without_traceback(tmp_path):
+    out = tmp_path / "run"
+    # -v logs the first routing event on stderr once the mission loop is running: wait for it
+    # rather than sleeping; 3000 s of simulation cannot finish before the signal lands
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "windward.cli", "-v", "run", "paper", "--duration", "3000",
+         "--no-figures", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        seen = []
+        for line in proc.stderr:
+            seen.append(line)
+            if "routing #1" in line:
+                break
+        else:
+            pytest.fail(f"the mission never started: {''.join(seen)}")
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr
+    assert stderr.strip().splitlines()[-1] == "windward run: interrupted"
+    assert stdout == ""
+    assert not out.exists(), "an interrupted run must not leave a run directory"
+    assert not list(tmp_path.glob("*partial*")) and not list(tmp_path.glob(".*"))
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: cli.main catches only ScenarioError, UsageError "
+                   "and KeyboardInterrupt; any other library exception escapes with a traceback")
+def test_library_exception_is_one_line_without_traceback(tmp_path, monkeypatch, capsys):
+    from windward.mission import Mission
+
+    def fail(self, *args, **kwargs):
+        raise RuntimeError("CL-RRT tree exhausted at t = 1.00 s")
+
+    monkeypatch.setattr(Mission, "run", fail)
+    code = main(["run", "crossing", "--duration", "1", "--no-figures",
+                 "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert code not in (0, 130)
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "CL-RRT tree exhausted at t = 1.00 s" in lines[0]
+    assert lines[0].startswith("windward run: ")
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["run", "crossing", "--seed", "-1", "--duration", "1", "--no-figures"],
+        ["show", "crossing", "--what", "plan", "--seed", "-1"],
+    ],
+)
+@pytest.mark.xfail(strict=True, reason="BUG: --seed is not validated; a negative seed reaches "
+                   "numpy.random.SeedSequence and exits 1 with a ValueError traceback")
+def test_negative_seed_is_bad_input(args, tmp_path):
+    proc = run_cli(*args, "--out", str(tmp_path / "out.png" if args[0] == "show"
+                                      else tmp_path / "run"), cwd=tmp_path)
+    assert_one_line_error(proc, "--seed")
