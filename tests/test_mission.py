@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from windward import load_scenario
 from windward.mission import Mission, run_mission
-from windward.rundir import read_parquet
 
 SHORT = ["mission.duration_s=6", "mission.record_period_s=0.5"]
 
@@ -19,33 +20,28 @@ def paper():
     return load_scenario("paper", SHORT)
 
 
-@pytest.mark.parametrize("strategy", ["adaptive", "tour", "random"])
-def test_short_mission_writes_complete_run_dir(paper, strategy, tmp_path):
-    result = run_mission(paper, strategy, seed=1)
-    out = result.save(tmp_path / "run", replay=(strategy == "adaptive"))
-    names = {p.name for p in out.iterdir()}
-    expected = {"scenario.yaml", "summary.json", "timeseries.parquet", "events.json", "figures"}
-    assert expected <= names
-    summary = json.loads((out / "summary.json").read_text())
-    for key in (  # issue 5's list
-        "mean_target_uncertainty", "per_target_mean_uncertainty", "edge_cost_error_first",
-        "edge_cost_error_last", "min_vehicle_separation", "mean_tracking_error", "collisions",
-        "fallbacks", "routing_iterations", "sim_time_s", "wall_time_s",
-    ):
-        assert key in summary, key
-    assert len(summary["per_target_mean_uncertainty"]) == len(paper.targets)
-    assert summary["sim_time_s"] == pytest.approx(6.0)
-    assert summary["routing_iterations"] >= 1
-    # the resolved scenario loads back to the same scenario
+def test_saved_run_dir_holds_the_results_values(paper, tmp_path):
+    """The run directory round-trips the result: the scenario, every time-series column,
+    every routing event and every summary value read back equal what the run computed
+    (the values themselves are recomputed from these files in test_mission_oracles.py),
+    and the figures and replay are real PNG / GIF files."""
+    result = run_mission(paper, "adaptive", seed=1)
+    out = result.save(tmp_path / "run")
     assert load_scenario(out / "scenario.yaml") == paper
-    table = read_parquet(out / "timeseries.parquet")
-    assert len(table["t"]) == len(result.timeseries["t"])
-    assert np.all(np.isfinite(table["uncertainty_mean"]))
-    figs = {p.name for p in (out / "figures").iterdir()}
-    assert {"fig6_environment.png", "fig8_edge_cost_error.png", "fig9_uncertainty.png",
-            "fig10_separation.png", "fig7_snapshots.png"} <= figs
-    if strategy == "adaptive":
-        assert (out / "replay.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    table = pq.read_table(out / "timeseries.parquet")
+    columns = result.timeseries_columns()
+    assert table.column_names == list(columns)
+    for name, values in columns.items():
+        np.testing.assert_array_equal(table.column(name).to_numpy(), values, err_msg=name)
+    assert len(table) == round(6.0 / 0.5) + 1  # t = 0 and every 0.5 s of the 6 s mission
+    events = json.loads((out / "events.json").read_text())
+    assert events == [asdict(e) for e in result.events]
+    assert json.loads((out / "summary.json").read_text()) == result.summary
+    figs = out / "figures"
+    for name in ("fig6_environment.png", "fig7_snapshots.png", "fig8_edge_cost_error.png",
+                 "fig9_uncertainty.png", "fig10_separation.png"):
+        assert (figs / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert (out / "replay.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
 
 
 def test_same_seed_same_summary(paper):
