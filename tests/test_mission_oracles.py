@@ -326,3 +326,24 @@ def test_tracking_error_and_collisions_from_the_time_series(run, scenario):
     entries = int(np.sum(hit[1:] & ~hit[:-1]) + np.sum(hit[0]))
     assert s["collisions"] == entries
     assert isinstance(s["fallbacks"], int) and s["fallbacks"] >= 0
+
+
+def test_default_record_period_summary_against_the_samples(tmp_path):
+    """At the scenario's record period (0.5 s) the time series is a subsample: the summary's
+    per-tick minimum separation can only be <= the minimum over the recorded rows, and the
+    time means are the trapezoid rule over the recorded (here unequal: a 20.25 s mission
+    ends with a 0.25 s interval) sampling times."""
+    scenario = load_scenario("paper")
+    out = Mission(scenario, "tour", seed=2).run(20.25).save(
+        tmp_path / "run", figures=False, replay=False
+    )
+    s = json.loads((out / "summary.json").read_text())
+    table = pq.read_table(out / "timeseries.parquet")
+    ts = {name: table.column(name).to_numpy() for name in table.column_names}
+    np.testing.assert_allclose(ts["t"], [*np.arange(41) * 0.5, 20.25], rtol=0, atol=1e-9)
+    n = len(scenario.team.starts)
+    sampled = min(ts[f"distance_{a}_{c}"][1:].min() for a in range(n) for c in range(a + 1, n))
+    assert s["min_vehicle_separation"] <= sampled
+    m = len(scenario.targets)
+    per_target = [trapezoid_mean(ts["t"], ts[f"uncertainty_target_{j}"]) for j in range(m)]
+    np.testing.assert_allclose(s["per_target_mean_uncertainty"], per_target, rtol=1e-10)
