@@ -1,11 +1,11 @@
-"""Global planner: path cost equals routing's grid_path_costs; shortcut stays free; no path."""
+"""Global planner: path cost equals routing's grid_path_costs; the shortcut's promises; no path."""
 
 import numpy as np
 import pytest
 
 from windward import load_scenario
 from windward.belief import belief_from_scenario
-from windward.planning.global_planner import NoPathError, grid_path, plan_global
+from windward.planning.global_planner import NoPathError, grid_path, plan_global, shortcut
 from windward.routing.costs import grid_path_costs
 from windward.world import Grid, occupancy_grid, world_grid
 
@@ -82,3 +82,117 @@ def test_unreachable_goal_raises():
     free[4, :] = False  # a wall across the grid
     with pytest.raises(NoPathError):
         plan_global(g, free, np.zeros(g.shape), 1.0, [0.5, 0.5], [4.5, 4.5], 1.0, 1.0)
+
+
+# --------------------------------------------------------------------------- shortcut
+
+
+def _design_cumulative_cost(path, cost, beta, cell):
+    """Cost (K,) from the first cell of ``path`` (K, 2) to each, by DESIGN.md's step cost
+    |c_a - c_b| (1 + beta (m_a + m_b) / 2), re-summed here step by step."""
+    m = cost[path[:, 0], path[:, 1]]
+    step = cell * np.linalg.norm(np.diff(path, axis=0), axis=1)
+    return np.r_[0.0, np.cumsum(step * (1 + beta * (m[:-1] + m[1:]) / 2))]
+
+
+def _line_through_cells(grid, a, b):
+    """The cells the segment a -> b crosses: (cells (N, 2), lengths (N,), vertices (V, 2)),
+    the segment cut at every grid line it meets (exact crossings, not samples); vertices
+    are the grid corners it passes through."""
+    o, h = np.asarray(grid.origin, float), grid.cell_size
+    cuts = []
+    for ax in range(2):
+        if abs(b[ax] - a[ax]) > 1e-12:
+            lo, hi = sorted(((a[ax] - o[ax]) / h, (b[ax] - o[ax]) / h))
+            k = np.arange(np.floor(lo) + 1, np.ceil(hi))
+            cuts.append((o[ax] + k * h - a[ax]) / (b[ax] - a[ax]))
+        else:
+            cuts.append(np.zeros(0))
+    both = np.array([u for u in cuts[0] if np.any(np.abs(cuts[1] - u) < 1e-9)])
+    t = np.unique(np.r_[0.0, 1.0, np.clip(np.concatenate(cuts), 0.0, 1.0)])
+    t = t[np.r_[True, np.diff(t) > 1e-9]]  # a vertex cuts both axes at one t
+    mid = a + 0.5 * (t[:-1] + t[1:])[:, None] * (b - a)
+    cells = np.floor((mid - o) / h).astype(int)
+    return cells, np.diff(t) * np.linalg.norm(b - a), a + both[:, None] * (b - a)
+
+
+def _check_shortcut(grid, free, cost, beta, path):
+    """Assert the shortcut's promise on a cell path: each kept segment's continuous cost
+    (the line integral of 1 + beta m, computed exactly) is no more than the DESIGN cost of
+    the grid path it replaces. Returns (kept indices, whether some segment crossed a
+    blocked cell)."""
+    pts = grid.center_of(path)
+    cum = _design_cumulative_cost(path, cost, beta, grid.cell_size)
+    keep = shortcut(grid, free, cost, beta, pts, cum)
+    assert keep[0] == 0 and keep[-1] == len(path) - 1 and np.all(np.diff(keep) > 0)
+    blocked = False
+    h = grid.cell_size / 4  # the code's midpoint rule: samples at most cell / 4 apart
+    for i, j in zip(keep[:-1], keep[1:], strict=True):
+        cells, length, vertices = _line_through_cells(grid, pts[i], pts[j])
+        m = cost[cells[:, 0], cells[:, 1]]
+        exact = np.sum(length * (1 + beta * m))
+        # the midpoint rule's error: a sample straddling a grid line misprices at most
+        # h / 2 of the segment by beta |m_a - m_b|; one on a grid corner may take any of
+        # the 4 cells there, mispricing at most h by beta (their cost range)
+        slack = h / 2 * beta * np.abs(np.diff(m)).sum()
+        for v in vertices:
+            c = np.rint((v - np.asarray(grid.origin)) / grid.cell_size).astype(int)
+            around = cost[max(c[0] - 1, 0) : c[0] + 1, max(c[1] - 1, 0) : c[1] + 1]
+            slack += h * beta * np.ptp(around)
+        assert exact <= cum[j] - cum[i] + slack + 1e-9, (i, j)
+        blocked |= not free[cells[:, 0], cells[:, 1]].all()
+    return keep, blocked
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_shortcut_never_costs_more_than_the_grid_path_it_replaces(seed):
+    """Random cost maps and obstacles: every kept segment costs (exact line integral, with
+    the midpoint rule's derived slack) at most the DESIGN cost of the path it replaces."""
+    rng, shape, free, cost = _random_world(seed)
+    grid = Grid((0.0, 0.0), shape, 0.5)
+    cells = np.argwhere(free)
+    for _ in range(4):
+        a, b = cells[rng.choice(len(cells), 2, replace=False)]
+        beta = float(rng.uniform(0.5, 3))
+        try:
+            path, _ = grid_path(cost, free, 0.5, beta, a, b)
+        except NoPathError:
+            continue
+        _check_shortcut(grid, free, cost, beta, path)
+
+
+def test_shortcut_goes_around_a_costly_blob_it_could_cut_through():
+    """An L-shaped grid path around a high-cost blob in an open, otherwise free grid: the
+    diagonal shortcut through the blob is free of obstacles but dearer, so it is not taken
+    (corners may be cut where that is cheaper); with beta = 0 (cost ignored) the same path
+    becomes the straight diagonal."""
+    grid = Grid((0.0, 0.0), (12, 12), 0.5)
+    free = np.ones(grid.shape, bool)
+    cost = np.zeros(grid.shape)
+    cost[3:10, 3:10] = 5.0
+    corner = [(i, 0) for i in range(12)] + [(11, j) for j in range(1, 12)]
+    path = np.array(corner)  # along two free, zero-cost sides of the blob
+    keep, _ = _check_shortcut(grid, free, cost, 1.0, path)
+    assert len(keep) > 2  # not the diagonal: 7 of its 11 cells cost 5 N
+    keep0, _ = _check_shortcut(grid, free, cost, 0.0, path)
+    np.testing.assert_array_equal(keep0, [0, len(path) - 1])  # cost ignored: the diagonal
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: shortcut samples a segment every <= cell/4, so "
+                   "a segment may clip the corner of a blocked cell between two samples")
+def test_shortcut_segments_stay_in_free_cells_exactly():
+    """The docstring's other promise, checked by exact cell crossings: no kept segment
+    enters a blocked cell (the samples of ``_segment_costs`` may step over a corner)."""
+    crossed = False
+    for seed in range(8):
+        rng, shape, free, cost = _random_world(seed)
+        grid = Grid((0.0, 0.0), shape, 0.5)
+        cells = np.argwhere(free)
+        for _ in range(4):
+            a, b = cells[rng.choice(len(cells), 2, replace=False)]
+            try:
+                path, _ = grid_path(np.zeros(shape), free, 0.5, 0.0, a, b)
+            except NoPathError:
+                continue
+            crossed |= _check_shortcut(grid, free, np.zeros(shape), 0.0, path)[1]
+    assert not crossed
