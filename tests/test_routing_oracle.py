@@ -62,14 +62,25 @@ def assert_route_system(A, starts, goals, routes):
     assert sorted(r[-1] for r in routes) == sorted(goals)
 
 
-def milp_optimum(A, starts, goals):
+def milp_optimum(A, starts, goals, *, allow_subtours=False):
     """Exact optimum of eq. (10) by a MILP (HiGHS, zero gap tolerance).
+
+    HiGHS runs with presolve off: with presolve on (SciPy 1.17.1) it reported as
+    optimal a plan costing 10.97 on an instance whose optimum (found by the router,
+    confirmed by the brute force) is 6.35.
+
+    Parameters
+    ----------
+    allow_subtours : bool
+        Drop the MTZ constraints: the MILP is then the assignment relaxation of
+        Sect. 3.1 (interior vertices may form cycles), whose value is eq. (7).
 
     Returns
     -------
     (cost, routes) or None
         ``cost`` is recomputed from the extracted routes (not the solver's objective);
-        None if no route system exists.
+        None if no route system exists. With ``allow_subtours``: (value, None), the
+        solver's objective plus the constant sum of delta_i.
     """
     A = np.asarray(A, dtype=float)
     N = len(A)
@@ -108,7 +119,7 @@ def milp_optimum(A, starts, goals):
         add([(e, 1.0) for e, (_, v) in enumerate(E) if v == i] + [(y, -1.0)], 0, 0)
         add([(e, 1.0) for e, (u, _) in enumerate(E) if u == i] + [(y, -1.0)], 0, 0)
     for e, (u, v) in enumerate(E):
-        if u in pos and v in pos:
+        if u in pos and v in pos and not allow_subtours:
             # MTZ: x_uv = 1 forces p_v >= p_u + 1, so no cycle among interior vertices
             add([(nE + K + pos[u], 1.0), (nE + K + pos[v], -1.0), (e, float(K))], -inf, K - 1)
     M = sp.csr_matrix((vals, (rows, cols)), shape=(len(lo), n_var))
@@ -124,6 +135,8 @@ def milp_optimum(A, starts, goals):
     if res.status == 2:  # infeasible
         return None
     assert res.status == 0, res.message
+    if allow_subtours:
+        return float(res.fun + sum(A[i, i] for i in interior)), None
     succ = {}
     for e, (u, v) in enumerate(E):
         if res.x[e] > 0.5:
@@ -214,7 +227,9 @@ def instances(seed, count, m_range, n_range, k_range, deltas):
 
 # the paper's size: 10 targets (7 interior) and 3 vehicles, up to 13 targets / 10 interior;
 # deltas from ~ one edge (a few m) to many edges, so subtours form and splicing is exercised
-PAPER_SIZE = dict(m_range=(8, 14), n_range=(2, 4), k_range=(3, 6), deltas=[3.0, 8.0, 20.0, 60.0])
+PAPER_SIZE = dict(
+    m_range=(8, 14), n_range=(2, 4), k_range=(3, 6), deltas=[5.0, 20.0, 40.0, 80.0, 150.0]
+)
 
 
 # --------------------------------------------------------------------------- tests
@@ -255,7 +270,8 @@ def test_milp_oracle_agrees_with_brute_force_at_the_paper_size():
 
 def check_against_oracle(cases):
     """plan_routes' cost equals the MILP optimum on every case (whatever the router claims),
-    its reported cost equals the cost of its routes, its bound is below the optimum.
+    its reported cost equals the cost of its routes, its lower bound equals the
+    assignment value of eq. (7) (the MILP without subtour elimination).
 
     Returns
     -------
@@ -282,7 +298,9 @@ def check_against_oracle(cases):
         assert plan.cost == pytest.approx(want[0], rel=1e-9, abs=1e-12), (
             f"router {plan.cost} vs optimum {want[0]} (claims optimal: {plan.proven_optimal})"
         )
-        assert plan.lower_bound <= want[0] * (1 + 1e-9) + 1e-12
+        bound, _ = milp_optimum(A, starts, goals, allow_subtours=True)
+        assert plan.lower_bound == pytest.approx(bound, rel=1e-9, abs=1e-12)
+        assert bound <= want[0] * (1 + 1e-9) + 1e-12
         if plan.lower_bound < want[0] * (1 - 1e-9):
             with_subtours += 1
     return feasible, with_subtours
