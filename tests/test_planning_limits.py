@@ -321,6 +321,7 @@ def _stress_requests(s):
     clearance margin by paths skimming the pillar's top, the floor and the duct, the
     separation by a vehicle coming head-on."""
     head_on = _line([9.0, 5.0], [-1.0, 0.0], n=80)[None]
+    arrives = _line([8.0, 3.0], [0.0, 1.0], n=101)[None]  # holds (8, 8) from t = 5 s
     return [
         _request(s, [3.0, 6.0], (0.0, -1.2), 0.0, 0.0, (0.0, 1.2), 0.0),      # F -> F_max
         _request(s, [12.0, 4.0], (0.0, 1.2), 0.0, 0.0, (0.0, -1.2), 0.0),     # F -> 0
@@ -332,6 +333,9 @@ def _stress_requests(s):
         _request(s, [12.0, 6.2], (1.0, 0.0), 0.0, 0.0, (0.0, 0.0), 0.1),      # the duct
         _request(s, [5.0, 5.0], (1.0, 0.0), 0.0, 0.0, (0.0, 0.0), 0.0, head_on),
         _request(s, [16.0, 2.0], (0.0, -1.0), 0.0, 0.0, (0.0, 1.5), np.pi / 2),  # long F_max
+        _request(s, [16.0, 2.0], (0.0, -1.5), 0.0, 0.0, (0.0, 2.5), np.pi / 2),  # too long
+        _request(s, [5.2, 3.6], (0.0, 0.0), 0.0, 0.0, (0.0, 0.0), 0.0),       # in the pillar
+        _request(s, [5.0, 8.0], (0.0, 0.0), 0.0, 0.0, (0.0, 0.0), 0.0, arrives),
     ]
 
 
