@@ -28,6 +28,7 @@ from windward.scenario import (
     check_consistency,
     load_scenario,
     parse_override,
+    safe_yaml_load,
     scenario_json_schema,
 )
 
@@ -485,7 +486,26 @@ def test_alias_below_the_node_bound_is_fine(write_yaml, paper_data):
     text = yaml.safe_dump(paper_data, sort_keys=False)
     text = text.replace("world:\n", "_anchor: &s {y_min: 0.0}\nworld:\n", 1)
     assert_rejected("_anchor", load_scenario, write_yaml(text))  # aliases parse; key is unknown
-    assert MAX_YAML_NODES >= 10_000  # a real scenario has a few hundred nodes
+
+
+def _aliased_sequence(n_nodes: int) -> str:
+    """A YAML flow sequence that expands to exactly ``n_nodes`` nodes, written small with
+    aliases: the outer sequence (1 node), ``reps`` uses of a 100-node anchored sequence
+    (itself plus 99 scalars), then single scalars for the remainder."""
+    reps, extra = divmod(n_nodes - 1, 100)
+    items = ["&a [" + ", ".join(["x"] * 99) + "]", *["*a"] * (reps - 1), *["y"] * extra]
+    return "[" + ", ".join(items) + "]"
+
+
+def test_alias_bound_is_exactly_the_node_count():
+    # the documented bound counts nodes after alias expansion: a document of exactly
+    # MAX_YAML_NODES expanded nodes loads (in a few kB of text), one node more is refused
+    text = _aliased_sequence(MAX_YAML_NODES)
+    assert len(text) < 20_000
+    value = safe_yaml_load(text)
+    assert 1 + len(value) + sum(len(v) for v in value if isinstance(v, list)) == MAX_YAML_NODES
+    err = assert_rejected("", safe_yaml_load, _aliased_sequence(MAX_YAML_NODES + 1))
+    assert "alias" in str(err) and str(MAX_YAML_NODES) in str(err)
 
 
 def test_alias_bomb_in_an_override_does_not_hang():

@@ -9,6 +9,7 @@ with standard-error tolerances for the gust noise.
 from __future__ import annotations
 
 import math
+import random
 
 import numpy as np
 import pytest
@@ -394,14 +395,36 @@ def test_sample_moments_match_mean_and_documented_gust_variance(rng):
     assert np.all(np.abs(cov_yz) <= 5 * np.sqrt(var[:, 0] * var[:, 1] / n))
 
 
+def _global_random_states() -> tuple:
+    """The hidden random states a library could draw from: NumPy's legacy global
+    RandomState and the standard library's ``random``."""
+    # reading the legacy global state is the point here, not drawing from it
+    kind, keys, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002
+    return (kind, keys.copy(), pos, has_gauss, cached), random.getstate()
+
+
 def test_sample_without_gusts_is_the_mean_and_uses_only_the_given_generator():
     f = DisturbanceField([UniformComponent(type="uniform", force_N=(1.0, 2.0))])
     pts = np.zeros((4, 2))
     assert_array_equal(f.sample(pts, np.random.default_rng(0)), f.mean(pts))
     g = _paper_like_field()
-    a = g.sample(pts + 10, np.random.default_rng(5))
+    paper = load_scenario("paper")
+    (kind, keys, pos, has_gauss, cached), py_state = _global_random_states()
+    gen = np.random.default_rng(5)
+    before = gen.bit_generator.state
+    a = g.sample(pts + 10, gen)
+    assert gen.bit_generator.state != before, "the draws must come from the given generator"
     b = g.sample(pts + 10, np.random.default_rng(5))
+    c = g.sample(pts + 10, np.random.default_rng(6))
+    g.mean(pts + 10)
+    g.gust_variance(pts + 10)
+    field_from_config(paper.field).on_grid(world_grid(paper.world))
     assert_array_equal(a, b)
+    assert np.all(a != c), "another seed, other gusts: no hidden fixed-seed generator"
+    (kind2, keys2, pos2, has_gauss2, cached2), py_state2 = _global_random_states()
+    assert (kind2, pos2, has_gauss2, cached2) == (kind, pos, has_gauss, cached)
+    assert_array_equal(keys2, keys)
+    assert py_state2 == py_state
 
 
 @pytest.mark.parametrize("shape", [(), (1,), (7,), (3, 4), (2, 3, 4), (0,)])
