@@ -1,4 +1,7 @@
-"""plan_routes against brute force, networkx min-cost flow and its own invariants."""
+"""plan_routes against brute force, networkx min-cost flow and its own invariants.
+
+The exact MILP oracle at the paper's size and the OR-Tools backend's tests are in
+test_routing_oracle.py and test_routing_ortools.py."""
 
 from __future__ import annotations
 
@@ -91,9 +94,9 @@ def test_plan_properties_and_optimality_on_random_graphs(seed, N, n, p_edge, del
         return
     plan = plan_routes(A, starts, goals)
     check_plan(plan, A, starts, goals)
-    assert plan.lower_bound <= best + 1e-9 <= plan.cost + 2e-9
-    if plan.proven_optimal:
-        assert plan.cost == pytest.approx(best, rel=1e-9, abs=1e-12)
+    assert plan.lower_bound <= best + 1e-9
+    # the optimum whatever the router claims (at this size it must find it)
+    assert plan.cost == pytest.approx(best, rel=1e-9, abs=1e-12)
     raw = plan_routes(A, starts, goals, improve=False)  # spliced assignment, no local search
     check_plan(raw, A, starts, goals)
     assert raw.lower_bound == pytest.approx(plan.lower_bound)
@@ -123,6 +126,9 @@ def min_cost_disjoint_paths(A, starts, goals):
 
 @pytest.mark.parametrize("seed", range(12))
 def test_zero_delta_gives_minimum_cost_disjoint_paths(seed):
+    """With delta = 0 the assignment closes no paying subtour, so plan_routes is exactly
+    min-cost vertex-disjoint paths, on graphs too large for brute force. Subtour
+    splicing with delta > 0 is compared with an exact MILP in test_routing_oracle.py."""
     rng = np.random.default_rng(100 + seed)
     N = int(rng.integers(8, 40))
     n = min(int(rng.integers(1, 6)), N // 2)
@@ -214,22 +220,3 @@ def test_bad_input_raises_value_error(A, starts, goals, match):
 def test_unknown_backend():
     with pytest.raises(ValueError, match="backend"):
         plan_routes(np.zeros((2, 2)), [0], [1], backend="magic")
-
-
-def test_ortools_backend_solves_the_same_problem():
-    pytest.importorskip("ortools")
-    rng = np.random.default_rng(7)
-    solved = 0
-    for _ in range(6):
-        A, starts, goals = random_instance(rng, 7, 2, 0.6, 8.0)
-        best = brute_force(A, starts, goals)
-        if not np.isfinite(best):
-            with pytest.raises(NoRouteError):
-                plan_routes(A, starts, goals, backend="ortools", time_limit_s=0.05)
-            continue
-        plan = plan_routes(A, starts, goals, backend="ortools", time_limit_s=0.1)
-        check_plan(plan, A, starts, goals)
-        assert plan.cost >= best - 1e-9
-        assert plan.lower_bound == pytest.approx(plan_routes(A, starts, goals).lower_bound)
-        solved += 1
-    assert solved >= 1
