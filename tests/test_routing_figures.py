@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 
 from windward import load_scenario
-from windward.routing.figures import lattice_graph, navigation_graph_figure, routing_demo_figure
+from windward.figures import subplots
+from windward.figures.routing import lattice_graph, navigation_graph_figure, routing_demo_figure
 
 
 def test_figures_write_pngs(tmp_path):
@@ -14,14 +14,14 @@ def test_figures_write_pngs(tmp_path):
     nav = navigation_graph_figure(tmp_path / "nav.png", load_scenario("paper"))
     for p in (demo, nav):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo.png", "nav.png"]  # no temp left
 
 
 def test_figures_draw_into_axes():
-    fig, axes = plt.subplots(1, 6)
+    _, axes = subplots(1, 6, figsize=(12, 2))
     assert routing_demo_figure(axes[:4]) is None
     assert navigation_graph_figure(axes[4:], load_scenario("crossing")) is None
     assert len(axes[5].images) == 1
-    plt.close(fig)
 
 
 def test_lattice_graph_is_a_4_neighbour_grid():

@@ -28,8 +28,7 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from windward.scenario import ScenarioError, load_scenario
-from windward.sweep import (
+from windward.experiments import (
     SweepSpec,
     expand_tasks,
     is_wall_clock_metric,
@@ -39,6 +38,7 @@ from windward.sweep import (
     read_records,
     run_sweep,
 )
+from windward.scenario import ScenarioError, load_scenario
 
 STRATEGIES = ("adaptive", "tour", "random")
 PYTHON = sys.executable
@@ -231,7 +231,7 @@ def test_task_ids_are_stable_and_content_addressed(tmp_path):
     ids = [t.task_id for t in tasks]
     assert len(set(ids)) == len(ids)
     # a different process (another hash seed) derives the same ids
-    code = ("from windward.sweep import SweepSpec, expand_tasks; import json; "
+    code = ("from windward.experiments import SweepSpec, expand_tasks; import json; "
             "s = SweepSpec.model_validate(json.loads(input())); "
             "print(json.dumps([t.task_id for t in expand_tasks(s)]))")
     data = json.dumps({"name": "small", "base": "paper", "grid": {"routing.delta": [10, 20]},
@@ -337,7 +337,7 @@ def test_keep_runs(tmp_path, scheduler):
 
 KILL_SCRIPT = textwrap.dedent("""
     import sys, time
-    from windward.sweep import load_sweep, run_sweep
+    from windward.experiments import load_sweep, run_sweep
 
     def slow(scenario, strategy, seed, duration, run_dir):
         time.sleep(0.3)
@@ -409,7 +409,7 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path, scheduler, w
 
 INTERRUPT_SCRIPT = textwrap.dedent("""
     import signal, sys, time
-    from windward.sweep import load_sweep, run_sweep
+    from windward.experiments import load_sweep, run_sweep
 
     def slow(scenario, strategy, seed, duration, run_dir):
         time.sleep(0.3)
@@ -452,7 +452,7 @@ def test_ctrl_c_saves_every_finished_task(tmp_path, write_yaml):
 
 
 def _cli(args, cwd):
-    return subprocess.run([PYTHON, "-m", "windward.cli_sweep", *args], capture_output=True,
+    return subprocess.run([PYTHON, "-m", "windward.cli", "sweep", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=120)
 
 
@@ -478,28 +478,27 @@ def test_cli_bad_sweep_file_exit_2_one_line(tmp_path, write_yaml, content, args,
     (["--workers", "0"], "--workers: "),
 ])
 def test_cli_bad_arguments_exit_2_one_line(tmp_path, capsys, args, needle):
-    from windward.cli_sweep import main
+    from windward.cli import main
 
-    assert main(["center-noise", "--out", str(tmp_path / "o"), *args]) == 2
+    assert main(["sweep", "center-noise", "--out", str(tmp_path / "o"), *args]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and needle in err
     assert not (tmp_path / "o").exists()
 
 
 def test_cli_out_is_a_file(tmp_path, capsys):
-    from windward.cli_sweep import main
+    from windward.cli import main
 
     (tmp_path / "f").write_text("")
-    assert main(["center-noise", "--out", str(tmp_path / "f")]) == 2
+    assert main(["sweep", "center-noise", "--out", str(tmp_path / "f")]) == 2
     assert "--out: " in capsys.readouterr().err
 
 
 def test_cli_help_lists_every_option():
-    import argparse
-
-    from windward.cli_sweep import configure_parser
-
-    text = configure_parser(argparse.ArgumentParser(prog="windward sweep")).format_help()
+    proc = subprocess.run([PYTHON, "-m", "windward.cli", "sweep", "--help"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.startswith("usage: windward sweep")
+    text = proc.stdout
     for opt in ("SWEEP", "--seeds", "--set", "--workers", "--scheduler", "--out",
                 "--keep-runs"):
         assert opt in text
@@ -535,7 +534,7 @@ def test_real_missions_cli_killed_and_resumed(tmp_path, write_yaml):
     sweep_file = write_yaml(REAL | {"seeds": "0-2"}, "tiny.yaml")
     out = tmp_path / "out"
     args = [str(sweep_file), "--workers", "2", "--out", str(out)]
-    proc = subprocess.Popen([PYTHON, "-m", "windward.cli_sweep", *args], cwd=tmp_path,
+    proc = subprocess.Popen([PYTHON, "-m", "windward.cli", "sweep", *args], cwd=tmp_path,
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     _kill_group_when(proc, lambda: len(list((out / "tasks").glob("*.json"))) >= 2
@@ -554,3 +553,28 @@ def test_real_missions_cli_killed_and_resumed(tmp_path, write_yaml):
     assert (out / "summary.md").is_file() and (out / "figures" / "sweep.png").is_file()
     summary = yaml.safe_load((out / "sweep.yaml").read_text())
     assert summary["name"] == "tiny"
+
+
+# --------------------------------------------------------------------------- old import path
+
+
+def test_windward_sweep_shim_warns_and_reexports_the_same_objects():
+    import windward.experiments as experiments
+    import windward.sweep as old
+
+    for name in ("run_sweep", "load_sweep", "SweepSpec", "parse_seeds", "expand_tasks"):
+        with pytest.warns(DeprecationWarning, match=f"windward.experiments.{name}"):
+            assert getattr(old, name) is getattr(experiments, name)
+    with pytest.raises(AttributeError):
+        old.no_such_name  # noqa: B018 - the attribute access is the test
+
+
+@pytest.mark.parametrize(("text", "seeds"), [("0-2,7", (0, 1, 2, 7)), ("4,0-1", (4, 0, 1))])
+def test_parse_seeds_mixes_ranges_and_lists(text, seeds):
+    assert parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize("bad", ["0-3,2", "0-2,1-4", "5,5"])
+def test_parse_seeds_rejects_repeats_across_items(bad):
+    with pytest.raises(ScenarioError, match=r"^--seeds: seeds repeat"):
+        parse_seeds(bad, "--seeds")

@@ -1,22 +1,24 @@
-"""Figures of the routing level: the paper's Fig. 4 (routing demo) and Fig. 6(c)(d).
+"""Figures of the routing level: the paper's Fig. 4 (routing demo) and Fig. 6.
 
-Functions named ``draw_*`` draw into given matplotlib Axes (to compose
-multi-panel figures); ``routing_demo_figure`` and ``navigation_graph_figure``
-also accept a path and save a PNG. Matplotlib runs on the Agg backend.
+Fig. 4 (:func:`routing_demo_figure`): routes from an adjacency matrix with
+non-zero diagonal entries (vertex weights) on a grid-like graph. Fig. 6(c)(d)
+(:func:`navigation_graph_figure`): the navigation graph over a cost map and its
+adjacency matrix; :func:`environment_figure` sets them beside the true field
+and its cost map (the full Fig. 6, as in a run directory). Functions named
+``draw_*`` draw into given Axes; the ``*_figure`` functions also accept a path
+(saved with :func:`windward.figures.save`) or Axes to draw into.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from windward.routing.assignment import plan_routes  # noqa: E402
-from windward.routing.graph import NavigationGraph  # noqa: E402
+from windward.figures.base import colormap, save, subplots
+from windward.figures.world import draw_cost_map, draw_field, draw_obstacles, draw_targets
+from windward.routing import NavigationGraph, plan_routes
+from windward.world import Grid
 
 __all__ = [
     "lattice_graph",
@@ -24,7 +26,11 @@ __all__ = [
     "routing_demo_figure",
     "draw_navigation_graph",
     "draw_adjacency",
+    "draw_edge_costs",
     "navigation_graph_figure",
+    "draw_graph",
+    "environment_figure",
+    "environment_figure_for",
 ]
 
 
@@ -89,7 +95,6 @@ def _demo_panels(axes, delta: float = 1.6, seed: int = 0) -> None:
         np.fill_diagonal(B, d)
         return B
 
-    shortest = plan_routes(A, s, g)
     everywhere = np.full(N, delta)
     bottom = np.where(np.arange(N) // cols < rows // 2, delta, 0.0)
     panels = [
@@ -113,7 +118,6 @@ def _demo_panels(axes, delta: float = 1.6, seed: int = 0) -> None:
         ax.text(0.0, -0.07, f"cost {plan.cost:.1f}, bound {plan.lower_bound:.1f}, "
                 f"{N - 2 * len(st) - len(plan.unvisited)} interior visited",
                 transform=ax.transAxes, fontsize=7, va="top")
-    del shortest
 
 
 def routing_demo_figure(path_or_axes, *, delta: float = 1.6, seed: int = 0):
@@ -141,13 +145,10 @@ def routing_demo_figure(path_or_axes, *, delta: float = 1.6, seed: int = 0):
         The saved file when a path was given.
     """
     if isinstance(path_or_axes, (str, Path)):
-        fig, axes = plt.subplots(1, 4, figsize=(14, 4.2))
+        fig, axes = subplots(1, 4, figsize=(14, 4.2), constrained=False)
         _demo_panels(axes.ravel(), delta, seed)
         fig.tight_layout()
-        path = Path(path_or_axes)
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        return path
+        return save(fig, path_or_axes, dpi=120, tight=False)
     _demo_panels(list(path_or_axes), delta, seed)
     return None
 
@@ -211,7 +212,7 @@ def draw_adjacency(ax, A, *, title="adjacency matrix (black: no edge)", vmax=Non
     if not diagonal:
         a = np.where(np.eye(len(a), dtype=bool), np.nan, a)
     masked = np.ma.masked_invalid(np.where(np.isfinite(a), a, np.nan))
-    cmap = plt.get_cmap("viridis").with_extremes(bad="black")
+    cmap = colormap("viridis").with_extremes(bad="black")
     im = ax.imshow(masked, cmap=cmap, interpolation="nearest", vmin=0, vmax=vmax)
     if len(a) <= 20:
         ax.set_xticks(range(len(a)))
@@ -221,6 +222,12 @@ def draw_adjacency(ax, A, *, title="adjacency matrix (black: no edge)", vmax=Non
     ax.set_ylabel("from vertex i")
     ax.set_title(title, fontsize=9)
     return im
+
+
+def draw_edge_costs(ax, A: np.ndarray, title: str | None = None, vmax=None):
+    """Adjacency matrix as an image, black where there is no edge and on the diagonal
+    (vertex weights are not edges) (Fig. 6(d), as in a run directory)."""
+    return draw_adjacency(ax, A, title=title or "", vmax=vmax, diagonal=False)
 
 
 def navigation_graph_figure(path_or_axes, scenario=None, *, graph=None, cost_map=None):
@@ -258,18 +265,71 @@ def navigation_graph_figure(path_or_axes, scenario=None, *, graph=None, cost_map
         cost_map = np.linalg.norm(field_from_config(scenario.field).on_grid(graph.grid), axis=-1)
     T = graph.target_adjacency(cost_map)
     if isinstance(path_or_axes, (str, Path)):
-        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 4.5),
-                                       gridspec_kw={"width_ratios": [1.7, 1]})
+        fig, (ax1, ax2) = subplots(1, 2, figsize=(13, 4.5), constrained=False,
+                                   gridspec_kw={"width_ratios": [1.7, 1]})
         im1 = draw_navigation_graph(ax1, graph, cost_map, names=names)
         fig.colorbar(im1, ax=ax1, label="cost map |mean force| (N)", shrink=0.8)
         im2 = draw_adjacency(ax2, T)
         fig.colorbar(im2, ax=ax2, label="edge cost", shrink=0.8)
         fig.tight_layout()
-        path = Path(path_or_axes)
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        return path
+        return save(fig, path_or_axes, dpi=120, tight=False)
     ax1, ax2 = path_or_axes
     draw_navigation_graph(ax1, graph, cost_map, names=names)
     draw_adjacency(ax2, T)
     return None
+
+
+def draw_graph(ax, points: np.ndarray, A: np.ndarray, color="w", lw: float = 0.8) -> None:
+    """Directed edges of the navigation graph (finite off-diagonal entries of A (m, m))
+    between the (m, 2) vertex positions; a pair joined both ways is drawn once, solid,
+    a one-way edge dashed (Fig. 6(c))."""
+    m = len(points)
+    finite = np.isfinite(A[:m, :m]) & ~np.eye(m, dtype=bool)
+    for i, j in zip(*np.nonzero(finite), strict=True):
+        both = finite[j, i]
+        if both and j < i:
+            continue
+        ax.plot(*zip(points[i], points[j], strict=True), color=color, lw=lw, alpha=0.8,
+                ls="-" if both else "--", zorder=4)
+
+
+def environment_figure(scenario, grid: Grid, truth_cost_map: np.ndarray, A_truth: np.ndarray):
+    """The paper's Fig. 6: (a) true field, (b) its cost map, (c) the navigation graph,
+    (d) the adjacency matrix with the true edge costs."""
+    from windward.world import field_from_config
+
+    force = field_from_config(scenario.field).on_grid(grid)
+    fig, axes = subplots(2, 2, figsize=(12, 6.6), gridspec_kw={"width_ratios": [1.6, 1]})
+    every = max(1, int(round(max(grid.shape) / 30)))
+    im = draw_field(axes[0, 0], grid, force, every=every, title="(a) true disturbance force")
+    fig.colorbar(im, ax=axes[0, 0], label="|D| (N)", shrink=0.8)
+    im = draw_cost_map(axes[1, 0], grid, truth_cost_map, title="(b, c) cost map of the truth "
+                       "and navigation graph")
+    fig.colorbar(im, ax=axes[1, 0], label="cost (N)", shrink=0.8)
+    pts = np.array([t.position for t in scenario.targets])
+    draw_graph(axes[1, 0], pts, A_truth)
+    for ax in (axes[0, 0], axes[1, 0]):
+        draw_obstacles(ax, scenario.world.obstacles, scenario.vehicle.radius_m)
+        draw_targets(ax, scenario.targets, scenario.team.starts)
+        y0, y1, z0, z1 = grid.extent
+        ax.set_xlim(y0, y1)
+        ax.set_ylim(z0, z1)
+    im = draw_edge_costs(axes[1, 1], A_truth, title="(d) adjacency, true edge costs")
+    fig.colorbar(im, ax=axes[1, 1], label="edge cost", shrink=0.8)
+    axes[0, 1].axis("off")
+    axes[0, 1].text(0.0, 0.9, f"scenario {scenario.name}\n{scenario.description}\n\n"
+                    f"{scenario.n_vehicles} vehicles, {len(scenario.targets)} targets, "
+                    f"k = {scenario.routing.k_nearest}\nbeta = {scenario.routing.beta:g}, "
+                    f"delta = {scenario.routing.delta:g}", va="top", fontsize=9,
+                    transform=axes[0, 1].transAxes)
+    return fig
+
+
+def environment_figure_for(scenario):
+    """Fig. 6 for a scenario without a mission: truth, cost map, graph, true adjacency."""
+    from windward.world import field_from_config, world_grid
+
+    grid = world_grid(scenario.world)
+    cost = np.linalg.norm(field_from_config(scenario.field).on_grid(grid), axis=-1)
+    graph = NavigationGraph.from_scenario(scenario)
+    return environment_figure(scenario, grid, cost, graph.target_adjacency(cost))

@@ -1,23 +1,26 @@
-"""The paper's Fig. 5 for one planning step: cost map, route, global trajectory, CL-RRT tree,
-chosen branch and executed path.
+"""Figures of the planning level: the paper's Fig. 5, one planning step.
 
-:func:`draw_planning_step` draws into a matplotlib ``Axes``; :func:`planning_step_png`
-runs one vehicle on a scenario (``crossing`` by default) with :func:`fly_route` and
-writes the picture (Agg backend, no display needed).
+:func:`draw_planning_step` draws the cost map, the route, the global
+trajectory (A* + spline, Sect. 3.3), the CL-RRT tree, its chosen branch and
+the executed path into given Axes. :func:`planning_step_figure` draws it for
+one flight of :func:`windward.planning.executor.fly_route` (its output dict is
+passed in: flying is the simulator's job, above the figures).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from windward.planning.clrrt import LocalPlan
-from windward.planning.trajectory import Trajectory
+from windward.figures.base import subplots
 from windward.scenario import Scenario
-from windward.world import Grid
+from windward.world import Grid, world_grid
 
-__all__ = ["draw_planning_step", "planning_step_png"]
+if TYPE_CHECKING:
+    from windward.planning import LocalPlan, Trajectory
+
+__all__ = ["draw_planning_step", "planning_step_figure"]
 
 
 def draw_planning_step(
@@ -27,7 +30,6 @@ def draw_planning_step(
     scenario: Scenario,
     global_trajectory: Trajectory | None,
     plan: LocalPlan | None,
-    plan_origin: np.ndarray | None = None,
     executed: np.ndarray | None = None,
     route: np.ndarray | None = None,
 ):
@@ -45,8 +47,6 @@ def draw_planning_step(
         Drawn red.
     plan : LocalPlan or None
         Its tree (orange) and chosen branch (blue).
-    plan_origin : (2,) ndarray, optional
-        Unused offset hook; tree positions are absolute already.
     executed : (K, 2) ndarray, optional
         Executed path (magenta).
     route : (R, 2) ndarray, optional
@@ -95,35 +95,32 @@ def draw_planning_step(
     return ax
 
 
-def planning_step_png(path, scenario: Scenario | None = None, seed: int = 0,
-                      at_time_s: float = 8.0) -> Path:
-    """Fly ``scenario`` (default: bundled ``crossing``) and save Fig. 5 for the plan
-    committed at ``at_time_s`` (the executed path up to then), PNG at ``path``."""
-    import matplotlib
+def planning_step_figure(scenario: Scenario, flight: dict[str, Any], at_time_s: float = 8.0):
+    """Fig. 5 for the plan committed at ``at_time_s`` of ``flight`` (the executed path up
+    to then).
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from windward import load_scenario
-    from windward.planning.executor import fly_route
-    from windward.world import world_grid
-
-    s = scenario if scenario is not None else load_scenario("crossing")
-    out = fly_route(s, seed=seed, record=True)
-    plans = out["plans"]
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario flown.
+    flight : dict
+        ``fly_route(scenario, seed=..., record=True)``: ``plans`` [(t, LocalPlan)],
+        ``path`` (K, 2), ``belief``, ``global_trajectory``.
+    at_time_s : float
+        Time of the plan to draw (the nearest one).
+    """
+    s = scenario
+    plans = flight["plans"]
     idx = int(np.argmin([abs(t - at_time_s) for t, _ in plans]))
     t_plan, plan = plans[idx]
-    executed = out["path"][: idx + 2]
+    executed = flight["path"][: idx + 2]
     grid = world_grid(s.world)
-    cost = out["belief"].cost_map() if s.planning.disturbance_aware else np.zeros(grid.shape)
-    fig, ax = plt.subplots(figsize=(10, 5.5))
+    cost = flight["belief"].cost_map() if s.planning.disturbance_aware else np.zeros(grid.shape)
+    fig, ax = subplots(figsize=(10, 5.5), constrained=False)
     route = np.array([s.team.starts[0], s.targets[0].position])
-    draw_planning_step(ax, grid, cost, s, out["global_trajectory"], plan,
+    draw_planning_step(ax, grid, cost, s, flight["global_trajectory"], plan,
                        executed=executed, route=route)
     ax.set_title(f"{s.name}: planning step at t = {t_plan:.1f} s "
                  f"(aware = {s.planning.disturbance_aware})")
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return fig

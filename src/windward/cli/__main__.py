@@ -1,0 +1,7 @@
+"""``python -m windward.cli ...``: the ``windward`` command."""
+
+import sys
+
+from windward.cli import main
+
+sys.exit(main())

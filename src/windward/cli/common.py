@@ -1,0 +1,152 @@
+"""What every ``windward`` sub-command shares: the usage error, logging, the progress bar.
+
+A :class:`UsageError` (bad command-line input) is printed by
+:func:`windward.cli.main` as one line on stderr with exit code 2, like the
+library's input errors (``ScenarioError``, ``RunDirError``, ``SchedulerError``).
+One logging set-up (:func:`configure_logging`) and one progress bar
+(:class:`Progress`: tqdm on stderr when it is a terminal) serve all commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+__all__ = ["EXIT_BAD_INPUT", "UsageError", "Progress", "configure_logging", "load", "add_set",
+           "check_duration", "check_workers", "check_out_dir", "out_file", "parse_strategies",
+           "seeds_arg"]
+
+EXIT_BAD_INPUT = 2
+
+
+class UsageError(Exception):
+    """Bad command-line input: printed as one line, exit code 2."""
+
+
+class Progress:
+    """A tqdm bar on stderr when stderr is a terminal; otherwise quiet.
+
+    :meth:`write` prints a line above the bar (or plainly on stderr without one).
+    """
+
+    def __init__(self, total: float, unit: str, desc: str | None = None, initial: float = 0):
+        self.bar: Any = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, unit=unit, desc=desc,
+                            dynamic_ncols=True, leave=False, file=sys.stderr)
+
+    @property
+    def enabled(self) -> bool:
+        """Whether a bar is shown."""
+        return self.bar is not None
+
+    def update(self, n: float = 1, **postfix: Any) -> None:
+        """Advance by ``n``; ``postfix`` items are shown after the bar."""
+        if self.bar is not None:
+            self.bar.update(n)
+            if postfix:
+                self.bar.set_postfix(**postfix)
+
+    def write(self, message: str) -> None:
+        """A line on stderr that does not break the bar."""
+        if self.bar is not None:
+            self.bar.write(message, file=sys.stderr)
+        else:
+            print(message, file=sys.stderr)
+
+    def close(self) -> None:
+        """Remove the bar (idempotent)."""
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def configure_logging(verbose: bool) -> None:
+    """windward's messages at INFO with -v (else WARNING); other libraries' (Dask's
+    chatty INFO lines) only from WARNING up, whatever levels they set themselves."""
+    handler = logging.StreamHandler()
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    floor = logging.INFO if verbose else logging.WARNING
+    handler.addFilter(
+        lambda r: r.levelno >= logging.WARNING
+        or (r.levelno >= floor and r.name.startswith("windward"))
+    )
+    root = logging.getLogger()
+    root.addHandler(handler)
+    root.setLevel(logging.WARNING)
+    logging.getLogger("windward").setLevel(floor)
+
+
+def load(args: argparse.Namespace):
+    """The scenario named by ``args.scenario`` with ``args.set`` overrides."""
+    from windward.scenario import load_scenario
+
+    return load_scenario(args.scenario, getattr(args, "set", None) or ())
+
+
+def add_set(p: argparse.ArgumentParser) -> None:
+    """The repeatable ``--set KEY=VALUE`` scenario override."""
+    p.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", default=[],
+        help="override a scenario field by its dotted path, value parsed as YAML "
+        "(repeatable), e.g. --set mission.duration_s=120 --set planning.disturbance_aware=false",
+    )
+
+
+def seeds_arg(text: str) -> tuple[int, ...]:
+    """``--seeds`` in the one seeds syntax (:func:`windward.experiments.parse_seeds`)."""
+    from windward.experiments import parse_seeds
+
+    return parse_seeds(text, "--seeds")
+
+
+def parse_strategies(text: str) -> list[str]:
+    """``--strategies a,b``: known strategy names, at least one."""
+    from windward.mission import STRATEGIES
+
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [s for s in names if s not in STRATEGIES]
+    if bad or not names:
+        raise UsageError(
+            f"--strategies: unknown strategy {', '.join(bad) or text!r} "
+            f"(choose from {', '.join(STRATEGIES)})"
+        )
+    return names
+
+
+def check_duration(value: float | None) -> None:
+    """``--duration``: a positive finite number of seconds, or absent."""
+    if value is not None and not (value > 0 and value < float("inf")):
+        raise UsageError(f"--duration: must be a positive number of seconds, got {value}")
+
+
+def check_workers(value: int | None) -> None:
+    """``--workers``: at least one, or absent."""
+    if value is not None and value < 1:
+        raise UsageError(f"--workers: must be >= 1, got {value}")
+
+
+def check_out_dir(path: Path) -> Path:
+    """``--out DIR``: a directory that can become a new run directory."""
+    from windward.io import RunDirError, check_target_dir
+
+    try:
+        return check_target_dir(path)
+    except RunDirError as exc:
+        raise UsageError(f"--out: {exc}") from None
+
+
+def out_file(path: str | None, default: str) -> Path:
+    """``--out FILE``: a file name whose parent can hold it."""
+    out = Path(path or default)
+    if out.exists() and out.is_dir():
+        raise UsageError(f"--out: {out} is a directory; give a file name")
+    parent = out.parent if str(out.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise UsageError(f"--out: {parent} is not a directory")
+    return out

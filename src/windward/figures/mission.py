@@ -1,0 +1,220 @@
+"""Figures of one mission: the paper's Figs. 5-10 and the replay animation.
+
+:func:`mission_figures` writes them all into a run directory's ``figures/``:
+Fig. 5 (:func:`final_plan_figure`, the last planning step of a vehicle),
+Fig. 6 (the environment with the true edge costs), Fig. 7 (snapshots of
+trajectories, goals and routes over the belief), Fig. 8 (edge cost error per
+routing iteration), Fig. 9 (uncertainty per target over time), Fig. 10
+(vehicle separation). :func:`replay_gif` animates the mission.
+A *result* is duck-typed (``windward.mission.MissionResult``: scenario, grid,
+timeseries, events, snapshots, paths, ...): figures sit below the mission and
+never import it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from windward.figures.base import colormap, save, subplots, vehicle_colors
+from windward.figures.planning import draw_planning_step
+from windward.figures.routing import draw_edge_costs, environment_figure
+from windward.figures.world import draw_cost_map, draw_obstacles, draw_targets
+from windward.io import replacing
+
+if TYPE_CHECKING:
+    from windward.mission import MissionResult  # noqa: F401 - for readers only
+
+__all__ = [
+    "edge_cost_error_figure",
+    "uncertainty_figure",
+    "separation_figure",
+    "snapshots_figure",
+    "final_plan_figure",
+    "mission_figures",
+    "replay_gif",
+]
+
+
+def edge_cost_error_figure(result):
+    """The paper's Fig. 8: mean edge cost error at each run of the routing algorithm."""
+    err = [e.edge_cost_error for e in result.events]
+    fig, ax = subplots(figsize=(6, 3.2))
+    ax.plot(np.arange(1, len(err) + 1), err, "o-", ms=3)
+    ax.set_xlabel("routing iteration")
+    ax.set_ylabel("mean edge cost error")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"Fig. 8: edge cost error ({result.strategy}, seed {result.seed})")
+    return fig
+
+
+def uncertainty_figure(result):
+    """The paper's Fig. 9 for one run: trace(Sigma_D) at each target over time, and the mean."""
+    ts = result.timeseries
+    t, unc = ts["t"], ts["target_uncertainty"]
+    names = [tg.name or str(j) for j, tg in enumerate(result.scenario.targets)]
+    fig, ax = subplots(figsize=(7, 3.6))
+    cmap = colormap("tab20")
+    for j in range(unc.shape[1]):
+        ax.plot(t, unc[:, j], lw=0.8, color=cmap(j % 20), label=f"{j} {names[j]}")
+    ax.plot(t, unc.mean(axis=1), "k", lw=2, label="mean")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(r"trace($\Sigma_D$) at target (N$^2$)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=2, loc="upper right")
+    ax.set_title(f"Fig. 9: uncertainty per target ({result.strategy}, seed {result.seed})")
+    return fig
+
+
+def separation_figure(result):
+    """The paper's Fig. 10: distance between each pair of vehicles over time."""
+    ts = result.timeseries
+    n = ts["positions"].shape[1]
+    fig, ax = subplots(figsize=(7, 3.2))
+    ii, jj = np.triu_indices(n, k=1)
+    for k, (a, b) in enumerate(zip(ii, jj, strict=True)):
+        ax.plot(ts["t"], ts["pair_distance"][:, k], lw=1, label=f"vehicles {a}-{b}")
+    r = result.scenario.vehicle.radius_m
+    ax.axhline(2 * r, color="r", ls="--", lw=1, label="2 radii (contact)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("distance (m)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"Fig. 10: vehicle separation ({result.strategy}, seed {result.seed})")
+    return fig
+
+
+def _draw_paths(ax, paths: np.ndarray, upto: int | None = None, lw: float = 1.0) -> None:
+    colors = vehicle_colors(paths.shape[1])
+    p = paths[: upto if upto is not None else len(paths)]
+    for i in range(p.shape[1]):
+        ax.plot(p[:, i, 0], p[:, i, 1], color=colors[i], lw=lw, alpha=0.9)
+        ax.plot(p[-1, i, 0], p[-1, i, 1], "o", color=colors[i], mec="k", ms=6, zorder=7)
+
+
+def _draw_goals(ax, scenario, goals) -> None:
+    pts = np.array([scenario.targets[g].position for g in goals if g >= 0])
+    if len(pts):
+        ax.scatter(pts[:, 0], pts[:, 1], s=160, facecolors="none", edgecolors="c", lw=2,
+                   zorder=6)
+
+
+def snapshots_figure(result):
+    """The paper's Fig. 7: executed trajectories, current goals and routes over the belief's
+    cost map (top) and the adjacency on the belief (bottom), at the start, middle and end."""
+    snaps = result.snapshots
+    scenario, grid = result.scenario, result.grid
+    fig, axes = subplots(2, len(snaps), figsize=(5.2 * len(snaps), 6.4), squeeze=False,
+                             gridspec_kw={"height_ratios": [1, 1.1]})
+    vmax = float(max(result.truth_cost_map.max(), max(s.cost_map.max() for s in snaps)))
+    finite = np.concatenate([s.target_edges[np.isfinite(s.target_edges)] for s in snaps])
+    amax = float(finite.max()) if finite.size else None
+    pts = np.array([t.position for t in scenario.targets])
+    path_t = np.arange(len(result.paths)) * result.path_period_s
+    colors = vehicle_colors(scenario.n_vehicles)
+    for k, snap in enumerate(snaps):
+        ax = axes[0, k]
+        draw_cost_map(ax, grid, snap.cost_map, vmax=vmax, title=f"t = {snap.t:.0f} s")
+        draw_obstacles(ax, scenario.world.obstacles)
+        draw_targets(ax, scenario.targets, labels=False)
+        upto = int(np.searchsorted(path_t, snap.t, side="right"))
+        _draw_paths(ax, result.paths, upto=max(upto, 1))
+        _draw_goals(ax, scenario, snap.goals)
+        for i, route in enumerate(snap.routes):
+            seq = np.vstack([snap.positions[i][None], pts[route]]) if route else None
+            if seq is not None:
+                ax.plot(seq[:, 0], seq[:, 1], ls=":", color=colors[i], lw=1.5)
+        y0, y1, z0, z1 = grid.extent
+        ax.set_xlim(y0, y1)
+        ax.set_ylim(z0, z1)
+        im = draw_edge_costs(axes[1, k], snap.target_edges, vmax=amax)
+    fig.colorbar(im, ax=axes[1, :].tolist(), label="edge cost on the belief", shrink=0.8)
+    fig.suptitle(f"Fig. 7: {scenario.name} / {result.strategy}, seed {result.seed} "
+                 "(cyan rings: current goals; dotted: routes)", fontsize=10)
+    return fig
+
+
+def final_plan_figure(result, vehicle: int = 0):
+    """The paper's Fig. 5 at the end of a mission for one vehicle: the belief's cost map,
+    its route, global trajectory, CL-RRT tree, chosen branch and executed path."""
+    fig, ax = subplots(figsize=(10, 5.2))
+    last = max(1, int(round(20.0 / result.path_period_s)))  # the last 20 s executed
+    pts = np.array([t.position for t in result.scenario.targets])
+    route = result.final_routes[vehicle] if result.final_routes else []
+    start = result.paths[-1, vehicle]
+    route_pts = np.vstack([start[None], pts[route]]) if route else None
+    draw_planning_step(
+        ax, result.grid, result.snapshots[-1].cost_map, result.scenario,
+        result.global_trajectories[vehicle] if result.global_trajectories else None,
+        result.final_plans[vehicle] if result.final_plans else None,
+        executed=result.paths[-min(len(result.paths), last):, vehicle], route=route_pts,
+    )
+    ax.set_title(f"Fig. 5: vehicle {vehicle} at t = {result.snapshots[-1].t:.0f} s "
+                 f"({result.scenario.name} / {result.strategy}); last 20 s executed")
+    return fig
+
+
+def mission_figures(result, directory) -> list[Path]:
+    """Write the paper's Figs. 5-10 for one mission into ``directory``."""
+    d = Path(directory)
+    return [
+        save(final_plan_figure(result), d / "fig5_planning_step.png"),
+        save(environment_figure(result.scenario, result.grid, result.truth_cost_map,
+                                result.truth_target_edges), d / "fig6_environment.png"),
+        save(snapshots_figure(result), d / "fig7_snapshots.png"),
+        save(edge_cost_error_figure(result), d / "fig8_edge_cost_error.png"),
+        save(uncertainty_figure(result), d / "fig9_uncertainty.png"),
+        save(separation_figure(result), d / "fig10_separation.png"),
+    ]
+
+
+def replay_gif(result, path, max_frames: int = 80, fps: int = 8) -> Path:
+    """An animation of the mission: vehicles with 10 s trails over the truth cost map,
+    targets coloured by their current uncertainty trace(Sigma_D), current goals circled."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    ts = result.timeseries
+    t, pos, unc, goals = ts["t"], ts["positions"], ts["target_uncertainty"], ts["goals"]
+    scenario = result.scenario
+    grid = result.grid
+    frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
+    trail = max(1, int(round(10.0 / max(scenario.mission.record_period_s, 1e-9))))
+    fig, ax = subplots(figsize=(7, 3.9))
+    draw_cost_map(ax, grid, result.truth_cost_map)
+    draw_obstacles(ax, scenario.world.obstacles)
+    tp = np.array([tg.position for tg in scenario.targets])
+    vmax = float(np.percentile(unc, 99)) or 1.0
+    sc = ax.scatter(tp[:, 0], tp[:, 1], c=unc[0], cmap="cool", vmin=0, vmax=vmax, marker="s",
+                    s=50, edgecolors="k", zorder=5)
+    fig.colorbar(sc, ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
+    colors = vehicle_colors(pos.shape[1])
+    lines = [ax.plot([], [], color=c, lw=1.5)[0] for c in colors]
+    dots = [ax.plot([], [], "o", color=c, mec="k", ms=7, zorder=7)[0] for c in colors]
+    rings = ax.scatter([], [], s=180, facecolors="none", edgecolors="c", lw=2, zorder=6)
+    title = ax.set_title("")
+    y0, y1, z0, z1 = grid.extent
+    ax.set_xlim(y0, y1)
+    ax.set_ylim(z0, z1)
+
+    def draw(k):
+        lo = max(0, k - trail)
+        for i in range(pos.shape[1]):
+            lines[i].set_data(pos[lo : k + 1, i, 0], pos[lo : k + 1, i, 1])
+            dots[i].set_data([pos[k, i, 0]], [pos[k, i, 1]])
+        sc.set_array(unc[k])
+        g = [int(v) for v in goals[k] if v >= 0]
+        rings.set_offsets(tp[g] if g else np.empty((0, 2)))
+        title.set_text(f"{scenario.name} / {result.strategy}: t = {t[k]:5.1f} s, "
+                       f"mean uncertainty {unc[k].mean():.2f}")
+        return [*lines, *dots, sc, rings, title]
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    path = Path(path)
+    with replacing(path) as tmp:  # a killed run leaves no truncated GIF
+        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=70)
+    return path

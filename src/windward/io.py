@@ -1,0 +1,197 @@
+"""Files: run directories, atomic writes, JSON conversion, Parquet tables.
+
+Every file windward writes goes through here, so a reader never sees a
+truncated file: :func:`write_atomic` writes a temporary sibling, fsyncs and
+``os.replace``-s it; :func:`atomic_run_dir` builds a run directory in a hidden
+sibling ``.RUN.partial-<pid>`` and renames it when complete (DESIGN.md,
+Outputs)::
+
+    RUN/
+      scenario.yaml        the resolved scenario (loads back with load_scenario)
+      summary.json         scalar and per-target metrics
+      timeseries.parquet   one row per record tick
+      events.json          routing iterations (time, goals, routes, edge cost error)
+      figures/*.png        the paper's figures for this run
+      replay.gif           an animation of the mission
+
+An existing non-empty ``RUN`` is never overwritten. This module imports nothing
+else from windward (the bottom of the layers).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import time
+import uuid
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "RunDirError",
+    "atomic_run_dir",
+    "check_target_dir",
+    "default_run_dir",
+    "write_atomic",
+    "temp_sibling",
+    "write_json",
+    "write_parquet",
+    "write_table",
+    "read_parquet",
+    "to_jsonable",
+]
+
+
+class RunDirError(ValueError):
+    """The run directory cannot be created (exists and is not empty, unwritable parent)."""
+
+
+def default_run_dir(root: str | Path, scenario_name: str, strategy: str, seed: int) -> Path:
+    """A new, unused directory name under ``root``: ``NAME-STRATEGY-sSEED-YYYYmmdd-HHMMSS[-k]``."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = Path(root) / f"{scenario_name}-{strategy}-s{seed}-{stamp}"
+    path, k = base, 1
+    while path.exists():
+        path = base.with_name(f"{base.name}-{k}")
+        k += 1
+    return path
+
+
+def check_target_dir(path: str | Path) -> Path:
+    """Raise :class:`RunDirError` unless ``path`` can become a new run directory."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise RunDirError(f"{path} exists and is not a directory")
+        if any(path.iterdir()):
+            raise RunDirError(f"{path} exists and is not empty; refusing to overwrite it")
+    parent = path.resolve().parent
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise RunDirError(f"cannot create {path}: {probe} is not a writable directory")
+    return path
+
+
+@contextlib.contextmanager
+def atomic_run_dir(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary directory that becomes ``path`` when the block completes.
+
+    On any exception the temporary directory is removed and ``path`` is untouched.
+    """
+    path = check_target_dir(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.name}.partial-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        yield tmp
+        if path.exists():  # an empty directory we were allowed to fill
+            path.rmdir()
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def temp_sibling(path: str | Path) -> Path:
+    """A unique hidden name beside ``path`` with the same suffix (writers that infer the
+    format from the suffix, such as matplotlib, need it)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
+
+
+@contextlib.contextmanager
+def replacing(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary sibling of ``path`` to write; it replaces ``path`` on success.
+
+    On any exception the temporary file is removed and ``path`` is untouched, so a
+    reader sees the old file or the complete new one, never a truncated one.
+    """
+    path = Path(path)
+    tmp = temp_sibling(path)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_atomic(path: str | Path, data: bytes | str) -> Path:
+    """Write ``data`` (str as UTF-8) to ``path``: a temporary sibling, fsync, os.replace."""
+    path = Path(path)
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    with replacing(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(raw)
+        fh.flush()
+        os.fsync(fh.fileno())
+    return path
+
+
+def to_jsonable(value: Any, *, finite: bool = True) -> Any:
+    """numpy scalars / arrays and tuples (recursively) to JSON-ready Python.
+
+    Parameters
+    ----------
+    value
+        Anything; mappings get string keys, sequences become lists.
+    finite
+        True (run directories): a non-finite float becomes None, so the file is
+        strict JSON. False (sweep task records, read back by windward itself):
+        NaN and infinities are kept, for ``json.dumps(allow_nan=True)``.
+    """
+    if isinstance(value, Mapping):
+        return {str(k): to_jsonable(v, finite=finite) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_jsonable(v, finite=finite) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist(), finite=finite)
+    if isinstance(value, np.bool_ | bool):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        return v if math.isfinite(v) or not finite else None
+    if isinstance(value, np.generic):  # other numpy scalars (complex, str_, ...)
+        return value.item()
+    return value
+
+
+def write_json(path: str | Path, data: Any) -> Path:
+    """Write ``data`` as indented strict JSON (numpy values converted, non-finite -> null)."""
+    return write_atomic(path, json.dumps(to_jsonable(data), indent=2) + "\n")
+
+
+def write_table(table: Any, path: str | Path) -> Path:
+    """Write a ``pyarrow.Table`` as Parquet, atomically."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return write_atomic(path, sink.getvalue().to_pybytes())
+
+
+def write_parquet(path: str | Path, columns: Mapping[str, np.ndarray]) -> Path:
+    """Write equal-length 1-D columns as a Parquet table, atomically."""
+    import pyarrow as pa
+
+    return write_table(pa.table({k: np.asarray(v) for k, v in columns.items()}), path)
+
+
+def read_parquet(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a Parquet table into a dict of numpy columns."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    return {name: table.column(name).to_numpy() for name in table.column_names}
