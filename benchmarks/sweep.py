@@ -36,7 +36,7 @@ def noop_runner(scenario, strategy, seed, duration, run_dir):
 def overhead(n_tasks: int) -> None:
     from distributed import Client, LocalCluster
 
-    from windward.sweep import SweepSpec, run_sweep
+    from windward.experiments import SweepSpec, run_sweep
 
     t = time.perf_counter()
     for i in range(n_tasks):
@@ -83,7 +83,7 @@ def overhead(n_tasks: int) -> None:
 
 def missions(duration: float, n_runs: int) -> None:
     from windward.mission import run_mission
-    from windward.sweep import SweepSpec, expand_tasks, run_sweep
+    from windward.experiments import SweepSpec, expand_tasks, run_sweep
 
     spec = SweepSpec.model_validate({"name": "bench", "base": "paper",
                                      "strategies": ["adaptive"], "seeds": f"0-{n_runs - 1}",
