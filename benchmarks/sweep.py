@@ -82,8 +82,8 @@ def overhead(n_tasks: int) -> None:
 
 
 def missions(duration: float, n_runs: int) -> None:
-    from windward.mission import run_mission
     from windward.experiments import SweepSpec, expand_tasks, run_sweep
+    from windward.mission import run_mission
 
     spec = SweepSpec.model_validate({"name": "bench", "base": "paper",
                                      "strategies": ["adaptive"], "seeds": f"0-{n_runs - 1}",
