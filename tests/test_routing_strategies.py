@@ -1,4 +1,5 @@
-"""Goal rules of the adaptive, random and tour strategies (Sect. 3.3) on hand-made states."""
+"""Goal rules of the adaptive, random and tour strategies (Sect. 3.3): hand-made states,
+independent re-computations on random traces, chi-square tests of the random draws."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import itertools
 
 import numpy as np
 import pytest
+from scipy.stats import chisquare
 
 from windward import load_scenario
 from windward.routing import NavigationGraph, make_strategy
@@ -53,6 +55,39 @@ def test_adaptive_goals_are_the_most_uncertain_and_kept(paper):
     assert len(set(d2.goals)) == n
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_adaptive_goals_follow_the_traces_over_many_events(paper, seed):
+    """Sect. 3.3 computed independently: goals of the vehicles that did not arrive are kept
+    (as a set: the router may swap them between vehicles); the new goals are the largest
+    trace(Sigma_D) among the other targets, a target a vehicle sits on only if needed."""
+    s, g = paper
+    n, m = s.n_vehicles, g.m
+    zero = np.zeros(g.grid.shape)
+    rng = np.random.default_rng(40 + seed)
+    strat = make_strategy("adaptive", s, g, np.random.default_rng(0))
+    pos = np.array(s.team.starts, float)
+    goals = None
+    for _ in range(12):
+        trace = rng.gamma(2.0, 1.0, m)  # distinct with probability 1: no ties to break
+        arrived = np.ones(n, bool) if goals is None else rng.random(n) < 0.5
+        d = strat.route(pos, arrived, trace, zero)
+        check_decision(d, n, m)
+        kept = set() if goals is None else {x for k, x in enumerate(goals) if not arrived[k]}
+        sat_on = np.linalg.norm(g.targets[:, None] - pos[None], axis=-1).min(axis=1)
+        sat_on = sat_on <= s.routing.visit_radius_m
+        free = [i for i in range(m) if i not in kept]
+        order = [i for i in np.argsort(-trace) if i in free and not sat_on[i]]
+        order += [i for i in np.argsort(-trace) if i in free and sat_on[i]]
+        assert set(d.goals) == kept | set(order[: n - len(kept)])
+        np.testing.assert_allclose(np.diag(d.adjacency)[:m], s.routing.delta * trace / trace.sum())
+        goals = d.goals
+        # arrived vehicles sit on their goal at the next event, the others are under way
+        pos = np.array(
+            [g.targets[x] if rng.random() < 0.5 else pos[k] * 0.5 + g.targets[x] * 0.5
+             for k, x in enumerate(goals)]
+        )
+
+
 def test_adaptive_avoids_the_target_a_vehicle_sits_on(paper):
     s, g = paper
     n = s.n_vehicles
@@ -66,35 +101,56 @@ def test_adaptive_avoids_the_target_a_vehicle_sits_on(paper):
     assert 4 not in d.goals
 
 
-def test_random_goals_are_uniform_over_non_goals_and_seeded(paper):
+ALPHA = 1e-3  # false-alarm rate of each chi-square test (fixed seeds: a failure is reproducible)
+
+
+def test_random_first_goals_are_a_uniform_subset(paper):
+    """First event, no vehicle on a target: the goal set is uniform over the C(10, 3) subsets."""
     s, g = paper
     n, m = s.n_vehicles, g.m
     zero = np.zeros(g.grid.shape)
-    trace = np.ones(m)
     pos = np.array(s.team.starts, float)
+    assert np.linalg.norm(g.targets[:, None] - pos[None], axis=-1).min() > s.routing.visit_radius_m
+    subsets = list(itertools.combinations(range(m), n))
+    index = {c: q for q, c in enumerate(subsets)}
+    counts = np.zeros(len(subsets))
+    rng = np.random.default_rng(2024)  # one stream shared by every strategy object
+    draws = 10 * len(subsets)  # 10 expected per cell (chi-square needs >= 5)
+    for _ in range(draws):
+        d = make_strategy("random", s, g, rng).route(pos, np.ones(n, bool), np.ones(m), zero)
+        check_decision(d, n, m)
+        counts[index[tuple(sorted(d.goals))]] += 1
+    assert chisquare(counts).pvalue > ALPHA
 
-    def run(seed):
+
+def test_random_new_goal_is_uniform_over_the_non_goals_and_seeded(paper):
+    """Vehicle 1 arrives at every event: the two other goals are kept, and the new one is
+    uniform over the 7 targets that are neither kept nor the goal just reached."""
+    s, g = paper
+    n, m = s.n_vehicles, g.m
+    zero = np.zeros(g.grid.shape)
+    pos = np.array(s.team.starts, float)  # on no target: no target is excluded as "sat on"
+    arrived = np.array([False, True, False])
+
+    def run(seed, events):
         strat = make_strategy("random", s, g, np.random.default_rng(seed))
-        first = strat.route(pos, np.ones(n, bool), trace, zero)
-        pos2 = pos.copy()
-        pos2[1] = g.targets[first.goals[1]]
-        second = strat.route(pos2, np.array([False, True, False]), trace, zero)
-        return first, second
+        d = strat.route(pos, np.ones(n, bool), np.ones(m), zero)
+        out = []
+        for _ in range(events):
+            before = d.goals
+            d = strat.route(pos, arrived, np.ones(m), zero)
+            out.append((before, d.goals))
+        return out
 
-    a1, a2 = run(3)
-    b1, b2 = run(3)
-    assert a1.goals == b1.goals and a2.goals == b2.goals  # same seed, same goals
-    drawn = []
-    for seed in range(150):
-        first, second = run(seed)
-        check_decision(second, n, m)
-        kept = set(first.goals) - {first.goals[1]}
-        assert kept <= set(second.goals)
-        new = (set(second.goals) - kept).pop()
-        assert new not in first.goals  # never a current goal
-        drawn.append(new)
-    # every eligible target is drawn (7 of them each time), a current goal never
-    assert len(set(drawn)) >= 7
+    assert run(3, 5) == run(3, 5)  # same seed, same goals
+    ranks = np.zeros(m - n)
+    for before, after in run(7, 100 * (m - n)):
+        kept = {x for k, x in enumerate(before) if not arrived[k]}
+        assert kept <= set(after) and len(set(after)) == n
+        (new,) = set(after) - kept
+        eligible = sorted(set(range(m)) - set(before))
+        ranks[eligible.index(new)] += 1  # fails (ValueError) if a current goal is drawn
+    assert chisquare(ranks).pvalue > ALPHA
 
 
 def test_tour_spreads_vehicles_and_advances(paper):
@@ -111,43 +167,51 @@ def test_tour_spreads_vehicles_and_advances(paper):
     assert dist[range(n), d.goals].sum() == pytest.approx(dist[range(n), best].sum())
     assert d.routes == [[x] for x in d.goals]
     tour = list(s.tour)
-    for _ in range(5):
+    rng = np.random.default_rng(11)
+    for _ in range(30):
         before = list(d.goals)
-        arrived = np.array([True, False, True])
+        arrived = rng.random(n) < 0.6
         pos = g.targets[before]
         d = strat.route(pos, arrived, np.ones(m), zero)
-        for k in range(n):
-            if arrived[k]:
-                step = (tour.index(d.goals[k]) - tour.index(before[k])) % m
-                # the next tour vertex, or further on if another vehicle holds it
-                skipped = [tour[(tour.index(before[k]) + q) % m] for q in range(1, step)]
-                assert step >= 1 and all(v in d.goals for v in skipped)
-            else:
-                assert d.goals[k] == before[k]
-        assert len(set(d.goals)) == n
+        assert d.routes == [[x] for x in d.goals]
+        want = list(before)
+        for k in np.flatnonzero(arrived):  # vehicles in index order
+            q = tour.index(want[k])
+            # the next tour vertex, skipping those other vehicles head to
+            nxt = next(tour[(q + j) % m] for j in range(1, m)
+                       if tour[(q + j) % m] not in want[:k] + want[k + 1 :])
+            want[k] = nxt
+        assert d.goals == want
 
 
-def test_euclidean_tour_is_a_2opt_local_optimum():
-    rng = np.random.default_rng(5)
-    pts = rng.random((12, 2)) * 10
-    tour = euclidean_tour(pts)
-    assert sorted(tour) == list(range(12)) and tour[0] == 0
-    D = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+def cycle_length(D, t):
+    """Length of the closed tour t under distance matrix D."""
+    return sum(D[t[i], t[(i + 1) % len(t)]] for i in range(len(t)))
 
-    def length(t):
-        return sum(D[t[i], t[(i + 1) % len(t)]] for i in range(len(t)))
 
-    base = length(tour)
-    for i, j in itertools.combinations(range(12), 2):
-        t = tour[:i] + tour[i : j + 1][::-1] + tour[j + 1 :]
-        assert length(t) >= base - 1e-9
-    # on 7 points the brute-force optimum is no shorter than a strict improvement would allow
-    small = rng.random((7, 2))
-    Ds = np.linalg.norm(small[:, None] - small[None], axis=-1)
-    opt = min(sum(Ds[p[i], p[(i + 1) % 7]] for i in range(7))
-              for p in ((0, *q) for q in itertools.permutations(range(1, 7))))
-    t = euclidean_tour(small)
-    assert sum(Ds[t[i], t[(i + 1) % 7]] for i in range(7)) >= opt - 1e-9
+@pytest.mark.parametrize("m", [4, 5, 8, 12, 15])
+def test_euclidean_tour_is_2opt_and_or_opt_optimal(m):
+    """The docstring's promise: a permutation starting at 0 that no 2-opt move and no
+    move of a segment of 1-3 vertices (either orientation) shortens."""
+    rng = np.random.default_rng(5 + m)
+    for _ in range(4):
+        pts = rng.random((m, 2)) * 10
+        tour = euclidean_tour(pts)
+        assert sorted(tour) == list(range(m)) and tour[0] == 0
+        D = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+        base = cycle_length(D, tour) - 1e-9
+        for i, j in itertools.combinations(range(m), 2):  # every 2-opt move of the cycle
+            assert cycle_length(D, tour[:i] + tour[i : j + 1][::-1] + tour[j + 1 :]) >= base
+        for length in (1, 2, 3):
+            if length > m - 2:
+                continue
+            for i in range(m):
+                seg = [tour[(i + q) % m] for q in range(length)]
+                rest = [v for v in tour if v not in seg]
+                for k in range(len(rest)):
+                    for piece in (seg, seg[::-1]):
+                        moved = rest[: k + 1] + piece + rest[k + 1 :]
+                        assert cycle_length(D, moved) >= base
 
 
 def test_tour_without_manual_order_uses_the_computed_tour():
@@ -157,22 +221,33 @@ def test_tour_without_manual_order_uses_the_computed_tour():
     assert strat.tour == euclidean_tour(g.targets)
 
 
-@pytest.mark.parametrize("name", ["adaptive", "tour", "random"])
-def test_single_vehicle_two_targets(name):
+def test_single_vehicle_two_targets():
+    """crossing: the vehicle starts 0.79 m from target 1 (home), outside the 0.25 m visit
+    radius, and 16 m from target 0 (goal)."""
     s = load_scenario("crossing")
     g = NavigationGraph.from_scenario(s)
-    strat = make_strategy(name, s, g, np.random.default_rng(1))
     pos = np.array(s.team.starts, float)
     zero = np.zeros(g.grid.shape)
-    d = strat.route(pos, np.ones(1, bool), np.ones(2), zero)
-    check_decision(d, 1, 2)
-    if name == "tour":
-        assert d.goals == [1]  # the nearest tour vertex, then on along the tour
-        assert strat.route(g.targets[[1]], np.ones(1, bool), np.ones(2), zero).goals == [0]
-        return
-    assert d.goals == [0]  # the vehicle sits on target 1 (within the visit radius)
-    d2 = strat.route(g.targets[[0]], np.ones(1, bool), np.array([0.1, 1.0]), zero)
-    assert d2.goals == [1]
+    dist = np.linalg.norm(g.targets - pos[0], axis=1)
+    assert s.routing.visit_radius_m < dist[1] < dist[0]
+    one = np.ones(1, bool)
+    # tour: the nearest tour vertex (1), then on along the tour and round again
+    tour = make_strategy("tour", s, g, np.random.default_rng(1))
+    assert tour.route(pos, one, np.ones(2), zero).goals == [1]
+    assert tour.route(g.targets[[1]], one, np.ones(2), zero).goals == [0]
+    assert tour.route(g.targets[[0]], one, np.ones(2), zero).goals == [1]
+    # adaptive: the larger trace, unless the vehicle sits on that target
+    for trace, want in (([1.0, 3.0], 1), ([3.0, 1.0], 0)):
+        ad = make_strategy("adaptive", s, g, np.random.default_rng(1))
+        d = ad.route(pos, one, np.array(trace), zero)
+        check_decision(d, 1, 2)
+        assert d.goals == [want]
+        assert ad.route(g.targets[[want]], one, np.array(trace), zero).goals == [1 - want]
+    # random: after reaching a target, the other one (the only target not sat on)
+    for seed in range(5):
+        rd = make_strategy("random", s, g, np.random.default_rng(seed))
+        first = rd.route(pos, one, np.ones(2), zero).goals[0]
+        assert rd.route(g.targets[[first]], one, np.ones(2), zero).goals == [1 - first]
 
 
 def test_sparse_graph_falls_back_to_direct_goal_edges():
@@ -187,16 +262,39 @@ def test_sparse_graph_falls_back_to_direct_goal_edges():
     assert sorted(d.goals) == [7, 8, 9]
 
 
-def test_ortools_backend_through_the_strategy():
+def test_ortools_backend_through_the_strategy(monkeypatch):
+    """The scenario's backend and time limit reach plan_routes; the plan is a valid route
+    system on the decision's adjacency, to the most uncertain targets."""
     pytest.importorskip("ortools")
+    import windward.routing.strategies as strategies
+
+    calls = []
+    real = strategies.plan_routes
+
+    def spy(A, starts, goals, **kw):
+        calls.append(kw)
+        return real(A, starts, goals, **kw)
+
+    monkeypatch.setattr(strategies, "plan_routes", spy)
     s = load_scenario("paper", ["routing.backend=ortools", "routing.ortools_time_limit_s=0.2"])
     g = NavigationGraph.from_scenario(s)
     d = make_strategy("adaptive", s, g, np.random.default_rng(0)).route(
         np.array(s.team.starts, float), np.ones(3, bool), np.arange(1.0, 11.0),
         np.zeros(g.grid.shape),
     )
+    assert calls == [{"backend": "ortools", "time_limit_s": 0.2}]
     check_decision(d, 3, 10)
-    assert d.plan.lower_bound <= d.plan.cost
+    assert sorted(d.goals) == [7, 8, 9]
+    A, m = d.adjacency, g.m
+    seen = []
+    for k, r in enumerate(d.plan.routes):
+        assert r[0] == m + k and r[1:] == d.routes[k]
+        assert all(np.isfinite(A[u, v]) for u, v in zip(r[:-1], r[1:], strict=True))
+        seen += r
+    assert len(seen) == len(set(seen))
+    unvisited = [i for i in range(m) if i not in seen]
+    edges = sum(A[u, v] for r in d.plan.routes for u, v in zip(r[:-1], r[1:], strict=True))
+    assert d.plan.cost == pytest.approx(edges + sum(A[i, i] for i in unvisited))
 
 
 def test_bad_arguments(paper):
