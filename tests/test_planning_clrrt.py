@@ -77,16 +77,38 @@ def test_zero_disturbance_branch_equals_direct_simulation(scenario):
 
 
 
-def test_chosen_branch_is_feasible_and_heads_for_the_goal(scenario):
-    planner = _planner(scenario)
-    goal = np.array([5.0, 6.5])
-    plan = planner.plan([_request([2.0, 5.0], goal)], np.random.default_rng(2))[0]
-    assert planner.checker.valid_states(plan.predicted_x[1:]).all()
+def _hits(scenario, points) -> np.ndarray:
+    """Bool (...,), written here: centre out of bounds or within the radius of an obstacle
+    rectangle (distance to the rectangle's nearest point, the point clipped into it)."""
+    p = np.asarray(points, dtype=float)
+    b = scenario.world.bounds
+    out = (p[..., 0] < b.y_min) | (p[..., 0] > b.y_max) | (p[..., 1] < b.z_min) | (
+        p[..., 1] > b.z_max)
+    for o in scenario.world.obstacles:
+        near = np.clip(p, [o.y_min, o.z_min], [o.y_max, o.z_max])
+        out |= np.linalg.norm(p - near, axis=-1) <= scenario.vehicle.radius_m
+    return out
+
+
+@pytest.mark.parametrize("aware", [False, True])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_chosen_branch_is_feasible_and_heads_for_the_goal(scenario, seed, aware):
+    """Past the pillar's top (z_max 3.5), with and without the belief's draught (mean
+    0.3 N, a 2 N jet at (10, 5)): the plan is not a fallback, its reference part stays
+    within the pitch limit, no predicted state or tree edge is in collision (checked by
+    :func:`_hits`, not the planner's checker), and it ends nearer the goal."""
+    sampler = belief_from_scenario(scenario).sample if aware else zero_disturbance
+    planner = _planner(scenario, sampler=sampler)
+    start, goal = np.array([3.5, 4.2]), np.array([6.5, 4.4])
+    plan = planner.plan([_request(start, goal)], np.random.default_rng(seed))[0]
+    assert not plan.fallback
+    n_ref = int(round(plan.reference.times[-1] / 0.05))
+    assert np.all(np.abs(plan.predicted_x[1 : n_ref + 1, 2]) <= scenario.vehicle.max_pitch_rad)
+    assert not _hits(scenario, plan.predicted_x[:, :2]).any()
     end = plan.predicted_x[-1, :2]
-    assert np.linalg.norm(end - goal) < np.linalg.norm(np.array([2.0, 5.0]) - goal)
-    # every tree edge is collision-free along its simulated steps
+    assert np.linalg.norm(end - goal) < 0.5 * np.linalg.norm(start - goal)
     for path, k in zip(plan.tree_paths[1:], plan.tree_steps[1:], strict=True):
-        assert not planner.checker.collides(path[1 : k + 1]).any()
+        assert not _hits(scenario, path[1 : k + 1]).any()
 
 
 def test_fallback_for_a_start_boxed_in_by_obstacles(scenario):
