@@ -67,6 +67,36 @@ def test_observations_update_the_belief_along_the_flight():
     assert belief.uncertainty(fs.x[:, :2]).max() < grown.min()
 
 
+def test_observations_pull_the_mean_toward_the_measured_force():
+    """A steady uniform true force D, no gusts, a noiseless sensor: every observation is
+    exactly D. For a Kalman filter of direct observations z = D without process noise
+    the information form gives, per cell and whatever the number and order of updates,
+    ``mean - D = P P0^-1 (m0 - D)`` (P0, m0: the prior; P: the posterior covariance):
+    the mean moves toward the measured D by exactly the share of variance removed.
+    Process noise 1e-12 N^2/s is the schema's smallest (> 0): off by ~1e-12 over 2 s."""
+    d = np.array([0.8, -0.5])
+    s, fleet = _fleet([f"field.components=[{{type: uniform, force_N: [{d[0]}, {d[1]}]}}]",
+                       "vehicle.sensor_noise_std_N=0.0",
+                       "belief.process_noise_N2_per_s=1e-12"])
+    fs, belief = _run(s, fleet, 200)
+    prior = belief_from_scenario(s)
+    p0_inv = np.linalg.inv(prior.cov)
+    want = d + np.einsum("...ij,...jk,...k->...i", belief.cov, p0_inv, prior.mean - d)
+    np.testing.assert_allclose(belief.mean, want, rtol=0, atol=1e-9)
+    # the identity is not vacuous: visited cells lost most of their variance and their
+    # prior mean was far from D, so their mean moved by a large part of the gap
+    shrunk = np.trace(belief.cov, axis1=-2, axis2=-1) < 0.5 * np.trace(prior.cov, axis1=-2,
+                                                                         axis2=-1)
+    gap0 = np.linalg.norm(prior.mean - d, axis=-1)
+    moved = np.linalg.norm(belief.mean - prior.mean, axis=-1)
+    assert shrunk.sum() >= fs.n and (gap0[shrunk] > 0.5).any()
+    assert np.all(moved[shrunk] > 0.5 * gap0[shrunk])
+    far = ~shrunk & (np.trace(belief.cov, axis1=-2, axis2=-1) > 0.99 * np.trace(
+        prior.cov, axis1=-2, axis2=-1))
+    assert far.any()
+    np.testing.assert_array_equal(belief.mean[far], prior.mean[far])  # never observed
+
+
 def test_vehicle_without_goal_hovers_in_still_air():
     s, fleet = _fleet(["field.components=[]"])
     belief = belief_from_scenario(s)
@@ -164,16 +194,20 @@ def test_boxed_in_fallback_holds_its_point_against_the_wind(caplog):
     holds = []
     with caplog.at_level(logging.INFO, logger="windward.planning.executor"):
         for _ in range(10):  # 5 s, one replan each
+            replan_t = fs.t  # the replan runs at the start of the advance
             fleet.advance(fs, belief, rt, rp, fleet.replan_steps)
             assert fs.plans[0].fallback
             holds.append(fs.plans[0].reference.points.copy())
+            # the WARNING comes at the first replan more than LONG_FALLBACK_S after the
+            # fallbacks began (t = 0), not before
+            warned = [r for r in caplog.records if r.levelno == logging.WARNING]
+            assert len(warned) == (1 if replan_t > LONG_FALLBACK_S else 0), replan_t
     np.testing.assert_array_equal(np.vstack(holds), np.tile(p, (10, 1)))
     np.testing.assert_allclose(fs.x[0, :2], p + wind / s.vehicle.kp, atol=2e-3)
     info = [r for r in caplog.records if r.levelno == logging.INFO and "fallback" in r.message]
     warn = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(info) == fs.fallbacks[0] == 10
     assert len(warn) == 1 and "fallback since t = 0.00" in warn[0].message
-    assert 5.0 > LONG_FALLBACK_S  # the run was long enough to be reported
 
 
 def _head_on(overrides, seed, duration_s=20.0):
