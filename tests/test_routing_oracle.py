@@ -326,3 +326,54 @@ def test_router_matches_the_exact_optimum_many_instances():
 def test_milp_oracle_agrees_with_brute_force_many_instances():
     cases = instances(3000, 150, **PAPER_SIZE)
     assert check_oracles_agree(cases) >= 100
+
+
+# 20-30 targets: beyond the perturbation round (30 interior) for some, and the branch and
+# bound may stop at its node limit, so the router need not be optimal; what it claims must hold
+LARGE = dict(m_range=(20, 31), n_range=(3, 6), k_range=(3, 6), deltas=[20.0, 60.0, 150.0, 300.0])
+
+
+def check_claims(cases):
+    """On every feasible case: a valid plan, no cheaper than the optimum, equal to it when
+    the router claims ``proven_optimal``, its bound the assignment value of eq. (7).
+
+    Returns
+    -------
+    (proven, unproven, suboptimal)
+        Counts of plans claimed optimal, not claimed, and above the optimum.
+    """
+    proven = unproven = suboptimal = 0
+    for A, starts, goals in cases:
+        want = milp_optimum(A, starts, goals)
+        if want is None:
+            continue
+        plan = plan_routes(A, starts, goals)
+        assert_route_system(A, starts, goals, plan.routes)
+        interior = interior_of(len(A), starts, goals)
+        assert plan.cost == pytest.approx(
+            route_system_cost(A, plan.routes, interior), rel=1e-9, abs=1e-12
+        )
+        bound, _ = milp_optimum(A, starts, goals, allow_subtours=True)
+        assert plan.lower_bound == pytest.approx(bound, rel=1e-9, abs=1e-12)
+        assert plan.cost >= want[0] * (1 - 1e-9) - 1e-12
+        if plan.proven_optimal:
+            assert plan.cost == pytest.approx(want[0], rel=1e-9, abs=1e-12)
+            proven += 1
+        else:
+            unproven += 1
+        suboptimal += plan.cost > want[0] * (1 + 1e-9) + 1e-12
+    return proven, unproven, suboptimal
+
+
+def test_router_claims_hold_on_larger_graphs():
+    # measured: 14 feasible, 13 claimed optimal, 1 not claimed (and 0.8 % above the optimum)
+    proven, unproven, suboptimal = check_claims(instances(77, 20, **LARGE))
+    assert proven >= 8 and unproven >= 1  # both branches of the claim are exercised
+
+
+@pytest.mark.slow
+def test_router_claims_hold_on_larger_graphs_many_instances():
+    """Measured (seed 78, 150 instances): 86 feasible, 78 claimed optimal (all are),
+    8 not claimed, 3 of them above the optimum (the router's documented limits)."""
+    proven, unproven, suboptimal = check_claims(instances(78, 150, **LARGE))
+    assert proven >= 50 and unproven >= 1, (proven, unproven, suboptimal)
