@@ -293,7 +293,7 @@ def test_compare_two_strategies_two_seeds(tmp_path):
 
 def test_paper_tiny(tmp_path):
     out = tmp_path / "paper"
-    proc = run_cli("paper", "--seeds", "2", "--duration", "2", "--workers", "1",
+    proc = run_cli("paper", "--seeds", "0-1", "--duration", "2", "--workers", "1",
                    "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr

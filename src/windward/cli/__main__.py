@@ -4,4 +4,5 @@ import sys
 
 from windward.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # importing this module (doctest discovery) must not run the CLI
+    sys.exit(main())
