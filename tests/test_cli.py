@@ -366,8 +366,6 @@ def test_ctrl_c_exits_130_without_traceback(tmp_path):
     assert not list(tmp_path.glob("*partial*")) and not list(tmp_path.glob(".*"))
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: cli.main catches only ScenarioError, UsageError "
-                   "and KeyboardInterrupt; any other library exception escapes with a traceback")
 def test_library_exception_is_one_line_without_traceback(tmp_path, monkeypatch, capsys):
     from windward.mission import Mission
 
@@ -392,8 +390,6 @@ def test_library_exception_is_one_line_without_traceback(tmp_path, monkeypatch, 
         ["show", "crossing", "--what", "plan", "--seed", "-1"],
     ],
 )
-@pytest.mark.xfail(strict=True, reason="BUG: --seed is not validated; a negative seed reaches "
-                   "numpy.random.SeedSequence and exits 1 with a ValueError traceback")
 def test_negative_seed_is_bad_input(args, tmp_path):
     proc = run_cli(*args, "--out", str(tmp_path / "out.png" if args[0] == "show"
                                       else tmp_path / "run"), cwd=tmp_path)

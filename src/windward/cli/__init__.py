@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import traceback
 
 from windward.cli import experiments, run, scenario
 from windward.cli.common import EXIT_BAD_INPUT, UsageError, configure_logging
@@ -62,3 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"windward {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a library failure: one line (the traceback only with -v)
+        if args.verbose:
+            traceback.print_exc()
+        print(f"windward {args.command}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1

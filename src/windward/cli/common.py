@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["EXIT_BAD_INPUT", "UsageError", "Progress", "configure_logging", "load", "add_set",
-           "check_duration", "check_workers", "check_out_dir", "out_file", "parse_strategies",
-           "seeds_arg"]
+           "check_duration", "check_seed", "check_workers", "check_out_dir", "out_file",
+           "parse_strategies", "seeds_arg"]
 
 EXIT_BAD_INPUT = 2
 
@@ -123,6 +123,12 @@ def check_duration(value: float | None) -> None:
     """``--duration``: a positive finite number of seconds, or absent."""
     if value is not None and not (value > 0 and value < float("inf")):
         raise UsageError(f"--duration: must be a positive number of seconds, got {value}")
+
+
+def check_seed(value: int | None, flag: str = "--seed") -> None:
+    """``--seed``: a non-negative integer (numpy's SeedSequence takes no negative entropy)."""
+    if value is not None and value < 0:
+        raise UsageError(f"{flag}: must be a non-negative integer, got {value}")
 
 
 def check_workers(value: int | None) -> None:

@@ -10,7 +10,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from windward.cli.common import Progress, UsageError, add_set, check_duration, check_out_dir, load
+from windward.cli.common import (
+    Progress,
+    UsageError,
+    add_set,
+    check_duration,
+    check_out_dir,
+    check_seed,
+    load,
+)
 
 __all__ = ["add_commands"]
 
@@ -23,6 +31,7 @@ def cmd_run(args) -> int:
         raise UsageError(f"--strategy: unknown strategy {args.strategy!r} "
                          f"(choose from {', '.join(STRATEGIES)})")
     check_duration(args.duration)
+    check_seed(args.seed)
     s = load(args)
     seed = s.mission.seed if args.seed is None else args.seed
     out = Path(args.out) if args.out else default_run_dir("runs", s.name, args.strategy, seed)

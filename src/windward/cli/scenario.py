@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 
-from windward.cli.common import add_set, load, out_file
+from windward.cli.common import add_set, check_seed, load, out_file
 
 __all__ = ["add_commands"]
 
@@ -43,6 +43,7 @@ def cmd_schema(args) -> int:
 def cmd_show(args) -> int:
     from windward.figures import save
 
+    check_seed(args.seed)
     if args.scenario == "routing-demo":
         from windward.figures.routing import routing_demo_figure
 
