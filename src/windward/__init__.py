@@ -11,4 +11,41 @@ from windward.scenario import Scenario, ScenarioError, load_scenario
 
 __version__ = "0.1.0"
 
-__all__ = ["Scenario", "ScenarioError", "load_scenario", "__version__"]
+__all__ = [
+    "load_scenario",
+    "ScenarioError",
+    "Scenario",
+    "run_mission",
+    "MissionResult",
+    "plan_routes",
+    "RoutePlan",
+    "NoRouteError",
+    "DisturbanceBelief",
+    "__version__",
+]
+
+# The heavy parts (numba kernels, scipy, the simulator) load on first use, so that
+# ``import windward`` for loading a scenario stays fast.
+_LAZY = {
+    "run_mission": "windward.mission",
+    "MissionResult": "windward.mission",
+    "plan_routes": "windward.routing",
+    "RoutePlan": "windward.routing",
+    "NoRouteError": "windward.routing",
+    "DisturbanceBelief": "windward.belief",
+}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'windward' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
