@@ -22,7 +22,8 @@ from windward.planning.executor import Fleet, fly_route
 from windward.planning.global_planner import grid_path, plan_global
 from windward.quadrotor import QuadrotorParams, hover_state
 from windward.routing.costs import traversal_graph
-from windward.world import Grid, field_from_config, occupancy_grid, world_grid
+from windward.geometry import Grid, occupancy_grid, world_grid
+from windward.world import field_from_config
 
 
 def _timeit(fn, repeat):

@@ -59,7 +59,7 @@ def main() -> None:
     import windward
     from windward import load_scenario
     from windward.mission import run_mission
-    from windward.world import world_grid
+    from windward.geometry import world_grid
 
     scenario = load_scenario(args.scenario)
     radius = scenario.vehicle.radius_m

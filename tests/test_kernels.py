@@ -26,7 +26,8 @@ from windward.scenario import (
     UniformComponent,
     VortexComponent,
 )
-from windward.world import DisturbanceField, Grid, field_from_config, occupancy_grid, world_grid
+from windward.geometry import Grid, occupancy_grid, world_grid
+from windward.world import DisturbanceField, field_from_config
 
 PARAMS = QuadrotorParams(0.5, 0.0025, 4.0, 3.0, 0.5, 0.06, 9.0, 0.5)
 ATOL = 1e-12

@@ -150,7 +150,7 @@ def _margin_planner(backend, clearance_m=0.25, separation_m=0.7, obstacles=(PILL
 def test_clearance_is_the_gap_to_the_nearest_surface():
     """Oracle: distance to densely sampled rectangle edges and walls, minus the radius,
     negative inside (point_in_obstacle / outside the bounds)."""
-    from windward.world import point_in_obstacle
+    from windward.geometry import point_in_obstacle
 
     checker = ValidityChecker(BOUNDS, (PILLAR,), 0.2, 0.6)
     rng = np.random.default_rng(0)

@@ -7,7 +7,7 @@ from windward import load_scenario
 from windward.belief import belief_from_scenario
 from windward.planning.global_planner import NoPathError, grid_path, plan_global
 from windward.routing.costs import grid_path_costs
-from windward.world import Grid, occupancy_grid, world_grid
+from windward.geometry import Grid, occupancy_grid, world_grid
 
 
 def _random_world(seed):

@@ -7,7 +7,7 @@ import pytest
 
 from windward import load_scenario
 from windward.routing import NavigationGraph, edge_cost_error, grid_path_costs
-from windward.world import Grid
+from windward.geometry import Grid
 
 
 def make_graph(seed, k=3, m=9, blocked=0.15):

@@ -104,7 +104,8 @@ def test_bundled_scenarios_match_the_issue():
     b["belief"]["process_noise_regions"] = []
     assert a == b
     # the region holds the strongest part of the true field (the "centre")
-    from windward.world import field_from_config, world_grid
+    from windward.geometry import world_grid
+    from windward.world import field_from_config
 
     grid = world_grid(paper.world)
     mag = np.linalg.norm(field_from_config(paper.field).on_grid(grid), axis=-1)

@@ -25,14 +25,8 @@ from windward.scenario import (
     VortexComponent,
     load_scenario,
 )
-from windward.world import (
-    DisturbanceField,
-    Grid,
-    field_from_config,
-    occupancy_grid,
-    point_in_obstacle,
-    world_grid,
-)
+from windward.geometry import Grid, occupancy_grid, point_in_obstacle, world_grid
+from windward.world import DisturbanceField, field_from_config
 
 SETTINGS = settings(max_examples=30, deadline=None)
 

@@ -368,12 +368,12 @@ def append_branches(valid, run, par, start, vel, n_steps, xs, dt, ref, state, no
 def pack_field(field) -> tuple[np.ndarray, np.ndarray]:
     """Pack a :class:`~windward.world.DisturbanceField` into (T, 12) rows and grid values.
 
-    Reads the field's evaluated components (``world._Term``: kind, parameters, gust
-    variance); :func:`field_sample` evaluates them exactly as ``_Term.evaluate`` does.
+    Reads the field's evaluated components (:class:`windward.world.FieldTerm`: kind, parameters, gust
+    variance); :func:`field_sample` evaluates them exactly as ``FieldTerm.evaluate`` does.
     """
     rows, chunks = [], []
     offset = 0
-    for term in field._terms:
+    for term in field.terms:
         row = np.zeros(FIELD_WIDTH)
         row[1:3] = term.gust_var
         q = term.params

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from windward.world import Grid
+from windward.geometry import Grid
 
 __all__ = ["DisturbanceBelief", "belief_from_scenario"]
 
@@ -109,7 +109,7 @@ class DisturbanceBelief:
 
     Examples
     --------
-    >>> from windward.world import Grid
+    >>> from windward.geometry import Grid
     >>> b = DisturbanceBelief(Grid((0, 0), (2, 2), 1.0), [0, 0], 1.0, 0.1, 0.5)
     >>> b.update([[0.5, 0.5]], [[1.0, 0.0]])
     >>> round(float(b.mean[0, 0, 0]), 4)
@@ -265,7 +265,8 @@ def process_noise_map(scenario, grid: Grid) -> np.ndarray:
 
 def belief_from_scenario(scenario) -> DisturbanceBelief:
     """The prior belief a scenario describes, on the world grid."""
-    from windward.world import DisturbanceField, world_grid
+    from windward.geometry import world_grid
+    from windward.world import DisturbanceField
 
     grid = world_grid(scenario.world)
     cfg = scenario.belief

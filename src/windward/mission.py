@@ -31,7 +31,8 @@ from windward.belief import DisturbanceBelief, belief_from_scenario
 from windward.planning.executor import Fleet, FleetState
 from windward.routing import NavigationGraph, edge_cost_error, make_strategy
 from windward.scenario import Scenario
-from windward.world import field_from_config, occupancy_grid, world_grid
+from windward.geometry import occupancy_grid, world_grid
+from windward.world import field_from_config
 
 __all__ = ["STRATEGIES", "Mission", "MissionState", "MissionResult", "run_mission", "mission_rngs"]
 

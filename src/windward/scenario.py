@@ -28,6 +28,8 @@ from pydantic import (
     field_validator,
 )
 
+from windward.geometry import occupancy_grid, point_in_obstacle, world_grid
+
 __all__ = [
     "ScenarioError",
     "Scenario",
@@ -540,7 +542,6 @@ def check_consistency(s: Scenario) -> None:
     ScenarioError
         naming the first offending field.
     """
-    from windward.world import occupancy_grid, point_in_obstacle, world_grid  # world imports us
 
     b = s.world.bounds
     cell = s.world.cell_size_m

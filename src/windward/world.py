@@ -1,158 +1,49 @@
-"""The world: a regular grid over the y-z plane, obstacles, and the TRUE disturbance field.
+"""The TRUE disturbance field the vehicles fly in (paper section II: F_ext in eq. (1)).
 
-The grid is shared by the belief (one Kalman filter per cell), the cost map and
-the graph searches. The :class:`DisturbanceField` is the ground truth the
-vehicles fly in; planners never see it, they see the belief.
+A :class:`DisturbanceField` is a sum of components (uniform, jet, vortex, gridded
+samples), each with a mean force and gust noise whose variance follows the
+component's envelope. Planners never see it; they see the belief
+(:mod:`windward.belief`). :meth:`DisturbanceField.terms` exposes the evaluated
+components for the numba kernels (:mod:`windward._kernels`).
+
+``Grid``, ``world_grid``, ``occupancy_grid`` and ``point_in_obstacle`` moved to
+:mod:`windward.geometry`; importing them from here still works for one release, with a
+DeprecationWarning.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from windward import geometry
 from windward.scenario import (
     Component,
     FieldConfig,
     GridComponent,
     JetComponent,
-    Rect,
     UniformComponent,
     VortexComponent,
-    WorldConfig,
 )
 
-__all__ = ["Grid", "world_grid", "occupancy_grid", "DisturbanceField", "field_from_config"]
+__all__ = ["DisturbanceField", "FieldTerm", "field_from_config"]
+
+_MOVED_TO_GEOMETRY = ("Grid", "world_grid", "occupancy_grid", "point_in_obstacle")
 
 
-@dataclass(frozen=True)
-class Grid:
-    """A regular grid of square cells over the y-z plane.
-
-    Parameters
-    ----------
-    origin : (2,) float
-        (y0, z0) of the lower-left corner of cell (0, 0), metres.
-    shape : (2,) int
-        (ny, nz), the number of cells along y and z.
-    cell_size : float
-        Edge length of a cell, metres.
-
-    Examples
-    --------
-    >>> g = Grid((0.0, 0.0), (4, 2), 0.5)
-    >>> g.cell_of([[0.1, 0.9], [1.99, 0.0]]).tolist()
-    [[0, 1], [3, 0]]
-    """
-
-    origin: tuple[float, float]
-    shape: tuple[int, int]
-    cell_size: float
-
-    def __post_init__(self):
-        object.__setattr__(self, "origin", (float(self.origin[0]), float(self.origin[1])))
-        object.__setattr__(self, "shape", (int(self.shape[0]), int(self.shape[1])))
-        object.__setattr__(self, "cell_size", float(self.cell_size))
-        if self.shape[0] < 1 or self.shape[1] < 1:
-            raise ValueError(f"Grid shape must be positive, got {self.shape}")
-        if not (np.isfinite(self.cell_size) and self.cell_size > 0):
-            raise ValueError(f"Grid cell_size must be > 0, got {self.cell_size}")
-
-    @property
-    def n_cells(self) -> int:
-        return self.shape[0] * self.shape[1]
-
-    @property
-    def extent(self) -> tuple[float, float, float, float]:
-        """(y_min, y_max, z_min, z_max) in metres."""
-        y0, z0 = self.origin
-        return (y0, y0 + self.shape[0] * self.cell_size, z0, z0 + self.shape[1] * self.cell_size)
-
-    def contains(self, points: np.ndarray) -> np.ndarray:
-        """Boolean (...,) mask: which of the (..., 2) points lie inside the grid."""
-        p = np.asarray(points, dtype=float)
-        y0, y1, z0, z1 = self.extent
-        return (p[..., 0] >= y0) & (p[..., 0] <= y1) & (p[..., 1] >= z0) & (p[..., 1] <= z1)
-
-    def cell_of(self, points) -> np.ndarray:
-        """Cell indices (..., 2) int of the (..., 2) points; the upper edge is in the last cell.
-
-        Raises
-        ------
-        ValueError
-            If any point lies outside the grid or is not finite.
-        """
-        p = np.asarray(points, dtype=float)
-        if p.shape[-1:] != (2,):
-            raise ValueError(f"points must have shape (..., 2), got {p.shape}")
-        inside = self.contains(p)
-        if not np.all(inside):
-            bad = p[~inside].reshape(-1, 2)[0]
-            y0, y1, z0, z1 = self.extent
-            raise ValueError(
-                f"point ({bad[0]:g}, {bad[1]:g}) lies outside the grid "
-                f"y [{y0:g}, {y1:g}], z [{z0:g}, {z1:g}]"
-            )
-        idx = np.floor((p - np.asarray(self.origin)) / self.cell_size).astype(np.intp)
-        idx[..., 0] = np.minimum(idx[..., 0], self.shape[0] - 1)
-        idx[..., 1] = np.minimum(idx[..., 1], self.shape[1] - 1)
-        return idx
-
-    def flat_index(self, cells) -> np.ndarray:
-        """Row-major flat index iy * nz + iz of (..., 2) cell indices."""
-        c = np.asarray(cells, dtype=np.intp)
-        return c[..., 0] * self.shape[1] + c[..., 1]
-
-    def centers(self) -> np.ndarray:
-        """Cell centres, (ny, nz, 2) metres."""
-        y = self.origin[0] + (np.arange(self.shape[0]) + 0.5) * self.cell_size
-        z = self.origin[1] + (np.arange(self.shape[1]) + 0.5) * self.cell_size
-        yy, zz = np.meshgrid(y, z, indexing="ij")
-        return np.stack([yy, zz], axis=-1)
-
-    def center_of(self, cells) -> np.ndarray:
-        """Centres (..., 2) of the (..., 2) cell indices."""
-        c = np.asarray(cells, dtype=float)
-        return np.asarray(self.origin) + (c + 0.5) * self.cell_size
-
-
-def world_grid(world: WorldConfig) -> Grid:
-    """The grid covering a scenario's world bounds at its cell size."""
-    b = world.bounds
-    ny = int(round((b.y_max - b.y_min) / world.cell_size_m))
-    nz = int(round((b.z_max - b.z_min) / world.cell_size_m))
-    return Grid((b.y_min, b.z_min), (ny, nz), world.cell_size_m)
-
-
-def occupancy_grid(grid: Grid, obstacles: Sequence[Rect], inflate_m: float = 0.0) -> np.ndarray:
-    """Boolean (ny, nz) occupancy: a cell is blocked when any part of it lies within
-    ``inflate_m`` of an obstacle (obstacles grown by the vehicle radius).
-
-    The test is exact for rectangles: the distance between the cell square and
-    the obstacle rectangle is compared with ``inflate_m``.
-    """
-    occ = np.zeros(grid.shape, dtype=bool)
-    c = grid.centers()
-    h = grid.cell_size / 2
-    for ob in obstacles:
-        # signed gaps between the cell square and the rectangle (< 0: overlap on that axis)
-        gy = np.maximum(ob.y_min - (c[..., 0] + h), (c[..., 0] - h) - ob.y_max)
-        gz = np.maximum(ob.z_min - (c[..., 1] + h), (c[..., 1] - h) - ob.z_max)
-        dist = np.hypot(np.maximum(gy, 0.0), np.maximum(gz, 0.0))
-        occ |= ((gy < 0) & (gz < 0)) | (dist < inflate_m)
-    return occ
-
-
-def point_in_obstacle(points: np.ndarray, obstacles: Sequence[Rect], inflate_m: float = 0.0):
-    """Boolean (...,) mask: which (..., 2) points lie within ``inflate_m`` of an obstacle."""
-    p = np.asarray(points, dtype=float)
-    hit = np.zeros(p.shape[:-1], dtype=bool)
-    for ob in obstacles:
-        dy = np.maximum(0.0, np.maximum(ob.y_min - p[..., 0], p[..., 0] - ob.y_max))
-        dz = np.maximum(0.0, np.maximum(ob.z_min - p[..., 1], p[..., 1] - ob.z_max))
-        hit |= dy * dy + dz * dz <= inflate_m * inflate_m
-    return hit
+def __getattr__(name: str):
+    if name in _MOVED_TO_GEOMETRY:
+        warnings.warn(
+            f"windward.world.{name} moved to windward.geometry.{name}; "
+            "the old path will be removed in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return getattr(geometry, name)
+    raise AttributeError(f"module 'windward.world' has no attribute {name!r}")
 
 
 # --------------------------------------------------------------------------- the true field
@@ -164,7 +55,7 @@ def _gust_var(std) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class _Term:
+class FieldTerm:
     """One evaluated component: mean force (..., 2) and envelope (...,) in [0, 1]."""
 
     kind: str
@@ -219,14 +110,14 @@ def _bilinear_env(q: dict, p: np.ndarray) -> np.ndarray:
     return mag / q["peak"] if q["peak"] > 0 else np.zeros(p.shape[:-1])
 
 
-def _term(comp: Component) -> _Term:
+def _term(comp: Component) -> FieldTerm:
     gv = _gust_var(comp.gust_std_N)
     if isinstance(comp, UniformComponent):
-        return _Term("uniform", {"force": np.asarray(comp.force_N, float)}, gv)
+        return FieldTerm("uniform", {"force": np.asarray(comp.force_N, float)}, gv)
     if isinstance(comp, JetComponent):
         u = np.asarray(comp.direction, float)
         u = u / np.linalg.norm(u)
-        return _Term(
+        return FieldTerm(
             "jet",
             {
                 "center": np.asarray(comp.center, float),
@@ -239,7 +130,7 @@ def _term(comp: Component) -> _Term:
             gv,
         )
     if isinstance(comp, VortexComponent):
-        return _Term(
+        return FieldTerm(
             "vortex",
             {
                 "center": np.asarray(comp.center, float),
@@ -251,7 +142,7 @@ def _term(comp: Component) -> _Term:
     if isinstance(comp, GridComponent):
         values = np.load(comp.path, allow_pickle=False).astype(float)
         peak = float(np.max(np.linalg.norm(values, axis=-1)))
-        return _Term(
+        return FieldTerm(
             "grid",
             {
                 "values": values,
@@ -279,7 +170,12 @@ class DisturbanceField:
     """
 
     def __init__(self, components: Sequence[Component] = ()):
-        self._terms = [_term(c) for c in components]
+        self._terms = tuple(_term(c) for c in components)
+
+    @property
+    def terms(self) -> tuple[FieldTerm, ...]:
+        """The evaluated components (kind, parameters, gust variance), in order."""
+        return self._terms
 
     def mean(self, points) -> np.ndarray:
         """Mean force (..., 2) N at the (..., 2) points (m)."""
@@ -309,7 +205,7 @@ class DisturbanceField:
             var += env[..., None] * t.gust_var
         return mean + np.sqrt(var) * rng.standard_normal(p.shape)
 
-    def on_grid(self, grid: Grid) -> np.ndarray:
+    def on_grid(self, grid: geometry.Grid) -> np.ndarray:
         """Mean force at the cell centres, (ny, nz, 2)."""
         return self.mean(grid.centers())
 

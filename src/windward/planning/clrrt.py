@@ -77,7 +77,7 @@ from windward import _kernels
 from windward.belief import DisturbanceBelief
 from windward.quadrotor import QuadrotorParams, rk4_step
 from windward.scenario import Rect
-from windward.world import point_in_obstacle
+from windward.geometry import point_in_obstacle
 
 __all__ = [
     "ESCAPE_EPS_M",

@@ -52,7 +52,8 @@ from windward.planning.global_planner import NoPathError, plan_global
 from windward.planning.trajectory import Trajectory
 from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
 from windward.scenario import Scenario
-from windward.world import DisturbanceField, Grid, field_from_config, occupancy_grid, world_grid
+from windward.geometry import Grid, occupancy_grid, world_grid
+from windward.world import DisturbanceField, field_from_config
 
 __all__ = ["Fleet", "FleetState", "ReferenceCache", "fly_route", "future_positions",
            "LONG_FALLBACK_S"]
@@ -197,7 +198,8 @@ class Fleet:
     --------
     >>> from windward import load_scenario
     >>> s = load_scenario("crossing", ["planning.clrrt.expansions=20"])
-    >>> from windward.world import world_grid, occupancy_grid, field_from_config
+    >>> from windward.geometry import world_grid, occupancy_grid
+    >>> from windward.world import field_from_config
     >>> g = world_grid(s.world)
     >>> fleet = Fleet(s, field_from_config(s.field), g,
     ...               ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m))

@@ -22,7 +22,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from windward.planning.trajectory import Trajectory
 from windward.routing.costs import traversal_graph
-from windward.world import Grid
+from windward.geometry import Grid
 
 __all__ = ["GlobalPlan", "NoPathError", "plan_global", "grid_path", "shortcut"]
 

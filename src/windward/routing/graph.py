@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from windward.routing.costs import _check_maps, _weighted_graph, grid_edges, shortest_costs
-from windward.world import Grid
+from windward.geometry import Grid
 
 __all__ = ["NavigationGraph", "edge_cost_error"]
 
@@ -59,7 +59,7 @@ class NavigationGraph:
     Examples
     --------
     >>> import numpy as np
-    >>> from windward.world import Grid
+    >>> from windward.geometry import Grid
     >>> g = Grid((0, 0), (8, 4), 0.5)
     >>> nav = NavigationGraph(g, np.ones(g.shape, bool), [[0.2, 0.2], [3.8, 0.2], [2, 1.8]], 1, 0)
     >>> A = nav.adjacency(np.zeros(g.shape), [[0.2, 1.8]], [1.0, 1.0, 1.0])
@@ -113,7 +113,7 @@ class NavigationGraph:
     def from_scenario(cls, scenario) -> NavigationGraph:
         """The navigation graph of a scenario: its targets, k_nearest and beta,
         free cells = grid cells not blocked by the obstacles inflated by the vehicle radius."""
-        from windward.world import occupancy_grid, world_grid
+        from windward.geometry import occupancy_grid, world_grid
 
         grid = world_grid(scenario.world)
         free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
