@@ -17,12 +17,12 @@ import numpy as np
 
 from windward import load_scenario
 from windward.belief import belief_from_scenario
+from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning.clrrt import CLRRT, ClosedLoopPropagator, PlanRequest, ValidityChecker
 from windward.planning.executor import Fleet, fly_route
 from windward.planning.global_planner import grid_path, plan_global
 from windward.quadrotor import QuadrotorParams, hover_state
 from windward.routing.costs import traversal_graph
-from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.world import field_from_config
 
 

@@ -17,8 +17,8 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose, assert_array_equal
 
 from windward.belief import DisturbanceBelief, belief_from_scenario
-from windward.scenario import load_scenario
 from windward.geometry import Grid, world_grid
+from windward.scenario import load_scenario
 from windward.world import DisturbanceField
 
 SETTINGS = settings(max_examples=30, deadline=None)

@@ -10,6 +10,7 @@ import pytest
 
 from windward import _kernels, load_scenario
 from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning.clrrt import (
     CLRRT,
     ClosedLoopPropagator,
@@ -26,7 +27,6 @@ from windward.scenario import (
     UniformComponent,
     VortexComponent,
 )
-from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.world import DisturbanceField, field_from_config
 
 PARAMS = QuadrotorParams(0.5, 0.0025, 4.0, 3.0, 0.5, 0.06, 9.0, 0.5)

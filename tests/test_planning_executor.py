@@ -5,8 +5,8 @@ import pytest
 
 from windward import load_scenario
 from windward.belief import belief_from_scenario
-from windward.planning.executor import Fleet, fly_route, future_positions
 from windward.geometry import occupancy_grid, world_grid
+from windward.planning.executor import Fleet, fly_route, future_positions
 from windward.world import field_from_config
 
 FAST = ["planning.clrrt.expansions=60", "planning.clrrt.batch_size=30"]

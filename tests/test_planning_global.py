@@ -5,9 +5,9 @@ import pytest
 
 from windward import load_scenario
 from windward.belief import belief_from_scenario
+from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning.global_planner import NoPathError, grid_path, plan_global
 from windward.routing.costs import grid_path_costs
-from windward.geometry import Grid, occupancy_grid, world_grid
 
 
 def _random_world(seed):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from windward import load_scenario
-from windward.routing import NavigationGraph, edge_cost_error, grid_path_costs
 from windward.geometry import Grid
+from windward.routing import NavigationGraph, edge_cost_error, grid_path_costs
 
 
 def make_graph(seed, k=3, m=9, blocked=0.15):

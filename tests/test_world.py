@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose, assert_array_equal
 from scipy.interpolate import RegularGridInterpolator
 
+from windward.geometry import Grid, occupancy_grid, point_in_obstacle, world_grid
 from windward.scenario import (
     GridComponent,
     JetComponent,
@@ -25,7 +26,6 @@ from windward.scenario import (
     VortexComponent,
     load_scenario,
 )
-from windward.geometry import Grid, occupancy_grid, point_in_obstacle, world_grid
 from windward.world import DisturbanceField, field_from_config
 
 SETTINGS = settings(max_examples=30, deadline=None)

@@ -368,7 +368,7 @@ def append_branches(valid, run, par, start, vel, n_steps, xs, dt, ref, state, no
 def pack_field(field) -> tuple[np.ndarray, np.ndarray]:
     """Pack a :class:`~windward.world.DisturbanceField` into (T, 12) rows and grid values.
 
-    Reads the field's evaluated components (:class:`windward.world.FieldTerm`: kind, parameters, gust
+    Reads the evaluated components (:class:`windward.world.FieldTerm`: kind, parameters, gust
     variance); :func:`field_sample` evaluates them exactly as ``FieldTerm.evaluate`` does.
     """
     rows, chunks = [], []

@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.geometry import occupancy_grid, world_grid
 from windward.planning.executor import Fleet, FleetState
 from windward.routing import NavigationGraph, edge_cost_error, make_strategy
 from windward.scenario import Scenario
-from windward.geometry import occupancy_grid, world_grid
 from windward.world import field_from_config
 
 __all__ = ["STRATEGIES", "Mission", "MissionState", "MissionResult", "run_mission", "mission_rngs"]

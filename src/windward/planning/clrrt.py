@@ -75,9 +75,9 @@ import numpy as np
 
 from windward import _kernels
 from windward.belief import DisturbanceBelief
+from windward.geometry import point_in_obstacle
 from windward.quadrotor import QuadrotorParams, rk4_step
 from windward.scenario import Rect
-from windward.geometry import point_in_obstacle
 
 __all__ = [
     "ESCAPE_EPS_M",

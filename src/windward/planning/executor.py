@@ -39,6 +39,7 @@ import numpy as np
 
 from windward import _kernels
 from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning.clrrt import (
     CLRRT,
     ESCAPE_EPS_M,
@@ -52,7 +53,6 @@ from windward.planning.global_planner import NoPathError, plan_global
 from windward.planning.trajectory import Trajectory
 from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
 from windward.scenario import Scenario
-from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.world import DisturbanceField, field_from_config
 
 __all__ = ["Fleet", "FleetState", "ReferenceCache", "fly_route", "future_positions",

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
+from windward.geometry import Grid
 from windward.planning.trajectory import Trajectory
 from windward.routing.costs import traversal_graph
-from windward.geometry import Grid
 
 __all__ = ["GlobalPlan", "NoPathError", "plan_global", "grid_path", "shortcut"]
 

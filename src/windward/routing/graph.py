@@ -17,8 +17,8 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-from windward.routing.costs import _check_maps, _weighted_graph, grid_edges, shortest_costs
 from windward.geometry import Grid
+from windward.routing.costs import _check_maps, _weighted_graph, grid_edges, shortest_costs
 
 __all__ = ["NavigationGraph", "edge_cost_error"]
 
