@@ -21,8 +21,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from windward.routing import NoRouteError, plan_routes
-from windward.routing.assignment import _validate
-from windward.routing.ortools import ortools_plan
+from windward.routing.ortools import build_model, search_parameters
+from windward.routing.problem import validate_problem
 
 
 def instance(rng, m, n, k=4, delta=20.0, spacing=4.0):
@@ -92,6 +92,33 @@ def quality(rng, trials, ortools_s):
     print(f"assignment router time: median {np.median([x[5] for x in rows]) * 1e3:.2f} ms")
 
 
+def ortools_first_solution(A, starts, goals, time_limit_s: float) -> dict:
+    """OR-Tools' model build time and its search time to the first solution and to the
+    first feasible one (no priced missing edge; None if none within ``time_limit_s``)."""
+    a, s, g, interior = validate_problem(A, starts, goals)
+    t0 = time.perf_counter()
+    model = build_model(a, s, g, interior)
+    routing = model.routing
+    t1 = time.perf_counter()
+    first_feasible: list[float] = []
+    first_any: list[float] = []
+
+    def on_solution():
+        if not first_any:
+            first_any.append(time.perf_counter())
+        if not first_feasible and routing.CostVar().Value() < model.missing_edge_cost:
+            first_feasible.append(time.perf_counter())
+            routing.solver().FinishCurrentSearch()
+
+    routing.AddAtSolutionCallback(on_solution)
+    routing.SolveWithParameters(search_parameters(time_limit_s))
+    return {
+        "build_s": t1 - t0,
+        "first_feasible_s": first_feasible[0] - t1 if first_feasible else None,
+        "first_solution_s": first_any[0] - t1 if first_any else None,
+    }
+
+
 def scaling(rng, sizes, gls_s, feasible_cap_s):
     print(f"\n## scaling: OR-Tools first solution / first feasible solution (capped at "
           f"{feasible_cap_s:g} s) and GLS {gls_s:g} s for cost")
@@ -102,13 +129,7 @@ def scaling(rng, sizes, gls_s, feasible_cap_s):
     for m, n, delta in sizes:
         A, s, g = feasible_instance(rng, m, n, delta)
         ours, t_ours = timed(plan_routes, A, s, g, repeat=3 if m < 1000 else 5)
-        a, ss, gg, interior = _validate(A, s, g)
-        stats: dict = {}
-        try:
-            ortools_plan(a, ss, gg, interior, time_limit_s=feasible_cap_s,
-                         first_solution_only=True, stats=stats)
-        except RuntimeError:
-            pass
+        stats = ortools_first_solution(A, s, g, feasible_cap_s)
         ff = stats.get("first_feasible_s")
         ff_txt = f"{ff * 1e3:.0f}" if ff is not None else f"> {feasible_cap_s * 1e3:.0f}"
         ratio = f"{ff / t_ours:.0f}x" if ff is not None else f"> {feasible_cap_s / t_ours:.0f}x"

@@ -22,14 +22,29 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-__all__ = ["traversal_graph", "grid_path_costs", "grid_edges"]
+__all__ = [
+    "traversal_graph",
+    "grid_path_costs",
+    "grid_edges",
+    "weighted_graph",
+    "check_maps",
+    "shortest_costs",
+]
 
 # (dy, dz) of the 8 neighbours; the four "forward" ones suffice to enumerate each
 # undirected step once, the graph stores both directions.
 _FORWARD_STEPS = ((1, 0), (0, 1), (1, 1), (1, -1))
 
 
-def _check_maps(cost_map, free, cell_size, beta) -> tuple[np.ndarray, np.ndarray]:
+def check_maps(cost_map, free, cell_size, beta) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a cost map and its free mask; returns them as (float, bool) arrays.
+
+    Raises
+    ------
+    ValueError
+        On shape mismatch, a non-boolean mask, negative or non-finite costs, or a
+        bad ``cell_size`` / ``beta``.
+    """
     m = np.asarray(cost_map, dtype=float)
     f = np.asarray(free)
     if m.ndim != 2:
@@ -93,9 +108,12 @@ def grid_edges(free: np.ndarray, cell_size: float) -> tuple[np.ndarray, np.ndarr
     return np.concatenate(a_parts), np.concatenate(b_parts), np.concatenate(len_parts)
 
 
-def _weighted_graph(
+def weighted_graph(
     cost_flat: np.ndarray, edges: tuple[np.ndarray, np.ndarray, np.ndarray], beta: float, n: int
 ) -> sp.csr_matrix:
+    """The symmetric traversal graph over ``n`` cells from precomputed :func:`grid_edges`
+    and a flat (validated) cost map: step a <-> b costs ``length (1 + beta (m_a + m_b) / 2)``.
+    """
     a, b, length = edges
     w = length * (1.0 + beta * 0.5 * (cost_flat[a] + cost_flat[b]))
     rows = np.concatenate([a, b])
@@ -138,8 +156,8 @@ def traversal_graph(cost_map, free, cell_size: float, beta: float) -> sp.csr_mat
     >>> g.shape, g.nnz
     ((4, 4), 12)
     """
-    m, f = _check_maps(cost_map, free, cell_size, beta)
-    return _weighted_graph(m.ravel(), grid_edges(f, float(cell_size)), float(beta), m.size)
+    m, f = check_maps(cost_map, free, cell_size, beta)
+    return weighted_graph(m.ravel(), grid_edges(f, float(cell_size)), float(beta), m.size)
 
 
 def _as_cells(cells, shape: tuple[int, int], name: str) -> np.ndarray:
@@ -220,9 +238,9 @@ def grid_path_costs(cost_map, free, cell_size: float, beta: float, sources, targ
     >>> float(grid_path_costs(np.zeros((3, 3)), free, 0.5, 1.0, [[0, 0]], [[2, 2]])[0, 0])
     1.4142135623730951
     """
-    m, f = _check_maps(cost_map, free, cell_size, beta)
+    m, f = check_maps(cost_map, free, cell_size, beta)
     src = _as_cells(sources, m.shape, "sources")
     dst = _as_cells(targets, m.shape, "targets")
-    graph = _weighted_graph(m.ravel(), grid_edges(f, float(cell_size)), float(beta), m.size)
+    graph = weighted_graph(m.ravel(), grid_edges(f, float(cell_size)), float(beta), m.size)
     nz = m.shape[1]
     return shortest_costs(graph, src[:, 0] * nz + src[:, 1], dst[:, 0] * nz + dst[:, 1])

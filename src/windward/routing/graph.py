@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from windward.geometry import Grid
-from windward.routing.costs import _check_maps, _weighted_graph, grid_edges, shortest_costs
+from windward.routing.costs import check_maps, grid_edges, shortest_costs, weighted_graph
 
 __all__ = ["NavigationGraph", "edge_cost_error"]
 
@@ -161,11 +161,11 @@ class NavigationGraph:
         Row i < m is target i, row m + v is vehicle v. One multi-source Dijkstra
         from the m target cells (symmetric step cost). ``inf`` = unreachable.
         """
-        mp, _ = _check_maps(cost_map, self.free, self.grid.cell_size, self.beta)
+        mp, _ = check_maps(cost_map, self.free, self.grid.cell_size, self.beta)
         if mp.shape != self.grid.shape:
             raise ValueError(f"cost_map shape {mp.shape} must equal the grid's {self.grid.shape}")
         veh = self.vehicle_cells(vehicle_positions) if len(vehicle_positions) else np.zeros(0, int)
-        graph = _weighted_graph(mp.ravel(), self._edges, self.beta, mp.size)
+        graph = weighted_graph(mp.ravel(), self._edges, self.beta, mp.size)
         # always search from the target cells (so every caller sees the same round-off);
         # the step cost is symmetric: cost(cell -> target j) = dist_j(cell)
         src = np.concatenate([self._target_flat, veh])

@@ -42,8 +42,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from windward.routing.assignment import NoRouteError, RoutePlan, plan_routes
 from windward.routing.graph import NavigationGraph
+from windward.routing.problem import NoRouteError, RoutePlan, plan_routes
 
 __all__ = [
     "RoutingDecision",
