@@ -112,3 +112,21 @@ def test_edge_cost_error_contract():
         edge_cost_error(A, np.full((3, 3), np.nan))
     with pytest.raises(ValueError, match="square"):
         edge_cost_error(A, B[:2])
+
+
+def test_graph_snaps_targets_to_cell_centres_as_the_mission_flies():
+    """``show --what graph`` and the mission must draw and fly one graph (issue 10 bug)."""
+    from windward.mission import Mission
+    from windward.scenario import load_scenario
+
+    # target 0 moved off its cell centre (2.25, 2.25), inside the same cell
+    s = load_scenario("paper", ["targets.0.position=[2.1, 2.4]"])
+    cell = s.world.cell_size_m
+    y0, z0 = s.world.bounds.y_min, s.world.bounds.z_min
+    raw = np.array([t.position for t in s.targets], dtype=float)
+    # independent oracle: centre of the cell holding each target
+    expected = np.array([y0, z0]) + (np.floor((raw - [y0, z0]) / cell) + 0.5) * cell
+    assert not np.array_equal(raw, expected)
+    graph = NavigationGraph.from_scenario(s)
+    np.testing.assert_array_equal(graph.targets, expected)
+    np.testing.assert_array_equal(Mission(s, "adaptive", seed=0).graph.targets, graph.targets)

@@ -129,19 +129,12 @@ class Mission:
         self.free = ~occupancy_grid(self.grid, scenario.world.obstacles, scenario.vehicle.radius_m)
         self.truth = field_from_config(scenario.field)
         self.truth_cost_map = np.linalg.norm(self.truth.on_grid(self.grid), axis=-1)
-        # The belief resolves a target only as its grid cell (trace(Sigma_D(v_i)), Sect. 2.2),
-        # so vehicles fly to the centre of that cell: with visit_radius_m <= cell/2 (checked
-        # by the scenario) a visit always observes the cell whose uncertainty it is meant
-        # to reduce. A target on a cell corner would otherwise be "visited" from a
-        # neighbouring cell and stay uncertain for ever.
         raw = np.array([t.position for t in scenario.targets], dtype=float)
-        self.targets = self.grid.center_of(self.grid.cell_of(raw))
-        moved = np.hypot(*(self.targets - raw).T) > 1e-9
-        if moved.any():
-            log.info("targets %s flown to their cell centres", np.flatnonzero(moved).tolist())
+        # the graph snaps the targets to their cell centres (see NavigationGraph)
         self.graph = NavigationGraph(
-            self.grid, self.free, self.targets, scenario.routing.k_nearest, scenario.routing.beta
+            self.grid, self.free, raw, scenario.routing.k_nearest, scenario.routing.beta
         )
+        self.targets = self.graph.targets
         self.truth_target_edges = self.graph.target_adjacency(self.truth_cost_map)
         self.fleet = Fleet(scenario, self.truth, self.grid, self.free)
         self.dt = scenario.mission.dt_s

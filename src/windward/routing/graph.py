@@ -35,7 +35,7 @@ class NavigationGraph:
     free : (ny, nz) bool
         True where a cell is passable (``~occupancy_grid(...)``).
     targets : (m, 2) array_like
-        Target positions (m), vertices 0..m-1.
+        Target positions (m), vertices 0..m-1; snapped to the centres of their cells.
     k : int
         Edges from each vertex to its k nearest targets (Sect. 2.2); capped at
         m - 1 for targets and m for vehicles.
@@ -46,6 +46,8 @@ class NavigationGraph:
     ----------
     m : int
         Number of targets.
+    targets : (m, 2) float ndarray
+        The targets at their cell centres: the points the vehicles fly to.
     neighbors : (m, k') int
         ``neighbors[i]`` = the k' = min(k, m - 1) nearest other targets of target i.
     edge_mask : (m, m) bool
@@ -82,11 +84,21 @@ class NavigationGraph:
             raise ValueError(f"k must be an integer >= 1, got {k}")
         if not (np.isfinite(beta) and beta >= 0):
             raise ValueError(f"beta must be finite and >= 0, got {beta}")
-        self.targets = t
         self.m = len(t)
         self.k = int(k)
         self.beta = float(beta)
         self.target_cells = grid.cell_of(t)
+        # The belief resolves a target only as its grid cell (trace(Sigma_D(v_i)), Sect. 2.2),
+        # so the graph's targets (and the points vehicles fly to) are the centres of their
+        # cells: with visit_radius_m <= cell/2 (checked by the scenario) a visit always
+        # observes the cell whose uncertainty it is meant to reduce. A target on a cell
+        # corner would otherwise be "visited" from a neighbouring cell and stay uncertain
+        # for ever. Snapping here means figures and missions share one graph.
+        self.targets = grid.center_of(self.target_cells)
+        moved = np.hypot(*(self.targets - t).T) > 1e-9
+        if moved.any():
+            log.info("targets %s moved to their cell centres", np.flatnonzero(moved).tolist())
+        t = self.targets
         blocked = ~self.free[self.target_cells[:, 0], self.target_cells[:, 1]]
         if np.any(blocked):
             raise ValueError(f"targets {np.flatnonzero(blocked).tolist()} lie in blocked cells")
