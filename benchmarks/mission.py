@@ -37,7 +37,7 @@ def main() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
     from windward import load_scenario
-    from windward.mission import run_mission
+    from windward.sim.mission import run_mission
 
     scenario = load_scenario(args.scenario)
     run_mission(scenario, args.strategy, args.seed, duration=2.0)  # warm up (JIT, imports)

@@ -19,10 +19,11 @@ from windward import load_scenario
 from windward.belief import belief_from_scenario
 from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning.clrrt import CLRRT, ClosedLoopPropagator, PlanRequest, ValidityChecker
-from windward.planning.executor import Fleet, fly_route
 from windward.planning.global_planner import grid_path, plan_global
 from windward.quadrotor import QuadrotorParams, hover_state
 from windward.routing.costs import traversal_graph
+from windward.sim.fleet import Fleet, fly_route
+from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
 
@@ -121,7 +122,7 @@ def mission_speed(sim_s: float = 60.0, backend: str = "numba"):
     free = ~occupancy_grid(grid, s.world.obstacles, s.vehicle.radius_m)
     fleet = Fleet(s, field_from_config(s.field), grid, free, backend)
     belief = belief_from_scenario(s)
-    rt, rp = (np.random.default_rng(q) for q in np.random.SeedSequence(0).spawn(2))
+    rt, rp = (mission_rngs(0)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
     targets = [s.targets[i].position for i in (3, 7, 0, 5, 9, 1)]
     for i in range(fs.n):

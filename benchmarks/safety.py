@@ -59,7 +59,7 @@ def main() -> None:
     import windward
     from windward import load_scenario
     from windward.geometry import world_grid
-    from windward.mission import run_mission
+    from windward.sim.mission import run_mission
 
     scenario = load_scenario(args.scenario)
     radius = scenario.vehicle.radius_m

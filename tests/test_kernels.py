@@ -18,7 +18,6 @@ from windward.planning.clrrt import (
     ValidityChecker,
     zero_disturbance,
 )
-from windward.planning.executor import Fleet
 from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
 from windward.scenario import (
     GridComponent,
@@ -27,6 +26,8 @@ from windward.scenario import (
     UniformComponent,
     VortexComponent,
 )
+from windward.sim.fleet import Fleet
+from windward.sim.seeds import mission_rngs
 from windward.world import DisturbanceField, field_from_config
 
 PARAMS = QuadrotorParams(0.5, 0.0025, 4.0, 3.0, 0.5, 0.06, 9.0, 0.5)
@@ -327,7 +328,7 @@ def _flight(backend, overrides, n_steps, stepwise=False):
     fleet = Fleet(s, field_from_config(s.field), g,
                   ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
     belief = belief_from_scenario(s)
-    rt, rp = (np.random.default_rng(q) for q in np.random.SeedSequence(3).spawn(2))
+    rt, rp = (mission_rngs(3)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
     for i in range(fs.n - 1):  # the last vehicle keeps hovering (no plan)
         fleet.set_goal(fs, i, s.targets[i + 3].position, belief)

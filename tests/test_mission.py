@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from windward import load_scenario
-from windward.mission import Mission, run_mission
 from windward.rundir import read_parquet
+from windward.sim.mission import Mission, run_mission
 
 SHORT = ["mission.duration_s=6", "mission.record_period_s=0.5"]
 

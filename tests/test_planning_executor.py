@@ -6,7 +6,8 @@ import pytest
 from windward import load_scenario
 from windward.belief import belief_from_scenario
 from windward.geometry import occupancy_grid, world_grid
-from windward.planning.executor import Fleet, fly_route, future_positions
+from windward.sim.fleet import Fleet, fly_route, future_positions
+from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
 FAST = ["planning.clrrt.expansions=60", "planning.clrrt.batch_size=30"]
@@ -21,7 +22,7 @@ def _fleet(overrides=()):
 
 def _run(s, fleet, n_steps, seed=0, stepwise=False):
     belief = belief_from_scenario(s)
-    rt, rp = (np.random.default_rng(q) for q in np.random.SeedSequence(seed).spawn(2))
+    rt, rp = (mission_rngs(seed)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
     for i in range(fs.n):
         fleet.set_goal(fs, i, s.targets[i + 3].position, belief)
@@ -103,7 +104,7 @@ def _fleet_at(starts, goals, overrides=(), seed=0):
     fs = fleet.init_state(np.asarray(starts, dtype=float))
     for i, g in enumerate(goals):
         fleet.set_goal(fs, i, g, belief)
-    rt, rp = (np.random.default_rng(q) for q in np.random.SeedSequence(seed).spawn(2))
+    rt, rp = (mission_rngs(seed)[k] for k in ("truth", "plan"))
     return s, fleet, fs, belief, rt, rp
 
 
@@ -149,7 +150,7 @@ def test_boxed_in_fallback_holds_its_point_against_the_wind(caplog):
     are logged at INFO, and one WARNING once the run exceeds LONG_FALLBACK_S."""
     import logging
 
-    from windward.planning.executor import LONG_FALLBACK_S
+    from windward.sim.fleet import LONG_FALLBACK_S
 
     p, w = np.array([12.0, 5.0]), 0.15
     box = (f"world.obstacles=["
@@ -163,7 +164,7 @@ def test_boxed_in_fallback_holds_its_point_against_the_wind(caplog):
         [box, "planning.disturbance_aware=false",
          f"field.components=[{{type: uniform, force_N: [{wind[0]}, {wind[1]}]}}]"])
     holds = []
-    with caplog.at_level(logging.INFO, logger="windward.planning.executor"):
+    with caplog.at_level(logging.INFO, logger="windward.sim.fleet"):
         for _ in range(10):  # 5 s, one replan each
             fleet.advance(fs, belief, rt, rp, fleet.replan_steps)
             assert fs.plans[0].fallback

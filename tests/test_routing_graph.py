@@ -7,7 +7,8 @@ import pytest
 
 from windward import load_scenario
 from windward.geometry import Grid
-from windward.routing import NavigationGraph, edge_cost_error, grid_path_costs
+from windward.routing import NavigationGraph, grid_path_costs
+from windward.sim.metrics import edge_cost_error
 
 
 def make_graph(seed, k=3, m=9, blocked=0.15):
@@ -116,8 +117,8 @@ def test_edge_cost_error_contract():
 
 def test_graph_snaps_targets_to_cell_centres_as_the_mission_flies():
     """``show --what graph`` and the mission must draw and fly one graph (issue 10 bug)."""
-    from windward.mission import Mission
     from windward.scenario import load_scenario
+    from windward.sim.mission import Mission
 
     # target 0 moved off its cell centre (2.25, 2.25), inside the same cell
     s = load_scenario("paper", ["targets.0.position=[2.1, 2.4]"])

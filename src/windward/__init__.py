@@ -27,8 +27,8 @@ __all__ = [
 # The heavy parts (numba kernels, scipy, the simulator) load on first use, so that
 # ``import windward`` for loading a scenario stays fast.
 _LAZY = {
-    "run_mission": "windward.mission",
-    "MissionResult": "windward.mission",
+    "run_mission": "windward.sim.mission",
+    "MissionResult": "windward.sim.mission",
     "plan_routes": "windward.routing",
     "RoutePlan": "windward.routing",
     "NoRouteError": "windward.routing",

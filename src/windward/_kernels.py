@@ -19,7 +19,7 @@ kernel                        numpy reference
 :func:`clearance`             :meth:`windward.planning.clrrt.ValidityChecker.clearance`
 :func:`tail_shortfall`        ``CLRRT._tail_shortfall``: separation of a held end point
 :func:`collides`              :meth:`windward.planning.clrrt.ValidityChecker.collides`
-:func:`fly_steps`             the numpy loop of :class:`windward.planning.executor.Fleet`
+:func:`fly_steps`             the numpy loop of :class:`windward.sim.fleet.Fleet`
 ============================  ==================================================
 
 Randomness stays with the caller's ``numpy.random.Generator``: kernels take the standard

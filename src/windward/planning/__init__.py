@@ -1,6 +1,10 @@
-"""Per-vehicle trajectory planning (Sect. 3.2): global A*-class planner + spline, CL-RRT,
-and the execution harness the mission loop reuses."""
+"""Per-vehicle trajectory planning (Sect. 3.2): global A*-class planner + spline, CL-RRT.
 
+The execution harness (Fleet, FleetState, fly_route) moved to :mod:`windward.sim.fleet`;
+``windward.planning.Fleet`` etc. still work for one release, with a DeprecationWarning.
+"""
+
+from windward._deprecated import moved
 from windward.planning.clrrt import (
     CLRRT,
     ClosedLoopPropagator,
@@ -9,12 +13,12 @@ from windward.planning.clrrt import (
     ValidityChecker,
     zero_disturbance,
 )
-from windward.planning.executor import Fleet, FleetState, fly_route
 from windward.planning.global_planner import GlobalPlan, NoPathError, plan_global
 from windward.planning.trajectory import Trajectory
 
 __all__ = [
     "CLRRT", "ClosedLoopPropagator", "LocalPlan", "PlanRequest", "ValidityChecker",
-    "zero_disturbance", "Fleet", "FleetState", "fly_route", "GlobalPlan", "NoPathError",
-    "plan_global", "Trajectory",
+    "zero_disturbance", "GlobalPlan", "NoPathError", "plan_global", "Trajectory",
 ]
+
+__getattr__ = moved(__name__, "windward.sim.fleet", ("Fleet", "FleetState", "fly_route"))

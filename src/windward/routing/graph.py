@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from windward.geometry import Grid
 from windward.routing.costs import check_maps, grid_edges, shortest_costs, weighted_graph
 
-__all__ = ["NavigationGraph", "edge_cost_error"]
+__all__ = ["NavigationGraph"]
 
 log = logging.getLogger(__name__)
 
@@ -185,7 +185,8 @@ class NavigationGraph:
 
     def target_adjacency(self, cost_map) -> np.ndarray:
         """Target-only edge weights (m, m): traversal cost on the k-NN edges, inf elsewhere
-        (including the diagonal). The cheap input of :func:`edge_cost_error` (Fig. 8)."""
+        (including the diagonal). The cheap input of the edge cost error (Fig. 8,
+        :func:`windward.sim.metrics.edge_cost_error`)."""
         costs = self.vertex_costs(cost_map, np.zeros((0, 2)))
         return np.where(self.edge_mask, costs[: self.m], np.inf)
 
@@ -256,45 +257,3 @@ class NavigationGraph:
         """
         costs = self.vertex_costs(cost_map, vehicle_positions)
         return self.adjacency_from_costs(costs, vehicle_positions, vertex_weights)
-
-
-def edge_cost_error(A, A_truth) -> float:
-    """Mean absolute edge-cost error over the graph's edges (the paper's Fig. 8 metric).
-
-    Parameters
-    ----------
-    A, A_truth : (N, N) array_like
-        Adjacency matrices of the same graph (inf = no edge), e.g. from the
-        belief and from the true cost map. The diagonal (vertex weights) is ignored.
-
-    Returns
-    -------
-    float
-        mean over off-diagonal entries finite in both of ``|A - A_truth|``.
-
-    Raises
-    ------
-    ValueError
-        If the shapes differ, an entry is NaN, the two disagree on which edges
-        exist, or there is no edge.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> inf = np.inf
-    >>> edge_cost_error([[0, 1.0], [inf, 0]], [[0, 1.5], [inf, 0]])
-    0.5
-    """
-    a = np.asarray(A, dtype=float)
-    b = np.asarray(A_truth, dtype=float)
-    if a.shape != b.shape or a.ndim != 2 or a.shape[0] != a.shape[1]:
-        raise ValueError(f"A {a.shape} and A_truth {b.shape} must be equal square matrices")
-    if np.isnan(a).any() or np.isnan(b).any():
-        raise ValueError("adjacency matrices hold NaN")
-    off = ~np.eye(len(a), dtype=bool)
-    fa, fb = np.isfinite(a) & off, np.isfinite(b) & off
-    if np.any(fa != fb):
-        raise ValueError("A and A_truth disagree on which edges exist")
-    if not fa.any():
-        raise ValueError("the graph has no edge")
-    return float(np.mean(np.abs(a[fa] - b[fa])))

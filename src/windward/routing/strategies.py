@@ -53,12 +53,13 @@ __all__ = [
     "AdaptiveStrategy",
     "RandomStrategy",
     "TourStrategy",
-    "STRATEGY_NAMES",
+    "STRATEGIES",
 ]
 
 log = logging.getLogger(__name__)
 
-STRATEGY_NAMES = ("adaptive", "tour", "random")
+#: The goal-selection strategies (Sect. 3.3 and its two baselines), the one list of names.
+STRATEGIES = ("adaptive", "tour", "random")
 
 
 @dataclass(frozen=True)
@@ -403,5 +404,5 @@ def make_strategy(name: str, scenario, graph: NavigationGraph, rng: np.random.Ge
         raise ValueError(f"{scenario.n_vehicles} vehicles need at least as many targets")
     classes = {"adaptive": AdaptiveStrategy, "tour": TourStrategy, "random": RandomStrategy}
     if name not in classes:
-        raise ValueError(f"strategy must be one of {', '.join(STRATEGY_NAMES)}; got {name!r}")
+        raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}; got {name!r}")
     return classes[name](scenario, graph, rng)

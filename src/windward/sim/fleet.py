@@ -1,0 +1,658 @@
+"""Executing plans: a team of vehicles flying CL-RRT references in the TRUE field.
+
+:class:`Fleet` holds parameters only (Drake's System); :class:`FleetState` is the
+changing state the caller owns (Drake's Context). Per simulation step of
+``mission.dt_s``, for all n vehicles at once:
+
+* every ``mission.replan_period_s`` each vehicle with a goal replans with CL-RRT
+  (all vehicles in one batched call), rooted at its state and committed reference.
+  Each keeps ``planning.clrrt.separation_m`` from the other vehicles' committed
+  predicted trajectories (:func:`future_positions`): those committed before this
+  replan. Then, in vehicle order (priority), a new plan that conflicts with the new
+  plan of a vehicle before it is replanned once against those new plans (the others'
+  of this batch being adapted in their own turn); a vehicle left without a feasible
+  branch falls back (:class:`windward.planning.clrrt.CLRRT`, step 5). Fallbacks are
+  logged at INFO; one WARNING when a vehicle stays in fallback longer than
+  ``LONG_FALLBACK_S``;
+* the true closed loop (RK4, batched over vehicles) flies the committed reference,
+  pushed by a draw of the TRUE field (``truth_field.sample``) held over the step;
+* at the measurement rate each vehicle observes that force plus sensor noise and
+  the shared belief fuses it (``belief.predict`` for the elapsed time, then
+  ``belief.update``, in time order);
+* tracking error = |actual position - position the committed plan predicted|;
+  collisions (entering an inflated obstacle or leaving the bounds) and fallbacks
+  are counted.
+
+Between replans the committed references are known, so they are evaluated once for the
+whole interval (:class:`ReferenceCache`) and the steps run as one compiled loop
+(:func:`windward._kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the numpy
+reference loop instead, with the same draws from the same generators).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from windward import _kernels
+from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.geometry import Grid, occupancy_grid, world_grid
+from windward.planning.clrrt import (
+    CLRRT,
+    ESCAPE_EPS_M,
+    ClosedLoopPropagator,
+    LocalPlan,
+    PlanRequest,
+    ValidityChecker,
+    zero_disturbance,
+)
+from windward.planning.global_planner import NoPathError, plan_global
+from windward.planning.trajectory import Trajectory
+from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
+from windward.scenario import Scenario
+from windward.sim.seeds import mission_rngs
+from windward.world import DisturbanceField, field_from_config
+
+__all__ = ["Fleet", "FleetState", "ReferenceCache", "fly_route", "future_positions",
+           "LONG_FALLBACK_S"]
+
+log = logging.getLogger(__name__)
+
+_GUIDE_POINTS = 12
+_PROGRESS_STEP_S = 0.05
+#: A vehicle in consecutive fallbacks for longer than this (s) is reported once at WARNING.
+LONG_FALLBACK_S = 3.0
+
+
+@dataclass(frozen=True)
+class ReferenceCache:
+    """Committed references of all vehicles at the half steps of steps ``k0 .. k1 - 1``.
+
+    Attributes
+    ----------
+    k0, k1 : int
+        First step covered and the step (a replan instant) where the cache ends.
+    ref : (2 (k1 - k0) + 1, n, 3, 2) ndarray
+        Reference rows (p_d, v_d, a_d) at ``t_k0 + j dt / 2``.
+    pred : (2 (k1 - k0) + 1, n, 2) ndarray
+        Positions the committed plans predicted at the same instants.
+    """
+
+    k0: int
+    k1: int
+    ref: np.ndarray
+    pred: np.ndarray
+
+
+@dataclass
+class FleetState:
+    """The changing state of n vehicles (owned by the caller; :class:`Fleet` mutates it).
+
+    Attributes
+    ----------
+    t : float
+        Simulation time (s).
+    k : int
+        Steps taken.
+    x : (n, 6) ndarray
+        True states.
+    goal : (n, 2) ndarray
+        Current goal of each vehicle (NaN: none, the vehicle hovers).
+    global_trajectories : list of Trajectory or None
+        Each vehicle's current global trajectory (for figures).
+    progress_s : (n,) ndarray
+        Time along its global trajectory of the point nearest the vehicle.
+    plans : list of LocalPlan or None
+        The committed CL-RRT plan of each vehicle (tree and chosen branch, Fig. 5).
+    plan_t0 : (n,) ndarray
+        When each plan was committed (s).
+    hold : (n, 2) ndarray
+        Hover point of vehicles without a plan.
+    replan_due : (n,) bool
+        Replan at the next step regardless of the period (after ``set_goal``).
+    tracking_error : (n,) ndarray
+        Latest |actual - predicted| position (m).
+    tracking_error_sum : (n,) ndarray
+        Sum of tracking errors over the steps flown with a plan (m).
+    tracking_steps : (n,) int ndarray
+        Steps counted in ``tracking_error_sum``.
+    collisions : (n,) int ndarray
+        Collision events so far (entering an inflated obstacle or leaving the bounds).
+    in_collision : (n,) bool ndarray
+    fallbacks : (n,) int ndarray
+        CL-RRT fallbacks so far.
+    replans : int
+        CL-RRT calls so far.
+    pending_dt : float
+        Belief prediction time not yet applied (s).
+    references : ReferenceCache or None
+        The committed references evaluated from some step to the next replan instant
+        (derived from ``plans`` / ``hold``; rebuilt when they change).
+    fallback_since : (n,) ndarray
+        When each vehicle's current run of consecutive fallbacks began (s; NaN: none).
+    fallback_warned : (n,) bool ndarray
+        That run has been reported at WARNING.
+    """
+
+    t: float
+    k: int
+    x: np.ndarray
+    goal: np.ndarray
+    global_trajectories: list
+    progress_s: np.ndarray
+    plans: list
+    plan_t0: np.ndarray
+    hold: np.ndarray
+    replan_due: np.ndarray
+    tracking_error: np.ndarray
+    tracking_error_sum: np.ndarray
+    tracking_steps: np.ndarray
+    collisions: np.ndarray
+    in_collision: np.ndarray
+    fallbacks: np.ndarray
+    replans: int = 0
+    pending_dt: float = 0.0
+    timing: dict = field(default_factory=lambda: {"replan_s": 0.0, "dynamics_s": 0.0})
+    references: ReferenceCache | None = None
+    fallback_since: np.ndarray | None = None
+    fallback_warned: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.fallback_since is None:
+            self.fallback_since = np.full(len(self.x), np.nan)
+        if self.fallback_warned is None:
+            self.fallback_warned = np.zeros(len(self.x), dtype=bool)
+
+    @property
+    def n(self) -> int:
+        return len(self.x)
+
+    @property
+    def mean_tracking_error(self) -> np.ndarray:
+        """(n,) mean tracking error so far (m); NaN for a vehicle that never flew a plan."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return self.tracking_error_sum / self.tracking_steps
+
+
+class Fleet:
+    """Parameters of a team's execution harness: no mutable mission state.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    truth_field : DisturbanceField
+        The TRUE disturbance the vehicles fly in.
+    grid : Grid
+        The planning / belief grid.
+    free : (ny, nz) bool
+        Passable cells (obstacles inflated by the vehicle radius are False).
+    backend : {"numba", "numpy"}
+        ``"numba"`` (default): the flying loop between replans and the CL-RRT rollouts run
+        as compiled kernels (:mod:`windward._kernels`, the true field evaluated exactly);
+        ``"numpy"``: the vectorized numpy reference. Same generator state, same flight
+        (to rounding).
+
+    Examples
+    --------
+    >>> from windward import load_scenario
+    >>> s = load_scenario("crossing", ["planning.clrrt.expansions=20"])
+    >>> from windward.geometry import world_grid, occupancy_grid
+    >>> from windward.world import field_from_config
+    >>> g = world_grid(s.world)
+    >>> fleet = Fleet(s, field_from_config(s.field), g,
+    ...               ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m))
+    >>> fs = fleet.init_state(np.array(s.team.starts))
+    >>> fs.x.shape
+    (1, 6)
+    """
+
+    def __init__(self, scenario: Scenario, truth_field: DisturbanceField, grid: Grid, free,
+                 backend: str = "numba"):
+        if backend not in ("numba", "numpy"):
+            raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
+        self.backend = backend
+        self.scenario = scenario
+        self.truth = truth_field
+        self.grid = grid
+        self.free = np.asarray(free, dtype=bool)
+        if self.free.shape != grid.shape:
+            raise ValueError(f"free mask shape {self.free.shape} != grid shape {grid.shape}")
+        v = scenario.vehicle
+        self.params = QuadrotorParams.from_config(v)
+        c = scenario.planning.clrrt
+        self.checker = ValidityChecker(
+            scenario.world.bounds, tuple(scenario.world.obstacles), v.radius_m, v.max_pitch_rad,
+            c.clearance_m, c.separation_m,
+        )
+        m = scenario.mission
+        self.dt = m.dt_s
+        self.replan_steps = max(1, int(round(m.replan_period_s / m.dt_s)))
+        rate_hz = scenario.belief.measurement_rate_hz
+        self.measure_steps = max(1, int(round(1.0 / (rate_hz * m.dt_s))))
+        self.aware = scenario.planning.disturbance_aware
+        self.sensor_std = v.sensor_noise_std_N
+        # the compiled loop evaluates a DisturbanceField exactly; other fields: numpy loop
+        self._compiled = backend == "numba" and isinstance(truth_field, DisturbanceField)
+        if self._compiled:
+            self._params = self.params.as_array()
+            self._field = _kernels.pack_field(truth_field)
+            self._bounds, self._obstacles = self.checker.packed
+
+    # ------------------------------------------------------------------ state
+
+    def init_state(self, starts) -> FleetState:
+        """n vehicles at rest at ``starts`` (n, 2) m, t = 0, no goals (they hover)."""
+        p = np.asarray(starts, dtype=float).reshape(-1, 2)
+        n = len(p)
+        return FleetState(
+            t=0.0, k=0, x=hover_state(p), goal=np.full((n, 2), np.nan),
+            global_trajectories=[None] * n, progress_s=np.zeros(n), plans=[None] * n,
+            plan_t0=np.zeros(n), hold=p.copy(), replan_due=np.zeros(n, bool),
+            tracking_error=np.zeros(n), tracking_error_sum=np.zeros(n),
+            tracking_steps=np.zeros(n, int), collisions=np.zeros(n, int),
+            in_collision=self.checker.collides(p), fallbacks=np.zeros(n, int),
+        )
+
+    def cost_map(self, belief: DisturbanceBelief) -> np.ndarray:
+        """The cost map the planners use: the belief's, or zeros when disturbance-unaware."""
+        return belief.cost_map() if self.aware else np.zeros(self.grid.shape)
+
+    def set_goal(self, fs: FleetState, i: int, goal_point, belief: DisturbanceBelief) -> FleetState:
+        """Give vehicle ``i`` a global trajectory from where it is to ``goal_point`` (2,) m.
+
+        Unreachable goals are logged and leave the vehicle hovering (no goal).
+        """
+        goal = np.asarray(goal_point, dtype=float).reshape(2)
+        s = self.scenario
+        try:
+            plan = plan_global(
+                self.grid, self.free, self.cost_map(belief), s.routing.beta, fs.x[i, :2], goal,
+                s.planning.nominal_speed_mps, s.planning.max_accel_mps2,
+            )
+        except NoPathError as exc:
+            log.warning("vehicle %d: no global path to %s (%s); hovering", i, goal.tolist(), exc)
+            self._clear_goal(fs, i)
+            return fs
+        fs.goal[i] = goal
+        fs.global_trajectories[i] = plan.trajectory
+        fs.progress_s[i] = 0.0
+        fs.replan_due[i] = True
+        return fs
+
+    def clear_goal(self, fs: FleetState, i: int) -> FleetState:
+        """Vehicle ``i`` drops its goal and hovers where it is."""
+        self._clear_goal(fs, i)
+        return fs
+
+    def _clear_goal(self, fs: FleetState, i: int) -> None:
+        fs.goal[i] = np.nan
+        fs.global_trajectories[i] = None
+        fs.plans[i] = None
+        fs.hold[i] = fs.x[i, :2]
+        fs.references = None
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
+             rng_plan: np.random.Generator) -> FleetState:
+        """Advance all vehicles by one ``mission.dt_s`` (see :meth:`advance`)."""
+        return self.advance(fs, belief, rng_truth, rng_plan, 1)
+
+    def advance(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
+                rng_plan: np.random.Generator, n_steps: int) -> FleetState:
+        """Advance all vehicles by ``n_steps`` steps of ``mission.dt_s``.
+
+        Same result as ``n_steps`` calls of :meth:`step` (the belief's pending prediction is
+        applied before every update and at the end). Mutates and returns ``fs``; mutates
+        ``belief`` (observations are fused into it).
+
+        Raises
+        ------
+        ValueError
+            If the simulated state becomes non-finite.
+        """
+        remaining = int(n_steps)
+        while remaining > 0:
+            if fs.k % self.replan_steps == 0 or fs.replan_due.any():
+                self._replan(fs, belief, rng_plan, due_only=fs.k % self.replan_steps != 0)
+            to_next = self.replan_steps - fs.k % self.replan_steps
+            chunk = min(remaining, to_next)
+            self._fly(fs, belief, rng_truth, chunk)
+            remaining -= chunk
+        if fs.pending_dt > 0:
+            belief.predict(fs.pending_dt)
+            fs.pending_dt = 0.0
+        return fs
+
+    def _replan(self, fs: FleetState, belief, rng_plan, due_only: bool) -> None:
+        started = time.perf_counter()
+        has_goal = ~np.isnan(fs.goal[:, 0])
+        ids = np.flatnonzero(has_goal & (fs.replan_due if due_only else True))
+        fs.replan_due[:] = False
+        if len(ids) == 0:
+            return
+        cfg = self.scenario.planning
+        c = cfg.clrrt
+        requests = []
+        for i in ids:
+            traj: Trajectory = fs.global_trajectories[i]
+            fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], c.horizon_s)
+            ahead = fs.progress_s[i] + np.linspace(0.0, c.horizon_s, _GUIDE_POINTS)
+            guide = traj.position(ahead)
+            root_ref = (
+                fs.plans[i].reference.position(fs.t - fs.plan_t0[i])
+                if fs.plans[i] is not None else fs.x[i, :2].copy()
+            )
+            requests.append(PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide))
+        sampler = belief.sample if self.aware else zero_disturbance
+        g = self.grid
+        planner = CLRRT(
+            ClosedLoopPropagator(self.params, sampler, c.rollout_dt_s, g.extent, self.backend),
+            self.checker, cfg.nominal_speed_mps, expansions=c.expansions,
+            batch_size=c.batch_size, sample_std_m=c.sample_std_m, segment_s=c.segment_s,
+            max_saturation_s=c.max_saturation_s,
+            fallback_horizon_s=max(self.scenario.mission.replan_period_s, c.rollout_dt_s),
+            wall_clock_budget_s=c.wall_clock_budget_s, accel_mps2=cfg.max_accel_mps2,
+        )
+        # the others' plans committed before this replan, time-aligned on the rollout step
+        rdt = c.rollout_dt_s
+        future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt)
+        every = np.arange(fs.n)
+        requests = [replace(r, others=future[every != i]) for r, i in
+                    zip(requests, ids, strict=True)]
+        plans = planner.plan(requests, rng_plan)
+        # priority within the batch: a plan conflicting with an earlier vehicle's new plan
+        # is replanned against the new plans (one single-vehicle call, rare)
+        new_plans = list(fs.plans)
+        new_t0 = fs.plan_t0.copy()
+        new_t0[ids] = fs.t
+        for i, plan in zip(ids, plans, strict=True):
+            new_plans[i] = plan
+        for a, i in enumerate(ids):
+            earlier = ids[:a]
+            if len(earlier) == 0 or new_plans[i].fallback:
+                continue
+            sep = self.checker.separation_m
+            if all(_far_apart(new_plans[i], new_plans[j], sep) for j in earlier):
+                continue  # their predicted paths' boxes are farther apart than sep
+            mine = future_positions([new_plans[i]], fs.t, fs.x[i : i + 1, :2], fs.t, rdt)[0]
+            theirs = future_positions([new_plans[j] for j in earlier], new_t0[earlier],
+                                      fs.hold[earlier], fs.t, rdt)
+            if not _conflicts(mine, theirs, self.checker.separation_m):
+                continue
+            future = future_positions(new_plans, new_t0, fs.hold, fs.t, rdt)
+            retry = replace(requests[a], others=future[every != i])
+            new_plans[i] = planner.plan([retry], rng_plan)[0]
+            log.debug("vehicle %d at t = %.2f s: replanned after a conflict with %s", i, fs.t,
+                      earlier.tolist())
+        fs.references = None
+        for i in ids:
+            plan = new_plans[i]
+            fs.plans[i] = plan
+            fs.plan_t0[i] = fs.t
+            if not plan.fallback:
+                fs.fallback_since[i] = np.nan
+                fs.fallback_warned[i] = False
+                continue
+            fs.fallbacks[i] += 1
+            if np.isnan(fs.fallback_since[i]):
+                fs.fallback_since[i] = fs.t
+            log.info("vehicle %d at t = %.2f s: CL-RRT fallback (%s, violation %.3f m)", i, fs.t,
+                     "hover" if len(plan.reference.times) == 1 else "escape", plan.violation)
+            since = fs.fallback_since[i]
+            if fs.t - since > LONG_FALLBACK_S and not fs.fallback_warned[i]:
+                fs.fallback_warned[i] = True
+                log.warning("vehicle %d: in CL-RRT fallback since t = %.2f s (%.1f s) at %s",
+                            i, since, fs.t - since, np.round(fs.x[i, :2], 3).tolist())
+        fs.replans += 1
+        fs.timing["replan_s"] += time.perf_counter() - started
+
+    @staticmethod
+    def _progress(traj: Trajectory, position, previous: float, horizon: float) -> float:
+        """Time along ``traj`` of the point nearest ``position``, searched forward of
+        ``previous`` within two horizons (monotone, so loops do not jump back)."""
+        window = np.arange(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
+                           _PROGRESS_STEP_S)
+        if len(window) == 0:
+            return float(min(previous, traj.duration))
+        d = np.linalg.norm(traj.position(window) - position, axis=-1)
+        return float(window[int(np.argmin(d))])
+
+    def _references(self, fs: FleetState, times: np.ndarray):
+        """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times."""
+        n = fs.n
+        ref = np.zeros((len(times), n, 3, 2))
+        pred = np.empty((len(times), n, 2))
+        for i in range(n):
+            plan: LocalPlan | None = fs.plans[i]
+            if plan is None:
+                ref[:, i, 0, :] = fs.hold[i]
+                pred[:, i] = fs.hold[i]
+            else:
+                rel = times - fs.plan_t0[i]
+                ref[:, i] = plan.reference.reference(rel)
+                pred[:, i] = plan.predicted_position(rel)
+        return ref, pred
+
+    def _cached_references(self, fs: FleetState, chunk: int) -> tuple[ReferenceCache, int]:
+        """The reference cache covering steps ``fs.k .. fs.k + chunk - 1`` and the half-step
+        row of ``fs.k`` in it; rebuilt up to the next replan instant when it does not cover
+        them (after a replan or a cleared goal)."""
+        c = fs.references
+        if c is None or not (c.k0 <= fs.k and fs.k + chunk <= c.k1):
+            k1 = fs.k + self.replan_steps - fs.k % self.replan_steps
+            k1 = max(k1, fs.k + chunk)
+            half = fs.t + 0.5 * self.dt * np.arange(2 * (k1 - fs.k) + 1)
+            ref, pred = self._references(fs, half)
+            c = fs.references = ReferenceCache(fs.k, k1, ref, pred)
+        return c, 2 * (fs.k - c.k0)
+
+    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int) -> None:
+        """Fly ``chunk`` steps: true dynamics, observations into the belief, bookkeeping.
+
+        The truth generator gives, per step, the gust draw (n, 2) and, at measurement
+        steps, then the sensor noise (n, 2); both loops consume it in this order.
+        """
+        started = time.perf_counter()
+        dt = self.dt
+        cache, j0 = self._cached_references(fs, chunk)
+        measure = np.arange(fs.k, fs.k + chunk) % self.measure_steps == 0
+        fly = self._fly_compiled if self._compiled else self._fly_numpy
+        obs_points, obs_z, finite = fly(fs, cache, j0, chunk, measure, rng_truth)
+        if not finite:
+            raise ValueError(f"vehicle state became non-finite at t = {fs.t + chunk * dt:.3f} s")
+        # belief: predict up to each observation instant, then fuse it (time order)
+        elapsed = 0
+        obs_steps = np.flatnonzero(measure) if len(obs_points) else ()
+        for j, p, z in zip(obs_steps, obs_points, obs_z, strict=True):
+            belief.predict(fs.pending_dt + (j - elapsed) * dt)
+            fs.pending_dt = 0.0
+            elapsed = j
+            inside = self.grid.contains(p)
+            if inside.all():
+                belief.update(p, z)
+            elif inside.any():
+                belief.update(p[inside], z[inside])
+        fs.pending_dt += (chunk - elapsed) * dt
+        fs.k += chunk
+        fs.t = fs.k * dt
+        fs.timing["dynamics_s"] += time.perf_counter() - started
+
+    def _fly_compiled(self, fs, cache, j0, chunk, measure, rng_truth):
+        """The flying loop as one kernel call (:func:`windward._kernels.fly_steps`)."""
+        n = fs.n
+        draws = rng_truth.standard_normal((chunk + int(measure.sum()), n, 2))
+        x = np.array(fs.x, dtype=float, order="C")
+        flying = np.array([p is not None for p in fs.plans])
+        table, values = self._field
+        in_collision = np.array(fs.in_collision, dtype=bool)
+        fs.tracking_error = np.empty(n)
+        obs_points, obs_z, finite = _kernels.fly_steps(
+            self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values, draws,
+            measure, float(self.sensor_std), self._bounds, self._obstacles,
+            float(self.checker.radius_m), flying, in_collision, fs.collisions,
+            fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error,
+        )
+        fs.x = x
+        fs.in_collision = in_collision
+        return obs_points, obs_z, finite
+
+    def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth):
+        """The numpy reference of the flying loop: RK4 and ``truth.sample`` per step, then
+        tracking error and collisions over the chunk."""
+        n = fs.n
+        x = fs.x
+        ref = cache.ref
+        after = np.empty((chunk, n, 2))
+        obs_points, obs_z = [], []
+        for j in range(chunk):
+            d = self.truth.sample(x[:, :2], rng_truth)
+            if measure[j]:
+                obs_points.append(x[:, :2].copy())
+                obs_z.append(d + self.sensor_std * rng_truth.standard_normal((n, 2)))
+            r = j0 + 2 * j
+            x, _ = rk4_step(self.params, x, ref[r], ref[r + 1], ref[r + 2], d, self.dt)
+            after[j] = x[:, :2]
+        fs.x = x
+        # tracking error against the committed prediction, collisions
+        pred = cache.pred[j0 + 2 : j0 + 2 * chunk + 1 : 2]
+        err = np.linalg.norm(after - pred, axis=-1)  # (chunk, n)
+        flying = np.array([p is not None for p in fs.plans])
+        fs.tracking_error = err[-1]
+        fs.tracking_error_sum += np.where(flying, err.sum(axis=0), 0.0)
+        fs.tracking_steps += np.where(flying, chunk, 0)
+        hit = self.checker.collides(after)
+        entering = hit & ~np.vstack([fs.in_collision[None], hit[:-1]])
+        fs.collisions += entering.sum(axis=0)
+        fs.in_collision = hit[-1]
+        return obs_points, obs_z, bool(np.all(np.isfinite(x)))
+
+
+def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
+    """Predicted positions (n, T, 2) of n vehicles at ``t + k dt``, k = 0 .. T - 1.
+
+    Parameters
+    ----------
+    plans : sequence of LocalPlan or None
+        Each vehicle's committed plan (None: it hovers at its ``hold`` point).
+    plan_t0 : (n,) array_like or float
+        When each plan was committed (s).
+    hold : (n, 2) array_like
+        Hover points of the vehicles without a plan (m).
+    t : float
+        Now (s).
+    dt : float
+        Time step (s), the CL-RRT rollout step.
+
+    Returns
+    -------
+    (n, T, 2) ndarray
+        T covers the longest remaining plan (at least 1); each plan holds its last
+        predicted position after its end (:meth:`LocalPlan.predicted_position`).
+    """
+    n = len(plans)
+    t0 = np.broadcast_to(np.asarray(plan_t0, dtype=float), (n,))
+    hold = np.asarray(hold, dtype=float).reshape(n, 2)
+    remaining = [p.predicted_t[-1] - (t - t0[i]) for i, p in enumerate(plans) if p is not None]
+    steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1
+    tau = dt * np.arange(steps)
+    out = np.empty((n, steps, 2))
+    for i, plan in enumerate(plans):
+        out[i] = hold[i] if plan is None else plan.predicted_position(t - t0[i] + tau)
+    return out
+
+
+def _far_apart(a: LocalPlan, b: LocalPlan, distance: float) -> bool:
+    """The bounding boxes of two plans' predicted positions are more than ``distance``
+    apart (so no two of their points can be closer)."""
+    pa, pb = a.predicted_x[:, :2], b.predicted_x[:, :2]
+    gap = np.maximum(pa.min(axis=0) - pb.max(axis=0), pb.min(axis=0) - pa.max(axis=0))
+    return bool(np.hypot(*np.maximum(gap, 0.0)) > distance)
+
+
+def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> bool:
+    """Whether the (T, 2) predicted positions come closer to any of ``theirs`` (Q, T', 2)
+    (same time grid, each held after its end) than the separation floor of the CL-RRT:
+    min(separation_m, distance at k = 0 - ESCAPE_EPS_M)."""
+    t_len = max(len(mine), theirs.shape[1])
+    a = np.concatenate([mine, np.repeat(mine[-1:], t_len - len(mine), axis=0)])
+    b = np.concatenate([theirs, np.repeat(theirs[:, -1:], t_len - theirs.shape[1], axis=1)],
+                       axis=1)
+    d = np.linalg.norm(a[None] - b, axis=-1)  # (Q, T)
+    floor = np.minimum(separation_m, d[:, 0] - ESCAPE_EPS_M)
+    return bool((d < floor[:, None]).any())
+
+
+def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
+              max_time_s: float | None = None, record: bool = False) -> dict:
+    """Fly one vehicle (the scenario's first start) through ``waypoints`` on :class:`Fleet`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    waypoints : (W, 2) array_like, optional
+        Goals in order (m); default: the scenario's first target.
+    seed : int, optional
+        Default ``scenario.mission.seed``; truth and planner generators are spawned from it.
+    max_time_s : float, optional
+        Time limit (default ``mission.duration_s``).
+    record : bool
+        Also return the executed path, the first global trajectory and the first plan.
+
+    Returns
+    -------
+    dict
+        ``mean_tracking_error`` (m), ``collisions``,
+        ``fallbacks``, ``reached`` (all waypoints within ``routing.visit_radius_m``),
+        ``sim_time_s``, ``wall_time_s``, ``replans``; with ``record``: ``path`` (K, 2),
+        ``global_trajectory``, ``plans`` (list of (t, LocalPlan)), ``belief``.
+    """
+    started = time.perf_counter()
+    seed = scenario.mission.seed if seed is None else int(seed)
+    # the first two of the mission streams: spawn children are indexed, so these are the
+    # generators a mission with this seed uses for its truth and its planner
+    rngs = mission_rngs(seed)
+    rng_truth, rng_plan = rngs["truth"], rngs["plan"]
+    grid = world_grid(scenario.world)
+    free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
+    fleet = Fleet(scenario, field_from_config(scenario.field), grid, free)
+    belief = belief_from_scenario(scenario)
+    fs = fleet.init_state(np.asarray(scenario.team.starts[:1], dtype=float))
+    goals = (np.asarray([scenario.targets[0].position]) if waypoints is None
+             else np.asarray(waypoints, dtype=float).reshape(-1, 2))
+    t_max = scenario.mission.duration_s if max_time_s is None else float(max_time_s)
+    radius = scenario.routing.visit_radius_m
+    path, plans, first_traj = [fs.x[0, :2].copy()], [], None
+    reached = 0
+    for goal in goals:
+        fleet.set_goal(fs, 0, goal, belief)
+        if first_traj is None:
+            first_traj = fs.global_trajectories[0]
+        while fs.t < t_max:
+            fleet.advance(fs, belief, rng_truth, rng_plan, fleet.replan_steps)
+            if record:
+                path.append(fs.x[0, :2].copy())
+                plans.append((fs.plan_t0[0], fs.plans[0]))
+            if np.linalg.norm(fs.x[0, :2] - goal) <= radius and np.linalg.norm(fs.x[0, 3:5]) < 0.3:
+                reached += 1
+                break
+        else:
+            break
+    out = {
+        "mean_tracking_error": float(fs.mean_tracking_error[0]),
+        "collisions": int(fs.collisions[0]),
+        "fallbacks": int(fs.fallbacks[0]),
+        "reached": reached == len(goals),
+        "sim_time_s": fs.t,
+        "wall_time_s": time.perf_counter() - started,
+        "replans": fs.replans,
+        "replan_wall_s": fs.timing["replan_s"],
+        "dynamics_wall_s": fs.timing["dynamics_s"],
+    }
+    if record:
+        out.update(path=np.asarray(path), global_trajectory=first_traj, plans=plans,
+                   belief=belief)
+    return out

@@ -1,0 +1,476 @@
+"""The mission loop: the three levels of the paper's Fig. 1 wired into one simulation.
+
+:class:`Mission` holds the parts and parameters (world, truth, navigation
+graph, fleet executor) and no changing state; :class:`MissionState` holds all
+that changes (time, vehicles, the shared belief, goals and routes, the
+strategy's bookkeeping, the records), and :meth:`Mission.step` advances it by
+one simulation tick (STYLE.md's Drake example). :func:`run_mission` is the
+one-call entry point.
+
+Per tick: every vehicle flies its committed CL-RRT reference in the TRUE field
+and observes it into the shared belief (:class:`windward.planning.executor.Fleet`);
+a vehicle within the visit radius of the next target of its route moves on to
+the one after; when ``n'`` vehicles have reached their goals a routing event
+(Sect. 3.3) re-selects goals, recomputes the edge weights from the current cost
+map and the vertex weights from the current uncertainty, and re-routes every
+vehicle from where it is.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.geometry import occupancy_grid, world_grid
+from windward.routing import STRATEGIES, NavigationGraph, make_strategy
+from windward.scenario import Scenario
+from windward.sim.fleet import Fleet, FleetState
+from windward.sim.metrics import edge_cost_error, min_pair_distance, pair_distances, time_mean
+from windward.sim.seeds import mission_rngs
+from windward.world import field_from_config
+
+__all__ = ["STRATEGIES", "Mission", "MissionState", "MissionResult", "run_mission", "mission_rngs"]
+
+log = logging.getLogger(__name__)
+
+PATH_RECORD_PERIOD_S = 0.1  # executed paths for figures and the replay
+
+
+@dataclass
+class RoutingEvent:
+    """One run of the routing algorithm (a point of the paper's Fig. 8)."""
+
+    t: float
+    arrived: list[int]
+    goals: list[int]
+    routes: list[list[int]]
+    edge_cost_error: float
+    plan_cost: float | None
+    plan_lower_bound: float | None
+    wall_time_s: float
+
+
+@dataclass
+class Snapshot:
+    """What Fig. 7 shows at one instant."""
+
+    t: float
+    cost_map: np.ndarray
+    target_edges: np.ndarray  # (m, m) edge weights on the belief, inf = no edge
+    goals: list[int]
+    routes: list[list[int]]
+    positions: np.ndarray  # (n, 2)
+
+
+@dataclass
+class MissionState:
+    """Everything that changes during a mission."""
+
+    t: float
+    fleet: FleetState
+    belief: DisturbanceBelief
+    strategy: object
+    routes: list[list[int]]  # remaining target indices per vehicle; last = goal
+    goals: list[int]
+    rngs: dict[str, np.random.Generator]
+    tick: int = 0
+    events: list[RoutingEvent] = field(default_factory=list)
+    snapshots: list[Snapshot] = field(default_factory=list)
+    visits: int = 0
+    min_separation: float = np.inf
+    routing_wall_s: float = 0.0
+    global_wall_s: float = 0.0
+    records: dict[str, list] = field(default_factory=dict)
+    paths: list[np.ndarray] = field(default_factory=list)  # (n, 2) every PATH_RECORD_PERIOD_S
+
+
+class Mission:
+    """The parts of a mission for one scenario and strategy (no mutable state).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    strategy : {"adaptive", "tour", "random"}
+        Routing goal selection of Sect. 3.3 (``tour``: manual tour; ``random``:
+        uniformly drawn goals).
+    seed : int
+        Seed of every random stream of the run (see :func:`mission_rngs`).
+    """
+
+    def __init__(self, scenario: Scenario, strategy: str = "adaptive", seed: int = 0):
+        if strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}; got {strategy!r}")
+        self.scenario = scenario
+        self.strategy_name = strategy
+        self.seed = int(seed)
+        self.grid = world_grid(scenario.world)
+        self.free = ~occupancy_grid(self.grid, scenario.world.obstacles, scenario.vehicle.radius_m)
+        self.truth = field_from_config(scenario.field)
+        self.truth_cost_map = np.linalg.norm(self.truth.on_grid(self.grid), axis=-1)
+        raw = np.array([t.position for t in scenario.targets], dtype=float)
+        # the graph snaps the targets to their cell centres (see NavigationGraph)
+        self.graph = NavigationGraph(
+            self.grid, self.free, raw, scenario.routing.k_nearest, scenario.routing.beta
+        )
+        self.targets = self.graph.targets
+        self.truth_target_edges = self.graph.target_adjacency(self.truth_cost_map)
+        self.fleet = Fleet(scenario, self.truth, self.grid, self.free)
+        self.dt = scenario.mission.dt_s
+        self.record_every = max(1, int(round(scenario.mission.record_period_s / self.dt)))
+        self.path_every = max(1, int(round(PATH_RECORD_PERIOD_S / self.dt)))
+        self.visit_radius = scenario.routing.visit_radius_m
+
+    # ------------------------------------------------------------------ state
+
+    def initial_state(self) -> MissionState:
+        """Vehicles at rest at their starts, the prior belief, first routes planned."""
+        rngs = mission_rngs(self.seed)
+        starts = np.array(self.scenario.team.starts, dtype=float)
+        n = len(starts)
+        state = MissionState(
+            t=0.0,
+            fleet=self.fleet.init_state(starts),
+            belief=belief_from_scenario(self.scenario),
+            strategy=make_strategy(self.strategy_name, self.scenario, self.graph, rngs["routing"]),
+            routes=[[] for _ in range(n)],
+            goals=[-1] * n,
+            rngs=rngs,
+        )
+        self._route(state, np.ones(n, dtype=bool))
+        state.snapshots.append(self._snapshot(state))
+        self._record(state)
+        state.paths.append(state.fleet.x[:, :2].copy())
+        return state
+
+    def target_uncertainty(self, state: MissionState) -> np.ndarray:
+        """trace(Sigma_D) at every target, (m,) N^2 (Sect. 2.2)."""
+        return state.belief.uncertainty(self.targets)
+
+    # ------------------------------------------------------------------ routing
+
+    def _route(self, state: MissionState, arrived: np.ndarray) -> None:
+        """A routing event (Sect. 3.3) for the vehicles in ``arrived``."""
+        t0 = time.perf_counter()
+        positions = state.fleet.x[:, :2].copy()
+        cost_map = state.belief.cost_map()
+        decision = state.strategy.route(
+            positions, arrived.copy(), self.target_uncertainty(state), cost_map
+        )
+        m = len(self.targets)
+        if decision.adjacency is not None:
+            # the router's A holds the same target edges (same cost map, same Dijkstra);
+            # edge_cost_error ignores the diagonal (vertex weights)
+            belief_edges = decision.adjacency[:m, :m]
+        else:
+            belief_edges = self.graph.target_adjacency(cost_map)
+        error = edge_cost_error(belief_edges, self.truth_target_edges)
+        old_next = [r[0] if r else None for r in state.routes]
+        state.routes = [list(r) for r in decision.routes]
+        state.goals = list(decision.goals)
+        wall = time.perf_counter() - t0
+        for i, route in enumerate(state.routes):
+            if route[0] != old_next[i]:
+                self._set_goal(state, i, route[0])
+        state.routing_wall_s += wall
+        plan = getattr(decision, "plan", None)
+        state.events.append(
+            RoutingEvent(
+                t=state.t,
+                arrived=[int(i) for i in np.flatnonzero(arrived)],
+                goals=[int(g) for g in state.goals],
+                routes=[[int(v) for v in r] for r in state.routes],
+                edge_cost_error=float(error),
+                plan_cost=None if plan is None else float(plan.cost),
+                plan_lower_bound=None if plan is None else float(plan.lower_bound),
+                wall_time_s=wall,
+            )
+        )
+        log.info("t=%.1f s routing #%d: goals %s, edge cost error %.3f",
+                 state.t, len(state.events), state.goals, error)
+
+    def _visit(self, state: MissionState) -> np.ndarray:
+        """Advance routes past targets within the visit radius; which vehicles reached goals."""
+        pos = state.fleet.x[:, :2]
+        nxt = np.array([r[0] if r else -1 for r in state.routes])
+        d = pos - self.targets[nxt]
+        near = (d[:, 0] ** 2 + d[:, 1] ** 2 <= self.visit_radius**2) | (nxt < 0)
+        arrived = np.zeros(len(state.routes), dtype=bool)
+        if not near.any():  # the common case: one vectorized test per tick
+            return arrived
+        for i in np.flatnonzero(near):
+            route = state.routes[i]
+            moved = False
+            while route and np.hypot(*(pos[i] - self.targets[route[0]])) <= self.visit_radius:
+                route.pop(0)
+                state.visits += 1
+                moved = True
+            if not route:
+                arrived[i] = True
+            elif moved:
+                self._set_goal(state, i, route[0])
+        return arrived
+
+    def _set_goal(self, state: MissionState, i: int, target: int) -> None:
+        """Global planning (Sect. 3.2) for vehicle ``i`` towards ``target``."""
+        t0 = time.perf_counter()
+        state.fleet = self.fleet.set_goal(state.fleet, i, self.targets[target], state.belief)
+        state.global_wall_s += time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ records
+
+    def _snapshot(self, state: MissionState) -> Snapshot:
+        cost_map = state.belief.cost_map()
+        return Snapshot(
+            t=state.t,
+            cost_map=cost_map,
+            target_edges=self.graph.target_adjacency(cost_map),
+            goals=list(state.goals),
+            routes=[list(r) for r in state.routes],
+            positions=state.fleet.x[:, :2].copy(),
+        )
+
+    def _record(self, state: MissionState) -> None:
+        rec = state.records
+        pos = state.fleet.x[:, :2]
+        rec.setdefault("t", []).append(state.t)
+        rec.setdefault("target_uncertainty", []).append(self.target_uncertainty(state))
+        rec.setdefault("positions", []).append(pos.copy())
+        rec.setdefault("tracking_error", []).append(np.asarray(state.fleet.tracking_error).copy())
+        rec.setdefault("pair_distance", []).append(pair_distances(pos))
+        rec.setdefault("goals", []).append(np.array(state.goals))
+
+    # ------------------------------------------------------------------ the tick
+
+    def step(self, state: MissionState) -> MissionState:
+        """Advance the mission by one simulation tick of ``mission.dt_s``."""
+        state.fleet = self.fleet.step(
+            state.fleet, state.belief, state.rngs["truth"], state.rngs["plan"]
+        )
+        state.tick += 1
+        state.t = state.tick * self.dt
+        pos = state.fleet.x[:, :2]
+        if len(pos) > 1:
+            state.min_separation = min(state.min_separation, min_pair_distance(pos))
+        arrived = self._visit(state)
+        if arrived.any():
+            self._route(state, arrived)
+        if state.tick % self.path_every == 0:
+            state.paths.append(pos.copy())
+        if state.tick % self.record_every == 0:
+            self._record(state)
+        return state
+
+    def run(
+        self,
+        duration_s: float | None = None,
+        progress: Callable[[float, float], None] | None = None,
+    ) -> MissionResult:
+        """Run from the initial state for ``duration_s`` (default: the scenario's).
+
+        ``progress(t, duration)`` is called about once per simulated second.
+        """
+        duration = float(duration_s if duration_s is not None else self.scenario.mission.duration_s)
+        if not (np.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be > 0 s, got {duration}")
+        wall0 = time.perf_counter()
+        state = self.initial_state()
+        n_ticks = int(round(duration / self.dt))
+        every = max(1, int(round(1.0 / self.dt)))
+        mid = n_ticks // 2
+        for k in range(1, n_ticks + 1):
+            self.step(state)
+            if k == mid:
+                state.snapshots.append(self._snapshot(state))
+            if progress is not None and k % every == 0:
+                progress(state.t, duration)
+        state.snapshots.append(self._snapshot(state))
+        if state.tick % self.record_every != 0:
+            self._record(state)
+        return MissionResult.from_state(self, state, time.perf_counter() - wall0)
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass
+class MissionResult:
+    """The outcome of a mission: summary metrics, time series, routing events, snapshots.
+
+    Attributes
+    ----------
+    summary : dict
+        ``mean_target_uncertainty`` (time average of the mean trace(Sigma_D) over
+        targets, N^2), ``per_target_mean_uncertainty`` (list in target order),
+        ``edge_cost_error_first`` / ``_last`` (Fig. 8), ``min_vehicle_separation`` (m),
+        ``mean_tracking_error`` (m), ``collisions``, ``fallbacks``,
+        ``routing_iterations``, ``visits``, ``sim_time_s``, ``wall_time_s`` and the
+        wall time spent in each planning level.
+    timeseries : dict of ndarray
+        Per record tick: ``t`` (T,), ``target_uncertainty`` (T, m), ``positions``
+        (T, n, 2), ``tracking_error`` (T, n), ``pair_distance`` (T, n (n-1)/2).
+    events : list of RoutingEvent
+    snapshots : list of Snapshot
+        Start, middle and end of the mission (Fig. 7).
+    paths : (P, n, 2) ndarray
+        Executed positions every ``path_period_s``.
+    path_period_s : float
+    """
+
+    scenario: Scenario
+    strategy: str
+    seed: int
+    summary: dict
+    timeseries: dict
+    events: list
+    snapshots: list
+    paths: np.ndarray
+    truth_cost_map: np.ndarray
+    truth_target_edges: np.ndarray
+    grid: object
+    path_period_s: float = PATH_RECORD_PERIOD_S
+    global_trajectories: list = field(default_factory=list)
+    final_plans: list = field(default_factory=list)
+    final_routes: list = field(default_factory=list)
+
+    @classmethod
+    def from_state(cls, mission: Mission, state: MissionState, wall_time_s: float):
+        rec = {k: np.asarray(v) for k, v in state.records.items()}
+        unc = rec["target_uncertainty"]
+        t = rec["t"]
+        per_target = time_mean(t, unc)
+        fs = state.fleet
+        n = len(state.routes)
+        timers = {
+            "routing_s": state.routing_wall_s,
+            "global_planner_s": state.global_wall_s,
+            "local_planner_s": fs.timing.get("replan_s", 0.0),
+            "dynamics_and_belief_s": fs.timing.get("dynamics_s", 0.0),
+        }
+        summary = {
+            "scenario": mission.scenario.name,
+            "strategy": mission.strategy_name,
+            "seed": mission.seed,
+            "n_vehicles": n,
+            "n_targets": len(mission.targets),
+            "mean_target_uncertainty": float(np.mean(per_target)),
+            "per_target_mean_uncertainty": [float(v) for v in per_target],
+            "final_mean_target_uncertainty": float(unc[-1].mean()),
+            "edge_cost_error_first": state.events[0].edge_cost_error,
+            "edge_cost_error_last": state.events[-1].edge_cost_error,
+            "min_vehicle_separation": float(state.min_separation) if n > 1 else None,
+            "mean_tracking_error": float(np.sum(fs.tracking_error_sum))
+            / max(int(np.sum(fs.tracking_steps)), 1),
+            "collisions": int(np.sum(fs.collisions)),
+            "fallbacks": int(np.sum(fs.fallbacks)),
+            "routing_iterations": len(state.events),
+            "visits": state.visits,
+            "sim_time_s": state.t,
+            "wall_time_s": wall_time_s,
+            "real_time_factor": state.t / wall_time_s if wall_time_s > 0 else None,
+            **{f"time_{k}": float(v) for k, v in timers.items()},
+        }
+        return cls(
+            scenario=mission.scenario,
+            strategy=mission.strategy_name,
+            seed=mission.seed,
+            summary=summary,
+            timeseries=rec,
+            events=state.events,
+            snapshots=state.snapshots,
+            paths=np.asarray(state.paths),
+            truth_cost_map=mission.truth_cost_map,
+            truth_target_edges=mission.truth_target_edges,
+            grid=mission.grid,
+            path_period_s=mission.path_every * mission.dt,
+            global_trajectories=list(fs.global_trajectories),
+            final_plans=list(fs.plans),
+            final_routes=[list(r) for r in state.routes],
+        )
+
+    def timeseries_columns(self) -> dict[str, np.ndarray]:
+        """The time series as flat columns (the ``timeseries.parquet`` table)."""
+        ts = self.timeseries
+        cols = {"t": ts["t"]}
+        m = ts["target_uncertainty"].shape[1]
+        for j in range(m):
+            cols[f"uncertainty_target_{j}"] = ts["target_uncertainty"][:, j]
+        cols["uncertainty_mean"] = ts["target_uncertainty"].mean(axis=1)
+        n = ts["positions"].shape[1]
+        for i in range(n):
+            cols[f"y_{i}"] = ts["positions"][:, i, 0]
+            cols[f"z_{i}"] = ts["positions"][:, i, 1]
+            cols[f"tracking_error_{i}"] = ts["tracking_error"][:, i]
+            cols[f"goal_{i}"] = ts["goals"][:, i]
+        ii, jj = np.triu_indices(n, k=1)
+        for k, (a, b) in enumerate(zip(ii, jj, strict=True)):
+            cols[f"distance_{a}_{b}"] = ts["pair_distance"][:, k]
+        return cols
+
+    def save(self, directory: str | Path, figures: bool = True, replay: bool = True) -> Path:
+        """Write the run directory (DESIGN.md Outputs) atomically; returns its path.
+
+        Raises
+        ------
+        windward.rundir.RunDirError
+            If ``directory`` exists and is not empty, or cannot be created.
+        """
+        from dataclasses import asdict
+
+        from windward import rundir
+
+        with rundir.atomic_run_dir(directory) as tmp:
+            (tmp / "scenario.yaml").write_text(self.scenario.to_yaml(), encoding="utf-8")
+            rundir.write_parquet(tmp / "timeseries.parquet", self.timeseries_columns())
+            rundir.write_json(tmp / "events.json", [asdict(e) for e in self.events])
+            if figures:
+                from windward import plots
+
+                plots.mission_figures(self, tmp / "figures")
+            if replay:
+                from windward import plots
+
+                plots.replay_gif(self, tmp / "replay.gif")
+            rundir.write_json(tmp / "summary.json", self.summary)
+        return Path(directory)
+
+
+def run_mission(
+    scenario: Scenario,
+    strategy: str = "adaptive",
+    seed: int = 0,
+    duration: float | None = None,
+    progress: Callable[[float, float], None] | None = None,
+) -> MissionResult:
+    """Run one persistent-surveillance mission.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`windward.load_scenario`.
+    strategy : {"adaptive", "tour", "random"}
+        Routing goal selection (Sect. 3.3; Fig. 9 compares the three).
+    seed : int
+        Seed of every random stream (gusts, sensor noise, planner samples, random goals).
+    duration : float, optional
+        Simulated seconds; default ``scenario.mission.duration_s``.
+    progress : callable, optional
+        ``progress(t, duration)`` about once per simulated second.
+
+    Returns
+    -------
+    MissionResult
+
+    Examples
+    --------
+    >>> from windward import load_scenario, run_mission
+    >>> r = run_mission(load_scenario("paper"), "adaptive", seed=0, duration=5.0)  # doctest: +SKIP
+    >>> sorted(r.summary)[:3]  # doctest: +SKIP
+    ['collisions', 'edge_cost_error_first', 'edge_cost_error_last']
+    """
+    return Mission(scenario, strategy, seed).run(duration, progress)
