@@ -1,4 +1,4 @@
-"""Executing plans: a team of vehicles flying CL-RRT references in the TRUE field.
+"""The simulator (paper Sect. 4): a team of vehicles flying CL-RRT references in the TRUE field.
 
 :class:`Fleet` holds parameters only (Drake's System); :class:`FleetState` is the
 changing state the caller owns (Drake's Context). Per simulation step of
@@ -282,12 +282,8 @@ class Fleet:
         fs.replan_due[i] = True
         return fs
 
-    def clear_goal(self, fs: FleetState, i: int) -> FleetState:
-        """Vehicle ``i`` drops its goal and hovers where it is."""
-        self._clear_goal(fs, i)
-        return fs
-
     def _clear_goal(self, fs: FleetState, i: int) -> None:
+        """Vehicle ``i`` drops its goal and hovers where it is."""
         fs.goal[i] = np.nan
         fs.global_trajectories[i] = None
         fs.plans[i] = None

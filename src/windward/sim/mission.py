@@ -8,7 +8,7 @@ one simulation tick (STYLE.md's Drake example). :func:`run_mission` is the
 one-call entry point.
 
 Per tick: every vehicle flies its committed CL-RRT reference in the TRUE field
-and observes it into the shared belief (:class:`windward.planning.executor.Fleet`);
+and observes it into the shared belief (:class:`windward.sim.fleet.Fleet`);
 a vehicle within the visit radius of the next target of its route moves on to
 the one after; when ``n'`` vehicles have reached their goals a routing event
 (Sect. 3.3) re-selects goals, recomputes the edge weights from the current cost
