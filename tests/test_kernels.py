@@ -1,6 +1,7 @@
 """Compiled kernels against their numpy references (the oracle), on random batches.
 
-Every kernel in :mod:`windward._kernels` transcribes a numpy reference kept in the
+Every kernel in :mod:`windward.planning.kernels` and :mod:`windward.sim.kernels`
+transcribes a numpy reference kept in the
 package; here both run on the same random inputs (and the same generator state where
 draws are involved) and must agree to ~1e-12, including saturating and edge cases.
 """
@@ -8,9 +9,10 @@ draws are involved) and must agree to ~1e-12, including saturating and edge case
 import numpy as np
 import pytest
 
-from windward import _kernels, load_scenario
+from windward import load_scenario
 from windward.belief import DisturbanceBelief, belief_from_scenario
 from windward.geometry import Grid, occupancy_grid, world_grid
+from windward.planning import kernels as planning_kernels
 from windward.planning.clrrt import (
     CLRRT,
     ClosedLoopPropagator,
@@ -26,6 +28,7 @@ from windward.scenario import (
     UniformComponent,
     VortexComponent,
 )
+from windward.sim import kernels as sim_kernels
 from windward.sim.fleet import Fleet
 from windward.sim.seeds import mission_rngs
 from windward.world import DisturbanceField, field_from_config
@@ -61,7 +64,7 @@ def test_rk4_batch_equals_rk4_step_including_saturation():
     # large reference errors push thrust above F_max and below 0 and the moment to its limit
     d = rng.normal(0, 3.0, (n, 2))
     want, want_sat = rk4_step(PARAMS, x, *refs, d, 0.02)
-    got, got_sat = _kernels.rk4_batch(PARAMS.as_array(), x, *refs, d, 0.02)
+    got, got_sat = planning_kernels.rk4_batch(PARAMS.as_array(), x, *refs, d, 0.02)
     np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
     np.testing.assert_array_equal(got_sat, want_sat)
     assert 0.05 < want_sat.mean() < 0.95  # both clipped and free thrust were exercised
@@ -129,7 +132,7 @@ def test_nearest_nodes_equals_argmin_with_ties_and_counts():
     samples = rng.integers(0, 4, (3, 80, 2)).astype(float) + rng.choice([0, 0.5], (3, 80, 2))
     d2 = np.sum((ref[:, None] - samples[:, :, None]) ** 2, axis=-1)
     d2 = np.where((np.arange(60) < count[:, None])[:, None, :], d2, np.inf)
-    np.testing.assert_array_equal(_kernels.nearest_nodes(ref, count, samples),
+    np.testing.assert_array_equal(planning_kernels.nearest_nodes(ref, count, samples),
                                   np.argmin(d2, axis=2))
 
 
@@ -212,7 +215,7 @@ def test_clearance_kernel_equals_numpy_clearance():
                               0.2, 0.6, 0.25, 0.7)
     points = np.vstack([rng.uniform([-1, -1], [21, 11], (5000, 2)), [[5.5, 1.0], [6.0, 3.5]]])
     bounds, obs = checker.packed
-    np.testing.assert_allclose(_kernels.clearance(bounds, obs, 0.2, points),
+    np.testing.assert_allclose(planning_kernels.clearance(bounds, obs, 0.2, points),
                                checker.clearance(points), rtol=0, atol=ATOL)
 
 
@@ -296,13 +299,14 @@ def test_field_sample_equals_disturbance_field_sample(tmp_path):
     rng = np.random.default_rng(7)
     # inside and well outside the gridded component (its clamped edges), the vortex centre
     points = np.vstack([rng.uniform([-5, -5], [25, 15], (3000, 2)), [[16.5, 6.0]]])
-    table, values = _kernels.pack_field(field)
+    table, values = sim_kernels.pack_field(field)
     want = field.sample(points, np.random.default_rng(8))
-    got = _kernels.field_sample(table, values, points,
+    got = sim_kernels.field_sample(table, values, points,
                                 np.random.default_rng(8).standard_normal(points.shape))
     np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
-    np.testing.assert_allclose(_kernels.field_sample(table, values, points, np.zeros_like(points)),
-                               field.mean(points), rtol=0, atol=ATOL)
+    np.testing.assert_allclose(
+        sim_kernels.field_sample(table, values, points, np.zeros_like(points)),
+        field.mean(points), rtol=0, atol=ATOL)
 
 
 def test_collides_equals_validity_checker(tmp_path):
@@ -314,7 +318,7 @@ def test_collides_equals_validity_checker(tmp_path):
     corner = np.array([6.0, 3.5]) + 0.2 * np.array([np.cos(0.7), np.sin(0.7)])
     points = np.vstack([rng.uniform([-1, -1], [21, 11], (5000, 2)), corner, [[20.0, 10.0]]])
     bounds, obs = checker.packed
-    np.testing.assert_array_equal(_kernels.collides(bounds, obs, 0.2, points),
+    np.testing.assert_array_equal(planning_kernels.collides(bounds, obs, 0.2, points),
                                   checker.collides(points))
 
 
@@ -372,8 +376,8 @@ def test_compiled_step_equals_compiled_advance():
 def test_diverging_flight_raises(tmp_path):
     """A non-finite state is reported (ValueError), never indexed into the gridded field."""
     field = _every_component_field(tmp_path)
-    table, values = _kernels.pack_field(field)
-    got = _kernels.field_sample(table, values, np.array([[np.nan, 1.0]]), np.zeros((1, 2)))
+    table, values = sim_kernels.pack_field(field)
+    got = sim_kernels.field_sample(table, values, np.array([[np.nan, 1.0]]), np.zeros((1, 2)))
     assert np.isnan(got).all()
     s = load_scenario("paper")
     g = world_grid(s.world)

@@ -1,83 +1,37 @@
 """Closed-loop RRT local planner (Kuwata et al. 2009; the paper's Sect. 3.2, Fig. 5).
 
-The planner is built from parts (STYLE.md, OMPL): a :class:`ClosedLoopPropagator`
-(the closed loop of eq. (1) from :mod:`windward.quadrotor` plus a disturbance
-sampler, ``belief.sample`` or zero), a :class:`ValidityChecker` (the world) and,
-per request, a root, a local goal and guide points along the global trajectory.
-It knows nothing of missions.
+:class:`CLRRT` grows one tree per vehicle from its committed state, all vehicles in
+lockstep: sample near the global trajectory ahead, steer a straight reference segment
+from the nearest node, simulate the closed loop of eq. (1) along it with the disturbance
+drawn from the belief (:class:`~windward.planning.propagator.ClosedLoopPropagator`), keep
+the branch when it is valid and keeps the safety margins
+(:class:`~windward.planning.validity.ValidityChecker`, separation from the other vehicles'
+committed plans), and commit to the branch that minimizes time from the root plus time to
+go from its rest point, among those that come to a safe stop. No feasible branch: a
+fallback (hover or a straight escape), never an exception. :meth:`CLRRT.plan` reads top to
+bottom as these steps; each step's detail is in the method that does it.
 
-One replan, for each request (vehicle), reads top to bottom as:
-
-1. Root the tree at the committed state: the vehicle's state and the point of its
-   committed reference at this instant.
-2. Expand in rounds of ``batch_size``, all requests at once: sample a point near
-   the global trajectory ahead (guide points + N(0, sample_std^2), some samples on
-   the local goal's steady reference: the point whose held closed loop settles on the
-   goal, ``goal - D(goal) / kp`` with D the sampler's mean, because the controller has no
-   integral action), take the nearest node (by reference point), steer a straight
-   reference segment from it toward the sample at the nominal speed (at most
-   ``segment_s`` long) and simulate the closed loop along it, drawing the
-   disturbance from the sampler at every rollout step. All branches of a round
-   are one vectorized rollout.
-3. Keep a branch when it stays in bounds and out of the inflated obstacles, within
-   the pitch limit, does not hold thrust at a limit longer than ``max_saturation_s``,
-   keeps a safety margin and keeps apart from the other vehicles:
-
-   * clearance (distance to the obstacles and walls minus the radius) >=
-     ``checker.clearance_m`` at every step, because the real vehicle deviates from the
-     prediction by its tracking error. A root already closer than the margin (gusts
-     pushed it there) lowers its own floor to its clearance minus ``ESCAPE_EPS_M``: a
-     branch may not get closer than the root was, so a vehicle inside the margin can
-     always move out (otherwise every branch would fail from its first step);
-   * distance >= ``checker.separation_m`` from every other vehicle's committed predicted
-     trajectory (``PlanRequest.others``, time-aligned step by step, held after its end),
-     with the same relaxation when the root is already closer.
-4. The best node minimizes its time from the root plus the estimated time to go
-   (:meth:`CLRRT.time_to_go`, from rest) from where its closed loop comes to rest (its
-   reference point held: ``p_d + D / kp``, :meth:`ClosedLoopPropagator.settled`, plus the
-   observed rest error :meth:`CLRRT.rest_bias`; the reference itself when
-   disturbance-unaware) to the local goal, among the nodes whose branch comes to a safe
-   stop (CL-RRT's safety condition, Kuwata et al.): braking to hover at the node's
-   reference point for ``fallback_horizon_s`` passes step 3, and the vehicle held
-   there keeps apart from the others for as long as their predictions run (the
-   ``STOP_CANDIDATES`` best nodes are tried in one rollout). The root-to-node chain is
-   the plan: a piecewise-straight reference and the predicted (simulated) states,
-   braking tail included, so the prediction stays true after the reference ends.
-5. No feasible branch: fall back (logged and counted by the caller), never an
-   exception. The candidates are braking to hover at the committed reference point
-   (``root_ref``: during consecutive fallbacks that is the hold point where the first one
-   began, so the vehicle does not creep with the wind) and ``ESCAPE_DIRECTIONS`` straight
-   escape segments from it; the candidate of least violation (shortfall below the
-   clearance and separation floors; entering a real collision deeper than the root costs
-   ``UNSAFE_PENALTY_M``) is flown; among equally safe ones the one whose end is least
-   short of the full margins (so an escape out of the margin or away from a vehicle
-   beats staying), the hover on full ties.
-
-The default budget is the deterministic number of expansions; an optional wall-clock
-budget stops after the round that exceeds it.
-
-The propagator's ``backend`` selects how the steps run: ``"numba"`` (default) compiled
-kernels (:mod:`windward._kernels`) for the rollout, steering, feasibility and appending;
-``"numpy"`` the vectorized numpy code of this file, their reference. Same generator
-state, same trees.
+The planner is built from parts (STYLE.md, OMPL) once per mission and knows nothing of
+missions; what changes between replans (the requests, the belief's sampler) is passed
+to :meth:`CLRRT.plan`.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from functools import cached_property
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
 
-from windward import _kernels
-from windward.belief import DisturbanceBelief
-from windward.geometry import point_in_obstacle
-from windward.quadrotor import QuadrotorParams, rk4_step
-from windward.scenario import Rect
+from windward.planning.propagator import (
+    ClosedLoopPropagator,
+    DisturbanceSampler,
+    zero_disturbance,
+)
+from windward.planning.validity import ValidityChecker
 
 __all__ = [
     "ESCAPE_EPS_M",
@@ -97,8 +51,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DisturbanceSampler = Callable[[np.ndarray, np.random.Generator], np.ndarray]
-
 #: A root closer than the margin may lose at most this much clearance (m): rounding, not room.
 ESCAPE_EPS_M = 1e-3
 #: Straight escape segments a fallback tries besides hovering (evenly spaced headings).
@@ -112,322 +64,6 @@ STOP_CANDIDATES = 8
 REST_SPEED_MPS = 0.2
 #: Distance to the local goal (m) within which a resting vehicle's rest error is used.
 REST_NEAR_GOAL_M = 1.0
-
-
-def zero_disturbance(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """The disturbance-unaware sampler: zero force (..., 2) at every point."""
-    return np.zeros(np.shape(points))
-
-
-# --------------------------------------------------------------------------- parts
-
-
-@dataclass(frozen=True)
-class ClosedLoopPropagator:
-    """Closed-loop model of eq. (1) driven by straight reference segments and sampled D.
-
-    Parameters
-    ----------
-    params : QuadrotorParams
-    disturbance : callable
-        ``disturbance(points (B, 2), rng) -> (B, 2)`` N, e.g. ``belief.sample`` (points are
-        clipped to ``bounds`` first) or :func:`zero_disturbance`.
-    dt : float
-        Rollout step (s), ``planning.clrrt.rollout_dt_s``.
-    bounds : (y_min, y_max, z_min, z_max)
-        Extent that sample points are clipped into (the belief's grid).
-    backend : {"numba", "numpy"}
-        ``"numba"`` (default) runs the compiled kernel :func:`windward._kernels.rollout_branches`
-        when the sampler is ``belief.sample`` or :func:`zero_disturbance`; ``"numpy"`` (and
-        any other sampler) the vectorized numpy reference. Both give the same result from the
-        same generator state: the kernel applies ``belief.sample``'s ``mean + chol(cov) e``
-        to the standard normals ``e`` the reference would draw.
-    """
-
-    params: QuadrotorParams
-    disturbance: DisturbanceSampler
-    dt: float
-    bounds: tuple[float, float, float, float]
-    backend: str = "numba"
-
-    def __post_init__(self):
-        if self.backend not in ("numba", "numpy"):
-            raise ValueError(f"backend must be 'numba' or 'numpy', got {self.backend!r}")
-
-    @cached_property
-    def _compiled_belief(self):
-        """(aware, belief) when the compiled kernel can stand in for the sampler, else None
-        (fixed for the propagator's lifetime: the belief's arrays are read at every call)."""
-        if self.backend != "numba":
-            return None
-        if self.disturbance is zero_disturbance:
-            return False, None
-        belief = getattr(self.disturbance, "__self__", None)
-        if not (isinstance(belief, DisturbanceBelief)
-                and getattr(self.disturbance, "__func__", None) is DisturbanceBelief.sample):
-            return None
-        y0, y1, z0, z1 = self.bounds
-        if not belief.grid.contains(np.array([[y0, z0], [y1, z1]])).all():
-            return None  # the reference raises cell_of's error for points off the grid
-        return True, belief
-
-    @cached_property
-    def _params_array(self) -> np.ndarray:
-        return self.params.as_array()
-
-    @cached_property
-    def aware(self) -> bool:
-        """True when the sampler is ``belief.sample`` (its mean is known, :meth:`mean_force`)."""
-        belief = getattr(self.disturbance, "__self__", None)
-        return (isinstance(belief, DisturbanceBelief)
-                and getattr(self.disturbance, "__func__", None) is DisturbanceBelief.sample)
-
-    def mean_force(self, points) -> np.ndarray:
-        """Expected disturbance (..., 2) N the sampler draws at the (..., 2) points.
-
-        ``belief.mean_at`` for ``belief.sample`` (points clipped into ``bounds``, as the
-        rollout clips them), zero for :func:`zero_disturbance` or any other sampler (whose
-        mean the planner does not know).
-        """
-        p = np.asarray(points, dtype=float)
-        if not self.aware:
-            return np.zeros(p.shape)
-        belief = self.disturbance.__self__
-        lo, hi, origin, cell, last, on_grid = self._mean_lookup
-        q = np.minimum(np.maximum(p, lo), hi)
-        if not on_grid:
-            return belief.mean_at(q)  # raises cell_of's error for points off the grid
-        # bounds within the grid: Grid.cell_of without its checks
-        idx = np.minimum(((q - origin) / cell).astype(np.intp), last)
-        return belief.mean[idx[..., 0], idx[..., 1]]
-
-    @cached_property
-    def _mean_lookup(self):
-        """(lo, hi, grid origin, cell size, last cell index, bounds on the grid) of the
-        sampler's belief, fixed for the propagator's lifetime."""
-        g = self.disturbance.__self__.grid
-        y0, y1, z0, z1 = self.bounds
-        on_grid = bool(g.contains(np.array([[y0, z0], [y1, z1]])).all())
-        return (np.array([y0, z0]), np.array([y1, z1]), np.asarray(g.origin, dtype=float),
-                float(g.cell_size), np.array(g.shape, dtype=np.intp) - 1, on_grid)
-
-    def settled(self, ref_points, iterations: int = 2) -> np.ndarray:
-        """Where the closed loop comes to rest holding the reference points (..., 2), m.
-
-        At hover on a held reference p_d, eq. (1) balances ``-kp (p - p_d) + D(p) = 0``,
-        so ``p = p_d + D(p) / kp`` with D the sampler's mean (:meth:`mean_force`): the
-        steady offset of a controller without integral action, solved by fixed-point
-        iteration from ``p = p_d`` (exact after one step where D is constant between p_d
-        and p).
-
-        Examples
-        --------
-        >>> from windward import load_scenario
-        >>> from windward.belief import belief_from_scenario
-        >>> s = load_scenario("paper", ["belief.prior.components=[{type: uniform, "
-        ...                             "force_N: [2.0, 0.0]}]"])  # kp = 4 N/m
-        >>> b = belief_from_scenario(s)
-        >>> prop = ClosedLoopPropagator(QuadrotorParams.from_config(s.vehicle), b.sample,
-        ...                             0.05, b.grid.extent)
-        >>> prop.settled(np.array([10.0, 5.0])).tolist()
-        [10.5, 5.0]
-        """
-        p_d = np.asarray(ref_points, dtype=float)
-        p = p_d
-        for _ in range(iterations):
-            p = p_d + self.mean_force(p) / self.params.kp
-        return p
-
-    def steady_reference(self, goals, iterations: int = 2) -> np.ndarray:
-        """The reference points (..., 2) m whose held closed loop settles on ``goals``.
-
-        ``p_d = goal - D(goal) / kp`` (the inverse of :meth:`settled`), refined by
-        ``iterations`` corrections of the remaining settled error ``settled(p_d) - goal``.
-        With the zero sampler it is the goal itself.
-        """
-        goal = np.asarray(goals, dtype=float)
-        p_d = goal - self.mean_force(goal) / self.params.kp
-        for _ in range(iterations):
-            p_d = p_d - (self.settled(p_d) - goal)
-        return p_d
-
-    def rollout(self, x0, ref_start, ref_vel, n_steps, rng: np.random.Generator):
-        """Simulate B branches along straight references, vectorized.
-
-        Branch b follows ``p_d(tau) = ref_start[b] + ref_vel[b] tau`` (v_d = ref_vel, a_d = 0)
-        for ``n_steps[b]`` steps; after that its states repeat the end state.
-
-        Parameters
-        ----------
-        x0 : (B, 6) ndarray
-        ref_start, ref_vel : (B, 2) ndarray, m and m/s
-        n_steps : (B,) int ndarray, >= 1
-        rng : numpy.random.Generator
-            Drives the disturbance sampler: S = max(n_steps) draws of (B, 2), one per step.
-
-        Returns
-        -------
-        states : (S + 1, B, 6) ndarray
-            ``states[0] = x0``; ``states[k] = states[n_steps[b]]`` for k > n_steps[b].
-        saturated : (S, B) bool ndarray
-            Thrust at a limit at the start of each step (False after the branch's end).
-
-        Raises
-        ------
-        ValueError
-            If a state turns non-finite (the sampler cannot place it in a cell).
-        """
-        compiled = self._compiled_belief
-        if compiled is None:
-            return self._rollout_numpy(x0, ref_start, ref_vel, n_steps, rng)
-        aware, belief = compiled
-        x = np.ascontiguousarray(x0, dtype=float)
-        n_steps = np.ascontiguousarray(n_steps, dtype=np.int64)
-        lo = np.array([self.bounds[0], self.bounds[2]])
-        hi = np.array([self.bounds[1], self.bounds[3]])
-        if aware:
-            e = rng.standard_normal((int(n_steps.max()), len(x), 2))
-            mean = np.ascontiguousarray(belief.mean, dtype=float)
-            cov = np.ascontiguousarray(belief.cov, dtype=float)
-            origin = np.asarray(belief.grid.origin, dtype=float)
-            cell = belief.grid.cell_size
-        else:
-            e, mean, cov = np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2))
-            origin, cell = lo, 1.0
-        return _kernels.rollout_branches(
-            self._params_array, x, np.ascontiguousarray(ref_start, dtype=float),
-            np.ascontiguousarray(ref_vel, dtype=float), n_steps, float(self.dt), lo, hi, e,
-            mean, cov, origin, float(cell), aware,
-        )
-
-    def _rollout_numpy(self, x0, ref_start, ref_vel, n_steps, rng):
-        """The numpy reference of :meth:`rollout` (any sampler)."""
-        x = np.asarray(x0, dtype=float)
-        n_steps = np.asarray(n_steps)
-        s_max = int(n_steps.max())
-        dt = self.dt
-        # reference at every half step, (2 S + 1, B, 3, 2)
-        tau = np.arange(2 * s_max + 1)[:, None] * (0.5 * dt)
-        seg_t = n_steps * dt
-        on = tau <= seg_t[None, :] + 1e-12
-        ref = np.zeros((len(tau), len(x), 3, 2))
-        ref[:, :, 0, :] = ref_start + ref_vel * np.minimum(tau, seg_t)[..., None]
-        ref[:, :, 1, :] = np.where(on[..., None], ref_vel, 0.0)
-        lo = np.array([self.bounds[0], self.bounds[2]])
-        hi = np.array([self.bounds[1], self.bounds[3]])
-        states = np.empty((s_max + 1, *x.shape))
-        saturated = np.empty((s_max, len(x)), dtype=bool)
-        states[0] = x
-        aware = self.disturbance is not zero_disturbance
-        zero = np.zeros((len(x), 2))
-        for k in range(s_max):
-            d = self.disturbance(np.clip(x[:, :2], lo, hi), rng) if aware else zero
-            x, saturated[k] = rk4_step(
-                self.params, x, ref[2 * k], ref[2 * k + 1], ref[2 * k + 2], d, dt
-            )
-            states[k + 1] = x
-        # a branch ends after its own steps: repeat its end state
-        k_idx = np.arange(s_max + 1)[:, None]
-        states = states[np.minimum(k_idx, n_steps[None, :]), np.arange(len(x))[None, :]]
-        saturated &= k_idx[:-1] < n_steps[None, :]
-        return states, saturated
-
-
-@dataclass(frozen=True)
-class ValidityChecker:
-    """The world as the planner sees it: bounds, inflated obstacles, pitch limit, margins.
-
-    Parameters
-    ----------
-    bounds : Rect
-        Workspace bounds (m).
-    obstacles : sequence of Rect
-    radius_m : float
-        Vehicle radius; obstacles are inflated by it.
-    max_pitch_rad : float
-    clearance_m : float
-        Safety margin: a feasible branch keeps :meth:`clearance` >= ``clearance_m`` (unless
-        its root is already closer, see :class:`CLRRT`), ``planning.clrrt.clearance_m``.
-    separation_m : float
-        Least distance between the centres of two vehicles' predicted trajectories,
-        ``planning.clrrt.separation_m``.
-    """
-
-    bounds: Rect
-    obstacles: tuple[Rect, ...]
-    radius_m: float
-    max_pitch_rad: float
-    clearance_m: float = 0.0
-    separation_m: float = 0.0
-
-    def __post_init__(self):
-        for name in ("radius_m", "clearance_m", "separation_m"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {value}")
-
-    @cached_property
-    def packed(self) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds (4,) and obstacles (K, 4), rows (y_min, y_max, z_min, z_max), for the
-        compiled kernels."""
-        b = self.bounds
-        return (np.array([b.y_min, b.y_max, b.z_min, b.z_max], dtype=float),
-                _kernels.pack_rects(self.obstacles))
-
-    def collides(self, points) -> np.ndarray:
-        """Bool (...,): the (..., 2) points lie out of bounds or within ``radius_m`` of an
-        obstacle. The executor counts collisions with this same test."""
-        p = np.asarray(points, dtype=float)
-        b = self.bounds
-        out = (p[..., 0] < b.y_min) | (p[..., 0] > b.y_max) | (p[..., 1] < b.z_min) | (
-            p[..., 1] > b.z_max
-        )
-        return out | point_in_obstacle(p, self.obstacles, self.radius_m)
-
-    def clearance(self, points) -> np.ndarray:
-        """Signed clearance of vehicle centres: the gap between body and nearest surface.
-
-        The least of the signed distance (negative inside) to every obstacle rectangle and
-        to the walls of the bounds, minus ``radius_m``. A point with clearance < 0 near an
-        obstacle is within the inflated obstacle (:meth:`collides`); the bounds count as
-        walls here, whereas :meth:`collides` flags only centres outside them.
-
-        Parameters
-        ----------
-        points : (..., 2) array_like
-            Positions (y, z), m.
-
-        Returns
-        -------
-        (...,) ndarray
-            Clearance, m.
-
-        Examples
-        --------
-        >>> from windward.scenario import Rect
-        >>> c = ValidityChecker(Rect(y_min=0, y_max=20, z_min=0, z_max=10),
-        ...                     (Rect(y_min=5, y_max=6, z_min=0, z_max=3.5),), 0.2, 0.6)
-        >>> c.clearance([[5.5, 4.0], [5.5, 3.0]]).round(3).tolist()
-        [0.3, -0.7]
-        """
-        p = np.asarray(points, dtype=float)
-        y, z = p[..., 0], p[..., 1]
-        b = self.bounds
-        c = np.minimum(np.minimum(y - b.y_min, b.y_max - y),
-                       np.minimum(z - b.z_min, b.z_max - z)) - self.radius_m
-        for o in self.obstacles:
-            qy = np.maximum(o.y_min - y, y - o.y_max)
-            qz = np.maximum(o.z_min - z, z - o.z_max)
-            oy = np.maximum(qy, 0.0)
-            oz = np.maximum(qz, 0.0)
-            d = np.sqrt(oy * oy + oz * oz) + np.minimum(np.maximum(qy, qz), 0.0) - self.radius_m
-            c = np.minimum(c, d)
-        return c
-
-    def valid_states(self, states) -> np.ndarray:
-        """Bool (...,): the (..., 6) states are collision-free and within the pitch limit."""
-        s = np.asarray(states, dtype=float)
-        return ~self.collides(s[..., :2]) & (np.abs(s[..., 2]) <= self.max_pitch_rad)
 
 
 @dataclass(frozen=True)
@@ -472,13 +108,13 @@ class PiecewiseLinearReference:
         """Reference rows (p_d, v_d, a_d), shape (..., 3, 2), at absolute times ``t``."""
         t = np.asarray(t, dtype=float)
         out = np.zeros((*t.shape, 3, 2))
-        kt, kp = self.times, self.points
+        kt, knots = self.times, self.points
         if len(kt) == 1:
-            out[..., 0, :] = kp[0]
+            out[..., 0, :] = knots[0]
             return out
-        out[..., 0, 0] = np.interp(t, kt, kp[:, 0])
-        out[..., 0, 1] = np.interp(t, kt, kp[:, 1])
-        slope = np.diff(kp, axis=0) / np.diff(kt)[:, None]
+        out[..., 0, 0] = np.interp(t, kt, knots[:, 0])
+        out[..., 0, 1] = np.interp(t, kt, knots[:, 1])
+        slope = np.diff(knots, axis=0) / np.diff(kt)[:, None]
         piece = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, len(kt) - 2)
         moving = (t >= kt[0]) & (t < kt[-1])
         out[..., 1, :] = np.where(moving[..., None], slope[piece], 0.0)
@@ -551,12 +187,78 @@ class _Limits(NamedTuple):
     n_others: np.ndarray  # (P,) int64
     sep_floor: np.ndarray  # (P, Q) m: min(separation_m, root distance - ESCAPE_EPS_M)
 
+class _Tree(NamedTuple):
+    """The padded trees of one replan over (request, node) (see :meth:`CLRRT._grow`)."""
+
+    ref: np.ndarray  # (P, N, 2) m: each node's reference point
+    state: np.ndarray  # (P, N, 6): the simulated state at the node
+    node_t: np.ndarray  # (P, N) s from the root
+    parent: np.ndarray  # (P, N) int64, -1 for the root
+    sat_run: np.ndarray  # (P, N) s: thrust-saturation run at the node
+    paths: np.ndarray  # (P, N, S + 1, 6): the states along each node's incoming edge
+    steps: np.ndarray  # (P, N) int64: valid length of each edge
+    count: np.ndarray  # (P,) int64: nodes so far
+    tried: np.ndarray  # (1,) int64: samples tried
+
 
 # --------------------------------------------------------------------------- planner
 
 
 class CLRRT:
     """Closed-loop RRT over a batch of requests (one per vehicle), expanded in lockstep.
+
+    One replan, for each request (vehicle):
+
+    1. Root the tree at the committed state: the vehicle's state and the point of its
+       committed reference at this instant.
+    2. Expand in rounds of ``batch_size``, all requests at once (:meth:`_grow`): sample a
+       point near the global trajectory ahead (guide points + N(0, sample_std^2), some
+       samples on the local goal's steady reference: the point whose held closed loop
+       settles on the goal, ``goal - D(goal) / k_p`` with D the sampler's mean, because the
+       controller has no integral action), take the nearest node (by reference point),
+       steer a straight reference segment from it toward the sample at the nominal speed
+       (at most ``segment_s`` long) and simulate the closed loop along it, drawing the
+       disturbance from the sampler at every rollout step. All branches of a round are
+       one vectorized rollout.
+    3. Keep a branch when it stays in bounds and out of the inflated obstacles, within
+       the pitch limit, does not hold thrust at a limit longer than ``max_saturation_s``,
+       keeps a safety margin and keeps apart from the other vehicles (:meth:`_feasible`):
+
+       * clearance (distance to the obstacles and walls minus the radius) >=
+         ``checker.clearance_m`` at every step, because the real vehicle deviates from the
+         prediction by its tracking error. A root already closer than the margin (gusts
+         pushed it there) lowers its own floor to its clearance minus ``ESCAPE_EPS_M``: a
+         branch may not get closer than the root was, so a vehicle inside the margin can
+         always move out (otherwise every branch would fail from its first step);
+       * distance >= ``checker.separation_m`` from every other vehicle's committed
+         predicted trajectory (``PlanRequest.others``, time-aligned step by step, held
+         after its end), with the same relaxation when the root is already closer.
+    4. The best node (:meth:`_choose`) minimizes its time from the root plus the estimated
+       time to go (:meth:`time_to_go`, from rest) from where its closed loop comes to rest
+       (its reference point held: ``p_d + D / k_p``,
+       :meth:`ClosedLoopPropagator.settled`, plus the observed rest error
+       :meth:`rest_bias`; the reference itself when disturbance-unaware) to the local goal,
+       among the nodes whose branch comes to a safe stop (CL-RRT's safety condition,
+       Kuwata et al.): braking to hover at the node's reference point for
+       ``fallback_horizon_s`` passes step 3, and the vehicle held there keeps apart from
+       the others for as long as their predictions run (the ``STOP_CANDIDATES`` best nodes
+       are tried in one rollout). The root-to-node chain is the plan: a piecewise-straight
+       reference and the predicted (simulated) states, braking tail included, so the
+       prediction stays true after the reference ends.
+    5. No feasible branch: fall back (:meth:`_fallback`; logged and counted by the
+       caller), never an exception. The candidates are braking to hover at the committed
+       reference point (``root_ref``: during consecutive fallbacks that is the hold point
+       where the first one began, so the vehicle does not creep with the wind) and
+       ``ESCAPE_DIRECTIONS`` straight escape segments from it; the candidate of least
+       violation (shortfall below the clearance and separation floors; entering a real
+       collision deeper than the root costs ``UNSAFE_PENALTY_M``) is flown; among equally
+       safe ones the one whose end is least short of the full margins (so an escape out of
+       the margin or away from a vehicle beats staying), the hover on full ties.
+
+    The default budget is the deterministic number of expansions; an optional wall-clock
+    budget stops after the round that exceeds it. The array steps run on the propagator's
+    backend (``propagator.ops``, :mod:`windward.planning.backend`), chosen once when the
+    propagator is built.
 
     Parameters
     ----------
@@ -620,6 +322,9 @@ class CLRRT:
         if accel_mps2 is not None and not (np.isfinite(accel_mps2) and accel_mps2 > 0):
             raise ValueError(f"accel_mps2 must be finite and > 0, got {accel_mps2}")
         self.accel_mps2 = None if accel_mps2 is None else float(accel_mps2)
+        # the one backend choice: the propagator's (a planner built without one, e.g. to
+        # evaluate time_to_go, has none)
+        self.ops = getattr(propagator, "ops", None)
 
     def time_to_go(self, distance) -> np.ndarray:
         """Estimated time (s) to fly ``distance`` (...,) m from rest to rest.
@@ -646,8 +351,8 @@ class CLRRT:
     @property
     def max_edge_steps(self) -> int:
         return max(1, int(np.ceil(self.segment_s / self.propagator.dt - 1e-9)))
-
-    def plan(self, requests: Sequence[PlanRequest], rng: np.random.Generator) -> list[LocalPlan]:
+    def plan(self, requests: Sequence[PlanRequest], rng: np.random.Generator,
+             disturbance: DisturbanceSampler | None = None) -> list[LocalPlan]:
         """Replan every request; returns one :class:`LocalPlan` each (same order).
 
         Parameters
@@ -656,33 +361,56 @@ class CLRRT:
         rng : numpy.random.Generator
             The only source of randomness (samples and disturbance draws): same seed,
             same plans.
+        disturbance : callable, optional
+            The sampler of this replan (e.g. ``belief.sample``); default the propagator's.
+            A sampler other than the propagator's replaces it (the propagator is rebuilt
+            once per new sampler, not per call: a mission passes the same belief's).
         """
+        if disturbance is not None:
+            self.use_disturbance(disturbance)
         n_req = len(requests)
         if n_req == 0:
             return []
         started = time.perf_counter()
-        limits = self._limits(requests)
-        dt = self.propagator.dt
-        s_edge = self.max_edge_steps
-        cap = 1 + self.expansions
-        # ---- 1. the trees, padded arrays over (request, node)
-        ref = np.zeros((n_req, cap, 2))
-        state = np.zeros((n_req, cap, 6))
-        node_t = np.zeros((n_req, cap))
-        parent = np.full((n_req, cap), -1, dtype=np.int64)
-        sat_run = np.zeros((n_req, cap))
-        paths = np.zeros((n_req, cap, s_edge + 1, 6))
-        steps = np.zeros((n_req, cap), dtype=np.int64)
-        count = np.ones(n_req, dtype=np.int64)
-        for i, r in enumerate(requests):
-            ref[i, 0] = r.root_ref
-            state[i, 0] = r.root_state
-            paths[i, 0, 0] = r.root_state
+        limits = self._limits(requests)  # the floors of step 3
         goals = np.stack([np.asarray(r.goal, float) for r in requests])
         # goal-directed samples aim at the reference that settles the closed loop on the goal,
         # corrected by the rest error a vehicle at rest near its goal shows
         bias = self.rest_bias(requests)  # (P, 2)
         goal_refs = self.propagator.steady_reference(goals - bias)
+        tree = self._grow(requests, goal_refs, limits, rng, started)  # steps 1 to 3
+        chosen, stops, score = self._choose(tree, goals, bias, limits, rng)  # step 4
+        fallback = self._fallback(requests, [i for i in range(n_req) if i not in chosen],
+                                  limits, rng)  # step 5
+        return [self._local_plan(tree, i, chosen.get(i), stops.get(i), score, fallback.get(i),
+                                 requests[i]) for i in range(n_req)]
+
+    def use_disturbance(self, disturbance: DisturbanceSampler) -> None:
+        """Draw the rollouts' disturbance from ``disturbance`` from now on (the propagator is
+        rebuilt only when the sampler differs from its own: bound methods of one belief
+        compare equal)."""
+        if disturbance != self.propagator.disturbance:
+            self.propagator = replace(self.propagator, disturbance=disturbance)
+            self.ops = self.propagator.ops
+
+    def _grow(self, requests, goal_refs, limits: _Limits, rng, started: float) -> _Tree:
+        """Steps 1 to 3: the trees rooted at the committed states, expanded in rounds."""
+        n_req = len(requests)
+        dt = self.propagator.dt
+        cap = 1 + self.expansions
+        # ---- 1. the trees, padded arrays over (request, node)
+        tree = _Tree(
+            ref=np.zeros((n_req, cap, 2)), state=np.zeros((n_req, cap, 6)),
+            node_t=np.zeros((n_req, cap)), parent=np.full((n_req, cap), -1, dtype=np.int64),
+            sat_run=np.zeros((n_req, cap)),
+            paths=np.zeros((n_req, cap, self.max_edge_steps + 1, 6)),
+            steps=np.zeros((n_req, cap), dtype=np.int64), count=np.ones(n_req, dtype=np.int64),
+            tried=np.zeros(1, dtype=np.int64),
+        )
+        for i, r in enumerate(requests):
+            tree.ref[i, 0] = r.root_ref
+            tree.state[i, 0] = r.root_state
+            tree.paths[i, 0, 0] = r.root_state
         rows = np.arange(n_req)[:, None]
         tried = 0
         # ---- 2. expansions in rounds
@@ -690,43 +418,52 @@ class CLRRT:
             b = min(self.batch_size, self.expansions - tried)
             samples = self._samples(requests, goal_refs, b, rng)  # (P, B, 2)
             # nearest node (by reference point), straight segment toward the sample
-            par, start, vel, n_steps = self._steer(ref, count, samples)  # (P, B, ...)
+            par, start, vel, n_steps = self._steer(tree.ref, tree.count, samples)  # (P, B, ...)
             xs, sat = self.propagator.rollout(
-                state[rows, par].reshape(-1, 6), start.reshape(-1, 2), vel.reshape(-1, 2),
+                tree.state[rows, par].reshape(-1, 6), start.reshape(-1, 2), vel.reshape(-1, 2),
                 n_steps.ravel(), rng,
             )
             # ---- 3. feasibility along each edge's own steps (time-aligned with the others)
             owner = np.repeat(np.arange(n_req), b)
-            t0 = np.rint(node_t[rows, par] / dt).astype(np.int64).ravel()
-            valid, run, _ = self._feasible(xs, sat, n_steps.ravel(), sat_run[rows, par].ravel(),
-                                           owner, t0, limits)
+            t0 = np.rint(tree.node_t[rows, par] / dt).astype(np.int64).ravel()
+            valid, run, _ = self._feasible(xs, sat, n_steps.ravel(),
+                                           tree.sat_run[rows, par].ravel(), owner, t0, limits)
             # ---- append feasible children
             self._append(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
-                         n_steps, xs, (ref, state, node_t, parent, sat_run, paths, steps, count))
+                         n_steps, xs, tree[:8])
             tried += b
             if (
                 self.wall_clock_budget_s is not None
                 and time.perf_counter() - started > self.wall_clock_budget_s
             ):
                 break
-        # ---- 4. best node per request: its branch must come to a safe stop (Kuwata et al.):
-        # braking to hover at its last reference point keeps the floors and, held there,
-        # stays apart from the others; the STOP_CANDIDATES best nodes are tried at once
-        grown = np.arange(cap)[None, :] < count[:, None]
+        tree.tried[0] = tried
+        return tree
+
+    def _choose(self, tree: _Tree, goals, bias, limits: _Limits, rng):
+        """Step 4: the best node of every request whose branch comes to a safe stop.
+
+        Braking to hover at its last reference point keeps the floors and, held there,
+        stays apart from the others (Kuwata et al.); the ``STOP_CANDIDATES`` best nodes are
+        tried at once. Returns {request: node}, {request: braking states (K, 6)} and the
+        (P, N) node scores (inf: not a candidate).
+        """
+        n_req, cap = tree.ref.shape[:2]
+        dt = self.propagator.dt
+        grown = np.arange(cap)[None, :] < tree.count[:, None]
         grown[:, 0] = False  # the root is no plan
         owners, nodes = np.nonzero(grown)
-        tails = self._tail_shortfall(state[owners, nodes, :2],
-                                     np.rint(node_t[owners, nodes] / dt), owners, limits,
+        tails = self._tail_shortfall(tree.state[owners, nodes, :2],
+                                     np.rint(tree.node_t[owners, nodes] / dt), owners, limits,
                                      limits.sep_floor)
         # score by where the closed loop comes to rest after the safe stop (the held
         # reference's settled point), not by where the reference ends
-        rest = self.propagator.settled(ref[owners, nodes]) + bias[owners]
+        rest = self.propagator.settled(tree.ref[owners, nodes]) + bias[owners]
         score = np.full((n_req, cap), np.inf)
         score[owners, nodes] = np.where(
             tails > 0, np.inf,
-            node_t[owners, nodes] + self.time_to_go(np.linalg.norm(rest - goals[owners],
-                                                                   axis=1)))
-        node_score = score
+            tree.node_t[owners, nodes] + self.time_to_go(np.linalg.norm(rest - goals[owners],
+                                                                        axis=1)))
         best_k = np.argsort(score, axis=1, kind="stable")[:, :STOP_CANDIDATES]  # (P, K)
         finite = np.isfinite(np.take_along_axis(score, best_k, axis=1))
         req_idx, slot = np.nonzero(finite)  # request-major, score order within a request
@@ -734,51 +471,52 @@ class CLRRT:
         chosen_node = {}
         stops = {}
         if len(req_idx):
-            t0 = np.rint(node_t[req_idx, node_idx] / dt).astype(np.int64)
-            xs_b, ok, _, _ = self._brake(state[req_idx, node_idx], ref[req_idx, node_idx], t0,
-                                         req_idx, sat_run[req_idx, node_idx], limits, rng,
+            t0 = np.rint(tree.node_t[req_idx, node_idx] / dt).astype(np.int64)
+            xs_b, ok, _, _ = self._brake(tree.state[req_idx, node_idx],
+                                         tree.ref[req_idx, node_idx], t0, req_idx,
+                                         tree.sat_run[req_idx, node_idx], limits, rng,
                                          limits.sep_floor)
             for j in range(len(req_idx)):  # candidates of a request in score order
                 i = int(req_idx[j])
                 if ok[j] and i not in chosen_node:
                     chosen_node[i] = int(node_idx[j])
                     stops[i] = xs_b[1:, j]
-        # ---- 5. fallback
-        plans = []
-        fallback_ids = [i for i in range(n_req) if i not in chosen_node]
-        fallback = self._fallback(requests, fallback_ids, limits, rng)
-        for i in range(n_req):
-            n = count[i]
-            tree_paths = paths[i, :n, :, :2]
-            if i in fallback:
-                ref_i, pt, px, violation = fallback[i]
-                log.debug("CL-RRT: no feasible branch from %s; %s (violation %.3f m)",
-                          np.round(requests[i].root_state[:2], 3).tolist(),
-                          "hover" if len(ref_i.times) == 1 else "escape", violation)
-                plans.append(LocalPlan(ref_i, pt, px, True, np.inf, parent[i, :n].copy(),
-                                       tree_paths, steps[i, :n].copy(), np.array([0]), tried,
-                                       violation))
-                continue
-            best = chosen_node[i]
-            chain = [best]
-            while chain[-1] != 0:
-                chain.append(int(parent[i, chain[-1]]))
-            chain = np.asarray(chain[::-1])
-            reference = PiecewiseLinearReference(node_t[i, chain].copy(), ref[i, chain].copy())
-            pt_parts = [np.zeros(1)]
-            px_parts = [state[i, :1]]
-            for c in chain[1:]:
-                k = steps[i, c]
-                t0 = node_t[i, parent[i, c]]
-                pt_parts.append(t0 + dt * np.arange(1, k + 1))
-                px_parts.append(paths[i, c, 1 : k + 1])
-            pt_parts.append(node_t[i, best] + dt * np.arange(1, len(stops[i]) + 1))
-            px_parts.append(stops[i])
-            score = node_score[i, best]
-            plans.append(LocalPlan(reference, np.concatenate(pt_parts), np.concatenate(px_parts),
-                                   False, float(score), parent[i, :n].copy(),
-                                   tree_paths, steps[i, :n].copy(), chain, tried))
-        return plans
+        return chosen_node, stops, score
+
+    def _local_plan(self, tree: _Tree, i: int, best, stop, score, fallback,
+                    request: PlanRequest) -> LocalPlan:
+        """The :class:`LocalPlan` of request ``i``: the root-to-``best`` chain with its
+        braking tail ``stop``, or the ``fallback`` (reference, t, x, violation)."""
+        dt = self.propagator.dt
+        n = tree.count[i]
+        tried = int(tree.tried[0])
+        tree_paths = tree.paths[i, :n, :, :2]
+        parent = tree.parent
+        if fallback is not None:
+            ref_i, pt, px, violation = fallback
+            log.debug("CL-RRT: no feasible branch from %s; %s (violation %.3f m)",
+                      np.round(request.root_state[:2], 3).tolist(),
+                      "hover" if len(ref_i.times) == 1 else "escape", violation)
+            return LocalPlan(ref_i, pt, px, True, np.inf, parent[i, :n].copy(), tree_paths,
+                             tree.steps[i, :n].copy(), np.array([0]), tried, violation)
+        chain = [best]
+        while chain[-1] != 0:
+            chain.append(int(parent[i, chain[-1]]))
+        chain = np.asarray(chain[::-1])
+        reference = PiecewiseLinearReference(tree.node_t[i, chain].copy(),
+                                             tree.ref[i, chain].copy())
+        pt_parts = [np.zeros(1)]
+        px_parts = [tree.state[i, :1]]
+        for c in chain[1:]:
+            k = tree.steps[i, c]
+            t0 = tree.node_t[i, parent[i, c]]
+            pt_parts.append(t0 + dt * np.arange(1, k + 1))
+            px_parts.append(tree.paths[i, c, 1 : k + 1])
+        pt_parts.append(tree.node_t[i, best] + dt * np.arange(1, len(stop) + 1))
+        px_parts.append(stop)
+        return LocalPlan(reference, np.concatenate(pt_parts), np.concatenate(px_parts),
+                         False, float(score[i, best]), parent[i, :n].copy(),
+                         tree_paths, tree.steps[i, :n].copy(), chain, tried)
 
     def rest_bias(self, requests: Sequence[PlanRequest]) -> np.ndarray:
         """Observed rest error (P, 2) m of each request: the planner's integral action.
@@ -834,23 +572,11 @@ class CLRRT:
         (B, 2) from rollout step ``step`` (B,) on, against the other vehicles of their
         requests ``owner`` (B,) from that step to the end of ``limits.others`` (the plans
         are predicted to hold their last points: CL-RRT's branch ends and the others')."""
-        q_max = limits.others.shape[1]
-        if q_max == 0 or len(pos) == 0:
+        if limits.others.shape[1] == 0 or len(pos) == 0:
             return np.zeros(len(pos))
-        t_len = limits.others.shape[2]
         owner = np.ascontiguousarray(owner, dtype=np.int64)
-        if self.propagator.backend == "numba":
-            return _kernels.tail_shortfall(
-                np.ascontiguousarray(pos, dtype=float),
-                np.ascontiguousarray(step, dtype=np.int64), owner, limits.others,
-                limits.n_others, np.ascontiguousarray(sep_floor, dtype=float))
-        o = limits.others[owner]  # (B, Q, T, 2)
-        d = np.linalg.norm(np.asarray(pos, dtype=float)[:, None, None, :] - o, axis=-1)
-        k = np.arange(t_len)[None, None, :]
-        later = (k >= np.asarray(step)[:, None, None]) | (k == t_len - 1)
-        active = (np.arange(q_max)[None, :] < limits.n_others[owner][:, None])[..., None]
-        short = np.where(later & active, sep_floor[owner][..., None] - d, 0.0)
-        return np.maximum(short.max(axis=(1, 2)), 0.0)
+        return self.ops.tail_shortfall(pos, step, owner, limits.others, limits.n_others,
+                                       sep_floor)
 
     def _steer(self, ref, count, samples):
         """Parent, segment start, reference velocity and step count of every new branch.
@@ -863,21 +589,8 @@ class CLRRT:
         """
         dt = self.propagator.dt
         v = self.nominal_speed
-        if self.propagator.backend == "numba":
-            return _kernels.steer_branches(ref, count, samples, v * self.segment_s, v * dt,
-                                           float(dt), self.max_edge_steps)
-        d2 = np.sum((ref[:, None, :, :] - samples[:, :, None, :]) ** 2, axis=-1)
-        d2 = np.where((np.arange(ref.shape[1]) < count[:, None])[:, None, :], d2, np.inf)
-        par = np.argmin(d2, axis=2)
-        start = ref[np.arange(len(ref))[:, None], par]
-        delta = samples - start
-        length = np.linalg.norm(delta, axis=-1)
-        seg_len = np.minimum(length, v * self.segment_s)
-        n_steps = np.clip(np.ceil(seg_len / (v * dt) - 1e-9).astype(int), 1, self.max_edge_steps)
-        direction = np.where(length[..., None] > 1e-12, delta / np.maximum(length, 1e-12)[
-            ..., None], 0.0)
-        vel = direction * (seg_len / (n_steps * dt))[..., None]
-        return par, start, vel, n_steps
+        return self.ops.steer(ref, count, samples, v * self.segment_s, v * dt, dt,
+                              self.max_edge_steps)
 
     def _append(self, valid, run, par, start, vel, n_steps, xs, trees) -> None:
         """Append the feasible branches (``valid`` (P, B)) to the trees, in sample order.
@@ -885,26 +598,7 @@ class CLRRT:
         ``trees`` = (ref, state, node_t, parent, sat_run, paths, steps, count), the padded
         (P, N, ...) tree arrays, updated in place; ``xs`` (S + 1, P B, 6) the rollout.
         """
-        dt = self.propagator.dt
-        if self.propagator.backend == "numba":
-            _kernels.append_branches(valid, run, par, start, vel, n_steps, xs, float(dt), *trees)
-            return
-        ref, state, node_t, parent, sat_run, paths, steps, count = trees
-        b = valid.shape[1]
-        pos = count[:, None] + np.cumsum(valid, axis=1) - 1
-        pi, bi = np.nonzero(valid)
-        slot = pos[pi, bi]
-        flat = pi * b + bi
-        ns = n_steps[pi, bi]
-        ref[pi, slot] = start[pi, bi] + vel[pi, bi] * (ns * dt)[:, None]
-        state[pi, slot] = xs[ns, flat]
-        node_t[pi, slot] = node_t[pi, par[pi, bi]] + ns * dt
-        parent[pi, slot] = par[pi, bi]
-        sat_run[pi, slot] = run[pi, bi]
-        edge = np.swapaxes(xs[:, flat], 0, 1)  # (F, S+1, 6)
-        paths[pi, slot, : edge.shape[1]] = edge
-        steps[pi, slot] = ns
-        count += valid.sum(axis=1)
+        self.ops.append(valid, run, par, start, vel, n_steps, xs, self.propagator.dt, trees)
 
     def _limits(self, requests) -> _Limits:
         """The clearance floor of every request and the other vehicles it keeps apart from."""
@@ -959,48 +653,11 @@ class CLRRT:
         floors, plus ``UNSAFE_PENALTY_M`` for entering a real collision closer than the
         floor (the fallback's ranking).
         """
-        dt = self.propagator.dt
         owner = np.ascontiguousarray(owner, dtype=np.int64)
         floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
-        if self.propagator.backend == "numba":
-            bounds, obstacles = self.checker.packed
-            return _kernels.branch_feasibility(
-                xs, sat, np.ascontiguousarray(n_steps, dtype=np.int64),
-                np.ascontiguousarray(run0, dtype=float), float(dt), bounds, obstacles,
-                float(self.checker.radius_m), float(self.checker.max_pitch_rad),
-                float(self.max_saturation_s), floor,
-                np.ascontiguousarray(t0_step, dtype=np.int64), owner, limits.others,
-                limits.n_others, limits.sep_floor, float(UNSAFE_PENALTY_M),
-            )
-        k_idx = np.arange(xs.shape[0])[:, None]
-        within = (k_idx >= 1) & (k_idx <= n_steps[None, :])
-        pos = xs[..., :2]
-        hit = self.checker.collides(pos)
-        c = self.checker.clearance(pos)
-        ok = self.checker.valid_states(xs) & (c >= floor[None, :])
-        deficit = floor[None, :] - c
-        unsafe = (hit & (c < floor[None, :]) & within).any(axis=0)
-        q_max = limits.others.shape[1]
-        if q_max:
-            j = np.minimum(t0_step[None, :] + k_idx, limits.others.shape[2] - 1)
-            o = limits.others[owner[None, :], :, j]  # (S + 1, B, Q, 2)
-            dy = pos[..., None, 0] - o[..., 0]
-            dz = pos[..., None, 1] - o[..., 1]
-            sep = np.sqrt(dy * dy + dz * dz)
-            active = np.arange(q_max)[None, None, :] < limits.n_others[owner][None, :, None]
-            sep_floor = limits.sep_floor[owner][None]
-            ok &= ((sep >= sep_floor) | ~active).all(axis=-1)
-            deficit = np.maximum(deficit, np.where(active, sep_floor - sep, -np.inf).max(axis=-1))
-        valid = (ok | ~within).all(axis=0)
-        worst_deficit = np.maximum(np.where(within, deficit, 0.0).max(axis=0), 0.0)
-        violation = worst_deficit + np.where(unsafe, UNSAFE_PENALTY_M, 0.0)
-        run = run0.copy()
-        worst = run.copy()
-        for k in range(xs.shape[0] - 1):
-            active = k < n_steps
-            run = np.where(active, np.where(sat[k], run + dt, 0.0), run)
-            worst = np.maximum(worst, run)
-        return valid & (worst <= self.max_saturation_s + 1e-12), run, violation
+        return self.ops.feasible(xs, sat, n_steps, run0, self.propagator.dt, self.checker,
+                                 self.max_saturation_s, floor, t0_step, owner, limits.others,
+                                 limits.n_others, limits.sep_floor, UNSAFE_PENALTY_M)
 
     def _samples(self, requests, goals, b: int, rng: np.random.Generator) -> np.ndarray:
         """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal."""

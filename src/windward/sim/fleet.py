@@ -25,7 +25,7 @@ changing state the caller owns (Drake's Context). Per simulation step of
 
 Between replans the committed references are known, so they are evaluated once for the
 whole interval (:class:`ReferenceCache`) and the steps run as one compiled loop
-(:func:`windward._kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the numpy
+(:func:`windward.sim.kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the numpy
 reference loop instead, with the same draws from the same generators).
 """
 
@@ -37,7 +37,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from windward import _kernels
 from windward.belief import DisturbanceBelief, belief_from_scenario
 from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning.clrrt import (
@@ -53,6 +52,7 @@ from windward.planning.global_planner import NoPathError, plan_global
 from windward.planning.trajectory import Trajectory
 from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
 from windward.scenario import Scenario
+from windward.sim import kernels
 from windward.sim.seeds import mission_rngs
 from windward.world import DisturbanceField, field_from_config
 
@@ -191,7 +191,7 @@ class Fleet:
         Passable cells (obstacles inflated by the vehicle radius are False).
     backend : {"numba", "numpy"}
         ``"numba"`` (default): the flying loop between replans and the CL-RRT rollouts run
-        as compiled kernels (:mod:`windward._kernels`, the true field evaluated exactly);
+        as compiled kernels (:mod:`windward.sim.kernels`, the true field evaluated exactly);
         ``"numpy"``: the vectorized numpy reference. Same generator state, same flight
         (to rounding).
 
@@ -238,7 +238,7 @@ class Fleet:
         self._compiled = backend == "numba" and isinstance(truth_field, DisturbanceField)
         if self._compiled:
             self._params = self.params.as_array()
-            self._field = _kernels.pack_field(truth_field)
+            self._field = kernels.pack_field(truth_field)
             self._bounds, self._obstacles = self.checker.packed
 
     # ------------------------------------------------------------------ state
@@ -478,7 +478,7 @@ class Fleet:
         fs.timing["dynamics_s"] += time.perf_counter() - started
 
     def _fly_compiled(self, fs, cache, j0, chunk, measure, rng_truth):
-        """The flying loop as one kernel call (:func:`windward._kernels.fly_steps`)."""
+        """The flying loop as one kernel call (:func:`windward.sim.kernels.fly_steps`)."""
         n = fs.n
         draws = rng_truth.standard_normal((chunk + int(measure.sum()), n, 2))
         x = np.array(fs.x, dtype=float, order="C")
@@ -486,7 +486,7 @@ class Fleet:
         table, values = self._field
         in_collision = np.array(fs.in_collision, dtype=bool)
         fs.tracking_error = np.empty(n)
-        obs_points, obs_z, finite = _kernels.fly_steps(
+        obs_points, obs_z, finite = kernels.fly_steps(
             self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values, draws,
             measure, float(self.sensor_std), self._bounds, self._obstacles,
             float(self.checker.radius_m), flying, in_collision, fs.collisions,

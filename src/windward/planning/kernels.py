@@ -1,0 +1,482 @@
+"""Compiled (numba) kernels of the closed loop and of CL-RRT; numpy references beside them.
+
+Each kernel is an exact transcription, scalar by scalar and in the same order of
+operations, of a numpy reference; ``tests/test_kernels.py`` checks every one against it
+to ~1e-12 on random batches:
+
+============================  ==================================================
+kernel                        numpy reference
+============================  ==================================================
+:func:`rk4_batch`             :func:`windward.quadrotor.rk4_step` (eq. 1, limits)
+:func:`rollout_branches`      :meth:`windward.planning.backend.NumpyBackend.rollout`
+                              (``belief.sample`` per step)
+:func:`nearest_nodes`         the nearest-node search of ``NumpyBackend.steer``
+:func:`steer_branches`        :meth:`~windward.planning.backend.NumpyBackend.steer`
+:func:`append_branches`       :meth:`~windward.planning.backend.NumpyBackend.append`
+:func:`branch_feasibility`    :meth:`~windward.planning.backend.NumpyBackend.feasible`
+:func:`clearance`             :meth:`windward.planning.validity.ValidityChecker.clearance`
+:func:`tail_shortfall`        :meth:`~windward.planning.backend.NumpyBackend.tail_shortfall`
+:func:`collides`              :meth:`windward.planning.validity.ValidityChecker.collides`
+============================  ==================================================
+
+:func:`rk4_inplace` and :func:`collides_point` are the one-state forms the simulator's
+flying kernel (:mod:`windward.sim.kernels`) reuses. Randomness stays with the caller's
+``numpy.random.Generator``: kernels take the standard normals ``e`` as an array and apply
+``mean + chol(cov) e`` themselves, so the draws are the very numbers the reference draws.
+All kernels take float64 C-contiguous arrays (int64 counts, bool flags), one signature
+each, cached on disk; ``fastmath`` is off so the arithmetic is the reference's.
+``params`` (9,): mass, inertia, kp, kv, kR, kOmega, max_thrust, max_moment, gravity
+(:meth:`windward.quadrotor.QuadrotorParams.as_array`); obstacles (K, 4) and bounds (4,)
+rows ``(y_min, y_max, z_min, z_max)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = [
+    "rk4_batch",
+    "rk4_inplace",
+    "rollout_branches",
+    "nearest_nodes",
+    "steer_branches",
+    "append_branches",
+    "branch_feasibility",
+    "clearance",
+    "tail_shortfall",
+    "collides",
+    "collides_point",
+    "pack_rects",
+]
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+# --------------------------------------------------------------------------- eq. (1)
+
+
+@_jit
+def _derivative(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, ay, az, dy, dz):
+    """Closed-loop derivative of one state (quadrotor._control + closed_loop_derivative)."""
+    m = pr[0]
+    kp = pr[2]
+    kv = pr[3]
+    g = pr[8]
+    fy = m * ay - kp * (x0 - py) - kv * (x3 - vy)
+    fz = m * (az + g) - kp * (x1 - pz) - kv * (x4 - vz)
+    s = math.sin(x2)
+    c = math.cos(x2)
+    raw = c * fz - s * fy
+    # np.clip(raw, 0, F_max), NaN passes through
+    thrust = raw
+    if raw < 0.0:
+        thrust = 0.0
+    elif raw > pr[6]:
+        thrust = pr[6]
+    saturated = raw != thrust
+    theta_d = math.atan2(-fy, fz)
+    moment = pr[4] * (theta_d - x2) - pr[5] * x5
+    if moment < -pr[7]:
+        moment = -pr[7]
+    elif moment > pr[7]:
+        moment = pr[7]
+    inv_m = 1.0 / m
+    return (
+        x3,
+        x4,
+        x5,
+        (dy - thrust * s) * inv_m,
+        (dz + thrust * c) * inv_m - g,
+        moment * (1.0 / pr[1]),
+        saturated,
+    )
+
+
+@_jit
+def _rk4_scalar(pr, x0, x1, x2, x3, x4, x5, p0y, p0z, v0y, v0z, a0y, a0z, pmy, pmz, vmy, vmz,
+                amy, amz, p1y, p1z, v1y, v1z, a1y, a1z, dy, dz, dt):
+    """One RK4 step of one state (quadrotor.rk4_step): the reference (p, v, a) at t,
+    t + dt/2 and t + dt; returns the next state's six values and the saturation flag
+    at the start of the step."""
+    a0, a1, a2, a3, a4, a5, sat = _derivative(
+        pr, x0, x1, x2, x3, x4, x5, p0y, p0z, v0y, v0z, a0y, a0z, dy, dz
+    )
+    h = 0.5 * dt
+    b0, b1, b2, b3, b4, b5, _ = _derivative(
+        pr, x0 + h * a0, x1 + h * a1, x2 + h * a2, x3 + h * a3, x4 + h * a4, x5 + h * a5,
+        pmy, pmz, vmy, vmz, amy, amz, dy, dz,
+    )
+    c0, c1, c2, c3, c4, c5, _ = _derivative(
+        pr, x0 + h * b0, x1 + h * b1, x2 + h * b2, x3 + h * b3, x4 + h * b4, x5 + h * b5,
+        pmy, pmz, vmy, vmz, amy, amz, dy, dz,
+    )
+    d0, d1, d2, d3, d4, d5, _ = _derivative(
+        pr, x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3, x4 + dt * c4, x5 + dt * c5,
+        p1y, p1z, v1y, v1z, a1y, a1z, dy, dz,
+    )
+    w = dt / 6.0
+    return (
+        x0 + w * (a0 + 2.0 * (b0 + c0) + d0),
+        x1 + w * (a1 + 2.0 * (b1 + c1) + d1),
+        x2 + w * (a2 + 2.0 * (b2 + c2) + d2),
+        x3 + w * (a3 + 2.0 * (b3 + c3) + d3),
+        x4 + w * (a4 + 2.0 * (b4 + c4) + d4),
+        x5 + w * (a5 + 2.0 * (b5 + c5) + d5),
+        sat,
+    )
+
+
+@_jit
+def rk4_inplace(pr, x, r0, rm, r1, dy, dz, dt):
+    """One RK4 step (:func:`_rk4_scalar`) on a (6,) state updated in place; r0, rm, r1
+    are (3, 2) reference rows."""
+    x[0], x[1], x[2], x[3], x[4], x[5], sat = _rk4_scalar(
+        pr, x[0], x[1], x[2], x[3], x[4], x[5],
+        r0[0, 0], r0[0, 1], r0[1, 0], r0[1, 1], r0[2, 0], r0[2, 1],
+        rm[0, 0], rm[0, 1], rm[1, 0], rm[1, 1], rm[2, 0], rm[2, 1],
+        r1[0, 0], r1[0, 1], r1[1, 0], r1[1, 1], r1[2, 0], r1[2, 1], dy, dz, dt,
+    )
+    return sat
+
+
+@_jit
+def rk4_batch(params, x, ref_t0, ref_mid, ref_t1, disturbance, dt):
+    """RK4 step of B states at once: (B, 6), refs (B, 3, 2), D (B, 2) -> x_next, saturated.
+
+    Mirrors :func:`windward.quadrotor.rk4_step` (no broadcasting: all arrays have B rows).
+    """
+    n = x.shape[0]
+    out = x.copy()
+    sat = np.empty(n, dtype=np.bool_)
+    for b in range(n):
+        sat[b] = rk4_inplace(params, out[b], ref_t0[b], ref_mid[b], ref_t1[b],
+                      disturbance[b, 0], disturbance[b, 1], dt)
+    return out, sat
+
+
+# --------------------------------------------------------------------------- CL-RRT rollouts
+
+
+@_jit
+def _belief_draw(p0, p1, lo, hi, origin, cell_size, mean, cov, e0, e1):
+    """belief.sample at np.clip(p, lo, hi): mean + chol(cov) e of the point's cell."""
+    if not (math.isfinite(p0) and math.isfinite(p1)):
+        raise ValueError("rollout: a sample point is not finite (the state diverged)")
+    q0 = min(max(p0, lo[0]), hi[0])
+    q1 = min(max(p1, lo[1]), hi[1])
+    f0 = math.floor((q0 - origin[0]) / cell_size)
+    f1 = math.floor((q1 - origin[1]) / cell_size)
+    ny = mean.shape[0]
+    nz = mean.shape[1]
+    i = min(int(f0), ny - 1)
+    j = min(int(f1), nz - 1)
+    if i < 0 or j < 0:
+        raise ValueError("rollout: a sample point lies outside the belief grid")
+    # belief._chol2, closed form
+    l11 = math.sqrt(cov[i, j, 0, 0])
+    l21 = cov[i, j, 1, 0] / l11
+    v = cov[i, j, 1, 1] - l21 * l21
+    if v < 0.0:
+        v = 0.0
+    l22 = math.sqrt(v)
+    return mean[i, j, 0] + (l11 * e0 + 0.0 * e1), mean[i, j, 1] + (l21 * e0 + l22 * e1)
+
+
+@_jit
+def rollout_branches(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, e, mean, cov, origin,
+                     cell_size, aware):
+    """Roll out B branches along straight references (``NumpyBackend.rollout``).
+
+    Branch b follows ``p_d = ref_start[b] + ref_vel[b] tau`` for ``n_steps[b]`` steps; at
+    each step D is drawn from the belief cell (``mean`` (ny, nz, 2), ``cov`` (ny, nz, 2, 2))
+    holding the state's position clipped to [lo, hi], with the standard normals
+    ``e[k, b]`` (S, B, 2); ``aware`` False means D = 0. Steps after ``n_steps[b]`` repeat
+    the end state (``saturated`` False).
+
+    Returns states (S + 1, B, 6) and saturated (S, B).
+    """
+    n = x0s.shape[0]
+    s_max = 0
+    for b in range(n):
+        s_max = max(s_max, n_steps[b])
+    states = np.empty((s_max + 1, n, 6))
+    saturated = np.zeros((s_max, n), dtype=np.bool_)
+    hdt = 0.5 * dt
+    for b in range(n):
+        x0, x1, x2, x3, x4, x5 = x0s[b, 0], x0s[b, 1], x0s[b, 2], x0s[b, 3], x0s[b, 4], x0s[b, 5]
+        for c in range(6):
+            states[0, b, c] = x0s[b, c]
+        k_end = n_steps[b]
+        seg_t = k_end * dt
+        sy = ref_start[b, 0]
+        sz = ref_start[b, 1]
+        vy = ref_vel[b, 0]
+        vz = ref_vel[b, 1]
+        for k in range(k_end):
+            # reference at tau = (2k + r) dt / 2, r = 0, 1, 2: p_d = start + vel min(tau, T)
+            t0 = (2 * k) * hdt
+            tm = (2 * k + 1) * hdt
+            t1 = (2 * k + 2) * hdt
+            u0 = min(t0, seg_t)
+            um = min(tm, seg_t)
+            u1 = min(t1, seg_t)
+            # v_d = vel while tau <= T (+1e-12), else 0
+            v0y, v0z = (vy, vz) if t0 <= seg_t + 1e-12 else (0.0, 0.0)
+            vmy, vmz = (vy, vz) if tm <= seg_t + 1e-12 else (0.0, 0.0)
+            v1y, v1z = (vy, vz) if t1 <= seg_t + 1e-12 else (0.0, 0.0)
+            dy = 0.0
+            dz = 0.0
+            if aware:
+                dy, dz = _belief_draw(x0, x1, lo, hi, origin, cell_size, mean, cov,
+                                      e[k, b, 0], e[k, b, 1])
+            x0, x1, x2, x3, x4, x5, sat = _rk4_scalar(
+                params, x0, x1, x2, x3, x4, x5,
+                sy + vy * u0, sz + vz * u0, v0y, v0z, 0.0, 0.0,
+                sy + vy * um, sz + vz * um, vmy, vmz, 0.0, 0.0,
+                sy + vy * u1, sz + vz * u1, v1y, v1z, 0.0, 0.0,
+                dy, dz, dt,
+            )
+            saturated[k, b] = sat
+            states[k + 1, b, 0] = x0
+            states[k + 1, b, 1] = x1
+            states[k + 1, b, 2] = x2
+            states[k + 1, b, 3] = x3
+            states[k + 1, b, 4] = x4
+            states[k + 1, b, 5] = x5
+        for k in range(k_end, s_max):
+            for c in range(6):
+                states[k + 1, b, c] = states[k_end, b, c]
+    return states, saturated
+
+
+@_jit
+def nearest_nodes(ref, count, samples):
+    """Index (P, B) of the node nearest each sample among the first ``count[p]`` nodes of
+    tree p (``ref`` (P, N, 2) node reference points, ``samples`` (P, B, 2)); ties go to the
+    lower index, as ``np.argmin`` over squared distances (the CL-RRT nearest-node search)."""
+    n_req = samples.shape[0]
+    n_b = samples.shape[1]
+    out = np.zeros((n_req, n_b), dtype=np.int64)
+    for p in range(n_req):
+        for b in range(n_b):
+            s0 = samples[p, b, 0]
+            s1 = samples[p, b, 1]
+            best = np.inf
+            arg = 0
+            for node in range(count[p]):
+                d2 = (ref[p, node, 0] - s0) ** 2 + (ref[p, node, 1] - s1) ** 2
+                if d2 < best:
+                    best = d2
+                    arg = node
+            out[p, b] = arg
+    return out
+
+
+@_jit
+def steer_branches(ref, count, samples, max_len, step_len, dt, max_steps):
+    """CL-RRT steering (``NumpyBackend.steer``): for each sample (P, B, 2) its nearest
+    node among the first ``count[p]`` of ``ref`` (P, N, 2), and a straight segment from
+    that node's point toward the sample of length min(|delta|, ``max_len``) in
+    ceil(length / ``step_len``) steps (clipped to [1, ``max_steps``]) of ``dt``.
+
+    Returns par (P, B) int64, start (P, B, 2), vel (P, B, 2), n_steps (P, B) int64.
+    """
+    par = nearest_nodes(ref, count, samples)
+    n_req = samples.shape[0]
+    n_b = samples.shape[1]
+    start = np.empty((n_req, n_b, 2))
+    vel = np.empty((n_req, n_b, 2))
+    n_steps = np.empty((n_req, n_b), dtype=np.int64)
+    for p in range(n_req):
+        for b in range(n_b):
+            s0 = ref[p, par[p, b], 0]
+            s1 = ref[p, par[p, b], 1]
+            d0 = samples[p, b, 0] - s0
+            d1 = samples[p, b, 1] - s1
+            length = math.sqrt(d0 * d0 + d1 * d1)
+            seg = min(length, max_len)
+            k = int(math.ceil(seg / step_len - 1e-9))
+            k = min(max(k, 1), max_steps)
+            scale = seg / (k * dt)
+            if length > 1e-12:
+                inv = max(length, 1e-12)
+                vel[p, b, 0] = d0 / inv * scale
+                vel[p, b, 1] = d1 / inv * scale
+            else:
+                vel[p, b, 0] = 0.0
+                vel[p, b, 1] = 0.0
+            start[p, b, 0] = s0
+            start[p, b, 1] = s1
+            n_steps[p, b] = k
+    return par, start, vel, n_steps
+
+
+@_jit
+def append_branches(valid, run, par, start, vel, n_steps, xs, dt, ref, state, node_t, parent,
+                    sat_run, paths, steps, count):
+    """Append the feasible branches of a round to the padded trees, in sample order
+    (``NumpyBackend.append``): ``valid``, ``run`` (P, B); rollout ``xs`` (S + 1, P B, 6); the tree
+    arrays (P, N, ...) and ``count`` (P,) are updated in place."""
+    n_req = valid.shape[0]
+    n_b = valid.shape[1]
+    s1 = xs.shape[0]
+    for p in range(n_req):
+        for b in range(n_b):
+            if not valid[p, b]:
+                continue
+            slot = count[p]
+            count[p] += 1
+            flat = p * n_b + b
+            ns = n_steps[p, b]
+            ref[p, slot, 0] = start[p, b, 0] + vel[p, b, 0] * (ns * dt)
+            ref[p, slot, 1] = start[p, b, 1] + vel[p, b, 1] * (ns * dt)
+            for c in range(6):
+                state[p, slot, c] = xs[ns, flat, c]
+            node_t[p, slot] = node_t[p, par[p, b]] + ns * dt
+            parent[p, slot] = par[p, b]
+            sat_run[p, slot] = run[p, b]
+            for k in range(s1):
+                for c in range(6):
+                    paths[p, slot, k, c] = xs[k, flat, c]
+            steps[p, slot] = ns
+
+
+# --------------------------------------------------------------------------- validity
+
+
+def pack_rects(rects) -> np.ndarray:
+    """(K, 4) float rows (y_min, y_max, z_min, z_max) of ``Rect``-like objects."""
+    return np.array([[r.y_min, r.y_max, r.z_min, r.z_max] for r in rects],
+                    dtype=float).reshape(-1, 4)
+
+
+@_jit
+def collides_point(bounds, obstacles, radius, p0, p1):
+    """One point out of bounds or within ``radius`` of an obstacle (the simulator's test too)."""
+    if p0 < bounds[0] or p0 > bounds[1] or p1 < bounds[2] or p1 > bounds[3]:
+        return True
+    r2 = radius * radius
+    for o in range(obstacles.shape[0]):
+        dy = max(0.0, max(obstacles[o, 0] - p0, p0 - obstacles[o, 1]))
+        dz = max(0.0, max(obstacles[o, 2] - p1, p1 - obstacles[o, 3]))
+        if dy * dy + dz * dz <= r2:
+            return True
+    return False
+
+
+@_jit
+def collides(bounds, obstacles, radius, points):
+    """Bool (N,): the (N, 2) points are out of bounds or within ``radius`` of an obstacle."""
+    n = points.shape[0]
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        out[i] = collides_point(bounds, obstacles, radius, points[i, 0], points[i, 1])
+    return out
+
+
+@_jit
+def _clearance(bounds, obstacles, radius, p0, p1):
+    """Signed clearance of one point (ValidityChecker.clearance): the least of its signed
+    distance to every obstacle rectangle and to the bounds' walls, minus ``radius``."""
+    c = min(min(p0 - bounds[0], bounds[1] - p0), min(p1 - bounds[2], bounds[3] - p1)) - radius
+    for o in range(obstacles.shape[0]):
+        qy = max(obstacles[o, 0] - p0, p0 - obstacles[o, 1])
+        qz = max(obstacles[o, 2] - p1, p1 - obstacles[o, 3])
+        oy = max(qy, 0.0)
+        oz = max(qz, 0.0)
+        d = math.sqrt(oy * oy + oz * oz) + min(max(qy, qz), 0.0) - radius
+        c = min(c, d)
+    return c
+
+
+@_jit
+def clearance(bounds, obstacles, radius, points):
+    """Signed clearance (N,) of the (N, 2) points (ValidityChecker.clearance), m."""
+    n = points.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = _clearance(bounds, obstacles, radius, points[i, 0], points[i, 1])
+    return out
+
+
+@_jit
+def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, radius,
+                       max_pitch, max_saturation, clear_floor, t0_step, owner, others, n_others,
+                       sep_floor, unsafe_penalty):
+    """Per branch (B,): valid flag, the thrust-saturation run at its end and its violation.
+
+    Valid: every state of steps 1..n_steps[b] is in bounds, clear of the inflated
+    obstacles, within the pitch limit, keeps a clearance (:func:`_clearance`) of at least
+    ``clear_floor[b]`` and a distance of at least ``sep_floor[p, q]`` from each other
+    vehicle q < ``n_others[p]`` of its request p = ``owner[b]``, whose predicted position
+    at step k is ``others[p, q, min(t0_step[b] + k, T - 1)]`` (``others`` (P, Q, T, 2):
+    time-aligned on the rollout step, held after its end); and the longest run of
+    saturated steps (continuing ``run0[b]``, s) stays within ``max_saturation`` (+1e-12).
+
+    Violation (m): the largest deficit over the steps, max(0, clear_floor - clearance,
+    sep_floor - distance), plus ``unsafe_penalty`` if a step is in real collision and
+    closer than ``clear_floor`` (the fallback's ranking; pitch and saturation ignored).
+    Mirrors ``NumpyBackend.feasible``.
+    """
+    n = states.shape[1]
+    t_len = others.shape[2]
+    valid = np.empty(n, dtype=np.bool_)
+    run_end = np.empty(n)
+    violation = np.empty(n)
+    for b in range(n):
+        p = owner[b]
+        floor = clear_floor[b]
+        ok = True
+        worst = 0.0
+        unsafe = False
+        for k in range(1, n_steps[b] + 1):
+            y = states[k, b, 0]
+            z = states[k, b, 1]
+            hit = collides_point(bounds, obstacles, radius, y, z)
+            c = _clearance(bounds, obstacles, radius, y, z)
+            if hit or not (abs(states[k, b, 2]) <= max_pitch) or not (c >= floor):
+                ok = False
+            if hit and c < floor:
+                unsafe = True
+            worst = max(worst, floor - c)
+            j = min(t0_step[b] + k, t_len - 1)
+            for q in range(n_others[p]):
+                dy = y - others[p, q, j, 0]
+                dz = z - others[p, q, j, 1]
+                s = math.sqrt(dy * dy + dz * dz)
+                if not (s >= sep_floor[p, q]):
+                    ok = False
+                worst = max(worst, sep_floor[p, q] - s)
+        run = run0[b]
+        worst_run = run
+        for k in range(n_steps[b]):
+            run = run + dt if saturated[k, b] else 0.0
+            worst_run = max(worst_run, run)
+        valid[b] = ok and worst_run <= max_saturation + 1e-12
+        run_end[b] = run
+        violation[b] = worst + (unsafe_penalty if unsafe else 0.0)
+    return valid, run_end, violation
+
+
+@_jit
+def tail_shortfall(pos, step, owner, others, n_others, sep_floor):
+    """Per point (B,): the largest shortfall (m, >= 0) below ``sep_floor[p, q]`` of a
+    vehicle holding ``pos[b]`` from step ``step[b]`` on against each other vehicle q of its
+    request p = ``owner[b]`` (``others`` (P, Q, T, 2), from that step to T - 1 and always
+    at T - 1). Mirrors ``NumpyBackend.tail_shortfall``."""
+    n = pos.shape[0]
+    t_len = others.shape[2]
+    out = np.zeros(n)
+    for b in range(n):
+        p = owner[b]
+        worst = 0.0
+        first = min(max(step[b], 0), t_len - 1)
+        for q in range(n_others[p]):
+            for j in range(first, t_len):
+                dy = pos[b, 0] - others[p, q, j, 0]
+                dz = pos[b, 1] - others[p, q, j, 1]
+                worst = max(worst, sep_floor[p, q] - math.sqrt(dy * dy + dz * dz))
+        out[b] = worst
+    return out

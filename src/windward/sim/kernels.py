@@ -1,0 +1,223 @@
+"""Compiled (numba) kernels of the simulator: the TRUE field and the flying loop.
+
+Exact transcriptions of numpy references, checked by ``tests/test_kernels.py`` to ~1e-12:
+:func:`field_sample` of :meth:`windward.world.DisturbanceField.sample`, :func:`fly_steps`
+of the numpy loop ``Fleet._fly_numpy`` in :mod:`windward.sim.fleet` (one RK4 step per
+vehicle and tick, :func:`windward.planning.kernels.rk4_inplace`, collisions by
+:func:`windward.planning.kernels.collides_point`). Randomness stays with the caller: the
+kernels take the standard normals and apply ``mean + sqrt(var) e`` themselves.
+
+``field`` (T, 12) rows, one per component of a :class:`~windward.world.DisturbanceField`
+(:func:`pack_field`): ``[kind, gust_var_y, gust_var_z, a0 .. a8]`` with kind 0 uniform
+``(fy, fz)``, 1 jet ``(cy, cz, uy, uz, ny, nz, strength, width, length)``, 2 vortex
+``(cy, cz, strength, core)``, 3 grid ``(offset, ny, nz, oy, oz, spacing, peak)`` whose
+(ny, nz, 2) samples start at ``offset`` in the flat ``grid_values`` array.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from windward.planning.kernels import collides_point, rk4_inplace
+
+__all__ = ["field_sample", "fly_steps", "pack_field"]
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+KIND_UNIFORM, KIND_JET, KIND_VORTEX, KIND_GRID = 0, 1, 2, 3
+FIELD_WIDTH = 12
+
+# --------------------------------------------------------------------------- the true field
+
+
+def pack_field(field) -> tuple[np.ndarray, np.ndarray]:
+    """Pack a :class:`~windward.world.DisturbanceField` into (T, 12) rows and grid values.
+
+    Reads the evaluated components (:class:`windward.world.FieldTerm`: kind, parameters, gust
+    variance); :func:`field_sample` evaluates them exactly as ``FieldTerm.evaluate`` does.
+    """
+    rows, chunks = [], []
+    offset = 0
+    for term in field.terms:
+        row = np.zeros(FIELD_WIDTH)
+        row[1:3] = term.gust_var
+        q = term.params
+        if term.kind == "uniform":
+            row[0] = KIND_UNIFORM
+            row[3:5] = q["force"]
+        elif term.kind == "jet":
+            row[0] = KIND_JET
+            row[3:12] = [*q["center"], *q["u"], *q["n"], q["strength"], q["width"], q["length"]]
+        elif term.kind == "vortex":
+            row[0] = KIND_VORTEX
+            row[3:7] = [*q["center"], q["strength"], q["core"]]
+        elif term.kind == "grid":
+            values = np.ascontiguousarray(q["values"], dtype=float)
+            row[0] = KIND_GRID
+            row[3:10] = [offset, values.shape[0], values.shape[1], *q["origin"], q["spacing"],
+                         q["peak"]]
+            chunks.append(values.ravel())
+            offset += values.size
+        else:
+            raise ValueError(f"pack_field: unknown component kind {term.kind!r}")
+        rows.append(row)
+    table = np.array(rows, dtype=float).reshape(-1, FIELD_WIDTH)
+    values = np.concatenate(chunks) if chunks else np.zeros(0)
+    return table, values
+
+
+@_jit
+def _bilinear(values, off, ny, nz, oy, oz, spacing, p0, p1):
+    """world._bilinear at one point, clamped; Python's negative indexing for 1-cell axes."""
+    if not (math.isfinite(p0) and math.isfinite(p1)):
+        return math.nan, math.nan  # never index with a NaN (the caller reports divergence)
+    u = min(max((p0 - oy) / spacing, 0.0), ny - 1.0)
+    v = min(max((p1 - oz) / spacing, 0.0), nz - 1.0)
+    i0 = min(int(math.floor(u)), ny - 2)
+    j0 = min(int(math.floor(v)), nz - 2)
+    fu = u - i0
+    fv = v - j0
+    ia = i0 % ny
+    ib = (i0 + 1) % ny
+    ja = j0 % nz
+    jb = (j0 + 1) % nz
+    out0 = 0.0
+    out1 = 0.0
+    for c in range(2):
+        val = (
+            values[off + (ia * nz + ja) * 2 + c] * (1 - fu) * (1 - fv)
+            + values[off + (ib * nz + ja) * 2 + c] * fu * (1 - fv)
+            + values[off + (ia * nz + jb) * 2 + c] * (1 - fu) * fv
+            + values[off + (ib * nz + jb) * 2 + c] * fu * fv
+        )
+        if c == 0:
+            out0 = val
+        else:
+            out1 = val
+    return out0, out1
+
+
+@_jit
+def _field_at(table, values, p0, p1):
+    """Mean force and per-axis gust variance at one point (DisturbanceField.sample)."""
+    m0 = 0.0
+    m1 = 0.0
+    v0 = 0.0
+    v1 = 0.0
+    for t in range(table.shape[0]):
+        row = table[t]
+        kind = int(row[0])
+        if kind == KIND_UNIFORM:
+            f0 = row[3]
+            f1 = row[4]
+            env = 1.0
+        elif kind == KIND_JET:
+            d0 = p0 - row[3]
+            d1 = p1 - row[4]
+            along = d0 * row[5] + d1 * row[6]
+            perp = d0 * row[7] + d1 * row[8]
+            env = math.exp(-0.5 * (perp / row[10]) ** 2 - 0.5 * (along / row[11]) ** 2)
+            f0 = row[9] * env * row[5]
+            f1 = row[9] * env * row[6]
+        elif kind == KIND_VORTEX:
+            d0 = p0 - row[3]
+            d1 = p1 - row[4]
+            r2 = d0 * d0 + d1 * d1
+            rc = row[6]
+            scale = row[5] * 2 * rc / (r2 + rc * rc)
+            f0 = scale * -d1
+            f1 = scale * d0
+            env = abs(scale) * math.sqrt(r2) / max(abs(row[5]), 1e-300)
+        else:
+            off = int(row[3])
+            ny = int(row[4])
+            nz = int(row[5])
+            f0, f1 = _bilinear(values, off, ny, nz, row[6], row[7], row[8], p0, p1)
+            env = math.sqrt(f0 * f0 + f1 * f1) / row[9] if row[9] > 0 else 0.0
+        m0 += f0
+        m1 += f1
+        v0 += env * row[1]
+        v1 += env * row[2]
+    return m0, m1, v0, v1
+
+
+@_jit
+def field_sample(table, values, points, e):
+    """Draws (N, 2) of the field at (N, 2) points with standard normals e (N, 2):
+    mean + sqrt(var) e, as DisturbanceField.sample."""
+    n = points.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        m0, m1, v0, v1 = _field_at(table, values, points[i, 0], points[i, 1])
+        out[i, 0] = m0 + math.sqrt(v0) * e[i, 0]
+        out[i, 1] = m1 + math.sqrt(v1) * e[i, 1]
+    return out
+
+
+# --------------------------------------------------------------------------- the flying loop
+
+
+@_jit
+def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measure, sensor_std,
+              bounds, obstacles, radius, flying, in_collision, collisions, error_sum,
+              error_steps, error_last):
+    """Fly n vehicles ``n_steps`` RK4 steps in the TRUE field (the simulator's inner loop).
+
+    Step j uses reference rows ``ref[j0 + 2 j + r]`` (r = 0, 1, 2 for t, t + dt/2, t + dt;
+    ``ref`` (T, n, 3, 2)) and the force drawn from the field at the state's position,
+    held over the step. ``draws`` (R, n, 2) are the standard normals in the numpy loop's
+    order: per step the gust draw, then, where ``measure[j]``, the sensor noise of the
+    observation ``force + sensor_std e`` taken at the start of the step.
+
+    In place: ``x`` (n, 6) advanced; per vehicle the tracking error against ``pred``
+    (T, n, 2) at the end of each step (``error_last``; ``error_sum`` and ``error_steps``
+    accumulate where ``flying``), ``collisions`` counts entries into a colliding position
+    (``in_collision`` holds the latest state).
+
+    Returns the observation points and values, each (number of measure steps, n, 2), and
+    whether every state stayed finite.
+    """
+    n = x.shape[0]
+    n_obs = 0
+    for j in range(n_steps):
+        if measure[j]:
+            n_obs += 1
+    obs_p = np.empty((n_obs, n, 2))
+    obs_z = np.empty((n_obs, n, 2))
+    row = 0
+    o = 0
+    for j in range(n_steps):
+        k = j0 + 2 * j
+        for i in range(n):
+            xi = x[i]
+            m0, m1, v0, v1 = _field_at(table, values, xi[0], xi[1])
+            dy = m0 + math.sqrt(v0) * draws[row, i, 0]
+            dz = m1 + math.sqrt(v1) * draws[row, i, 1]
+            if measure[j]:
+                obs_p[o, i, 0] = xi[0]
+                obs_p[o, i, 1] = xi[1]
+                obs_z[o, i, 0] = dy + sensor_std * draws[row + 1, i, 0]
+                obs_z[o, i, 1] = dz + sensor_std * draws[row + 1, i, 1]
+            rk4_inplace(params, xi, ref[k, i], ref[k + 1, i], ref[k + 2, i], dy, dz, dt)
+            e0 = xi[0] - pred[k + 2, i, 0]
+            e1 = xi[1] - pred[k + 2, i, 1]
+            err = math.sqrt(e0 * e0 + e1 * e1)
+            error_last[i] = err
+            if flying[i]:
+                error_sum[i] += err
+                error_steps[i] += 1
+            hit = collides_point(bounds, obstacles, radius, xi[0], xi[1])
+            if hit and not in_collision[i]:
+                collisions[i] += 1
+            in_collision[i] = hit
+        row += 2 if measure[j] else 1
+        if measure[j]:
+            o += 1
+    finite = True
+    for i in range(n):
+        for c in range(6):
+            finite = finite and math.isfinite(x[i, c])
+    return obs_p, obs_z, finite
