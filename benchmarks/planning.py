@@ -22,7 +22,8 @@ from windward.planning.clrrt import CLRRT, ClosedLoopPropagator, PlanRequest, Va
 from windward.planning.global_planner import grid_path, plan_global
 from windward.quadrotor import QuadrotorParams, hover_state
 from windward.routing.costs import traversal_graph
-from windward.sim.fleet import Fleet, fly_route
+from windward.sim.build import build_fleet
+from windward.sim.fleet import fly_route
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
@@ -120,7 +121,7 @@ def mission_speed(sim_s: float = 60.0, backend: str = "numba"):
     s = load_scenario("paper")
     grid = world_grid(s.world)
     free = ~occupancy_grid(grid, s.world.obstacles, s.vehicle.radius_m)
-    fleet = Fleet(s, field_from_config(s.field), grid, free, backend)
+    fleet = build_fleet(s, field_from_config(s.field), grid, free, backend)
     belief = belief_from_scenario(s)
     rt, rp = (mission_rngs(0)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))

@@ -29,7 +29,7 @@ from windward.scenario import (
     VortexComponent,
 )
 from windward.sim import kernels as sim_kernels
-from windward.sim.fleet import Fleet
+from windward.sim.build import build_fleet
 from windward.sim.seeds import mission_rngs
 from windward.world import DisturbanceField, field_from_config
 
@@ -329,8 +329,8 @@ def _flight(backend, overrides, n_steps, stepwise=False):
     s = load_scenario("paper", ["planning.clrrt.expansions=40", "planning.clrrt.batch_size=20",
                                 *overrides])
     g = world_grid(s.world)
-    fleet = Fleet(s, field_from_config(s.field), g,
-                  ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
+    fleet = build_fleet(s, field_from_config(s.field), g,
+                        ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
     belief = belief_from_scenario(s)
     rt, rp = (mission_rngs(3)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
@@ -385,8 +385,8 @@ def test_diverging_flight_raises(tmp_path):
     # scenario's analytic field)
     for backend, truth in (("numba", field), ("numba", field_from_config(s.field)),
                            ("numpy", field_from_config(s.field))):
-        fleet = Fleet(s, truth, g, ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m),
-                      backend)
+        fleet = build_fleet(s, truth, g,
+                            ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
         fs = fleet.init_state(np.asarray(s.team.starts))
         fs.x[1, 4] = np.inf
         with pytest.raises(ValueError, match="non-finite"):

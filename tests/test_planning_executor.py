@@ -6,7 +6,8 @@ import pytest
 from windward import load_scenario
 from windward.belief import belief_from_scenario
 from windward.geometry import occupancy_grid, world_grid
-from windward.sim.fleet import Fleet, fly_route, future_positions
+from windward.sim.build import build_fleet
+from windward.sim.fleet import fly_route, future_positions
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
@@ -17,7 +18,7 @@ def _fleet(overrides=()):
     s = load_scenario("paper", [*FAST, *overrides])
     g = world_grid(s.world)
     free = ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m)
-    return s, Fleet(s, field_from_config(s.field), g, free)
+    return s, build_fleet(s, field_from_config(s.field), g, free)
 
 
 def _run(s, fleet, n_steps, seed=0, stepwise=False):

@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from windward._deprecated import moved
 from windward.geometry import Grid
 
-__all__ = ["DisturbanceBelief", "belief_from_scenario"]
+__all__ = ["DisturbanceBelief", "process_noise_map"]
 
 
 def _as_cell_vectors(value, grid: Grid, name: str) -> np.ndarray:
@@ -115,6 +116,19 @@ class DisturbanceBelief:
     >>> round(float(b.mean[0, 0, 0]), 4)
     0.6667
     """
+
+    @classmethod
+    def from_config(cls, cfg, grid: Grid, prior_mean, process_noise=None) -> DisturbanceBelief:
+        """The prior belief of the belief section ``cfg`` (``scenario.belief``) on ``grid``.
+
+        ``prior_mean`` (the prior field on the grid, N) is evaluated by the caller
+        (:func:`windward.sim.build.build_belief`): the belief does not know the world.
+        ``process_noise`` defaults to :func:`process_noise_map` of the section.
+        """
+        if process_noise is None:
+            process_noise = process_noise_map(cfg, grid)
+        return cls(grid, prior_mean=prior_mean, prior_cov=cfg.prior_std_N**2,
+                   process_noise=process_noise, measurement_noise=cfg.measurement_noise_std_N**2)
 
     def __init__(self, grid: Grid, prior_mean, prior_cov, process_noise, measurement_noise):
         self.grid = grid
@@ -247,10 +261,11 @@ class DisturbanceBelief:
         return new
 
 
-def process_noise_map(scenario, grid: Grid) -> np.ndarray:
-    """Sigma_w per cell (ny, nz, 2, 2): the base rate times every region multiplier
-    whose rectangle holds the cell centre (Sect. 4's centre region grows 3x faster)."""
-    cfg = scenario.belief
+def process_noise_map(cfg, grid: Grid) -> np.ndarray:
+    """Sigma_w per cell (ny, nz, 2, 2) of the belief section ``cfg`` (``scenario.belief``):
+    the base rate times every region multiplier whose rectangle holds the cell centre
+    (Sect. 4's centre region grows 3x faster)."""
+    cfg = getattr(cfg, "belief", cfg)  # a whole scenario still works
     scale = np.ones(grid.shape)
     c = grid.centers()
     for region in cfg.process_noise_regions:
@@ -263,18 +278,5 @@ def process_noise_map(scenario, grid: Grid) -> np.ndarray:
     return cfg.process_noise_N2_per_s * scale[..., None, None] * np.eye(2)
 
 
-def belief_from_scenario(scenario) -> DisturbanceBelief:
-    """The prior belief a scenario describes, on the world grid."""
-    from windward.geometry import world_grid
-    from windward.world import DisturbanceField
-
-    grid = world_grid(scenario.world)
-    cfg = scenario.belief
-    prior_mean = DisturbanceField(cfg.prior.components).on_grid(grid)
-    return DisturbanceBelief(
-        grid,
-        prior_mean=prior_mean,
-        prior_cov=cfg.prior_std_N**2,
-        process_noise=process_noise_map(scenario, grid),
-        measurement_noise=cfg.measurement_noise_std_N**2,
-    )
+# deprecated: the builder lives in the simulator (the belief does not read the world)
+__getattr__ = moved(__name__, "windward.sim.build", ("belief_from_scenario",))

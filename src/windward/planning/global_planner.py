@@ -24,7 +24,7 @@ from windward.geometry import Grid
 from windward.planning.trajectory import Trajectory
 from windward.routing.costs import traversal_graph
 
-__all__ = ["GlobalPlan", "NoPathError", "plan_global", "grid_path", "shortcut"]
+__all__ = ["GlobalPlan", "GlobalPlanner", "NoPathError", "plan_global", "grid_path", "shortcut"]
 
 
 class NoPathError(ValueError):
@@ -230,3 +230,31 @@ def plan_global(
         waypoints = np.vstack([start, waypoints])
     traj = Trajectory.through_waypoints(waypoints, speed, max_accel)
     return GlobalPlan(cells, float(cum[-1]), waypoints, traj)
+
+
+@dataclass(frozen=True)
+class GlobalPlanner:
+    """:func:`plan_global` with the parts fixed for a mission bound once (OMPL: the problem
+    is composed, not rebuilt); what changes, the cost map and the end points, per call.
+
+    Parameters
+    ----------
+    grid : Grid
+    free : (ny, nz) bool ndarray
+    beta : float
+        ``routing.beta``, 1/N.
+    speed, max_accel : float
+        ``planning.nominal_speed_mps`` and ``planning.max_accel_mps2``.
+    """
+
+    grid: Grid
+    free: np.ndarray
+    beta: float
+    speed: float
+    max_accel: float
+
+    def plan(self, cost_map, start, goal) -> GlobalPlan:
+        """The global trajectory from ``start`` to ``goal`` over ``cost_map`` (see
+        :func:`plan_global`; raises :class:`NoPathError`)."""
+        return plan_global(self.grid, self.free, cost_map, self.beta, start, goal, self.speed,
+                           self.max_accel)

@@ -143,10 +143,10 @@ class ClosedLoopPropagator:
         Examples
         --------
         >>> from windward import load_scenario
-        >>> from windward.belief import belief_from_scenario
+        >>> from windward.sim.build import build_belief
         >>> s = load_scenario("paper", ["belief.prior.components=[{type: uniform, "
         ...                             "force_N: [2.0, 0.0]}]"])  # k_p = 4 N/m
-        >>> b = belief_from_scenario(s)
+        >>> b = build_belief(s)
         >>> prop = ClosedLoopPropagator(QuadrotorParams.from_config(s.vehicle), b.sample,
         ...                             0.05, b.grid.extent)
         >>> prop.settled(np.array([10.0, 5.0])).tolist()

@@ -37,18 +37,17 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.belief import DisturbanceBelief
 from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning.clrrt import (
     CLRRT,
     ESCAPE_EPS_M,
-    ClosedLoopPropagator,
     LocalPlan,
     PlanRequest,
     ValidityChecker,
     zero_disturbance,
 )
-from windward.planning.global_planner import NoPathError, plan_global
+from windward.planning.global_planner import GlobalPlanner, NoPathError
 from windward.planning.trajectory import Trajectory
 from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
 from windward.scenario import Scenario
@@ -180,60 +179,74 @@ class FleetState:
 class Fleet:
     """Parameters of a team's execution harness: no mutable mission state.
 
+    The planners are built once per mission and handed in (OMPL: the problem is composed,
+    not rebuilt); what changes between replans, the belief, is passed to every call.
+    :func:`windward.sim.build.build_fleet` builds one from a scenario.
+
     Parameters
     ----------
-    scenario : Scenario
     truth_field : DisturbanceField
         The TRUE disturbance the vehicles fly in.
-    grid : Grid
-        The planning / belief grid.
-    free : (ny, nz) bool
-        Passable cells (obstacles inflated by the vehicle radius are False).
+    local_planner : CLRRT
+        The CL-RRT every replan calls (its propagator holds the vehicle parameters, its
+        checker the world and margins); the belief's sampler is passed per call.
+    global_planner : GlobalPlanner
+        The global planner of :meth:`set_goal` (its grid is the planning / belief grid).
+    dt_s, replan_period_s : float
+        ``mission.dt_s`` and ``mission.replan_period_s``.
+    measurement_rate_hz : float
+        ``belief.measurement_rate_hz``.
+    sensor_noise_std_N : float
+        ``vehicle.sensor_noise_std_N``.
+    horizon_s : float
+        ``planning.clrrt.horizon_s``: how far ahead along the global trajectory the local
+        goal lies.
+    disturbance_aware : bool
+        ``planning.disturbance_aware``: plan on the belief (else on zero disturbance).
     backend : {"numba", "numpy"}
-        ``"numba"`` (default): the flying loop between replans and the CL-RRT rollouts run
-        as compiled kernels (:mod:`windward.sim.kernels`, the true field evaluated exactly);
-        ``"numpy"``: the vectorized numpy reference. Same generator state, same flight
-        (to rounding).
+        ``"numba"`` (default): the flying loop between replans runs as a compiled kernel
+        (:mod:`windward.sim.kernels`, the true field evaluated exactly); ``"numpy"``: the
+        vectorized numpy reference. Same generator state, same flight (to rounding).
 
     Examples
     --------
     >>> from windward import load_scenario
-    >>> s = load_scenario("crossing", ["planning.clrrt.expansions=20"])
     >>> from windward.geometry import world_grid, occupancy_grid
+    >>> from windward.sim.build import build_fleet
     >>> from windward.world import field_from_config
+    >>> s = load_scenario("crossing", ["planning.clrrt.expansions=20"])
     >>> g = world_grid(s.world)
-    >>> fleet = Fleet(s, field_from_config(s.field), g,
-    ...               ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m))
+    >>> fleet = build_fleet(s, field_from_config(s.field), g,
+    ...                     ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m))
     >>> fs = fleet.init_state(np.array(s.team.starts))
     >>> fs.x.shape
     (1, 6)
     """
 
-    def __init__(self, scenario: Scenario, truth_field: DisturbanceField, grid: Grid, free,
-                 backend: str = "numba"):
+    def __init__(self, truth_field: DisturbanceField, local_planner: CLRRT,
+                 global_planner: GlobalPlanner, *, dt_s: float, replan_period_s: float,
+                 measurement_rate_hz: float, sensor_noise_std_N: float, horizon_s: float,
+                 disturbance_aware: bool = True, backend: str = "numba"):
         if backend not in ("numba", "numpy"):
             raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
         self.backend = backend
-        self.scenario = scenario
         self.truth = truth_field
-        self.grid = grid
-        self.free = np.asarray(free, dtype=bool)
-        if self.free.shape != grid.shape:
-            raise ValueError(f"free mask shape {self.free.shape} != grid shape {grid.shape}")
-        v = scenario.vehicle
-        self.params = QuadrotorParams.from_config(v)
-        c = scenario.planning.clrrt
-        self.checker = ValidityChecker(
-            scenario.world.bounds, tuple(scenario.world.obstacles), v.radius_m, v.max_pitch_rad,
-            c.clearance_m, c.separation_m,
-        )
-        m = scenario.mission
-        self.dt = m.dt_s
-        self.replan_steps = max(1, int(round(m.replan_period_s / m.dt_s)))
-        rate_hz = scenario.belief.measurement_rate_hz
-        self.measure_steps = max(1, int(round(1.0 / (rate_hz * m.dt_s))))
-        self.aware = scenario.planning.disturbance_aware
-        self.sensor_std = v.sensor_noise_std_N
+        self.planner = local_planner
+        self.global_planner = global_planner
+        self.grid: Grid = global_planner.grid
+        self.free = np.asarray(global_planner.free, dtype=bool)
+        if self.free.shape != self.grid.shape:
+            raise ValueError(f"free mask shape {self.free.shape} != grid shape "
+                             f"{self.grid.shape}")
+        self.params: QuadrotorParams = local_planner.propagator.params
+        self.checker: ValidityChecker = local_planner.checker
+        self.dt = float(dt_s)
+        self.replan_steps = max(1, int(round(replan_period_s / dt_s)))
+        self.measure_steps = max(1, int(round(1.0 / (measurement_rate_hz * dt_s))))
+        self.aware = bool(disturbance_aware)
+        self.sensor_std = float(sensor_noise_std_N)
+        self.horizon_s = float(horizon_s)
+        self.rollout_dt = local_planner.propagator.dt
         # the compiled loop evaluates a DisturbanceField exactly; other fields: numpy loop
         self._compiled = backend == "numba" and isinstance(truth_field, DisturbanceField)
         if self._compiled:
@@ -266,12 +279,8 @@ class Fleet:
         Unreachable goals are logged and leave the vehicle hovering (no goal).
         """
         goal = np.asarray(goal_point, dtype=float).reshape(2)
-        s = self.scenario
         try:
-            plan = plan_global(
-                self.grid, self.free, self.cost_map(belief), s.routing.beta, fs.x[i, :2], goal,
-                s.planning.nominal_speed_mps, s.planning.max_accel_mps2,
-            )
+            plan = self.global_planner.plan(self.cost_map(belief), fs.x[i, :2], goal)
         except NoPathError as exc:
             log.warning("vehicle %d: no global path to %s (%s); hovering", i, goal.tolist(), exc)
             self._clear_goal(fs, i)
@@ -330,31 +339,22 @@ class Fleet:
         fs.replan_due[:] = False
         if len(ids) == 0:
             return
-        cfg = self.scenario.planning
-        c = cfg.clrrt
+        horizon = self.horizon_s
         requests = []
         for i in ids:
             traj: Trajectory = fs.global_trajectories[i]
-            fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], c.horizon_s)
-            ahead = fs.progress_s[i] + np.linspace(0.0, c.horizon_s, _GUIDE_POINTS)
+            fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], horizon)
+            ahead = fs.progress_s[i] + np.linspace(0.0, horizon, _GUIDE_POINTS)
             guide = traj.position(ahead)
             root_ref = (
                 fs.plans[i].reference.position(fs.t - fs.plan_t0[i])
                 if fs.plans[i] is not None else fs.x[i, :2].copy()
             )
             requests.append(PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide))
-        sampler = belief.sample if self.aware else zero_disturbance
-        g = self.grid
-        planner = CLRRT(
-            ClosedLoopPropagator(self.params, sampler, c.rollout_dt_s, g.extent, self.backend),
-            self.checker, cfg.nominal_speed_mps, expansions=c.expansions,
-            batch_size=c.batch_size, sample_std_m=c.sample_std_m, segment_s=c.segment_s,
-            max_saturation_s=c.max_saturation_s,
-            fallback_horizon_s=max(self.scenario.mission.replan_period_s, c.rollout_dt_s),
-            wall_clock_budget_s=c.wall_clock_budget_s, accel_mps2=cfg.max_accel_mps2,
-        )
+        planner = self.planner
+        planner.use_disturbance(belief.sample if self.aware else zero_disturbance)
         # the others' plans committed before this replan, time-aligned on the rollout step
-        rdt = c.rollout_dt_s
+        rdt = self.rollout_dt
         future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt)
         every = np.arange(fs.n)
         requests = [replace(r, others=future[every != i]) for r, i in
@@ -612,10 +612,12 @@ def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
     # generators a mission with this seed uses for its truth and its planner
     rngs = mission_rngs(seed)
     rng_truth, rng_plan = rngs["truth"], rngs["plan"]
+    from windward.sim.build import build_belief, build_fleet  # the builder imports this module
+
     grid = world_grid(scenario.world)
     free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
-    fleet = Fleet(scenario, field_from_config(scenario.field), grid, free)
-    belief = belief_from_scenario(scenario)
+    fleet = build_fleet(scenario, field_from_config(scenario.field), grid, free)
+    belief = build_belief(scenario, grid)
     fs = fleet.init_state(np.asarray(scenario.team.starts[:1], dtype=float))
     goals = (np.asarray([scenario.targets[0].position]) if waypoints is None
              else np.asarray(waypoints, dtype=float).reshape(-1, 2))

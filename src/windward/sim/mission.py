@@ -26,11 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.belief import DisturbanceBelief
 from windward.geometry import occupancy_grid, world_grid
 from windward.routing import STRATEGIES, NavigationGraph, make_strategy
 from windward.scenario import Scenario
-from windward.sim.fleet import Fleet, FleetState
+from windward.sim.build import build_belief, build_fleet
+from windward.sim.fleet import FleetState
 from windward.sim.metrics import edge_cost_error, min_pair_distance, pair_distances, time_mean
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
@@ -120,7 +121,7 @@ class Mission:
         )
         self.targets = self.graph.targets
         self.truth_target_edges = self.graph.target_adjacency(self.truth_cost_map)
-        self.fleet = Fleet(scenario, self.truth, self.grid, self.free)
+        self.fleet = build_fleet(scenario, self.truth, self.grid, self.free)
         self.dt = scenario.mission.dt_s
         self.record_every = max(1, int(round(scenario.mission.record_period_s / self.dt)))
         self.path_every = max(1, int(round(PATH_RECORD_PERIOD_S / self.dt)))
@@ -136,7 +137,7 @@ class Mission:
         state = MissionState(
             t=0.0,
             fleet=self.fleet.init_state(starts),
-            belief=belief_from_scenario(self.scenario),
+            belief=build_belief(self.scenario, self.grid),
             strategy=make_strategy(self.strategy_name, self.scenario, self.graph, rngs["routing"]),
             routes=[[] for _ in range(n)],
             goals=[-1] * n,
