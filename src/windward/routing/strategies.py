@@ -2,8 +2,13 @@
 
 All three meet one interface, called by the mission loop at every routing event::
 
-    strategy = make_strategy(name, scenario, graph, rng)
-    decision = strategy.route(positions, arrived, target_uncertainty, cost_map)
+    strategy = make_strategy(name, scenario.routing, graph, rng, n_vehicles, scenario.tour)
+    decision, state = strategy.decide(state, positions, arrived, target_uncertainty, cost_map)
+
+A strategy is immutable logic (Drake: state apart from logic); its bookkeeping between
+events (:class:`StrategyState`: the current goals, the tour positions) is passed in and
+returned, and the mission keeps it in ``MissionState.strategy_state``. ``route(...)`` is
+the convenience for callers without a state of their own (it keeps the latest state).
 
 ``decision.routes[k]`` is the list of target indices vehicle k visits in order
 (its start excluded); its last entry is the vehicle's goal ``decision.goals[k]``.
@@ -37,7 +42,7 @@ only when no other target is available.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -47,6 +52,7 @@ from windward.routing.problem import NoRouteError, RoutePlan, plan_routes
 
 __all__ = [
     "RoutingDecision",
+    "StrategyState",
     "make_strategy",
     "vertex_weights",
     "euclidean_tour",
@@ -84,6 +90,22 @@ class RoutingDecision:
     goals: list[int]
     adjacency: np.ndarray | None
     plan: RoutePlan | None
+
+
+@dataclass(frozen=True)
+class StrategyState:
+    """What a strategy remembers between routing events (owned by the caller).
+
+    Attributes
+    ----------
+    goals : tuple of int or None
+        The current goal of each vehicle (None before the first event).
+    position : tuple of int or None
+        Tour strategy: the index into the tour of each vehicle's goal.
+    """
+
+    goals: tuple[int, ...] | None = None
+    position: tuple[int, ...] | None = None
 
 
 def vertex_weights(target_uncertainty, delta: float) -> np.ndarray:
@@ -196,21 +218,38 @@ def euclidean_tour(points) -> list[int]:
 
 
 class _Strategy:
-    """Common input checks and the scenario's routing settings."""
+    """Common input checks and the routing section's settings (immutable after __init__)."""
 
-    def __init__(self, scenario, graph: NavigationGraph, rng: np.random.Generator):
+    def __init__(self, routing, graph: NavigationGraph, rng: np.random.Generator,
+                 n_vehicles: int):
         self.graph = graph
         self.rng = rng
-        self.n = scenario.n_vehicles
+        self.n = int(n_vehicles)
         self.m = graph.m
-        cfg = scenario.routing
-        self.delta = float(cfg.delta)
-        self.backend = cfg.backend
-        self.time_limit_s = float(cfg.ortools_time_limit_s)
-        self.visit_radius_m = float(cfg.visit_radius_m)
-        self.goals: list[int] | None = None  # current goal of each vehicle
+        self.delta = float(routing.delta)
+        self.backend = routing.backend
+        self.time_limit_s = float(routing.ortools_time_limit_s)
+        self.visit_radius_m = float(routing.visit_radius_m)
+        self._state = StrategyState()  # only for route(), the stateful convenience
 
-    def _check(self, positions, arrived, target_uncertainty, cost_map):
+    def initial_state(self) -> StrategyState:
+        """The state before the first routing event."""
+        return StrategyState()
+
+    def route(self, positions, arrived, target_uncertainty, cost_map) -> RoutingDecision:
+        """:meth:`decide` on the state of the previous ``route`` call (for callers that keep
+        no state; the mission passes its own)."""
+        decision, self._state = self.decide(self._state, positions, arrived,
+                                            target_uncertainty, cost_map)
+        return decision
+
+    @property
+    def goals(self) -> list[int] | None:
+        """The goals of the last :meth:`route` call (None before the first)."""
+        g = self._state.goals
+        return None if g is None else list(g)
+
+    def _check(self, state, positions, arrived, target_uncertainty, cost_map):
         p = np.asarray(positions, dtype=float)
         if p.shape != (self.n, 2):
             raise ValueError(f"positions must have shape ({self.n}, 2), got {p.shape}")
@@ -225,7 +264,7 @@ class _Strategy:
         if c.shape != self.graph.grid.shape:
             raise ValueError(f"cost_map must have the grid's shape {self.graph.grid.shape}, "
                              f"got {c.shape}")
-        if self.goals is None:
+        if state.goals is None:
             a = np.ones(self.n, dtype=bool)  # first event: no vehicle has a goal yet
         return p, a, t, c
 
@@ -238,11 +277,14 @@ class _Strategy:
 class _RoutedStrategy(_Strategy):
     """Keep unvisited goals, choose new ones, re-route everyone with :func:`plan_routes`."""
 
-    def route(self, positions, arrived, target_uncertainty, cost_map) -> RoutingDecision:
+    def decide(self, state: StrategyState, positions, arrived, target_uncertainty,
+               cost_map) -> tuple[RoutingDecision, StrategyState]:
         """One routing event (Sect. 3.3).
 
         Parameters
         ----------
+        state : StrategyState
+            The state the previous event returned (:meth:`initial_state` at first).
         positions : (n, 2), m
             Current vehicle positions.
         arrived : (n,) bool
@@ -255,6 +297,8 @@ class _RoutedStrategy(_Strategy):
         Returns
         -------
         RoutingDecision
+        StrategyState
+            The state for the next event.
 
         Raises
         ------
@@ -264,21 +308,21 @@ class _RoutedStrategy(_Strategy):
             If even with direct start -> goal edges no route system exists
             (a goal walled off from the vehicles).
         """
-        p, a, trace, cost_map = self._check(positions, arrived, target_uncertainty, cost_map)
-        if self.goals is None:
+        p, a, trace, cost_map = self._check(state, positions, arrived, target_uncertainty,
+                                            cost_map)
+        if state.goals is None:
             kept: list[int] = []
             previous: list[int] = []
         else:
-            kept = [g for g, done in zip(self.goals, a, strict=True) if not done]
-            previous = [g for g, done in zip(self.goals, a, strict=True) if done]
+            kept = [g for g, done in zip(state.goals, a, strict=True) if not done]
+            previous = [g for g, done in zip(state.goals, a, strict=True) if done]
         new = self._new_goals(self.n - len(kept), kept, previous, trace, self._sitting(p))
         goals = kept + new
         weights = vertex_weights(trace, self.delta)
         plan, A = self._plan(p, goals, weights, cost_map)
         routes = [list(r[1:]) for r in plan.routes]
         chosen = [r[-1] for r in routes]
-        self.goals = chosen
-        return RoutingDecision(routes, chosen, A, plan)
+        return RoutingDecision(routes, chosen, A, plan), replace(state, goals=tuple(chosen))
 
     def _new_goals(self, count, kept, previous, trace, sitting) -> list[int]:
         raise NotImplementedError
@@ -334,61 +378,69 @@ class RandomStrategy(_RoutedStrategy):
 class TourStrategy(_Strategy):
     """Vehicles spread along a cyclic tour, each heading to its next tour vertex."""
 
-    def __init__(self, scenario, graph: NavigationGraph, rng: np.random.Generator):
-        super().__init__(scenario, graph, rng)
-        if scenario.tour is not None:
-            self.tour = [int(i) for i in scenario.tour]
+    def __init__(self, routing, graph: NavigationGraph, rng: np.random.Generator,
+                 n_vehicles: int, tour=None):
+        super().__init__(routing, graph, rng, n_vehicles)
+        if tour is not None:
+            self.tour = [int(i) for i in tour]
             if sorted(self.tour) != list(range(self.m)):
                 raise ValueError(f"scenario.tour must be a permutation of 0..{self.m - 1}")
         else:
             self.tour = euclidean_tour(graph.targets)
-        self.position: list[int] | None = None  # index into the tour of each vehicle's goal
 
-    def route(self, positions, arrived, target_uncertainty, cost_map) -> RoutingDecision:
-        """Next tour vertex for each arrived vehicle (see :class:`_RoutedStrategy.route`
+    def decide(self, state: StrategyState, positions, arrived, target_uncertainty,
+               cost_map) -> tuple[RoutingDecision, StrategyState]:
+        """Next tour vertex for each arrived vehicle (see :meth:`_RoutedStrategy.decide`
         for the parameters); ``adjacency`` and ``plan`` are None."""
-        p, a, _, _ = self._check(positions, arrived, target_uncertainty, cost_map)
+        p, a, _, _ = self._check(state, positions, arrived, target_uncertainty, cost_map)
         m = self.m
-        if self.position is None:
+        if state.position is None:
             # each vehicle takes the tour vertex nearest to it, all distinct
             pts = self.graph.targets[self.tour]
             d = np.linalg.norm(p[:, None] - pts[None], axis=-1)
             _, cols = linear_sum_assignment(d)
-            self.position = [int(c) for c in cols]
+            position = [int(c) for c in cols]
         else:
+            position = list(state.position)
             for k in np.flatnonzero(a):
-                others = {self.tour[q] for j, q in enumerate(self.position) if j != k}
+                others = {self.tour[q] for j, q in enumerate(position) if j != k}
                 step = 1
                 # the next tour vertex that is not another vehicle's goal (if any)
-                while step < m and self.tour[(self.position[k] + step) % m] in others:
+                while step < m and self.tour[(position[k] + step) % m] in others:
                     step += 1
                 if step == m:
                     step = 1
-                self.position[k] = (self.position[k] + step) % m
-        goals = [self.tour[q] for q in self.position]
-        self.goals = goals
-        return RoutingDecision([[g] for g in goals], list(goals), None, None)
+                position[k] = (position[k] + step) % m
+        goals = [self.tour[q] for q in position]
+        return (RoutingDecision([[g] for g in goals], list(goals), None, None),
+                StrategyState(goals=tuple(goals), position=tuple(position)))
 
 
-def make_strategy(name: str, scenario, graph: NavigationGraph, rng: np.random.Generator):
-    """The routing strategy ``name`` for a scenario (Sect. 3.3, Sect. 4's baselines).
+def make_strategy(name: str, routing, graph: NavigationGraph, rng: np.random.Generator,
+                  n_vehicles: int | None = None, tour=None):
+    """The routing strategy ``name`` (Sect. 3.3, Sect. 4's baselines).
 
     Parameters
     ----------
     name : {"adaptive", "tour", "random"}
-    scenario : Scenario
-        Supplies n (team.starts), routing.delta, routing.backend,
-        routing.ortools_time_limit_s, routing.visit_radius_m and the tour.
+    routing : RoutingConfig
+        The routing section (``scenario.routing``): delta, backend,
+        ortools_time_limit_s, visit_radius_m. A whole scenario still works (its routing
+        section, team size and tour are read; its targets checked against the graph).
     graph : NavigationGraph
-        The scenario's navigation graph (its targets, k and beta).
+        The navigation graph (its targets, k and beta).
     rng : numpy.random.Generator
         The only source of randomness (random strategy's goal draws).
+    n_vehicles : int
+        Team size (required with a routing section).
+    tour : sequence of int, optional
+        The manual tour (``scenario.tour``) of the tour strategy.
 
     Returns
     -------
     AdaptiveStrategy, TourStrategy or RandomStrategy
-        An object with ``route(positions, arrived, target_uncertainty, cost_map)
-        -> RoutingDecision``; it keeps its own goal bookkeeping between calls.
+        Immutable logic with ``decide(state, positions, arrived, target_uncertainty,
+        cost_map) -> (RoutingDecision, StrategyState)`` (and the stateful ``route``).
 
     Raises
     ------
@@ -398,11 +450,19 @@ def make_strategy(name: str, scenario, graph: NavigationGraph, rng: np.random.Ge
     """
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    if graph.m != len(scenario.targets):
-        raise ValueError(f"graph has {graph.m} targets, the scenario {len(scenario.targets)}")
-    if scenario.n_vehicles > graph.m:
-        raise ValueError(f"{scenario.n_vehicles} vehicles need at least as many targets")
-    classes = {"adaptive": AdaptiveStrategy, "tour": TourStrategy, "random": RandomStrategy}
+    if hasattr(routing, "routing"):  # a whole scenario
+        scenario = routing
+        if graph.m != len(scenario.targets):
+            raise ValueError(f"graph has {graph.m} targets, the scenario "
+                             f"{len(scenario.targets)}")
+        routing, n_vehicles, tour = scenario.routing, scenario.n_vehicles, scenario.tour
+    if n_vehicles is None:
+        raise ValueError("n_vehicles is required with a routing section")
+    if n_vehicles > graph.m:
+        raise ValueError(f"{n_vehicles} vehicles need at least as many targets")
+    if name == "tour":
+        return TourStrategy(routing, graph, rng, n_vehicles, tour)
+    classes = {"adaptive": AdaptiveStrategy, "random": RandomStrategy}
     if name not in classes:
         raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}; got {name!r}")
-    return classes[name](scenario, graph, rng)
+    return classes[name](routing, graph, rng, n_vehicles)

@@ -29,6 +29,7 @@ import numpy as np
 from windward.belief import DisturbanceBelief
 from windward.geometry import occupancy_grid, world_grid
 from windward.routing import STRATEGIES, NavigationGraph, make_strategy
+from windward.routing.strategies import StrategyState
 from windward.scenario import Scenario
 from windward.sim.build import build_belief, build_fleet
 from windward.sim.fleet import FleetState
@@ -76,7 +77,7 @@ class MissionState:
     t: float
     fleet: FleetState
     belief: DisturbanceBelief
-    strategy: object
+    strategy: object  # the goal-selection logic (immutable; holds the routing generator)
     routes: list[list[int]]  # remaining target indices per vehicle; last = goal
     goals: list[int]
     rngs: dict[str, np.random.Generator]
@@ -89,6 +90,7 @@ class MissionState:
     global_wall_s: float = 0.0
     records: dict[str, list] = field(default_factory=dict)
     paths: list[np.ndarray] = field(default_factory=list)  # (n, 2) every PATH_RECORD_PERIOD_S
+    strategy_state: StrategyState = field(default_factory=StrategyState)  # its bookkeeping
 
 
 class Mission:
@@ -138,7 +140,8 @@ class Mission:
             t=0.0,
             fleet=self.fleet.init_state(starts),
             belief=build_belief(self.scenario, self.grid),
-            strategy=make_strategy(self.strategy_name, self.scenario, self.graph, rngs["routing"]),
+            strategy=make_strategy(self.strategy_name, self.scenario.routing, self.graph,
+                                   rngs["routing"], n, self.scenario.tour),
             routes=[[] for _ in range(n)],
             goals=[-1] * n,
             rngs=rngs,
@@ -160,8 +163,9 @@ class Mission:
         t0 = time.perf_counter()
         positions = state.fleet.x[:, :2].copy()
         cost_map = state.belief.cost_map()
-        decision = state.strategy.route(
-            positions, arrived.copy(), self.target_uncertainty(state), cost_map
+        decision, state.strategy_state = state.strategy.decide(
+            state.strategy_state, positions, arrived.copy(), self.target_uncertainty(state),
+            cost_map,
         )
         m = len(self.targets)
         if decision.adjacency is not None:
