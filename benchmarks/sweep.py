@@ -83,7 +83,7 @@ def overhead(n_tasks: int) -> None:
 
 def missions(duration: float, n_runs: int) -> None:
     from windward.experiments import SweepSpec, expand_tasks, run_sweep
-    from windward.mission import run_mission
+    from windward.sim.mission import run_mission
 
     spec = SweepSpec.model_validate({"name": "bench", "base": "paper",
                                      "strategies": ["adaptive"], "seeds": f"0-{n_runs - 1}",
@@ -119,7 +119,7 @@ def main(argv=None) -> int:
     overhead(args.tasks)
     if not args.no_missions:
         try:
-            from windward.mission import run_mission  # noqa: F401
+            from windward.sim.mission import run_mission  # noqa: F401
         except ImportError as exc:
             print(f"\nmissions: skipped, windward.mission does not import yet ({exc})")
             return 0

@@ -19,8 +19,8 @@ from scipy.stats import kendalltau
 
 from windward import load_scenario
 from windward.belief import DisturbanceBelief, belief_from_scenario
-from windward.mission import Mission
-from windward.world import Grid
+from windward.geometry import Grid
+from windward.sim.mission import Mission
 
 # --------------------------------------------------------------------------- synthetic
 

@@ -367,7 +367,7 @@ def test_ctrl_c_exits_130_without_traceback(tmp_path):
 
 
 def test_library_exception_is_one_line_without_traceback(tmp_path, monkeypatch, capsys):
-    from windward.mission import Mission
+    from windward.sim.mission import Mission
 
     def fail(self, *args, **kwargs):
         raise RuntimeError("CL-RRT tree exhausted at t = 1.00 s")

@@ -1,6 +1,7 @@
 """Compiled kernels against their numpy references (the oracle), on random batches.
 
-Every kernel in :mod:`windward._kernels` transcribes a numpy reference kept in the
+Every kernel in :mod:`windward.planning.kernels` and :mod:`windward.sim.kernels`
+transcribes a numpy reference kept in the
 package; here both run on the same random inputs (and the same generator state where
 draws are involved) and must agree to ~1e-12, including saturating and edge cases.
 """
@@ -8,8 +9,10 @@ draws are involved) and must agree to ~1e-12, including saturating and edge case
 import numpy as np
 import pytest
 
-from windward import _kernels, load_scenario
+from windward import load_scenario
 from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.geometry import Grid, occupancy_grid, world_grid
+from windward.planning import kernels as planning_kernels
 from windward.planning.clrrt import (
     CLRRT,
     ClosedLoopPropagator,
@@ -17,7 +20,6 @@ from windward.planning.clrrt import (
     ValidityChecker,
     zero_disturbance,
 )
-from windward.planning.executor import Fleet
 from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
 from windward.scenario import (
     GridComponent,
@@ -26,7 +28,10 @@ from windward.scenario import (
     UniformComponent,
     VortexComponent,
 )
-from windward.world import DisturbanceField, Grid, field_from_config, occupancy_grid, world_grid
+from windward.sim import kernels as sim_kernels
+from windward.sim.build import build_fleet
+from windward.sim.seeds import mission_rngs
+from windward.world import DisturbanceField, field_from_config
 
 PARAMS = QuadrotorParams(0.5, 0.0025, 4.0, 3.0, 0.5, 0.06, 9.0, 0.5)
 ATOL = 1e-12
@@ -59,7 +64,7 @@ def test_rk4_batch_equals_rk4_step_including_saturation():
     # large reference errors push thrust above F_max and below 0 and the moment to its limit
     d = rng.normal(0, 3.0, (n, 2))
     want, want_sat = rk4_step(PARAMS, x, *refs, d, 0.02)
-    got, got_sat = _kernels.rk4_batch(PARAMS.as_array(), x, *refs, d, 0.02)
+    got, got_sat = planning_kernels.rk4_batch(PARAMS.as_array(), x, *refs, d, 0.02)
     np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
     np.testing.assert_array_equal(got_sat, want_sat)
     assert 0.05 < want_sat.mean() < 0.95  # both clipped and free thrust were exercised
@@ -127,7 +132,7 @@ def test_nearest_nodes_equals_argmin_with_ties_and_counts():
     samples = rng.integers(0, 4, (3, 80, 2)).astype(float) + rng.choice([0, 0.5], (3, 80, 2))
     d2 = np.sum((ref[:, None] - samples[:, :, None]) ** 2, axis=-1)
     d2 = np.where((np.arange(60) < count[:, None])[:, None, :], d2, np.inf)
-    np.testing.assert_array_equal(_kernels.nearest_nodes(ref, count, samples),
+    np.testing.assert_array_equal(planning_kernels.nearest_nodes(ref, count, samples),
                                   np.argmin(d2, axis=2))
 
 
@@ -210,7 +215,7 @@ def test_clearance_kernel_equals_numpy_clearance():
                               0.2, 0.6, 0.25, 0.7)
     points = np.vstack([rng.uniform([-1, -1], [21, 11], (5000, 2)), [[5.5, 1.0], [6.0, 3.5]]])
     bounds, obs = checker.packed
-    np.testing.assert_allclose(_kernels.clearance(bounds, obs, 0.2, points),
+    np.testing.assert_allclose(planning_kernels.clearance(bounds, obs, 0.2, points),
                                checker.clearance(points), rtol=0, atol=ATOL)
 
 
@@ -294,13 +299,14 @@ def test_field_sample_equals_disturbance_field_sample(tmp_path):
     rng = np.random.default_rng(7)
     # inside and well outside the gridded component (its clamped edges), the vortex centre
     points = np.vstack([rng.uniform([-5, -5], [25, 15], (3000, 2)), [[16.5, 6.0]]])
-    table, values = _kernels.pack_field(field)
+    table, values = sim_kernels.pack_field(field)
     want = field.sample(points, np.random.default_rng(8))
-    got = _kernels.field_sample(table, values, points,
+    got = sim_kernels.field_sample(table, values, points,
                                 np.random.default_rng(8).standard_normal(points.shape))
     np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
-    np.testing.assert_allclose(_kernels.field_sample(table, values, points, np.zeros_like(points)),
-                               field.mean(points), rtol=0, atol=ATOL)
+    np.testing.assert_allclose(
+        sim_kernels.field_sample(table, values, points, np.zeros_like(points)),
+        field.mean(points), rtol=0, atol=ATOL)
 
 
 def test_collides_equals_validity_checker(tmp_path):
@@ -312,7 +318,7 @@ def test_collides_equals_validity_checker(tmp_path):
     corner = np.array([6.0, 3.5]) + 0.2 * np.array([np.cos(0.7), np.sin(0.7)])
     points = np.vstack([rng.uniform([-1, -1], [21, 11], (5000, 2)), corner, [[20.0, 10.0]]])
     bounds, obs = checker.packed
-    np.testing.assert_array_equal(_kernels.collides(bounds, obs, 0.2, points),
+    np.testing.assert_array_equal(planning_kernels.collides(bounds, obs, 0.2, points),
                                   checker.collides(points))
 
 
@@ -323,10 +329,10 @@ def _flight(backend, overrides, n_steps, stepwise=False):
     s = load_scenario("paper", ["planning.clrrt.expansions=40", "planning.clrrt.batch_size=20",
                                 *overrides])
     g = world_grid(s.world)
-    fleet = Fleet(s, field_from_config(s.field), g,
-                  ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
+    fleet = build_fleet(s, field_from_config(s.field), g,
+                        ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
     belief = belief_from_scenario(s)
-    rt, rp = (np.random.default_rng(q) for q in np.random.SeedSequence(3).spawn(2))
+    rt, rp = (mission_rngs(3)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
     for i in range(fs.n - 1):  # the last vehicle keeps hovering (no plan)
         fleet.set_goal(fs, i, s.targets[i + 3].position, belief)
@@ -370,8 +376,8 @@ def test_compiled_step_equals_compiled_advance():
 def test_diverging_flight_raises(tmp_path):
     """A non-finite state is reported (ValueError), never indexed into the gridded field."""
     field = _every_component_field(tmp_path)
-    table, values = _kernels.pack_field(field)
-    got = _kernels.field_sample(table, values, np.array([[np.nan, 1.0]]), np.zeros((1, 2)))
+    table, values = sim_kernels.pack_field(field)
+    got = sim_kernels.field_sample(table, values, np.array([[np.nan, 1.0]]), np.zeros((1, 2)))
     assert np.isnan(got).all()
     s = load_scenario("paper")
     g = world_grid(s.world)
@@ -379,8 +385,8 @@ def test_diverging_flight_raises(tmp_path):
     # scenario's analytic field)
     for backend, truth in (("numba", field), ("numba", field_from_config(s.field)),
                            ("numpy", field_from_config(s.field))):
-        fleet = Fleet(s, truth, g, ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m),
-                      backend)
+        fleet = build_fleet(s, truth, g,
+                            ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
         fs = fleet.init_state(np.asarray(s.team.starts))
         fs.x[1, 4] = np.inf
         with pytest.raises(ValueError, match="non-finite"):

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from windward import load_scenario
-from windward.mission import Mission, run_mission
+from windward.sim.mission import Mission, run_mission
 
 SHORT = ["mission.duration_s=6", "mission.record_period_s=0.5"]
 
@@ -90,14 +90,14 @@ def test_routing_event_keeps_unvisited_goals(paper):
 
 
 def test_interrupted_save_leaves_no_complete_looking_dir(paper, tmp_path, monkeypatch):
-    from windward import plots
+    from windward.figures import mission as mission_figures
 
     result = run_mission(paper, "tour", seed=0, duration=1.0)
 
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(plots, "replay_gif", boom)
+    monkeypatch.setattr(mission_figures, "replay_gif", boom)
     with pytest.raises(KeyboardInterrupt):
         result.save(tmp_path / "run")
     assert not (tmp_path / "run").exists()

@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from windward import load_scenario
-from windward.mission import Mission
+from windward.sim.mission import Mission
 from windward.world import DisturbanceField
 
 DURATION_S = 30.0

@@ -46,7 +46,7 @@ PYTHON = sys.executable
 
 def _mission_import_error() -> str | None:
     try:
-        from windward.mission import run_mission  # noqa: F401
+        from windward.sim.mission import run_mission  # noqa: F401
     except Exception as exc:  # noqa: BLE001 - any import failure means: not there yet
         return f"{type(exc).__name__}: {exc}"
     return None
@@ -512,7 +512,7 @@ REAL = {"name": "tiny", "base": "paper", "grid": {"routing.delta": [10, 20]},
 
 @needs_mission
 def test_real_missions_two_workers_match_direct_runs_and_one_worker(tmp_path):
-    from windward.mission import run_mission
+    from windward.sim.mission import run_mission
 
     spec = SweepSpec.model_validate(REAL)
     two = run_sweep(spec, tmp_path / "two", workers=2)

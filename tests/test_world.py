@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose, assert_array_equal
 from scipy.interpolate import RegularGridInterpolator
 
+from windward.geometry import Grid, occupancy_grid, point_in_obstacle, world_grid
 from windward.scenario import (
     GridComponent,
     JetComponent,
@@ -26,14 +27,7 @@ from windward.scenario import (
     VortexComponent,
     load_scenario,
 )
-from windward.world import (
-    DisturbanceField,
-    Grid,
-    field_from_config,
-    occupancy_grid,
-    point_in_obstacle,
-    world_grid,
-)
+from windward.world import DisturbanceField, field_from_config
 
 SETTINGS = settings(max_examples=30, deadline=None)
 

@@ -107,7 +107,7 @@ def seeds_arg(text: str) -> tuple[int, ...]:
 
 def parse_strategies(text: str) -> list[str]:
     """``--strategies a,b``: known strategy names, at least one."""
-    from windward.mission import STRATEGIES
+    from windward.routing import STRATEGIES
 
     names = [s.strip() for s in text.split(",") if s.strip()]
     bad = [s for s in names if s not in STRATEGIES]

@@ -25,7 +25,8 @@ __all__ = ["add_commands"]
 
 def cmd_run(args) -> int:
     from windward.io import default_run_dir
-    from windward.mission import STRATEGIES, Mission
+    from windward.routing import STRATEGIES
+    from windward.sim.mission import Mission
 
     if args.strategy not in STRATEGIES:
         raise UsageError(f"--strategy: unknown strategy {args.strategy!r} "

@@ -15,7 +15,7 @@ __all__ = ["add_commands"]
 
 
 def _summary_line(s) -> str:
-    from windward.world import world_grid
+    from windward.geometry import world_grid
 
     b = s.world.bounds
     g = world_grid(s.world)
@@ -64,7 +64,7 @@ def cmd_show(args) -> int:
         save(environment_figure_for(s), out)
     elif what == "plan":
         from windward.figures.planning import planning_step_figure
-        from windward.planning.executor import fly_route
+        from windward.sim.fleet import fly_route
 
         flight = fly_route(s, seed=args.seed, record=True)
         save(planning_step_figure(s, flight), out, dpi=110, tight=False)

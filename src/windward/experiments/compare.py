@@ -54,7 +54,7 @@ class RunDigest:
 
 
 def _run_one(payload: tuple[dict, str, int, float | None, str | None]) -> RunDigest:
-    from windward.mission import run_mission
+    from windward.sim.mission import run_mission
 
     data, strategy, seed, duration, save_dir = payload
     scenario = Scenario.model_validate(data)

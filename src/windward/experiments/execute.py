@@ -54,7 +54,7 @@ def run_one_mission(
     dict
         ``MissionResult.summary``.
     """
-    from windward.mission import run_mission
+    from windward.sim.mission import run_mission
 
     result = run_mission(scenario, strategy=strategy, seed=seed, duration=duration)
     if run_dir is not None:

@@ -6,7 +6,7 @@ Fig. 6 (the environment with the true edge costs), Fig. 7 (snapshots of
 trajectories, goals and routes over the belief), Fig. 8 (edge cost error per
 routing iteration), Fig. 9 (uncertainty per target over time), Fig. 10
 (vehicle separation). :func:`replay_gif` animates the mission.
-A *result* is duck-typed (``windward.mission.MissionResult``: scenario, grid,
+A *result* is duck-typed (``windward.sim.mission.MissionResult``: scenario, grid,
 timeseries, events, snapshots, paths, ...): figures sit below the mission and
 never import it.
 """
@@ -25,7 +25,7 @@ from windward.figures.world import draw_cost_map, draw_obstacles, draw_targets
 from windward.io import replacing
 
 if TYPE_CHECKING:
-    from windward.mission import MissionResult  # noqa: F401 - for readers only
+    from windward.sim.mission import MissionResult  # noqa: F401 - for readers only
 
 __all__ = [
     "edge_cost_error_figure",

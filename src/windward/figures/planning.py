@@ -3,7 +3,7 @@
 :func:`draw_planning_step` draws the cost map, the route, the global
 trajectory (A* + spline, Sect. 3.3), the CL-RRT tree, its chosen branch and
 the executed path into given Axes. :func:`planning_step_figure` draws it for
-one flight of :func:`windward.planning.executor.fly_route` (its output dict is
+one flight of :func:`windward.sim.fleet.fly_route` (its output dict is
 passed in: flying is the simulator's job, above the figures).
 """
 
@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from windward.figures.base import subplots
+from windward.geometry import Grid, world_grid
 from windward.scenario import Scenario
-from windward.world import Grid, world_grid
 
 if TYPE_CHECKING:
     from windward.planning import LocalPlan, Trajectory

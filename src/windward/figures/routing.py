@@ -17,8 +17,8 @@ import numpy as np
 
 from windward.figures.base import colormap, save, subplots
 from windward.figures.world import draw_cost_map, draw_field, draw_obstacles, draw_targets
+from windward.geometry import Grid
 from windward.routing import NavigationGraph, plan_routes
-from windward.world import Grid
 
 __all__ = [
     "lattice_graph",
@@ -327,7 +327,8 @@ def environment_figure(scenario, grid: Grid, truth_cost_map: np.ndarray, A_truth
 
 def environment_figure_for(scenario):
     """Fig. 6 for a scenario without a mission: truth, cost map, graph, true adjacency."""
-    from windward.world import field_from_config, world_grid
+    from windward.geometry import world_grid
+    from windward.world import field_from_config
 
     grid = world_grid(scenario.world)
     cost = np.linalg.norm(field_from_config(scenario.field).on_grid(grid), axis=-1)

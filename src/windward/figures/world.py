@@ -15,7 +15,7 @@ import numpy as np
 from matplotlib.patches import Rectangle
 
 from windward.figures.base import subplots
-from windward.world import Grid
+from windward.geometry import Grid
 
 __all__ = ["draw_obstacles", "draw_field", "draw_cost_map", "draw_targets", "axes_labels",
            "scenario_figure"]
@@ -89,7 +89,8 @@ def axes_labels(ax) -> None:
 def scenario_figure(scenario):
     """The paper's Fig. 6(a)(b) for a scenario: the true field (quiver over magnitude),
     the cost map of the truth, obstacles, targets and starts."""
-    from windward.world import field_from_config, world_grid
+    from windward.geometry import world_grid
+    from windward.world import field_from_config
 
     grid = world_grid(scenario.world)
     force = field_from_config(scenario.field).on_grid(grid)

@@ -17,10 +17,10 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-from windward.routing.costs import _check_maps, _weighted_graph, grid_edges, shortest_costs
-from windward.world import Grid
+from windward.geometry import Grid
+from windward.routing.costs import check_maps, grid_edges, shortest_costs, weighted_graph
 
-__all__ = ["NavigationGraph", "edge_cost_error"]
+__all__ = ["NavigationGraph"]
 
 log = logging.getLogger(__name__)
 
@@ -35,7 +35,7 @@ class NavigationGraph:
     free : (ny, nz) bool
         True where a cell is passable (``~occupancy_grid(...)``).
     targets : (m, 2) array_like
-        Target positions (m), vertices 0..m-1.
+        Target positions (m), vertices 0..m-1; snapped to the centres of their cells.
     k : int
         Edges from each vertex to its k nearest targets (Sect. 2.2); capped at
         m - 1 for targets and m for vehicles.
@@ -46,6 +46,8 @@ class NavigationGraph:
     ----------
     m : int
         Number of targets.
+    targets : (m, 2) float ndarray
+        The targets at their cell centres: the points the vehicles fly to.
     neighbors : (m, k') int
         ``neighbors[i]`` = the k' = min(k, m - 1) nearest other targets of target i.
     edge_mask : (m, m) bool
@@ -59,7 +61,7 @@ class NavigationGraph:
     Examples
     --------
     >>> import numpy as np
-    >>> from windward.world import Grid
+    >>> from windward.geometry import Grid
     >>> g = Grid((0, 0), (8, 4), 0.5)
     >>> nav = NavigationGraph(g, np.ones(g.shape, bool), [[0.2, 0.2], [3.8, 0.2], [2, 1.8]], 1, 0)
     >>> A = nav.adjacency(np.zeros(g.shape), [[0.2, 1.8]], [1.0, 1.0, 1.0])
@@ -82,11 +84,21 @@ class NavigationGraph:
             raise ValueError(f"k must be an integer >= 1, got {k}")
         if not (np.isfinite(beta) and beta >= 0):
             raise ValueError(f"beta must be finite and >= 0, got {beta}")
-        self.targets = t
         self.m = len(t)
         self.k = int(k)
         self.beta = float(beta)
         self.target_cells = grid.cell_of(t)
+        # The belief resolves a target only as its grid cell (trace(Sigma_D(v_i)), Sect. 2.2),
+        # so the graph's targets (and the points vehicles fly to) are the centres of their
+        # cells: with visit_radius_m <= cell/2 (checked by the scenario) a visit always
+        # observes the cell whose uncertainty it is meant to reduce. A target on a cell
+        # corner would otherwise be "visited" from a neighbouring cell and stay uncertain
+        # for ever. Snapping here means figures and missions share one graph.
+        self.targets = grid.center_of(self.target_cells)
+        moved = np.hypot(*(self.targets - t).T) > 1e-9
+        if moved.any():
+            log.info("targets %s moved to their cell centres", np.flatnonzero(moved).tolist())
+        t = self.targets
         blocked = ~self.free[self.target_cells[:, 0], self.target_cells[:, 1]]
         if np.any(blocked):
             raise ValueError(f"targets {np.flatnonzero(blocked).tolist()} lie in blocked cells")
@@ -113,7 +125,7 @@ class NavigationGraph:
     def from_scenario(cls, scenario) -> NavigationGraph:
         """The navigation graph of a scenario: its targets, k_nearest and beta,
         free cells = grid cells not blocked by the obstacles inflated by the vehicle radius."""
-        from windward.world import occupancy_grid, world_grid
+        from windward.geometry import occupancy_grid, world_grid
 
         grid = world_grid(scenario.world)
         free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
@@ -161,11 +173,11 @@ class NavigationGraph:
         Row i < m is target i, row m + v is vehicle v. One multi-source Dijkstra
         from the m target cells (symmetric step cost). ``inf`` = unreachable.
         """
-        mp, _ = _check_maps(cost_map, self.free, self.grid.cell_size, self.beta)
+        mp, _ = check_maps(cost_map, self.free, self.grid.cell_size, self.beta)
         if mp.shape != self.grid.shape:
             raise ValueError(f"cost_map shape {mp.shape} must equal the grid's {self.grid.shape}")
         veh = self.vehicle_cells(vehicle_positions) if len(vehicle_positions) else np.zeros(0, int)
-        graph = _weighted_graph(mp.ravel(), self._edges, self.beta, mp.size)
+        graph = weighted_graph(mp.ravel(), self._edges, self.beta, mp.size)
         # always search from the target cells (so every caller sees the same round-off);
         # the step cost is symmetric: cost(cell -> target j) = dist_j(cell)
         src = np.concatenate([self._target_flat, veh])
@@ -173,7 +185,8 @@ class NavigationGraph:
 
     def target_adjacency(self, cost_map) -> np.ndarray:
         """Target-only edge weights (m, m): traversal cost on the k-NN edges, inf elsewhere
-        (including the diagonal). The cheap input of :func:`edge_cost_error` (Fig. 8)."""
+        (including the diagonal). The cheap input of the edge cost error (Fig. 8,
+        :func:`windward.sim.metrics.edge_cost_error`)."""
         costs = self.vertex_costs(cost_map, np.zeros((0, 2)))
         return np.where(self.edge_mask, costs[: self.m], np.inf)
 
@@ -244,45 +257,3 @@ class NavigationGraph:
         """
         costs = self.vertex_costs(cost_map, vehicle_positions)
         return self.adjacency_from_costs(costs, vehicle_positions, vertex_weights)
-
-
-def edge_cost_error(A, A_truth) -> float:
-    """Mean absolute edge-cost error over the graph's edges (the paper's Fig. 8 metric).
-
-    Parameters
-    ----------
-    A, A_truth : (N, N) array_like
-        Adjacency matrices of the same graph (inf = no edge), e.g. from the
-        belief and from the true cost map. The diagonal (vertex weights) is ignored.
-
-    Returns
-    -------
-    float
-        mean over off-diagonal entries finite in both of ``|A - A_truth|``.
-
-    Raises
-    ------
-    ValueError
-        If the shapes differ, an entry is NaN, the two disagree on which edges
-        exist, or there is no edge.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> inf = np.inf
-    >>> edge_cost_error([[0, 1.0], [inf, 0]], [[0, 1.5], [inf, 0]])
-    0.5
-    """
-    a = np.asarray(A, dtype=float)
-    b = np.asarray(A_truth, dtype=float)
-    if a.shape != b.shape or a.ndim != 2 or a.shape[0] != a.shape[1]:
-        raise ValueError(f"A {a.shape} and A_truth {b.shape} must be equal square matrices")
-    if np.isnan(a).any() or np.isnan(b).any():
-        raise ValueError("adjacency matrices hold NaN")
-    off = ~np.eye(len(a), dtype=bool)
-    fa, fb = np.isfinite(a) & off, np.isfinite(b) & off
-    if np.any(fa != fb):
-        raise ValueError("A and A_truth disagree on which edges exist")
-    if not fa.any():
-        raise ValueError("the graph has no edge")
-    return float(np.mean(np.abs(a[fa] - b[fa])))
