@@ -21,11 +21,7 @@ MODULES = sorted(m.name for m in pkgutil.walk_packages(windward.__path__, "windw
 
 # A module whose examples currently fail because of a bug in the product (see the reason);
 # strict, so the mark must be removed once the bug is fixed.
-KNOWN_BROKEN = {
-    "windward.mission": "BUG: the run_mission example does `from windward import load_scenario, "
-    "run_mission`, but windward/__init__.py does not export run_mission (DESIGN.md promises "
-    "windward.run_mission)",
-}
+KNOWN_BROKEN: dict[str, str] = {}
 
 
 def run_doctests(name: str) -> tuple[doctest.TestResults, str]:
@@ -63,7 +59,7 @@ def test_docstring_examples_pass(name):
 def test_every_module_with_examples_is_collected():
     # without this, a finder that sees no examples (a module skipped by the walk, a docstring
     # doctest cannot reach) would make every test above pass vacuously
-    assert {"windward.world", "windward.scenario", "windward.mission"} <= set(MODULES)
+    assert {"windward.world", "windward.scenario", "windward.sim.mission"} <= set(MODULES)
     for name in MODULES:
         source = inspect.getsource(importlib.import_module(name))
         runnable = [

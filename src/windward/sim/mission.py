@@ -474,8 +474,8 @@ def run_mission(
     Examples
     --------
     >>> from windward import load_scenario, run_mission
-    >>> r = run_mission(load_scenario("paper"), "adaptive", seed=0, duration=5.0)  # doctest: +SKIP
-    >>> sorted(r.summary)[:3]  # doctest: +SKIP
+    >>> r = run_mission(load_scenario("paper"), "adaptive", seed=0, duration=5.0)
+    >>> sorted(r.summary)[:3]
     ['collisions', 'edge_cost_error_first', 'edge_cost_error_last']
     """
     return Mission(scenario, strategy, seed).run(duration, progress)
