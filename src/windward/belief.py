@@ -148,11 +148,28 @@ class DisturbanceBelief:
 
     @property
     def cov(self) -> np.ndarray:
-        """Covariance (ny, nz, 2, 2), N^2, with every prediction so far applied."""
+        """Covariance (ny, nz, 2, 2), N^2, with every prediction so far included.
+
+        Reading never mutates: with predictions pending (:meth:`predict`) it returns a new
+        array ``cov + Sigma_w dt``; after :meth:`apply_predictions` the stored array itself.
+        """
+        if self._pending_dt:
+            return self._cov + self.process_noise * self._pending_dt
+        return self._cov
+
+    @property
+    def pending_dt(self) -> float:
+        """Prediction time (s) summed by :meth:`predict` and not yet applied."""
+        return self._pending_dt
+
+    def apply_predictions(self) -> None:
+        """Apply the pending predictions: ``cov += Sigma_w dt_pending`` (one addition for
+        all of them, the arithmetic the filter is defined with). :meth:`update` calls it;
+        so does the simulator wherever it reads the covariance in bulk (before a replan,
+        before recording the targets' uncertainty), so those reads allocate nothing."""
         if self._pending_dt:
             self._cov += self.process_noise * self._pending_dt
             self._pending_dt = 0.0
-        return self._cov
 
     @cov.setter
     def cov(self, value) -> None:
@@ -163,8 +180,8 @@ class DisturbanceBelief:
         """Advance every cell by ``dt`` seconds: ``cov += Sigma_w dt`` (the mean is unchanged).
 
         The random walk adds the same Sigma_w dt whatever the steps, so predictions are
-        summed and applied once when the covariance is next read (a mission predicts
-        every 0.01 s but reads the covariance far less often).
+        summed and applied once, by :meth:`apply_predictions` (a mission predicts every
+        0.01 s but reads the covariance far less often).
         """
         if not (np.isfinite(dt) and dt >= 0):
             raise ValueError(f"dt must be finite and >= 0, got {dt}")
@@ -196,6 +213,7 @@ class DisturbanceBelief:
         if len(p) == 0:
             return
         flat = self.grid.flat_index(self.grid.cell_of(p))
+        self.apply_predictions()
         # rank of each measurement among those of its cell, preserving order
         order = np.argsort(flat, kind="stable")
         sorted_cells = flat[order]
@@ -255,7 +273,7 @@ class DisturbanceBelief:
         new = object.__new__(DisturbanceBelief)
         new.grid = self.grid
         new.mean = self.mean.copy()
-        new.cov = self.cov.copy()  # applies pending predictions to both
+        new.cov = self.cov.copy()  # the pending predictions included; the original unchanged
         new.process_noise = self.process_noise
         new.measurement_noise = self.measurement_noise
         return new

@@ -351,6 +351,8 @@ class Fleet:
                 if fs.plans[i] is not None else fs.x[i, :2].copy()
             )
             requests.append(PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide))
+        if self.aware:
+            belief.apply_predictions()  # the rollouts read the covariance
         planner = self.planner
         planner.use_disturbance(belief.sample if self.aware else zero_disturbance)
         # the others' plans committed before this replan, time-aligned on the rollout step

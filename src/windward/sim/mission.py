@@ -153,7 +153,9 @@ class Mission:
         return state
 
     def target_uncertainty(self, state: MissionState) -> np.ndarray:
-        """trace(Sigma_D) at every target, (m,) N^2 (Sect. 2.2)."""
+        """trace(Sigma_D) at every target, (m,) N^2 (Sect. 2.2); applies the belief's
+        pending predictions first (an explicit step: reading the belief never mutates)."""
+        state.belief.apply_predictions()
         return state.belief.uncertainty(self.targets)
 
     # ------------------------------------------------------------------ routing
