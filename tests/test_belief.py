@@ -16,9 +16,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose, assert_array_equal
 
-from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.belief import DisturbanceBelief
 from windward.geometry import Grid, world_grid
 from windward.scenario import load_scenario
+from windward.sim.build import build_belief
 from windward.world import DisturbanceField
 
 SETTINGS = settings(max_examples=30, deadline=None)
@@ -233,7 +234,7 @@ def test_predict_in_many_small_steps_equals_one_step():
 def test_centre_region_grows_three_times_faster():
     """paper-center3x (Sect. 4): Sigma_w is 3x larger in the centre region."""
     s = load_scenario("paper-center3x")
-    b = belief_from_scenario(s)
+    b = build_belief(s)
     grid = world_grid(s.world)
     (region,) = s.belief.process_noise_regions
     c = grid.centers()
@@ -254,7 +255,7 @@ def test_centre_region_grows_three_times_faster():
     b.predict(1.0)
     assert_allclose(b.uncertainty([centre_target.position]) - u0, 3 * base / dt, rtol=1e-12)
     # and plain paper grows the same everywhere
-    p = belief_from_scenario(load_scenario("paper"))
+    p = build_belief(load_scenario("paper"))
     u = p.uncertainty_map()
     p.predict(dt)
     assert_allclose(p.uncertainty_map() - u, base, rtol=1e-12)
@@ -395,9 +396,9 @@ def test_zero_process_noise_is_allowed():
     assert_array_equal(b.cov, before)
 
 
-def test_belief_from_scenario_is_the_prior_of_the_file():
+def test_build_belief_is_the_prior_of_the_file():
     s = load_scenario("paper")
-    b = belief_from_scenario(s)
+    b = build_belief(s)
     grid = world_grid(s.world)
     assert b.grid == grid
     assert_allclose(b.mean, DisturbanceField(s.belief.prior.components).mean(grid.centers()))

@@ -18,8 +18,9 @@ import pytest
 from scipy.stats import kendalltau
 
 from windward import load_scenario
-from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.belief import DisturbanceBelief
 from windward.geometry import Grid
+from windward.sim.build import build_belief
 from windward.sim.mission import Mission
 
 # --------------------------------------------------------------------------- synthetic
@@ -144,7 +145,7 @@ def test_belief_converges_to_the_truth_in_observed_cells(mission_run):
     belief = state.belief
     cfg = scenario.belief
     p0, r = cfg.prior_std_N**2, cfg.measurement_noise_std_N**2
-    prior = belief_from_scenario(scenario).mean
+    prior = build_belief(scenario).mean
     p = belief.cov[..., 0, 0]
     observed = np.argwhere(p < r)
     assert len(observed) >= 30, "the vehicles should have observed many cells in 150 s"

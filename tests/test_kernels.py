@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from windward import load_scenario
-from windward.belief import DisturbanceBelief, belief_from_scenario
+from windward.belief import DisturbanceBelief
 from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning import kernels as planning_kernels
 from windward.planning.clrrt import (
@@ -29,7 +29,7 @@ from windward.scenario import (
     VortexComponent,
 )
 from windward.sim import kernels as sim_kernels
-from windward.sim.build import build_fleet
+from windward.sim.build import build_belief, build_fleet
 from windward.sim.seeds import mission_rngs
 from windward.world import DisturbanceField, field_from_config
 
@@ -226,7 +226,7 @@ def test_clrrt_trees_equal_across_backends(safety):
     coming head-on), the safe stops and a fallback (a root boxed in by another vehicle
     and the pillar) are exercised too."""
     s = load_scenario("paper")
-    belief = belief_from_scenario(s)
+    belief = build_belief(s)
     reqs = []
     tau = 0.05 * np.arange(60)[:, None]
     cases = [(np.array([1.0, 5.0]), np.array([4.0, 5.5]),
@@ -331,7 +331,7 @@ def _flight(backend, overrides, n_steps, stepwise=False):
     g = world_grid(s.world)
     fleet = build_fleet(s, field_from_config(s.field), g,
                         ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
-    belief = belief_from_scenario(s)
+    belief = build_belief(s)
     rt, rp = (mission_rngs(3)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
     for i in range(fs.n - 1):  # the last vehicle keeps hovering (no plan)
@@ -390,5 +390,5 @@ def test_diverging_flight_raises(tmp_path):
         fs = fleet.init_state(np.asarray(s.team.starts))
         fs.x[1, 4] = np.inf
         with pytest.raises(ValueError, match="non-finite"):
-            fleet.advance(fs, belief_from_scenario(s), np.random.default_rng(0),
+            fleet.advance(fs, build_belief(s), np.random.default_rng(0),
                           np.random.default_rng(1), 5)

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from windward import load_scenario
-from windward.belief import belief_from_scenario
 from windward.planning.clrrt import (
     CLRRT,
     ClosedLoopPropagator,
@@ -14,6 +13,7 @@ from windward.planning.clrrt import (
 )
 from windward.quadrotor import QuadrotorParams, hover_state, simulate
 from windward.scenario import Rect
+from windward.sim.build import build_belief
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +97,7 @@ def test_chosen_branch_is_feasible_and_heads_for_the_goal(scenario, seed, aware)
     0.3 N, a 2 N jet at (10, 5)): the plan is not a fallback, its reference part stays
     within the pitch limit, no predicted state or tree edge is in collision (checked by
     :func:`_hits`, not the planner's checker), and it ends nearer the goal."""
-    sampler = belief_from_scenario(scenario).sample if aware else zero_disturbance
+    sampler = build_belief(scenario).sample if aware else zero_disturbance
     planner = _planner(scenario, sampler=sampler)
     start, goal = np.array([3.5, 4.2]), np.array([6.5, 4.4])
     plan = planner.plan([_request(start, goal)], np.random.default_rng(seed))[0]
@@ -132,7 +132,7 @@ def test_fallback_for_a_start_boxed_in_by_obstacles(scenario):
 
 
 def test_same_seed_same_plan_and_batch_of_requests(scenario):
-    belief = belief_from_scenario(scenario)
+    belief = build_belief(scenario)
     planner = _planner(scenario, sampler=belief.sample)
     reqs = [_request([2.0, 5.0], [5.0, 6.0]), _request([9.0, 3.0], [12.0, 5.0])]
     a = planner.plan(reqs, np.random.default_rng(7))
@@ -311,7 +311,7 @@ def _uniform_belief(force, std=1e-3):
     s = load_scenario("crossing", [
         f"belief.prior.components=[{{type: uniform, force_N: [{force[0]}, {force[1]}]}}]",
         f"belief.prior_std_N={std}"])
-    return s, belief_from_scenario(s)
+    return s, build_belief(s)
 
 
 def test_settled_point_is_the_analytic_offset_and_steady_reference_inverts_it():
@@ -323,7 +323,7 @@ def test_settled_point_is_the_analytic_offset_and_steady_reference_inverts_it():
     np.testing.assert_allclose(prop.settled(p), p + d / params.kp, atol=1e-12)
     np.testing.assert_allclose(prop.steady_reference(p), p - d / params.kp, atol=1e-12)
     # a varying mean (the paper's prior draught): settled(steady_reference(g)) returns to g
-    bp = belief_from_scenario(load_scenario("paper"))
+    bp = build_belief(load_scenario("paper"))
     prop = ClosedLoopPropagator(params, bp.sample, 0.05, bp.grid.extent)
     g = np.array([[8.75, 6.25], [7.75, 5.75], [9.9, 6.1]])
     assert np.abs(prop.mean_force(g)).max() > 0.5  # inside the prior's jet

@@ -4,9 +4,8 @@ import numpy as np
 import pytest
 
 from windward import load_scenario
-from windward.belief import belief_from_scenario
 from windward.geometry import occupancy_grid, world_grid
-from windward.sim.build import build_fleet
+from windward.sim.build import build_belief, build_fleet
 from windward.sim.fleet import fly_route, future_positions
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
@@ -22,7 +21,7 @@ def _fleet(overrides=()):
 
 
 def _run(s, fleet, n_steps, seed=0, stepwise=False):
-    belief = belief_from_scenario(s)
+    belief = build_belief(s)
     rt, rp = (mission_rngs(seed)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
     for i in range(fs.n):
@@ -63,7 +62,7 @@ def test_step_equals_advance():
 def test_observations_update_the_belief_along_the_flight():
     s, fleet = _fleet()
     fs, belief = _run(s, fleet, 200)
-    prior = belief_from_scenario(s)
+    prior = build_belief(s)
     # belief.predict for 2 s everywhere; visited cells got 10 Hz observations, so less
     grown = prior.uncertainty_map() + 2.0 * 2 * s.belief.process_noise_N2_per_s
     np.testing.assert_allclose(belief.uncertainty_map().max(), grown.max(), rtol=1e-9)
@@ -82,7 +81,7 @@ def test_observations_pull_the_mean_toward_the_measured_force():
                        "vehicle.sensor_noise_std_N=0.0",
                        "belief.process_noise_N2_per_s=1e-12"])
     fs, belief = _run(s, fleet, 200)
-    prior = belief_from_scenario(s)
+    prior = build_belief(s)
     p0_inv = np.linalg.inv(prior.cov)
     want = d + np.einsum("...ij,...jk,...k->...i", belief.cov, p0_inv, prior.mean - d)
     np.testing.assert_allclose(belief.mean, want, rtol=0, atol=1e-9)
@@ -102,7 +101,7 @@ def test_observations_pull_the_mean_toward_the_measured_force():
 
 def test_vehicle_without_goal_hovers_in_still_air():
     s, fleet = _fleet(["field.components=[]"])
-    belief = belief_from_scenario(s)
+    belief = build_belief(s)
     rt, rp = np.random.default_rng(0), np.random.default_rng(1)
     fs = fleet.init_state(np.asarray(s.team.starts))
     fleet.advance(fs, belief, rt, rp, 100)
@@ -131,7 +130,7 @@ STILL = ["field.components=[]", "planning.disturbance_aware=false"]  # predictio
 
 def _fleet_at(starts, goals, overrides=(), seed=0):
     s, fleet = _fleet(overrides)
-    belief = belief_from_scenario(s)
+    belief = build_belief(s)
     fs = fleet.init_state(np.asarray(starts, dtype=float))
     for i, g in enumerate(goals):
         fleet.set_goal(fs, i, g, belief)

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from windward import load_scenario
-from windward.belief import belief_from_scenario
 from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning.global_planner import NoPathError, grid_path, plan_global, shortcut
 from windward.routing.costs import grid_path_costs
+from windward.sim.build import build_belief
 
 
 def _random_world(seed):
@@ -48,7 +48,7 @@ def test_plan_on_crossing_is_free_and_costs_what_routing_says():
     s = load_scenario("crossing")
     grid = world_grid(s.world)
     free = ~occupancy_grid(grid, s.world.obstacles, s.vehicle.radius_m)
-    cost = belief_from_scenario(s).cost_map()
+    cost = build_belief(s).cost_map()
     start, goal = np.array(s.team.starts[0]), np.array(s.targets[0].position)
     plan = plan_global(grid, free, cost, s.routing.beta, start, goal, 1.0, 1.0)
     oracle = grid_path_costs(cost, free, grid.cell_size, s.routing.beta,

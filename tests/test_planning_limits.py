@@ -30,7 +30,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from windward import load_scenario
-from windward.belief import belief_from_scenario
 from windward.planning.clrrt import (
     CLRRT,
     ESCAPE_EPS_M,
@@ -40,6 +39,7 @@ from windward.planning.clrrt import (
 )
 from windward.quadrotor import QuadrotorParams
 from windward.scenario import GRAVITY_MPS2
+from windward.sim.build import build_belief
 
 #: crossing's prior (a 2 N jet at (10, 5) on a 0.3 N draught), certain: draws = the mean.
 EXACT = ["belief.prior_std_N=1e-9"]
@@ -53,7 +53,7 @@ def _setup(overrides: tuple[str, ...] = tuple(EXACT), backend: str = "numba"):
     """(scenario, belief, planner) built from crossing's ``planning`` config as the Fleet
     builds it (fewer expansions, for speed)."""
     s = load_scenario("crossing", list(overrides))
-    belief = belief_from_scenario(s)
+    belief = build_belief(s)
     v, c = s.vehicle, s.planning.clrrt
     checker = ValidityChecker(s.world.bounds, tuple(s.world.obstacles), v.radius_m,
                               v.max_pitch_rad, c.clearance_m, c.separation_m)
