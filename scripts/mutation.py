@@ -224,6 +224,9 @@ def results(work: Path) -> dict[str, str]:
 
 def run(work: Path, names: list[str], max_children: int, budget_s: float, log: Path) -> str:
     """``mutmut run`` until done or ``budget_s`` seconds; SIGINT then lets it save and stop."""
+    # PYTHONPATH names mutants/src: it must exist when Python starts, else the import system
+    # caches it as missing and the tests silently import the unmutated package
+    (work / "mutants" / "src").mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *names]
     start = time.monotonic()
     with open(log, "w", encoding="utf-8") as out:
