@@ -1,10 +1,11 @@
 """Mutation testing of the core modules with mutmut 3, within a wall-time budget.
 
 A habit, not CI (too slow; issue 9 item 7): rerun after big changes and record the score
-and the surviving mutants in TESTING.md. The run happens in a copy of the project
-(``build/mutation/``: ``src/``, ``tests/`` and a ``pyproject.toml`` whose ``[tool.mutmut]``
-section is narrowed to the chosen modules and their tests), so the tree stays clean and
-mutmut's cache of results survives between runs; ``--fresh`` starts over.
+and the surviving mutants in TESTING.md. Each module runs, in turn, in its own copy of the
+project (``build/mutation/<module>/``: ``src/``, ``tests/`` and a ``pyproject.toml`` whose
+``[tool.mutmut]`` section is narrowed to that module and its tests), so the tree stays
+clean and mutmut's verdicts survive between runs; ``--fresh`` starts over. The modules
+share the budget in order; the report goes to ``build/mutation/report.md``.
 
 Modules are addressed by dotted name, optionally followed by ``:`` and comma-separated
 function globs (``Class.method`` for methods), e.g. ``windward.mission:MissionResult.*``.
@@ -42,6 +43,7 @@ import sys
 import time
 import tomllib
 from collections import Counter
+from importlib.metadata import version
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -296,82 +298,91 @@ def main(argv: list[str] | None = None) -> int:
     specs = [s for s in specs if s not in missing]
     if args.list:
         for s in specs:
-            tests = MODULES.get(s.text, ())
             print(f"{s.text}\n    files: {[str(f) for f in s.files(ROOT / 'src')]}\n"
-                  f"    tests: {list(tests)}")
+                  f"    tests: {tests_for(s, args)}")
         return 0
     if not specs:
         return 1
-
-    if args.all_tests:
-        tests = ["tests/"]
-    elif args.tests:
-        tests = list(args.tests)
-    else:
-        tests = []
-        for s in specs:
-            mapped = MODULES.get(s.text) or MODULES.get(s.module) or ()
-            found = [t for t in mapped if (ROOT / t).is_file()]
-            if not found:  # an unlisted or moved module: its namesake test files
-                stem = "test_" + "_".join(s.module.split(".")[1:]) + "*.py"
-                found = [str(t.relative_to(ROOT)) for t in sorted((ROOT / "tests").glob(stem))]
-            if not found:
-                print(f"no test files for {s.text}: give --tests or edit MODULES")
-                return 1
-            tests += [t for t in found if t not in tests]
 
     work = args.workdir.resolve()
     if args.fresh and work.exists():
         shutil.rmtree(work)
     command = " ".join(["python scripts/mutation.py", *(argv if argv is not None else
                                                        sys.argv[1:])])
-    status = "not run (--report-only)"
-    if not args.report_only:
-        changed = prepare(work, specs, tests)
-        before = {} if changed else results(work)
-        mine = {k: v for k, v in before.items() if any(s.owns(k) for s in specs)}
-        if mine:
-            # resume: exactly the mutants without a verdict (names make mutmut rerun them)
-            names = sorted(k for k, v in mine.items() if v in PENDING)
-        elif any(s.functions for s in specs):
-            names = [g for s in specs for g in s.run_globs()]
-        else:
-            names = []  # every mutant of only_mutate; mutmut itself skips those with verdicts
-        if mine and not names:
-            status = "nothing left to check (use --fresh to start over)"
-        else:
-            print(f"mutating {[str(f) for s in specs for f in s.files(ROOT / 'src')]}\n"
-                  f"with tests {tests}; log: {work / 'mutmut-run.log'}", flush=True)
-            status = run(work, names, args.max_children, 60 * args.budget,
-                         work / "mutmut-run.log")
-
-    verdicts = results(work)
-    rows = tally(specs, verdicts)
+    deadline = time.monotonic() + 60 * args.budget
     lines = [
         "# Mutation run",
         "",
         f"- command: `{command}`",
         f"- date: {dt.datetime.now().astimezone():%Y-%m-%d %H:%M %Z}; commit {git_commit()}",
-        f"- tests selected: {' '.join(tests) if not args.report_only else '(see last run)'}",
-        f"- run: {status}",
+        f"- mutmut {version('mutmut')}, {args.max_children} worker(s), budget {args.budget:g} min",
         "",
-        "| module | score |",
-        "| --- | --- |",
-        *(f"| `{s.text}` | {score_line(c)} |" for s, c, _ in rows),
-        "",
+        "| module | tests | run | score |",
+        "| --- | --- | --- | --- |",
     ]
-    for s, c, missed in rows:
-        pending = sum(c[v] for v in PENDING)
+    details = []
+    for spec in specs:
+        # one copy per entry: mutmut runs, for each mutant, every selected test that calls
+        # the mutated function, so a shared selection would run (say) whole missions for
+        # every belief mutant
+        sub = work / re.sub(r"[^A-Za-z0-9_.-]+", "_", spec.text)[:80]
+        tests = tests_for(spec, args)
+        if tests is None:
+            lines.append(f"| `{spec.text}` | none found: give --tests or edit MODULES | | |")
+            continue
+        status = "not run (--report-only)"
+        left = deadline - time.monotonic()
+        if not args.report_only and left < 30:
+            status = "not run: budget used up"
+        elif not args.report_only:
+            status = check(spec, sub, tests, args.max_children, left)
+        verdicts = results(sub)
+        ((_, counts, missed),) = tally([spec], verdicts)
+        lines.append(f"| `{spec.text}` | {' '.join(tests)} | {status} | {score_line(counts)} |")
+        pending = sum(counts[v] for v in PENDING)
         if pending:
-            lines.append(f"`{s.text}`: {pending} mutants still unchecked.\n")
+            details.append(f"`{spec.text}`: {pending} mutants still unchecked.\n")
         for key in missed:
-            diff = mutmut(work, "show", key, check=False).strip()
-            lines += [f"## {key} ({verdicts[key]})", "", "```diff", diff, "```", ""]
-    report = "\n".join(lines)
+            diff = mutmut(sub, "show", key, check=False).strip()
+            details += [f"## {key} ({verdicts[key]})", "", "```diff", diff, "```", ""]
+    report = "\n".join([*lines, "", *details])
+    work.mkdir(parents=True, exist_ok=True)
     (work / "report.md").write_text(report, encoding="utf-8")
     print(report)
     print(f"(written to {work / 'report.md'})")
     return 0
+
+
+def tests_for(spec: Spec, args: argparse.Namespace) -> list[str] | None:
+    """The pytest paths selected for ``spec``: the options, MODULES, or namesake test files."""
+    if args.all_tests:
+        return ["tests/"]
+    if args.tests:
+        return list(args.tests)
+    mapped = MODULES.get(spec.text) or MODULES.get(spec.module) or ()
+    found = [t for t in mapped if (ROOT / t).is_file()]
+    if not found:  # an unlisted or moved module: its namesake test files
+        stem = "test_" + "_".join(spec.module.split(".")[1:]) + "*.py"
+        found = [str(t.relative_to(ROOT)) for t in sorted((ROOT / "tests").glob(stem))]
+    return found or None
+
+
+def check(spec: Spec, sub: Path, tests: list[str], max_children: int, budget_s: float) -> str:
+    """Bring ``sub`` up to date and run the mutants of ``spec`` that have no verdict yet."""
+    changed = prepare(sub, [spec], tests)
+    before = {} if changed else {k: v for k, v in results(sub).items() if spec.owns(k)}
+    if before:
+        # resume: exactly the mutants without a verdict (names make mutmut rerun them)
+        names = sorted(k for k, v in before.items() if v in PENDING)
+        if not names:
+            return "nothing left to check (--fresh starts over)"
+    else:
+        # every mutant of only_mutate, or those of the function globs; after a change of
+        # the sources or tests mutmut reuses the verdicts of unchanged functions itself
+        names = spec.run_globs() if spec.functions else []
+    print(f"{spec.text}: mutating {[str(f) for f in spec.files(ROOT / 'src')]} with {tests}; "
+          f"log {sub / 'mutmut-run.log'}", flush=True)
+    return run(sub, names, max_children, budget_s, sub / "mutmut-run.log")
 
 
 if __name__ == "__main__":
