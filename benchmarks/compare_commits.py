@@ -1,0 +1,154 @@
+"""Code against code in the same minutes: the mission and the router of two commits, alternately.
+
+Usage::
+
+    python benchmarks/compare_commits.py BEFORE [AFTER] [--runs 3] [--duration 600]
+        [--what mission,routing]
+
+Each commit is exported with ``git archive`` into a temporary directory and run in a
+fresh interpreter with ``PYTHONPATH`` pointing at its ``src``, pinned to one core,
+BEFORE and AFTER alternately (B A B A ...), so slow drift of a shared machine hits both.
+The figure is **CPU time** (``time.process_time``) of the process, which other load on
+the machine inflates far less than wall time; the load average is printed beside each
+run. ``mission``: one ``paper`` adaptive mission of ``--duration`` s (after a 2 s warm-up
+for the JIT). ``routing``: ``plan_routes`` on fixed random k-NN instances (the generator
+of ``benchmarks/routing.py``, copied below so that both commits see the same instances).
+Results that must be equal (the mission summary, the total routing cost) are compared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+MISSION = r"""
+import json, sys, time, warnings
+warnings.simplefilter("ignore")
+import windward
+try:
+    from windward import run_mission
+except ImportError:  # commits before the public export
+    from windward.mission import run_mission
+sc = windward.load_scenario("paper")
+run_mission(sc, "adaptive", 0, duration=2.0)
+c0 = time.process_time()
+r = run_mission(sc, "adaptive", 0, duration=float(sys.argv[1]))
+cpu = time.process_time() - c0
+keep = {k: v for k, v in r.summary.items()
+        if not k.startswith("time_") and k not in ("wall_time_s", "real_time_factor")}
+print(json.dumps({"cpu_s": cpu, "check": keep}))
+"""
+
+ROUTING = r"""
+import json, time, warnings
+warnings.simplefilter("ignore")
+import numpy as np
+from scipy.spatial import cKDTree
+from windward.routing import plan_routes
+
+def instance(rng, m, n, k=4, delta=20.0, spacing=4.0):
+    cols = int(np.ceil(np.sqrt(2 * m)))
+    cells = np.array([(i % cols, i // cols) for i in range(m)], float)
+    T = (cells + 0.5 + rng.uniform(-0.35, 0.35, (m, 2))) * spacing
+    lo, hi = T.min(0), T.max(0)
+    V = lo + rng.random((n, 2)) * (hi - lo)
+    tree = cKDTree(T)
+    A = np.full((m + n, m + n), np.inf)
+    _, idx = tree.query(T, k=min(k, m - 1) + 1)
+    for i in range(m):
+        for j in idx[i, 1:]:
+            d = np.linalg.norm(T[i] - T[j])
+            A[i, j] = d * rng.uniform(1, 2.5)
+            A[j, i] = d * rng.uniform(1, 2.5)
+    _, idx = tree.query(V, k=k)
+    for v in range(n):
+        for j in np.atleast_1d(idx[v]):
+            A[m + v, j] = np.linalg.norm(V[v] - T[j]) * rng.uniform(1, 2.5)
+    trace = rng.uniform(0.2, 2.0, m)
+    A[np.arange(m), np.arange(m)] = delta * trace / trace.sum()
+    goals = [int(g) for g in np.argsort(-trace, kind="stable")[:n]]
+    return A, list(range(m, m + n)), goals
+
+rng = np.random.default_rng(0)
+out = {}
+for m, n, delta, reps in ((10, 3, 20, 200), (50, 10, 200, 20), (200, 20, 1000, 5),
+                          (1000, 50, 1000, 3)):
+    times, cost = [], 0.0
+    for _ in range(reps):
+        A, starts, goals = instance(rng, m, n, delta=delta)
+        c0 = time.process_time()
+        try:
+            cost += plan_routes(A, starts, goals).cost
+        except ValueError:  # NoRouteError: the same instance fails in both commits
+            pass
+        times.append(time.process_time() - c0)
+    out[f"{m}x{n}"] = {"median_ms": 1e3 * float(np.median(times)), "cost": cost}
+print(json.dumps({"cpu_s": sum(v["median_ms"] for v in out.values()) / 1e3, "cases": out,
+                  "check": {k: round(v["cost"], 9) for k, v in out.items()}}))
+"""
+
+
+def export(commit: str, into: Path) -> Path:
+    """``git archive`` of ``commit`` unpacked into ``into``; returns its ``src``."""
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", commit],
+                             check=True, capture_output=True).stdout
+    tar_path = into / "tree.tar"
+    tar_path.write_bytes(archive)
+    with tarfile.open(tar_path) as tar:
+        tar.extractall(into, filter="data")
+    return into / "src"
+
+
+def run(src: Path, code: str, *args: str) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(src), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    core = sorted(os.sched_getaffinity(0))[-1]
+    proc = subprocess.run(["taskset", "-c", str(core), sys.executable, "-c", code, *args],
+                          env=env, check=True, capture_output=True, text=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("before")
+    ap.add_argument("after", nargs="?", default="HEAD")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--what", default="mission,routing")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = {}
+        for label in ("before", "after"):
+            (Path(tmp) / label).mkdir()
+            trees[label] = export(getattr(args, label), Path(tmp) / label)
+        for what in args.what.split(","):
+            code, extra = (MISSION, [str(args.duration)]) if what == "mission" else (ROUTING, [])
+            cpu = {"before": [], "after": []}
+            checks = {}
+            for i in range(args.runs):
+                for label in ("before", "after"):
+                    load = os.getloadavg()[0]
+                    res = run(trees[label], code, *extra)
+                    cpu[label].append(res["cpu_s"])
+                    checks[label] = res["check"]
+                    detail = ", ".join(f"{k} {v['median_ms']:.2f} ms"
+                                       for k, v in res.get("cases", {}).items())
+                    print(f"{what} {label} run {i + 1}: cpu {res['cpu_s']:.3f} s "
+                          f"(load {load:.1f}) {detail}", flush=True)
+            ratio = statistics.median(cpu["before"]) / statistics.median(cpu["after"])
+            same = checks["before"] == checks["after"]
+            print(f"{what}: median cpu before {statistics.median(cpu['before']):.3f} s, after "
+                  f"{statistics.median(cpu['after']):.3f} s -> after is {ratio:.2f}x as fast; "
+                  f"results {'identical' if same else 'DIFFER'}")
+
+
+if __name__ == "__main__":
+    main()
