@@ -118,36 +118,27 @@ def _line_through_cells(grid, a, b):
 
 def _check_shortcut(grid, free, cost, beta, path):
     """Assert the shortcut's promise on a cell path: each kept segment's continuous cost
-    (the line integral of 1 + beta m, computed exactly) is no more than the DESIGN cost of
-    the grid path it replaces. Returns (kept indices, whether some segment crossed a
-    blocked cell)."""
+    (the line integral of 1 + beta m, computed exactly here by cutting the segment at the
+    grid lines) is no more than the DESIGN cost of the grid path it replaces. Returns
+    (kept indices, whether some segment crossed a blocked cell)."""
     pts = grid.center_of(path)
     cum = _design_cumulative_cost(path, cost, beta, grid.cell_size)
     keep = shortcut(grid, free, cost, beta, pts, cum)
     assert keep[0] == 0 and keep[-1] == len(path) - 1 and np.all(np.diff(keep) > 0)
     blocked = False
-    h = grid.cell_size / 4  # the code's midpoint rule: samples at most cell / 4 apart
     for i, j in zip(keep[:-1], keep[1:], strict=True):
-        cells, length, vertices = _line_through_cells(grid, pts[i], pts[j])
-        m = cost[cells[:, 0], cells[:, 1]]
-        exact = np.sum(length * (1 + beta * m))
-        # the midpoint rule's error: a sample straddling a grid line misprices at most
-        # h / 2 of the segment by beta |m_a - m_b|; one on a grid corner may take any of
-        # the 4 cells there, mispricing at most h by beta (their cost range)
-        slack = h / 2 * beta * np.abs(np.diff(m)).sum()
-        for v in vertices:
-            c = np.rint((v - np.asarray(grid.origin)) / grid.cell_size).astype(int)
-            around = cost[max(c[0] - 1, 0) : c[0] + 1, max(c[1] - 1, 0) : c[1] + 1]
-            slack += h * beta * np.ptp(around)
-        assert exact <= cum[j] - cum[i] + slack + 1e-9, (i, j)
+        cells, length, _ = _line_through_cells(grid, pts[i], pts[j])
+        exact = np.sum(length * (1 + beta * cost[cells[:, 0], cells[:, 1]]))
+        # the code integrates exactly too: only its own 1e-9 acceptance tolerance is left
+        assert exact <= (cum[j] - cum[i]) * (1 + 1e-9) + 1e-9 + 1e-12 * exact, (i, j)
         blocked |= not free[cells[:, 0], cells[:, 1]].all()
     return keep, blocked
 
 
 @pytest.mark.parametrize("seed", range(8))
 def test_shortcut_never_costs_more_than_the_grid_path_it_replaces(seed):
-    """Random cost maps and obstacles: every kept segment costs (exact line integral, with
-    the midpoint rule's derived slack) at most the DESIGN cost of the path it replaces."""
+    """Random cost maps and obstacles: every kept segment costs (exact line integral) at
+    most the DESIGN cost of the path it replaces."""
     rng, shape, free, cost = _random_world(seed)
     grid = Grid((0.0, 0.0), shape, 0.5)
     cells = np.argwhere(free)
@@ -178,11 +169,9 @@ def test_shortcut_goes_around_a_costly_blob_it_could_cut_through():
     np.testing.assert_array_equal(keep0, [0, len(path) - 1])  # cost ignored: the diagonal
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: shortcut samples a segment every <= cell/4, so "
-                   "a segment may clip the corner of a blocked cell between two samples")
 def test_shortcut_segments_stay_in_free_cells_exactly():
     """The docstring's other promise, checked by exact cell crossings: no kept segment
-    enters a blocked cell (the samples of ``_segment_costs`` may step over a corner)."""
+    enters a blocked cell (samples every cell / 4, the rule before, stepped over corners)."""
     crossed = False
     for seed in range(8):
         rng, shape, free, cost = _random_world(seed)
@@ -196,3 +185,57 @@ def test_shortcut_segments_stay_in_free_cells_exactly():
                 continue
             crossed |= _check_shortcut(grid, free, np.zeros(shape), 0.0, path)[1]
     assert not crossed
+
+
+def _segment_kept(grid, free, cost, beta, a, b, budget):
+    """Whether ``shortcut`` replaces a 3-point path a -> (a + b) / 2 -> b whose cost to b
+    is ``budget`` by the straight segment a -> b: the public probe of the segment test
+    (kept iff the segment touches only free cells and costs at most ``budget``)."""
+    pts = np.array([a, (np.asarray(a) + b) / 2, b], float)
+    keep = shortcut(grid, free, cost, beta, pts, [0.0, budget / 2, budget])
+    return len(keep) == 2
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_shortcut_prices_a_segment_by_its_exact_line_integral(seed):
+    """Random segments with arbitrary end points in random cost maps: the segment is taken
+    for a budget 1e-7 above its exact line integral (the oracle cuts it at every grid
+    line) and refused for one 1e-7 below, so the code's cost is that integral."""
+    rng, shape, _, cost = _random_world(seed)
+    grid = Grid((0.0, 0.0), shape, 0.5)
+    free = np.ones(shape, bool)
+    hi = np.array(shape) * 0.5
+    for _ in range(20):
+        a, b = rng.uniform(0, hi, 2), rng.uniform(0, hi, 2)
+        beta = float(rng.uniform(0.5, 3))
+        cells, length, _ = _line_through_cells(grid, a, b)
+        exact = np.sum(length * (1 + beta * cost[cells[:, 0], cells[:, 1]]))
+        assert _segment_kept(grid, free, cost, beta, a, b, exact * (1 + 1e-7))
+        assert not _segment_kept(grid, free, cost, beta, a, b, exact * (1 - 1e-7))
+
+
+def test_a_segment_touching_a_blocked_corner_or_edge_is_refused():
+    """The documented rule: touching a blocked cell's corner or edge counts as entering it
+    (as the grid path's diagonal steps may not cut a blocked corner); missing the corner
+    by 1e-6 cells does not; a stretch along a grid line is priced at the dearer side."""
+    grid = Grid((0.0, 0.0), (4, 4), 1.0)
+    open_ = np.ones(grid.shape, bool)
+    zero = np.zeros(grid.shape)
+    blocked = open_.copy()
+    blocked[0, 1] = False  # touches the diagonal (0.5, 0.5) -> (2.5, 2.5) at corner (1, 1)
+    a, b = [0.5, 0.5], [2.5, 2.5]
+    assert _segment_kept(grid, open_, zero, 1.0, a, b, 10.0)
+    assert not _segment_kept(grid, blocked, zero, 1.0, a, b, 10.0)
+    assert _segment_kept(grid, blocked, zero, 1.0, a, [2.5, 2.5 - 4e-6], 10.0)
+    assert not _segment_kept(grid, blocked, zero, 1.0, a, [1.0, 1.0], 10.0)  # ends on it
+    # along the grid line z = 1 between rows z in [0, 1) and [1, 2)
+    a, b = [0.2, 1.0], [3.8, 1.0]
+    for cell in ((2, 0), (2, 1)):
+        edge = open_.copy()
+        edge[cell] = False
+        assert not _segment_kept(grid, edge, zero, 1.0, a, b, 10.0)
+    cost = np.zeros(grid.shape)
+    cost[:, 0], cost[:, 1] = 1.0, 3.0
+    dear = 3.6 * (1 + 0.5 * 3.0)
+    assert _segment_kept(grid, open_, cost, 0.5, a, b, dear * (1 + 1e-9))
+    assert not _segment_kept(grid, open_, cost, 0.5, a, b, dear * (1 - 1e-7))

@@ -5,8 +5,9 @@
    with SciPy's compiled Dijkstra (the paper's A* finds the same optimum). Its cost
    therefore equals ``grid_path_costs`` between the same cells.
 2. The cell path is shortened greedily: from each kept waypoint, jump to the farthest
-   later cell whose straight segment stays in free cells and costs no more than the
-   grid path it replaces (so shortcuts never cut through a high-cost region).
+   later cell whose straight segment touches only free cells and costs (exact line
+   integral) no more than the grid path it replaces (so shortcuts never cut through a
+   high-cost region).
 3. A C2 spline through the waypoints, time-parameterized at the nominal speed within
    the acceleration limit (:meth:`Trajectory.through_waypoints`).
 
@@ -108,16 +109,64 @@ def grid_path(cost_map, free, cell_size: float, beta: float, start_cell, goal_ce
     return np.stack([flat // nz, flat % nz], axis=1), dist[flat]
 
 
+_TOUCH = 1e-9  # cell widths: a segment this close to a cell touches it (see _segment_costs)
+_SIDES = (-_TOUCH, _TOUCH)
+
+
 def _segment_costs(grid: Grid, free, cost_map, beta, a: np.ndarray, b: np.ndarray):
-    """(valid, cost) of the straight segments a[j] -> b[j]: all samples in free cells, and
-    the integral of (1 + beta m) ds by the midpoint rule (the continuous traversal cost)."""
+    """(valid, cost) of the straight segments a[j] -> b[j], by exact grid traversal.
+
+    Each segment is cut at every grid line it crosses (Amanatides-Woo, all segments at
+    once on padded arrays), so it is known cell by cell, not by samples.
+
+    * valid: every cell the closed segment touches is free -- touching a blocked cell's
+      edge or corner counts as entering it (a supercover). This is the conservative side,
+      and the rule the grid path's diagonal steps already obey (no step cuts a blocked
+      corner), so a grid step between cell centres, which passes exactly through a
+      corner, is valid exactly when the grid search allows it. Touching is decided to
+      ``_TOUCH`` cell widths, so a corner hit in exact arithmetic is not lost to rounding.
+    * cost: the exact line integral of (1 + beta m) ds, m piecewise constant per cell
+      (the continuous traversal cost); a stretch running along a grid line takes the
+      dearer of the two cells beside it.
+
+    Parameters
+    ----------
+    a, b : (S, 2) float
+        Segment end points (m), inside the grid.
+
+    Returns
+    -------
+    valid : (S,) bool
+    cost : (S,) float, N m
+    """
+    o = np.asarray(grid.origin, dtype=float)
+    ua, ub = (a - o) / grid.cell_size, (b - o) / grid.cell_size  # grid units
+    d = ub - ua
+    lo, hi = np.minimum(ua, ub), np.maximum(ua, ub)
+    first = np.floor(lo) + 1.0  # the first grid line strictly above lo, per axis
+    count = np.maximum(np.ceil(hi) - first, 0.0)  # lines strictly between lo and hi
+    cuts = [np.zeros((len(a), 0))]
+    for ax in range(2):
+        k = first[:, ax, None] + np.arange(int(count[:, ax].max(initial=0)))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (k - ua[:, ax, None]) / d[:, ax, None]
+        cuts.append(np.where(k < hi[:, ax, None], t, 1.0))  # padding repeats the end
+    t = np.sort(np.concatenate([np.zeros((len(a), 1)), np.ones((len(a), 1)), *cuts], 1), 1)
+    mid = 0.5 * (t[:, 1:] + t[:, :-1])
+    # the cells around each point, to _TOUCH: one cell inside, up to 2 x 2 on a corner
+    pts = ua[:, None, :] + np.concatenate([t, mid], 1)[..., None] * d[:, None, :]
+    ny, nz = free.shape
+    cy = [np.clip(np.floor(pts[..., 0] + s), 0, ny - 1).astype(np.intp) for s in _SIDES]
+    cz = [np.clip(np.floor(pts[..., 1] + s), 0, nz - 1).astype(np.intp) for s in _SIDES]
+    ok = np.ones(len(a), bool)
+    m_mid = np.full(mid.shape, -np.inf)
+    n_t = t.shape[1]
+    for iy in cy:
+        for iz in cz:
+            ok &= free[iy, iz].all(axis=1)
+            m_mid = np.maximum(m_mid, cost_map[iy[:, n_t:], iz[:, n_t:]])
     length = np.linalg.norm(b - a, axis=1)
-    n = max(int(np.ceil(length.max() / (0.25 * grid.cell_size))), 1)
-    frac = (np.arange(n) + 0.5) / n
-    pts = a[:, None, :] + frac[None, :, None] * (b - a)[:, None, :]
-    cells = grid.cell_of(pts)
-    ok = free[cells[..., 0], cells[..., 1]].all(axis=1)
-    cost = length * (1.0 + beta * cost_map[cells[..., 0], cells[..., 1]].mean(axis=1))
+    cost = length * np.sum(np.diff(t, axis=1) * (1.0 + beta * m_mid), axis=1)
     return ok, cost
 
 
@@ -125,8 +174,9 @@ def shortcut(grid: Grid, free, cost_map, beta: float, points, cumulative_cost,
              lookahead: int = 48) -> np.ndarray:
     """Indices of the kept points of a path after greedy shortcutting.
 
-    From each kept point, the farthest later point is taken whose straight segment lies in
-    free cells and costs (continuous traversal cost) no more than the path it replaces.
+    From each kept point, the farthest later point is taken whose straight segment touches
+    only free cells (a blocked cell's corner or edge counts) and costs (the exact line
+    integral of the traversal cost) no more than the path it replaces.
 
     Parameters
     ----------
