@@ -1,11 +1,12 @@
-"""Issue 10 invariant: the restructure does not change behaviour.
+"""Issue 10 invariant: behaviour changes only on purpose.
 
-The fixture ``pre_restructure_summaries.json`` was written by
-``fixtures/make_pre_restructure_summaries.py`` on the tree before the
-restructure (commit 552f63e). Rerunning the same missions (same scenario, strategy,
-seed and duration) must give the same summary, number for number: every float is
-compared exactly, because the restructure moves code but performs the same floating
-point operations in the same order. Wall-clock fields are excluded.
+The fixture ``golden_summaries.json`` is written by ``fixtures/make_golden_summaries.py``
+(first on the tree before the restructure, commit 552f63e, as
+``pre_restructure_summaries.json``; regenerated only by a commit that changes behaviour
+deliberately and says which numbers changed and why). Rerunning the same missions (same
+scenario, strategy, seed and duration) must give the same summary, number for number:
+every float is compared exactly, because a refactoring performs the same floating point
+operations in the same order. Wall-clock fields are excluded.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import pytest
 
 import windward
 
-FIXTURE = Path(__file__).parent / "fixtures" / "pre_restructure_summaries.json"
+FIXTURE = Path(__file__).parent / "fixtures" / "golden_summaries.json"
 EXPECTED = json.loads(FIXTURE.read_text(encoding="utf-8"))
 WALL_CLOCK = ("wall_time_s", "real_time_factor")
 
