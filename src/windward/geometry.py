@@ -1,8 +1,8 @@
 """Geometry of the y-z plane: the regular grid, obstacle occupancy, point-in-obstacle.
 
-The grid is shared by the belief (one Kalman filter per cell, paper section III-A),
-the cost map and the graph searches (section III-B) and the planners' collision
-checks (section III-C). Obstacles are axis-aligned rectangles, any object with
+The grid is shared by the belief (one Kalman filter per cell, the paper's Sect. 2.2),
+the cost map and the graph searches (Sects. 2.2, 3.3) and the planners' collision
+checks (Sect. 3.2). Obstacles are axis-aligned rectangles, any object with
 ``y_min``, ``y_max``, ``z_min``, ``z_max`` (e.g. :class:`windward.scenario.Rect`).
 
 This module imports nothing else from windward: it is the floor of the house.

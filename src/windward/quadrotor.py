@@ -8,20 +8,11 @@ The controller tracks a reference ``(p_d, v_d, a_d)``::
     theta_d = atan2(-f_y, f_z)
     M       = clip(-kR (th - theta_d) - kOmega (dth - dtheta_d), -M_max, M_max)
 
-and the vehicle obeys ``m p'' = F (-sin th, cos th) - m g e2 + D``, ``J th'' = M``.
-
-``dtheta_d`` is taken as zero. The analytic value needs the time derivative of
-``f``, i.e. the vehicle's acceleration (which contains the unknown disturbance
-D: the controller has no disturbance feed-forward, DESIGN.md) and the reference
-jerk. With the attitude loop >= 3x faster than the position loop (checked by
-``scenario.check_consistency``) the lag this costs is small and bounded; the
-circle test in ``tests/test_quadrotor.py`` derives that bound.
-
-Everything is batched over any leading dimensions (vehicles x branches) with
-plain numpy broadcasting, no Python loop over the batch. RK4 holds the
-disturbance constant over a step. This numpy code is the readable reference; the
-hot loops (CL-RRT rollouts, the executor's flight) run its scalar transcription in
-:mod:`windward._kernels`, tested against it.
+and the vehicle obeys ``m p'' = F (-sin th, cos th) - m g e2 + D``, ``J th'' = M``, with
+``dtheta_d`` taken as zero (:func:`control`). Everything is batched over any leading
+dimensions (vehicles x branches) by numpy broadcasting; RK4 holds D constant over a step.
+This is the readable reference; the hot loops (CL-RRT rollouts, the simulator's flight)
+run its scalar transcription in :mod:`windward.planning.kernels`, tested against it.
 """
 
 from __future__ import annotations
@@ -86,7 +77,7 @@ class QuadrotorParams:
 
     def as_array(self) -> np.ndarray:
         """(9,) float64: mass, inertia, kp, kv, kR, kOmega, max_thrust, max_moment, gravity
-        (the packed form the compiled kernels of :mod:`windward._kernels` take)."""
+        (the packed form the compiled kernels of :mod:`windward.planning.kernels` take)."""
         return np.array([self.mass, self.inertia, self.kp, self.kv, self.kR, self.kOmega,
                          self.max_thrust, self.max_moment, self.gravity], dtype=float)
 
@@ -150,6 +141,13 @@ def _control(params: QuadrotorParams, x, pos_d, vel_d, acc_d):
 
 def control(params: QuadrotorParams, x, ref_pos, ref_vel, ref_acc) -> Control:
     """The backstepping controller of eq. (1) (with DESIGN.md's ``+ m g e2``).
+
+    ``dtheta_d`` is taken as zero. The analytic value needs the time derivative of ``f``,
+    i.e. the vehicle's acceleration (which contains the unknown disturbance D: the
+    controller has no disturbance feed-forward, DESIGN.md) and the reference jerk. With
+    the attitude loop >= 3x faster than the position loop (checked by
+    ``scenario.check_consistency``) the lag this costs is small and bounded; the circle
+    test in ``tests/test_quadrotor.py`` derives that bound.
 
     Parameters
     ----------

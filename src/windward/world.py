@@ -1,10 +1,10 @@
-"""The TRUE disturbance field the vehicles fly in (paper section II: F_ext in eq. (1)).
+"""The TRUE disturbance field the vehicles fly in (Sect. 2.1: the force D of eq. (1)).
 
 A :class:`DisturbanceField` is a sum of components (uniform, jet, vortex, gridded
 samples), each with a mean force and gust noise whose variance follows the
 component's envelope. Planners never see it; they see the belief
 (:mod:`windward.belief`). :meth:`DisturbanceField.terms` exposes the evaluated
-components for the numba kernels (:mod:`windward._kernels`).
+components for the numba kernels (:mod:`windward.sim.kernels`).
 
 ``Grid``, ``world_grid``, ``occupancy_grid`` and ``point_in_obstacle`` moved to
 :mod:`windward.geometry`; importing them from here still works for one release, with a

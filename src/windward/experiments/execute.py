@@ -5,7 +5,7 @@ becomes a task record with ``error`` set (the sweep goes on; a restarted sweep
 retries it), and the warnings a run logs under ``windward`` are counted in the
 record (the first messages kept) instead of filling the terminal.
 :func:`run_one_mission` is the default runner: one real mission of the paper's
-Sect. 3 loop (:func:`windward.mission.run_mission`).
+Sect. 3 loop (:func:`windward.sim.mission.run_mission`).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def run_one_mission(
     Parameters
     ----------
     scenario, strategy, seed, duration
-        Passed to :func:`windward.mission.run_mission`.
+        Passed to :func:`windward.sim.mission.run_mission`.
     run_dir
         If given, the run directory is saved there (``MissionResult.save``).
 

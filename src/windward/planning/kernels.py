@@ -1,33 +1,15 @@
-"""Compiled (numba) kernels of the closed loop and of CL-RRT; numpy references beside them.
+"""Compiled (numba) kernels of the closed loop (eq. (1)) and of CL-RRT (Sect. 3.2).
 
 Each kernel is an exact transcription, scalar by scalar and in the same order of
-operations, of a numpy reference; ``tests/test_kernels.py`` checks every one against it
-to ~1e-12 on random batches:
-
-============================  ==================================================
-kernel                        numpy reference
-============================  ==================================================
-:func:`rk4_batch`             :func:`windward.quadrotor.rk4_step` (eq. 1, limits)
-:func:`rollout_branches`      :meth:`windward.planning.backend.NumpyBackend.rollout`
-                              (``belief.sample`` per step)
-:func:`nearest_nodes`         the nearest-node search of ``NumpyBackend.steer``
-:func:`steer_branches`        :meth:`~windward.planning.backend.NumpyBackend.steer`
-:func:`append_branches`       :meth:`~windward.planning.backend.NumpyBackend.append`
-:func:`branch_feasibility`    :meth:`~windward.planning.backend.NumpyBackend.feasible`
-:func:`clearance`             :meth:`windward.planning.validity.ValidityChecker.clearance`
-:func:`tail_shortfall`        :meth:`~windward.planning.backend.NumpyBackend.tail_shortfall`
-:func:`collides`              :meth:`windward.planning.validity.ValidityChecker.collides`
-============================  ==================================================
-
-:func:`rk4_inplace` and :func:`collides_point` are the one-state forms the simulator's
-flying kernel (:mod:`windward.sim.kernels`) reuses. Randomness stays with the caller's
+operations, of a numpy reference its docstring names (:func:`windward.quadrotor.rk4_step`,
+the methods of :class:`windward.planning.backend.NumpyBackend` and of
+:class:`windward.planning.validity.ValidityChecker`); ``tests/test_kernels.py`` checks
+every one against its reference to ~1e-12 on random batches. :func:`rk4_inplace` and
+:func:`collides_point` are the one-state forms the simulator's flying kernel
+(:mod:`windward.sim.kernels`) reuses. Randomness stays with the caller's
 ``numpy.random.Generator``: kernels take the standard normals ``e`` as an array and apply
 ``mean + chol(cov) e`` themselves, so the draws are the very numbers the reference draws.
-All kernels take float64 C-contiguous arrays (int64 counts, bool flags), one signature
-each, cached on disk; ``fastmath`` is off so the arithmetic is the reference's.
-``params`` (9,): mass, inertia, kp, kv, kR, kOmega, max_thrust, max_moment, gravity
-(:meth:`windward.quadrotor.QuadrotorParams.as_array`); obstacles (K, 4) and bounds (4,)
-rows ``(y_min, y_max, z_min, z_max)``.
+The array conventions shared by all kernels are stated beside ``_jit`` below.
 """
 
 from __future__ import annotations
@@ -52,6 +34,11 @@ __all__ = [
     "pack_rects",
 ]
 
+# Every kernel takes float64 C-contiguous arrays (int64 counts, bool flags), has one
+# signature, is cached on disk, and runs with fastmath off so the arithmetic is the
+# reference's. ``params`` (9,): mass, inertia, kp, kv, kR, kOmega, max_thrust, max_moment,
+# gravity (:meth:`windward.quadrotor.QuadrotorParams.as_array`); obstacles (K, 4) and
+# bounds (4,) rows ``(y_min, y_max, z_min, z_max)``.
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 # --------------------------------------------------------------------------- eq. (1)
@@ -131,7 +118,7 @@ def _rk4_scalar(pr, x0, x1, x2, x3, x4, x5, p0y, p0z, v0y, v0z, a0y, a0z, pmy, p
 @_jit
 def rk4_inplace(pr, x, r0, rm, r1, dy, dz, dt):
     """One RK4 step (:func:`_rk4_scalar`) on a (6,) state updated in place; r0, rm, r1
-    are (3, 2) reference rows."""
+    are (3, 2) reference rows (the one-state form of :func:`rk4_batch`)."""
     x[0], x[1], x[2], x[3], x[4], x[5], sat = _rk4_scalar(
         pr, x[0], x[1], x[2], x[3], x[4], x[5],
         r0[0, 0], r0[0, 1], r0[1, 0], r0[1, 1], r0[2, 0], r0[2, 1],
@@ -255,7 +242,8 @@ def rollout_branches(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, e, me
 def nearest_nodes(ref, count, samples):
     """Index (P, B) of the node nearest each sample among the first ``count[p]`` nodes of
     tree p (``ref`` (P, N, 2) node reference points, ``samples`` (P, B, 2)); ties go to the
-    lower index, as ``np.argmin`` over squared distances (the CL-RRT nearest-node search)."""
+    lower index, as ``np.argmin`` over squared distances (the nearest-node search of
+    ``NumpyBackend.steer``)."""
     n_req = samples.shape[0]
     n_b = samples.shape[1]
     out = np.zeros((n_req, n_b), dtype=np.int64)
@@ -368,7 +356,8 @@ def collides_point(bounds, obstacles, radius, p0, p1):
 
 @_jit
 def collides(bounds, obstacles, radius, points):
-    """Bool (N,): the (N, 2) points are out of bounds or within ``radius`` of an obstacle."""
+    """Bool (N,): the (N, 2) points are out of bounds or within ``radius`` of an obstacle
+    (ValidityChecker.collides)."""
     n = points.shape[0]
     out = np.empty(n, dtype=np.bool_)
     for i in range(n):

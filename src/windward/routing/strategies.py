@@ -6,37 +6,14 @@ All three meet one interface, called by the mission loop at every routing event:
     decision, state = strategy.decide(state, positions, arrived, target_uncertainty, cost_map)
 
 A strategy is immutable logic (Drake: state apart from logic); its bookkeeping between
-events (:class:`StrategyState`: the current goals, the tour positions) is passed in and
-returned, and the mission keeps it in ``MissionState.strategy_state``. ``route(...)`` is
-the convenience for callers without a state of their own (it keeps the latest state).
+events (:class:`StrategyState`) is passed in and returned, and the mission keeps it in
+``MissionState.strategy_state``. ``decision.routes[k]`` lists the targets vehicle k visits
+in order; the last is its goal ``decision.goals[k]``.
 
-``decision.routes[k]`` is the list of target indices vehicle k visits in order
-(its start excluded); its last entry is the vehicle's goal ``decision.goals[k]``.
-
-adaptive (Sect. 3.3)
-    The goals are the most uncertain targets (largest trace(Sigma_D)). When n'
-    vehicles reach their goals, n' new goals are chosen among the targets that
-    are not kept goals, and the other vehicles' unvisited goals are kept. The
-    vertex weights are delta_i = delta * lambda_i with
-    lambda_i = trace_i / sum_j trace_j (the paper prints the sum to n; we sum
-    over all m targets so the lambda_i form a distribution). Every vehicle is
-    then re-routed from its current position by :func:`plan_routes`. The
-    router decides which vehicle serves which goal: the *set* of goals is kept,
-    but a vehicle that has not arrived may be given another goal of the set
-    when that lowers the team's cost (the paper re-routes all vehicles too).
-random
-    As adaptive, but the new goals are drawn uniformly (with the given
-    generator) from the targets that are not current goals.
-tour
-    Vehicles follow a cyclic tour of the targets (the scenario's manual tour
-    or, when none is given, a 2-opt / or-opt tour of the Euclidean distances
-    computed once); each first heads to the tour vertex nearest to it
-    (distinct vertices, by assignment) and then to the next tour vertex after
-    each arrival. No router is involved: the route is the next vertex only.
-
-Goal rules shared by adaptive and random: goals are distinct, and a target a
-vehicle is currently sitting on (within ``routing.visit_radius_m``) is chosen
-only when no other target is available.
+- adaptive (:class:`AdaptiveStrategy`): the n most uncertain targets, vertex weights
+  delta_i = delta * lambda_i (:func:`vertex_weights`), every vehicle re-routed;
+- random (:class:`RandomStrategy`): as adaptive, new goals drawn uniformly;
+- tour (:class:`TourStrategy`): a cyclic tour of the targets, no router.
 """
 
 from __future__ import annotations
@@ -110,6 +87,9 @@ class StrategyState:
 
 def vertex_weights(target_uncertainty, delta: float) -> np.ndarray:
     """delta_i = delta * lambda_i, lambda_i = trace_i / sum_j trace_j (Sect. 3.3).
+
+    The paper prints the sum to n; we sum over all m targets, so the lambda_i form a
+    distribution.
 
     Parameters
     ----------
@@ -275,7 +255,19 @@ class _Strategy:
 
 
 class _RoutedStrategy(_Strategy):
-    """Keep unvisited goals, choose new ones, re-route everyone with :func:`plan_routes`."""
+    """Keep unvisited goals, choose new ones, re-route everyone with :func:`plan_routes`.
+
+    When n' vehicles reach their goals, n' new goals are chosen among the targets that are
+    not kept goals, and the other vehicles' unvisited goals are kept (Sect. 3.3). Every
+    vehicle is then re-routed from its current position. The router decides which vehicle
+    serves which goal: the *set* of goals is kept, but a vehicle that has not arrived may
+    be given another goal of the set when that lowers the team's cost (the paper re-routes
+    all vehicles too).
+
+    Goal rules shared by adaptive and random: goals are distinct, and a target a vehicle is
+    currently sitting on (within ``routing.visit_radius_m``) is chosen only when no other
+    target is available.
+    """
 
     def decide(self, state: StrategyState, positions, arrived, target_uncertainty,
                cost_map) -> tuple[RoutingDecision, StrategyState]:
@@ -348,7 +340,11 @@ class _RoutedStrategy(_Strategy):
 
 
 class AdaptiveStrategy(_RoutedStrategy):
-    """Goals = the most uncertain targets (Sect. 3.3); unvisited goals kept."""
+    """Goals = the most uncertain targets (Sect. 3.3); unvisited goals kept.
+
+    New goals: the targets with the largest trace(Sigma_D) (ties by index); vertex weights
+    delta_i = delta * lambda_i (:func:`vertex_weights`).
+    """
 
     def _new_goals(self, count, kept, previous, trace, sitting) -> list[int]:
         kept_set = set(kept)
@@ -359,7 +355,11 @@ class AdaptiveStrategy(_RoutedStrategy):
 
 
 class RandomStrategy(_RoutedStrategy):
-    """Goals drawn uniformly from the targets that are not current goals (Sect. 4 baseline)."""
+    """Goals drawn uniformly from the targets that are not current goals (Sect. 4 baseline).
+
+    As adaptive otherwise. The draw (with the strategy's generator) prefers the targets
+    that were not the arrived vehicles' goals and that no vehicle sits on.
+    """
 
     def _new_goals(self, count, kept, previous, trace, sitting) -> list[int]:
         if count == 0:
@@ -376,7 +376,14 @@ class RandomStrategy(_RoutedStrategy):
 
 
 class TourStrategy(_Strategy):
-    """Vehicles spread along a cyclic tour, each heading to its next tour vertex."""
+    """Vehicles spread along a cyclic tour, each heading to its next tour vertex.
+
+    The tour is the scenario's manual tour or, when none is given, a 2-opt / or-opt tour of
+    the Euclidean distances computed once (:func:`euclidean_tour`). Each vehicle first heads
+    to the tour vertex nearest to it (distinct vertices, by assignment) and then, after each
+    arrival, to the next tour vertex that is not another vehicle's goal. No router is
+    involved: the route is the next vertex only.
+    """
 
     def __init__(self, routing, graph: NavigationGraph, rng: np.random.Generator,
                  n_vehicles: int, tour=None):

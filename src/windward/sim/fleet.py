@@ -1,32 +1,15 @@
 """The simulator (paper Sect. 4): a team of vehicles flying CL-RRT references in the TRUE field.
 
 :class:`Fleet` holds parameters only (Drake's System); :class:`FleetState` is the
-changing state the caller owns (Drake's Context). Per simulation step of
-``mission.dt_s``, for all n vehicles at once:
-
-* every ``mission.replan_period_s`` each vehicle with a goal replans with CL-RRT
-  (all vehicles in one batched call), rooted at its state and committed reference.
-  Each keeps ``planning.clrrt.separation_m`` from the other vehicles' committed
-  predicted trajectories (:func:`future_positions`): those committed before this
-  replan. Then, in vehicle order (priority), a new plan that conflicts with the new
-  plan of a vehicle before it is replanned once against those new plans (the others'
-  of this batch being adapted in their own turn); a vehicle left without a feasible
-  branch falls back (:class:`windward.planning.clrrt.CLRRT`, step 5). Fallbacks are
-  logged at INFO; one WARNING when a vehicle stays in fallback longer than
-  ``LONG_FALLBACK_S``;
-* the true closed loop (RK4, batched over vehicles) flies the committed reference,
-  pushed by a draw of the TRUE field (``truth_field.sample``) held over the step;
-* at the measurement rate each vehicle observes that force plus sensor noise and
-  the shared belief fuses it (``belief.predict`` for the elapsed time, then
-  ``belief.update``, in time order);
-* tracking error = |actual position - position the committed plan predicted|;
-  collisions (entering an inflated obstacle or leaving the bounds) and fallbacks
-  are counted.
-
-Between replans the committed references are known, so they are evaluated once for the
-whole interval (:class:`ReferenceCache`) and the steps run as one compiled loop
-(:func:`windward.sim.kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the numpy
-reference loop instead, with the same draws from the same generators).
+changing state the caller owns (Drake's Context). :meth:`Fleet.advance` steps all n
+vehicles at once by ``mission.dt_s``: every ``mission.replan_period_s`` the vehicles with a
+goal replan with CL-RRT (Sect. 3.2) in one batched call, keeping
+``planning.clrrt.separation_m`` from each other's committed plans; the true closed loop
+(eq. (1), RK4) flies the committed references, pushed by the TRUE field; at the
+measurement rate each vehicle's noisy observation of that force is fused into the shared
+belief (Sect. 2.2); tracking error, collisions and fallbacks are counted. Between replans
+the steps run as one compiled loop (:mod:`windward.sim.kernels`; ``backend="numpy"``: the
+numpy reference, with the same draws).
 """
 
 from __future__ import annotations
@@ -309,6 +292,32 @@ class Fleet:
     def advance(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
                 rng_plan: np.random.Generator, n_steps: int) -> FleetState:
         """Advance all vehicles by ``n_steps`` steps of ``mission.dt_s``.
+
+        Per step of ``mission.dt_s``, for all n vehicles at once:
+
+        * every ``mission.replan_period_s`` each vehicle with a goal replans with CL-RRT
+          (all vehicles in one batched call), rooted at its state and committed reference.
+          Each keeps ``planning.clrrt.separation_m`` from the other vehicles' committed
+          predicted trajectories (:func:`future_positions`): those committed before this
+          replan. Then, in vehicle order (priority), a new plan that conflicts with the new
+          plan of a vehicle before it is replanned once against those new plans (the others'
+          of this batch being adapted in their own turn); a vehicle left without a feasible
+          branch falls back (:class:`windward.planning.clrrt.CLRRT`, step 5). Fallbacks are
+          logged at INFO; one WARNING when a vehicle stays in fallback longer than
+          ``LONG_FALLBACK_S``;
+        * the true closed loop (RK4, batched over vehicles) flies the committed reference,
+          pushed by a draw of the TRUE field (``truth_field.sample``) held over the step;
+        * at the measurement rate each vehicle observes that force plus sensor noise and
+          the shared belief fuses it (``belief.predict`` for the elapsed time, then
+          ``belief.update``, in time order);
+        * tracking error = |actual position - position the committed plan predicted|;
+          collisions (entering an inflated obstacle or leaving the bounds) and fallbacks
+          are counted.
+
+        Between replans the committed references are known, so they are evaluated once for
+        the whole interval (:class:`ReferenceCache`) and the steps run as one compiled loop
+        (:func:`windward.sim.kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the
+        numpy reference loop instead, with the same draws from the same generators).
 
         Same result as ``n_steps`` calls of :meth:`step` (the belief's pending prediction is
         applied before every update and at the end). Mutates and returns ``fs``; mutates

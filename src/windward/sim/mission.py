@@ -1,7 +1,7 @@
 """The mission loop: the three levels of the paper's Fig. 1 wired into one simulation.
 
 :class:`Mission` holds the parts and parameters (world, truth, navigation
-graph, fleet executor) and no changing state; :class:`MissionState` holds all
+graph, fleet) and no changing state; :class:`MissionState` holds all
 that changes (time, vehicles, the shared belief, goals and routes, the
 strategy's bookkeeping, the records), and :meth:`Mission.step` advances it by
 one simulation tick (STYLE.md's Drake example). :func:`run_mission` is the
