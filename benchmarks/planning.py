@@ -23,7 +23,7 @@ from windward.planning.global_planner import grid_path, plan_global
 from windward.quadrotor import QuadrotorParams, hover_state
 from windward.routing.costs import traversal_graph
 from windward.sim.build import build_fleet
-from windward.sim.fleet import fly_route
+from windward.sim.mission import fly_route
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 

@@ -6,7 +6,8 @@ import pytest
 from windward import load_scenario
 from windward.geometry import occupancy_grid, world_grid
 from windward.sim.build import build_belief, build_fleet
-from windward.sim.fleet import fly_route, future_positions
+from windward.sim.fleet import future_positions
+from windward.sim.mission import fly_route
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 

@@ -3,7 +3,7 @@
 from windward import load_scenario
 from windward.figures import save
 from windward.figures.planning import planning_step_figure
-from windward.sim.fleet import fly_route
+from windward.sim.mission import fly_route
 
 
 def test_planning_step_png(tmp_path):

@@ -17,9 +17,11 @@ MOVED = [
     ("windward.world", "point_in_obstacle", geometry),
     ("windward.planning.executor", "Fleet", fleet),
     ("windward.planning.executor", "FleetState", fleet),
-    ("windward.planning.executor", "fly_route", fleet),
+    ("windward.planning.executor", "fly_route", mission),
     ("windward.planning.executor", "future_positions", fleet),
     ("windward.planning", "Fleet", fleet),
+    ("windward.planning", "fly_route", mission),
+    ("windward.sim.fleet", "fly_route", mission),
     ("windward.mission", "run_mission", mission),
     ("windward.mission", "Mission", mission),
     ("windward.mission", "MissionResult", mission),
@@ -35,6 +37,21 @@ def test_old_path_warns_and_returns_the_same_object(old, name, new):
     with pytest.warns(DeprecationWarning, match=f"{old}.{name} moved to"):
         value = getattr(module, name)
     assert value is getattr(new, name)
+
+
+def test_fleet_forwards_fly_route_without_importing_the_mission():
+    """fly_route moved up to sim.mission; sim.fleet (below the builder and the mission)
+    forwards it by name, with no import statement of either (no cycle)."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(fleet.__file__).read_text(encoding="utf-8"))
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert not imported & {"windward.sim.mission", "windward.sim.build"}
+    assert "fly_route" not in vars(fleet)
+    with pytest.raises(AttributeError):
+        fleet.Mission  # noqa: B018  (only fly_route is forwarded)
 
 
 def test_shims_do_not_invent_names():

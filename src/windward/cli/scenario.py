@@ -64,7 +64,7 @@ def cmd_show(args) -> int:
         save(environment_figure_for(s), out)
     elif what == "plan":
         from windward.figures.planning import planning_step_figure
-        from windward.sim.fleet import fly_route
+        from windward.sim.mission import fly_route
 
         flight = fly_route(s, seed=args.seed, record=True)
         save(planning_step_figure(s, flight), out, dpi=110, tight=False)

@@ -3,7 +3,7 @@
 :func:`draw_planning_step` draws the cost map, the route, the global
 trajectory (A* + spline, Sect. 3.2), the CL-RRT tree, its chosen branch and
 the executed path into given Axes. :func:`planning_step_figure` draws it for
-one flight of :func:`windward.sim.fleet.fly_route` (its output dict is
+one flight of :func:`windward.sim.mission.fly_route` (its output dict is
 passed in: flying is the simulator's job, above the figures).
 """
 

@@ -1,7 +1,8 @@
 """Per-vehicle trajectory planning (Sect. 3.2): global A*-class planner + spline, CL-RRT.
 
-The execution harness (Fleet, FleetState, fly_route) moved to :mod:`windward.sim.fleet`;
-``windward.planning.Fleet`` etc. still work for one release, with a DeprecationWarning.
+The execution harness (Fleet, FleetState) moved to :mod:`windward.sim.fleet`, fly_route to
+:mod:`windward.sim.mission`; ``windward.planning.Fleet`` etc. still work for one release,
+with a DeprecationWarning.
 """
 
 from windward._deprecated import moved
@@ -21,4 +22,5 @@ __all__ = [
     "zero_disturbance", "GlobalPlan", "NoPathError", "plan_global", "Trajectory",
 ]
 
-__getattr__ = moved(__name__, "windward.sim.fleet", ("Fleet", "FleetState", "fly_route"))
+__getattr__ = moved(__name__, "windward.sim.fleet", ("Fleet", "FleetState"),
+                    elsewhere={"fly_route": "windward.sim.mission"})

@@ -5,7 +5,7 @@ graph, fleet) and no changing state; :class:`MissionState` holds all
 that changes (time, vehicles, the shared belief, goals and routes, the
 strategy's bookkeeping, the records), and :meth:`Mission.step` advances it by
 one simulation tick (STYLE.md's Drake example). :func:`run_mission` is the
-one-call entry point.
+one-call entry point; :func:`fly_route` flies one vehicle along a fixed route.
 
 Per tick: every vehicle flies its committed CL-RRT reference in the TRUE field
 and observes it into the shared belief (:class:`windward.sim.fleet.Fleet`);
@@ -37,7 +37,8 @@ from windward.sim.metrics import edge_cost_error, min_pair_distance, pair_distan
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
-__all__ = ["STRATEGIES", "Mission", "MissionState", "MissionResult", "run_mission", "mission_rngs"]
+__all__ = ["STRATEGIES", "Mission", "MissionState", "MissionResult", "run_mission", "fly_route",
+           "mission_rngs"]
 
 log = logging.getLogger(__name__)
 
@@ -481,3 +482,80 @@ def run_mission(
     ['collisions', 'edge_cost_error_first', 'edge_cost_error_last']
     """
     return Mission(scenario, strategy, seed).run(duration, progress)
+
+
+def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
+              max_time_s: float | None = None, record: bool = False) -> dict:
+    """Fly one vehicle (the scenario's first start) through ``waypoints``: no routing.
+
+    The simulator of a mission (:class:`~windward.sim.fleet.Fleet`, built by
+    :func:`~windward.sim.build.build_fleet`) on a fixed route, with the generators a mission
+    with this seed uses for its truth and its planner. It lives here because, like the
+    mission, it reads the whole scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    waypoints : (W, 2) array_like, optional
+        Goals in order (m); default: the scenario's first target.
+    seed : int, optional
+        Default ``scenario.mission.seed``; truth and planner generators are spawned from it.
+    max_time_s : float, optional
+        Time limit (default ``mission.duration_s``).
+    record : bool
+        Also return the executed path, the first global trajectory and the first plan.
+
+    Returns
+    -------
+    dict
+        ``mean_tracking_error`` (m), ``collisions``,
+        ``fallbacks``, ``reached`` (all waypoints within ``routing.visit_radius_m``),
+        ``sim_time_s``, ``wall_time_s``, ``replans``; with ``record``: ``path`` (K, 2),
+        ``global_trajectory``, ``plans`` (list of (t, LocalPlan)), ``belief``.
+    """
+    started = time.perf_counter()
+    seed = scenario.mission.seed if seed is None else int(seed)
+    # the first two of the mission streams: spawn children are indexed, so these are the
+    # generators a mission with this seed uses for its truth and its planner
+    rngs = mission_rngs(seed)
+    rng_truth, rng_plan = rngs["truth"], rngs["plan"]
+    grid = world_grid(scenario.world)
+    free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
+    fleet = build_fleet(scenario, field_from_config(scenario.field), grid, free)
+    belief = build_belief(scenario, grid)
+    fs = fleet.init_state(np.asarray(scenario.team.starts[:1], dtype=float))
+    goals = (np.asarray([scenario.targets[0].position]) if waypoints is None
+             else np.asarray(waypoints, dtype=float).reshape(-1, 2))
+    t_max = scenario.mission.duration_s if max_time_s is None else float(max_time_s)
+    radius = scenario.routing.visit_radius_m
+    path, plans, first_traj = [fs.x[0, :2].copy()], [], None
+    reached = 0
+    for goal in goals:
+        fleet.set_goal(fs, 0, goal, belief)
+        if first_traj is None:
+            first_traj = fs.global_trajectories[0]
+        while fs.t < t_max:
+            fleet.advance(fs, belief, rng_truth, rng_plan, fleet.replan_steps)
+            if record:
+                path.append(fs.x[0, :2].copy())
+                plans.append((fs.plan_t0[0], fs.plans[0]))
+            if np.linalg.norm(fs.x[0, :2] - goal) <= radius and np.linalg.norm(fs.x[0, 3:5]) < 0.3:
+                reached += 1
+                break
+        else:
+            break
+    out = {
+        "mean_tracking_error": float(fs.mean_tracking_error[0]),
+        "collisions": int(fs.collisions[0]),
+        "fallbacks": int(fs.fallbacks[0]),
+        "reached": reached == len(goals),
+        "sim_time_s": fs.t,
+        "wall_time_s": time.perf_counter() - started,
+        "replans": fs.replans,
+        "replan_wall_s": fs.timing["replan_s"],
+        "dynamics_wall_s": fs.timing["dynamics_s"],
+    }
+    if record:
+        out.update(path=np.asarray(path), global_trajectory=first_traj, plans=plans,
+                   belief=belief)
+    return out
