@@ -39,6 +39,40 @@ def test_old_path_warns_and_returns_the_same_object(old, name, new):
     assert value is getattr(new, name)
 
 
+def _kernel_names():
+    from windward.planning import kernels as planning_kernels
+    from windward.sim import kernels as sim_kernels
+
+    return ([(n, planning_kernels) for n in planning_kernels.__all__]
+            + [(n, sim_kernels) for n in sim_kernels.__all__])
+
+
+@pytest.mark.parametrize(("name", "new"), _kernel_names(), ids=[n for n, _ in _kernel_names()])
+def test_old_kernels_module_forwards_each_kernel_to_its_new_room(name, new):
+    """windward._kernels split in two: every public kernel of planning.kernels and of
+    sim.kernels is still there, warns naming its new module, and is the very object."""
+    old = importlib.import_module("windward._kernels")
+    with pytest.warns(DeprecationWarning, match=rf"windward._kernels.{name} moved to "
+                      rf"{new.__name__}.{name}") as record:
+        value = getattr(old, name)
+    assert value is getattr(new, name)
+    # the warning points at the caller's line (stacklevel), not at the shim
+    assert [w.filename for w in record] == [__file__]
+
+
+def test_belief_from_scenario_is_the_builder():
+    import windward.belief
+    from windward.sim.build import build_belief
+
+    with pytest.warns(DeprecationWarning, match="windward.belief.belief_from_scenario moved "
+                      "to windward.sim.build.belief_from_scenario") as record:
+        value = windward.belief.belief_from_scenario
+    assert value is build_belief
+    assert [w.filename for w in record] == [__file__]
+    with pytest.raises(AttributeError):
+        windward.belief.build_fleet  # noqa: B018  (only the one old name is forwarded)
+
+
 def test_fleet_forwards_fly_route_without_importing_the_mission():
     """fly_route moved up to sim.mission; sim.fleet (below the builder and the mission)
     forwards it by name, with no import statement of either (no cycle)."""

@@ -9,10 +9,6 @@ from __future__ import annotations
 
 from windward._deprecated import moved
 
-_SIM_NAMES = frozenset({"field_sample", "fly_steps", "pack_field"})
-_planning = moved(__name__, "windward.planning.kernels")
-_sim = moved(__name__, "windward.sim.kernels", _SIM_NAMES)
-
-
-def __getattr__(name: str):
-    return _sim(name) if name in _SIM_NAMES else _planning(name)
+# one forwarder (not two chained), so the warning points at the caller's line
+__getattr__ = moved(__name__, "windward.planning.kernels", elsewhere={
+    name: "windward.sim.kernels" for name in ("field_sample", "fly_steps", "pack_field")})
