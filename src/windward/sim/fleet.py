@@ -1,32 +1,15 @@
 """The simulator (paper Sect. 4): a team of vehicles flying CL-RRT references in the TRUE field.
 
 :class:`Fleet` holds parameters only (Drake's System); :class:`FleetState` is the
-changing state the caller owns (Drake's Context). Per simulation step of
-``mission.dt_s``, for all n vehicles at once:
-
-* every ``mission.replan_period_s`` each vehicle with a goal replans with CL-RRT
-  (all vehicles in one batched call), rooted at its state and committed reference.
-  Each keeps ``planning.clrrt.separation_m`` from the other vehicles' committed
-  predicted trajectories (:func:`future_positions`): those committed before this
-  replan. Then, in vehicle order (priority), a new plan that conflicts with the new
-  plan of a vehicle before it is replanned once against those new plans (the others'
-  of this batch being adapted in their own turn); a vehicle left without a feasible
-  branch falls back (:class:`windward.planning.clrrt.CLRRT`, step 5). Fallbacks are
-  logged at INFO; one WARNING when a vehicle stays in fallback longer than
-  ``LONG_FALLBACK_S``;
-* the true closed loop (RK4, batched over vehicles) flies the committed reference,
-  pushed by a draw of the TRUE field (``truth_field.sample``) held over the step;
-* at the measurement rate each vehicle observes that force plus sensor noise and
-  the shared belief fuses it (``belief.predict`` for the elapsed time, then
-  ``belief.update``, in time order);
-* tracking error = |actual position - position the committed plan predicted|;
-  collisions (entering an inflated obstacle or leaving the bounds) and fallbacks
-  are counted.
-
-Between replans the committed references are known, so they are evaluated once for the
-whole interval (:class:`ReferenceCache`) and the steps run as one compiled loop
-(:func:`windward.sim.kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the numpy
-reference loop instead, with the same draws from the same generators).
+changing state the caller owns (Drake's Context). :meth:`Fleet.advance` steps all n
+vehicles at once by ``mission.dt_s``: every ``mission.replan_period_s`` the vehicles with a
+goal replan with CL-RRT (Sect. 3.2) in one batched call, keeping
+``planning.clrrt.separation_m`` from each other's committed plans; the true closed loop
+(eq. (1), RK4) flies the committed references, pushed by the TRUE field; at the
+measurement rate each vehicle's noisy observation of that force is fused into the shared
+belief (Sect. 2.2); tracking error, collisions and fallbacks are counted. Between replans
+the steps run as one compiled loop (:mod:`windward.sim.kernels`; ``backend="numpy"``: the
+numpy reference, with the same draws).
 """
 
 from __future__ import annotations
@@ -37,8 +20,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from windward._deprecated import moved
 from windward.belief import DisturbanceBelief
-from windward.geometry import Grid, occupancy_grid, world_grid
+from windward.geometry import Grid
 from windward.planning.clrrt import (
     CLRRT,
     ESCAPE_EPS_M,
@@ -50,12 +34,10 @@ from windward.planning.clrrt import (
 from windward.planning.global_planner import GlobalPlanner, NoPathError
 from windward.planning.trajectory import Trajectory
 from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
-from windward.scenario import Scenario
 from windward.sim import kernels
-from windward.sim.seeds import mission_rngs
-from windward.world import DisturbanceField, field_from_config
+from windward.world import DisturbanceField
 
-__all__ = ["Fleet", "FleetState", "ReferenceCache", "fly_route", "future_positions",
+__all__ = ["Fleet", "FleetState", "ReferenceCache", "future_positions",
            "LONG_FALLBACK_S"]
 
 log = logging.getLogger(__name__)
@@ -309,6 +291,32 @@ class Fleet:
     def advance(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
                 rng_plan: np.random.Generator, n_steps: int) -> FleetState:
         """Advance all vehicles by ``n_steps`` steps of ``mission.dt_s``.
+
+        Per step of ``mission.dt_s``, for all n vehicles at once:
+
+        * every ``mission.replan_period_s`` each vehicle with a goal replans with CL-RRT
+          (all vehicles in one batched call), rooted at its state and committed reference.
+          Each keeps ``planning.clrrt.separation_m`` from the other vehicles' committed
+          predicted trajectories (:func:`future_positions`): those committed before this
+          replan. Then, in vehicle order (priority), a new plan that conflicts with the new
+          plan of a vehicle before it is replanned once against those new plans (the others'
+          of this batch being adapted in their own turn); a vehicle left without a feasible
+          branch falls back (:class:`windward.planning.clrrt.CLRRT`, step 5). Fallbacks are
+          logged at INFO; one WARNING when a vehicle stays in fallback longer than
+          ``LONG_FALLBACK_S``;
+        * the true closed loop (RK4, batched over vehicles) flies the committed reference,
+          pushed by a draw of the TRUE field (``truth_field.sample``) held over the step;
+        * at the measurement rate each vehicle observes that force plus sensor noise and
+          the shared belief fuses it (``belief.predict`` for the elapsed time, then
+          ``belief.update``, in time order);
+        * tracking error = |actual position - position the committed plan predicted|;
+          collisions (entering an inflated obstacle or leaving the bounds) and fallbacks
+          are counted.
+
+        Between replans the committed references are known, so they are evaluated once for
+        the whole interval (:class:`ReferenceCache`) and the steps run as one compiled loop
+        (:func:`windward.sim.kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the
+        numpy reference loop instead, with the same draws from the same generators).
 
         Same result as ``n_steps`` calls of :meth:`step` (the belief's pending prediction is
         applied before every update and at the end). Mutates and returns ``fs``; mutates
@@ -584,75 +592,6 @@ def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> boo
     return bool((d < floor[:, None]).any())
 
 
-def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
-              max_time_s: float | None = None, record: bool = False) -> dict:
-    """Fly one vehicle (the scenario's first start) through ``waypoints`` on :class:`Fleet`.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    waypoints : (W, 2) array_like, optional
-        Goals in order (m); default: the scenario's first target.
-    seed : int, optional
-        Default ``scenario.mission.seed``; truth and planner generators are spawned from it.
-    max_time_s : float, optional
-        Time limit (default ``mission.duration_s``).
-    record : bool
-        Also return the executed path, the first global trajectory and the first plan.
-
-    Returns
-    -------
-    dict
-        ``mean_tracking_error`` (m), ``collisions``,
-        ``fallbacks``, ``reached`` (all waypoints within ``routing.visit_radius_m``),
-        ``sim_time_s``, ``wall_time_s``, ``replans``; with ``record``: ``path`` (K, 2),
-        ``global_trajectory``, ``plans`` (list of (t, LocalPlan)), ``belief``.
-    """
-    started = time.perf_counter()
-    seed = scenario.mission.seed if seed is None else int(seed)
-    # the first two of the mission streams: spawn children are indexed, so these are the
-    # generators a mission with this seed uses for its truth and its planner
-    rngs = mission_rngs(seed)
-    rng_truth, rng_plan = rngs["truth"], rngs["plan"]
-    from windward.sim.build import build_belief, build_fleet  # the builder imports this module
-
-    grid = world_grid(scenario.world)
-    free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
-    fleet = build_fleet(scenario, field_from_config(scenario.field), grid, free)
-    belief = build_belief(scenario, grid)
-    fs = fleet.init_state(np.asarray(scenario.team.starts[:1], dtype=float))
-    goals = (np.asarray([scenario.targets[0].position]) if waypoints is None
-             else np.asarray(waypoints, dtype=float).reshape(-1, 2))
-    t_max = scenario.mission.duration_s if max_time_s is None else float(max_time_s)
-    radius = scenario.routing.visit_radius_m
-    path, plans, first_traj = [fs.x[0, :2].copy()], [], None
-    reached = 0
-    for goal in goals:
-        fleet.set_goal(fs, 0, goal, belief)
-        if first_traj is None:
-            first_traj = fs.global_trajectories[0]
-        while fs.t < t_max:
-            fleet.advance(fs, belief, rng_truth, rng_plan, fleet.replan_steps)
-            if record:
-                path.append(fs.x[0, :2].copy())
-                plans.append((fs.plan_t0[0], fs.plans[0]))
-            if np.linalg.norm(fs.x[0, :2] - goal) <= radius and np.linalg.norm(fs.x[0, 3:5]) < 0.3:
-                reached += 1
-                break
-        else:
-            break
-    out = {
-        "mean_tracking_error": float(fs.mean_tracking_error[0]),
-        "collisions": int(fs.collisions[0]),
-        "fallbacks": int(fs.fallbacks[0]),
-        "reached": reached == len(goals),
-        "sim_time_s": fs.t,
-        "wall_time_s": time.perf_counter() - started,
-        "replans": fs.replans,
-        "replan_wall_s": fs.timing["replan_s"],
-        "dynamics_wall_s": fs.timing["dynamics_s"],
-    }
-    if record:
-        out.update(path=np.asarray(path), global_trajectory=first_traj, plans=plans,
-                   belief=belief)
-    return out
+# fly_route moved to windward.sim.mission (it reads the whole scenario, as the mission does);
+# forwarded by name, so this module imports nothing above it
+__getattr__ = moved(__name__, "windward.sim.mission", ("fly_route",))
