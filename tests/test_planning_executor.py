@@ -54,9 +54,9 @@ def test_step_equals_advance():
     s, fleet = _fleet()
     a, ba = _run(s, fleet, 120)
     b, bb = _run(s, fleet, 120, stepwise=True)
-    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(ba.cov, bb.cov, rtol=1e-12)
-    np.testing.assert_allclose(ba.mean, bb.mean, rtol=1e-12)
+    np.testing.assert_array_equal(a.x, b.x)  # one prediction per step: the same floats
+    np.testing.assert_array_equal(ba.cov, bb.cov)
+    np.testing.assert_array_equal(ba.mean, bb.mean)
 
 
 def test_observations_update_the_belief_along_the_flight():
@@ -305,3 +305,47 @@ def test_rest_error_corrects_a_belief_that_never_learns_the_wind():
     assert not out["false"]["reached"]
     np.testing.assert_allclose(out["false"]["path"][-1], goal + np.asarray(d) / s.vehicle.kp,
                                atol=0.05)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_advance_with_watch_stops_where_stepping_would(backend):
+    """Oracle: single steps, testing the watch after each one (the mission's visit test).
+    advance(watch=...) stops at the same step with the same state, belief, generator
+    positions and smallest pair distance."""
+    s, fleet = _fleet()
+    if backend == "numpy":
+        from windward.sim.build import build_fleet as _bf
+        g = world_grid(s.world)
+        fleet = _bf(s, field_from_config(s.field), g,
+                    ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend="numpy")
+    probe, _ = _run(s, fleet, 137, stepwise=True)  # a point vehicle 1 passes mid-chunk
+    watch = np.full((3, 2), np.nan)
+    watch[1] = probe.x[1, :2]
+    radius = 0.02
+
+    def fresh():
+        belief = build_belief(s)
+        rt, rp = (mission_rngs(0)[k] for k in ("truth", "plan"))
+        fs = fleet.init_state(np.asarray(s.team.starts))
+        for i in range(fs.n):
+            fleet.set_goal(fs, i, s.targets[i + 3].position, belief)
+        return fs, belief, rt, rp
+
+    a, ba, rta, rpa = fresh()
+    d2 = []
+    for _ in range(300):
+        fleet.step(a, ba, rta, rpa)
+        p = a.x[:, :2]
+        d2 += [((p[i] - p[j]) ** 2).sum() for i in range(3) for j in range(i + 1, 3)]
+        if np.hypot(*(a.x[1, :2] - watch[1])) <= radius:
+            break
+    assert 100 < a.k < 300  # stopped, and not at the start
+    b, bb, rtb, rpb = fresh()
+    fleet.advance(b, bb, rtb, rpb, 300, watch=watch, watch_radius_m=radius)
+    assert b.k == a.k
+    np.testing.assert_array_equal(b.x, a.x)
+    np.testing.assert_array_equal(bb.cov, ba.cov)
+    np.testing.assert_array_equal(bb.mean, ba.mean)
+    assert b.min_pair_d2 == pytest.approx(min(d2), rel=1e-15)
+    assert rtb.standard_normal() == rta.standard_normal()  # same generator position
+    assert rpb.standard_normal() == rpa.standard_normal()

@@ -134,6 +134,9 @@ class FleetState:
         When each vehicle's current run of consecutive fallbacks began (s; NaN: none).
     fallback_warned : (n,) bool ndarray
         That run has been reported at WARNING.
+    min_pair_d2 : float
+        Smallest squared distance (m^2) between two vehicles after any step so far (inf
+        for one vehicle or before the first step).
     """
 
     t: float
@@ -158,6 +161,7 @@ class FleetState:
     references: ReferenceCache | None = None
     fallback_since: np.ndarray | None = None
     fallback_warned: np.ndarray | None = None
+    min_pair_d2: float = np.inf
 
     def __post_init__(self):
         if self.fallback_since is None:
@@ -307,12 +311,19 @@ class Fleet:
         return self.advance(fs, belief, rng_truth, rng_plan, 1)
 
     def advance(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
-                rng_plan: np.random.Generator, n_steps: int) -> FleetState:
+                rng_plan: np.random.Generator, n_steps: int, watch=None,
+                watch_radius_m: float = 0.0) -> FleetState:
         """Advance all vehicles by ``n_steps`` steps of ``mission.dt_s``.
 
         Same result as ``n_steps`` calls of :meth:`step` (the belief's pending prediction is
         applied before every update and at the end). Mutates and returns ``fs``; mutates
         ``belief`` (observations are fused into it).
+
+        With ``watch`` (n, 2) m (NaN rows: none), it stops early, after the first step that
+        ends with some vehicle i within ``watch_radius_m`` of ``watch[i]`` (``fs.k`` tells
+        how far it got); the generators are then left exactly where that many single
+        steps leave them, so a caller that stops at events (a mission's visits) flies
+        the same mission as one stepping tick by tick.
 
         Raises
         ------
@@ -320,13 +331,20 @@ class Fleet:
             If the simulated state becomes non-finite.
         """
         remaining = int(n_steps)
+        if watch is None:
+            watch, r2 = np.zeros((0, 2)), 0.0
+        else:
+            watch = np.ascontiguousarray(watch, dtype=float).reshape(fs.n, 2)
+            r2 = float(watch_radius_m) ** 2
         while remaining > 0:
             if fs.k % self.replan_steps == 0 or fs.replan_due.any():
                 self._replan(fs, belief, rng_plan, due_only=fs.k % self.replan_steps != 0)
             to_next = self.replan_steps - fs.k % self.replan_steps
             chunk = min(remaining, to_next)
-            self._fly(fs, belief, rng_truth, chunk)
-            remaining -= chunk
+            flown = self._fly(fs, belief, rng_truth, chunk, watch, r2)
+            remaining -= flown
+            if flown < chunk:
+                break
         if fs.pending_dt > 0:
             belief.predict(fs.pending_dt)
             fs.pending_dt = 0.0
@@ -448,8 +466,10 @@ class Fleet:
             c = fs.references = ReferenceCache(fs.k, k1, ref, pred)
         return c, 2 * (fs.k - c.k0)
 
-    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int) -> None:
-        """Fly ``chunk`` steps: true dynamics, observations into the belief, bookkeeping.
+    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int, watch, watch_r2) -> int:
+        """Fly up to ``chunk`` steps (fewer when a vehicle reaches its ``watch`` point, see
+        :meth:`advance`): true dynamics, observations into the belief, bookkeeping.
+        Returns the steps flown.
 
         The truth generator gives, per step, the gust draw (n, 2) and, at measurement
         steps, then the sensor noise (n, 2); both loops consume it in this order.
@@ -459,53 +479,68 @@ class Fleet:
         cache, j0 = self._cached_references(fs, chunk)
         measure = np.arange(fs.k, fs.k + chunk) % self.measure_steps == 0
         fly = self._fly_compiled if self._compiled else self._fly_numpy
-        obs_points, obs_z, finite = fly(fs, cache, j0, chunk, measure, rng_truth)
+        obs_points, obs_z, finite, flown = fly(fs, cache, j0, chunk, measure, rng_truth,
+                                               watch, watch_r2)
+        chunk, measure = flown, measure[:flown]
         if not finite:
             raise ValueError(f"vehicle state became non-finite at t = {fs.t + chunk * dt:.3f} s")
-        # belief: predict up to each observation instant, then fuse it (time order)
+        # belief: predict up to each observation instant, then fuse it (time order); one
+        # prediction of dt per step, so the summed prediction time is the same float
+        # however the steps are chunked
+        if fs.pending_dt:
+            belief.predict(fs.pending_dt)
+            fs.pending_dt = 0.0
         elapsed = 0
         obs_steps = np.flatnonzero(measure) if len(obs_points) else ()
         for j, p, z in zip(obs_steps, obs_points, obs_z, strict=True):
-            belief.predict(fs.pending_dt + (j - elapsed) * dt)
-            fs.pending_dt = 0.0
+            for _ in range(j - elapsed):
+                belief.predict(dt)
             elapsed = j
             inside = self.grid.contains(p)
             if inside.all():
                 belief.update(p, z)
             elif inside.any():
                 belief.update(p[inside], z[inside])
-        fs.pending_dt += (chunk - elapsed) * dt
+        for _ in range(chunk - elapsed):
+            belief.predict(dt)
         fs.k += chunk
         fs.t = fs.k * dt
         fs.timing["dynamics_s"] += time.perf_counter() - started
+        return chunk
 
-    def _fly_compiled(self, fs, cache, j0, chunk, measure, rng_truth):
+    def _fly_compiled(self, fs, cache, j0, chunk, measure, rng_truth, watch, watch_r2):
         """The flying loop as one kernel call (:func:`windward.sim.kernels.fly_steps`)."""
         n = fs.n
+        before = rng_truth.bit_generator.state if len(watch) else None
         draws = rng_truth.standard_normal((chunk + int(measure.sum()), n, 2))
         x = np.array(fs.x, dtype=float, order="C")
         flying = np.array([p is not None for p in fs.plans])
         table, values = self._field
         in_collision = np.array(fs.in_collision, dtype=bool)
         fs.tracking_error = np.empty(n)
-        obs_points, obs_z, finite = kernels.fly_steps(
+        obs_points, obs_z, finite, flown, rows, min_d2 = kernels.fly_steps(
             self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values, draws,
             measure, float(self.sensor_std), self._bounds, self._obstacles,
             float(self.checker.radius_m), flying, in_collision, fs.collisions,
-            fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error,
+            fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error, watch, watch_r2,
         )
+        if rows < len(draws):  # stopped early: consume only the draws those steps used
+            rng_truth.bit_generator.state = before
+            rng_truth.standard_normal((rows, n, 2))
         fs.x = x
         fs.in_collision = in_collision
-        return obs_points, obs_z, finite
+        fs.min_pair_d2 = min(fs.min_pair_d2, min_d2)
+        return obs_points, obs_z, finite, flown
 
-    def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth):
+    def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth, watch, watch_r2):
         """The numpy reference of the flying loop: RK4 and ``truth.sample`` per step, then
-        tracking error and collisions over the chunk."""
+        tracking error and collisions over the steps flown."""
         n = fs.n
         x = fs.x
         ref = cache.ref
         after = np.empty((chunk, n, 2))
         obs_points, obs_z = [], []
+        flown = 0
         for j in range(chunk):
             d = self.truth.sample(x[:, :2], rng_truth)
             if measure[j]:
@@ -514,6 +549,16 @@ class Fleet:
             r = j0 + 2 * j
             x, _ = rk4_step(self.params, x, ref[r], ref[r + 1], ref[r + 2], d, self.dt)
             after[j] = x[:, :2]
+            flown += 1
+            if n > 1:
+                gap = x[:, None, :2] - x[None, :, :2]
+                d2 = gap[..., 0] ** 2 + gap[..., 1] ** 2
+                fs.min_pair_d2 = min(fs.min_pair_d2, float(d2[np.triu_indices(n, 1)].min()))
+            w = x[: len(watch), :2] - watch
+            if (w[:, 0] ** 2 + w[:, 1] ** 2 <= watch_r2).any():
+                break
+        chunk = flown
+        after = after[:chunk]
         fs.x = x
         # tracking error against the committed prediction, collisions
         pred = cache.pred[j0 + 2 : j0 + 2 * chunk + 1 : 2]
@@ -526,7 +571,7 @@ class Fleet:
         entering = hit & ~np.vstack([fs.in_collision[None], hit[:-1]])
         fs.collisions += entering.sum(axis=0)
         fs.in_collision = hit[-1]
-        return obs_points, obs_z, bool(np.all(np.isfinite(x)))
+        return obs_points, obs_z, bool(np.all(np.isfinite(x))), flown
 
 
 def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:

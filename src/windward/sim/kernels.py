@@ -163,7 +163,7 @@ def field_sample(table, values, points, e):
 @_jit
 def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measure, sensor_std,
               bounds, obstacles, radius, flying, in_collision, collisions, error_sum,
-              error_steps, error_last):
+              error_steps, error_last, watch, watch_r2):
     """Fly n vehicles ``n_steps`` RK4 steps in the TRUE field (the simulator's inner loop).
 
     Step j uses reference rows ``ref[j0 + 2 j + r]`` (r = 0, 1, 2 for t, t + dt/2, t + dt;
@@ -177,8 +177,13 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measu
     accumulate where ``flying``), ``collisions`` counts entries into a colliding position
     (``in_collision`` holds the latest state).
 
-    Returns the observation points and values, each (number of measure steps, n, 2), and
-    whether every state stayed finite.
+    ``watch`` (W, 2) with W = n or 0: after every step, stop when some vehicle i lies within
+    ``sqrt(watch_r2)`` of ``watch[i]`` (``dy * dy + dz * dz <= watch_r2``, the mission's
+    visit test; NaN never matches); W = 0 flies all ``n_steps``.
+
+    Returns the observation points and values, each (measure steps flown, n, 2), whether
+    every state stayed finite, the steps flown, the rows of ``draws`` consumed and the
+    smallest squared distance between two vehicles after any step flown (inf for n < 2).
     """
     n = x.shape[0]
     n_obs = 0
@@ -189,6 +194,8 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measu
     obs_z = np.empty((n_obs, n, 2))
     row = 0
     o = 0
+    flown = 0
+    min_d2 = np.inf
     for j in range(n_steps):
         k = j0 + 2 * j
         for i in range(n):
@@ -216,8 +223,24 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measu
         row += 2 if measure[j] else 1
         if measure[j]:
             o += 1
+        flown += 1
+        for a in range(n):  # the mission's min_pair_distance, squared, in its order
+            for b in range(a + 1, n):
+                ey = x[a, 0] - x[b, 0]
+                ez = x[a, 1] - x[b, 1]
+                d2 = ey * ey + ez * ez
+                if d2 < min_d2:
+                    min_d2 = d2
+        stop = False
+        for i in range(watch.shape[0]):
+            wy = x[i, 0] - watch[i, 0]
+            wz = x[i, 1] - watch[i, 1]
+            if wy * wy + wz * wz <= watch_r2:
+                stop = True
+        if stop:
+            break
     finite = True
     for i in range(n):
         for c in range(6):
             finite = finite and math.isfinite(x[i, c])
-    return obs_p, obs_z, finite
+    return obs_p[:o], obs_z[:o], finite, flown, row, min_d2

@@ -19,6 +19,7 @@ vehicle from where it is.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,7 +34,7 @@ from windward.routing.strategies import StrategyState
 from windward.scenario import Scenario
 from windward.sim.build import build_belief, build_fleet
 from windward.sim.fleet import FleetState
-from windward.sim.metrics import edge_cost_error, min_pair_distance, pair_distances, time_mean
+from windward.sim.metrics import edge_cost_error, pair_distances, time_mean
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
@@ -256,14 +257,30 @@ class Mission:
 
     def step(self, state: MissionState) -> MissionState:
         """Advance the mission by one simulation tick of ``mission.dt_s``."""
-        state.fleet = self.fleet.step(
-            state.fleet, state.belief, state.rngs["truth"], state.rngs["plan"]
-        )
-        state.tick += 1
+        return self.advance(state, 1)
+
+    def advance(self, state: MissionState, max_ticks: int) -> MissionState:
+        """Advance by up to ``max_ticks`` ticks in one call of the fleet's compiled loop,
+        stopping after the first tick at which a vehicle comes within the visit radius of
+        its next target (the only event decided tick by tick); the same mission as
+        ``max_ticks`` calls of :meth:`step` (ticks without a visit change nothing else).
+        Path and record ticks must not fall inside the interval (:meth:`run` ends its
+        intervals there)."""
+        fs = state.fleet
+        nxt = np.array([r[0] if r else -1 for r in state.routes])
+        if (nxt < 0).any():  # a vehicle without a route is an event every tick
+            max_ticks, watch = 1, None
+        else:
+            watch = self.targets[nxt]
+        k0 = fs.k
+        state.fleet = fs = self.fleet.advance(
+            fs, state.belief, state.rngs["truth"], state.rngs["plan"], max_ticks, watch=watch,
+            watch_radius_m=self.visit_radius)
+        state.tick += fs.k - k0
         state.t = state.tick * self.dt
-        pos = state.fleet.x[:, :2]
+        pos = fs.x[:, :2]
         if len(pos) > 1:
-            state.min_separation = min(state.min_separation, min_pair_distance(pos))
+            state.min_separation = min(state.min_separation, fs.min_pair_d2**0.5)
         arrived = self._visit(state)
         if arrived.any():
             self._route(state, arrived)
@@ -290,8 +307,13 @@ class Mission:
         n_ticks = int(round(duration / self.dt))
         every = max(1, int(round(1.0 / self.dt)))
         mid = n_ticks // 2
-        for k in range(1, n_ticks + 1):
-            self.step(state)
+        stride = math.gcd(self.path_every, self.record_every, every)
+        while state.tick < n_ticks:
+            k = state.tick
+            # up to the next tick where something is recorded (or a visit: advance stops)
+            end = min(n_ticks, (k // stride + 1) * stride, mid if k < mid else n_ticks)
+            self.advance(state, end - k)
+            k = state.tick
             if k == mid:
                 state.snapshots.append(self._snapshot(state))
             if progress is not None and k % every == 0:
