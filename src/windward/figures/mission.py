@@ -160,23 +160,38 @@ def final_plan_figure(result, vehicle: int = 0):
 
 
 def mission_figures(result, directory) -> list[Path]:
-    """Write the paper's Figs. 5-10 for one mission into ``directory``."""
+    """Write the paper's Figs. 5-10 for one mission into ``directory``.
+
+    The figures are laid out by constrained layout, which already trims the margins, so
+    each is drawn once (no ``bbox_inches="tight"`` pass, which draws it twice)."""
     d = Path(directory)
-    return [
-        save(final_plan_figure(result), d / "fig5_planning_step.png"),
-        save(environment_figure(result.scenario, result.grid, result.truth_cost_map,
-                                result.truth_target_edges), d / "fig6_environment.png"),
-        save(snapshots_figure(result), d / "fig7_snapshots.png"),
-        save(edge_cost_error_figure(result), d / "fig8_edge_cost_error.png"),
-        save(uncertainty_figure(result), d / "fig9_uncertainty.png"),
-        save(separation_figure(result), d / "fig10_separation.png"),
+    figures = [
+        (final_plan_figure, "fig5_planning_step.png"),
+        (lambda r: environment_figure(r.scenario, r.grid, r.truth_cost_map,
+                                      r.truth_target_edges), "fig6_environment.png"),
+        (snapshots_figure, "fig7_snapshots.png"),
+        (edge_cost_error_figure, "fig8_edge_cost_error.png"),
+        (uncertainty_figure, "fig9_uncertainty.png"),
+        (separation_figure, "fig10_separation.png"),
     ]
+    out = []
+    for make, name in figures:
+        fig = make(result)
+        out.append(save(fig, d / name, tight=fig.get_layout_engine() is None))
+    return out
 
 
-def replay_gif(result, path, max_frames: int = 80, fps: int = 8) -> Path:
+def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) -> Path:
     """An animation of the mission: vehicles with 10 s trails over the truth cost map,
-    targets coloured by their current uncertainty trace(Sigma_D), current goals circled."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    targets coloured by their current uncertainty trace(Sigma_D), current goals circled.
+
+    Rendered from one Agg canvas: the static part (cost map, obstacles, axes, colour bar)
+    is laid out and drawn once, then each frame restores it and draws only the artists
+    that change (trails, vehicles, target colours, goal rings, title); the frames share
+    one palette (that of the first frame plus the target colour scale), so no frame is
+    quantized on its own.
+    """
+    from PIL import Image
 
     ts = result.timeseries
     t, pos, unc, goals = ts["t"], ts["positions"], ts["target_uncertainty"], ts["goals"]
@@ -185,6 +200,7 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8) -> Path:
     frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
     trail = max(1, int(round(10.0 / max(scenario.mission.record_period_s, 1e-9))))
     fig, ax = subplots(figsize=(7, 3.9))
+    fig.set_dpi(dpi)
     draw_cost_map(ax, grid, result.truth_cost_map)
     draw_obstacles(ax, scenario.world.obstacles)
     tp = np.array([tg.position for tg in scenario.targets])
@@ -196,12 +212,19 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8) -> Path:
     lines = [ax.plot([], [], color=c, lw=1.5)[0] for c in colors]
     dots = [ax.plot([], [], "o", color=c, mec="k", ms=7, zorder=7)[0] for c in colors]
     rings = ax.scatter([], [], s=180, facecolors="none", edgecolors="c", lw=2, zorder=6)
-    title = ax.set_title("")
+    title = ax.set_title(" ")
     y0, y1, z0, z1 = grid.extent
     ax.set_xlim(y0, y1)
     ax.set_ylim(z0, z1)
+    moving = sorted([*lines, *dots, sc, rings, title], key=lambda a: a.get_zorder())
+    for a in moving:
+        a.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()  # the layout and the static part, once
+    fig.set_layout_engine("none")
+    background = canvas.copy_from_bbox(fig.bbox)
 
-    def draw(k):
+    def render(k) -> np.ndarray:
         lo = max(0, k - trail)
         for i in range(pos.shape[1]):
             lines[i].set_data(pos[lo : k + 1, i, 0], pos[lo : k + 1, i, 1])
@@ -211,10 +234,23 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8) -> Path:
         rings.set_offsets(tp[g] if g else np.empty((0, 2)))
         title.set_text(f"{scenario.name} / {result.strategy}: t = {t[k]:5.1f} s, "
                        f"mean uncertainty {unc[k].mean():.2f}")
-        return [*lines, *dots, sc, rings, title]
+        canvas.restore_region(background)
+        for a in moving:
+            fig.draw_artist(a)
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    rgb = [render(k) for k in frames]
+    # one palette for all frames: the first frame's colours, the target colour scale and
+    # the vehicles' colours (a strip under the frame that only the palette sees)
+    scale = np.vstack([sc.get_cmap()(np.linspace(0, 1, 64)), np.repeat(colors, 8, axis=0)])
+    scale = np.round(255 * scale[:, :3]).astype(np.uint8)[: rgb[0].shape[1]]
+    atlas = np.concatenate([rgb[0], np.zeros((8, rgb[0].shape[1], 3), np.uint8)])
+    atlas[-8:, : len(scale)] = scale[None]
+    palette = Image.fromarray(atlas).quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)
+              for f in rgb]
     path = Path(path)
     with replacing(path) as tmp:  # a killed run leaves no truncated GIF
-        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=70)
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=int(round(1000 / fps)), loop=0)
     return path
