@@ -1,8 +1,9 @@
 """``windward run``: one mission, its run directory (the paper's Sect. 4 set-up).
 
 The run directory (:mod:`windward.io`) holds the resolved scenario,
-``summary.json``, ``timeseries.parquet``, ``events.json``, the paper's Figs. 5-10
-and ``replay.gif``; a one-line summary of the metrics goes to stdout.
+``summary.json``, ``timeseries.parquet``, ``events.json``, the paper's Figs. 5-10,
+``replay.gif``, ``log.mcap`` (Foxglove) and ``replay.html``; a one-line summary
+of the metrics goes to stdout.
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ def cmd_run(args) -> int:
         bar.close()
     if shown:
         print("writing figures and replay ...", file=sys.stderr)
-    result.save(out, figures=not args.no_figures, replay=not args.no_figures)
+    result.save(out, figures=not args.no_figures, replay=not args.no_figures,
+                log=not args.no_log)
     print(_summary(s.name, args.strategy, seed, result.summary))
     print(f"wrote {out}")
     return 0
@@ -77,8 +79,9 @@ def add_commands(sub) -> None:
         "run", help="run one mission and write its run directory",
         description="Run a persistent-surveillance mission and write a run directory: the "
         "resolved scenario, summary.json, timeseries.parquet, events.json, figures/ (the "
-        "paper's Figs. 6-10) and replay.gif. With no arguments: the bundled 'paper' scenario, "
-        "adaptive routing, into a new directory under ./runs/.",
+        "paper's Figs. 6-10), replay.gif, log.mcap (Foxglove) and replay.html. With no "
+        "arguments: the bundled 'paper' scenario, adaptive routing, into a new directory "
+        "under ./runs/.",
     )
     p.add_argument("scenario", metavar="SCENARIO", nargs="?", default="paper",
                    help="bundled name or YAML file (default: paper)")
@@ -91,5 +94,7 @@ def add_commands(sub) -> None:
     p.add_argument("--out", metavar="DIR",
                    help="the run directory itself (must not exist or be empty)")
     p.add_argument("--no-figures", action="store_true", help="skip figures and the replay")
+    p.add_argument("--no-log", action="store_true",
+                   help="skip log.mcap (Foxglove) and replay.html")
     add_set(p)
     p.set_defaults(func=cmd_run)

@@ -68,6 +68,7 @@ class Snapshot:
     goals: list[int]
     routes: list[list[int]]
     positions: np.ndarray  # (n, 2)
+    uncertainty_map: np.ndarray | None = None  # (ny, nz) trace(Sigma_D), N^2
 
 
 @dataclass
@@ -238,6 +239,7 @@ class Mission:
             goals=list(state.goals),
             routes=[list(r) for r in state.routes],
             positions=state.fleet.x[:, :2].copy(),
+            uncertainty_map=state.belief.uncertainty_map(),
         )
 
     def _record(self, state: MissionState) -> None:
@@ -417,8 +419,11 @@ class MissionResult:
             cols[f"distance_{a}_{b}"] = ts["pair_distance"][:, k]
         return cols
 
-    def save(self, directory: str | Path, figures: bool = True, replay: bool = True) -> Path:
+    def save(self, directory: str | Path, figures: bool = True, replay: bool = True,
+             log: bool = True) -> Path:
         """Write the run directory (DESIGN.md Outputs) atomically; returns its path.
+
+        ``log`` adds ``log.mcap`` (Foxglove) and ``replay.html`` (:mod:`windward.export`).
 
         Raises
         ------
@@ -441,6 +446,11 @@ class MissionResult:
                 from windward.figures import mission as mission_figures
 
                 mission_figures.replay_gif(self, tmp / "replay.gif")
+            if log:
+                from windward.export import write_mcap, write_replay_html
+
+                write_mcap(self, tmp / "log.mcap")
+                write_replay_html(self, tmp / "replay.html")
             io.write_json(tmp / "summary.json", self.summary)
         return Path(directory)
 
