@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter, defaultdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,9 +23,11 @@ from mcap.reader import make_reader
 
 from windward import load_scenario
 from windward.export import TOPICS, write_mcap
+from windward.export.layout import foxglove_layout
 from windward.sim.mission import run_mission
 
 DURATION_S = 12.0
+DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 @pytest.fixture(scope="module")
@@ -82,11 +85,10 @@ def test_channels_schemas_and_counts_follow_the_result(result, log):
         assert schema[TOPICS[key]] == ("foxglove.SceneUpdate", "protobuf", "protobuf")
     for key in ("truth_cost_map", "cost_map", "uncertainty_map"):
         assert schema[TOPICS[key]] == ("foxglove.Grid", "protobuf", "protobuf")
+    schema_data = {c.topic: summary.schemas[c.schema_id].data for c in summary.channels.values()}
     for key in ("metrics", "routing_events", "summary"):
         assert schema[TOPICS[key]][1:] == ("jsonschema", "json")
-        json.loads(summary.schemas[summary.channels[
-            next(i for i, c in summary.channels.items() if c.topic == TOPICS[key])
-        ].schema_id].data)
+        assert json.loads(schema_data[TOPICS[key]])["type"] == "object"
 
 
 def test_timestamps_are_simulated_time_in_file_order(result, log):
@@ -206,3 +208,29 @@ def test_save_writes_the_log_and_the_replay_unless_told_not_to(result, tmp_path)
     assert (on / "log.mcap").read_bytes()[:8] == b"\x89MCAP0\r\n"
     assert (on / "replay.html").read_text(encoding="utf-8").startswith("<!DOCTYPE html>")
     assert not (off / "log.mcap").exists() and not (off / "replay.html").exists()
+
+
+def test_the_foxglove_layout_in_docs_is_current_and_names_logged_topics(log):
+    """docs/foxglove-layout.json is what foxglove_layout() builds, and every topic its
+    panels read is a channel of the log (the metrics fields too)."""
+    summary, messages = log
+    layout = json.loads((DOCS / "foxglove-layout.json").read_text(encoding="utf-8"))
+    assert layout == json.loads(foxglove_layout())
+    channels = {c.topic for c in summary.channels.values()}
+    panels, stack = [], [layout["content"]]
+    while stack:
+        node = stack.pop()
+        if node["type"] == "panel":
+            panels.append(node)
+        stack.extend(item["content"] for item in node.get("items", []))
+    (three_d,) = [p for p in panels if p["panelType"] == "ThreeDee"]
+    assert set(three_d["config"]["topics"]) == channels - {
+        TOPICS[k] for k in ("metrics", "routing_events", "summary")}
+    metrics = json.loads(by_topic(messages, "metrics")[-1][2])
+    for p in panels:
+        if p["panelType"] == "Plot":
+            for series in p["config"]["paths"]:
+                topic, field = series["value"].split(".", 1)
+                assert topic in channels and field.split("[")[0] in metrics, series["value"]
+        elif p["panelType"] == "RawMessages":
+            assert p["config"]["topicPath"] in channels

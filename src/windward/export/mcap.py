@@ -101,7 +101,7 @@ def _color(rgba, alpha: float | None = None) -> fm.Color:
 
 
 def _points(xy) -> list[fm.Point3]:
-    return [fm.Point3(x=float(p[0]), y=float(p[1]), z=0.0) for p in np.asarray(xy)]
+    return [fm.Point3(x=x, y=y, z=0.0) for x, y in np.asarray(xy, dtype=float).tolist()]
 
 
 def _line(xy, rgba, thickness: float = 0.05, alpha: float | None = None) -> fm.LinePrimitive:

@@ -1,0 +1,69 @@
+"""Overhead of the run directory's log.mcap and replay.html on a whole ``windward run``.
+
+Usage::
+
+    python benchmarks/export.py [--rounds 2] [--scenario paper] [--duration 600]
+
+Runs ``python -m windward.cli run SCENARIO --out DIR`` with and without
+``--no-log``, alternately (``--rounds`` times each), in fresh processes, and prints
+each wall time, the mean of each kind and their ratio (the baseline is the run
+without the writers, measured in the same session; the target is <= 1.10). It then
+prints the size of the two files and the time of each writer on the last run's
+result.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _run(scenario: str, duration: float, out: Path, log: bool) -> float:
+    cmd = [sys.executable, "-m", "windward.cli", "run", scenario, "--duration", str(duration),
+           "--out", str(out)] + ([] if log else ["--no-log"])
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper")
+    ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--rounds", type=int, default=2)
+    args = ap.parse_args()
+    walls: dict[bool, list[float]] = {True: [], False: []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(args.rounds):
+            for log in (True, False) if k % 2 == 0 else (False, True):
+                out = Path(tmp) / f"run-{k}-{'log' if log else 'nolog'}"
+                walls[log].append(_run(args.scenario, args.duration, out, log))
+                print(f"round {k}: {'with log   ' if log else '--no-log   '} "
+                      f"{walls[log][-1]:7.1f} s", flush=True)
+        last = Path(tmp) / f"run-{args.rounds - 1}-log"
+        sizes = {n: (last / n).stat().st_size for n in ("log.mcap", "replay.html")}
+    mean = {k: sum(v) / len(v) for k, v in walls.items()}
+    print(f"mean with log {mean[True]:.1f} s, --no-log {mean[False]:.1f} s, "
+          f"ratio {mean[True] / mean[False]:.3f} (target <= 1.10)")
+    print("sizes: " + ", ".join(f"{n} {s / 1e6:.3f} MB" for n, s in sizes.items()))
+
+    from windward import load_scenario
+    from windward.export import write_mcap, write_replay_html
+    from windward.sim.mission import run_mission
+
+    result = run_mission(load_scenario(args.scenario), "adaptive", seed=0,
+                         duration=args.duration)
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, writer in (("log.mcap", write_mcap), ("replay.html", write_replay_html)):
+            t0 = time.perf_counter()
+            writer(result, Path(tmp) / name)
+            print(f"{name}: written in {time.perf_counter() - t0:.2f} s "
+                  f"(mission {result.summary['wall_time_s']:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()
