@@ -349,6 +349,13 @@ KILL_SCRIPT = textwrap.dedent("""
 """)
 
 
+def n_records(out) -> int:
+    """Finished task records under ``out/tasks`` (not the hidden temporary files of a write
+    in progress)."""
+    tasks = Path(out) / "tasks"
+    return len([p for p in tasks.glob("[!.]*.json")]) if tasks.is_dir() else 0
+
+
 def _kill_group_when(proc, predicate, timeout_s=60.0):
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -377,13 +384,12 @@ def test_sigkill_then_resume_loses_and_duplicates_nothing(tmp_path, scheduler, w
     proc = subprocess.Popen([PYTHON, str(script), str(sweep_file), str(out)],
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    _kill_group_when(proc, lambda: len(list((out / "tasks").glob("*.json"))) >= 4
-                     if (out / "tasks").is_dir() else False)
+    _kill_group_when(proc, lambda: n_records(out) >= 4)
 
     survivors = read_records(out, tasks)
     assert 4 <= len(survivors) < len(tasks)
     assert not [p for p in (out / "tasks").iterdir() if p.suffix == ".json"
-                and p.stem not in survivors]  # no torn record
+                and not p.name.startswith(".") and p.stem not in survivors]  # no torn record
     if (out / "results.parquet").exists():  # the periodic table is complete, if there
         partial = pq.read_table(out / "results.parquet").to_pylist()
         ids = [r["task_id"] for r in partial]
@@ -433,7 +439,7 @@ def test_ctrl_c_saves_every_finished_task(tmp_path, write_yaml):
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while not ((out / "tasks").is_dir() and len(list((out / "tasks").glob("*.json"))) >= 3):
+    while n_records(out) < 3:
         assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
@@ -537,8 +543,7 @@ def test_real_missions_cli_killed_and_resumed(tmp_path, write_yaml):
     proc = subprocess.Popen([PYTHON, "-m", "windward.cli", "sweep", *args], cwd=tmp_path,
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    _kill_group_when(proc, lambda: len(list((out / "tasks").glob("*.json"))) >= 2
-                     if (out / "tasks").is_dir() else False, timeout_s=120)
+    _kill_group_when(proc, lambda: n_records(out) >= 2, timeout_s=120)
     tasks = expand_tasks(load_sweep(sweep_file))
     survivors = read_records(out, tasks)
     before = {tid: (out / "tasks" / f"{tid}.json").stat().st_mtime_ns for tid in survivors}

@@ -12,12 +12,15 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-__all__ = ["EXIT_BAD_INPUT", "UsageError", "Progress", "configure_logging", "load", "add_set",
-           "check_duration", "check_seed", "check_workers", "check_out_dir", "out_file",
-           "parse_strategies", "seeds_arg"]
+__all__ = ["EXIT_BAD_INPUT", "UsageError", "Progress", "TaskBar", "configure_logging", "load",
+           "add_set", "add_engine_options", "engine_errors", "check_duration", "check_seed",
+           "check_workers", "check_scheduler", "check_out_dir", "check_no_silent_override",
+           "out_file", "parse_strategies", "seeds_arg"]
 
 EXIT_BAD_INPUT = 2
 
@@ -64,6 +67,34 @@ class Progress:
         if self.bar is not None:
             self.bar.close()
             self.bar = None
+
+
+class TaskBar:
+    """The progress of an experiment (``compare``, ``paper``, ``sweep``): tasks done / total
+    with the ETA (a :class:`Progress` made at the first call, counting the tasks finished
+    earlier), and one line per failed run. Pass it as the engine's ``progress`` callback."""
+
+    def __init__(self, desc: str | None = None):
+        self.desc = desc
+        self.bar: Progress | None = None
+
+    def __call__(self, p: Any) -> None:
+        if self.bar is None:
+            self.bar = Progress(p.total, "task", self.desc, initial=p.done)
+        rec = p.record
+        if rec is None:
+            return
+        if rec.get("error"):
+            where = [rec["group"]] if rec.get("group") else []
+            where += [f"{k}={v}" for k, v in (rec.get("params") or {}).items()]
+            where += [f"strategy={rec['strategy']}", f"seed={rec['seed']}"]
+            self.bar.write(f"run failed ({' '.join(where)}): {rec['error']}")
+        self.bar.update(1, failed=p.failed)
+
+    def close(self) -> None:
+        """Remove the bar (idempotent)."""
+        if self.bar is not None:
+            self.bar.close()
 
 
 def configure_logging(verbose: bool) -> None:
@@ -135,6 +166,67 @@ def check_workers(value: int | None) -> None:
     """``--workers``: at least one, or absent."""
     if value is not None and value < 1:
         raise UsageError(f"--workers: must be >= 1, got {value}")
+
+
+def check_scheduler(address: str | None) -> str | None:
+    """``--scheduler``: ``[tcp://]host:port`` (reachability is checked when connecting)."""
+    from windward.experiments.engine import SchedulerError, check_scheduler_address
+
+    if address is None:
+        return None
+    try:
+        return check_scheduler_address(address)
+    except SchedulerError as exc:
+        raise UsageError(f"--scheduler: {exc.reason}") from None
+
+
+def add_engine_options(p: argparse.ArgumentParser, default_out: str) -> None:
+    """``--workers``, ``--scheduler``, ``--out``, ``--force``: the options every experiment
+    command (``compare``, ``paper``, ``sweep``) shares."""
+    p.add_argument(
+        "--workers", metavar="N", type=int, default=None,
+        help="worker processes of the local Dask cluster (default: one per core; "
+        "1: in this process)",
+    )
+    p.add_argument(
+        "--scheduler", metavar="ADDRESS", default=None,
+        help="submit to an existing Dask scheduler, e.g. tcp://host:8786 (ignores --workers)",
+    )
+    p.add_argument(
+        "--out", metavar="DIR", default=None,
+        help=f"output directory; rerun with the same arguments and DIR to resume "
+        f"(default {default_out})",
+    )
+    p.add_argument(
+        "--force", action="store_true",
+        help="DIR holds this command with other arguments: start over (its records are "
+        "deleted) instead of refusing",
+    )
+
+
+@contextmanager
+def engine_errors() -> Iterator[None]:
+    """The engine's refusals as usage errors: ``--out: ...`` (busy, other arguments) and
+    ``--scheduler: ...`` (unreachable)."""
+    from windward.experiments import OutDirError, SchedulerError
+
+    try:
+        yield
+    except OutDirError as exc:
+        raise UsageError(f"--out: {exc.reason}") from None
+    except SchedulerError as exc:
+        raise UsageError(f"--scheduler: {exc.reason}") from None
+
+
+def check_no_silent_override(overrides: Iterable[str], duration: float | None) -> None:
+    """``--set`` keys that ``--duration`` / ``--seeds`` would replace in every run."""
+    keys = {text.split("=", 1)[0].strip() for text in overrides}
+    if "mission.seed" in keys:
+        raise UsageError("--set: mission.seed is replaced by --seeds in every run (--seeds "
+                         "wins); give the seeds with --seeds")
+    if "mission.duration_s" in keys and duration is not None:
+        raise UsageError("--set: mission.duration_s is replaced by --duration in every run "
+                         "(--duration wins); give one of them")
 
 
 def check_out_dir(path: Path) -> Path:

@@ -2,8 +2,11 @@
 
 ``compare`` runs every strategy and seed of one scenario; ``paper`` runs the
 paper's two scenarios and writes ``report.md`` beside its claims; ``sweep``
-runs a sweep file on Dask, resumably. ``--seeds`` has one syntax everywhere
-(:func:`windward.experiments.parse_seeds`): ``0-9``, ``0,3,7`` or ``0-3,7``.
+runs a sweep file. All three are task lists on one engine
+(:mod:`windward.experiments.engine`) with the same options: ``--workers``,
+``--scheduler``, ``--out`` (rerun to resume), ``--force``, and a progress bar.
+``--seeds`` has one syntax everywhere (:func:`windward.experiments.parse_seeds`):
+``0-9``, ``0,3,7`` or ``0-3,7``.
 """
 
 from __future__ import annotations
@@ -14,12 +17,15 @@ import textwrap
 from pathlib import Path
 
 from windward.cli.common import (
-    Progress,
+    TaskBar,
     UsageError,
+    add_engine_options,
     add_set,
     check_duration,
-    check_out_dir,
+    check_no_silent_override,
+    check_scheduler,
     check_workers,
+    engine_errors,
     load,
     parse_strategies,
     seeds_arg,
@@ -50,50 +56,70 @@ runs are kept; rerun the same command to resume)
 """
 
 
-def _run_comparison(s, strategies, seeds, args):
-    from windward.experiments import compare
-
-    check_workers(args.workers)
-    bar = Progress(len(strategies) * len(seeds), "run", f"{s.name}")
-    try:
-        return compare(s, strategies, seeds, args.duration, args.workers,
-                       progress=lambda done, total: bar.update(1))
-    finally:
-        bar.close()
+def _interrupted(out: Path) -> int:
+    print(f"interrupted; finished runs are kept in {out}/tasks; rerun the same command "
+          "to resume", file=sys.stderr)
+    return 130
 
 
 def cmd_compare(args) -> int:
-    from windward.experiments import write_comparison
+    """Run (or resume) a comparison; 0 if every run succeeded, 1 if some failed."""
+    from windward.experiments import compare
 
     strategies = parse_strategies(args.strategies)
     seeds = seeds_arg(args.seeds)
     check_duration(args.duration)
+    check_workers(args.workers)
+    scheduler = check_scheduler(args.scheduler)
+    check_no_silent_override(args.set, args.duration)
     s = load(args)
     out = Path(args.out or f"compare-{s.name}")
-    check_out_dir(out)
-    comp = _run_comparison(s, strategies, seeds, args)
-    write_comparison(comp, out)
+    bar = TaskBar(s.name)
+    try:
+        with engine_errors():
+            comp = compare(s, strategies, seeds, args.duration, args.workers, out, bar,
+                           scheduler=scheduler, force=args.force)
+    except KeyboardInterrupt:
+        bar.close()
+        return _interrupted(out)
+    finally:
+        bar.close()
     print(comp.markdown())
     print(f"wrote {out}/comparison.png, comparison.md, comparison.json")
+    if comp.failed:
+        print(f"{len(comp.failed)} runs failed (listed in {out}/comparison.json); rerun the "
+              "same command to retry them", file=sys.stderr)
+        return 1
     return 0
 
 
 def cmd_paper(args) -> int:
-    from windward.experiments import PAPER_STRATEGIES, paper_report, write_comparison
-    from windward.scenario import load_scenario
+    """Run (or resume) the paper's experiments; 0 if every run succeeded, 1 if some failed."""
+    from windward.experiments import run_paper
 
     check_duration(args.duration)
     seeds = seeds_arg(args.seeds)
     if len(seeds) < 2:
         raise UsageError("--seeds: need at least 2 seeds for confidence intervals")
+    check_workers(args.workers)
+    scheduler = check_scheduler(args.scheduler)
+    check_no_silent_override(args.set, args.duration)
     out = Path(args.out or "paper-results")
-    check_out_dir(out)
-    comps = {}
-    for name, strategies in PAPER_STRATEGIES.items():
-        s = load_scenario(name, args.set)
-        comps[name] = _run_comparison(s, list(strategies), seeds, args)
-        write_comparison(comps[name], out / name)
-    res = paper_report(comps, out)
+    bar = TaskBar("paper")
+    try:
+        with engine_errors():
+            comps, res = run_paper(seeds, out, args.duration, args.set, args.workers,
+                                   scheduler, bar, force=args.force)
+    except KeyboardInterrupt:
+        bar.close()
+        return _interrupted(out)
+    finally:
+        bar.close()
+    if res is None:
+        n = sum(len(c.failed) for c in comps.values())
+        print(f"{n} runs failed (listed in {out}/*/comparison.json); no report written; "
+              "rerun the same command to retry them", file=sys.stderr)
+        return 1
     for key, value in res.items():
         if "met" in value:
             print(f"{key}: {'met' if value['met'] else 'NOT met'} ({value['target']})")
@@ -101,51 +127,28 @@ def cmd_paper(args) -> int:
     return 0
 
 
-def _sweep_progress(bar_holder: list[Progress | None]):
-    """The ``progress`` callback of run_sweep: a bar (created at the first call, with the
-    tasks finished earlier) and one line per failed run."""
-
-    def progress(p) -> None:
-        if bar_holder[0] is None:
-            bar_holder[0] = Progress(p.total, "run", initial=p.done)
-        bar = bar_holder[0]
-        rec = p.record
-        if rec is None:
-            return
-        if rec.get("error"):
-            label = ", ".join(f"{k}={v}" for k, v in rec["params"].items())
-            bar.write(f"run failed ({label} strategy={rec['strategy']} seed={rec['seed']}): "
-                      f"{rec['error']}")
-        bar.update(1, failed=p.failed)
-
-    return progress
-
-
 def cmd_sweep(args) -> int:
     """Run the sweep; 0 if every run in the table succeeded, 1 if any failed, 130 on Ctrl-C."""
     from windward.experiments import load_sweep, narrow_sweep, run_sweep
 
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers: must be >= 1 (got {args.workers})")
+    check_workers(args.workers)
+    scheduler = check_scheduler(args.scheduler)
     spec = load_sweep(args.sweep)
     if args.seeds is not None or args.overrides:
         spec = narrow_sweep(spec, args.seeds, args.overrides)
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{spec.name}"
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out: {out} exists and is not a directory")
-    holder: list[Progress | None] = [None]
+    bar = TaskBar(spec.name)
     try:
-        result = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
-                           keep_runs=args.keep_runs, progress=_sweep_progress(holder))
+        with engine_errors():
+            result = run_sweep(spec, out, workers=args.workers, scheduler=scheduler,
+                               keep_runs=args.keep_runs, progress=bar, force=args.force)
     except KeyboardInterrupt:
-        if holder[0] is not None:
-            holder[0].close()
-        print(f"interrupted; finished runs are kept in {out}/tasks; rerun the same command "
-              "to resume", file=sys.stderr)
-        return 130
+        bar.close()
+        return _interrupted(out)
     finally:
-        if holder[0] is not None:
-            holder[0].close()
+        bar.close()
     ok = result.table.num_rows - result.n_failed
     print(f"{result.n_ran} runs now, {result.n_skipped} earlier; {ok} ok, {result.n_failed} "
           f"failed -> {result.results_path}")
@@ -153,10 +156,9 @@ def cmd_sweep(args) -> int:
 
 
 def _add_batch_options(p: argparse.ArgumentParser, default_out: str) -> None:
-    """Options shared by the commands that run many missions in processes."""
+    """Options of ``compare`` and ``paper`` besides the engine's."""
     p.add_argument("--duration", type=float, default=None, help="simulated seconds per run")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
-    p.add_argument("--out", metavar="DIR", help=f"output directory (default {default_out})")
+    add_engine_options(p, default_out)
     add_set(p)
 
 
@@ -186,19 +188,7 @@ def configure_sweep_parser(parser: argparse.ArgumentParser) -> argparse.Argument
         help="override a scenario field in every run (dotted key, YAML value; repeatable); "
         "on a swept key it narrows the sweep to that value",
     )
-    parser.add_argument(
-        "--workers", metavar="N", type=int, default=None,
-        help="worker processes of the local Dask cluster (default: one per core)",
-    )
-    parser.add_argument(
-        "--scheduler", metavar="ADDRESS", default=None,
-        help="submit to an existing Dask scheduler, e.g. tcp://host:8786 (ignores --workers)",
-    )
-    parser.add_argument(
-        "--out", metavar="DIR", default=None,
-        help="output directory; rerun with the same DIR to resume "
-        "(default: runs/sweep-<name>)",
-    )
+    add_engine_options(parser, "runs/sweep-<name>")
     parser.add_argument(
         "--keep-runs", action="store_true",
         help="also keep each run's directory under DIR/runs/",
@@ -210,9 +200,10 @@ def add_commands(sub) -> None:
     """Mount ``compare``, ``paper`` and ``sweep`` on the sub-command parsers."""
     p = sub.add_parser(
         "compare", help="compare routing strategies over seeds (Fig. 9 with 95 %% bands)",
-        description="Run SCENARIO for every strategy and seed (in parallel processes) and "
-        "write comparison.png (mean uncertainty over time, 95 %% band per strategy), "
-        "comparison.md and comparison.json (summary metrics with 95 %% CIs).",
+        description="Run SCENARIO for every strategy and seed (one task each, on a local Dask "
+        "cluster or --scheduler) and write comparison.png (mean uncertainty over time, 95 %% "
+        "band per strategy), comparison.md and comparison.json (summary metrics with 95 %% "
+        "CIs). Finished runs are kept in DIR/tasks/: rerun the same command to resume.",
     )
     p.add_argument("scenario", metavar="SCENARIO")
     p.add_argument("--strategies", default="adaptive,tour,random",
@@ -226,7 +217,8 @@ def add_commands(sub) -> None:
         "paper", help="reproduce the paper's Sect. 4 experiments and write report.md",
         description="Run paper (adaptive, tour, random) and paper-center3x (adaptive, tour) "
         "for every seed of --seeds and write report.md and paper_results.json: the paper's "
-        "claims beside ours with 95 %% CIs, plus the comparison figures and tables.",
+        "claims beside ours with 95 %% CIs, plus the comparison figures and tables. "
+        "Finished runs are kept in DIR/tasks/: rerun the same command to resume.",
     )
     p.add_argument("--seeds", default=PAPER_DEFAULT_SEEDS,
                    help=f"seeds, at least 2, e.g. 0-9 or 0,3,5 (default {PAPER_DEFAULT_SEEDS})")

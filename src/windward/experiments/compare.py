@@ -1,30 +1,47 @@
 """Strategy comparisons over seeds: every (strategy, seed) mission of one scenario.
 
-:func:`compare` runs the missions in worker processes and keeps what the
-comparison figure and tables need (:class:`RunDigest`); :class:`Comparison`
-tabulates the summary metrics with Student-t 95 % intervals over seeds
-(:mod:`windward.experiments.stats`) and :func:`write_comparison` writes
-``comparison.png`` (the paper's Fig. 9 with bands), ``comparison.md`` and
-``comparison.json``. Results do not depend on the number of workers: each
-mission draws only from its own seed.
+A comparison is an experiment with no swept keys (:func:`comparison_experiment`):
+:func:`compare` runs its tasks on the engine (:mod:`~windward.experiments.engine`:
+resumable, one record per task under ``OUT/tasks/``) and rebuilds a
+:class:`Comparison` from the records (:func:`comparison_from_records`: the
+summaries and the time series the figure needs, :class:`RunDigest`).
+:class:`Comparison` tabulates the summary metrics with Student-t 95 % intervals
+over seeds (:mod:`windward.experiments.stats`) and :func:`write_comparison`
+writes ``comparison.png`` (the paper's Fig. 9 with bands), ``comparison.md`` and
+``comparison.json``. Results do not depend on the number of workers or on
+resumes: each mission draws only from its own seed.
 """
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from windward.experiments.stats import format_ci, mean_ci, t_half_width
+from windward.experiments.engine import (
+    CONNECT_TIMEOUT_S,
+    EngineProgress,
+    Experiment,
+    check_scheduler_address,
+    open_experiment,
+)
+from windward.experiments.execute import Runner
+from windward.experiments.records import build_table, read_series
+from windward.experiments.stats import ci_dict, format_ci_dict, markdown_table, t_half_width
+from windward.experiments.tasks import SweepTask, comparison_tasks
+from windward.io import write_table
 from windward.scenario import Scenario
 
-__all__ = ["RunDigest", "Comparison", "compare", "comparison_figure", "write_comparison",
-           "SUMMARY_METRICS"]
+__all__ = ["RunDigest", "Comparison", "compare", "comparison_experiment",
+           "comparison_from_records", "comparison_figure", "write_comparison",
+           "SUMMARY_METRICS", "COMPARISON_OUTPUTS"]
 
+COMPARISON_OUTPUTS = ("comparison.png", "comparison.md", "comparison.json")
 
 
 SUMMARY_METRICS = (
@@ -53,60 +70,46 @@ class RunDigest:
     edge_cost_errors: np.ndarray  # (iterations,)
 
 
-def _run_one(payload: tuple[dict, str, int, float | None, str | None]) -> RunDigest:
-    from windward.sim.mission import run_mission
-
-    data, strategy, seed, duration, save_dir = payload
-    scenario = Scenario.model_validate(data)
-    result = run_mission(scenario, strategy, seed, duration)
-    if save_dir:
-        result.save(Path(save_dir) / f"{strategy}-s{seed}", replay=False)
-    return RunDigest(
-        strategy=strategy,
-        seed=seed,
-        summary=result.summary,
-        t=result.timeseries["t"],
-        target_uncertainty=result.timeseries["target_uncertainty"],
-        edge_cost_errors=np.array([e.edge_cost_error for e in result.events]),
-    )
-
-
 @dataclass
 class Comparison:
-    """All runs of one scenario, by strategy."""
+    """All runs of one scenario, by strategy (successful runs; ``failed``: the records of
+    the others)."""
 
     scenario: Scenario
     runs: dict[str, list[RunDigest]] = field(default_factory=dict)
+    failed: list[dict[str, Any]] = field(default_factory=list)
 
     def metric(self, strategy: str, name: str) -> list[float]:
+        """One value per run of ``strategy`` (None where the summary lacks it)."""
         return [r.summary.get(name) for r in self.runs[strategy]]
 
+    def by_seed(self, strategy: str, name: str) -> dict[int, float]:
+        """Seed -> value of ``name`` for the runs of ``strategy`` (for paired statistics)."""
+        return {r.seed: r.summary.get(name) for r in self.runs[strategy]}
+
+    def n_seeds(self) -> int:
+        """The number of seeds the comparison was run with (the most runs of a strategy)."""
+        return max((len(r) for r in self.runs.values()), default=0)
+
     def table(self) -> dict:
-        """{strategy: {metric: {mean, ci_low, ci_high, n}}}."""
-        out = {}
-        for s, runs in self.runs.items():
-            out[s] = {}
-            for name in SUMMARY_METRICS:
-                m, lo, hi = mean_ci(self.metric(s, name))
-                out[s][name] = {"mean": m, "ci_low": lo, "ci_high": hi, "n": len(runs)}
-        return out
+        """{strategy: {metric: {mean, ci_low, ci_high, n}}} (:func:`~.stats.ci_dict`)."""
+        return {s: {name: ci_dict(self.metric(s, name)) for name in SUMMARY_METRICS}
+                for s in self.runs}
 
     def markdown(self) -> str:
+        """The table in markdown: one row per metric, a column per strategy."""
         tab = self.table()
         strategies = list(tab)
+        n = self.n_seeds()
+        rows = [[name, *(format_ci_dict(tab[s][name], n) for s in strategies)]
+                for name in SUMMARY_METRICS]
         lines = [
-            f"Scenario `{self.scenario.name}`, {len(next(iter(self.runs.values())))} seeds; "
-            "mean [95 % CI] over seeds.",
+            f"Scenario `{self.scenario.name}`, {n} seeds; mean [95 % CI] over seeds"
+            + (f"; {len(self.failed)} failed runs left out, (n=k) where fewer runs count."
+               if self.failed else "."),
             "",
-            "| metric | " + " | ".join(strategies) + " |",
-            "|---|" + "---|" * len(strategies),
+            *markdown_table(["metric", *strategies], rows),
         ]
-        for name in SUMMARY_METRICS:
-            cells = []
-            for s in strategies:
-                v = tab[s][name]
-                cells.append(format_ci(v["mean"], v["ci_low"], v["ci_high"]))
-            lines.append(f"| {name} | " + " | ".join(cells) + " |")
         return "\n".join(lines) + "\n"
 
     def target_uncertainty_runs(self, strategy: str, target: int | None = None):
@@ -121,41 +124,126 @@ class Comparison:
         return t, np.array(series)
 
 
+def comparison_experiment(
+    scenario: Scenario,
+    strategies: Sequence[str],
+    seeds: int | str | Sequence[int],
+    duration: float | None = None,
+) -> Experiment:
+    """The comparison as an engine experiment: strategies x seeds, no swept keys."""
+    tasks = comparison_tasks(scenario, strategies, seeds, duration)
+    config = {"scenario": scenario.model_dump(mode="json"), "strategies": list(strategies),
+              "seeds": sorted({t.seed for t in tasks}), "duration": duration}
+    return Experiment("compare", scenario.name, tasks, config,
+                      ("results.parquet", *COMPARISON_OUTPUTS))
+
+
+def comparison_from_records(
+    scenario: Scenario,
+    tasks: Sequence[SweepTask],
+    records: Mapping[str, Mapping[str, Any]],
+    out_dir: str | Path,
+) -> Comparison:
+    """The :class:`Comparison` of ``tasks`` rebuilt from their records under ``out_dir``
+    (task order; a failed run goes to ``failed``, a missing one is left out)."""
+    comp = Comparison(scenario)
+    for task in tasks:
+        rec = records.get(task.task_id)
+        if rec is None:
+            continue
+        if rec.get("error") is not None or rec.get("summary") is None:
+            comp.failed.append(dict(rec))
+            continue
+        series = read_series(out_dir, rec)
+        m = sum(1 for k in series if k.startswith("target_uncertainty."))
+        unc = np.column_stack([series[f"target_uncertainty.{j}"] for j in range(m)]) if m \
+            else np.zeros((len(series.get("t", ())), 0))
+        errors = np.asarray((rec.get("per_iteration") or {}).get("edge_cost_error", []), float)
+        comp.runs.setdefault(task.strategy, []).append(RunDigest(
+            task.strategy, task.seed, dict(rec["summary"]),
+            np.asarray(series.get("t", np.zeros(0)), float), unc, errors))
+    return comp
+
+
 def compare(
     scenario: Scenario,
     strategies: Sequence[str],
-    seeds: Sequence[int],
+    seeds: int | str | Sequence[int],
     duration: float | None = None,
     workers: int | None = None,
-    save_runs_to: str | Path | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    out_dir: str | Path | None = None,
+    progress: Callable[[EngineProgress], None] | None = None,
+    *,
+    scheduler: str | None = None,
+    force: bool = False,
+    keep_runs: bool = False,
+    runner: Runner | None = None,
+    connect_timeout_s: float = CONNECT_TIMEOUT_S,
 ) -> Comparison:
-    """Run every (strategy, seed) mission of ``scenario`` in ``workers`` processes.
+    """Run every (strategy, seed) mission of ``scenario`` on the engine; their comparison.
 
-    Results do not depend on ``workers``: each mission draws only from its own seed.
+    Parameters
+    ----------
+    scenario
+        The resolved scenario.
+    strategies
+        Routing strategies (distinct).
+    seeds
+        Seeds in any form :func:`~windward.experiments.spec.parse_seeds` takes
+        (``"0-9"``, ``[0, 3]``); repeats are refused.
+    duration
+        Simulated seconds per run (s); None: the scenario's.
+    workers
+        Local worker processes (default one per core); 1 runs in this process.
+    out_dir
+        Where the task records (``tasks/``), ``results.parquet`` and the reports
+        (:func:`write_comparison`) go; rerunning with the same arguments resumes.
+        None: a temporary directory (nothing kept, no reports written).
+    progress
+        Called with an :class:`~windward.experiments.engine.EngineProgress` per task.
+    scheduler
+        Address of an existing Dask scheduler (``tcp://host:8786``).
+    force
+        Start over if ``out_dir`` holds a comparison with other arguments.
+    keep_runs
+        Also save each run's directory under ``out_dir/runs/<task_id>/``.
+    runner
+        Replaces the mission (unit tests of the bookkeeping only).
+    connect_timeout_s
+        How long to try reaching ``scheduler`` (s).
+
+    Returns
+    -------
+    Comparison
+        Built from the records; results do not depend on ``workers`` or resumes.
+
+    Raises
+    ------
+    ScenarioError
+        Bad or repeated seeds, repeated strategies.
+    OutDirError, SchedulerError
+        See :func:`~windward.experiments.engine.open_experiment` and
+        :meth:`~windward.experiments.engine.ExperimentDir.run`.
     """
-    payloads = [
-        (scenario.model_dump(mode="json"), s, int(seed), duration,
-         str(save_runs_to) if save_runs_to else None)
-        for s in strategies for seed in seeds
-    ]
-    workers = workers or min(len(payloads), os.cpu_count() or 1)
-    digests: list[RunDigest] = []
-    if workers <= 1:
-        for k, p in enumerate(payloads):
-            digests.append(_run_one(p))
-            if progress:
-                progress(k + 1, len(payloads))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for k, d in enumerate(pool.map(_run_one, payloads)):
-                digests.append(d)
-                if progress:
-                    progress(k + 1, len(payloads))
-    comp = Comparison(scenario)
-    for d in digests:
-        comp.runs.setdefault(d.strategy, []).append(d)
-    return comp
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers: must be >= 1 (got {workers})")
+    if scheduler is not None:
+        scheduler = check_scheduler_address(scheduler)
+    experiment = comparison_experiment(scenario, strategies, seeds, duration)
+    with ExitStack() as stack:
+        out = Path(out_dir) if out_dir is not None else Path(
+            stack.enter_context(tempfile.TemporaryDirectory(prefix="windward-compare-")))
+        exp_dir = stack.enter_context(open_experiment(out, experiment, force))
+
+        def rebuild(records) -> None:
+            write_table(build_table([], experiment.tasks, records), out / "results.parquet")
+
+        records = exp_dir.run(workers, scheduler, keep_runs, progress, runner, rebuild,
+                              connect_timeout_s=connect_timeout_s)
+        comp = comparison_from_records(scenario, experiment.tasks, records, out)
+        if out_dir is not None:
+            write_comparison(comp, out)
+        return comp
 
 
 def comparison_figure(comp: Comparison, target: int | None = None, title: str | None = None):
@@ -188,5 +276,7 @@ def write_comparison(comp: Comparison, out_dir: Path) -> None:
             "scenario": comp.scenario.name,
             "table": comp.table(),
             "runs": [r.summary for runs in comp.runs.values() for r in runs],
+            "failed": [{k: r.get(k) for k in ("task_id", "strategy", "seed", "error")}
+                       for r in comp.failed],
         },
     )

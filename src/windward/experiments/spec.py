@@ -115,6 +115,24 @@ def _check_key(key: str) -> str:
     return key
 
 
+def _check_no_silent_override(spec: SweepSpec) -> None:
+    """Refuse overrides the run's own arguments would replace without a word.
+
+    ``run_mission`` takes the duration and the seed as arguments; they win over
+    the scenario's ``mission.duration_s`` and ``mission.seed``.
+    """
+    for section, keys in (("grid", spec.grid), ("zip", spec.zipped), ("set", spec.fixed)):
+        if "mission.seed" in keys:
+            raise ValueError(
+                f"{section}: mission.seed is replaced by the sweep's seeds in every run "
+                "(seeds win); give the seeds as `seeds:` instead")
+        if "mission.duration_s" in keys and spec.duration is not None:
+            raise ValueError(
+                f"{section}: mission.duration_s is "
+                f"{'set' if section == 'set' else 'swept'} but the sweep sets duration: "
+                f"{spec.duration:g}, which would win in every run; drop one of them")
+
+
 class SweepSpec(BaseModel):
     """A validated sweep file. Build one with :func:`load_sweep`.
 
@@ -189,6 +207,7 @@ class SweepSpec(BaseModel):
         lengths = {len(v) for v in self.zipped.values()}
         if len(lengths) > 1:
             raise ValueError(f"zip lists must have one length, got {sorted(lengths)}")
+        _check_no_silent_override(self)
         n = math.prod(len(v) for v in self.grid.values()) * (max(lengths) if lengths else 1)
         total = n * len(self.strategies) * len(self.seeds)
         if total > MAX_TASKS:

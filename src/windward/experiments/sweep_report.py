@@ -2,7 +2,8 @@
 
 :func:`aggregate` groups the results table by swept parameters and strategy;
 :func:`write_summary_md` writes ``summary.md`` (one table per metric, a paired
-difference column per further strategy, the failed runs); :func:`plot_sweep`
+difference column per further strategy, the failed runs) and
+:func:`write_summary_json` the same cells as JSON; :func:`plot_sweep`
 draws ``figures/sweep.png`` through :mod:`windward.figures.experiments`. The
 statistics are :mod:`windward.experiments.stats` (the paper's Sect. 4 style:
 means over seeds, Student-t intervals, differences paired by seed).
@@ -16,16 +17,23 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from windward.experiments.records import RESERVED_COLUMNS, is_wall_clock_metric
-from windward.experiments.stats import Cell, cell_of, format_cell
+from windward.experiments.stats import (
+    Cell,
+    cell_of,
+    ci_dict,
+    format_cell,
+    markdown_table,
+    paired_by_seed,
+)
 from windward.experiments.tasks import canonical
-from windward.io import write_atomic
+from windward.io import write_atomic, write_json
 
 if TYPE_CHECKING:
     import pyarrow as pa
 
     from windward.experiments.spec import SweepSpec
 
-__all__ = ["aggregate", "metrics_of", "write_summary_md", "plot_sweep"]
+__all__ = ["aggregate", "metrics_of", "write_summary_md", "write_summary_json", "plot_sweep"]
 
 
 def _default_metrics(table: pa.Table, spec: SweepSpec) -> list[str]:
@@ -92,27 +100,37 @@ def _cell_key(v: Any) -> Any:
     return canonical(v)
 
 
-def _paired_difference(rows: list[dict[str, Any]], metric: str, a: str, b: str) -> Cell:
-    """Mean and 95 % CI of (b - a), paired by seed, over the given rows of one point."""
-    by_seed: dict[str, dict[int, float]] = {a: {}, b: {}}
-    for r in rows:
-        v = r.get(metric)
-        if r["error"] is None and r["strategy"] in by_seed and v is not None and math.isfinite(v):
-            by_seed[r["strategy"]][r["seed"]] = float(v)
-    common = sorted(set(by_seed[a]) & set(by_seed[b]))
-    return cell_of([by_seed[b][s] - by_seed[a][s] for s in common])
+def _by_seed(rows: list[dict[str, Any]], metric: str, strategy: str) -> dict[int, float]:
+    return {r["seed"]: r[metric] for r in rows
+            if r["error"] is None and r["strategy"] == strategy and r.get(metric) is not None}
+
+
+def _paired_sample(rows: list[dict[str, Any]], metric: str, a: str, b: str) -> list[float]:
+    """Per-seed b - a over the given rows of one point (the sample of the paired CI)."""
+    return paired_by_seed(_by_seed(rows, metric, b), _by_seed(rows, metric, a))
+
+
+def _point_rows(rows: list[dict[str, Any]], spec: SweepSpec, point: dict[str, Any]):
+    key = {k: _cell_key(v) for k, v in point.items()}
+    return [r for r in rows if all(_cell_key(r[k]) == key[k] for k in spec.parameters)]
+
+
+def _ok(rows: list[dict[str, Any]], strategy: str) -> list[dict[str, Any]]:
+    return [r for r in rows if r["strategy"] == strategy and r["error"] is None]
 
 
 def write_summary_md(table: pa.Table, spec: SweepSpec, path: str | Path) -> str:
-    """``summary.md``: per metric, mean ± 95 % CI for every point and strategy.
+    """``summary.md``: per metric, mean [95 % CI] for every point and strategy.
 
     With two or more strategies, a column per further strategy gives its
-    difference to the first, paired by seed (mean ± 95 % CI of the per-seed
-    differences). Failed runs are listed at the end. The text is also returned.
+    difference to the first, paired by seed (mean and 95 % CI of the per-seed
+    differences). A cell built from fewer runs than the sweep has seeds shows
+    its ``(n=k)``. Failed runs are listed at the end. The text is also returned.
     """
     rows = table.to_pylist()
     metrics = metrics_of(table, spec)
     params = spec.parameters
+    nominal = len(spec.seeds)
     failed = [r for r in rows if r["error"] is not None]
     lines = [
         f"# Sweep `{spec.name}`",
@@ -120,40 +138,57 @@ def write_summary_md(table: pa.Table, spec: SweepSpec, path: str | Path) -> str:
         spec.description or "",
         "",
         f"Base scenario `{spec.base}`; strategies {', '.join(spec.strategies)}; "
-        f"{len(spec.seeds)} seeds; {len(rows)} runs in the table, {len(failed)} failed. "
-        "Cells: mean [95 % Student-t interval over seeds] (n runs).",
+        f"{nominal} seeds; {len(rows)} runs in the table, {len(failed)} failed. "
+        "Cells: mean [95 % Student-t interval over seeds]; (n=k) where fewer runs count.",
         "",
     ]
     first, others = spec.strategies[0], spec.strategies[1:]
     for m in metrics:
-        lines += [f"## {m}", ""]
         head = [*params, *spec.strategies, *(f"{s} − {first} (paired)" for s in others)]
-        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        body = []
         for point in spec.points():
-            key = {k: _cell_key(v) for k, v in point.items()}
-            sel = [r for r in rows if all(_cell_key(r[k]) == key[k] for k in params)]
+            sel = _point_rows(rows, spec, point)
             cells = [repr(point[k]) if not isinstance(point[k], int | float) else f"{point[k]:g}"
                      for k in params]
-            for s in spec.strategies:
-                cells.append(format_cell(cell_of(_finite(
-                    [r for r in sel if r["strategy"] == s and r["error"] is None], m))))
-            for s in others:
-                cells.append(format_cell(_paired_difference(sel, m, first, s)))
-            lines.append("| " + " | ".join(cells) + " |")
-        lines.append("")
+            cells += [format_cell(cell_of(_finite(_ok(sel, s), m)), nominal)
+                      for s in spec.strategies]
+            cells += [format_cell(cell_of(_paired_sample(sel, m, first, s)), nominal)
+                      for s in others]
+            body.append(cells)
+        lines += [f"## {m}", "", *markdown_table(head, body), ""]
     if failed:
-        lines += ["## Failed runs", "", "| task_id | " + " | ".join(params) + " | strategy | seed "
-                  "| error |", "|" + "---|" * (len(params) + 4)]
-        for r in failed:
-            err = str(r["error"]).replace("|", "\\|")
-            lines.append(f"| {r['task_id']} | " + " | ".join(str(r[k]) for k in params)
-                         + f" | {r['strategy']} | {r['seed']} | {err} |")
-        lines.append("")
+        body = [[r["task_id"], *(str(r[k]) for k in params), r["strategy"], str(r["seed"]),
+                 str(r["error"])] for r in failed]
+        lines += ["## Failed runs", "",
+                  *markdown_table(["task_id", *params, "strategy", "seed", "error"], body), ""]
     text = "\n".join(lines)
     write_atomic(Path(path), text)
     return text
 
 
+def write_summary_json(table: pa.Table, spec: SweepSpec, path: str | Path) -> dict[str, Any]:
+    """``summary.json``: the cells of ``summary.md`` (``{mean, ci_low, ci_high, n}``).
+
+    ``{"points": [{"params": ..., "strategies": {s: {metric: cell}},
+    "paired": {"b - a": {metric: cell}}}], "n_failed": k}``; also returned.
+    """
+    rows = table.to_pylist()
+    metrics = metrics_of(table, spec)
+    first, others = spec.strategies[0], spec.strategies[1:]
+    points = []
+    for point in spec.points():
+        sel = _point_rows(rows, spec, point)
+        points.append({
+            "params": point,
+            "strategies": {s: {m: ci_dict(_finite(_ok(sel, s), m)) for m in metrics}
+                           for s in spec.strategies},
+            "paired": {f"{s} - {first}": {m: ci_dict(_paired_sample(sel, m, first, s))
+                                          for m in metrics} for s in others},
+        })
+    data = {"sweep": spec.name, "points": points,
+            "n_failed": sum(r["error"] is not None for r in rows)}
+    write_json(Path(path), data)
+    return data
 
 
 def plot_sweep(table: pa.Table, spec: SweepSpec, path: str | Path) -> Path:
