@@ -273,7 +273,11 @@ def test_compare_two_strategies_two_seeds(tmp_path):
     # the table's numbers are the seeds' means and t intervals of the per-run summaries
     for s in ("adaptive", "random"):
         for metric, v in table[s].items():
-            assert v["n"] == 2, (s, metric)
+            # n counts the finite values the interval is taken over: both runs, or none
+            # (one vehicle has no separation: inf in both runs, mean n/a)
+            finite = [runs[(s, k)][metric] is not None for k in (0, 1)]
+            assert v["n"] == (2 if all(finite) else 0), (s, metric)
+            assert (v["mean"] is None) == (v["n"] == 0), (s, metric)
         x = [runs[(s, k)]["mean_tracking_error"] for k in (0, 1)]
         assert x[0] != x[1], "the seeds must differ for the interval to be checked"
         m, lo, hi = _t_interval(x)
