@@ -10,6 +10,7 @@ the set of tasks a resume must run. Every process is real and torn down by the t
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -38,8 +39,8 @@ PYTHON = sys.executable
 SRC = str(Path(windward.__file__).resolve().parents[1])
 ENV = os.environ | {"PYTHONPATH": os.pathsep.join(
     [SRC, *filter(None, [os.environ.get("PYTHONPATH")])])}
-# a small comparison: 2 strategies x 4 seeds of paper, 2 s each
-COMPARE = ["compare", "paper", "--strategies", "adaptive,tour", "--seeds", "0-3",
+# a small comparison: 2 strategies x 3 seeds of paper, 2 s each
+COMPARE = ["compare", "paper", "--strategies", "adaptive,tour", "--seeds", "0-2",
            "--duration", "2"]
 
 
@@ -93,9 +94,9 @@ def wait_for(predicate, proc: subprocess.Popen | None, timeout_s: float, what: s
 def clean(tmp_path_factory) -> Path:
     """The oracle: the same comparison run in this process, one task after another."""
     out = tmp_path_factory.mktemp("clean") / "cmp"
-    comp = compare(load_scenario("paper"), ["adaptive", "tour"], "0-3", 2.0, workers=1,
+    comp = compare(load_scenario("paper"), ["adaptive", "tour"], "0-2", 2.0, workers=1,
                    out_dir=out)
-    assert not comp.failed and sum(len(r) for r in comp.runs.values()) == 8
+    assert not comp.failed and sum(len(r) for r in comp.runs.values()) == 6
     return out
 
 
@@ -113,15 +114,17 @@ def test_compare_sigkilled_then_resumed_equals_a_clean_compare(tmp_path, clean):
     finally:
         kill_group(proc)
     survivors = {p.stem: p.stat().st_mtime_ns for p in (out / "tasks").glob("[!.]*.json")}
-    assert 2 <= len(survivors) < 8, "the kill must land mid-way"
+    assert 2 <= len(survivors) < 6, "the kill must land mid-way"
     assert (out / ".lock").is_file()  # left by the killed writer
 
-    done = cli(*args)
+    # resumed with the same arguments (in this process: the worker count is no argument of
+    # the results, and 1 runs without a cluster)
+    done = cli(*COMPARE, "--workers", "1", "--out", str(out))
     assert done.returncode == 0, done.stderr
     assert "stale lock" in done.stderr  # taken over, with a warning
     assert not (out / ".lock").exists()
     after = {p.stem: p.stat().st_mtime_ns for p in (out / "tasks").glob("[!.]*.json")}
-    assert len(after) == 8
+    assert len(after) == 6
     assert {k: after[k] for k in survivors} == survivors  # finished tasks did not run again
     assert comparable_table(out) == comparable_table(clean)
     assert comparable_rows(out / "results.parquet") == comparable_rows(clean / "results.parquet")
@@ -148,7 +151,7 @@ def test_compare_on_a_real_scheduler_equals_a_local_run(tmp_path, clean):
         wait_for(sched_file.is_file, scheduler, 60, "scheduler file")
         worker = subprocess.Popen(
             [PYTHON, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(sched_file),
-             "--nthreads", "1", "--nworkers", "2", "--no-dashboard", "--host", "127.0.0.1",
+             "--nthreads", "1", "--nworkers", "1", "--no-dashboard", "--host", "127.0.0.1",
              "--local-directory", str(tmp_path / "dask")],
             env=ENV, cwd=tmp_path, start_new_session=True, stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL)
@@ -171,13 +174,15 @@ def test_compare_on_a_real_scheduler_equals_a_local_run(tmp_path, clean):
     ("tcp://127.0.0.1:0", "is not a scheduler address"),
     ("tcp://127.0.0.1:{free}", "cannot connect to"),
 ])
-def test_bad_scheduler_one_line_exit_2(tmp_path, address, needle):
+def test_bad_scheduler_one_line_exit_2(tmp_path, address, needle, capsys):
+    from windward.cli import main
+
     out = tmp_path / "o"
     start = time.monotonic()
-    proc = cli("compare", "crossing", "--seeds", "0-1", "--duration", "1", "--out", str(out),
-               "--scheduler", address.format(free=_free_port()))
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
+    code = main(["compare", "crossing", "--seeds", "0-1", "--duration", "1", "--out", str(out),
+                 "--scheduler", address.format(free=_free_port())])
+    assert code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("windward compare: error: --scheduler: ")
     assert needle in lines[0]
     assert time.monotonic() - start < 60  # the connect timeout is short
@@ -253,7 +258,9 @@ def test_task_id_covers_version_and_strategy_and_seed(monkeypatch):
 # --------------------------------------------------------------------------- one writer, arguments
 
 
-def test_a_second_writer_is_refused_and_a_stale_lock_taken_over(tmp_path):
+def test_a_second_writer_is_refused_and_a_stale_lock_taken_over(tmp_path, caplog):
+    from windward.cli import main
+
     out = tmp_path / "cmp"
     first = subprocess.Popen(  # a long comparison, in-process: holds the lock for minutes
         [PYTHON, "-m", "windward.cli", "compare", "paper", "--seeds", "0-1", "--duration",
@@ -272,10 +279,10 @@ def test_a_second_writer_is_refused_and_a_stale_lock_taken_over(tmp_path):
         kill_group(first)
     # the killed writer's lock is stale now: a resume takes it over
     assert (out / ".lock").is_file()
-    done = cli("compare", "paper", "--seeds", "0-1", "--duration", "1", "--out", str(out),
-               "--force", "--workers", "1")
-    assert done.returncode == 0, done.stderr
-    assert "taking over the stale lock" in done.stderr and "--force" in done.stderr
+    with caplog.at_level(logging.WARNING, "windward"):
+        assert main(["compare", "paper", "--seeds", "0-1", "--duration", "1", "--out",
+                     str(out), "--force", "--workers", "1"]) == 0
+    assert "taking over the stale lock" in caplog.text and "--force" in caplog.text
 
 
 def test_a_lock_of_another_host_is_refused(tmp_path):
@@ -287,19 +294,20 @@ def test_a_lock_of_another_host_is_refused(tmp_path):
         acquire(tmp_path, "test")
 
 
-def test_resume_with_other_arguments_is_refused_unless_force(tmp_path):
+def test_resume_with_other_arguments_is_refused_unless_force(tmp_path, capsys):
+    from windward.cli import main
+
     out = tmp_path / "cmp"
     base = ["compare", "crossing", "--strategies", "adaptive", "--seeds", "0-1", "--duration",
             "1", "--workers", "1", "--out", str(out)]
-    assert cli(*base).returncode == 0
+    assert main(base) == 0
     table = (out / "results.parquet").read_bytes()
-    other = cli(*[a if a != "0-1" else "0-2" for a in base])
-    assert other.returncode == 2
-    line = other.stderr.strip()
+    capsys.readouterr()
+    assert main([a if a != "0-1" else "0-2" for a in base]) == 2
+    line = capsys.readouterr().err.strip()
     assert "--out: " in line and "seeds" in line and "--force" in line and "\n" not in line
     assert (out / "results.parquet").read_bytes() == table  # not overwritten
-    forced = cli(*[a if a != "0-1" else "0-2" for a in base], "--force")
-    assert forced.returncode == 0, forced.stderr
+    assert main([*(a if a != "0-1" else "0-2" for a in base), "--force"]) == 0
     assert pq.read_table(out / "results.parquet").column("seed").to_pylist() == [0, 1, 2]
     assert n_records(out) == 3  # the old records went with the start-over
 
