@@ -46,12 +46,11 @@ def overhead(n_tasks: int) -> None:
     print(f"direct call of the no-op runner:      {direct_ms * 1e3:9.3f} us per task")
     for workers in (1, 2):
         stamps: list[float] = []
-        with tempfile.TemporaryDirectory() as tmp:
-            t = time.perf_counter()
-            compare(scenario, ["adaptive"], seeds, workers=workers, out_dir=Path(tmp) / "o",
-                    runner=noop_runner,
-                    progress=lambda p, t=t, s=stamps: s.append(time.perf_counter() - t))
-            total = time.perf_counter() - t
+        t = time.perf_counter()  # out_dir=None: a temporary directory, no reports
+        compare(scenario, ["adaptive"], seeds, workers=workers, out_dir=None,
+                runner=noop_runner,
+                progress=lambda p, t=t, s=stamps: s.append(time.perf_counter() - t))
+        total = time.perf_counter() - t
         q = n_tasks // 4
         steady_ms = (stamps[-1] - stamps[1 + q]) / (n_tasks - 1 - q) * 1e3
         where = "in-process (workers=1)" if workers == 1 else "2-process local cluster"

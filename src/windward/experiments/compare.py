@@ -114,7 +114,9 @@ class Comparison:
 
     def target_uncertainty_runs(self, strategy: str, target: int | None = None):
         """Common time grid and (seeds, T) series of the mean (or one target's) uncertainty."""
-        runs = self.runs[strategy]
+        runs = [r for r in self.runs[strategy] if len(r.t)]  # records with a series
+        if not runs:
+            return np.zeros(0), np.zeros((0, 0))
         t = runs[0].t
         series = []
         for r in runs:
@@ -254,6 +256,8 @@ def comparison_figure(comp: Comparison, target: int | None = None, title: str | 
     for s in comp.runs:
         t, series = comp.target_uncertainty_runs(s, target)
         k = len(series)
+        if k == 0:
+            continue
         half = t_half_width(series, 0.95, axis=0) if k > 1 else None
         bands[f"{s} (n={k})"] = (t, series.mean(axis=0), half)
     what = "mean over targets" if target is None else f"target {target}"
