@@ -40,8 +40,10 @@ Run a parameter sweep of missions on Dask and collect one row per run in
 DIR/results.parquet (plus summary.md and figures/sweep.png). Each (swept
 overrides, strategy, seed) is one task. Finished tasks are kept in DIR/tasks/,
 so a sweep that was interrupted (Ctrl-C, or killed) and is started again with
-the same arguments runs only the missing tasks. Failed runs are recorded with
-their error and the sweep goes on; the exit code is then 1.
+the same arguments runs only the missing tasks; other arguments into the same
+DIR are refused unless --force starts over. One process writes a DIR at a time
+(DIR/.lock). Failed runs are recorded with their error and the sweep goes on;
+the exit code is then 1.
 """
 
 SWEEP_EPILOG = """\

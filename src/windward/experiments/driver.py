@@ -159,13 +159,18 @@ def run_sweep(
         exp_dir.run(workers, scheduler, keep_runs, progress, runner, rebuild, rebuild_every_s,
                     connect_timeout_s)
         table = tables[0]
-        missing = [m for m in spec.metrics or () if m not in table.column_names]
-        if missing and table.num_rows > n_failed_of(table):
-            log.warning("metrics named by the sweep but not in the results, left out of "
-                        "summary.md and the figure: %s", ", ".join(missing))
-        summary_path = out / "summary.md"
-        write_summary_md(table, spec, summary_path)
-        write_summary_json(table, spec, out / "summary.json")
-        figure_path = plot_sweep(table, spec, out / "figures" / "sweep.png")
+        summary_path, figure_path = _write_reports(table, spec, out)
     return SweepResult(out, table, len(tasks), exp_dir.n_ran, exp_dir.n_skipped,
                        n_failed_of(table), out / "results.parquet", summary_path, figure_path)
+
+
+def _write_reports(table: Any, spec: SweepSpec, out: Path) -> tuple[Path, Path]:
+    """summary.md, summary.json and figures/sweep.png from the table."""
+    missing = [m for m in spec.metrics or () if m not in table.column_names]
+    if missing and table.num_rows > n_failed_of(table):
+        log.warning("metrics named by the sweep but not in the results, left out of "
+                    "summary.md and the figure: %s", ", ".join(missing))
+    summary_path = out / "summary.md"
+    write_summary_md(table, spec, summary_path)
+    write_summary_json(table, spec, out / "summary.json")
+    return summary_path, plot_sweep(table, spec, out / "figures" / "sweep.png")

@@ -16,6 +16,7 @@ Tables and figures are rebuilt from the records by the callers
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -182,19 +183,7 @@ class ExperimentDir:
             Re-raised after the finished tasks are saved and ``rebuild`` called.
         """
         tasks = list(self.experiment.tasks)
-        for tmp in (self.out / "tasks").glob(".*.tmp*"):  # of a writer killed mid-write
-            tmp.unlink(missing_ok=True)
-        self.records = read_records(self.out, tasks)
-        if keep_runs:
-            (self.out / "runs").mkdir(exist_ok=True)
-
-        def finished(task: SweepTask) -> bool:
-            rec = self.records.get(task.task_id)
-            if rec is None or rec.get("error") is not None:
-                return False  # failed tasks are retried
-            return not keep_runs or (self.out / "runs" / task.task_id).is_dir()
-
-        pending = [t for t in tasks if not finished(t)]
+        pending = self._pending(keep_runs)
         self.n_skipped = len(tasks) - len(pending)
         log.info("%s %s: %d tasks, %d finished earlier, %d to run", self.experiment.kind,
                  self.experiment.name, len(tasks), self.n_skipped, len(pending))
@@ -230,6 +219,24 @@ class ExperimentDir:
             if rebuild:
                 rebuild(self.records)
         return self.records
+
+
+    def _pending(self, keep_runs: bool) -> list[SweepTask]:
+        """Read the records; the tasks without a successful one (or without their run
+        directory, with ``keep_runs``), in task order."""
+        for tmp in (self.out / "tasks").glob(".*.tmp*"):  # of a writer killed mid-write
+            tmp.unlink(missing_ok=True)
+        self.records = read_records(self.out, self.experiment.tasks)
+        if keep_runs:
+            (self.out / "runs").mkdir(exist_ok=True)
+
+        def finished(task: SweepTask) -> bool:
+            rec = self.records.get(task.task_id)
+            if rec is None or rec.get("error") is not None:
+                return False  # failed tasks are retried
+            return not keep_runs or (self.out / "runs" / task.task_id).is_dir()
+
+        return [t for t in self.experiment.tasks if not finished(t)]
 
 
 def _available_cores() -> int:
@@ -312,14 +319,23 @@ def _run_on_dask(
                                  key=f"windward-{t.task_id}-{nonce}", pure=False)
                    for t in pending]
         by_key = {f.key: t for f, t in zip(futures, pending, strict=True)}
-        for future in as_completed(futures):
-            task = by_key[future.key]
-            try:
-                rec, series = future.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: record it
-                rec, series = failed_record(task, exc), {}
-            future.release()
-            arrived(task, rec, series)
+        waiting = dict.fromkeys(futures)
+        try:
+            for future in as_completed(futures):
+                task = by_key[future.key]
+                try:
+                    rec, series = future.result()
+                except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: record it
+                    rec, series = failed_record(task, exc), {}
+                del waiting[future]
+                future.release()
+                arrived(task, rec, series)
+        except BaseException:
+            # Ctrl-C: cancel what is still queued before the cluster closes, so its
+            # shutdown does not race the running tasks
+            with contextlib.suppress(Exception):
+                client.cancel(list(waiting), force=True)
+            raise
 
 
 def _manifest(experiment: Experiment) -> dict[str, Any]:
