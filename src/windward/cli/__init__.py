@@ -14,7 +14,7 @@ import argparse
 import sys
 import traceback
 
-from windward.cli import experiments, run, scenario
+from windward.cli import experiments, generate, run, scenario
 from windward.cli.common import EXIT_BAD_INPUT, UsageError, configure_logging
 
 __all__ = ["main", "build_parser", "UsageError", "EXIT_BAD_INPUT"]
@@ -37,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     scenario.add_commands(sub)
     run.add_commands(sub)
     experiments.add_commands(sub)
+    generate.add_commands(sub)
     return parser
 
 
