@@ -60,6 +60,7 @@ def colormap(name: str):
 
 
 def vehicle_colors(n: int) -> list:
-    """One colour per vehicle (tab10, cycling)."""
-    cmap = colormap("tab10")
-    return [cmap(i % 10) for i in range(n)]
+    """One colour per vehicle (tab10; tab20 for 11-20 vehicles; cycling beyond)."""
+    size = 10 if n <= 10 else 20
+    cmap = colormap(f"tab{size}")
+    return [cmap(i % size) for i in range(n)]

@@ -21,7 +21,13 @@ import numpy as np
 from windward.figures.base import colormap, save, subplots, vehicle_colors
 from windward.figures.planning import draw_planning_step
 from windward.figures.routing import draw_edge_costs, environment_figure
-from windward.figures.world import draw_cost_map, draw_obstacles, draw_targets
+from windward.figures.world import (
+    LABELLED_TARGETS,
+    draw_cost_map,
+    draw_obstacles,
+    draw_targets,
+    marker_area,
+)
 from windward.io import replacing
 
 if TYPE_CHECKING:
@@ -52,32 +58,60 @@ def edge_cost_error_figure(result):
 
 
 def uncertainty_figure(result):
-    """The paper's Fig. 9 for one run: trace(Sigma_D) at each target over time, and the mean."""
+    """The paper's Fig. 9 for one run: trace(Sigma_D) at each target over time, and the mean.
+
+    Up to :data:`LABELLED_TARGETS` targets each line has a legend entry; beyond, the
+    targets are thin grey lines under the 10-90 % band and the mean (a legend of
+    hundreds of entries is unreadable)."""
     ts = result.timeseries
     t, unc = ts["t"], ts["target_uncertainty"]
     names = [tg.name or str(j) for j, tg in enumerate(result.scenario.targets)]
     fig, ax = subplots(figsize=(7, 3.6))
-    cmap = colormap("tab20")
-    for j in range(unc.shape[1]):
-        ax.plot(t, unc[:, j], lw=0.8, color=cmap(j % 20), label=f"{j} {names[j]}")
+    m = unc.shape[1]
+    if m <= LABELLED_TARGETS:
+        cmap = colormap("tab20")
+        for j in range(m):
+            ax.plot(t, unc[:, j], lw=0.8, color=cmap(j % 20), label=f"{j} {names[j]}")
+    else:
+        ax.plot(t, unc, lw=0.3, color="0.6", alpha=0.35)
+        ax.plot([], [], lw=0.6, color="0.6", label=f"each of the {m} targets")
+        lo, hi = np.percentile(unc, [10, 90], axis=1)
+        ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.3, label="10-90 % of targets")
     ax.plot(t, unc.mean(axis=1), "k", lw=2, label="mean")
     ax.set_xlabel("time (s)")
     ax.set_ylabel(r"trace($\Sigma_D$) at target (N$^2$)")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=6, ncol=2, loc="upper right")
+    ax.legend(fontsize=6 if m <= LABELLED_TARGETS else 7, ncol=2, loc="upper right")
     ax.set_title(f"Fig. 9: uncertainty per target ({result.strategy}, seed {result.seed})")
     return fig
 
 
+PAIRS_DRAWN = 15  # up to 6 vehicles every pair is a line; beyond, nearest neighbours
+
+
 def separation_figure(result):
-    """The paper's Fig. 10: distance between each pair of vehicles over time."""
+    """The paper's Fig. 10: distance between each pair of vehicles over time.
+
+    Beyond :data:`PAIRS_DRAWN` pairs (7 or more vehicles): each vehicle's distance to its
+    nearest other vehicle (one thin line per vehicle) and the minimum over all pairs."""
     ts = result.timeseries
     n = ts["positions"].shape[1]
     fig, ax = subplots(figsize=(7, 3.2))
     ii, jj = np.triu_indices(n, k=1)
-    for k, (a, b) in enumerate(zip(ii, jj, strict=True)):
-        ax.plot(ts["t"], ts["pair_distance"][:, k], lw=1, label=f"vehicles {a}-{b}")
+    d = ts["pair_distance"]
+    if len(ii) <= PAIRS_DRAWN:
+        for k, (a, b) in enumerate(zip(ii, jj, strict=True)):
+            ax.plot(ts["t"], d[:, k], lw=1, label=f"vehicles {a}-{b}")
+    else:
+        full = np.full((len(d), n, n), np.inf)
+        full[:, ii, jj] = d
+        full[:, jj, ii] = d
+        nearest = full.min(axis=2)
+        for i, c in enumerate(vehicle_colors(n)):
+            ax.plot(ts["t"], nearest[:, i], lw=0.6, color=c, alpha=0.7,
+                    label="nearest other vehicle, per vehicle" if i == 0 else None)
+        ax.plot(ts["t"], d.min(axis=1), "k", lw=1.5, label="minimum over all pairs")
     r = result.scenario.vehicle.radius_m
     ax.axhline(2 * r, color="r", ls="--", lw=1, label="2 radii (contact)")
     ax.set_xlabel("time (s)")
@@ -100,17 +134,29 @@ def _draw_paths(ax, paths: np.ndarray, upto: int | None = None, lw: float = 1.0)
 def _draw_goals(ax, scenario, goals) -> None:
     pts = np.array([scenario.targets[g].position for g in goals if g >= 0])
     if len(pts):
-        ax.scatter(pts[:, 0], pts[:, 1], s=160, facecolors="none", edgecolors="c", lw=2,
-                   zorder=6)
+        ax.scatter(pts[:, 0], pts[:, 1], s=marker_area(len(scenario.targets), 160),
+                   facecolors="none", edgecolors="c", lw=2, zorder=6)
+
+
+MATRIX_TARGETS = 60  # beyond this many targets the adjacency images show no structure
 
 
 def snapshots_figure(result):
     """The paper's Fig. 7: executed trajectories, current goals and routes over the belief's
-    cost map (top) and the adjacency on the belief (bottom), at the start, middle and end."""
+    cost map (top) and the adjacency on the belief (bottom), at the start, middle and end.
+
+    With more than :data:`MATRIX_TARGETS` targets the snapshots are stacked full width
+    and the adjacency images left out (a k-NN matrix of hundreds of targets is noise)."""
     snaps = result.snapshots
     scenario, grid = result.scenario, result.grid
-    fig, axes = subplots(2, len(snaps), figsize=(5.2 * len(snaps), 6.4), squeeze=False,
+    dense = len(scenario.targets) > MATRIX_TARGETS
+    if dense:
+        fig, col = subplots(len(snaps), 1, figsize=(12, 5.6 * len(snaps)), squeeze=False)
+        map_axes, matrix_axes = col[:, 0], None
+    else:
+        fig, axes = subplots(2, len(snaps), figsize=(5.2 * len(snaps), 6.4), squeeze=False,
                              gridspec_kw={"height_ratios": [1, 1.1]})
+        map_axes, matrix_axes = axes[0], axes[1]
     vmax = float(max(result.truth_cost_map.max(), max(s.cost_map.max() for s in snaps)))
     finite = np.concatenate([s.target_edges[np.isfinite(s.target_edges)] for s in snaps])
     amax = float(finite.max()) if finite.size else None
@@ -118,8 +164,8 @@ def snapshots_figure(result):
     path_t = np.arange(len(result.paths)) * result.path_period_s
     colors = vehicle_colors(scenario.n_vehicles)
     for k, snap in enumerate(snaps):
-        ax = axes[0, k]
-        draw_cost_map(ax, grid, snap.cost_map, vmax=vmax, title=f"t = {snap.t:.0f} s")
+        ax = map_axes[k]
+        im_map = draw_cost_map(ax, grid, snap.cost_map, vmax=vmax, title=f"t = {snap.t:.0f} s")
         draw_obstacles(ax, scenario.world.obstacles)
         draw_targets(ax, scenario.targets, labels=False)
         upto = int(np.searchsorted(path_t, snap.t, side="right"))
@@ -132,8 +178,13 @@ def snapshots_figure(result):
         y0, y1, z0, z1 = grid.extent
         ax.set_xlim(y0, y1)
         ax.set_ylim(z0, z1)
-        im = draw_edge_costs(axes[1, k], snap.target_edges, vmax=amax)
-    fig.colorbar(im, ax=axes[1, :].tolist(), label="edge cost on the belief", shrink=0.8)
+        if matrix_axes is not None:
+            im = draw_edge_costs(matrix_axes[k], snap.target_edges, vmax=amax)
+    if matrix_axes is not None:
+        fig.colorbar(im, ax=matrix_axes.tolist(), label="edge cost on the belief", shrink=0.8)
+    else:
+        fig.colorbar(im_map, ax=map_axes.tolist(), label="cost map of the belief (N)",
+                     shrink=0.6)
     fig.suptitle(f"Fig. 7: {scenario.name} / {result.strategy}, seed {result.seed} "
                  "(cyan rings: current goals; dotted: routes)", fontsize=10)
     return fig
@@ -154,9 +205,36 @@ def final_plan_figure(result, vehicle: int = 0):
         result.final_plans[vehicle] if result.final_plans else None,
         executed=result.paths[-min(len(result.paths), last):, vehicle], route=route_pts,
     )
+    _zoom_on_vehicle(ax, result, vehicle, route_pts)
     ax.set_title(f"Fig. 5: vehicle {vehicle} at t = {result.snapshots[-1].t:.0f} s "
                  f"({result.scenario.name} / {result.strategy}); last 20 s executed")
     return fig
+
+
+ZOOM_ABOVE_M = 40.0  # Fig. 5 shows the whole floor up to this width, else the vehicle's area
+
+
+def _zoom_on_vehicle(ax, result, vehicle: int, route_pts) -> None:
+    """On a floor wider than :data:`ZOOM_ABOVE_M`, frame the vehicle's last 20 s, its
+    plan and the next target of its route (2:1, at least 20 x 10 m, 3 m margin)."""
+    y0, y1, z0, z1 = result.grid.extent
+    if y1 - y0 <= ZOOM_ABOVE_M:
+        return
+    parts = [result.paths[-min(len(result.paths), 200):, vehicle]]
+    plan = result.final_plans[vehicle] if result.final_plans else None
+    if plan is not None:
+        parts.append(np.asarray(plan.predicted_x)[:, :2])
+    if route_pts is not None:
+        parts.append(route_pts[:2])
+    p = np.vstack(parts)
+    (ly, lz), (hy, hz) = p.min(axis=0) - 3.0, p.max(axis=0) + 3.0
+    w = max(hy - ly, 2 * (hz - lz), 20.0)
+    cy, cz = (ly + hy) / 2, (lz + hz) / 2
+    cy = min(max(cy, y0 + w / 2), y1 - w / 2)
+    cz = min(max(cz, z0 + w / 4), z1 - w / 4)
+    ax.set_xlim(cy - w / 2, cy + w / 2)
+    ax.set_ylim(cz - w / 4, cz + w / 4)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.2, 1.0), fontsize=7)  # off the vehicle
 
 
 def mission_figures(result, directory) -> list[Path]:
@@ -184,20 +262,23 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8) -> Path:
     grid = result.grid
     frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
     trail = max(1, int(round(10.0 / max(scenario.mission.record_period_s, 1e-9))))
-    fig, ax = subplots(figsize=(7, 3.9))
+    y0, y1, z0, z1 = grid.extent
+    wide = (y1 - y0) > 40  # a large floor gets a larger frame (11 in: 770 px at 70 dpi)
+    fig, ax = subplots(figsize=(11, 6.0) if wide else (7, 3.9))
     draw_cost_map(ax, grid, result.truth_cost_map)
     draw_obstacles(ax, scenario.world.obstacles)
     tp = np.array([tg.position for tg in scenario.targets])
     vmax = float(np.percentile(unc, 99)) or 1.0
     sc = ax.scatter(tp[:, 0], tp[:, 1], c=unc[0], cmap="cool", vmin=0, vmax=vmax, marker="s",
-                    s=50, edgecolors="k", zorder=5)
+                    s=marker_area(len(tp), 50), edgecolors="k",
+                    linewidths=0.5 if len(tp) > LABELLED_TARGETS else 1.0, zorder=5)
     fig.colorbar(sc, ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
     colors = vehicle_colors(pos.shape[1])
     lines = [ax.plot([], [], color=c, lw=1.5)[0] for c in colors]
     dots = [ax.plot([], [], "o", color=c, mec="k", ms=7, zorder=7)[0] for c in colors]
-    rings = ax.scatter([], [], s=180, facecolors="none", edgecolors="c", lw=2, zorder=6)
+    rings = ax.scatter([], [], s=marker_area(len(tp), 180), facecolors="none", edgecolors="c",
+                       lw=2 if len(tp) <= LABELLED_TARGETS else 1.5, zorder=6)
     title = ax.set_title("")
-    y0, y1, z0, z1 = grid.extent
     ax.set_xlim(y0, y1)
     ax.set_ylim(z0, z1)
 

@@ -295,33 +295,54 @@ def draw_graph(ax, points: np.ndarray, A: np.ndarray, color="w", lw: float = 0.8
 
 def environment_figure(scenario, grid: Grid, truth_cost_map: np.ndarray, A_truth: np.ndarray):
     """The paper's Fig. 6: (a) true field, (b) its cost map, (c) the navigation graph,
-    (d) the adjacency matrix with the true edge costs."""
+    (d) the adjacency matrix with the true edge costs (on a floor wider than 40 m: the
+    panels stacked full width and (d) a histogram of the edge costs: a matrix of more
+    than 40 targets shows no structure at print size)."""
     from windward.world import field_from_config
 
     force = field_from_config(scenario.field).on_grid(grid)
-    fig, axes = subplots(2, 2, figsize=(12, 6.6), gridspec_kw={"width_ratios": [1.6, 1]})
-    every = max(1, int(round(max(grid.shape) / 30)))
-    im = draw_field(axes[0, 0], grid, force, every=every, title="(a) true disturbance force")
-    fig.colorbar(im, ax=axes[0, 0], label="|D| (N)", shrink=0.8)
-    im = draw_cost_map(axes[1, 0], grid, truth_cost_map, title="(b, c) cost map of the truth "
+    y0, y1, z0, z1 = grid.extent
+    wide = (y1 - y0) > 40
+    if wide:
+        fig, axes = subplots(3, 2, figsize=(12, 15),
+                             gridspec_kw={"height_ratios": [1, 1, 0.6], "width_ratios": [1, 1]})
+        for ax in axes[0, :].tolist() + axes[1, :].tolist():
+            ax.remove()
+        gs = axes[2, 0].get_gridspec()
+        field_ax, graph_ax = fig.add_subplot(gs[0, :]), fig.add_subplot(gs[1, :])
+        matrix_ax, text_ax = axes[2, 0], axes[2, 1]
+    else:
+        fig, axes = subplots(2, 2, figsize=(12, 6.6), gridspec_kw={"width_ratios": [1.6, 1]})
+        field_ax, graph_ax, matrix_ax, text_ax = axes[0, 0], axes[1, 0], axes[1, 1], axes[0, 1]
+    every = max(1, int(round(max(grid.shape) / (50 if wide else 30))))
+    im = draw_field(field_ax, grid, force, every=every, title="(a) true disturbance force")
+    fig.colorbar(im, ax=field_ax, label="|D| (N)", shrink=0.8)
+    im = draw_cost_map(graph_ax, grid, truth_cost_map, title="(b, c) cost map of the truth "
                        "and navigation graph")
-    fig.colorbar(im, ax=axes[1, 0], label="cost (N)", shrink=0.8)
+    fig.colorbar(im, ax=graph_ax, label="cost (N)", shrink=0.8)
     pts = np.array([t.position for t in scenario.targets])
-    draw_graph(axes[1, 0], pts, A_truth)
-    for ax in (axes[0, 0], axes[1, 0]):
+    draw_graph(graph_ax, pts, A_truth, lw=0.5 if wide else 0.8)
+    for ax in (field_ax, graph_ax):
         draw_obstacles(ax, scenario.world.obstacles, scenario.vehicle.radius_m)
         draw_targets(ax, scenario.targets, scenario.team.starts)
-        y0, y1, z0, z1 = grid.extent
         ax.set_xlim(y0, y1)
         ax.set_ylim(z0, z1)
-    im = draw_edge_costs(axes[1, 1], A_truth, title="(d) adjacency, true edge costs")
-    fig.colorbar(im, ax=axes[1, 1], label="edge cost", shrink=0.8)
-    axes[0, 1].axis("off")
-    axes[0, 1].text(0.0, 0.9, f"scenario {scenario.name}\n{scenario.description}\n\n"
-                    f"{scenario.n_vehicles} vehicles, {len(scenario.targets)} targets, "
-                    f"k = {scenario.routing.k_nearest}\nbeta = {scenario.routing.beta:g}, "
-                    f"delta = {scenario.routing.delta:g}", va="top", fontsize=9,
-                    transform=axes[0, 1].transAxes)
+    if wide:
+        m = len(pts)
+        finite = A_truth[:m, :m][np.isfinite(A_truth[:m, :m]) & ~np.eye(m, dtype=bool)]
+        matrix_ax.hist(finite, bins=40, color="tab:blue")
+        matrix_ax.set_xlabel("true edge cost")
+        matrix_ax.set_ylabel("edges")
+        matrix_ax.set_title(f"(d) true edge costs of the {finite.size} edges", fontsize=9)
+    else:
+        im = draw_edge_costs(matrix_ax, A_truth, title="(d) adjacency, true edge costs")
+        fig.colorbar(im, ax=matrix_ax, label="edge cost", shrink=0.8)
+    text_ax.axis("off")
+    text_ax.text(0.0, 0.9, f"scenario {scenario.name}\n{scenario.description}\n\n"
+                 f"{scenario.n_vehicles} vehicles, {len(scenario.targets)} targets, "
+                 f"k = {scenario.routing.k_nearest}\nbeta = {scenario.routing.beta:g}, "
+                 f"delta = {scenario.routing.delta:g}", va="top", fontsize=9, wrap=True,
+                 transform=text_ax.transAxes)
     return fig
 
 

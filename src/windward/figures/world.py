@@ -18,7 +18,7 @@ from windward.figures.base import subplots
 from windward.geometry import Grid
 
 __all__ = ["draw_obstacles", "draw_field", "draw_cost_map", "draw_targets", "axes_labels",
-           "scenario_figure"]
+           "scenario_figure", "marker_area", "LABELLED_TARGETS"]
 
 
 def draw_obstacles(ax, obstacles, radius_m: float = 0.0) -> None:
@@ -65,19 +65,30 @@ def draw_cost_map(ax, grid: Grid, cost: np.ndarray, title: str | None = None, vm
     return im
 
 
+LABELLED_TARGETS = 40  # beyond this many targets, indices are not drawn (unreadable)
+
+
+def marker_area(count: int, base: float, readable: int = LABELLED_TARGETS) -> float:
+    """Scatter marker area (pt^2): ``base`` up to ``readable`` markers, then shrinking with
+    sqrt(count) so that markers do not merge (20 vehicles / 200 targets stay apart)."""
+    return base if count <= readable else max(base / 6, base * np.sqrt(readable / count))
+
+
 def draw_targets(ax, targets, starts=None, labels: bool = True) -> None:
-    """Targets as magenta squares with their indices; starts as cyan triangles."""
+    """Targets as magenta squares with their indices (up to :data:`LABELLED_TARGETS`
+    targets); starts as cyan triangles."""
     pts = np.array([t.position for t in targets])
-    ax.scatter(pts[:, 0], pts[:, 1], marker="s", s=36, c="m", edgecolors="k", zorder=5,
-               label="targets")
-    if labels:
+    ax.scatter(pts[:, 0], pts[:, 1], marker="s", s=marker_area(len(pts), 36), c="m",
+               edgecolors="k", linewidths=0.5 if len(pts) > LABELLED_TARGETS else 1.0,
+               zorder=5, label="targets")
+    if labels and len(pts) <= LABELLED_TARGETS:
         for i, (y, z) in enumerate(pts):
             ax.annotate(str(i), (y, z), textcoords="offset points", xytext=(4, 4), fontsize=8,
                         color="w", zorder=6)
     if starts is not None and len(starts):
         s = np.asarray(starts, dtype=float)
-        ax.scatter(s[:, 0], s[:, 1], marker="^", s=50, c="c", edgecolors="k", zorder=5,
-                   label="starts")
+        ax.scatter(s[:, 0], s[:, 1], marker="^", s=marker_area(len(s), 50, 10), c="c",
+                   edgecolors="k", zorder=5, label="starts")
 
 
 def axes_labels(ax) -> None:
@@ -94,8 +105,11 @@ def scenario_figure(scenario):
 
     grid = world_grid(scenario.world)
     force = field_from_config(scenario.field).on_grid(grid)
-    fig, axes = subplots(1, 2, figsize=(13, 3.8))
-    every = max(1, int(round(max(grid.shape) / 30)))
+    y0, y1, z0, z1 = grid.extent
+    wide = (y1 - y0) > 40  # a large floor: the panels stacked, each the full width
+    fig, axes = subplots(2 if wide else 1, 1 if wide else 2,
+                         figsize=(12, 11) if wide else (13, 3.8))
+    every = max(1, int(round(max(grid.shape) / (50 if wide else 30))))
     im0 = draw_field(axes[0], grid, force, every=every, title="(a) true disturbance force")
     fig.colorbar(im0, ax=axes[0], label="|D| (N)", shrink=0.85)
     im1 = draw_cost_map(axes[1], grid, np.linalg.norm(force, axis=-1),
@@ -107,6 +121,9 @@ def scenario_figure(scenario):
         y0, y1, z0, z1 = grid.extent
         ax.set_xlim(y0, y1)
         ax.set_ylim(z0, z1)
-    axes[1].legend(loc="upper right", fontsize=7, framealpha=0.7)
+    if wide:  # outside the floor: inside it would hide targets
+        axes[1].legend(loc="upper right", bbox_to_anchor=(1.0, -0.1), ncol=2, fontsize=8)
+    else:
+        axes[1].legend(loc="upper right", fontsize=7, framealpha=0.7)
     fig.suptitle(f"scenario {scenario.name}: {scenario.description}", fontsize=10)
     return fig
