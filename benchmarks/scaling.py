@@ -167,6 +167,7 @@ def table(rows: list[dict], expo: dict, meta: dict) -> str:
 def figure(rows: list[dict], path: Path) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
 
     ok = [r for r in rows if r["status"] == "ok"]
     keys = ("total", *LEVELS)
@@ -182,6 +183,9 @@ def figure(rows: list[dict], path: Path) -> None:
                 ax.plot([r[var] for r in sel], ys, "o-", ms=3, label=f"{fixed} = {f}")
             ax.set_xscale("log")
             ax.set_yscale("log")
+            xs = sorted({r[var] for r in ok})
+            ax.set_xticks(xs, [str(x) for x in xs])
+            ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_xlabel(f"{var} ({'vehicles' if var == 'n' else 'targets'})")
             ax.set_title(k.replace("_", " "), fontsize=9)
             ax.grid(alpha=0.3, which="both")
@@ -189,7 +193,7 @@ def figure(rows: list[dict], path: Path) -> None:
                 ax.set_ylabel("wall s per simulated s")
                 ax.legend(fontsize=7)
     fig.suptitle("windward scaling: wall time per simulated second by level (log-log)")
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=80)
 
 
 def _git_commit() -> str:
