@@ -8,7 +8,6 @@ independent geometry for the points that must or must not be accepted.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -538,10 +537,10 @@ def test_unreadable_missing_directory_and_binary_files(tmp_path, write_yaml, mon
     # unreadable: the test may run as root, so make the read itself fail
     path = write_yaml("name: x\n")
 
-    def refuse(self):
+    def refuse(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(Path, "read_bytes", refuse)
+    monkeypatch.setattr(windward.io.os, "open", refuse)
     err = assert_rejected("", load_scenario, path)
     assert "Permission denied" in str(err)
 

@@ -25,6 +25,7 @@ import json
 import math
 import os
 import shutil
+import stat
 import time
 import uuid
 from collections.abc import Iterator, Mapping
@@ -44,12 +45,59 @@ __all__ = [
     "write_parquet",
     "write_table",
     "read_parquet",
+    "read_bounded",
     "to_jsonable",
 ]
 
 
 class RunDirError(ValueError):
     """The run directory cannot be created (exists and is not empty, unwritable parent)."""
+
+
+_FILE_KINDS = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISFIFO, "a named pipe"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def read_bounded(path: str | Path, max_bytes: int) -> bytes:
+    """The bytes of the regular file ``path``, refusing anything else or more than
+    ``max_bytes``.
+
+    The file is opened once (non-blocking, so a named pipe cannot hang the open),
+    checked with ``fstat`` on that descriptor to be a regular file, and read at most
+    ``max_bytes + 1`` bytes: the limit holds for the bytes actually read, whatever
+    ``st_size`` says (``/proc`` files report 0, a growing file lies).
+
+    Raises
+    ------
+    ValueError
+        ``path`` is not a regular file (directory, device, pipe, socket) or holds more
+        than ``max_bytes`` bytes; the message names the path and the reason.
+    OSError
+        The file cannot be opened or read (missing, permission denied, ...).
+    """
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = next((name for test, name in _FILE_KINDS if test(mode)), "not a file")
+            raise ValueError(f"{path} is {kind}, not a regular file")
+        chunks, total = [], 0
+        while total <= max_bytes:
+            chunk = os.read(fd, min(1 << 16, max_bytes + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+        if total > max_bytes:
+            raise ValueError(f"{path} is larger than the limit of {max_bytes} bytes")
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
 
 
 def default_run_dir(root: str | Path, scenario_name: str, strategy: str, seed: int) -> Path:

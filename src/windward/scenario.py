@@ -12,6 +12,8 @@ obstacles, ``k`` against the number of targets, ...). Every rejection is a
 from __future__ import annotations
 
 import math
+import os
+import stat
 from collections.abc import Iterable
 from importlib import resources
 from pathlib import Path
@@ -29,6 +31,7 @@ from pydantic import (
 )
 
 from windward.geometry import occupancy_grid, point_in_obstacle, world_grid
+from windward.io import read_bounded
 
 __all__ = [
     "ScenarioError",
@@ -43,6 +46,8 @@ __all__ = [
 GRAVITY_MPS2 = 9.81
 MAX_FILE_BYTES = 1 << 20  # a scenario is a few kB; 1 MiB is generous and bounded
 MAX_YAML_NODES = 200_000  # after alias expansion: guards against "billion laughs"
+MAX_FORCE_N = 100.0  # any one disturbance force (N): 10x the default vehicle's thrust limit
+MAX_GRID_SAMPLES = 4_000_000  # (y, z) samples of a gridded field file (64 MB of float64)
 
 
 class ScenarioError(ValueError):
@@ -366,19 +371,55 @@ def _read_text(name_or_path: str | Path) -> tuple[str, Path | None]:
             f"no scenario file or bundled scenario named {str(name_or_path)!r} "
             f"(bundled: {known})",
         )
-    if path.is_dir():
-        raise ScenarioError("", f"{path} is a directory, not a scenario file")
-    try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise ScenarioError("", f"{path} is {size} bytes; the limit is {MAX_FILE_BYTES}")
-        raw = path.read_bytes()
-        text = raw.decode("utf-8")
-    except OSError as exc:
-        raise ScenarioError("", f"cannot read {path}: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError("", f"{path} is not UTF-8 text") from None
+    text = read_text_file(path, MAX_FILE_BYTES)
     return text, path.resolve().parent
+
+
+def read_text_file(path: Path, max_bytes: int, what: str = "") -> str:
+    """The UTF-8 text of the regular file ``path`` of at most ``max_bytes`` bytes.
+
+    Raises
+    ------
+    ScenarioError
+        Not a regular file (directory, device such as ``/dev/zero``, pipe), larger than
+        ``max_bytes`` (counted on the bytes read), unreadable (the OS error), or not UTF-8.
+    """
+    try:
+        raw = read_bounded(path, max_bytes)
+    except ValueError as exc:
+        raise ScenarioError(what, str(exc)) from None
+    except OSError as exc:
+        raise ScenarioError(what, f"cannot read {path}: {exc.strerror or exc}") from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ScenarioError(what, f"{path} is not UTF-8 text") from None
+
+
+def _check_duplicate_keys(node: yaml.Node, where: str, seen: set[int]) -> None:
+    """Raise on a mapping that names the same key twice (YAML would keep the last)."""
+    if id(node) in seen:
+        return
+    seen.add(id(node))
+    if isinstance(node, yaml.MappingNode):
+        first: dict[tuple[str, str], int] = {}
+        for key, value in node.value:
+            if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
+                ident = (key.tag, key.value)
+                line = key.start_mark.line + 1
+                path = f"{where}.{key.value}" if where else str(key.value)
+                if ident in first:
+                    raise ScenarioError(
+                        path, f"duplicate key {key.value!r} at line {line} (first at line "
+                        f"{first[ident]}); YAML would silently keep the last"
+                    )
+                first[ident] = line
+            else:
+                path = where
+            _check_duplicate_keys(value, path, seen)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _check_duplicate_keys(item, f"{where}.{i}" if where else str(i), seen)
 
 
 def _expanded_size(node: yaml.Node, memo: dict[int, int]) -> int:
@@ -420,6 +461,10 @@ def safe_yaml_load(text: str, what: str = "scenario") -> Any:
         raise ScenarioError(
             "", f"{what} expands to more than {MAX_YAML_NODES} YAML nodes (alias bomb?)"
         )
+    try:
+        _check_duplicate_keys(node, "", set())
+    except RecursionError:
+        raise ScenarioError("", f"{what} is nested too deeply") from None
     try:
         return yaml.safe_load(text)
     except (yaml.YAMLError, RecursionError, ValueError, TypeError) as exc:
@@ -653,23 +698,53 @@ def check_consistency(s: Scenario) -> None:
 
 
 def _check_grid_file(path_field: str, path: str) -> None:
+    """A gridded field file: a regular ``.npy`` file holding one finite real (ny, nz, 2)
+    array of at most ``MAX_GRID_SAMPLES`` samples; the message gives the true reason."""
     import numpy as np
 
     p = Path(path)
-    if not p.is_file():
-        raise ScenarioError(path_field, f"no such file {path}")
+    if not p.exists():
+        why = "a broken symbolic link" if p.is_symlink() else "no such file"
+        raise ScenarioError(path_field, f"{path}: {why}")
+    try:
+        with open(p, "rb") as fh:
+            mode = os.fstat(fh.fileno()).st_mode
+            if not stat.S_ISREG(mode):
+                raise ScenarioError(path_field, f"{path} is not a regular file")
+            magic = fh.read(6)
+            if magic[:4] == b"PK\x03\x04":
+                raise ScenarioError(path_field, f"{path} is an .npz archive, not one .npy array")
+            if magic != b"\x93NUMPY":
+                raise ScenarioError(path_field, f"{path} is not a .npy file (no NumPy header)")
+            fh.seek(0)
+            version = np.lib.format.read_magic(fh)
+            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                           else np.lib.format.read_array_header_2_0)
+            shape, _, dtype = read_header(fh)
+    except OSError as exc:
+        raise ScenarioError(path_field, f"cannot read {path}: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise ScenarioError(path_field, f"{path} has a bad .npy header: {exc}") from None
+    if dtype.kind not in "iuf":
+        raise ScenarioError(path_field, f"array dtype {dtype} is not real numbers")
+    if len(shape) != 3 or shape[2] != 2 or shape[0] < 2 or shape[1] < 2:
+        raise ScenarioError(path_field, f"array shape {shape} is not (ny >= 2, nz >= 2, 2)")
+    if math.prod(shape) > 2 * MAX_GRID_SAMPLES:
+        raise ScenarioError(
+            path_field, f"array shape {shape} has more than {MAX_GRID_SAMPLES} samples"
+        )
     try:
         arr = np.load(p, allow_pickle=False, mmap_mode="r")
+        finite = bool(np.all(np.isfinite(arr)))
+        peak = float(np.max(np.abs(arr))) if finite else math.inf
     except (OSError, ValueError, EOFError) as exc:
         raise ScenarioError(path_field, f"cannot read {path} as .npy: {exc}") from None
-    if not isinstance(arr, np.ndarray):  # an .npz archive loads as NpzFile
-        raise ScenarioError(path_field, f"{path} is not a single .npy array")
-    if arr.dtype.kind not in "iuf":
-        raise ScenarioError(path_field, f"array dtype {arr.dtype} is not real numbers")
-    if arr.ndim != 3 or arr.shape[2] != 2 or arr.shape[0] < 2 or arr.shape[1] < 2:
-        raise ScenarioError(path_field, f"array shape {arr.shape} is not (ny >= 2, nz >= 2, 2)")
-    if not np.all(np.isfinite(arr)):
+    if not finite:
         raise ScenarioError(path_field, "array holds NaN or infinite values")
+    if peak > MAX_FORCE_N:
+        raise ScenarioError(
+            path_field, f"array holds a force of {peak:g} N; the limit is {MAX_FORCE_N:g} N"
+        )
 
 
 def apply_overrides(scenario: Scenario, overrides: Iterable[str]) -> Scenario:

@@ -27,7 +27,12 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from windward.scenario import ScenarioError, safe_yaml_load, scenario_error_from
+from windward.scenario import (
+    ScenarioError,
+    read_text_file,
+    safe_yaml_load,
+    scenario_error_from,
+)
 
 __all__ = ["SweepSpec", "load_sweep", "bundled_sweeps", "parse_seeds", "narrow_sweep",
            "MAX_TASKS", "MAX_SEED"]
@@ -262,16 +267,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
             known = ", ".join(bundled_sweeps())
             raise ScenarioError("", f"no sweep file or bundled sweep named "
                                 f"{str(name_or_path)!r} (bundled: {known})")
-        if path.is_dir():
-            raise ScenarioError("", f"{path} is a directory, not a sweep file")
-        try:
-            if path.stat().st_size > MAX_SWEEP_BYTES:
-                raise ScenarioError("", f"{path} is larger than {MAX_SWEEP_BYTES} bytes")
-            text = path.read_bytes().decode("utf-8")
-        except OSError as exc:
-            raise ScenarioError("", f"cannot read {path}: {exc.strerror or exc}") from None
-        except UnicodeDecodeError:
-            raise ScenarioError("", f"{path} is not UTF-8 text") from None
+        text = read_text_file(path, MAX_SWEEP_BYTES)  # regular files only, bytes counted
         base_dir = path.resolve().parent
         where = str(path)
     data = safe_yaml_load(text, "sweep file")
