@@ -9,6 +9,7 @@ reachability, and a second run of the recorded scenario for the record.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -161,3 +162,61 @@ def test_grid_field_files_give_the_true_reason(make, reason, tmp_path, write_yam
         f.write_text("y, z, fy, fz\n")
     err = rejected("field.components.3.path", _grid_scenario(write_yaml, paper_data, f))
     assert reason in str(err).lower(), str(err)
+
+
+# --------------------------------------------------------------------------- 6. names
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["../escape_dir/evil", "..", ".", ".hidden", "a/b", "/abs", "a\\b", "", "x" * 65,
+     "a b", "a\nb", "naïve", "-rf"],
+)
+def test_scenario_names_must_be_plain(name):
+    err = rejected("name", "crossing", [f"name={json.dumps(name)}"])
+    assert "plain name" in str(err)
+
+
+@pytest.mark.parametrize("name", ["crossing", "a", "x" * 64, "run_1.v2-b", "0day"])
+def test_plain_names_are_accepted(name):
+    assert load_scenario("crossing", [f"name={name}"]).name == name
+
+
+def test_example_name_escape_writes_nothing_outside(tmp_path, write_yaml):
+    """``name: "../escape_dir/evil"``: show, run and compare used to write outside."""
+    data = yaml.safe_load(
+        (Path(load_scenario.__code__.co_filename).parent / "scenarios" / "crossing.yaml")
+        .read_text())
+    data["name"] = "../escape_dir/evil"
+    work = tmp_path / "work"
+    work.mkdir()
+    path = write_yaml(data)
+    for cmd in (["show", str(path)], ["run", str(path), "--duration", "1"],
+                ["compare", str(path), "--seeds", "0", "--duration", "1"]):
+        one_line(run_cli(*cmd, cwd=work), 2, "name", "plain name")
+    assert not (tmp_path / "escape_dir").exists()
+    assert list(work.iterdir()) == []
+
+
+def test_sweep_names_must_be_plain(tmp_path):
+    from windward.experiments import load_sweep
+
+    f = tmp_path / "s.yaml"
+    f.write_text("name: ../../evil\nbase: crossing\nseeds: [0]\n")
+    with pytest.raises(ScenarioError, match="plain name"):
+        load_sweep(f)
+
+
+@pytest.mark.parametrize("label", ["x" * 65, "bad\x00label", "new\nline"])
+def test_labels_are_bounded_and_printable(label):
+    err = rejected("targets.0.name", "crossing", [f"targets.0.name={json.dumps(label)}"])
+    assert "characters" in str(err)
+
+
+def test_default_run_dir_refuses_path_parts(tmp_path):
+    from windward.io import RunDirError, default_run_dir
+
+    for bad in ("../x", ".x", "a/b", ""):
+        with pytest.raises(RunDirError):
+            default_run_dir(tmp_path, bad, "adaptive", 0)
+    assert default_run_dir(tmp_path, "ok", "adaptive", 0).parent == tmp_path

@@ -102,6 +102,9 @@ def read_bounded(path: str | Path, max_bytes: int) -> bytes:
 
 def default_run_dir(root: str | Path, scenario_name: str, strategy: str, seed: int) -> Path:
     """A new, unused directory name under ``root``: ``NAME-STRATEGY-sSEED-YYYYmmdd-HHMMSS[-k]``."""
+    for part in (scenario_name, strategy):
+        if not part or part.startswith(".") or "/" in part or os.sep in part or "\0" in part:
+            raise RunDirError(f"{part!r} cannot be part of a run directory name under {root}")
     stamp = time.strftime("%Y%m%d-%H%M%S")
     base = Path(root) / f"{scenario_name}-{strategy}-s{seed}-{stamp}"
     path, k = base, 1

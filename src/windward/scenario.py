@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import stat
 from collections.abc import Iterable
 from importlib import resources
@@ -21,6 +22,7 @@ from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -41,6 +43,9 @@ __all__ = [
     "parse_override",
     "bundled_scenarios",
     "scenario_json_schema",
+    "check_plain_name",
+    "PlainName",
+    "read_text_file",
 ]
 
 GRAVITY_MPS2 = 9.81
@@ -71,6 +76,42 @@ class _Model(BaseModel):
 
 
 Vec2 = tuple[float, float]
+
+NAME_MAX_CHARS = 64
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
+def check_plain_name(value: str) -> str:
+    """A name that is safe as one path component: letters, digits and ``-_.``, starting
+    with a letter or digit (so never ``.``, ``..`` or hidden), at most 64 characters.
+
+    Raises
+    ------
+    ValueError
+        With the rule, for pydantic to report under the field's path.
+    """
+    if len(value) > NAME_MAX_CHARS or not _PLAIN_NAME.fullmatch(value):
+        raise ValueError(
+            f"must be a plain name: 1-{NAME_MAX_CHARS} letters, digits, '-', '_' or '.', "
+            "starting with a letter or digit (it names output files and directories)"
+        )
+    return value
+
+
+def _check_label(value: str | None) -> str | None:
+    if value is not None and (len(value) > NAME_MAX_CHARS or _CONTROL.search(value)):
+        raise ValueError(f"must be at most {NAME_MAX_CHARS} characters, no control characters")
+    return value
+
+
+PlainName = Annotated[str, AfterValidator(check_plain_name)]
+Label = Annotated[
+    str | None,
+    AfterValidator(_check_label),
+    Field(description=f"optional label (at most {NAME_MAX_CHARS} characters), used in "
+          "messages and figures"),
+]
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
 
@@ -82,7 +123,7 @@ class Rect(_Model):
     y_max: float
     z_min: float
     z_max: float
-    name: str | None = Field(None, description="optional label, used in messages and figures")
+    name: Label = None
 
     def model_post_init(self, __context: Any) -> None:
         if not self.y_max > self.y_min:
@@ -237,7 +278,7 @@ class TeamConfig(_Model):
 
 class Target(_Model):
     position: Vec2 = Field(description="target location (m)")
-    name: str | None = None
+    name: Label = None
 
 
 class RoutingConfig(_Model):
@@ -316,8 +357,11 @@ class MissionConfig(_Model):
 class Scenario(_Model):
     """A complete, validated scenario. Build one with :func:`load_scenario`."""
 
-    name: str = "unnamed"
-    description: str = ""
+    name: PlainName = Field(
+        "unnamed", description=f"plain name (1-{NAME_MAX_CHARS} of A-Z a-z 0-9 - _ ., starting "
+        "with a letter or digit): it names run directories and figure files"
+    )
+    description: str = Field("", max_length=2000, description="free text (<= 2000 characters)")
     world: WorldConfig = Field(default_factory=WorldConfig)
     field: FieldConfig = Field(default_factory=FieldConfig, description="the TRUE disturbance")
     belief: BeliefConfig = Field(default_factory=BeliefConfig)

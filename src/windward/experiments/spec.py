@@ -28,6 +28,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from windward.scenario import (
+    PlainName,
     ScenarioError,
     read_text_file,
     safe_yaml_load,
@@ -150,7 +151,7 @@ class SweepSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    name: str = "unnamed"
+    name: PlainName = "unnamed"  # names the default output directory runs/sweep-NAME
     description: str = ""
     base: str = Field(min_length=1)
     fixed: dict[str, Any] = Field(default_factory=dict, alias="set")
