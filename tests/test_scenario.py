@@ -165,7 +165,7 @@ def test_overrides_apply_in_order_and_reach_nested_lists():
             "team.starts.-1=[12, 1]",  # negative index: the last vehicle
             "planning.clrrt.expansions=17",
             "routing.backend=ortools",
-            "name=a=b",  # only the first '=' splits
+            "description=a=b",  # only the first '=' splits
         ],
     )
     assert s.mission.seed == 5
@@ -174,7 +174,7 @@ def test_overrides_apply_in_order_and_reach_nested_lists():
     assert s.team.starts[-1] == (12.0, 1.0)
     assert s.planning.clrrt.expansions == 17
     assert s.routing.backend == "ortools"
-    assert s.name == "a=b"
+    assert s.description == "a=b"
 
 
 def test_apply_overrides_equals_load_with_overrides():
