@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import yaml
 
+from windward.cli import main
 from windward.scenario import ScenarioError, load_scenario
 
 PY = [sys.executable, "-m", "windward.cli"]
@@ -220,3 +221,179 @@ def test_default_run_dir_refuses_path_parts(tmp_path):
         with pytest.raises(RunDirError):
             default_run_dir(tmp_path, bad, "adaptive", 0)
     assert default_run_dir(tmp_path, "ok", "adaptive", 0).parent == tmp_path
+
+
+# --------------------------------------------------------------------------- 7. CLI numbers
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["run", "crossing", "--seed", "-1"], "--seed"),
+        (["run", "crossing", "--seed", str(2**32)], "--seed"),
+        (["show", "crossing", "--what", "plan", "--seed", "-3"], "--seed"),
+        (["run", "crossing", "--duration", "0"], "--duration"),
+        (["run", "crossing", "--duration", "-5"], "--duration"),
+        (["run", "crossing", "--duration", "nan"], "--duration"),
+        (["run", "crossing", "--duration", "inf"], "--duration"),
+        (["run", "crossing", "--duration", "1e9"], "--duration"),
+        (["compare", "crossing", "--seeds", "0", "--workers", "0"], "--workers"),
+        (["compare", "crossing", "--seeds", "0", "--workers", "100000"], "--workers"),
+        (["compare", "crossing", "--seeds", "0", "--duration", "-1"], "--duration"),
+        (["validate", "crossing", "--budget", "0"], "--budget"),
+        (["validate", "crossing", "--budget", "-1"], "--budget"),
+        (["validate", "crossing", "--budget", "nan"], "--budget"),
+        (["validate", "crossing", "--budget", "1e9"], "--budget"),
+        (["run", "crossing", "--budget", "abc"], "--budget"),
+    ],
+)
+def test_every_numeric_option_is_range_checked(args, fragment, tmp_path, capsys):
+    """``--seed -1`` used to give a numpy traceback; every numeric option has a range."""
+    with pytest.raises(SystemExit) if "--budget" in args else _no_raise():
+        code = main([*args, "--out", str(tmp_path / "o")] if args[0] in ("run", "compare")
+                    else args)
+        assert code == 2
+    text = capsys.readouterr().err
+    err = text.strip().splitlines()
+    assert "Traceback" not in text and fragment in err[-1], err  # argparse: usage lines too
+    if "--budget" not in args:
+        assert len(err) == 1, err
+    assert not (tmp_path / "o").exists()
+
+
+class _no_raise:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+# --------------------------------------------------------------------------- 1-3. ranges, budget
+
+
+def _numeric_properties(schema: dict):
+    """(path, property) for every number or integer in the JSON schema, through $refs."""
+    defs = schema.get("$defs", {})
+
+    def walk(node, path, seen):
+        if "$ref" in node:
+            name = node["$ref"].split("/")[-1]
+            if name in seen:
+                return
+            yield from walk(defs[name], path, seen | {name})
+            return
+        for key in ("anyOf", "oneOf", "allOf"):
+            for sub in node.get(key, []):
+                yield from walk(sub, path, seen)
+        if node.get("type") in ("number", "integer"):
+            yield path, node
+        for name, sub in node.get("properties", {}).items():
+            yield from walk(sub, f"{path}.{name}" if path else name, seen)
+        items = node.get("items") or {}
+        if isinstance(items, dict) and items:
+            yield from walk(items, path, seen)
+        for sub in node.get("prefixItems", []):
+            yield from walk(sub, path, seen)
+
+    yield from walk(schema, "", frozenset())
+
+
+def test_every_number_in_the_schema_has_a_range():
+    from windward.scenario import scenario_json_schema
+
+    props = list(_numeric_properties(scenario_json_schema()))
+    assert len(props) > 60
+    unbounded = [p for p, node in props
+                 if not (("minimum" in node or "exclusiveMinimum" in node)
+                         and ("maximum" in node or "exclusiveMaximum" in node))]
+    assert unbounded == [], unbounded
+
+
+def test_schema_descriptions_state_ranges_with_units():
+    from windward.scenario import Scenario
+
+    s = Scenario.model_json_schema()["$defs"]
+    desc = {k: v["properties"] for k, v in s.items()}
+    assert desc["VehicleConfig"]["mass_kg"]["description"].endswith("range [0.01, 100] kg")
+    assert "N^2/s" in desc["BeliefConfig"]["process_noise_N2_per_s"]["description"]
+    assert desc["MissionConfig"]["dt_s"]["description"].endswith("range [0.0001, 0.05] s")
+
+
+def test_example_huge_strength_is_rejected_with_its_range():
+    """``--set field.components.1.strength_N=1.0e300`` on crossing validated, then crashed."""
+    proc = run_cli("validate", "crossing", "--set", "field.components.1.strength_N=1.0e300")
+    one_line(proc, 2, "field.components.1.strength_N", "1.0e300", "[-100, 100] N")
+
+
+def test_example_tiny_cells_rejected_without_allocating():
+    """``--set world.cell_size_m=0.0002`` gave a MemoryError traceback."""
+    proc = run_cli("validate", "crossing", "--set", "world.cell_size_m=0.0002")
+    one_line(proc, 2, "world.cell_size_m", "0.0002", "[0.01, 100] m")
+
+
+def test_the_budget_is_checked_before_the_grid_is_allocated():
+    """A 20 km square of 1 cm cells (4e12 cells, 32 TB of float64) must be refused by
+    arithmetic: validation allocates almost nothing."""
+    import tracemalloc
+
+    over = ["world.bounds={y_min: -10000, y_max: 10000, z_min: -10000, z_max: 10000}",
+            "world.cell_size_m=0.01", "routing.visit_radius_m=0.005"]
+    tracemalloc.start()
+    try:
+        err = rejected("world.bounds", "crossing", over)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert "memory" in str(err) and "--budget" in str(err)
+    assert peak < 20 * 2**20, peak
+
+
+@pytest.mark.parametrize(
+    "overrides, field, what",
+    [
+        (["world.bounds.y_max=10000", "world.bounds.z_max=10000"], "world.bounds", "memory"),
+        (["world.bounds.y_max=200", "world.bounds.z_max=100", "world.cell_size_m=0.01",
+          "routing.visit_radius_m=0.005"], "world.cell_size_m", "memory"),
+        (["mission.duration_s=1e6"], "mission.duration_s", "wall time"),
+        (["planning.clrrt.expansions=100000", "planning.clrrt.segment_s=60",
+          "planning.clrrt.rollout_dt_s=0.001"], "planning.clrrt.expansions", "memory"),
+        (["mission.duration_s=20000", "planning.clrrt.expansions=20000"],
+         "planning.clrrt.expansions", "wall time"),
+    ],
+)
+def test_the_budget_names_the_field_that_drives_it(overrides, field, what):
+    err = rejected(field, "crossing", overrides)
+    assert what in str(err)
+
+
+def test_the_budget_option_raises_the_budget(capsys):
+    over = ["--set", "mission.duration_s=1e6"]
+    assert main(["validate", "crossing", *over]) == 2
+    assert "mission.duration_s" in capsys.readouterr().err
+    assert main(["validate", "crossing", *over, "--budget", "10"]) == 0
+
+
+def test_the_estimate_grows_with_every_driver():
+    """Oracle: the estimate is monotone in each size (more cells, ticks, expansions, targets
+    cost more), and the bundled scenarios fit the default budget."""
+    from windward.budget import DEFAULT_BUDGET, estimate
+    from windward.scenario import bundled_scenarios
+
+    base = estimate(load_scenario("paper"))
+    for o in (["world.cell_size_m=0.25", "routing.visit_radius_m=0.1"],
+              ["mission.duration_s=1200"], ["mission.dt_s=0.005"],
+              ["planning.clrrt.expansions=400"], ["mission.record_period_s=0.1"],
+              ["planning.clrrt.rollout_dt_s=0.02"]):
+        e = estimate(load_scenario("paper", o))
+        assert e.memory_bytes >= base.memory_bytes and e.wall_s >= base.wall_s, o
+        assert e.memory_bytes > base.memory_bytes or e.wall_s > base.wall_s, o
+    for name in bundled_scenarios():
+        e = estimate(load_scenario(name))
+        assert e.memory_bytes < DEFAULT_BUDGET.memory_bytes and e.wall_s < DEFAULT_BUDGET.wall_s
+
+
+def test_more_observations_than_ticks_is_rejected():
+    err = rejected("belief.measurement_rate_hz", "crossing", ["belief.measurement_rate_hz=500"])
+    assert "mission.dt_s" in str(err)
+    rejected("mission.record_period_s", "crossing", ["mission.record_period_s=0.001"])

@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import windward
+from windward.budget import Budget
 from windward.scenario import (
     MAX_FILE_BYTES,
     MAX_YAML_NODES,
@@ -228,12 +229,14 @@ def test_bad_override_strings(override, path):
     )
 )
 def test_duration_accepted_iff_finite_and_at_least_dt(value):
-    """Documented rule: duration_s is a finite number > 0 and >= dt_s (0.01 s in paper)."""
+    """Documented rule: duration_s is a finite number >= dt_s (0.01 s in paper) and at
+    most 1e7 s (its schema range; issue 12)."""
     text = value if isinstance(value, str) else repr(value)
     number = float(text.replace(".inf", "inf").replace(".NaN", "nan"))
     override = [f"mission.duration_s={text}"]
-    if math.isfinite(number) and number >= 0.01:
-        assert load_scenario("paper", override).mission.duration_s == number
+    if math.isfinite(number) and 0.01 <= number <= 1e7:
+        roomy = Budget(memory_bytes=1e15, wall_s=1e15)  # the range, not the budget, is tested
+        assert load_scenario("paper", override, budget=roomy).mission.duration_s == number
     else:
         assert_rejected("mission.duration_s", load_scenario, "paper", override)
 

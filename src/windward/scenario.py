@@ -15,6 +15,7 @@ import math
 import os
 import re
 import stat
+import typing
 from collections.abc import Iterable
 from importlib import resources
 from pathlib import Path
@@ -32,6 +33,7 @@ from pydantic import (
     field_validator,
 )
 
+from windward.budget import DEFAULT_BUDGET, Budget, BudgetError, check_budget
 from windward.geometry import occupancy_grid, point_in_obstacle, world_grid
 from windward.io import read_bounded
 
@@ -116,13 +118,37 @@ PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
 
 
+def num(default: Any, lo: float, hi: float, unit: str, text: str, *, gt: bool = False,
+        lt: bool = False) -> Any:
+    """A numeric field in [lo, hi] (``gt``/``lt``: open ends) with its unit and range in
+    the description, which ``windward schema`` shows beside minimum and maximum."""
+    left, right = "(" if gt else "[", ")" if lt else "]"
+    bounds = {"gt" if gt else "ge": lo, "lt" if lt else "le": hi}
+    unit_text = f" {unit}" if unit else ""
+
+    def fmt(v: float) -> str:
+        return str(v) if isinstance(v, int) else f"{v:g}"
+
+    return Field(default, **bounds,
+                 description=f"{text}; range {left}{fmt(lo)}, {fmt(hi)}{right}{unit_text}")
+
+
+MAX_COORD_M = 1e4  # |y|, |z| of any point (m): a 20 km square
+Coord = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
+Point = tuple[Coord, Coord]
+Force = Annotated[float, Field(ge=-MAX_FORCE_N, le=MAX_FORCE_N)]
+ForceVec = tuple[Force, Force]
+Unitless = Annotated[float, Field(ge=-1e3, le=1e3)]
+GustStd = Annotated[float, Field(ge=0, le=MAX_FORCE_N)]
+
+
 class Rect(_Model):
     """Axis-aligned rectangle in the y-z plane, metres."""
 
-    y_min: float
-    y_max: float
-    z_min: float
-    z_max: float
+    y_min: float = num(..., -MAX_COORD_M, MAX_COORD_M, "m", "lower y edge")
+    y_max: float = num(..., -MAX_COORD_M, MAX_COORD_M, "m", "upper y edge")
+    z_min: float = num(..., -MAX_COORD_M, MAX_COORD_M, "m", "lower z edge")
+    z_max: float = num(..., -MAX_COORD_M, MAX_COORD_M, "m", "upper z edge")
     name: Label = None
 
     def model_post_init(self, __context: Any) -> None:
@@ -145,28 +171,32 @@ class WorldConfig(_Model):
         default_factory=lambda: Rect(y_min=0.0, y_max=20.0, z_min=0.0, z_max=10.0),
         description="workspace bounds (m); must be a whole number of cells",
     )
-    cell_size_m: PositiveFloat = Field(
-        0.5, description="edge of one grid cell (m), for the belief, the cost map and A*"
+    cell_size_m: float = num(
+        0.5, 0.01, 100.0, "m", "edge of one grid cell, for the belief, the cost map and A*"
     )
-    obstacles: list[Rect] = Field(default_factory=list, description="rectangular obstacles (m)")
+    obstacles: list[Rect] = Field(default_factory=list, max_length=1000,
+                                  description="rectangular obstacles (m), at most 1000")
 
 
 # --- true disturbance field components (discriminated by ``type``)
 
 
 class _Component(_Model):
-    gust_std_N: float | Vec2 = Field(
+    gust_std_N: GustStd | tuple[GustStd, GustStd] = Field(
         0.0,
         description="std of the gust noise (N) per axis (y, z); its variance is multiplied by "
-        "the component's local envelope in [0, 1]; one value for both axes or [y, z]",
+        "the component's local envelope in [0, 1]; one value for both axes or [y, z]; "
+        f"range [0, {MAX_FORCE_N:g}] N",
     )
 
-    @field_validator("gust_std_N")
+    @field_validator("gust_std_N", mode="before")
     @classmethod
-    def _nonneg_gust(cls, v):
-        vals = v if isinstance(v, tuple) else (v,)
-        if any(x < 0 for x in vals):
-            raise ValueError("gust std must be >= 0")
+    def _gust_range(cls, v):
+        # before the union: one clear message instead of one per union member
+        values = v if isinstance(v, list | tuple) else [v]
+        numbers = [x for x in values if isinstance(x, int | float) and not isinstance(x, bool)]
+        if any(not 0 <= x <= MAX_FORCE_N for x in numbers):
+            raise ValueError(f"gust std must be in [0, {MAX_FORCE_N:g}] N")
         return v
 
 
@@ -174,26 +204,29 @@ class UniformComponent(_Component):
     """A constant force everywhere."""
 
     type: Literal["uniform"]
-    force_N: Vec2 = Field(description="force (dy, dz) in newtons")
+    force_N: ForceVec = Field(
+        description=f"force (dy, dz); each in [-{MAX_FORCE_N:g}, {MAX_FORCE_N:g}] N")
 
 
 class JetComponent(_Component):
     """An elongated Gaussian draught (HVAC outlet, plume) along ``direction``."""
 
     type: Literal["jet"]
-    center: Vec2 = Field(description="centre of the jet (m)")
-    direction: Vec2 = Field(description="direction of the force (need not be unit length)")
-    strength_N: float = Field(description="peak force magnitude at the centre (N)")
-    width_m: PositiveFloat = Field(description="Gaussian sigma across the jet axis (m)")
-    length_m: PositiveFloat = Field(
-        1e9, description="Gaussian sigma along the jet axis (m); default: unbounded"
-    )
+    center: Point = Field(description="centre of the jet (m)")
+    direction: tuple[Unitless, Unitless] = Field(
+        description="direction of the force (need not be unit length); components in "
+        "[-1000, 1000], length >= 1e-6")
+    strength_N: float = num(..., -MAX_FORCE_N, MAX_FORCE_N, "N",
+                            "peak force magnitude at the centre")
+    width_m: float = num(..., 1e-3, MAX_COORD_M, "m", "Gaussian sigma across the jet axis")
+    length_m: float = num(1e9, 1e-3, 1e9, "m",
+                          "Gaussian sigma along the jet axis; default: unbounded")
 
     @field_validator("direction")
     @classmethod
     def _nonzero(cls, v):
-        if math.hypot(*v) == 0:
-            raise ValueError("direction must be a non-zero vector")
+        if not math.hypot(*v) >= 1e-6:
+            raise ValueError("direction must be a non-zero vector (length >= 1e-6)")
         return v
 
 
@@ -201,18 +234,21 @@ class VortexComponent(_Component):
     """A smooth vortex; the tangential force peaks at ``strength_N`` on the core radius."""
 
     type: Literal["vortex"]
-    center: Vec2 = Field(description="vortex centre (m)")
-    strength_N: float = Field(description="peak tangential force (N); > 0 counter-clockwise")
-    core_radius_m: PositiveFloat = Field(description="radius of peak force (m)")
+    center: Point = Field(description="vortex centre (m)")
+    strength_N: float = num(..., -MAX_FORCE_N, MAX_FORCE_N, "N",
+                            "peak tangential force; > 0 counter-clockwise")
+    core_radius_m: float = num(..., 1e-3, MAX_COORD_M, "m", "radius of peak force")
 
 
 class GridComponent(_Component):
     """A gridded field from a ``.npy`` file of shape (ny, nz, 2), bilinear in between."""
 
     type: Literal["grid"]
-    path: str = Field(description=".npy file (relative paths: to the scenario file)")
-    origin: Vec2 = Field(description="(y, z) of the first sample (m)")
-    spacing_m: PositiveFloat = Field(description="sample spacing (m)")
+    path: str = Field(max_length=4096,
+                      description=".npy file (relative paths: to the scenario file); a finite "
+                      f"(ny, nz, 2) array of forces in [-{MAX_FORCE_N:g}, {MAX_FORCE_N:g}] N")
+    origin: Point = Field(description="(y, z) of the first sample (m)")
+    spacing_m: float = num(..., 1e-3, MAX_COORD_M, "m", "sample spacing")
 
 
 Component = Annotated[
@@ -224,14 +260,15 @@ Component = Annotated[
 class FieldConfig(_Model):
     """A disturbance field as a sum of components."""
 
-    components: list[Component] = Field(default_factory=list)
+    components: list[Component] = Field(default_factory=list, max_length=100,
+                                        description="at most 100 components")
 
 
 class NoiseRegion(_Model):
     """A rectangle where the process noise Sigma_w is multiplied (Sect. 4: centre 3x)."""
 
     rect: Rect
-    multiplier: PositiveFloat = Field(description="factor on Sigma_w inside the rectangle")
+    multiplier: float = num(..., 1e-3, 1e3, "", "factor on Sigma_w inside the rectangle")
 
 
 class BeliefConfig(_Model):
@@ -241,65 +278,67 @@ class BeliefConfig(_Model):
         default_factory=FieldConfig,
         description="prior mean of the disturbance, as field components (empty: zero)",
     )
-    prior_std_N: PositiveFloat = Field(1.0, description="prior std per axis in every cell (N)")
-    process_noise_N2_per_s: PositiveFloat = Field(
-        0.01, description="Sigma_w per axis: variance growth rate of every cell (N^2/s)"
+    prior_std_N: float = num(1.0, 1e-3, MAX_FORCE_N, "N", "prior std per axis in every cell")
+    process_noise_N2_per_s: float = num(
+        0.01, 1e-6, 100.0, "N^2/s", "Sigma_w per axis: variance growth rate of every cell"
     )
     process_noise_regions: list[NoiseRegion] = Field(
-        default_factory=list, description="regions where Sigma_w is multiplied"
+        default_factory=list, max_length=100,
+        description="regions where Sigma_w is multiplied (at most 100)"
     )
-    measurement_noise_std_N: PositiveFloat = Field(
-        0.3, description="std per axis of one observation's noise R, used by the filter (N)"
+    measurement_noise_std_N: float = num(
+        0.3, 1e-3, MAX_FORCE_N, "N", "std per axis of one observation's noise R, used by the "
+        "filter"
     )
-    measurement_rate_hz: PositiveFloat = Field(10.0, description="observations per second")
+    measurement_rate_hz: float = num(10.0, 0.01, 1000.0, "Hz",
+                                     "observations per second (at most one per mission.dt_s)")
 
 
 class VehicleConfig(_Model):
     """2-D quadrotor in the y-z plane and its backstepping controller (eq. 1)."""
 
-    mass_kg: PositiveFloat = 0.5
-    inertia_kgm2: PositiveFloat = 0.0025
-    kp: PositiveFloat = Field(4.0, description="position gain (N/m)")
-    kv: PositiveFloat = Field(3.0, description="velocity gain (N s/m)")
-    kR: PositiveFloat = Field(0.5, description="attitude gain (N m/rad)")
-    kOmega: PositiveFloat = Field(0.06, description="attitude-rate gain (N m s/rad)")
-    max_thrust_N: PositiveFloat = Field(9.0, description="thrust limit (N)")
-    max_moment_Nm: PositiveFloat = Field(0.5, description="|moment| limit (N m)")
-    max_pitch_rad: PositiveFloat = Field(0.6, description="pitch beyond which a plan is infeasible")
-    radius_m: PositiveFloat = Field(0.2, description="vehicle radius (m); obstacles are inflated")
-    sensor_noise_std_N: NonNegFloat = Field(
-        0.1, description="std per axis of the force sensor's noise (N), in the simulation"
+    mass_kg: float = num(0.5, 0.01, 100.0, "kg", "vehicle mass")
+    inertia_kgm2: float = num(0.0025, 1e-6, 100.0, "kg m^2", "moment of inertia about the x axis")
+    kp: float = num(4.0, 1e-3, 1e4, "N/m", "position gain")
+    kv: float = num(3.0, 1e-3, 1e4, "N s/m", "velocity gain")
+    kR: float = num(0.5, 1e-6, 1e4, "N m/rad", "attitude gain")
+    kOmega: float = num(0.06, 1e-6, 1e4, "N m s/rad", "attitude-rate gain")
+    max_thrust_N: float = num(9.0, 0.01, 1e4, "N", "thrust limit (must exceed the weight)")
+    max_moment_Nm: float = num(0.5, 1e-4, 1e3, "N m", "|moment| limit")
+    max_pitch_rad: float = num(0.6, 0.01, 1.5, "rad", "pitch beyond which a plan is infeasible")
+    radius_m: float = num(0.2, 0.01, 10.0, "m", "vehicle radius; obstacles are inflated by it")
+    sensor_noise_std_N: float = num(
+        0.1, 0.0, MAX_FORCE_N, "N", "std per axis of the force sensor's noise, in the simulation"
     )
 
 
 class TeamConfig(_Model):
-    starts: list[Vec2] = Field(min_length=1, description="one start position per vehicle (m)")
+    starts: list[Point] = Field(min_length=1, max_length=100,
+                                description="one start position per vehicle (m), 1 to 100")
 
 
 class Target(_Model):
-    position: Vec2 = Field(description="target location (m)")
+    position: Point = Field(description="target location (m)")
     name: Label = None
 
 
 class RoutingConfig(_Model):
     """Top level: navigation graph and assignment router (Sects. 2.2, 3.1, 3.3)."""
 
-    k_nearest: StrictInt = Field(
-        4, ge=1, description="edges from each vertex to its k nearest targets"
+    k_nearest: StrictInt = num(
+        4, 1, 100, "", "edges from each vertex to its k nearest targets (< number of targets)"
     )
-    beta: NonNegFloat = Field(
-        1.0,
-        description="weight of the cost map in the traversal cost "
-        "|c_a - c_b| (1 + beta (m_a + m_b) / 2), 1/N; shared by routing and the global planner",
+    beta: float = num(
+        1.0, 0.0, 1e3, "1/N", "weight of the cost map in the traversal cost "
+        "|c_a - c_b| (1 + beta (m_a + m_b) / 2); shared by routing and the global planner",
     )
-    delta: NonNegFloat = Field(
-        20.0, description="vertex weight delta of Sect. 3.1, scaled by lambda_i (cost units)"
+    delta: float = num(
+        20.0, 0.0, 1e6, "cost units", "vertex weight delta of Sect. 3.1, scaled by lambda_i"
     )
     backend: Literal["assignment", "ortools"] = "assignment"
-    ortools_time_limit_s: PositiveFloat = 1.0
-    visit_radius_m: PositiveFloat = Field(
-        0.25,
-        description="a target is visited within this distance of its cell centre (m); "
+    ortools_time_limit_s: float = num(1.0, 0.01, 3600.0, "s", "OR-Tools search time per event")
+    visit_radius_m: float = num(
+        0.25, 1e-3, 50.0, "m", "a target is visited within this distance of its cell centre; "
         "at most half the cell size, so a visit observes the target's cell",
     )
 
@@ -307,31 +346,34 @@ class RoutingConfig(_Model):
 class CLRRTConfig(_Model):
     """Closed-loop RRT local planner (Kuwata et al. 2009)."""
 
-    expansions: StrictInt = Field(
-        200, ge=1, description="expansions per replan (deterministic budget)"
+    expansions: StrictInt = num(
+        200, 1, 100_000, "", "expansions per replan (deterministic budget)"
     )
-    batch_size: StrictInt = Field(50, ge=1, description="expansions simulated at once")
-    wall_clock_budget_s: PositiveFloat | None = Field(
-        None, description="optional time budget per replan (s); not deterministic"
+    batch_size: StrictInt = num(50, 1, 10_000, "", "expansions simulated at once")
+    wall_clock_budget_s: float | None = num(
+        None, 1e-3, 60.0, "s", "optional time budget per replan; not deterministic"
     )
-    horizon_s: PositiveFloat = Field(3.0, description="how far ahead the local goal lies (s)")
-    sample_std_m: PositiveFloat = Field(1.0, description="spread of samples around the global path")
-    rollout_dt_s: PositiveFloat = Field(0.05, description="integration step of branch rollouts (s)")
-    max_saturation_s: NonNegFloat = Field(
-        0.5, description="longest time thrust may sit at a limit in a feasible branch (s)"
+    horizon_s: float = num(3.0, 0.1, 600.0, "s", "how far ahead the local goal lies")
+    sample_std_m: float = num(1.0, 1e-3, MAX_COORD_M, "m",
+                              "spread of samples around the global path")
+    rollout_dt_s: float = num(0.05, 1e-3, 0.1, "s", "integration step of branch rollouts")
+    max_saturation_s: float = num(
+        0.5, 0.0, 600.0, "s", "longest time thrust may sit at a limit in a feasible branch"
     )
-    segment_s: PositiveFloat = Field(
-        1.0, description="longest straight reference segment of one expansion (s at nominal speed)"
+    segment_s: float = num(
+        1.0, 0.01, 60.0, "s at nominal speed",
+        "longest straight reference segment of one expansion"
     )
-    clearance_m: NonNegFloat = Field(
-        0.25, description="safety margin: least gap between a branch's body and an obstacle or "
-        "wall (m); a root inside it may only move away. 0.25: above the 99th percentile of "
-        "the tracking error on `paper` (0.15-0.20 m) and <= visit_radius_m (targets reachable)"
+    clearance_m: float = num(
+        0.25, 0.0, 10.0, "m", "safety margin: least gap between a branch's body and an "
+        "obstacle or wall; a root inside it may only move away. 0.25: above the 99th "
+        "percentile of the tracking error on `paper` (0.15-0.20 m) and <= visit_radius_m "
+        "(targets reachable)"
     )
-    separation_m: NonNegFloat = Field(
-        0.7, description="least distance between a branch and another vehicle's committed "
-        "predicted trajectory (m, centre to centre). 0.7: two radii (0.4) + sqrt(2) x the "
-        "99th-percentile tracking error (0.2 m) of two independent vehicles"
+    separation_m: float = num(
+        0.7, 0.0, 100.0, "m", "least distance between a branch and another vehicle's "
+        "committed predicted trajectory (centre to centre). 0.7: two radii (0.4) + sqrt(2) x "
+        "the 99th-percentile tracking error (0.2 m) of two independent vehicles"
     )
 
 
@@ -341,17 +383,17 @@ class PlanningConfig(_Model):
     disturbance_aware: StrictBool = Field(
         True, description="false: both planners assume zero disturbance and a zero cost map"
     )
-    nominal_speed_mps: PositiveFloat = 1.0
-    max_accel_mps2: PositiveFloat = 1.0
+    nominal_speed_mps: float = num(1.0, 0.01, 100.0, "m/s", "cruise speed of the plans")
+    max_accel_mps2: float = num(1.0, 0.01, 100.0, "m/s^2", "acceleration limit of the plans")
     clrrt: CLRRTConfig = Field(default_factory=CLRRTConfig)
 
 
 class MissionConfig(_Model):
-    duration_s: PositiveFloat = 600.0
-    dt_s: PositiveFloat = Field(0.01, description="simulation step of the true dynamics (s)")
-    replan_period_s: PositiveFloat = Field(0.5, description="CL-RRT replan period (s)")
-    record_period_s: PositiveFloat = Field(0.5, description="time-series sampling period (s)")
-    seed: StrictInt = Field(0, ge=0)
+    duration_s: float = num(600.0, 0.0, 1e7, "s", "simulated time (>= dt_s)", gt=True)
+    dt_s: float = num(0.01, 1e-4, 0.05, "s", "simulation step of the true dynamics (RK4)")
+    replan_period_s: float = num(0.5, 1e-4, 3600.0, "s", "CL-RRT replan period (>= dt_s)")
+    record_period_s: float = num(0.5, 1e-4, 1e5, "s", "time-series sampling period")
+    seed: StrictInt = num(0, 0, 2**32 - 1, "", "seed of every random stream of the run")
 
 
 class Scenario(_Model):
@@ -367,9 +409,10 @@ class Scenario(_Model):
     belief: BeliefConfig = Field(default_factory=BeliefConfig)
     vehicle: VehicleConfig = Field(default_factory=VehicleConfig)
     team: TeamConfig
-    targets: list[Target] = Field(min_length=1)
-    tour: list[int] | None = Field(
-        None, description="manual tour: a permutation of target indices (tour strategy)"
+    targets: list[Target] = Field(min_length=1, max_length=500, description="1 to 500 targets")
+    tour: list[Annotated[StrictInt, Field(ge=0, le=499)]] | None = Field(
+        None, max_length=500,
+        description="manual tour: a permutation of target indices (tour strategy)"
     )
     routing: RoutingConfig = Field(default_factory=RoutingConfig)
     planning: PlanningConfig = Field(default_factory=PlanningConfig)
@@ -571,11 +614,14 @@ def _apply_raw_overrides(data: dict, overrides: Iterable[str]) -> dict:
 
 
 # pydantic puts union member tags in error locations; they are not field names
-_UNION_TAGS = frozenset({"uniform", "jet", "vortex", "grid", "float", "tuple[float, float]"})
+_UNION_TAGS = frozenset({"uniform", "jet", "vortex", "grid", "float", "tuple[float, float]",
+                         "constrained-float", "function-after[_check_label(), str]",
+                         "function-after[_check_label(), nullable[str]]"})
 
 
 def scenario_error_from(
-    exc: ValidationError, note: str = "", union_tags: frozenset[str] = frozenset()
+    exc: ValidationError, note: str = "", union_tags: frozenset[str] = frozenset(),
+    model: type[BaseModel] | None = None,
 ) -> ScenarioError:
     """The first error of a pydantic ``ValidationError`` as a one-line :class:`ScenarioError`
     (field path without the ``union_tags`` pydantic inserts, reason, the offending scalar
@@ -591,10 +637,52 @@ def scenario_error_from(
     if err["type"] not in ("extra_forbidden", "missing") and scalar_input:
         msg = f"{msg} (got {got!r})"
     path = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p in union_tags))
+    if err["type"] in _BOUND_ERRORS and model is not None:
+        allowed = _allowed_range(model, err["loc"])
+        if allowed:
+            msg = f"{msg}; allowed {allowed}"
     return ScenarioError(path, f"{msg} [{note}]" if note else msg)
 
 
-def _validate(data: Any, base_dir: Path | None) -> Scenario:
+_BOUND_ERRORS = frozenset({"greater_than", "greater_than_equal", "less_than", "less_than_equal"})
+_RANGE_TEXT = re.compile(r"range [\[(][^\])]*[\])][^;]*$")
+
+
+def _inner_models(annotation: Any) -> list[type[BaseModel]]:
+    """The pydantic models named anywhere inside a type annotation."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for arg in typing.get_args(annotation) for m in _inner_models(arg)]
+
+
+def _allowed_range(model: type[BaseModel], loc: tuple) -> str | None:
+    """The "range [lo, hi] unit" of the field at ``loc`` from its description, if any."""
+    info = None
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        candidates = [model, *_inner_models(info.annotation)] if info is not None else [model]
+        match = [m for m in candidates if part in m.model_fields]
+        tagged = [m for m in candidates if getattr(m.model_fields.get("type"), "annotation",
+                                                   None) == Literal[part]]
+        if tagged:
+            model, info = tagged[0], None
+            continue
+        if not match:
+            return None if info is None else _range_of(info)
+        model, info = match[0], match[0].model_fields[part]
+        inner = _inner_models(info.annotation)
+        if inner:
+            model = inner[0]
+    return None if info is None else _range_of(info)
+
+
+def _range_of(info) -> str | None:
+    found = _RANGE_TEXT.search(info.description or "")
+    return found.group(0) if found else None
+
+
+def _validate(data: Any, base_dir: Path | None, budget: Budget = DEFAULT_BUDGET) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(
             "", f"a scenario must be a mapping of sections, got {type(data).__name__}"
@@ -602,9 +690,9 @@ def _validate(data: Any, base_dir: Path | None) -> Scenario:
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
-        raise scenario_error_from(exc, union_tags=_UNION_TAGS) from None
+        raise scenario_error_from(exc, union_tags=_UNION_TAGS, model=Scenario) from None
     scenario = _resolve_paths(scenario, base_dir)
-    check_consistency(scenario)
+    check_consistency(scenario, budget)
     return scenario
 
 
@@ -623,8 +711,10 @@ def _resolve_paths(scenario: Scenario, base_dir: Path | None) -> Scenario:
     return Scenario.model_validate(data) if changed else scenario
 
 
-def check_consistency(s: Scenario) -> None:
-    """Checks across fields that the schema alone cannot express.
+def check_consistency(s: Scenario, budget: Budget = DEFAULT_BUDGET) -> None:
+    """Checks across fields that the schema alone cannot express: whole cells, vehicle
+    stability, the resource budget (before the grid is allocated), points inside the
+    bounds and outside obstacles, reachability, counts, periods, grid field files.
 
     Raises
     ------
@@ -675,6 +765,10 @@ def check_consistency(s: Scenario) -> None:
         if not (b.y_min <= ob.y_min and ob.y_max <= b.y_max and b.z_min <= ob.z_min
                 and ob.z_max <= b.z_max):
             raise ScenarioError(f"world.obstacles.{i}", "obstacle lies (partly) outside the bounds")
+    try:
+        check_budget(s, budget)  # pure arithmetic: nothing is allocated before it passes
+    except BudgetError as exc:
+        raise ScenarioError(exc.field, exc.reason) from None
     grid = world_grid(s.world)
     occupied = occupancy_grid(grid, s.world.obstacles, v.radius_m)
 
@@ -727,6 +821,14 @@ def check_consistency(s: Scenario) -> None:
     if mission.dt_s > 0.05:
         raise ScenarioError(
             "mission.dt_s", f"{mission.dt_s:g} s is too coarse for RK4 here (<= 0.05)"
+        )
+    if mission.record_period_s < mission.dt_s:
+        raise ScenarioError("mission.record_period_s", "must be >= mission.dt_s")
+    if s.belief.measurement_rate_hz * mission.dt_s > 1 + 1e-9:
+        raise ScenarioError(
+            "belief.measurement_rate_hz",
+            f"{s.belief.measurement_rate_hz:g} Hz is more than one observation per "
+            f"mission.dt_s ({1 / mission.dt_s:g} Hz)",
         )
     if mission.replan_period_s < mission.dt_s:
         raise ScenarioError("mission.replan_period_s", "must be >= mission.dt_s")
@@ -791,13 +893,16 @@ def _check_grid_file(path_field: str, path: str) -> None:
         )
 
 
-def apply_overrides(scenario: Scenario, overrides: Iterable[str]) -> Scenario:
-    """A copy of ``scenario`` with dotted ``key=value`` overrides applied and re-validated."""
+def apply_overrides(scenario: Scenario, overrides: Iterable[str],
+                    budget: Budget = DEFAULT_BUDGET) -> Scenario:
+    """A copy of ``scenario`` with dotted ``key=value`` overrides applied and re-validated
+    (against ``budget``)."""
     data = scenario.model_dump(mode="json")
-    return _validate(_apply_raw_overrides(data, overrides), None)
+    return _validate(_apply_raw_overrides(data, overrides), None, budget)
 
 
-def load_scenario(name_or_path: str | Path, overrides: Iterable[str] = ()) -> Scenario:
+def load_scenario(name_or_path: str | Path, overrides: Iterable[str] = (),
+                  budget: Budget = DEFAULT_BUDGET) -> Scenario:
     """Load, override and validate a scenario.
 
     Parameters
@@ -809,6 +914,9 @@ def load_scenario(name_or_path: str | Path, overrides: Iterable[str] = ()) -> Sc
         Dotted ``key=value`` strings, values parsed as YAML, e.g.
         ``["mission.duration_s=120", "planning.disturbance_aware=false",
         "team.starts.0=[1, 2]"]``.
+    budget
+        The memory and wall-time budget the scenario must fit (:mod:`windward.budget`;
+        default 8 GiB and 12 h), checked before anything is allocated.
 
     Returns
     -------
@@ -835,4 +943,4 @@ def load_scenario(name_or_path: str | Path, overrides: Iterable[str] = ()) -> Sc
             "", f"a scenario must be a mapping of sections, got {type(data).__name__}"
         )
     data = _apply_raw_overrides(data, overrides)
-    return _validate(data, base_dir)
+    return _validate(data, base_dir, budget)

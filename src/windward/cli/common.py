@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["EXIT_BAD_INPUT", "UsageError", "Progress", "configure_logging", "load", "add_set",
-           "check_duration", "check_seed", "check_workers", "check_out_dir", "out_file",
-           "parse_strategies", "seeds_arg"]
+           "check_duration", "check_seed", "check_workers", "add_budget", "budget_arg",
+           "check_out_dir", "out_file", "parse_strategies", "seeds_arg"]
 
 EXIT_BAD_INPUT = 2
 
@@ -82,11 +82,16 @@ def configure_logging(verbose: bool) -> None:
     logging.getLogger("windward").setLevel(floor)
 
 
-def load(args: argparse.Namespace):
-    """The scenario named by ``args.scenario`` with ``args.set`` overrides."""
+def load(args: argparse.Namespace, extra: tuple[str, ...] = ()):
+    """The scenario named by ``args.scenario`` with ``args.set`` overrides, then ``extra``
+    overrides, checked against the budget scaled by ``args.budget`` (if the command has
+    the option)."""
+    from windward.budget import DEFAULT_BUDGET
     from windward.scenario import load_scenario
 
-    return load_scenario(args.scenario, getattr(args, "set", None) or ())
+    budget = DEFAULT_BUDGET.scaled(getattr(args, "budget", 1.0) or 1.0)
+    overrides = [*(getattr(args, "set", None) or ()), *extra]
+    return load_scenario(args.scenario, overrides, budget=budget)
 
 
 def add_set(p: argparse.ArgumentParser) -> None:
@@ -119,22 +124,62 @@ def parse_strategies(text: str) -> list[str]:
     return names
 
 
+MAX_SEED = 2**32 - 1  # the schema's bound on mission.seed (and the sweeps' seeds)
+MAX_DURATION_S = 1e7  # the schema's bound on mission.duration_s (about 116 days)
+MAX_BUDGET_FACTOR = 1000.0
+
+
+def max_workers() -> int:
+    """The most worker processes a local run may start: 4 per core."""
+    import os
+
+    return 4 * (os.cpu_count() or 1)
+
+
 def check_duration(value: float | None) -> None:
-    """``--duration``: a positive finite number of seconds, or absent."""
-    if value is not None and not (value > 0 and value < float("inf")):
-        raise UsageError(f"--duration: must be a positive number of seconds, got {value}")
+    """``--duration``: a finite number of seconds in (0, 1e7], or absent."""
+    if value is not None and not (0 < value <= MAX_DURATION_S):
+        raise UsageError(
+            f"--duration: must be a number of seconds in (0, {MAX_DURATION_S:g}], got {value}")
 
 
 def check_seed(value: int | None, flag: str = "--seed") -> None:
-    """``--seed``: a non-negative integer (numpy's SeedSequence takes no negative entropy)."""
-    if value is not None and value < 0:
-        raise UsageError(f"{flag}: must be a non-negative integer, got {value}")
+    """``--seed``: an integer in [0, 2**32 - 1] (numpy's SeedSequence takes no negative
+    entropy; the schema's mission.seed and the sweeps' seeds have the same range)."""
+    if value is not None and not 0 <= value <= MAX_SEED:
+        raise UsageError(f"{flag}: must be an integer in [0, {MAX_SEED}], got {value}")
 
 
 def check_workers(value: int | None) -> None:
-    """``--workers``: at least one, or absent."""
-    if value is not None and value < 1:
-        raise UsageError(f"--workers: must be >= 1, got {value}")
+    """``--workers``: in [1, 4 x the cores], or absent (more processes than that only
+    thrash the machine)."""
+    if value is not None and not 1 <= value <= max_workers():
+        raise UsageError(f"--workers: must be in [1, {max_workers()}] (4 per core), "
+                         f"got {value}")
+
+
+def budget_arg(text: str) -> float:
+    """``--budget FACTOR``: a number in (0, 1000] that scales the resource budget."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0 < value <= MAX_BUDGET_FACTOR:
+        raise argparse.ArgumentTypeError(f"must be in (0, {MAX_BUDGET_FACTOR:g}], got {text}")
+    return value
+
+
+def add_budget(p: argparse.ArgumentParser) -> None:
+    """The ``--budget FACTOR`` option: scales the memory and wall-time budget that
+    validation checks a scenario against (see :mod:`windward.budget`)."""
+    from windward.budget import DEFAULT_BUDGET
+
+    p.add_argument(
+        "--budget", type=budget_arg, default=1.0, metavar="FACTOR",
+        help=f"scale the resource budget a scenario must fit (default 1: "
+        f"{DEFAULT_BUDGET.memory_bytes / 2**30:g} GiB of memory and "
+        f"{DEFAULT_BUDGET.wall_s / 3600:g} h of estimated wall time per mission)",
+    )
 
 
 def check_out_dir(path: Path) -> Path:

@@ -13,6 +13,7 @@ from pathlib import Path
 from windward.cli.common import (
     Progress,
     UsageError,
+    add_budget,
     add_set,
     check_duration,
     check_out_dir,
@@ -92,4 +93,5 @@ def add_commands(sub) -> None:
                    help="the run directory itself (must not exist or be empty)")
     p.add_argument("--no-figures", action="store_true", help="skip figures and the replay")
     add_set(p)
+    add_budget(p)
     p.set_defaults(func=cmd_run)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 
-from windward.cli.common import add_set, check_seed, load, out_file
+from windward.cli.common import add_budget, add_set, check_seed, load, out_file
 
 __all__ = ["add_commands"]
 
@@ -79,6 +79,7 @@ def add_commands(sub) -> None:
                        "summary line, or exit 2 and one line naming the offending field.")
     p.add_argument("scenario", metavar="SCENARIO")
     add_set(p)
+    add_budget(p)
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("schema", help="print the JSON Schema of scenario files",
@@ -100,6 +101,7 @@ def add_commands(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed for --what plan (default 0)")
     p.add_argument("--out", metavar="FILE", help="PNG file to write (default NAME-WHAT.png)")
     add_set(p)
+    add_budget(p)
     p.set_defaults(func=cmd_show)
 
 
