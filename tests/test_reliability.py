@@ -397,3 +397,99 @@ def test_more_observations_than_ticks_is_rejected():
     err = rejected("belief.measurement_rate_hz", "crossing", ["belief.measurement_rate_hz=500"])
     assert "mission.dt_s" in str(err)
     rejected("mission.record_period_s", "crossing", ["mission.record_period_s=0.001"])
+
+
+# --------------------------------------------------------------------------- 4. reachability
+
+WALLED = ["world.obstacles=[{y_min: 17, y_max: 19.5, z_min: 4, z_max: 4.5}, "
+          "{y_min: 17, y_max: 19.5, z_min: 6, z_max: 6.5}, "
+          "{y_min: 17, y_max: 17.5, z_min: 4, z_max: 6.5}, "
+          "{y_min: 19, y_max: 19.5, z_min: 4, z_max: 6.5}]"]
+
+
+@pytest.mark.parametrize("strategy", ["adaptive", "random", "tour"])
+def test_example_walled_in_target_is_rejected_by_validate_and_run(strategy, tmp_path):
+    """A target walled in by obstacles: validate said ok, run crashed with NoRouteError
+    (adaptive, random) or hovered and exited 0 (tour)."""
+    args = ["--set", WALLED[0]]
+    line = one_line(run_cli("validate", "crossing", *args), 2, "targets.0.position",
+                    "team.starts.0")
+    assert "cannot be reached" in line
+    one_line(run_cli("run", "crossing", "--strategy", strategy, "--duration", "1",
+                     "--out", str(tmp_path / "r"), *args), 2, "targets.0.position")
+    assert not (tmp_path / "r").exists()
+
+
+def test_example_stacked_starts_are_rejected():
+    """``team.starts=[[1,5],[1,5],[1,5]]`` on paper: accepted, separation 0.00 m reported."""
+    err = rejected("team.starts.1", "paper", ["team.starts=[[1,5],[1,5],[1,5]]"])
+    assert "team.starts.0" in str(err) and "0.65 m" in str(err)
+
+
+def test_starts_just_beyond_the_least_distance_are_accepted():
+    s = load_scenario("paper", ["team.starts=[[1,5],[1.66,5],[10,1]]"])
+    assert s.n_vehicles == 3
+    rejected("team.starts.1", "paper", ["team.starts=[[1,5],[1.64,5],[10,1]]"])
+
+
+def _independent_reachable(s) -> bool:
+    """Oracle: networkx connectivity of the 8-connected free grid with the no-corner-
+    cutting rule, built here cell by cell (not the router's arrays, not ndimage)."""
+    import networkx as nx
+
+    from windward.geometry import occupancy_grid, world_grid
+
+    grid = world_grid(s.world)
+    free = ~occupancy_grid(grid, s.world.obstacles, s.vehicle.radius_m)
+    ny, nz = free.shape
+    g = nx.Graph()
+    for y in range(ny):
+        for z in range(nz):
+            if not free[y, z]:
+                continue
+            g.add_node((y, z))
+            for dy, dz in ((1, 0), (0, 1), (1, 1), (1, -1)):
+                y2, z2 = y + dy, z + dz
+                if not (0 <= y2 < ny and 0 <= z2 < nz) or not free[y2, z2]:
+                    continue
+                if dy and dz and not (free[y2, z] and free[y, z2]):
+                    continue
+                g.add_edge((y, z), (y2, z2))
+    cells = [tuple(grid.cell_of(p)) for p in [*s.team.starts, *(t.position for t in s.targets)]]
+    return all(nx.has_path(g, cells[0], c) for c in cells[1:])
+
+
+def test_reachability_agrees_with_an_independent_graph_search():
+    """Random walls on a 6 x 4 m world: validate accepts exactly the scenarios in which
+    every target is connected to every start in the oracle's graph."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    rect = st.tuples(st.integers(0, 11), st.integers(0, 7), st.integers(1, 12), st.integers(1, 8))
+
+    @settings(max_examples=60, deadline=None)
+    @given(st.lists(rect, min_size=1, max_size=5))
+    def check(rects):
+        obstacles = [{"y_min": a * 0.5, "y_max": min(6.0, (a + w) * 0.5),
+                      "z_min": b * 0.5, "z_max": min(4.0, (b + h) * 0.5)} for a, b, w, h in rects]
+        obstacles = [o for o in obstacles if o["y_max"] > o["y_min"] and o["z_max"] > o["z_min"]]
+        data = {"name": "walls", "world": {"bounds": {"y_min": 0, "y_max": 6, "z_min": 0,
+                                                      "z_max": 4}, "obstacles": obstacles},
+                "team": {"starts": [[0.75, 0.75]]},
+                "targets": [{"position": [5.25, 3.25]}, {"position": [5.25, 0.75]}],
+                "routing": {"k_nearest": 1}}
+        text = yaml.safe_dump(data)
+        from windward.scenario import Scenario, check_consistency
+
+        try:
+            scenario = Scenario.model_validate(yaml.safe_load(text))
+            check_consistency(scenario)
+        except ScenarioError as exc:
+            if "cannot be reached" in str(exc):
+                assert not _independent_reachable(scenario), str(exc)
+            return  # a point inside an obstacle: another rule
+        except ValueError:
+            return
+        assert _independent_reachable(scenario)
+
+    check()

@@ -621,6 +621,8 @@ def check_consistency(s: Scenario, budget: Budget = DEFAULT_BUDGET) -> None:
         check_point(f"targets.{i}.position", t.position)
     for i, p in enumerate(s.team.starts):
         check_point(f"team.starts.{i}", p)
+    check_starts_apart(s)
+    check_reachable(s, grid, occupied)
     n, m = s.n_vehicles, len(s.targets)
     if n > m:
         raise ScenarioError("team.starts", f"{n} vehicles but only {m} targets (need n <= m)")
@@ -664,6 +666,62 @@ def check_consistency(s: Scenario, budget: Budget = DEFAULT_BUDGET) -> None:
         for i, comp in enumerate(comps):
             if comp.type == "grid":
                 check_grid_file(f"{section}.components.{i}.path", comp.path)
+
+
+def check_starts_apart(s: Scenario) -> None:
+    """Starts at least two vehicle radii plus ``planning.clrrt.clearance_m`` apart (centre
+    to centre): two vehicles that start closer already collide or break the margin.
+
+    Raises
+    ------
+    ScenarioError
+        At ``team.starts.J`` naming the start ``I`` it is too close to.
+    """
+    least = 2 * s.vehicle.radius_m + s.planning.clrrt.clearance_m
+    starts = s.team.starts
+    for j in range(1, len(starts)):
+        for i in range(j):
+            d = math.dist(starts[i], starts[j])
+            if d < least:
+                raise ScenarioError(
+                    f"team.starts.{j}",
+                    f"({starts[j][0]:g}, {starts[j][1]:g}) is {d:.3g} m from team.starts.{i}; "
+                    f"starts must be >= 2 x vehicle.radius_m + planning.clrrt.clearance_m = "
+                    f"{least:g} m apart",
+                )
+
+
+def check_reachable(s: Scenario, grid, occupied) -> None:
+    """Every target reachable from every start through free cells (4-connected: the
+    router's 8-connected grid takes a diagonal step only past two free cells, so its
+    components are the same). Connected components by ``scipy.ndimage.label``, an
+    implementation independent of the router's Dijkstra.
+
+    Raises
+    ------
+    ScenarioError
+        At ``targets.J.position`` naming the first start it cannot be reached from.
+    """
+    import numpy as np
+    from scipy import ndimage
+
+    labels, _ = ndimage.label(~np.asarray(occupied, dtype=bool))
+    start_cells = grid.cell_of(np.array(s.team.starts, dtype=float))
+    target_cells = grid.cell_of(np.array([t.position for t in s.targets], dtype=float))
+    start_label = labels[start_cells[:, 0], start_cells[:, 1]]
+    target_label = labels[target_cells[:, 0], target_cells[:, 1]]
+    for j, lab in enumerate(target_label):
+        cut = np.flatnonzero(start_label != lab)
+        if len(cut):
+            i = int(cut[0])
+            t = s.targets[j]
+            label = f" {t.name!r}" if t.name else ""
+            raise ScenarioError(
+                f"targets.{j}.position",
+                f"target {j}{label} at ({t.position[0]:g}, {t.position[1]:g}) cannot be reached "
+                f"from team.starts.{i} ({s.team.starts[i][0]:g}, {s.team.starts[i][1]:g}): "
+                "obstacles (inflated by vehicle.radius_m) wall it off",
+            )
 
 
 def apply_overrides(scenario: Scenario, overrides: Iterable[str],
