@@ -493,3 +493,175 @@ def test_reachability_agrees_with_an_independent_graph_search():
         assert _independent_reachable(scenario)
 
     check()
+
+
+# --------------------------------------------------------------------------- 9. the record
+
+WALL_CLOCK = ("wall_time_s", "real_time_factor")
+
+
+def _comparable(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in WALL_CLOCK and not k.startswith("time_")}
+
+
+def test_example_the_record_reproduces_the_run(tmp_path, capsys):
+    """``run --seed 5 --duration 3`` recorded seed 0 and duration 40; the recorded
+    scenario must rerun to the same summary (wall-clock fields aside)."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert main(["run", "crossing", "--seed", "5", "--duration", "3", "--no-figures",
+                 "--set", "planning.clrrt.expansions=60", "--out", str(first)]) == 0
+    recorded = yaml.safe_load((first / "scenario.yaml").read_text())
+    assert recorded["mission"]["seed"] == 5 and recorded["mission"]["duration_s"] == 3.0
+    assert recorded["planning"]["clrrt"]["expansions"] == 60
+    assert main(["run", str(first / "scenario.yaml"), "--no-figures", "--out", str(second)]) == 0
+    a = json.loads((first / "summary.json").read_text())
+    b = json.loads((second / "summary.json").read_text())
+    assert a["seed"] == 5 and a["sim_time_s"] == pytest.approx(3.0)
+    assert _comparable(a) == _comparable(b)
+    assert a["status"] == "completed"
+
+
+# --------------------------------------------------------------------------- 8. write failures
+
+
+def test_example_out_under_proc_is_refused_before_the_mission(capsys):
+    """``run crossing --out /proc/x`` gave a traceback after the mission, results gone:
+    now the directory is probed first (exit 2, nothing simulated)."""
+    if not Path("/proc").is_dir():
+        pytest.skip("no /proc")
+    assert main(["run", "crossing", "--duration", "1", "--out", "/proc/x/run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "/proc" in err[0]
+
+
+def test_example_show_to_dev_full_does_not_report_success(capsys):
+    """``show crossing --out /dev/full`` printed "wrote /dev/full" and exited 0."""
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full")
+    assert main(["show", "crossing", "--out", "/dev/full"]) == 2
+    captured = capsys.readouterr()
+    assert "wrote" not in captured.out and "/dev/full" in captured.err
+    assert Path("/dev/full").is_char_device()
+
+
+def test_atomic_replace_never_replaces_a_device(tmp_path):
+    from windward.io import write_atomic
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    with pytest.raises(OSError, match="not a regular file"):
+        write_atomic(fifo, "x")
+    assert fifo.is_fifo() and [p.name for p in tmp_path.iterdir()] == ["pipe"]
+
+
+def test_out_symlink_is_refused(tmp_path, capsys):
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    assert main(["run", "crossing", "--duration", "1", "--out", str(tmp_path / "link")]) == 2
+    assert "symbolic link" in capsys.readouterr().err
+
+
+def _run_then(monkeypatch, sabotage):
+    """Run missions as usual, then call ``sabotage()`` before the run directory is written."""
+    from windward.sim.mission import Mission
+
+    real_run = Mission.run
+
+    def run(self, *args, **kwargs):
+        result = real_run(self, *args, **kwargs)
+        sabotage()
+        return result
+
+    monkeypatch.setattr(Mission, "run", run)
+
+
+@pytest.mark.parametrize("failure", ["vanished_parent_is_now_a_file", "disk_full"])
+def test_a_finished_result_survives_a_failed_write(failure, tmp_path, monkeypatch, capsys):
+    """The run directory cannot be written after the mission: one line naming the path
+    and the OS error, exit 1, and summary.json kept where the message says."""
+    import errno
+
+    from windward import io
+
+    parent = tmp_path / "gone"
+    out = parent / "run"
+    if failure == "vanished_parent_is_now_a_file":
+        _run_then(monkeypatch, lambda: parent.write_text("a file where the directory was"))
+    else:  # the first write into the run directory hits ENOSPC
+        real = io.write_atomic
+
+        def full(path, data):
+            if ".partial-" in str(path):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+            return real(path, data)
+
+        monkeypatch.setattr(io, "write_atomic", full)
+    monkeypatch.chdir(tmp_path)
+    code = main(["run", "crossing", "--duration", "1", "--no-figures", "--out", str(out)])
+    assert code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(out) in err[0] and "saved to" in err[0], err
+    kept = Path(err[0].split("saved to ")[1])
+    summary = json.loads(kept.read_text())
+    assert summary["sim_time_s"] == pytest.approx(1.0) and summary["status"] == "completed"
+    assert not out.exists() or not out.is_dir() or not any(out.iterdir())
+
+
+def test_the_summary_is_printed_when_nothing_can_be_written(tmp_path, monkeypatch, capsys):
+    from windward import io
+
+    def refuse(path, data):
+        raise OSError(30, "Read-only file system", str(path))
+
+    monkeypatch.setattr(io, "write_atomic", refuse)
+    assert main(["run", "crossing", "--duration", "1", "--no-figures",
+                 "--out", str(tmp_path / "r")]) == 1
+    captured = capsys.readouterr()
+    assert "printed on stdout" in captured.err and "Read-only file system" in captured.err
+    printed = json.loads(captured.out.strip().splitlines()[-1])
+    assert printed["sim_time_s"] == pytest.approx(1.0)
+
+
+# --------------------------------------------------------------------------- 10. non-finite state
+
+
+def test_a_nan_state_stops_the_run_and_marks_it_failed(tmp_path, monkeypatch, capsys):
+    """A NaN injected in vehicle 0's state at t = 1.5 s (no valid scenario produces one),
+    just before a replan would have choked on it:
+    one line saying what and when, exit 1, summary.json with status failed."""
+    from windward.sim.fleet import Fleet
+
+    real_step = Fleet.step
+
+    def poisoned(self, fs, *args, **kwargs):
+        fs = real_step(self, fs, *args, **kwargs)
+        if fs.t >= 1.5 - 1e-9:
+            fs.x[0, 1] = np.nan
+        return fs
+
+    monkeypatch.setattr(Fleet, "step", poisoned)
+    out = tmp_path / "r"
+    assert main(["run", "crossing", "--duration", "4", "--no-figures", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "vehicle state of vehicle 0" in err[0] and "t = 1.50 s" in err[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["failed_at_s"] == pytest.approx(1.5)
+    assert (out / "scenario.yaml").exists() and not (out / "timeseries.parquet").exists()
+
+
+@pytest.mark.parametrize("where", ["belief", "tracking"])
+def test_check_finite_names_what_broke(where):
+    from windward.sim.health import NonFiniteStateError, check_finite
+    from windward.sim.mission import Mission
+
+    mission = Mission(load_scenario("crossing"))
+    state = mission.initial_state()
+    check_finite(state)  # a fresh state is healthy
+    if where == "belief":
+        state.belief.mean[3, 4, 1] = np.inf
+        match = "belief's mean"
+    else:
+        state.fleet.tracking_error[0] = np.nan
+        match = "tracking error of vehicle 0"
+    with pytest.raises(NonFiniteStateError, match=match):
+        check_finite(state)

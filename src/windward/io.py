@@ -21,6 +21,7 @@ else from windward (the bottom of the layers).
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -40,6 +41,7 @@ __all__ = [
     "check_target_dir",
     "default_run_dir",
     "write_atomic",
+    "rescue_json",
     "temp_sibling",
     "write_json",
     "write_parquet",
@@ -115,8 +117,17 @@ def default_run_dir(root: str | Path, scenario_name: str, strategy: str, seed: i
 
 
 def check_target_dir(path: str | Path) -> Path:
-    """Raise :class:`RunDirError` unless ``path`` can become a new run directory."""
+    """Raise :class:`RunDirError` unless ``path`` can become a new run directory.
+
+    Refused: an existing file, a non-empty directory, a symbolic link (the run would land
+    elsewhere), and a place where a directory cannot actually be created: the nearest
+    existing ancestor is probed by creating and removing a hidden directory, so a
+    read-only file system, ``/proc`` or a foreign directory is found before the mission
+    runs, not after.
+    """
     path = Path(path)
+    if path.is_symlink():
+        raise RunDirError(f"{path} is a symbolic link; give a real directory")
     if path.exists():
         if not path.is_dir():
             raise RunDirError(f"{path} exists and is not a directory")
@@ -128,7 +139,34 @@ def check_target_dir(path: str | Path) -> Path:
         probe = probe.parent
     if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
         raise RunDirError(f"cannot create {path}: {probe} is not a writable directory")
+    trial = probe / f".windward-probe-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    try:
+        trial.mkdir()
+        trial.rmdir()
+    except OSError as exc:
+        raise RunDirError(f"cannot create {path}: {probe}: {exc.strerror or exc}") from None
     return path
+
+
+def rescue_json(data: Any, name: str, places: tuple[str | Path, ...] = ()) -> Path | None:
+    """Write ``data`` as JSON to the first of ``places``, the working directory or the
+    temporary directory that takes it, as ``name`` (made unique); its path, or None.
+
+    For a finished result whose run directory could not be written (full disk, vanished
+    or foreign directory): the caller names the returned path in its error message, or
+    prints the JSON when every place failed.
+    """
+    import tempfile
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    stem = Path(name).stem
+    for place in (*places, Path.cwd(), tempfile.gettempdir()):
+        target = Path(place) / f"{stem}-{stamp}-{uuid.uuid4().hex[:6]}.json"
+        try:
+            return write_json(target, data)
+        except OSError:
+            continue
+    return None
 
 
 @contextlib.contextmanager
@@ -168,6 +206,8 @@ def replacing(path: str | Path) -> Iterator[Path]:
     reader sees the old file or the complete new one, never a truncated one.
     """
     path = Path(path)
+    if path.exists() and not path.is_file():  # never replace a device, pipe or directory
+        raise OSError(errno.EINVAL, "not a regular file, refusing to replace it", str(path))
     tmp = temp_sibling(path)
     try:
         yield tmp

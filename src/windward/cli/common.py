@@ -197,6 +197,9 @@ def out_file(path: str | None, default: str) -> Path:
     out = Path(path or default)
     if out.exists() and out.is_dir():
         raise UsageError(f"--out: {out} is a directory; give a file name")
+    if out.exists() and not out.is_file():
+        raise UsageError(f"--out: {out} is not a regular file (a device or pipe); "
+                         "give a file name")
     parent = out.parent if str(out.parent) else Path(".")
     if parent.exists() and not parent.is_dir():
         raise UsageError(f"--out: {parent} is not a directory")

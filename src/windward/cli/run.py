@@ -27,6 +27,7 @@ __all__ = ["add_commands"]
 def cmd_run(args) -> int:
     from windward.io import default_run_dir
     from windward.routing import STRATEGIES
+    from windward.sim.health import NonFiniteStateError
     from windward.sim.mission import Mission
 
     if args.strategy not in STRATEGIES:
@@ -34,11 +35,17 @@ def cmd_run(args) -> int:
                          f"(choose from {', '.join(STRATEGIES)})")
     check_duration(args.duration)
     check_seed(args.seed)
-    s = load(args)
-    seed = s.mission.seed if args.seed is None else args.seed
+    # the run directory records the effective scenario: --seed and --duration become
+    # overrides, so RUN/scenario.yaml runs the same mission again (and is budget-checked)
+    extra = []
+    if args.seed is not None:
+        extra.append(f"mission.seed={args.seed}")
+    if args.duration is not None:
+        extra.append(f"mission.duration_s={args.duration!r}")
+    s = load(args, tuple(extra))
+    seed, duration = s.mission.seed, s.mission.duration_s
     out = Path(args.out) if args.out else default_run_dir("runs", s.name, args.strategy, seed)
     check_out_dir(out)
-    duration = args.duration or s.mission.duration_s
     bar = Progress(round(duration), "sim s", f"{s.name}/{args.strategy}")
     last = [0]
 
@@ -48,13 +55,58 @@ def cmd_run(args) -> int:
 
     try:
         result = Mission(s, args.strategy, seed).run(duration, progress)
+    except NonFiniteStateError as exc:
+        return _save_failed(s, args.strategy, seed, out, exc)
     finally:
         shown = bar.enabled
         bar.close()
+    result.summary["status"] = "completed"
     if shown:
         print("writing figures and replay ...", file=sys.stderr)
-    result.save(out, figures=not args.no_figures, replay=not args.no_figures)
     print(_summary(s.name, args.strategy, seed, result.summary))
+    return _save(result, out, not args.no_figures)
+
+
+def _save_failed(s, strategy: str, seed: int, out: Path, exc) -> int:
+    """A mission stopped on a non-finite state: a run directory holding the scenario and a
+    ``summary.json`` marked ``"status": "failed"`` with the reason; one line; exit 1."""
+    from windward import io
+
+    summary = {"status": "failed", "reason": str(exc), "failed_at_s": exc.t,
+               "scenario": s.name, "strategy": strategy, "seed": seed}
+    try:
+        with io.atomic_run_dir(out) as tmp:
+            io.write_atomic(tmp / "scenario.yaml", s.to_yaml())
+            io.write_json(tmp / "summary.json", summary)
+        where = f"run directory {out} marked failed"
+    except (OSError, io.RunDirError) as write_exc:
+        kept = io.rescue_json(summary, "windward-failed-summary")
+        where = f"{out} could not be written ({write_exc}); the failure record is in {kept}"
+    print(f"windward run: error: {exc}; {where}", file=sys.stderr)
+    return 1
+
+
+def _save(result, out: Path, figures: bool) -> int:
+    """Write the run directory; if that fails, never lose the finished result: one line
+    naming the path and the OS error, the summary written elsewhere (named) or printed,
+    exit 1."""
+    import json
+
+    from windward.io import RunDirError, rescue_json, to_jsonable
+
+    try:
+        result.save(out, figures=figures, replay=figures)
+    except (OSError, RunDirError) as exc:
+        reason = (f"{exc.strerror} ({exc.filename or out})" if isinstance(exc, OSError)
+                  and exc.strerror else str(exc))
+        kept = rescue_json(result.summary, "windward-summary")
+        where = (f"the summary was saved to {kept}" if kept is not None
+                 else "the summary is printed on stdout")
+        if kept is None:
+            print(json.dumps(to_jsonable(result.summary)))
+        print(f"windward run: error: cannot write the run directory {out}: {reason}; {where}",
+              file=sys.stderr)
+        return 1
     print(f"wrote {out}")
     return 0
 

@@ -33,6 +33,7 @@ from windward.routing.strategies import StrategyState
 from windward.scenario import Scenario
 from windward.sim.build import build_belief, build_fleet
 from windward.sim.fleet import FleetState
+from windward.sim.health import check_finite
 from windward.sim.metrics import edge_cost_error, min_pair_distance, pair_distances, time_mean
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
@@ -292,6 +293,8 @@ class Mission:
             self.step(state)
             if k == mid:
                 state.snapshots.append(self._snapshot(state))
+            # issue 12: stop cleanly on a NaN (vehicles every tick, belief once per second)
+            check_finite(state, belief=k % every == 0 or k == n_ticks)
             if progress is not None and k % every == 0:
                 progress(state.t, duration)
         state.snapshots.append(self._snapshot(state))
