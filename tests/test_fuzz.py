@@ -72,7 +72,9 @@ def mutation(draw, data: dict):
     """One mutated copy of ``data`` and a label of what was done."""
     data = copy.deepcopy(data)
     paths = [p for p in leaf_paths(data) if p]
-    kind = draw(st.sampled_from(["type", "sign", "scale", "list", "obstacle", "starts"]))
+    # magnitudes are where overflow hides: "scale" is drawn three times as often
+    kind = draw(st.sampled_from(["type", "sign", "scale", "scale", "scale", "list",
+                                 "obstacle", "starts"]))
     if kind == "obstacle":
         points = list(data["team"]["starts"]) + [t["position"] for t in data["targets"]]
         y, z = draw(st.sampled_from(points))
@@ -84,7 +86,9 @@ def mutation(draw, data: dict):
         k = draw(st.integers(0, len(data["team"]["starts"]) - 1))
         data["team"]["starts"] = [data["team"]["starts"][k]] * draw(st.integers(1, 4))
         return data, "stacked starts"
-    path = draw(st.sampled_from(paths))
+    numeric = [p for p in paths if isinstance(get(data, p), int | float)
+               and not isinstance(get(data, p), bool)]
+    path = draw(st.sampled_from(numeric if kind in ("sign", "scale") else paths))
     value = get(data, path)
     if kind == "list":
         lists = [p for p in paths if isinstance(get(data, p), list)]
@@ -133,7 +137,7 @@ def test_mutated_scenarios_are_refused_or_run_finite(base, tmp_path_factory):
     tmp = tmp_path_factory.mktemp(f"fuzz-{base}")
     outcomes = []
 
-    @settings(max_examples=120 if base == "crossing" else 60, deadline=None, derandomize=True,
+    @settings(max_examples=200 if base == "crossing" else 100, deadline=None, derandomize=True,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(mutation(data))
     def prop(mutated):
