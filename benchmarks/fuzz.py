@@ -40,13 +40,13 @@ def main() -> int:
         @settings(max_examples=args.examples, deadline=None, database=None,
                   suppress_health_check=list(HealthCheck))
         @given(mutation(data))
-        def prop(mutated, base=base):
+        def prop(mutated):
             try:
                 counts[check_contract(mutated[0], tmp)] += 1
             except Exception as exc:  # a contract failure: record it and go on
                 counts["failed"] += 1
                 where = traceback.extract_tb(exc.__traceback__)[-1]
-                failures.append(f"{base}: {mutated[1]} -> {type(exc).__name__}: "
+                failures.append(f"{base}: {mutated[1]} -> {type(exc).__name__}: "  # noqa: B023
                                 f"{str(exc).splitlines()[0][:160]} "
                                 f"({Path(where.filename).name}:{where.lineno})")
 
