@@ -281,9 +281,10 @@ class BeliefConfig(_Model):
         default_factory=FieldConfig,
         description="prior mean of the disturbance, as field components (empty: zero)",
     )
-    prior_std_N: float = num(1.0, 1e-3, MAX_FORCE_N, "N", "prior std per axis in every cell")
+    # near-exact beliefs (1e-9 N, 1e-12 N^2/s) are legitimate oracles; zero is not allowed
+    prior_std_N: float = num(1.0, 1e-9, MAX_FORCE_N, "N", "prior std per axis in every cell")
     process_noise_N2_per_s: float = num(
-        0.01, 1e-6, 100.0, "N^2/s", "Sigma_w per axis: variance growth rate of every cell"
+        0.01, 1e-12, 100.0, "N^2/s", "Sigma_w per axis: variance growth rate of every cell"
     )
     process_noise_regions: list[NoiseRegion] = Field(
         default_factory=list, max_length=100,
