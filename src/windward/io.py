@@ -14,8 +14,12 @@ Outputs)::
       figures/*.png        the paper's figures for this run
       replay.gif           an animation of the mission
 
-An existing non-empty ``RUN`` is never overwritten. This module imports nothing
-else from windward (the bottom of the layers).
+An existing non-empty ``RUN`` is never overwritten, and a symlink or a place where a
+directory cannot really be created is refused before a mission runs
+(:func:`check_target_dir`); :func:`rescue_json` keeps a finished summary when its run
+directory cannot be written; :func:`read_bounded` reads regular files only, counting
+the bytes read (issue 12). This module imports nothing else from windward (the
+bottom of the layers).
 """
 
 from __future__ import annotations
