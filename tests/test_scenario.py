@@ -8,7 +8,6 @@ independent geometry for the points that must or must not be accepted.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import windward
+from windward.budget import Budget
 from windward.scenario import (
     MAX_FILE_BYTES,
     MAX_YAML_NODES,
@@ -166,7 +166,7 @@ def test_overrides_apply_in_order_and_reach_nested_lists():
             "team.starts.-1=[12, 1]",  # negative index: the last vehicle
             "planning.clrrt.expansions=17",
             "routing.backend=ortools",
-            "name=a=b",  # only the first '=' splits
+            "description=a=b",  # only the first '=' splits
         ],
     )
     assert s.mission.seed == 5
@@ -175,7 +175,7 @@ def test_overrides_apply_in_order_and_reach_nested_lists():
     assert s.team.starts[-1] == (12.0, 1.0)
     assert s.planning.clrrt.expansions == 17
     assert s.routing.backend == "ortools"
-    assert s.name == "a=b"
+    assert s.description == "a=b"
 
 
 def test_apply_overrides_equals_load_with_overrides():
@@ -229,12 +229,14 @@ def test_bad_override_strings(override, path):
     )
 )
 def test_duration_accepted_iff_finite_and_at_least_dt(value):
-    """Documented rule: duration_s is a finite number > 0 and >= dt_s (0.01 s in paper)."""
+    """Documented rule: duration_s is a finite number >= dt_s (0.01 s in paper) and at
+    most 1e7 s (its schema range; issue 12)."""
     text = value if isinstance(value, str) else repr(value)
     number = float(text.replace(".inf", "inf").replace(".NaN", "nan"))
     override = [f"mission.duration_s={text}"]
-    if math.isfinite(number) and number >= 0.01:
-        assert load_scenario("paper", override).mission.duration_s == number
+    if math.isfinite(number) and 0.01 <= number <= 1e7:
+        roomy = Budget(memory_bytes=1e15, wall_s=1e15)  # the range, not the budget, is tested
+        assert load_scenario("paper", override, budget=roomy).mission.duration_s == number
     else:
         assert_rejected("mission.duration_s", load_scenario, "paper", override)
 
@@ -538,10 +540,10 @@ def test_unreadable_missing_directory_and_binary_files(tmp_path, write_yaml, mon
     # unreadable: the test may run as root, so make the read itself fail
     path = write_yaml("name: x\n")
 
-    def refuse(self):
+    def refuse(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(Path, "read_bytes", refuse)
+    monkeypatch.setattr(windward.io.os, "open", refuse)
     err = assert_rejected("", load_scenario, path)
     assert "Permission denied" in str(err)
 

@@ -14,17 +14,23 @@ Outputs)::
       figures/*.png        the paper's figures for this run
       replay.gif           an animation of the mission
 
-An existing non-empty ``RUN`` is never overwritten. This module imports nothing
-else from windward (the bottom of the layers).
+An existing non-empty ``RUN`` is never overwritten, and a symlink or a place where a
+directory cannot really be created is refused before a mission runs
+(:func:`check_target_dir`); :func:`rescue_json` keeps a finished summary when its run
+directory cannot be written; :func:`read_bounded` reads regular files only, counting
+the bytes read (issue 12). This module imports nothing else from windward (the
+bottom of the layers).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
 import shutil
+import stat
 import time
 import uuid
 from collections.abc import Iterator, Mapping
@@ -39,11 +45,13 @@ __all__ = [
     "check_target_dir",
     "default_run_dir",
     "write_atomic",
+    "rescue_json",
     "temp_sibling",
     "write_json",
     "write_parquet",
     "write_table",
     "read_parquet",
+    "read_bounded",
     "to_jsonable",
 ]
 
@@ -52,8 +60,57 @@ class RunDirError(ValueError):
     """The run directory cannot be created (exists and is not empty, unwritable parent)."""
 
 
+_FILE_KINDS = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISFIFO, "a named pipe"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def read_bounded(path: str | Path, max_bytes: int) -> bytes:
+    """The bytes of the regular file ``path``, refusing anything else or more than
+    ``max_bytes``.
+
+    The file is opened once (non-blocking, so a named pipe cannot hang the open),
+    checked with ``fstat`` on that descriptor to be a regular file, and read at most
+    ``max_bytes + 1`` bytes: the limit holds for the bytes actually read, whatever
+    ``st_size`` says (``/proc`` files report 0, a growing file lies).
+
+    Raises
+    ------
+    ValueError
+        ``path`` is not a regular file (directory, device, pipe, socket) or holds more
+        than ``max_bytes`` bytes; the message names the path and the reason.
+    OSError
+        The file cannot be opened or read (missing, permission denied, ...).
+    """
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = next((name for test, name in _FILE_KINDS if test(mode)), "not a file")
+            raise ValueError(f"{path} is {kind}, not a regular file")
+        chunks, total = [], 0
+        while total <= max_bytes:
+            chunk = os.read(fd, min(1 << 16, max_bytes + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+        if total > max_bytes:
+            raise ValueError(f"{path} is larger than the limit of {max_bytes} bytes")
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
 def default_run_dir(root: str | Path, scenario_name: str, strategy: str, seed: int) -> Path:
     """A new, unused directory name under ``root``: ``NAME-STRATEGY-sSEED-YYYYmmdd-HHMMSS[-k]``."""
+    for part in (scenario_name, strategy):
+        if not part or part.startswith(".") or "/" in part or os.sep in part or "\0" in part:
+            raise RunDirError(f"{part!r} cannot be part of a run directory name under {root}")
     stamp = time.strftime("%Y%m%d-%H%M%S")
     base = Path(root) / f"{scenario_name}-{strategy}-s{seed}-{stamp}"
     path, k = base, 1
@@ -64,8 +121,17 @@ def default_run_dir(root: str | Path, scenario_name: str, strategy: str, seed: i
 
 
 def check_target_dir(path: str | Path) -> Path:
-    """Raise :class:`RunDirError` unless ``path`` can become a new run directory."""
+    """Raise :class:`RunDirError` unless ``path`` can become a new run directory.
+
+    Refused: an existing file, a non-empty directory, a symbolic link (the run would land
+    elsewhere), and a place where a directory cannot actually be created: the nearest
+    existing ancestor is probed by creating and removing a hidden directory, so a
+    read-only file system, ``/proc`` or a foreign directory is found before the mission
+    runs, not after.
+    """
     path = Path(path)
+    if path.is_symlink():
+        raise RunDirError(f"{path} is a symbolic link; give a real directory")
     if path.exists():
         if not path.is_dir():
             raise RunDirError(f"{path} exists and is not a directory")
@@ -77,7 +143,34 @@ def check_target_dir(path: str | Path) -> Path:
         probe = probe.parent
     if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
         raise RunDirError(f"cannot create {path}: {probe} is not a writable directory")
+    trial = probe / f".windward-probe-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    try:
+        trial.mkdir()
+        trial.rmdir()
+    except OSError as exc:
+        raise RunDirError(f"cannot create {path}: {probe}: {exc.strerror or exc}") from None
     return path
+
+
+def rescue_json(data: Any, name: str, places: tuple[str | Path, ...] = ()) -> Path | None:
+    """Write ``data`` as JSON to the first of ``places``, the working directory or the
+    temporary directory that takes it, as ``name`` (made unique); its path, or None.
+
+    For a finished result whose run directory could not be written (full disk, vanished
+    or foreign directory): the caller names the returned path in its error message, or
+    prints the JSON when every place failed.
+    """
+    import tempfile
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    stem = Path(name).stem
+    for place in (*places, Path.cwd(), tempfile.gettempdir()):
+        target = Path(place) / f"{stem}-{stamp}-{uuid.uuid4().hex[:6]}.json"
+        try:
+            return write_json(target, data)
+        except OSError:
+            continue
+    return None
 
 
 @contextlib.contextmanager
@@ -117,6 +210,8 @@ def replacing(path: str | Path) -> Iterator[Path]:
     reader sees the old file or the complete new one, never a truncated one.
     """
     path = Path(path)
+    if path.exists() and not path.is_file():  # never replace a device, pipe or directory
+        raise OSError(errno.EINVAL, "not a regular file, refusing to replace it", str(path))
     tmp = temp_sibling(path)
     try:
         yield tmp
