@@ -13,9 +13,9 @@ Every point (n vehicles, m targets) is a generated scenario
 records the wall time per simulated second of routing, the global planner, the local
 planner, the true dynamics and belief, and bookkeeping (the rest of the mission's wall
 time); the set-up (scenario, navigation graph, true edge costs) apart; and the peak
-resident memory of the subprocess (``ru_maxrss``). Points with n > m cannot run (the
-router needs n <= m) and are recorded so. Writes ``scaling.json``, ``scaling.md`` (the
-table and the growth exponents: least-squares slopes of log time against log n at fixed
+resident memory of the subprocess (``ru_maxrss``). Points with n >= m cannot run
+(a scenario needs more targets than vehicles) and are recorded so. Writes ``scaling.json``,
+``scaling.md`` (the table and the growth exponents: least-squares slopes of log time against log n at fixed
 m and against log m at fixed n) and ``scaling.png`` (log-log) into ``--out``.
 """
 
@@ -35,7 +35,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 LEVELS = ("routing", "global_planner", "local_planner", "dynamics_and_belief", "bookkeeping")
-SMOKE = {"vehicles": (1, 2), "targets": (2, 6), "duration": 3.0, "timeout": 50.0}
+SMOKE = {"vehicles": (1, 2), "targets": (3, 6), "duration": 3.0, "timeout": 50.0}
 
 
 def run_point(n: int, m: int, duration: float, seed: int) -> dict:
@@ -75,8 +75,9 @@ def measure(n: int, m: int, duration: float, seed: int, timeout: float,
             retry_duration: float | None = None) -> dict:
     """Run one point in a fresh subprocess (its own peak memory) under ``timeout``; on a
     timeout, once more for ``retry_duration`` simulated seconds when given."""
-    if n > m:
-        return {"n": n, "m": m, "status": "skipped: n > m (the router needs n <= m)"}
+    if n >= m:
+        return {"n": n, "m": m, "status": "skipped: n >= m (a scenario needs more targets "
+                "than vehicles)"}
     cmd = [sys.executable, __file__, "--point", str(n), str(m), "--duration", str(duration),
            "--seed", str(seed)]
     t0 = time.perf_counter()

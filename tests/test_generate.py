@@ -89,7 +89,7 @@ def _check_layout(s, plan) -> None:
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(n=st.integers(1, 8), extra=st.integers(0, 60), seed=st.integers(0, 2**20))
 def test_generated_scenarios_validate_and_keep_their_promises(n, extra, seed):
-    m = max(n, 2) + extra
+    m = n + 1 + extra
     s = generate_scenario(n, m, seed=seed)
     assert s.n_vehicles == n and len(s.targets) == m
     plan = floor_plan(n, m, seed=seed)
@@ -217,7 +217,7 @@ def test_scaling_benchmark_smoke(tmp_path):
 
     data = json.loads((tmp_path / "scaling.json").read_text())
     rows = data["rows"]
-    assert {(r["n"], r["m"]) for r in rows} == {(1, 2), (2, 2), (1, 6), (2, 6)}
+    assert {(r["n"], r["m"]) for r in rows} == {(1, 3), (2, 3), (1, 6), (2, 6)}
     for r in rows:
         assert r["status"] == "ok", r
         parts = sum(r["per_sim_s"].values())

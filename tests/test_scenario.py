@@ -353,13 +353,14 @@ def test_inflated_obstacle_boundary_cases_are_accepted():
     assert load_scenario("paper", ["tour=[9, 8, 7, 6, 5, 4, 3, 2, 1, 0]"]).tour[0] == 9
 
 
-def test_more_vehicles_than_targets():
+def test_as_many_vehicles_as_targets_or_more():
+    """n >= m is refused: with n = m every target is a goal and an arriving vehicle would be
+    re-routed to the target it stands on at every tick (Sect. 3.3's goal rule)."""
     base = load_scenario("crossing")
     assert len(base.targets) == 2
-    assert_rejected(
-        "team.starts", load_scenario, "crossing", ["team.starts=[[1, 1], [2, 2], [3, 3]]"]
-    )
-    assert load_scenario("crossing", ["team.starts=[[1, 1], [2, 2]]"]).n_vehicles == 2
+    for starts in ("[[1, 1], [2, 2], [3, 3]]", "[[1, 1], [2, 2]]"):
+        assert_rejected("team.starts", load_scenario, "crossing", [f"team.starts={starts}"])
+    assert load_scenario("crossing", ["team.starts=[[1, 1]]"]).n_vehicles == 1
 
 
 def _rect_distance(p, r) -> float:

@@ -105,9 +105,9 @@ def _check_args(n_vehicles, n_targets, size_m, seed) -> tuple[float, float]:
     if n_targets < 2:
         raise GenerateError("n_targets", f"must be >= 2 (routing joins k >= 1 neighbours), "
                             f"got {n_targets}")
-    if n_vehicles > n_targets:
+    if n_vehicles >= n_targets:
         raise GenerateError("n_vehicles", f"{n_vehicles} vehicles but {n_targets} targets: "
-                            "the router needs n <= m")
+                            "a scenario needs more targets than vehicles")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise GenerateError("seed", f"must be a non-negative integer, got {seed!r}")
     if size_m is None:
@@ -342,7 +342,7 @@ def generate_scenario(n_vehicles: int, n_targets: int, size_m: tuple[float, floa
     Parameters
     ----------
     n_vehicles : int
-        Team size n, 1 <= n <= m.
+        Team size n, 1 <= n < m.
     n_targets : int
         Number of targets m >= 2.
     size_m : (Y, Z), optional

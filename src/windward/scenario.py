@@ -317,8 +317,8 @@ class VehicleConfig(_Model):
 
 
 class TeamConfig(_Model):
-    starts: list[Point] = Field(min_length=1, max_length=100,
-                                description="one start position per vehicle (m), 1 to 100")
+    starts: list[Point] = Field(min_length=1, max_length=500,
+                                description="one start position per vehicle (m), 1 to 500")
 
 
 class Target(_Model):
@@ -413,9 +413,10 @@ class Scenario(_Model):
     belief: BeliefConfig = Field(default_factory=BeliefConfig)
     vehicle: VehicleConfig = Field(default_factory=VehicleConfig)
     team: TeamConfig
-    targets: list[Target] = Field(min_length=1, max_length=500, description="1 to 500 targets")
-    tour: list[Annotated[StrictInt, Field(ge=0, le=499)]] | None = Field(
-        None, max_length=500,
+    targets: list[Target] = Field(min_length=2, max_length=5000,
+                                  description="2 to 5000 targets (more than vehicles)")
+    tour: list[Annotated[StrictInt, Field(ge=0, le=4999)]] | None = Field(
+        None, max_length=5000,
         description="manual tour: a permutation of target indices (tour strategy)"
     )
     routing: RoutingConfig = Field(default_factory=RoutingConfig)
@@ -625,8 +626,13 @@ def check_consistency(s: Scenario, budget: Budget = DEFAULT_BUDGET) -> None:
     check_starts_apart(s)
     check_reachable(s, grid, occupied)
     n, m = s.n_vehicles, len(s.targets)
-    if n > m:
-        raise ScenarioError("team.starts", f"{n} vehicles but only {m} targets (need n <= m)")
+    if n >= m:
+        # with n = m every target is a goal, and the paper's rule (Sect. 3.3: keep the
+        # unvisited goals, add the most uncertain others) leaves an arriving vehicle only
+        # the target it stands on: it would be re-routed to it at every tick
+        raise ScenarioError(
+            "team.starts", f"{n} vehicles but {m} targets: need more targets than vehicles"
+        )
     if s.routing.k_nearest >= m:
         raise ScenarioError(
             "routing.k_nearest", f"k = {s.routing.k_nearest} must be < the number of targets ({m})"
