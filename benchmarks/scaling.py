@@ -15,8 +15,8 @@ planner, the true dynamics and belief, and bookkeeping (the rest of the mission'
 time); the set-up (scenario, navigation graph, true edge costs) apart; and the peak
 resident memory of the subprocess (``ru_maxrss``). Points with n >= m cannot run
 (a scenario needs more targets than vehicles) and are recorded so. Writes ``scaling.json``,
-``scaling.md`` (the table and the growth exponents: least-squares slopes of log time against log n at fixed
-m and against log m at fixed n) and ``scaling.png`` (log-log) into ``--out``.
+``scaling.md`` (the table and the growth exponents: least-squares slopes of log time
+against log n at fixed m and against log m at fixed n) and ``scaling.png`` (log-log) into ``--out``.
 """
 
 from __future__ import annotations
