@@ -631,15 +631,15 @@ def test_a_nan_state_stops_the_run_and_marks_it_failed(tmp_path, monkeypatch, ca
     one line saying what and when, exit 1, summary.json with status failed."""
     from windward.sim.fleet import Fleet
 
-    real_step = Fleet.step
+    real_advance = Fleet.advance  # the mission flies the fleet in stretches of ticks
 
     def poisoned(self, fs, *args, **kwargs):
-        fs = real_step(self, fs, *args, **kwargs)
+        fs = real_advance(self, fs, *args, **kwargs)
         if fs.t >= 1.5 - 1e-9:
             fs.x[0, 1] = np.nan
         return fs
 
-    monkeypatch.setattr(Fleet, "step", poisoned)
+    monkeypatch.setattr(Fleet, "advance", poisoned)
     out = tmp_path / "r"
     assert main(["run", "crossing", "--duration", "4", "--no-figures", "--out", str(out)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
