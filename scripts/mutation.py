@@ -8,7 +8,7 @@ clean and mutmut's verdicts survive between runs; ``--fresh`` starts over. The m
 share the budget in order; the report goes to ``build/mutation/report.md``.
 
 Modules are addressed by dotted name, optionally followed by ``:`` and comma-separated
-function globs (``Class.method`` for methods), e.g. ``windward.mission:MissionResult.*``.
+function globs (``Class.method`` for methods), e.g. ``windward.routing.search:PlanState.*``.
 Edit :data:`MODULES` when the package layout changes; a module that no longer exists is
 reported and skipped. Each module lists the test files that exercise it: only those run
 (mutmut then runs, for each mutant, the selected tests that call the mutated function).
@@ -19,7 +19,7 @@ Examples
 
     python scripts/mutation.py --list
     python scripts/mutation.py -m windward.belief -m windward.routing.costs --budget 20
-    python scripts/mutation.py -m "windward.mission:MissionResult.*,_pair*" --budget 30
+    python scripts/mutation.py -m "windward.routing.search:_try_*,local_search" --budget 30
     python scripts/mutation.py --report-only          # the table and survivors of the last run
 
 Score: detected / checked, where detected = killed + timeout (+ caught by type check) and
@@ -51,15 +51,22 @@ ROOT = Path(__file__).resolve().parents[1]
 # module[:function globs] -> the test files that exercise it (paths relative to the root).
 # Keep heavy consumers (whole missions, sweeps) out: every selected test that calls a
 # mutated function runs for each of its mutants.
+_ROUTER_TESTS = (
+    "tests/test_routing_oracle.py",  # brute force / MILP optimum at the paper's size
+    "tests/test_routing_assignment.py",
+    "tests/test_routing_ortools.py",
+)
 MODULES: dict[str, tuple[str, ...]] = {
     "windward.belief": ("tests/test_belief.py", "tests/test_kernels.py"),
     "windward.routing.costs": ("tests/test_routing_costs.py", "tests/test_routing_graph.py"),
-    "windward.routing.assignment": ("tests/test_routing_assignment.py",),
+    "windward.routing.problem": _ROUTER_TESTS,
+    "windward.routing.assignment": _ROUTER_TESTS,
+    "windward.routing.search": _ROUTER_TESTS,
     "windward.routing.strategies": ("tests/test_routing_strategies.py",),
-    # the mission's metric code only: simulating missions per mutant is too slow
-    "windward.mission:MissionResult.*,_min_pair_distance,_pairs,_pair_distances,_time_mean": (
-        "tests/test_mission.py",
-    ),
+    # unit oracles only: tests/test_mission_oracles.py recomputes the summary from whole
+    # missions (20-30 s per mutant)
+    "windward.sim.metrics": ("tests/test_sim_metrics.py", "tests/test_routing_graph.py"),
+    "windward.geometry": ("tests/test_world.py",),
 }
 
 # verdicts as `mutmut results --all=True` prints them

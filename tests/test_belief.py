@@ -407,3 +407,69 @@ def test_build_belief_is_the_prior_of_the_file():
     assert_allclose(
         b.process_noise, np.broadcast_to(s.belief.process_noise_N2_per_s * np.eye(2), b.cov.shape)
     )
+
+
+# --------------------------------------------------------------------------- mutation gaps
+# Tests written from the surviving mutants of TESTING.md's first mutation record.
+
+
+@pytest.mark.parametrize(
+    "points, z, match",
+    [
+        # points transposed alone: reshaping (2, 3) to (3, 2) would pair wrong coordinates
+        (np.ones((2, 3)), np.ones((3, 2)), r"shape \(\.\.\., 2\)"),
+        (np.ones((3, 2)), np.ones((2, 3)), r"shape \(\.\.\., 2\)"),
+        ([[0.5, 0.5], [1.5, 1.5]], [[0, 0]], "same shape"),
+        ([[0.5, 0.5]], [[np.nan, 0]], "NaN"),
+    ],
+)
+def test_update_errors_say_what_is_wrong_and_change_nothing(points, z, match):
+    b = random_belief(4)
+    before = b.copy()
+    with pytest.raises(ValueError, match=match):
+        b.update(points, z)
+    assert_array_equal(b.mean, before.mean)
+    assert_array_equal(b.cov, before.cov)
+
+
+def test_definiteness_errors_name_the_required_kind():
+    args = {"prior_mean": [0.0, 0.0], "prior_cov": 1.0, "process_noise": 0.01,
+            "measurement_noise": 0.09}
+    grid = Grid((0, 0), (2, 3), 1.0)
+    # Sigma_w may be singular (zero growth), so its requirement is semi-definiteness
+    with pytest.raises(ValueError, match="process_noise must be positive semi-definite"):
+        DisturbanceBelief(grid, **(args | {"process_noise": -0.1}))
+    for singular in (0.0, [[1.0, 1.0], [1.0, 1.0]], [[1.0, 2.0], [2.0, 1.0]]):
+        with pytest.raises(ValueError, match="prior_cov must be positive definite"):
+            DisturbanceBelief(grid, **(args | {"prior_cov": singular}))
+
+
+def test_build_belief_squares_the_stds_of_a_non_unit_file():
+    """crossing has prior_std_N = 0.5 (paper's 1.0 would hide the exponent)."""
+    s = load_scenario("crossing")
+    assert s.belief.prior_std_N != 1.0
+    b = build_belief(s)
+    assert_allclose(b.cov, np.broadcast_to(s.belief.prior_std_N**2 * np.eye(2), b.cov.shape))
+    assert_allclose(b.measurement_noise, s.belief.measurement_noise_std_N**2 * np.eye(2))
+
+
+def test_noise_region_is_a_closed_rectangle_of_cell_centres():
+    """A cell belongs to a region when the closed rectangle holds its centre: the edges here
+    pass through rows and columns of centres (0.5, 1.5, 2.5, 3.5 on a 1 m grid)."""
+    from windward.belief import process_noise_map
+    from windward.scenario import NoiseRegion, Rect
+
+    base = load_scenario("paper").belief
+    rect = Rect(y_min=0.5, y_max=2.5, z_min=1.5, z_max=3.5)
+    cfg = base.model_copy(update={"process_noise_regions": [NoiseRegion(rect=rect,
+                                                                        multiplier=3.0)]})
+    grid = Grid((0.0, 0.0), (4, 5), 1.0)
+    got = process_noise_map(cfg, grid)
+    # brute force over the cells: centre (iy + 0.5, iz + 0.5)
+    want = np.empty((4, 5, 2, 2))
+    for iy in range(4):
+        for iz in range(5):
+            inside = 0.5 <= iy + 0.5 <= 2.5 and 1.5 <= iz + 0.5 <= 3.5
+            want[iy, iz] = cfg.process_noise_N2_per_s * (3.0 if inside else 1.0) * np.eye(2)
+    assert_allclose(got, want, rtol=1e-15)
+    assert (got[..., 0, 0] > cfg.process_noise_N2_per_s).sum() == 3 * 3

@@ -131,3 +131,55 @@ def test_bad_input_raises(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         grid_path_costs(**args)
+
+
+# --------------------------------------------------------------------------- mutation gaps
+# Tests written from the surviving mutants of TESTING.md's first mutation record: the
+# cell lists of grid_path_costs beyond the one out-of-grid source and 1-D target list above.
+
+MAPS = dict(cost_map=np.zeros((4, 5)), free=np.ones((4, 5), bool), cell_size=1.0, beta=1.0)
+
+
+@pytest.mark.parametrize("empty", [[], np.empty((0, 2)), np.empty((0,), dtype=np.intp)])
+def test_empty_sources_or_targets_give_an_empty_side(empty):
+    assert grid_path_costs(**MAPS, sources=empty, targets=[[0, 0]]).shape == (0, 1)
+    assert grid_path_costs(**MAPS, sources=[[0, 0], [1, 2]], targets=empty).shape == (2, 0)
+    assert grid_path_costs(**MAPS, sources=empty, targets=empty).shape == (0, 0)
+
+
+def test_integral_float_cells_are_the_integer_cells():
+    targets = [[3, 4], [0, 0]]
+    want = grid_path_costs(**MAPS, sources=[[1, 2]], targets=targets)
+    got = grid_path_costs(**MAPS, sources=[[1.0, 2.0]], targets=np.array(targets, float))
+    np.testing.assert_array_equal(got, want)
+    # the octile distance from (1, 2): (3, 4) is 2 diagonals; (0, 0) is 1 diagonal + 1 step
+    np.testing.assert_allclose(want, [[2 * math.sqrt(2), 1 + math.sqrt(2)]], rtol=1e-12)
+
+
+@pytest.mark.parametrize("cell", [[0.5, 1.0], [1.0, 0.5], [np.nan, 0.0], [np.inf, 0.0]])
+def test_non_integral_cells_raise(cell):
+    # 0.5 must not be truncated to cell 0 silently
+    with pytest.raises(ValueError, match="sources must hold integer cell indices"):
+        grid_path_costs(**MAPS, sources=[cell], targets=[[0, 0]])
+    with pytest.raises(ValueError, match="targets must hold integer cell indices"):
+        grid_path_costs(**MAPS, sources=[[0, 0]], targets=[[1, 1], cell])
+
+
+@pytest.mark.parametrize("cell", [[-1, 0], [4, 0], [0, -1], [0, 5], [-1, 5], [4, -1]])
+def test_cells_past_each_grid_edge_raise_naming_the_list(cell):
+    # a negative or too large iz would otherwise read another cell (iy * nz + iz wraps)
+    with pytest.raises(ValueError, match=rf"sources cell \[{cell[0]}, {cell[1]}\] is outside"):
+        grid_path_costs(**MAPS, sources=[[1, 1], cell], targets=[[0, 0]])
+    with pytest.raises(ValueError, match=rf"targets cell \[{cell[0]}, {cell[1]}\] is outside"):
+        grid_path_costs(**MAPS, sources=[[0, 0]], targets=[cell])
+
+
+def test_the_last_row_and_column_are_inside():
+    got = grid_path_costs(**MAPS, sources=[[3, 4]], targets=[[3, 0], [0, 4], [3, 4]])
+    np.testing.assert_allclose(got, [[4.0, 3.0, 0.0]], rtol=1e-12)
+
+
+@pytest.mark.parametrize("cost_map", [np.zeros(9), np.zeros((3, 3, 1)), 0.0])
+def test_cost_map_must_be_2d(cost_map):
+    with pytest.raises(ValueError, match=r"cost_map must be a 2-D \(ny, nz\) array"):
+        grid_path_costs(cost_map, np.ones((3, 3), bool), 1.0, 1.0, [[0, 0]], [[2, 2]])
