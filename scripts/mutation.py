@@ -55,6 +55,7 @@ _ROUTER_TESTS = (
     "tests/test_routing_oracle.py",  # brute force / MILP optimum at the paper's size
     "tests/test_routing_assignment.py",
     "tests/test_routing_ortools.py",
+    "tests/test_routing_search.py",  # local optimality, kicks, branch and bound as units
 )
 MODULES: dict[str, tuple[str, ...]] = {
     "windward.belief": ("tests/test_belief.py", "tests/test_kernels.py"),
