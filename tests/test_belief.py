@@ -473,3 +473,38 @@ def test_noise_region_is_a_closed_rectangle_of_cell_centres():
             want[iy, iz] = cfg.process_noise_N2_per_s * (3.0 if inside else 1.0) * np.eye(2)
     assert_allclose(got, want, rtol=1e-15)
     assert (got[..., 0, 0] > cfg.process_noise_N2_per_s).sum() == 3 * 3
+
+
+def test_process_noise_map_of_a_whole_scenario_is_that_of_its_belief_section():
+    from windward.belief import process_noise_map
+
+    s = load_scenario("paper-center3x")
+    grid = world_grid(s.world)
+    want = process_noise_map(s.belief, grid)
+    assert_array_equal(process_noise_map(s, grid), want)
+    assert len(np.unique(want[..., 0, 0])) == 2  # the centre region is in it
+
+
+def test_from_config_defaults_the_process_noise_to_the_region_map():
+    from windward.belief import process_noise_map
+
+    s = load_scenario("paper-center3x")
+    grid = world_grid(s.world)
+    b = DisturbanceBelief.from_config(s.belief, grid, prior_mean=[0.0, 0.0])
+    assert_array_equal(b.process_noise, process_noise_map(s.belief, grid))
+    # an explicit map is used as given
+    c = DisturbanceBelief.from_config(s.belief, grid, [0.0, 0.0], process_noise=0.5)
+    assert_allclose(c.process_noise, np.broadcast_to(0.5 * np.eye(2), c.cov.shape))
+
+
+def test_apply_predictions_adds_sigma_w_times_the_pending_time():
+    b = random_belief(5)
+    prior = b.cov.copy()
+    b.predict(2.5)
+    b.predict(0.5)
+    assert b.pending_dt == 3.0
+    b.apply_predictions()
+    assert b.pending_dt == 0.0
+    assert_allclose(b.cov, prior + 3.0 * b.process_noise, rtol=1e-12)
+    b.apply_predictions()  # nothing pending: nothing changes
+    assert_allclose(b.cov, prior + 3.0 * b.process_noise, rtol=1e-12)
