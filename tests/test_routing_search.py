@@ -211,6 +211,30 @@ def test_exchange_of_two_visited_vertices_when_it_is_the_only_move():
     assert P.paths() == [[0, 3, 2, 1, 5]] and P.cost() == 4.0
 
 
+@pytest.mark.parametrize("segment", [[1, 2], [1, 2, 6]])
+def test_segment_moves_to_another_route_when_it_is_the_only_move(segment):
+    """0 -> segment -> 4 and 3 -> 5; the segment's ends are dear (5 each) in its route and
+    cheap in the other: 0 -> 4 and 3 -> segment -> 5 cost 4 in all. No vertex of the
+    segment can leave or move alone, no tail trade is feasible, and dropping it costs 50
+    per vertex, so only moving the whole segment (or-opt, same orientation) improves."""
+    A = np.full((7, 7), inf)
+    first, last = segment[0], segment[-1]
+    for a, b in zip(segment[:-1], segment[1:], strict=True):
+        A[a, b] = 1.0
+    A[0, first] = A[last, 4] = 5.0
+    A[0, 4] = A[3, 5] = A[3, first] = A[last, 5] = 1.0
+    np.fill_diagonal(A, 50.0)
+    if 6 not in segment:
+        A[6, 6] = 0.0  # an isolated interior vertex, free to leave out
+    interior = [1, 2, 6]
+    P = PlanState(A, [0, 3], [4, 5], interior)
+    P.set_route(0, [0, *segment, 4])
+    P.set_route(1, [3, 5])
+    local_search(P, interior)
+    assert P.paths() == [[0, 4], [3, *segment, 5]]
+    assert P.cost() == len(segment) + 2  # 0 -> 4, then 3 -> first, the segment, last -> 5
+
+
 def test_insertion_cost_is_the_cheapest_position():
     A, P, interior = random_state(3, N=9)
     for i in interior:
