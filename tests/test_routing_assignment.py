@@ -220,3 +220,45 @@ def test_bad_input_raises_value_error(A, starts, goals, match):
 def test_unknown_backend():
     with pytest.raises(ValueError, match="backend"):
         plan_routes(np.zeros((2, 2)), [0], [1], backend="magic")
+
+
+def max_disjoint_routes(A, starts, goals):
+    """Largest number of vertex-disjoint start-goal paths, by networkx max flow on the
+    vertex-split graph (each vertex v -> v' with capacity 1)."""
+    G = nx.DiGraph()
+    N = len(A)
+    for v in range(N):
+        G.add_edge(("in", v), ("out", v), capacity=1)
+    for u in range(N):
+        for v in range(N):
+            if u != v and np.isfinite(A[u, v]) and u not in goals and v not in starts:
+                G.add_edge(("out", u), ("in", v), capacity=1)
+    for s in starts:
+        G.add_edge("S", ("in", s), capacity=1)
+    for g in goals:
+        G.add_edge(("out", g), "T", capacity=1)
+    return int(nx.maximum_flow_value(G, "S", "T"))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_no_route_error_counts_the_routes_that_exist(seed):
+    """The error's "at most k of n routes" and its unserved starts against max flow."""
+    rng = np.random.default_rng(seed)
+    found = 0
+    for _ in range(200):
+        A, starts, goals = random_instance(rng, 9, 3, 0.18, 5.0)
+        k = max_disjoint_routes(A, starts, goals)
+        if k == len(starts):
+            continue
+        with pytest.raises(NoRouteError, match=rf"at most {k} of 3 routes exist") as info:
+            plan_routes(A, starts, goals)
+        unserved = info.value.unserved
+        assert len(unserved) == 3 - k and set(unserved) <= set(starts)
+        # the other starts can all be served at once
+        served = [s for s in starts if s not in unserved]
+        if served:
+            assert max_disjoint_routes(A, served, goals) == len(served)
+        found += 1
+        if found == 3:
+            break
+    assert found == 3
