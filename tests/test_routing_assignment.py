@@ -262,3 +262,24 @@ def test_no_route_error_counts_the_routes_that_exist(seed):
         if found == 3:
             break
     assert found == 3
+
+
+def test_negative_weight_error_names_the_negative_entry():
+    # zeros and weights below 1 come first in row-major order: the message must not name them
+    A = np.array([[0, 0.5, 2.0], [1.0, 0, -1.0], [1.0, 1.0, 0]])
+    with pytest.raises(ValueError, match=r"A\[1, 2\] = -1$"):
+        plan_routes(A, [0], [2])
+
+
+@pytest.mark.parametrize("starts", [[0.0], np.array([0.0], np.float32), np.array([0])])
+def test_integral_starts_of_any_numeric_dtype_are_vertex_indices(starts):
+    A = np.array([[0, 1, inf], [inf, 5.0, 1], [inf, inf, 0]])
+    plan = plan_routes(A, starts, np.array([2.0]))
+    assert plan.routes == [[0, 1, 2]] and plan.cost == 2.0
+
+
+@pytest.mark.parametrize("starts", [[True], ["0"], [0j]])
+def test_non_numeric_starts_raise(starts):
+    # bool and complex are not indices even when integral; a string must not reach np.round
+    with pytest.raises(ValueError, match="starts must hold integer vertex indices"):
+        plan_routes(np.zeros((3, 3)), starts, [2])
