@@ -312,3 +312,21 @@ def test_branch_and_bound_on_a_subtour_free_root_returns_it():
     col, proven = branch_and_bound(C, m, inf, 10_000, 1e-12)
     assert proven and col is not None
     assert float(C[np.arange(len(C)), col].sum()) == float(C[np.arange(len(C)), root].sum())
+
+
+def test_branch_and_bound_against_brute_force_on_many_instances_and_upper_bounds():
+    """The product passes the local search's cost as ``upper``; below it, every child of a
+    node must still be searched (the children partition the node's matchings)."""
+    checked = 0
+    for seed in range(10, 70):
+        C, m = subtour_instance(seed)
+        if not matching_cycles(solve_assignment(C), m):
+            continue
+        want, _ = brute_best_subtour_free(C, m)
+        for upper in (inf, want * 1.02 + 1e-6, want * 1.3):
+            col, proven = branch_and_bound(C, m, upper, 10_000, 1e-12)
+            assert proven and col is not None, (seed, upper)
+            assert not matching_cycles(col, m)
+            assert float(C[np.arange(len(C)), col].sum()) == pytest.approx(want, rel=1e-12)
+        checked += 1
+    assert checked >= 20
