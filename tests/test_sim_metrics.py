@@ -39,6 +39,11 @@ def test_time_mean_of_a_linear_signal_is_its_midpoint_value():
     assert time_mean(t, values) == pytest.approx(1.0 + 0.5 * 4.5, rel=1e-14)
 
 
+def test_time_mean_of_two_samples_is_their_average():
+    got = time_mean(np.array([1.0, 4.0]), np.array([[2.0, -1.0], [6.0, 3.0]]))
+    np.testing.assert_array_equal(got, [4.0, 1.0])
+
+
 def test_time_mean_of_one_sample_is_that_sample_as_float():
     got = time_mean(np.array([5.0]), np.array([[1, 2, 3]]))
     assert got.dtype == float
@@ -92,12 +97,12 @@ def test_edge_cost_error_against_a_loop_over_the_edges(seed):
         (np.zeros((3, 3)), np.zeros((2, 2)), r"A \(3, 3\) and A_truth \(2, 2\) must be equal"),
         (np.zeros((2, 3)), np.zeros((2, 3)), "square"),
         (np.zeros(4), np.zeros(4), "square"),
-        ([[0, np.nan], [1, 0]], [[0, 1], [1, 0]], "hold NaN"),
-        ([[0, 1], [1, 0]], [[0, 1], [np.nan, 0]], "hold NaN"),
-        ([[0, 1], [1, 0]], [[0, 1], [np.inf, 0]], "disagree on which edges exist"),
-        ([[0, np.inf], [1, 0]], [[0, 1], [1, 0]], "disagree on which edges exist"),
-        ([[0, np.inf], [np.inf, 0]], [[5, np.inf], [np.inf, 0]], "no edge"),
-        ([[3.0]], [[1.0]], "no edge"),
+        ([[0, np.nan], [1, 0]], [[0, 1], [1, 0]], "^adjacency matrices hold NaN$"),
+        ([[0, 1], [1, 0]], [[0, 1], [np.nan, 0]], "^adjacency matrices hold NaN$"),
+        ([[0, 1], [1, 0]], [[0, 1], [np.inf, 0]], "^A and A_truth disagree on which edges exist$"),
+        ([[0, np.inf], [1, 0]], [[0, 1], [1, 0]], "^A and A_truth disagree on which edges exist$"),
+        ([[0, np.inf], [np.inf, 0]], [[5, np.inf], [np.inf, 0]], "^the graph has no edge$"),
+        ([[3.0]], [[1.0]], "^the graph has no edge$"),
     ],
 )
 def test_edge_cost_error_rejects(a, b, match):
