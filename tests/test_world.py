@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import random
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -447,3 +448,56 @@ def test_on_grid_and_field_from_config():
     iy, iz = np.unravel_index(np.argmax(mag), mag.shape)
     assert np.linalg.norm(grid.center_of((iy, iz)) - jet.center) <= grid.cell_size
     assert abs(mag.max() - jet.strength_N) < 0.5
+
+
+# --------------------------------------------------------------------------- mutation gaps
+# Tests written from the surviving mutants of windward.geometry (TESTING.md record).
+
+
+def test_grid_normalises_its_fields_to_float_and_int_tuples():
+    g = Grid([2, -3], np.array([4.0, 1.0]), 1)
+    assert g.origin == (2.0, -3.0) and all(type(v) is float for v in g.origin)
+    assert g.shape == (4, 1) and all(type(v) is int for v in g.shape)
+    assert g.cell_size == 1.0 and type(g.cell_size) is float
+    assert g == Grid((2.0, -3.0), (4, 1), 1.0)
+    assert hash(g) == hash(Grid((2.0, -3.0), (4, 1), 1.0))
+    assert g.extent == (2.0, 6.0, -3.0, -2.0)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 3), (3, 1)])
+def test_a_single_row_or_column_is_a_grid(shape):
+    g = Grid((0.0, 0.0), shape, 0.5)
+    assert g.n_cells == shape[0] * shape[1]
+    assert g.cell_of([[0.25, 0.25]]).tolist() == [[0, 0]]
+
+
+def test_grid_errors_name_the_field():
+    with pytest.raises(ValueError, match=r"^Grid shape must be positive, got \(0, 3\)$"):
+        Grid((0, 0), (0, 3), 1.0)
+    with pytest.raises(ValueError, match=r"^Grid cell_size must be > 0, got -1.0$"):
+        Grid((0, 0), (3, 3), -1.0)
+
+
+def test_cell_of_error_names_the_first_outside_point():
+    g = Grid((0.0, 0.0), (4, 4), 1.0)
+    with pytest.raises(ValueError, match=r"^point \(5, 1\) lies outside the grid y \[0, 4\]"):
+        g.cell_of([[1.0, 1.0], [5.0, 1.0], [2.0, 7.0]])
+
+
+def test_world_grid_of_bounds_away_from_the_origin():
+    world = SimpleNamespace(
+        bounds=SimpleNamespace(y_min=-2.0, y_max=6.0, z_min=1.0, z_max=4.0), cell_size_m=0.5
+    )
+    g = world_grid(world)
+    assert g == Grid((-2.0, 1.0), (16, 6), 0.5)
+
+
+def test_obstacle_tests_default_to_no_inflation_and_include_the_boundary():
+    rect = SimpleNamespace(y_min=1.0, y_max=2.0, z_min=1.0, z_max=2.0)
+    g = Grid((0.0, 0.0), (4, 4), 1.0)
+    np.testing.assert_array_equal(occupancy_grid(g, [rect]), occupancy_grid(g, [rect], 0.0))
+    assert occupancy_grid(g, [rect]).sum() == 1  # only cell (1, 1): touching is no overlap
+    pts = np.array([[1.0, 1.5], [2.0, 2.0], [0.5, 1.5], [2.6, 1.5]])
+    np.testing.assert_array_equal(point_in_obstacle(pts, [rect]), [True, True, False, False])
+    # a point exactly inflate_m away is inside (closed distance test)
+    assert point_in_obstacle(np.array([[2.5, 1.5]]), [rect], 0.5).tolist() == [True]
