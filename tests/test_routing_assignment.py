@@ -283,3 +283,67 @@ def test_non_numeric_starts_raise(starts):
     # bool and complex are not indices even when integral; a string must not reach np.round
     with pytest.raises(ValueError, match="starts must hold integer vertex indices"):
         plan_routes(np.zeros((3, 3)), starts, [2])
+
+
+def spliced_assignment_cost(A, starts, goals):
+    """The documented improve=False plan, rebuilt here: SciPy's optimal assignment on the
+    bipartite matrix (rows interior + starts, columns interior + goals), then each subtour,
+    in order of its smallest vertex, spliced at its cheapest (route edge, broken cycle edge)
+    when that costs less than its vertex weights. Returns the plan's cost."""
+    from scipy.optimize import linear_sum_assignment
+
+    N = len(A)
+    interior = [v for v in range(N) if v not in starts and v not in goals]
+    rows, cols = interior + list(starts), interior + list(goals)
+    r, c = linear_sum_assignment(A[np.ix_(rows, cols)])
+    succ = {rows[i]: cols[j] for i, j in zip(r, c, strict=True)}
+    routes = []
+    for s in starts:
+        path = [s]
+        while path[-1] not in goals:
+            path.append(succ[path[-1]])
+        routes.append(path)
+    seen = {v for p in routes for v in p}
+    for v in interior:
+        if v in seen or succ[v] == v:
+            continue
+        cyc = [v]
+        while succ[cyc[-1]] != v:
+            cyc.append(succ[cyc[-1]])
+        seen |= set(cyc)
+        L = len(cyc)
+        best = (inf, None, None)
+        for k, p in enumerate(routes):
+            for q in range(len(p) - 1):
+                u, w = p[q], p[q + 1]
+                for t in range(L):  # drop the cycle edge cyc[t] -> cyc[t + 1]
+                    seq = [cyc[(t + 1 + x) % L] for x in range(L)]
+                    d = (A[u, seq[0]] + sum(A[a, b] for a, b in zip(seq[:-1], seq[1:], strict=True))
+                         + A[seq[-1], w] - A[u, w])
+                    if d < best[0]:
+                        best = (d, (k, q), seq)
+        if best[0] < sum(A[x, x] for x in cyc) - 1e-9:
+            (k, q), seq = best[1], best[2]
+            routes[k] = routes[k][: q + 1] + seq + routes[k][q + 1:]
+    return plan_cost(A, routes, interior), routes
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_spliced_assignment_is_the_documented_construction(seed):
+    """improve=False against a rebuild of the assignment and the splicing rule, on
+    instances whose assignment closes subtours (dear vertices, cheap edges among them)."""
+    rng = np.random.default_rng(500 + seed)
+    checked = 0
+    for _ in range(60):
+        A, starts, goals = random_instance(rng, 9, 2, 0.8, 30.0)
+        try:
+            plan = plan_routes(A, starts, goals, improve=False)
+        except NoRouteError:
+            continue
+        if plan.proven_optimal:  # no subtour: nothing to splice
+            continue
+        want, routes = spliced_assignment_cost(A, starts, goals)
+        check_plan(plan, A, starts, goals)
+        assert plan.cost == pytest.approx(want, rel=1e-9), (plan.routes, routes)
+        checked += 1
+    assert checked >= 5
