@@ -220,3 +220,130 @@ def test_bad_input_raises_value_error(A, starts, goals, match):
 def test_unknown_backend():
     with pytest.raises(ValueError, match="backend"):
         plan_routes(np.zeros((2, 2)), [0], [1], backend="magic")
+
+
+def max_disjoint_routes(A, starts, goals):
+    """Largest number of vertex-disjoint start-goal paths, by networkx max flow on the
+    vertex-split graph (each vertex v -> v' with capacity 1)."""
+    G = nx.DiGraph()
+    N = len(A)
+    for v in range(N):
+        G.add_edge(("in", v), ("out", v), capacity=1)
+    for u in range(N):
+        for v in range(N):
+            if u != v and np.isfinite(A[u, v]) and u not in goals and v not in starts:
+                G.add_edge(("out", u), ("in", v), capacity=1)
+    for s in starts:
+        G.add_edge("S", ("in", s), capacity=1)
+    for g in goals:
+        G.add_edge(("out", g), "T", capacity=1)
+    return int(nx.maximum_flow_value(G, "S", "T"))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_no_route_error_counts_the_routes_that_exist(seed):
+    """The error's "at most k of n routes" and its unserved starts against max flow."""
+    rng = np.random.default_rng(seed)
+    found = 0
+    for _ in range(200):
+        A, starts, goals = random_instance(rng, 9, 3, 0.18, 5.0)
+        k = max_disjoint_routes(A, starts, goals)
+        if k == len(starts):
+            continue
+        with pytest.raises(NoRouteError, match=rf"at most {k} of 3 routes exist") as info:
+            plan_routes(A, starts, goals)
+        unserved = info.value.unserved
+        assert len(unserved) == 3 - k and set(unserved) <= set(starts)
+        # the other starts can all be served at once
+        served = [s for s in starts if s not in unserved]
+        if served:
+            assert max_disjoint_routes(A, served, goals) == len(served)
+        found += 1
+        if found == 3:
+            break
+    assert found == 3
+
+
+def test_negative_weight_error_names_the_negative_entry():
+    # zeros and weights below 1 come first in row-major order: the message must not name them
+    A = np.array([[0, 0.5, 2.0], [1.0, 0, -1.0], [1.0, 1.0, 0]])
+    with pytest.raises(ValueError, match=r"A\[1, 2\] = -1$"):
+        plan_routes(A, [0], [2])
+
+
+@pytest.mark.parametrize("starts", [[0.0], np.array([0.0], np.float32), np.array([0])])
+def test_integral_starts_of_any_numeric_dtype_are_vertex_indices(starts):
+    A = np.array([[0, 1, inf], [inf, 5.0, 1], [inf, inf, 0]])
+    plan = plan_routes(A, starts, np.array([2.0]))
+    assert plan.routes == [[0, 1, 2]] and plan.cost == 2.0
+
+
+@pytest.mark.parametrize("starts", [[True], ["0"], [0j]])
+def test_non_numeric_starts_raise(starts):
+    # bool and complex are not indices even when integral; a string must not reach np.round
+    with pytest.raises(ValueError, match="starts must hold integer vertex indices"):
+        plan_routes(np.zeros((3, 3)), starts, [2])
+
+
+def spliced_assignment_cost(A, starts, goals):
+    """The documented improve=False plan, rebuilt here: SciPy's optimal assignment on the
+    bipartite matrix (rows interior + starts, columns interior + goals), then each subtour,
+    in order of its smallest vertex, spliced at its cheapest (route edge, broken cycle edge)
+    when that costs less than its vertex weights. Returns the plan's cost."""
+    from scipy.optimize import linear_sum_assignment
+
+    N = len(A)
+    interior = [v for v in range(N) if v not in starts and v not in goals]
+    rows, cols = interior + list(starts), interior + list(goals)
+    r, c = linear_sum_assignment(A[np.ix_(rows, cols)])
+    succ = {rows[i]: cols[j] for i, j in zip(r, c, strict=True)}
+    routes = []
+    for s in starts:
+        path = [s]
+        while path[-1] not in goals:
+            path.append(succ[path[-1]])
+        routes.append(path)
+    seen = {v for p in routes for v in p}
+    for v in interior:
+        if v in seen or succ[v] == v:
+            continue
+        cyc = [v]
+        while succ[cyc[-1]] != v:
+            cyc.append(succ[cyc[-1]])
+        seen |= set(cyc)
+        L = len(cyc)
+        best = (inf, None, None)
+        for k, p in enumerate(routes):
+            for q in range(len(p) - 1):
+                u, w = p[q], p[q + 1]
+                for t in range(L):  # drop the cycle edge cyc[t] -> cyc[t + 1]
+                    seq = [cyc[(t + 1 + x) % L] for x in range(L)]
+                    d = (A[u, seq[0]] + sum(A[a, b] for a, b in zip(seq[:-1], seq[1:], strict=True))
+                         + A[seq[-1], w] - A[u, w])
+                    if d < best[0]:
+                        best = (d, (k, q), seq)
+        if best[0] < sum(A[x, x] for x in cyc) - 1e-9:
+            (k, q), seq = best[1], best[2]
+            routes[k] = routes[k][: q + 1] + seq + routes[k][q + 1:]
+    return plan_cost(A, routes, interior), routes
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_spliced_assignment_is_the_documented_construction(seed):
+    """improve=False against a rebuild of the assignment and the splicing rule, on
+    instances whose assignment closes subtours (dear vertices, cheap edges among them)."""
+    rng = np.random.default_rng(500 + seed)
+    checked = 0
+    for _ in range(60):
+        A, starts, goals = random_instance(rng, 9, 2, 0.8, 30.0)
+        try:
+            plan = plan_routes(A, starts, goals, improve=False)
+        except NoRouteError:
+            continue
+        if plan.proven_optimal:  # no subtour: nothing to splice
+            continue
+        want, routes = spliced_assignment_cost(A, starts, goals)
+        check_plan(plan, A, starts, goals)
+        assert plan.cost == pytest.approx(want, rel=1e-9), (plan.routes, routes)
+        checked += 1
+    assert checked >= 5
