@@ -301,11 +301,9 @@ def test_branch_and_bound_finds_the_best_subtour_free_matching(seed):
     assert branch_and_bound(C, m, inf, 0, 1e-12) == (None, False)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "BUG: branch_and_bound raises 'min() arg is an empty sequence' when the root "
-    "assignment closes no subtour (cycles is empty at the first node); assignment_plan only "
-    "calls it after a subtour, but the function is public and does not say so"))
 def test_branch_and_bound_on_a_subtour_free_root_returns_it():
+    """A root assignment without subtours is the optimum (its value is the bound); the search
+    used to raise 'min() arg is an empty sequence' there."""
     C, m = subtour_instance(1)
     root = solve_assignment(C)
     assert not matching_cycles(root, m)

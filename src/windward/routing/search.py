@@ -423,6 +423,8 @@ def branch_and_bound(
         if nodes > max_nodes:
             return best, False
         cycles = matching_cycles(col, n_interior)
+        if not cycles:  # a subtour-free root: its value is the bound, nothing is cheaper
+            return col, True
         cyc = min(cycles, key=len)
         edges = [(cyc[t], cyc[(t + 1) % len(cyc)]) for t in range(len(cyc))]
         for t, e in enumerate(edges):
