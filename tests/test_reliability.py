@@ -665,3 +665,24 @@ def test_check_finite_names_what_broke(where):
         match = "tracking error of vehicle 0"
     with pytest.raises(NonFiniteStateError, match=match):
         check_finite(state)
+
+
+def test_an_experiment_is_budgeted_before_it_starts(tmp_path):
+    """Tasks per experiment are capped, and the missions run at once must fit in memory:
+    both refused with one line and exit 2 before anything is written."""
+    from windward.cli.common import MAX_TASKS, UsageError, check_experiment_budget
+
+    out = tmp_path / "c"
+    proc = subprocess.run(
+        [sys.executable, "-m", "windward.cli", "compare", "crossing", "--strategies",
+         "adaptive,random", "--seeds", f"0-{MAX_TASKS // 2}", "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--seeds" in lines[0] and str(MAX_TASKS) in lines[0]
+    assert not out.exists()
+    s = load_scenario("crossing")
+    check_experiment_budget(s, 2, 2, 3.0)  # the machine's own size fits
+    with pytest.raises(UsageError, match="--workers: 100000 workers"):
+        check_experiment_budget(s, 2, 100_000, 3.0)  # 100000 x >= 512 MiB > 24 GiB

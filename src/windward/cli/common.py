@@ -17,9 +17,10 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-__all__ = ["EXIT_BAD_INPUT", "UsageError", "Progress", "TaskBar", "configure_logging", "load",
-           "add_set", "add_engine_options", "engine_errors", "check_duration", "check_seed",
-           "check_workers", "add_budget", "budget_arg", "check_scheduler", "check_out_dir",
+__all__ = ["EXIT_BAD_INPUT", "MAX_TASKS", "UsageError", "Progress", "TaskBar",
+           "configure_logging", "load", "add_set", "add_engine_options", "engine_errors",
+           "check_duration", "check_seed", "check_workers", "check_experiment_budget",
+           "add_budget", "budget_arg", "check_scheduler", "check_out_dir",
            "check_no_silent_override", "out_file", "parse_strategies", "seeds_arg"]
 
 EXIT_BAD_INPUT = 2
@@ -187,6 +188,26 @@ def check_workers(value: int | None) -> None:
     if value is not None and not 1 <= value <= max_workers():
         raise UsageError(f"--workers: must be in [1, {max_workers()}] (4 per core), "
                          f"got {value}")
+
+
+MAX_TASKS = 100_000  # missions per experiment: records, the results table and its figures
+
+
+def check_experiment_budget(scenario, n_tasks: int, workers: int | None,
+                            duration_s: float | None) -> None:
+    """An experiment fits before it starts: at most :data:`MAX_TASKS` missions, and the
+    missions run at once (``workers``, default one per core) fit this machine's memory."""
+    import os
+
+    from windward.budget import BudgetError, check_experiment, estimate
+
+    if n_tasks > MAX_TASKS:
+        raise UsageError(f"--seeds: {n_tasks} missions exceed the {MAX_TASKS} an experiment "
+                         "may hold; split it")
+    try:
+        check_experiment(estimate(scenario, duration_s), workers or os.cpu_count() or 1)
+    except BudgetError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def budget_arg(text: str) -> float:

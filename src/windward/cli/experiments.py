@@ -22,6 +22,7 @@ from windward.cli.common import (
     add_engine_options,
     add_set,
     check_duration,
+    check_experiment_budget,
     check_no_silent_override,
     check_scheduler,
     check_workers,
@@ -75,6 +76,7 @@ def cmd_compare(args) -> int:
     scheduler = check_scheduler(args.scheduler)
     check_no_silent_override(args.set, args.duration)
     s = load(args)
+    check_experiment_budget(s, len(strategies) * len(seeds), args.workers, args.duration)
     out = Path(args.out or f"compare-{s.name}")
     bar = TaskBar(s.name)
     try:
