@@ -11,7 +11,7 @@ from scipy.stats import chisquare
 
 from windward import load_scenario
 from windward.routing import NavigationGraph, make_strategy
-from windward.routing.strategies import euclidean_tour, vertex_weights
+from windward.routing.strategies import euclidean_tour, tour_phases, vertex_weights
 
 
 @pytest.fixture(scope="module")
@@ -153,7 +153,15 @@ def test_random_new_goal_is_uniform_over_the_non_goals_and_seeded(paper):
     assert chisquare(ranks).pvalue > ALPHA
 
 
-def test_tour_spreads_vehicles_and_advances(paper):
+def tour_positions(strat):
+    """The tour strategy's pointers (its state after the last ``route``)."""
+    return list(strat._state.position)
+
+
+def test_tour_starts_evenly_spread_at_the_cheapest_phases(paper):
+    """From the bundled starts: n slots round(j m / n) apart (m = 10, n = 3: gaps 3, 3, 4 in
+    cyclic order), rotation and assignment minimising the total distance, checked by brute
+    force over every rotation and every assignment of the slots."""
     s, g = paper
     n, m = s.n_vehicles, g.m
     zero = np.zeros(g.grid.shape)
@@ -161,27 +169,82 @@ def test_tour_spreads_vehicles_and_advances(paper):
     strat = make_strategy("tour", s, g, np.random.default_rng(0))
     d = strat.route(pos, np.ones(n, bool), np.ones(m), zero)
     assert d.adjacency is None and d.plan is None
-    # initial goals: distinct tour vertices minimising the total distance (brute force)
-    dist = np.linalg.norm(pos[:, None] - g.targets[None], axis=-1)
-    best = min(itertools.permutations(range(m), n), key=lambda c: dist[range(n), c].sum())
-    assert dist[range(n), d.goals].sum() == pytest.approx(dist[range(n), best].sum())
     assert d.routes == [[x] for x in d.goals]
+    tour = list(s.tour)
+    q = tour_positions(strat)
+    assert d.goals == [tour[k] for k in q]
+    ring = sorted(q)
+    gaps = sorted((ring[(i + 1) % n] - ring[i]) % m for i in range(n))
+    assert gaps == [3, 3, 4]
+    pts = g.targets[tour]
+    dist = np.linalg.norm(pos[:, None] - pts[None], axis=-1)
+    offsets = [0, 3, 7]  # round(j * 10 / 3)
+    best = min(
+        sum(dist[k, c] for k, c in enumerate(perm))
+        for r in range(m)
+        for perm in itertools.permutations([(r + o) % m for o in offsets])
+    )
+    assert sum(dist[k, c] for k, c in enumerate(q)) == pytest.approx(best, abs=1e-12)
+
+
+def test_tour_each_vehicle_advances_its_own_pointer(paper):
+    """At each event an arrived vehicle moves exactly one tour vertex on, the others stay."""
+    s, g = paper
+    n, m = s.n_vehicles, g.m
+    zero = np.zeros(g.grid.shape)
+    strat = make_strategy("tour", s, g, np.random.default_rng(0))
+    d = strat.route(np.array(s.team.starts, float), np.ones(n, bool), np.ones(m), zero)
     tour = list(s.tour)
     rng = np.random.default_rng(11)
     for _ in range(30):
-        before = list(d.goals)
+        before = tour_positions(strat)
         arrived = rng.random(n) < 0.6
-        pos = g.targets[before]
-        d = strat.route(pos, arrived, np.ones(m), zero)
-        assert d.routes == [[x] for x in d.goals]
-        want = list(before)
-        for k in np.flatnonzero(arrived):  # vehicles in index order
-            q = tour.index(want[k])
-            # the next tour vertex, skipping those other vehicles head to
-            nxt = next(tour[(q + j) % m] for j in range(1, m)
-                       if tour[(q + j) % m] not in want[:k] + want[k + 1 :])
-            want[k] = nxt
-        assert d.goals == want
+        d = strat.route(g.targets[d.goals], arrived, np.ones(m), zero)
+        want = [(q + 1) % m if a else q for q, a in zip(before, arrived, strict=True)]
+        assert tour_positions(strat) == want
+        assert d.goals == [tour[q] for q in want] and d.routes == [[x] for x in d.goals]
+
+
+def test_tour_delayed_vehicle_does_not_bunch_the_others(paper):
+    """Vehicle 0 is held up for 6 events while 1 and 2 arrive at every one: 1 and 2 keep
+    their spacing and step through every vertex, including the one vehicle 0 holds (no
+    skip, which would close up on the vehicle ahead); vehicle 0 then resumes one vertex on."""
+    s, g = paper
+    n, m = s.n_vehicles, g.m
+    zero = np.zeros(g.grid.shape)
+    strat = make_strategy("tour", s, g, np.random.default_rng(0))
+    d = strat.route(np.array(s.team.starts, float), np.ones(n, bool), np.ones(m), zero)
+    start = tour_positions(strat)
+    held = list(s.tour)[start[0]]
+    seen = {1: [], 2: []}
+    for step in range(1, 7):
+        d = strat.route(g.targets[d.goals], np.array([False, True, True]), np.ones(m), zero)
+        q = tour_positions(strat)
+        assert q == [start[0], (start[1] + step) % m, (start[2] + step) % m]
+        assert (q[2] - q[1]) % m == (start[2] - start[1]) % m
+        seen[1].append(d.goals[1])
+        seen[2].append(d.goals[2])
+    # the delay is long enough that a follower reached the held vertex and did not skip it
+    assert held in seen[1] + seen[2]
+    d = strat.route(g.targets[d.goals], np.array([True, False, False]), np.ones(m), zero)
+    assert tour_positions(strat)[0] == (start[0] + 1) % m
+
+
+@pytest.mark.parametrize("m, n", [(10, 3), (7, 2), (5, 5), (6, 1), (9, 4)])
+def test_tour_phases_spacing_and_optimal_total(m, n):
+    """tour_phases on random points: the slots are a rotation of round(j m / n), and no
+    rotation and assignment has a smaller total distance (brute force)."""
+    rng = np.random.default_rng(100 * m + n)
+    pts, pos = rng.random((m, 2)) * 10, rng.random((n, 2)) * 10
+    q = tour_phases(pts, pos)
+    offsets = [round(j * m / n) for j in range(n)]
+    rots = [sorted((r + o) % m for o in offsets) for r in range(m)]
+    assert sorted(q) in rots
+    dist = np.linalg.norm(pos[:, None] - pts[None], axis=-1)
+    best = min(sum(dist[k, c] for k, c in enumerate(perm))
+               for r in range(m) for perm in itertools.permutations([(r + o) % m
+                                                                      for o in offsets]))
+    assert sum(dist[k, c] for k, c in enumerate(q)) == pytest.approx(best, abs=1e-12)
 
 
 def cycle_length(D, t):

@@ -30,10 +30,25 @@ random
 tour
     Vehicles follow a cyclic tour of the targets (the scenario's manual tour
     or, when none is given, a 2-opt / or-opt tour of the Euclidean distances
-    computed once); each first heads to the tour vertex nearest to it
-    (distinct vertices, by assignment) and then to the next tour vertex after
-    each arrival. No router is involved: the route is the next vertex only.
+    computed once), spread evenly round it (:func:`tour_phases`). The rule:
 
+    * *Phases.* With m tour vertices and n vehicles the phase slots are the
+      tour positions ``(r + round(j m / n)) mod m``, j = 0..n-1 (offsets of
+      about m / n vertices). The rotation r and the assignment of slots to
+      vehicles are those minimising the total Euclidean distance from the
+      vehicles' positions to their slot vertices (a
+      :func:`scipy.optimize.linear_sum_assignment` per rotation; ties: the
+      smallest r). Each vehicle first heads to its slot vertex.
+    * *Own pointer.* Each vehicle then owns a pointer into the tour and, at
+      each of its own arrivals, advances it by exactly one vertex; no other
+      vehicle's arrival or position ever moves it, and it never skips a
+      vertex. So a vehicle that falls behind (a long detour, a wait for
+      another vehicle) delays only itself: the others keep their spacing and
+      do not bunch behind or ahead of it. Two vehicles share a goal only if one
+      has caught up with another that is held up.
+
+    No router is involved: the route is the next vertex only (a single-vertex
+    route, flown by the global and local planners).
 Goal rules shared by adaptive and random: goals are distinct, and a target a
 vehicle is currently sitting on (within ``routing.visit_radius_m``) is chosen
 only when no other target is available.
@@ -56,6 +71,7 @@ __all__ = [
     "make_strategy",
     "vertex_weights",
     "euclidean_tour",
+    "tour_phases",
     "AdaptiveStrategy",
     "RandomStrategy",
     "TourStrategy",
@@ -212,6 +228,48 @@ def euclidean_tour(points) -> list[int]:
                     improved = True
     start = tour.index(0)
     return tour[start:] + tour[:start]
+
+
+def tour_phases(tour_points, positions) -> list[int]:
+    """Evenly spaced tour positions for the vehicles: the tour strategy's phase slots.
+
+    Parameters
+    ----------
+    tour_points : (m, 2) array_like
+        The tour's vertices in tour order (m).
+    positions : (n, 2) array_like
+        The vehicles' positions (m), n <= m.
+
+    Returns
+    -------
+    list of n int
+        Vehicle k's tour position (an index into the tour). The set is
+        ``{(r + round(j m / n)) mod m : j = 0..n-1}``; the rotation r and the
+        assignment of slots to vehicles minimise the total distance from each
+        vehicle to its slot vertex (ties: the smallest r).
+
+    Examples
+    --------
+    >>> tour_phases([[0, 0], [1, 0], [2, 0], [3, 0]], [[2.9, 0], [1.1, 0]])
+    [3, 1]
+    """
+    pts = np.asarray(tour_points, dtype=float)
+    p = np.asarray(positions, dtype=float)
+    m, n = len(pts), len(p)
+    if pts.ndim != 2 or pts.shape[1] != 2 or m == 0:
+        raise ValueError(f"tour_points must be an (m >= 1, 2) array, got shape {pts.shape}")
+    if p.ndim != 2 or p.shape[1] != 2 or not 1 <= n <= m:
+        raise ValueError(f"positions must be an (n, 2) array with 1 <= n <= {m}, got {p.shape}")
+    offsets = np.array([round(j * m / n) for j in range(n)])
+    d = np.linalg.norm(p[:, None] - pts[None], axis=-1)  # (n, m)
+    best, best_total = None, np.inf
+    for r in range(m):
+        slots = (r + offsets) % m
+        rows, cols = linear_sum_assignment(d[:, slots])
+        total = float(d[rows, slots[cols]].sum())
+        if total < best_total - 1e-9:
+            best, best_total = [int(q) for q in slots[cols]], total
+    return best
 
 
 # --------------------------------------------------------------------------- strategies
@@ -376,7 +434,8 @@ class RandomStrategy(_RoutedStrategy):
 
 
 class TourStrategy(_Strategy):
-    """Vehicles spread along a cyclic tour, each heading to its next tour vertex."""
+    """Vehicles spread evenly round a cyclic tour, each advancing its own pointer (the rule:
+    the module docstring)."""
 
     def __init__(self, routing, graph: NavigationGraph, rng: np.random.Generator,
                  n_vehicles: int, tour=None):
@@ -395,22 +454,11 @@ class TourStrategy(_Strategy):
         p, a, _, _ = self._check(state, positions, arrived, target_uncertainty, cost_map)
         m = self.m
         if state.position is None:
-            # each vehicle takes the tour vertex nearest to it, all distinct
-            pts = self.graph.targets[self.tour]
-            d = np.linalg.norm(p[:, None] - pts[None], axis=-1)
-            _, cols = linear_sum_assignment(d)
-            position = [int(c) for c in cols]
+            position = tour_phases(self.graph.targets[self.tour], p)
         else:
-            position = list(state.position)
-            for k in np.flatnonzero(a):
-                others = {self.tour[q] for j, q in enumerate(position) if j != k}
-                step = 1
-                # the next tour vertex that is not another vehicle's goal (if any)
-                while step < m and self.tour[(position[k] + step) % m] in others:
-                    step += 1
-                if step == m:
-                    step = 1
-                position[k] = (position[k] + step) % m
+            # each arrived vehicle advances its own pointer by one (see the module docstring)
+            position = [(q + 1) % m if done else q
+                        for q, done in zip(state.position, a, strict=True)]
         goals = [self.tour[q] for q in position]
         return (RoutingDecision([[g] for g in goals], list(goals), None, None),
                 StrategyState(goals=tuple(goals), position=tuple(position)))
