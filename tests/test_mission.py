@@ -102,3 +102,45 @@ def test_interrupted_save_leaves_no_complete_looking_dir(paper, tmp_path, monkey
         result.save(tmp_path / "run")
     assert not (tmp_path / "run").exists()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_rerouting_a_vehicle_inside_a_radius_adds_no_visit(paper):
+    """Issue 13: a visit is an entry into a target's visit radius. Vehicle 0 is put on a
+    target (one entry: one visit), then routed to that same target three times while it
+    sits there: each time its route is consumed at once (the vehicle is inside), it
+    arrives and is routed again, yet the visit count stays 1."""
+    from dataclasses import replace
+
+    mission = Mission(paper, "tour", seed=0)
+    state = mission.initial_state()
+    assert state.visits == 0 and not state.inside.any()  # the starts are off every target
+    tour = list(paper.tour)
+    j = tour[5]
+    state.fleet.x[0, :2] = mission.targets[j]
+    state.fleet.x[0, 2:] = 0.0
+    mission.step(state)
+    assert state.visits == 1 and state.visit_times[j] == [state.t]
+    for _ in range(3):
+        # vehicle 0's pointer one before j: at its next arrival the tour sends it to j
+        pointer = list(state.strategy_state.position)
+        pointer[0] = 4
+        state.strategy_state = replace(state.strategy_state, position=tuple(pointer))
+        events = len(state.events)
+        mission._route(state, np.array([True, False, False]))
+        assert state.routes[0] == [j]
+        mission.step(state)  # inside: the route is consumed, vehicle 0 arrives, re-routed
+        assert len(state.events) == events + 2
+        assert state.routes[0] == [tour[6]]
+        assert np.linalg.norm(state.fleet.x[0, :2] - mission.targets[j]) <= 0.05
+    assert state.visits == 1 and [len(v) for v in state.visit_times] == [
+        int(i == j) for i in range(len(tour))]
+    result = mission.run(0.5)  # a fresh run: the summary's visits equal its per-target sum
+    assert result.summary["visits"] == sum(result.summary["per_target_visits"])
+
+
+def test_summary_keys_keep_their_order():
+    """MissionResult.summary: the keys before issue 13 in their order, then the new ones."""
+    from test_metrics import NEW_KEYS, OLD_KEYS
+
+    result = run_mission(load_scenario("crossing"), "tour", seed=0, duration=0.5)
+    assert list(result.summary) == OLD_KEYS + NEW_KEYS

@@ -3,8 +3,9 @@
 Every number in ``summary.json`` is recomputed here from ``timeseries.parquet``
 and ``events.json`` (read back with pyarrow and json), by code written in this
 file: time means by a hand-written trapezoid sum, the per-tick minimum pairwise
-distance from the recorded positions, visits and routing events by replaying the
-visit rule on the recorded positions and the routes of ``events.json``,
+distance from the recorded positions, routing events by replaying the route rule on
+the recorded positions and the routes of ``events.json``, visits as entries into a
+target's visit radius from outside it (issue 13) and each target's longest gap,
 collisions from the recorded positions, and the Fig. 8 edge cost error from an
 independent navigation graph (brute-force k-NN, networkx Dijkstra on the
 8-connected grid with DESIGN.md's traversal cost, an independent occupancy test).
@@ -28,6 +29,7 @@ from windward.sim.mission import Mission
 from windward.world import DisturbanceField
 
 DURATION_S = 30.0
+WARMUP_S = 10.005
 STRATEGIES = ("adaptive", "tour", "random")
 
 
@@ -138,7 +140,7 @@ def magnitude_on_cells(components, scenario) -> np.ndarray:
 @pytest.fixture(scope="module")
 def scenario():
     dt = load_scenario("paper").mission.dt_s
-    return load_scenario("paper", [f"mission.record_period_s={dt}"])
+    return load_scenario("paper", [f"mission.record_period_s={dt}", f"metrics.warmup_s={WARMUP_S}"])
 
 
 @pytest.fixture(scope="module")
@@ -248,28 +250,32 @@ def test_min_separation_is_the_per_tick_minimum_of_the_positions(run, scenario):
     assert run["summary"]["min_vehicle_separation"] == pytest.approx(best, rel=1e-12)
 
 
-def test_visits_and_routing_events_replayed_from_positions(run, scenario):
-    """Replay the visit rule on the recorded positions: a vehicle within the visit radius of
+def oracle_targets(scenario) -> np.ndarray:
+    """The targets as flown: their cell centres."""
+    centres, _, _ = cell_centres(scenario)
+    return np.array([centres[c] for c in target_cells(scenario)])
+
+
+def test_routing_events_replayed_from_positions(run, scenario):
+    """Replay the route rule on the recorded positions: a vehicle within the visit radius of
     the next target of its route moves on (several in one tick if they are near); a vehicle
     whose route empties has arrived, and that tick must hold a routing event for exactly the
     arrived vehicles, whose routes (events.json) then replace every vehicle's route."""
     ts, events, s = run["ts"], run["events"], run["summary"]
     n = len(scenario.team.starts)
-    centres, _, _ = cell_centres(scenario)
-    targets = np.array([centres[c] for c in target_cells(scenario)])
+    targets = oracle_targets(scenario)
     radius = scenario.routing.visit_radius_m
     pos = positions(ts, n)
     dt = scenario.mission.dt_s
     assert events[0]["t"] == 0.0 and events[0]["arrived"] == list(range(n))
     routes = [list(r) for r in events[0]["routes"]]
     goal_rows = [list(events[0]["goals"])]
-    visits, e = 0, 1
+    e = 1
     for k in range(1, len(ts["t"])):
         arrived = []
         for i in range(n):
             while routes[i] and math.dist(pos[k, i], targets[routes[i][0]]) <= radius:
                 routes[i].pop(0)
-                visits += 1
             if not routes[i]:
                 arrived.append(i)
         if arrived:
@@ -280,13 +286,55 @@ def test_visits_and_routing_events_replayed_from_positions(run, scenario):
             e += 1
         goal_rows.append([r[-1] for r in routes])
     assert e == len(events), "routing events without an arrival"
-    assert s["visits"] == visits
     assert s["routing_iterations"] == len(events)
     for ev in events:
         assert ev["goals"] == [r[-1] for r in ev["routes"]]
     np.testing.assert_array_equal(
         np.stack([ts[f"goal_{i}"] for i in range(n)], axis=1), np.array(goal_rows)
     )
+
+
+def test_visits_are_entries_into_a_radius_replayed_from_positions(run, scenario):
+    """A visit is a vehicle entering a target's visit radius from outside it, between two
+    recorded ticks (a vehicle inside at t = 0 has not entered). Per target: the count and
+    the longest time without a visit from t = 0 to the end, recomputed from the entries."""
+    ts, s = run["ts"], run["summary"]
+    n, m = len(scenario.team.starts), len(scenario.targets)
+    targets = oracle_targets(scenario)
+    radius = scenario.routing.visit_radius_m
+    pos = positions(ts, n)
+    times = [[] for _ in range(m)]
+    for j in range(m):
+        for i in range(n):
+            inside = [math.dist(p, targets[j]) <= radius for p in pos[:, i]]
+            times[j] += [ts["t"][k] for k in range(1, len(inside))
+                         if inside[k] and not inside[k - 1]]
+    assert s["per_target_visits"] == [len(v) for v in times]
+    assert s["visits"] == sum(len(v) for v in times) == sum(s["per_target_visits"])
+    end = ts["t"][-1]
+    gaps = []
+    for v in times:
+        marks = [0.0, *sorted(v), end]
+        gaps.append(max(b - a for a, b in zip(marks, marks[1:], strict=False)))
+    np.testing.assert_allclose(s["per_target_longest_gap_s"], gaps, rtol=0, atol=1e-9)
+
+
+def test_worst_and_steady_uncertainty(run, scenario):
+    """worst = max over targets of the trapezoid time mean; steady = the trapezoid time mean
+    of the target mean over [warmup, end], its value at the warm-up interpolated on the line
+    between the two samples around it (the module's missions set a 10.005 s warm-up, between
+    two ticks, as the 30 s missions are shorter than the default 60 s)."""
+    s, ts = run["summary"], run["ts"]
+    m = len(scenario.targets)
+    per_target = [trapezoid_mean(ts["t"], ts[f"uncertainty_target_{j}"]) for j in range(m)]
+    assert s["worst_target_mean_uncertainty"] == pytest.approx(max(per_target), rel=1e-12)
+    w = scenario.metrics.warmup_s
+    assert s["warmup_s"] == w == WARMUP_S
+    t, u = list(ts["t"]), list(ts["uncertainty_mean"])
+    k = next(i for i, x in enumerate(t) if x > w)  # t[k - 1] <= w < t[k]
+    at_w = u[k - 1] + (u[k] - u[k - 1]) * (w - t[k - 1]) / (t[k] - t[k - 1])
+    steady = trapezoid_mean(np.array([w, *t[k:]]), np.array([at_w, *u[k:]]))
+    assert s["steady_mean_target_uncertainty"] == pytest.approx(steady, rel=1e-10)
 
 
 def test_edge_cost_errors_from_an_independent_graph(run, scenario, truth_costs):

@@ -308,6 +308,17 @@ class MissionConfig(_Model):
     seed: StrictInt = Field(0, ge=0)
 
 
+class MetricsConfig(_Model):
+    """How the run's summary metrics are computed (Sect. 4, Fig. 9)."""
+
+    warmup_s: NonNegFloat = Field(
+        60.0,
+        description="warm-up (s, >= 0) excluded from steady_mean_target_uncertainty: the "
+        "decay from the prior (about 30 s on `paper`) is over by then; a run no longer than "
+        "the warm-up has no steady mean (null)",
+    )
+
+
 class Scenario(_Model):
     """A complete, validated scenario. Build one with :func:`load_scenario`."""
 
@@ -325,6 +336,7 @@ class Scenario(_Model):
     routing: RoutingConfig = Field(default_factory=RoutingConfig)
     planning: PlanningConfig = Field(default_factory=PlanningConfig)
     mission: MissionConfig = Field(default_factory=MissionConfig)
+    metrics: MetricsConfig = Field(default_factory=MetricsConfig)
 
     @property
     def n_vehicles(self) -> int:

@@ -10,7 +10,9 @@ one-call entry point.
 Per tick: every vehicle flies its committed CL-RRT reference in the TRUE field
 and observes it into the shared belief (:class:`windward.sim.fleet.Fleet`);
 a vehicle within the visit radius of the next target of its route moves on to
-the one after; when ``n'`` vehicles have reached their goals a routing event
+the one after; a *visit* of a target is counted when a vehicle enters its visit
+radius from outside it (whatever its route; re-routing a vehicle that sits
+inside a radius does not count again); when ``n'`` vehicles have reached their goals a routing event
 (Sect. 3.3) re-selects goals, recomputes the edge weights from the current cost
 map and the vertex weights from the current uncertainty, and re-routes every
 vehicle from where it is.
@@ -33,7 +35,14 @@ from windward.routing.strategies import StrategyState
 from windward.scenario import Scenario
 from windward.sim.build import build_belief, build_fleet
 from windward.sim.fleet import FleetState
-from windward.sim.metrics import edge_cost_error, min_pair_distance, pair_distances, time_mean
+from windward.sim.metrics import (
+    arrivals,
+    edge_cost_error,
+    inside_radius,
+    min_pair_distance,
+    mission_summary,
+    pair_distances,
+)
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
@@ -84,7 +93,9 @@ class MissionState:
     tick: int = 0
     events: list[RoutingEvent] = field(default_factory=list)
     snapshots: list[Snapshot] = field(default_factory=list)
-    visits: int = 0
+    visits: int = 0  # entries into a target's visit radius (see windward.sim.metrics.arrivals)
+    inside: np.ndarray | None = None  # (n, m) bool: vehicle i within target j's visit radius
+    visit_times: list[list[float]] = field(default_factory=list)  # per target (s)
     min_separation: float = np.inf
     routing_wall_s: float = 0.0
     global_wall_s: float = 0.0
@@ -146,6 +157,8 @@ class Mission:
             goals=[-1] * n,
             rngs=rngs,
         )
+        state.inside = inside_radius(state.fleet.x[:, :2], self.targets, self.visit_radius)
+        state.visit_times = [[] for _ in range(len(self.targets))]
         self._route(state, np.ones(n, dtype=bool))
         state.snapshots.append(self._snapshot(state))
         self._record(state)
@@ -201,8 +214,20 @@ class Mission:
         log.info("t=%.1f s routing #%d: goals %s, edge cost error %.3f",
                  state.t, len(state.events), state.goals, error)
 
+    def _count_visits(self, state: MissionState) -> None:
+        """Count the vehicles that entered a target's visit radius this tick (a visit)."""
+        inside = inside_radius(state.fleet.x[:, :2], self.targets, self.visit_radius)
+        new = arrivals(state.inside, inside)
+        state.inside = inside
+        if new.any():
+            for j in np.flatnonzero(new.any(axis=0)):
+                count = int(new[:, j].sum())
+                state.visit_times[j].extend([state.t] * count)
+                state.visits += count
+
     def _visit(self, state: MissionState) -> np.ndarray:
-        """Advance routes past targets within the visit radius; which vehicles reached goals."""
+        """Advance routes past targets within the visit radius; which vehicles reached goals
+        (the visits themselves are counted by :meth:`_count_visits`)."""
         pos = state.fleet.x[:, :2]
         nxt = np.array([r[0] if r else -1 for r in state.routes])
         d = pos - self.targets[nxt]
@@ -215,7 +240,6 @@ class Mission:
             moved = False
             while route and np.hypot(*(pos[i] - self.targets[route[0]])) <= self.visit_radius:
                 route.pop(0)
-                state.visits += 1
                 moved = True
             if not route:
                 arrived[i] = True
@@ -264,6 +288,7 @@ class Mission:
         pos = state.fleet.x[:, :2]
         if len(pos) > 1:
             state.min_separation = min(state.min_separation, min_pair_distance(pos))
+        self._count_visits(state)
         arrived = self._visit(state)
         if arrived.any():
             self._route(state, arrived)
@@ -312,12 +337,16 @@ class MissionResult:
     Attributes
     ----------
     summary : dict
+        :meth:`windward.sim.metrics.MissionSummary.as_dict`:
         ``mean_target_uncertainty`` (time average of the mean trace(Sigma_D) over
         targets, N^2), ``per_target_mean_uncertainty`` (list in target order),
         ``edge_cost_error_first`` / ``_last`` (Fig. 8), ``min_vehicle_separation`` (m),
         ``mean_tracking_error`` (m), ``collisions``, ``fallbacks``,
-        ``routing_iterations``, ``visits``, ``sim_time_s``, ``wall_time_s`` and the
-        wall time spent in each planning level.
+        ``routing_iterations``, ``visits`` (entries into a visit radius), ``sim_time_s``,
+        ``wall_time_s``, the wall time spent in each planning level, then
+        ``per_target_visits``, ``per_target_longest_gap_s``,
+        ``worst_target_mean_uncertainty``, ``steady_mean_target_uncertainty`` and
+        ``warmup_s``.
     timeseries : dict of ndarray
         Per record tick: ``t`` (T,), ``target_uncertainty`` (T, m), ``positions``
         (T, n, 2), ``tracking_error`` (T, n), ``pair_distance`` (T, n (n-1)/2).
@@ -348,45 +377,34 @@ class MissionResult:
     @classmethod
     def from_state(cls, mission: Mission, state: MissionState, wall_time_s: float):
         rec = {k: np.asarray(v) for k, v in state.records.items()}
-        unc = rec["target_uncertainty"]
-        t = rec["t"]
-        per_target = time_mean(t, unc)
         fs = state.fleet
         n = len(state.routes)
-        timers = {
-            "routing_s": state.routing_wall_s,
-            "global_planner_s": state.global_wall_s,
-            "local_planner_s": fs.timing.get("replan_s", 0.0),
-            "dynamics_and_belief_s": fs.timing.get("dynamics_s", 0.0),
-        }
-        summary = {
-            "scenario": mission.scenario.name,
-            "strategy": mission.strategy_name,
-            "seed": mission.seed,
-            "n_vehicles": n,
-            "n_targets": len(mission.targets),
-            "mean_target_uncertainty": float(np.mean(per_target)),
-            "per_target_mean_uncertainty": [float(v) for v in per_target],
-            "final_mean_target_uncertainty": float(unc[-1].mean()),
-            "edge_cost_error_first": state.events[0].edge_cost_error,
-            "edge_cost_error_last": state.events[-1].edge_cost_error,
-            "min_vehicle_separation": float(state.min_separation) if n > 1 else None,
-            "mean_tracking_error": float(np.sum(fs.tracking_error_sum))
+        summary = mission_summary(
+            names=(mission.scenario.name, mission.strategy_name, mission.seed),
+            t=rec["t"],
+            target_uncertainty=rec["target_uncertainty"],
+            visit_times=state.visit_times,
+            edge_cost_errors=[e.edge_cost_error for e in state.events],
+            min_separation=state.min_separation if n > 1 else None,
+            mean_tracking_error=float(np.sum(fs.tracking_error_sum))
             / max(int(np.sum(fs.tracking_steps)), 1),
-            "collisions": int(np.sum(fs.collisions)),
-            "fallbacks": int(np.sum(fs.fallbacks)),
-            "routing_iterations": len(state.events),
-            "visits": state.visits,
-            "sim_time_s": state.t,
-            "wall_time_s": wall_time_s,
-            "real_time_factor": state.t / wall_time_s if wall_time_s > 0 else None,
-            **{f"time_{k}": float(v) for k, v in timers.items()},
-        }
+            counts={"n_vehicles": n, "collisions": int(np.sum(fs.collisions)),
+                    "fallbacks": int(np.sum(fs.fallbacks))},
+            sim_time_s=state.t,
+            wall_time_s=wall_time_s,
+            timers={
+                "routing_s": state.routing_wall_s,
+                "global_planner_s": state.global_wall_s,
+                "local_planner_s": fs.timing.get("replan_s", 0.0),
+                "dynamics_and_belief_s": fs.timing.get("dynamics_s", 0.0),
+            },
+            warmup_s=mission.scenario.metrics.warmup_s,
+        )
         return cls(
             scenario=mission.scenario,
             strategy=mission.strategy_name,
             seed=mission.seed,
-            summary=summary,
+            summary=summary.as_dict(),
             timeseries=rec,
             events=state.events,
             snapshots=state.snapshots,
