@@ -1,11 +1,13 @@
-"""Issue 10 invariant: the restructure does not change behaviour.
+"""Golden summaries: the missions' behaviour does not change by accident.
 
-The fixture ``pre_restructure_summaries.json`` was written by
-``fixtures/make_pre_restructure_summaries.py`` on the tree before the
-restructure (commit 552f63e). Rerunning the same missions (same scenario, strategy,
-seed and duration) must give the same summary, number for number: every float is
-compared exactly, because the restructure moves code but performs the same floating
-point operations in the same order. Wall-clock fields are excluded.
+The fixture ``golden_summaries.json`` is written by ``fixtures/make_golden_summaries.py``
+(first, as ``pre_restructure_summaries.json``, on the tree before the issue 10
+restructure, commit 552f63e; regenerated for issue 13, whose even tour and arrival
+visits change the results on purpose). Rerunning the same missions (same scenario,
+strategy, seed and duration) must give the same summary, number for number: every
+float is compared exactly, as a refactor performs the same floating point operations
+in the same order. Wall-clock fields are excluded. A change that alters behaviour on
+purpose regenerates the fixture in its own commit, naming the numbers that changed.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import pytest
 
 import windward
 
-FIXTURE = Path(__file__).parent / "fixtures" / "pre_restructure_summaries.json"
+FIXTURE = Path(__file__).parent / "fixtures" / "golden_summaries.json"
 EXPECTED = json.loads(FIXTURE.read_text(encoding="utf-8"))
 WALL_CLOCK = ("wall_time_s", "real_time_factor")
 
