@@ -298,27 +298,32 @@ def test_paper_tiny(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
     res = json.loads((out / "paper_results.json").read_text())
-    # one verdict line per claim, the same verdict as the results file
+    # one verdict line per claim, the same verdict as the results file; (b) is worded
+    # consistent / not consistent with the paper's 31 %
     verdicts = {}
     for line in proc.stdout.splitlines()[:-1]:
         key, rest = line.split(": ", 1)
-        verdicts[key] = rest.startswith("met ")
-    assert verdicts == {k: res[k]["met"] for k in
-                        ("a_mean_target_uncertainty", "b_centre_vertex", "c_edge_cost_error",
-                         "d_separation")}
+        verdicts[key] = rest
+    assert {k: v.startswith("met ") for k, v in verdicts.items() if k != "b_centre_vertex"} == {
+        k: res[k]["met"] for k in ("a_uncertainty", "c_edge_cost_error", "d_separation")}
+    assert verdicts["b_centre_vertex"] == res["b_centre_vertex"]["wording"]
     assert proc.stdout.splitlines()[-1] == f"wrote {out}/report.md and paper_results.json"
     # every (strategy, seed) of both scenarios ran for the requested 2 s
     paper = _runs(out / "paper" / "comparison.json")
     c3 = _runs(out / "paper-center3x" / "comparison.json")
+    off = _runs(out / "paper-separation0" / "comparison.json")
     assert set(paper) == {(s, k) for s in ("adaptive", "tour", "random") for k in (0, 1)}
-    assert set(c3) == {(s, k) for s in ("adaptive", "tour") for k in (0, 1)}
-    for r in [*paper.values(), *c3.values()]:
+    assert set(c3) == set(off) == {(s, k) for s in ("adaptive", "tour") for k in (0, 1)}
+    for r in [*paper.values(), *c3.values(), *off.values()]:
         assert r["sim_time_s"] == pytest.approx(2.0)
     # a figure of the report recomputed from the runs' summaries
     ratio = [paper[("adaptive", k)]["mean_target_uncertainty"]
              / paper[("random", k)]["mean_target_uncertainty"] for k in (0, 1)]
-    assert res["a_mean_target_uncertainty"]["adaptive_over_random"]["mean"] == pytest.approx(
-        np.mean(ratio))
+    a = res["a_uncertainty"]["metrics"]["mean_target_uncertainty"]
+    assert a["adaptive_vs_random"]["ratio"]["mean"] == pytest.approx(np.mean(ratio))
+    # the margin-off runs are the ones (d) reads
+    low = min(off[("adaptive", k)]["min_vehicle_separation"] for k in (0, 1))
+    assert res["d_separation"]["min_separation_adaptive_margin_off"] == pytest.approx(low)
     assert "2 seeds per strategy and scenario" in (out / "report.md").read_text()
     for fig in ("fig9_paper.png", "fig9_center3x_centre_vertex.png",
                 "paper/comparison.png", "paper-center3x/comparison.png"):

@@ -79,7 +79,12 @@ def cmd_compare(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from windward.experiments import PAPER_STRATEGIES, paper_report, write_comparison
+    from windward.experiments import (
+        PAPER_STRATEGIES,
+        PAPER_VARIANTS,
+        paper_report,
+        write_comparison,
+    )
     from windward.scenario import load_scenario
 
     check_duration(args.duration)
@@ -89,14 +94,17 @@ def cmd_paper(args) -> int:
     out = Path(args.out or "paper-results")
     check_out_dir(out)
     comps = {}
-    for name, strategies in PAPER_STRATEGIES.items():
-        s = load_scenario(name, args.set)
-        comps[name] = _run_comparison(s, list(strategies), seeds, args)
-        write_comparison(comps[name], out / name)
+    runs = {name: (name, (), strategies) for name, strategies in PAPER_STRATEGIES.items()}
+    for label, (name, overrides, strategies) in {**runs, **PAPER_VARIANTS}.items():
+        s = load_scenario(name, [*args.set, *overrides])
+        comps[label] = _run_comparison(s, list(strategies), seeds, args)
+        write_comparison(comps[label], out / label)
     res = paper_report(comps, out)
     for key, value in res.items():
         if "met" in value:
             print(f"{key}: {'met' if value['met'] else 'NOT met'} ({value['target']})")
+        elif "wording" in value:
+            print(f"{key}: {value['wording']}")
     print(f"wrote {out}/report.md and paper_results.json")
     return 0
 

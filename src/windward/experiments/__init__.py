@@ -26,7 +26,13 @@ from windward.experiments.compare import (
 )
 from windward.experiments.driver import SchedulerError, SweepProgress, SweepResult, run_sweep
 from windward.experiments.execute import run_one_mission
-from windward.experiments.paper import PAPER_STRATEGIES, centre_target, paired_ratio, paper_report
+from windward.experiments.paper import (
+    PAPER_STRATEGIES,
+    PAPER_VARIANTS,
+    centre_target,
+    paired_ratio,
+    paper_report,
+)
 from windward.experiments.records import (
     build_table,
     flatten_summary,
@@ -47,7 +53,8 @@ from windward.experiments.tasks import SweepTask, expand_tasks, task_id_of
 
 __all__ = [
     "SUMMARY_METRICS", "Comparison", "RunDigest", "compare", "comparison_figure",
-    "write_comparison", "PAPER_STRATEGIES", "centre_target", "paired_ratio", "paper_report",
+    "write_comparison", "PAPER_STRATEGIES", "PAPER_VARIANTS", "centre_target", "paired_ratio",
+    "paper_report",
     "SchedulerError", "SweepProgress", "SweepResult", "run_sweep", "run_one_mission",
     "build_table", "flatten_summary", "is_wall_clock_metric", "n_failed_of", "read_records",
     "SweepSpec", "bundled_sweeps", "load_sweep", "narrow_sweep", "parse_seeds",

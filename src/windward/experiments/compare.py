@@ -29,6 +29,8 @@ __all__ = ["RunDigest", "Comparison", "compare", "comparison_figure", "write_com
 
 SUMMARY_METRICS = (
     "mean_target_uncertainty",
+    "steady_mean_target_uncertainty",
+    "worst_target_mean_uncertainty",
     "edge_cost_error_first",
     "edge_cost_error_last",
     "min_vehicle_separation",

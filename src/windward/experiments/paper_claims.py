@@ -236,13 +236,13 @@ def claims_markdown(a: dict, b: dict, d: dict, centre_name: str) -> dict[str, li
         la += ["", "The tour baseline's evenness, per run ({}): largest deviation of a "
                "target's visits from the mean {} (worst run {:.1%}); longest gap / mean "
                "revisit interval {} (worst run {:.2f}).".format(
-                   ev["target"], format_ci(*_t(ev["visits_max_deviation"])),
+                   ev["target"], _percent(ev["visits_max_deviation"]),
                    ev["visits_max_deviation_worst"], format_ci(*_t(ev["gap_over_mean_interval"])),
                    ev["gap_over_mean_interval_worst"])]
     lb = [f"Centre vertex: {centre_name}.", "", "| | paper | ours |", "|---|---|---|",
           f"| tour | 2.367 | {format_ci(*_t(b['tour']))} |",
           f"| adaptive | 1.635 | {format_ci(*_t(b['adaptive']))} |",
-          f"| reduction 1 - adaptive / tour | 31 % | {format_ci(*_t(b['reduction']))} |",
+          f"| reduction 1 - adaptive / tour | 31 % | {_percent(b['reduction'])} |",
           "", "Paired difference tour - adaptive: "
           f"{format_ci(*_t(b['difference_tour_minus_adaptive']))} N^2. The reduction is "
           f"**{b['wording']}**."]
@@ -255,6 +255,13 @@ def claims_markdown(a: dict, b: dict, d: dict, centre_name: str) -> dict[str, li
     ld += ["", f"Two radii = {d['two_radii']:.3g} m. Target ({d['target']}): "
            f"{_verdict(d['met'])}. {d['mechanism']}"]
     return {"a": la, "b": lb, "d": ld}
+
+
+def _percent(v: dict) -> str:
+    """A fraction's mean [CI] in per cent."""
+    if not math.isfinite(v["mean"]):
+        return "n/a"
+    return f"{100 * v['mean']:.1f} % [{100 * v['ci_low']:.1f}, {100 * v['ci_high']:.1f}] %"
 
 
 def _t(v: dict) -> tuple[float, float, float]:

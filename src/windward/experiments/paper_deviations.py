@@ -78,7 +78,8 @@ def deviations_markdown(scenario: Scenario, centre_noise_factor: float | None = 
         "evenly round the cycle (phase slots round(j m / n) apart, the rotation and the "
         "assignment of slots to vehicles minimising the total distance) and each vehicle "
         "then advances its own pointer one vertex per arrival, so a delayed vehicle never "
-        f"makes the others skip or bunch. The steady mean excludes the first "
+        "makes the others skip (the rule does not hold the spacing in time: unequal leg "
+        f"times can still close it over a long mission). The steady mean excludes the first "
         f"{scenario.metrics.warmup_s:g} s (`metrics.warmup_s`), the decay from the prior.",
         "",
         "**Invented scenario values** (the paper gives none of them):",
