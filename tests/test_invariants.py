@@ -1,13 +1,12 @@
-"""Golden summaries: the missions' behaviour does not change by accident.
+"""Issue 10 invariant: behaviour changes only on purpose.
 
 The fixture ``golden_summaries.json`` is written by ``fixtures/make_golden_summaries.py``
-(first, as ``pre_restructure_summaries.json``, on the tree before the issue 10
-restructure, commit 552f63e; regenerated for issue 13, whose even tour and arrival
-visits change the results on purpose). Rerunning the same missions (same scenario,
-strategy, seed and duration) must give the same summary, number for number: every
-float is compared exactly, as a refactor performs the same floating point operations
-in the same order. Wall-clock fields are excluded. A change that alters behaviour on
-purpose regenerates the fixture in its own commit, naming the numbers that changed.
+(first on the tree before the restructure, commit 552f63e, as
+``pre_restructure_summaries.json``; regenerated only by a commit that changes behaviour
+deliberately and says which numbers changed and why). Rerunning the same missions (same
+scenario, strategy, seed and duration) must give the same summary, number for number:
+every float is compared exactly, because a refactoring performs the same floating point
+operations in the same order. Wall-clock fields are excluded.
 """
 
 from __future__ import annotations

@@ -11,7 +11,6 @@ import pytest
 
 from windward.sim.metrics import (
     MissionSummary,
-    arrivals,
     inside_radius,
     longest_gaps,
     mission_summary,
@@ -58,16 +57,12 @@ def test_longest_gaps_include_start_and_end():
     np.testing.assert_array_equal(longest_gaps([[15.0]], 30.0, t_start=10.0), [15.0])
 
 
-def test_arrivals_are_entries_from_outside():
+def test_inside_radius_includes_the_boundary():
     targets = np.array([[0.0, 0.0], [5.0, 0.0]])
-    r = 0.25
-    before = inside_radius(np.array([[0.1, 0.0], [3.0, 0.0], [5.0, 0.2]]), targets, r)
-    # vehicle 0 stays inside target 0, vehicle 1 enters target 1 (exactly on the radius),
-    # vehicle 2 leaves target 1
-    now = inside_radius(np.array([[0.0, 0.1], [4.75, 0.0], [5.0, 0.3]]), targets, r)
-    np.testing.assert_array_equal(before, [[True, False], [False, False], [False, True]])
-    np.testing.assert_array_equal(arrivals(before, now),
-                                  [[False, False], [False, True], [False, False]])
+    # vehicle 0 inside target 0, vehicle 1 exactly on target 1's radius, vehicle 2 just out
+    pos = np.array([[0.1, 0.0], [4.75, 0.0], [5.0, 0.26]])
+    np.testing.assert_array_equal(inside_radius(pos, targets, 0.25),
+                                  [[True, False], [False, True], [False, False]])
 
 
 def small_summary(warmup_s: float) -> MissionSummary:

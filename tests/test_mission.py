@@ -105,10 +105,10 @@ def test_interrupted_save_leaves_no_complete_looking_dir(paper, tmp_path, monkey
 
 
 def test_rerouting_a_vehicle_inside_a_radius_adds_no_visit(paper):
-    """Issue 13: a visit is an entry into a target's visit radius. Vehicle 0 is put on a
-    target (one entry: one visit), then routed to that same target three times while it
-    sits there: each time its route is consumed at once (the vehicle is inside), it
-    arrives and is routed again, yet the visit count stays 1."""
+    """Issue 13: a visit is reaching a route target from outside its visit radius. Vehicle 0
+    is routed to target j and put on it (one entry: one visit), then routed to j three more
+    times while it sits there: each time its route is consumed at once (the vehicle is
+    inside), it arrives and is routed again, yet the visit count stays 1."""
     from dataclasses import replace
 
     mission = Mission(paper, "tour", seed=0)
@@ -116,18 +116,24 @@ def test_rerouting_a_vehicle_inside_a_radius_adds_no_visit(paper):
     assert state.visits == 0 and not state.inside.any()  # the starts are off every target
     tour = list(paper.tour)
     j = tour[5]
-    state.fleet.x[0, :2] = mission.targets[j]
-    state.fleet.x[0, 2:] = 0.0
-    mission.step(state)
-    assert state.visits == 1 and state.visit_times[j] == [state.t]
-    for _ in range(3):
+
+    def route_vehicle_0_to_j():
         # vehicle 0's pointer one before j: at its next arrival the tour sends it to j
         pointer = list(state.strategy_state.position)
         pointer[0] = 4
         state.strategy_state = replace(state.strategy_state, position=tuple(pointer))
-        events = len(state.events)
         mission._route(state, np.array([True, False, False]))
         assert state.routes[0] == [j]
+
+    route_vehicle_0_to_j()
+    state.fleet.x[0, :2] = mission.targets[j]
+    state.fleet.x[0, 2:] = 0.0
+    mission.step(state)
+    assert state.visits == 1 and state.visit_times[j] == [state.t]
+    assert state.routes[0] == [tour[6]]  # arrived at j, sent on
+    for _ in range(3):
+        events = len(state.events)
+        route_vehicle_0_to_j()
         mission.step(state)  # inside: the route is consumed, vehicle 0 arrives, re-routed
         assert len(state.events) == events + 2
         assert state.routes[0] == [tour[6]]

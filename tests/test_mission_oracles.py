@@ -4,8 +4,8 @@ Every number in ``summary.json`` is recomputed here from ``timeseries.parquet``
 and ``events.json`` (read back with pyarrow and json), by code written in this
 file: time means by a hand-written trapezoid sum, the per-tick minimum pairwise
 distance from the recorded positions, routing events by replaying the route rule on
-the recorded positions and the routes of ``events.json``, visits as entries into a
-target's visit radius from outside it (issue 13) and each target's longest gap,
+the recorded positions and the routes of ``events.json``, visits as route targets
+reached from outside their visit radius (issue 13) and each target's longest gap,
 collisions from the recorded positions, and the Fig. 8 edge cost error from an
 independent navigation graph (brute-force k-NN, networkx Dijkstra on the
 8-connected grid with DESIGN.md's traversal cost, an independent occupancy test).
@@ -294,23 +294,38 @@ def test_routing_events_replayed_from_positions(run, scenario):
     )
 
 
-def test_visits_are_entries_into_a_radius_replayed_from_positions(run, scenario):
-    """A visit is a vehicle entering a target's visit radius from outside it, between two
-    recorded ticks (a vehicle inside at t = 0 has not entered). Per target: the count and
-    the longest time without a visit from t = 0 to the end, recomputed from the entries."""
-    ts, s = run["ts"], run["summary"]
+def test_visits_are_route_targets_reached_from_outside_replayed(run, scenario):
+    """A visit: a vehicle passes the next target of its route (the route rule replayed as in
+    the test above) and was outside that target's visit radius at the previous tick, so a
+    vehicle re-routed to the target it sits on does not visit it again. Per target: the
+    count and the longest time without a visit from t = 0 to the end."""
+    ts, events, s = run["ts"], run["events"], run["summary"]
     n, m = len(scenario.team.starts), len(scenario.targets)
     targets = oracle_targets(scenario)
     radius = scenario.routing.visit_radius_m
     pos = positions(ts, n)
+    dt = scenario.mission.dt_s
+    routes = [list(r) for r in events[0]["routes"]]
     times = [[] for _ in range(m)]
-    for j in range(m):
+    passed = 0
+    e = 1
+    for k in range(1, len(ts["t"])):
+        arrived = []
         for i in range(n):
-            inside = [math.dist(p, targets[j]) <= radius for p in pos[:, i]]
-            times[j] += [ts["t"][k] for k in range(1, len(inside))
-                         if inside[k] and not inside[k - 1]]
+            while routes[i] and math.dist(pos[k, i], targets[routes[i][0]]) <= radius:
+                j = routes[i].pop(0)
+                passed += 1
+                if math.dist(pos[k - 1, i], targets[j]) > radius:
+                    times[j].append(ts["t"][k])
+            if not routes[i]:
+                arrived.append(i)
+        if arrived:
+            assert round(events[e]["t"] / dt) == k
+            routes = [list(r) for r in events[e]["routes"]]
+            e += 1
     assert s["per_target_visits"] == [len(v) for v in times]
     assert s["visits"] == sum(len(v) for v in times) == sum(s["per_target_visits"])
+    assert s["visits"] <= passed
     end = ts["t"][-1]
     gaps = []
     for v in times:

@@ -136,8 +136,9 @@ TOUR_RULE = (
     "that minimise the total distance), then each vehicle advances its own pointer one "
     "vertex per arrival and never skips, so a vehicle that falls behind delays only itself "
     "(nothing corrects drift in time, so the spacing can still close over a long mission). "
-    "It flies single-vertex routes without the router. A visit is a vehicle entering a "
-    "target's visit radius from outside it; the steady mean leaves out the first "
+    "It flies single-vertex routes without the router. A visit is a vehicle reaching the "
+    "next target of its route from outside its visit radius (a vehicle re-routed while it "
+    "sits on a target does not visit it again); the steady mean leaves out the first "
     "{warmup:g} s (the decay from the prior).")
 
 

@@ -73,8 +73,9 @@ def deviations_markdown(scenario: Scenario, centre_noise_factor: float | None = 
         f"and a visit (within {r.visit_radius_m:g} m, at most half a cell) always observes "
         "the cell whose uncertainty it is meant to reduce.",
         "",
-        "**Visits, the tour and the metrics (ours).** A visit is a vehicle entering a "
-        "target's visit radius from outside it. The tour baseline spreads the vehicles "
+        "**Visits, the tour and the metrics (ours).** A visit is a vehicle reaching the next "
+        "target of its route from outside its visit radius (the paper does not define one). "
+        "The tour baseline spreads the vehicles "
         "evenly round the cycle (phase slots round(j m / n) apart, the rotation and the "
         "assignment of slots to vehicles minimising the total distance) and each vehicle "
         "then advances its own pointer one vertex per arrival, so a delayed vehicle never "

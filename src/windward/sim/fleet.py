@@ -1,32 +1,15 @@
 """The simulator (paper Sect. 4): a team of vehicles flying CL-RRT references in the TRUE field.
 
 :class:`Fleet` holds parameters only (Drake's System); :class:`FleetState` is the
-changing state the caller owns (Drake's Context). Per simulation step of
-``mission.dt_s``, for all n vehicles at once:
-
-* every ``mission.replan_period_s`` each vehicle with a goal replans with CL-RRT
-  (all vehicles in one batched call), rooted at its state and committed reference.
-  Each keeps ``planning.clrrt.separation_m`` from the other vehicles' committed
-  predicted trajectories (:func:`future_positions`): those committed before this
-  replan. Then, in vehicle order (priority), a new plan that conflicts with the new
-  plan of a vehicle before it is replanned once against those new plans (the others'
-  of this batch being adapted in their own turn); a vehicle left without a feasible
-  branch falls back (:class:`windward.planning.clrrt.CLRRT`, step 5). Fallbacks are
-  logged at INFO; one WARNING when a vehicle stays in fallback longer than
-  ``LONG_FALLBACK_S``;
-* the true closed loop (RK4, batched over vehicles) flies the committed reference,
-  pushed by a draw of the TRUE field (``truth_field.sample``) held over the step;
-* at the measurement rate each vehicle observes that force plus sensor noise and
-  the shared belief fuses it (``belief.predict`` for the elapsed time, then
-  ``belief.update``, in time order);
-* tracking error = |actual position - position the committed plan predicted|;
-  collisions (entering an inflated obstacle or leaving the bounds) and fallbacks
-  are counted.
-
-Between replans the committed references are known, so they are evaluated once for the
-whole interval (:class:`ReferenceCache`) and the steps run as one compiled loop
-(:func:`windward.sim.kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the numpy
-reference loop instead, with the same draws from the same generators).
+changing state the caller owns (Drake's Context). :meth:`Fleet.advance` steps all n
+vehicles at once by ``mission.dt_s``: every ``mission.replan_period_s`` the vehicles with a
+goal replan with CL-RRT (Sect. 3.2) in one batched call, keeping
+``planning.clrrt.separation_m`` from each other's committed plans; the true closed loop
+(eq. (1), RK4) flies the committed references, pushed by the TRUE field; at the
+measurement rate each vehicle's noisy observation of that force is fused into the shared
+belief (Sect. 2.2); tracking error, collisions and fallbacks are counted. Between replans
+the steps run as one compiled loop (:mod:`windward.sim.kernels`; ``backend="numpy"``: the
+numpy reference, with the same draws).
 """
 
 from __future__ import annotations
@@ -37,8 +20,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from windward._deprecated import moved
 from windward.belief import DisturbanceBelief
-from windward.geometry import Grid, occupancy_grid, world_grid
+from windward.geometry import Grid
 from windward.planning.clrrt import (
     CLRRT,
     ESCAPE_EPS_M,
@@ -50,12 +34,10 @@ from windward.planning.clrrt import (
 from windward.planning.global_planner import GlobalPlanner, NoPathError
 from windward.planning.trajectory import Trajectory
 from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
-from windward.scenario import Scenario
 from windward.sim import kernels
-from windward.sim.seeds import mission_rngs
-from windward.world import DisturbanceField, field_from_config
+from windward.world import DisturbanceField
 
-__all__ = ["Fleet", "FleetState", "ReferenceCache", "fly_route", "future_positions",
+__all__ = ["Fleet", "FleetState", "ReferenceCache", "future_positions",
            "LONG_FALLBACK_S"]
 
 log = logging.getLogger(__name__)
@@ -134,6 +116,9 @@ class FleetState:
         When each vehicle's current run of consecutive fallbacks began (s; NaN: none).
     fallback_warned : (n,) bool ndarray
         That run has been reported at WARNING.
+    min_pair_d2 : float
+        Smallest squared distance (m^2) between two vehicles after any step so far (inf
+        for one vehicle or before the first step).
     """
 
     t: float
@@ -158,6 +143,7 @@ class FleetState:
     references: ReferenceCache | None = None
     fallback_since: np.ndarray | None = None
     fallback_warned: np.ndarray | None = None
+    min_pair_d2: float = np.inf
 
     def __post_init__(self):
         if self.fallback_since is None:
@@ -307,12 +293,45 @@ class Fleet:
         return self.advance(fs, belief, rng_truth, rng_plan, 1)
 
     def advance(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
-                rng_plan: np.random.Generator, n_steps: int) -> FleetState:
+                rng_plan: np.random.Generator, n_steps: int, watch=None,
+                watch_radius_m: float = 0.0) -> FleetState:
         """Advance all vehicles by ``n_steps`` steps of ``mission.dt_s``.
+
+        Per step of ``mission.dt_s``, for all n vehicles at once:
+
+        * every ``mission.replan_period_s`` each vehicle with a goal replans with CL-RRT
+          (all vehicles in one batched call), rooted at its state and committed reference.
+          Each keeps ``planning.clrrt.separation_m`` from the other vehicles' committed
+          predicted trajectories (:func:`future_positions`): those committed before this
+          replan. Then, in vehicle order (priority), a new plan that conflicts with the new
+          plan of a vehicle before it is replanned once against those new plans (the others'
+          of this batch being adapted in their own turn); a vehicle left without a feasible
+          branch falls back (:class:`windward.planning.clrrt.CLRRT`, step 5). Fallbacks are
+          logged at INFO; one WARNING when a vehicle stays in fallback longer than
+          ``LONG_FALLBACK_S``;
+        * the true closed loop (RK4, batched over vehicles) flies the committed reference,
+          pushed by a draw of the TRUE field (``truth_field.sample``) held over the step;
+        * at the measurement rate each vehicle observes that force plus sensor noise and
+          the shared belief fuses it (``belief.predict`` for the elapsed time, then
+          ``belief.update``, in time order);
+        * tracking error = |actual position - position the committed plan predicted|;
+          collisions (entering an inflated obstacle or leaving the bounds) and fallbacks
+          are counted.
+
+        Between replans the committed references are known, so they are evaluated once for
+        the whole interval (:class:`ReferenceCache`) and the steps run as one compiled loop
+        (:func:`windward.sim.kernels.fly_steps`; ``Fleet(..., backend="numpy")`` runs the
+        numpy reference loop instead, with the same draws from the same generators).
 
         Same result as ``n_steps`` calls of :meth:`step` (the belief's pending prediction is
         applied before every update and at the end). Mutates and returns ``fs``; mutates
         ``belief`` (observations are fused into it).
+
+        With ``watch`` (n, 2) m (NaN rows: none), it stops early, after the first step that
+        ends with some vehicle i within ``watch_radius_m`` of ``watch[i]`` (``fs.k`` tells
+        how far it got); the generators are then left exactly where that many single
+        steps leave them, so a caller that stops at events (a mission's visits) flies
+        the same mission as one stepping tick by tick.
 
         Raises
         ------
@@ -320,13 +339,20 @@ class Fleet:
             If the simulated state becomes non-finite.
         """
         remaining = int(n_steps)
+        if watch is None:
+            watch, r2 = np.zeros((0, 2)), 0.0
+        else:
+            watch = np.ascontiguousarray(watch, dtype=float).reshape(fs.n, 2)
+            r2 = float(watch_radius_m) ** 2
         while remaining > 0:
             if fs.k % self.replan_steps == 0 or fs.replan_due.any():
                 self._replan(fs, belief, rng_plan, due_only=fs.k % self.replan_steps != 0)
             to_next = self.replan_steps - fs.k % self.replan_steps
             chunk = min(remaining, to_next)
-            self._fly(fs, belief, rng_truth, chunk)
-            remaining -= chunk
+            flown = self._fly(fs, belief, rng_truth, chunk, watch, r2)
+            remaining -= flown
+            if flown < chunk:
+                break
         if fs.pending_dt > 0:
             belief.predict(fs.pending_dt)
             fs.pending_dt = 0.0
@@ -448,8 +474,10 @@ class Fleet:
             c = fs.references = ReferenceCache(fs.k, k1, ref, pred)
         return c, 2 * (fs.k - c.k0)
 
-    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int) -> None:
-        """Fly ``chunk`` steps: true dynamics, observations into the belief, bookkeeping.
+    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int, watch, watch_r2) -> int:
+        """Fly up to ``chunk`` steps (fewer when a vehicle reaches its ``watch`` point, see
+        :meth:`advance`): true dynamics, observations into the belief, bookkeeping.
+        Returns the steps flown.
 
         The truth generator gives, per step, the gust draw (n, 2) and, at measurement
         steps, then the sensor noise (n, 2); both loops consume it in this order.
@@ -459,53 +487,68 @@ class Fleet:
         cache, j0 = self._cached_references(fs, chunk)
         measure = np.arange(fs.k, fs.k + chunk) % self.measure_steps == 0
         fly = self._fly_compiled if self._compiled else self._fly_numpy
-        obs_points, obs_z, finite = fly(fs, cache, j0, chunk, measure, rng_truth)
+        obs_points, obs_z, finite, flown = fly(fs, cache, j0, chunk, measure, rng_truth,
+                                               watch, watch_r2)
+        chunk, measure = flown, measure[:flown]
         if not finite:
             raise ValueError(f"vehicle state became non-finite at t = {fs.t + chunk * dt:.3f} s")
-        # belief: predict up to each observation instant, then fuse it (time order)
+        # belief: predict up to each observation instant, then fuse it (time order); one
+        # prediction of dt per step, so the summed prediction time is the same float
+        # however the steps are chunked
+        if fs.pending_dt:
+            belief.predict(fs.pending_dt)
+            fs.pending_dt = 0.0
         elapsed = 0
         obs_steps = np.flatnonzero(measure) if len(obs_points) else ()
         for j, p, z in zip(obs_steps, obs_points, obs_z, strict=True):
-            belief.predict(fs.pending_dt + (j - elapsed) * dt)
-            fs.pending_dt = 0.0
+            for _ in range(j - elapsed):
+                belief.predict(dt)
             elapsed = j
             inside = self.grid.contains(p)
             if inside.all():
                 belief.update(p, z)
             elif inside.any():
                 belief.update(p[inside], z[inside])
-        fs.pending_dt += (chunk - elapsed) * dt
+        for _ in range(chunk - elapsed):
+            belief.predict(dt)
         fs.k += chunk
         fs.t = fs.k * dt
         fs.timing["dynamics_s"] += time.perf_counter() - started
+        return chunk
 
-    def _fly_compiled(self, fs, cache, j0, chunk, measure, rng_truth):
+    def _fly_compiled(self, fs, cache, j0, chunk, measure, rng_truth, watch, watch_r2):
         """The flying loop as one kernel call (:func:`windward.sim.kernels.fly_steps`)."""
         n = fs.n
+        before = rng_truth.bit_generator.state if len(watch) else None
         draws = rng_truth.standard_normal((chunk + int(measure.sum()), n, 2))
         x = np.array(fs.x, dtype=float, order="C")
         flying = np.array([p is not None for p in fs.plans])
         table, values = self._field
         in_collision = np.array(fs.in_collision, dtype=bool)
         fs.tracking_error = np.empty(n)
-        obs_points, obs_z, finite = kernels.fly_steps(
+        obs_points, obs_z, finite, flown, rows, min_d2 = kernels.fly_steps(
             self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values, draws,
             measure, float(self.sensor_std), self._bounds, self._obstacles,
             float(self.checker.radius_m), flying, in_collision, fs.collisions,
-            fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error,
+            fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error, watch, watch_r2,
         )
+        if rows < len(draws):  # stopped early: consume only the draws those steps used
+            rng_truth.bit_generator.state = before
+            rng_truth.standard_normal((rows, n, 2))
         fs.x = x
         fs.in_collision = in_collision
-        return obs_points, obs_z, finite
+        fs.min_pair_d2 = min(fs.min_pair_d2, min_d2)
+        return obs_points, obs_z, finite, flown
 
-    def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth):
+    def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth, watch, watch_r2):
         """The numpy reference of the flying loop: RK4 and ``truth.sample`` per step, then
-        tracking error and collisions over the chunk."""
+        tracking error and collisions over the steps flown."""
         n = fs.n
         x = fs.x
         ref = cache.ref
         after = np.empty((chunk, n, 2))
         obs_points, obs_z = [], []
+        flown = 0
         for j in range(chunk):
             d = self.truth.sample(x[:, :2], rng_truth)
             if measure[j]:
@@ -514,6 +557,16 @@ class Fleet:
             r = j0 + 2 * j
             x, _ = rk4_step(self.params, x, ref[r], ref[r + 1], ref[r + 2], d, self.dt)
             after[j] = x[:, :2]
+            flown += 1
+            if n > 1:
+                gap = x[:, None, :2] - x[None, :, :2]
+                d2 = gap[..., 0] ** 2 + gap[..., 1] ** 2
+                fs.min_pair_d2 = min(fs.min_pair_d2, float(d2[np.triu_indices(n, 1)].min()))
+            w = x[: len(watch), :2] - watch
+            if (w[:, 0] ** 2 + w[:, 1] ** 2 <= watch_r2).any():
+                break
+        chunk = flown
+        after = after[:chunk]
         fs.x = x
         # tracking error against the committed prediction, collisions
         pred = cache.pred[j0 + 2 : j0 + 2 * chunk + 1 : 2]
@@ -526,7 +579,7 @@ class Fleet:
         entering = hit & ~np.vstack([fs.in_collision[None], hit[:-1]])
         fs.collisions += entering.sum(axis=0)
         fs.in_collision = hit[-1]
-        return obs_points, obs_z, bool(np.all(np.isfinite(x)))
+        return obs_points, obs_z, bool(np.all(np.isfinite(x))), flown
 
 
 def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
@@ -584,75 +637,6 @@ def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> boo
     return bool((d < floor[:, None]).any())
 
 
-def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
-              max_time_s: float | None = None, record: bool = False) -> dict:
-    """Fly one vehicle (the scenario's first start) through ``waypoints`` on :class:`Fleet`.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    waypoints : (W, 2) array_like, optional
-        Goals in order (m); default: the scenario's first target.
-    seed : int, optional
-        Default ``scenario.mission.seed``; truth and planner generators are spawned from it.
-    max_time_s : float, optional
-        Time limit (default ``mission.duration_s``).
-    record : bool
-        Also return the executed path, the first global trajectory and the first plan.
-
-    Returns
-    -------
-    dict
-        ``mean_tracking_error`` (m), ``collisions``,
-        ``fallbacks``, ``reached`` (all waypoints within ``routing.visit_radius_m``),
-        ``sim_time_s``, ``wall_time_s``, ``replans``; with ``record``: ``path`` (K, 2),
-        ``global_trajectory``, ``plans`` (list of (t, LocalPlan)), ``belief``.
-    """
-    started = time.perf_counter()
-    seed = scenario.mission.seed if seed is None else int(seed)
-    # the first two of the mission streams: spawn children are indexed, so these are the
-    # generators a mission with this seed uses for its truth and its planner
-    rngs = mission_rngs(seed)
-    rng_truth, rng_plan = rngs["truth"], rngs["plan"]
-    from windward.sim.build import build_belief, build_fleet  # the builder imports this module
-
-    grid = world_grid(scenario.world)
-    free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
-    fleet = build_fleet(scenario, field_from_config(scenario.field), grid, free)
-    belief = build_belief(scenario, grid)
-    fs = fleet.init_state(np.asarray(scenario.team.starts[:1], dtype=float))
-    goals = (np.asarray([scenario.targets[0].position]) if waypoints is None
-             else np.asarray(waypoints, dtype=float).reshape(-1, 2))
-    t_max = scenario.mission.duration_s if max_time_s is None else float(max_time_s)
-    radius = scenario.routing.visit_radius_m
-    path, plans, first_traj = [fs.x[0, :2].copy()], [], None
-    reached = 0
-    for goal in goals:
-        fleet.set_goal(fs, 0, goal, belief)
-        if first_traj is None:
-            first_traj = fs.global_trajectories[0]
-        while fs.t < t_max:
-            fleet.advance(fs, belief, rng_truth, rng_plan, fleet.replan_steps)
-            if record:
-                path.append(fs.x[0, :2].copy())
-                plans.append((fs.plan_t0[0], fs.plans[0]))
-            if np.linalg.norm(fs.x[0, :2] - goal) <= radius and np.linalg.norm(fs.x[0, 3:5]) < 0.3:
-                reached += 1
-                break
-        else:
-            break
-    out = {
-        "mean_tracking_error": float(fs.mean_tracking_error[0]),
-        "collisions": int(fs.collisions[0]),
-        "fallbacks": int(fs.fallbacks[0]),
-        "reached": reached == len(goals),
-        "sim_time_s": fs.t,
-        "wall_time_s": time.perf_counter() - started,
-        "replans": fs.replans,
-        "replan_wall_s": fs.timing["replan_s"],
-        "dynamics_wall_s": fs.timing["dynamics_s"],
-    }
-    if record:
-        out.update(path=np.asarray(path), global_trajectory=first_traj, plans=plans,
-                   belief=belief)
-    return out
+# fly_route moved to windward.sim.mission (it reads the whole scenario, as the mission does);
+# forwarded by name, so this module imports nothing above it
+__getattr__ = moved(__name__, "windward.sim.mission", ("fly_route",))

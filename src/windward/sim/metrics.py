@@ -6,11 +6,12 @@ is built from these: the time-averaged target uncertainty trace(Sigma_D(v_i))
 warm-up (:func:`time_mean_after`); the edge cost error between the believed and
 the true target adjacency (Fig. 8); the smallest vehicle separation; the mean
 tracking error (kept by the fleet); and the visits. A *visit* is a vehicle
-entering a target's visit radius from outside it (:func:`arrivals`), so a
-vehicle re-routed while it sits inside a radius does not count again; per
-target, the longest time without a visit counts from the mission's start to
-its end (:func:`longest_gaps`). :func:`min_pair_distance` runs every tick, so
-it is plain Python for a few vehicles.
+reaching the next target of its route from outside that target's visit radius
+(:func:`inside_radius` at the tick before; counted by the mission), so a vehicle
+re-routed while it sits inside a radius does not count again; per target, the
+longest time without a visit counts from the mission's start to its end
+(:func:`longest_gaps`). :func:`min_pair_distance` runs every tick, so it is
+plain Python for a few vehicles.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 __all__ = ["time_mean", "time_mean_after", "min_pair_distance", "pair_distances",
-           "edge_cost_error", "inside_radius", "arrivals", "longest_gaps", "MissionSummary",
+           "edge_cost_error", "inside_radius", "longest_gaps", "MissionSummary",
            "mission_summary"]
 
 
@@ -75,12 +76,6 @@ def inside_radius(positions: np.ndarray, targets: np.ndarray, radius: float) -> 
     """(n, m) bool: vehicle i is within ``radius`` (m) of target j (boundary included)."""
     d = positions[:, None, :] - targets[None, :, :]
     return d[..., 0] ** 2 + d[..., 1] ** 2 <= radius**2
-
-
-def arrivals(inside_before: np.ndarray, inside_now: np.ndarray) -> np.ndarray:
-    """(n, m) bool: the visits of one tick, vehicle i entering target j's radius from
-    outside it (:func:`inside_radius` before and after the tick)."""
-    return inside_now & ~inside_before
 
 
 def longest_gaps(visit_times: Sequence[Sequence[float]], t_end: float,
@@ -205,7 +200,7 @@ class MissionSummary:
     mean_tracking_error : float, m
     collisions, fallbacks, routing_iterations : int
     visits : int
-        Entries of a vehicle into a target's visit radius from outside it.
+        Route targets reached from outside their visit radius (see the module docstring).
     sim_time_s, wall_time_s : float, s
     real_time_factor : float or None
     time_routing_s, time_global_planner_s, time_local_planner_s, time_dynamics_and_belief_s

@@ -1,18 +1,18 @@
 """The mission loop: the three levels of the paper's Fig. 1 wired into one simulation.
 
 :class:`Mission` holds the parts and parameters (world, truth, navigation
-graph, fleet executor) and no changing state; :class:`MissionState` holds all
+graph, fleet) and no changing state; :class:`MissionState` holds all
 that changes (time, vehicles, the shared belief, goals and routes, the
 strategy's bookkeeping, the records), and :meth:`Mission.step` advances it by
 one simulation tick (STYLE.md's Drake example). :func:`run_mission` is the
-one-call entry point.
+one-call entry point; :func:`fly_route` flies one vehicle along a fixed route.
 
 Per tick: every vehicle flies its committed CL-RRT reference in the TRUE field
 and observes it into the shared belief (:class:`windward.sim.fleet.Fleet`);
 a vehicle within the visit radius of the next target of its route moves on to
-the one after; a *visit* of a target is counted when a vehicle enters its visit
-radius from outside it (whatever its route; re-routing a vehicle that sits
-inside a radius does not count again); when ``n'`` vehicles have reached their goals a routing event
+the one after, and that is a *visit* when the vehicle was outside the radius the
+tick before (re-routing a vehicle that sits inside a radius does not count it
+again); when ``n'`` vehicles have reached their goals a routing event
 (Sect. 3.3) re-selects goals, recomputes the edge weights from the current cost
 map and the vertex weights from the current uncertainty, and re-routes every
 vehicle from where it is.
@@ -21,6 +21,7 @@ vehicle from where it is.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,18 +36,12 @@ from windward.routing.strategies import StrategyState
 from windward.scenario import Scenario
 from windward.sim.build import build_belief, build_fleet
 from windward.sim.fleet import FleetState
-from windward.sim.metrics import (
-    arrivals,
-    edge_cost_error,
-    inside_radius,
-    min_pair_distance,
-    mission_summary,
-    pair_distances,
-)
+from windward.sim.metrics import edge_cost_error, inside_radius, mission_summary, pair_distances
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
-__all__ = ["STRATEGIES", "Mission", "MissionState", "MissionResult", "run_mission", "mission_rngs"]
+__all__ = ["STRATEGIES", "Mission", "MissionState", "MissionResult", "run_mission", "fly_route",
+           "mission_rngs"]
 
 log = logging.getLogger(__name__)
 
@@ -93,8 +88,8 @@ class MissionState:
     tick: int = 0
     events: list[RoutingEvent] = field(default_factory=list)
     snapshots: list[Snapshot] = field(default_factory=list)
-    visits: int = 0  # entries into a target's visit radius (see windward.sim.metrics.arrivals)
-    inside: np.ndarray | None = None  # (n, m) bool: vehicle i within target j's visit radius
+    visits: int = 0  # route targets reached from outside their visit radius
+    inside: np.ndarray | None = None  # (n, m) bool at the last tick: i within j's radius
     visit_times: list[list[float]] = field(default_factory=list)  # per target (s)
     min_separation: float = np.inf
     routing_wall_s: float = 0.0
@@ -214,20 +209,13 @@ class Mission:
         log.info("t=%.1f s routing #%d: goals %s, edge cost error %.3f",
                  state.t, len(state.events), state.goals, error)
 
-    def _count_visits(self, state: MissionState) -> None:
-        """Count the vehicles that entered a target's visit radius this tick (a visit)."""
-        inside = inside_radius(state.fleet.x[:, :2], self.targets, self.visit_radius)
-        new = arrivals(state.inside, inside)
-        state.inside = inside
-        if new.any():
-            for j in np.flatnonzero(new.any(axis=0)):
-                count = int(new[:, j].sum())
-                state.visit_times[j].extend([state.t] * count)
-                state.visits += count
-
     def _visit(self, state: MissionState) -> np.ndarray:
-        """Advance routes past targets within the visit radius; which vehicles reached goals
-        (the visits themselves are counted by :meth:`_count_visits`)."""
+        """Advance routes past targets within the visit radius; which vehicles reached goals.
+
+        A target passed is a visit (``state.visits``, ``state.visit_times``) when the vehicle
+        was outside its radius at the previous tick (``state.inside``, updated by
+        :meth:`advance`): a vehicle re-routed to a target it sits on does not visit it again.
+        """
         pos = state.fleet.x[:, :2]
         nxt = np.array([r[0] if r else -1 for r in state.routes])
         d = pos - self.targets[nxt]
@@ -239,7 +227,10 @@ class Mission:
             route = state.routes[i]
             moved = False
             while route and np.hypot(*(pos[i] - self.targets[route[0]])) <= self.visit_radius:
-                route.pop(0)
+                j = route.pop(0)
+                if not state.inside[i, j]:
+                    state.visits += 1
+                    state.visit_times[j].append(state.t)
                 moved = True
             if not route:
                 arrived[i] = True
@@ -280,18 +271,36 @@ class Mission:
 
     def step(self, state: MissionState) -> MissionState:
         """Advance the mission by one simulation tick of ``mission.dt_s``."""
-        state.fleet = self.fleet.step(
-            state.fleet, state.belief, state.rngs["truth"], state.rngs["plan"]
-        )
-        state.tick += 1
+        return self.advance(state, 1)
+
+    def advance(self, state: MissionState, max_ticks: int) -> MissionState:
+        """Advance by up to ``max_ticks`` ticks in one call of the fleet's compiled loop,
+        stopping after the first tick at which a vehicle comes within the visit radius of
+        its next target (the only event decided tick by tick); the same mission as
+        ``max_ticks`` calls of :meth:`step` (ticks without a visit change nothing else).
+        Path and record ticks must not fall inside the interval (:meth:`run` ends its
+        intervals there)."""
+        fs = state.fleet
+        nxt = np.array([r[0] if r else -1 for r in state.routes])
+        if (nxt < 0).any():  # a vehicle without a route is an event every tick
+            max_ticks, watch = 1, None
+        else:
+            watch = self.targets[nxt]
+        k0 = fs.k
+        state.fleet = fs = self.fleet.advance(
+            fs, state.belief, state.rngs["truth"], state.rngs["plan"], max_ticks, watch=watch,
+            watch_radius_m=self.visit_radius)
+        state.tick += fs.k - k0
         state.t = state.tick * self.dt
-        pos = state.fleet.x[:, :2]
+        pos = fs.x[:, :2]
         if len(pos) > 1:
-            state.min_separation = min(state.min_separation, min_pair_distance(pos))
-        self._count_visits(state)
+            state.min_separation = min(state.min_separation, fs.min_pair_d2**0.5)
         arrived = self._visit(state)
         if arrived.any():
             self._route(state, arrived)
+        # the interval stops at the first tick a vehicle is within its next target's radius,
+        # so a vehicle outside a target now and inside it at the next call has entered it
+        state.inside = inside_radius(pos, self.targets, self.visit_radius)
         if state.tick % self.path_every == 0:
             state.paths.append(pos.copy())
         if state.tick % self.record_every == 0:
@@ -315,8 +324,13 @@ class Mission:
         n_ticks = int(round(duration / self.dt))
         every = max(1, int(round(1.0 / self.dt)))
         mid = n_ticks // 2
-        for k in range(1, n_ticks + 1):
-            self.step(state)
+        stride = math.gcd(self.path_every, self.record_every, every)
+        while state.tick < n_ticks:
+            k = state.tick
+            # up to the next tick where something is recorded (or a visit: advance stops)
+            end = min(n_ticks, (k // stride + 1) * stride, mid if k < mid else n_ticks)
+            self.advance(state, end - k)
+            k = state.tick
             if k == mid:
                 state.snapshots.append(self._snapshot(state))
             if progress is not None and k % every == 0:
@@ -342,9 +356,9 @@ class MissionResult:
         targets, N^2), ``per_target_mean_uncertainty`` (list in target order),
         ``edge_cost_error_first`` / ``_last`` (Fig. 8), ``min_vehicle_separation`` (m),
         ``mean_tracking_error`` (m), ``collisions``, ``fallbacks``,
-        ``routing_iterations``, ``visits`` (entries into a visit radius), ``sim_time_s``,
-        ``wall_time_s``, the wall time spent in each planning level, then
-        ``per_target_visits``, ``per_target_longest_gap_s``,
+        ``routing_iterations``, ``visits`` (route targets reached from outside their
+        radius), ``sim_time_s``, ``wall_time_s``, the wall time spent in each planning
+        level, then ``per_target_visits``, ``per_target_longest_gap_s``,
         ``worst_target_mean_uncertainty``, ``steady_mean_target_uncertainty`` and
         ``warmup_s``.
     timeseries : dict of ndarray
@@ -499,3 +513,80 @@ def run_mission(
     ['collisions', 'edge_cost_error_first', 'edge_cost_error_last']
     """
     return Mission(scenario, strategy, seed).run(duration, progress)
+
+
+def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
+              max_time_s: float | None = None, record: bool = False) -> dict:
+    """Fly one vehicle (the scenario's first start) through ``waypoints``: no routing.
+
+    The simulator of a mission (:class:`~windward.sim.fleet.Fleet`, built by
+    :func:`~windward.sim.build.build_fleet`) on a fixed route, with the generators a mission
+    with this seed uses for its truth and its planner. It lives here because, like the
+    mission, it reads the whole scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    waypoints : (W, 2) array_like, optional
+        Goals in order (m); default: the scenario's first target.
+    seed : int, optional
+        Default ``scenario.mission.seed``; truth and planner generators are spawned from it.
+    max_time_s : float, optional
+        Time limit (default ``mission.duration_s``).
+    record : bool
+        Also return the executed path, the first global trajectory and the first plan.
+
+    Returns
+    -------
+    dict
+        ``mean_tracking_error`` (m), ``collisions``,
+        ``fallbacks``, ``reached`` (all waypoints within ``routing.visit_radius_m``),
+        ``sim_time_s``, ``wall_time_s``, ``replans``; with ``record``: ``path`` (K, 2),
+        ``global_trajectory``, ``plans`` (list of (t, LocalPlan)), ``belief``.
+    """
+    started = time.perf_counter()
+    seed = scenario.mission.seed if seed is None else int(seed)
+    # the first two of the mission streams: spawn children are indexed, so these are the
+    # generators a mission with this seed uses for its truth and its planner
+    rngs = mission_rngs(seed)
+    rng_truth, rng_plan = rngs["truth"], rngs["plan"]
+    grid = world_grid(scenario.world)
+    free = ~occupancy_grid(grid, scenario.world.obstacles, scenario.vehicle.radius_m)
+    fleet = build_fleet(scenario, field_from_config(scenario.field), grid, free)
+    belief = build_belief(scenario, grid)
+    fs = fleet.init_state(np.asarray(scenario.team.starts[:1], dtype=float))
+    goals = (np.asarray([scenario.targets[0].position]) if waypoints is None
+             else np.asarray(waypoints, dtype=float).reshape(-1, 2))
+    t_max = scenario.mission.duration_s if max_time_s is None else float(max_time_s)
+    radius = scenario.routing.visit_radius_m
+    path, plans, first_traj = [fs.x[0, :2].copy()], [], None
+    reached = 0
+    for goal in goals:
+        fleet.set_goal(fs, 0, goal, belief)
+        if first_traj is None:
+            first_traj = fs.global_trajectories[0]
+        while fs.t < t_max:
+            fleet.advance(fs, belief, rng_truth, rng_plan, fleet.replan_steps)
+            if record:
+                path.append(fs.x[0, :2].copy())
+                plans.append((fs.plan_t0[0], fs.plans[0]))
+            if np.linalg.norm(fs.x[0, :2] - goal) <= radius and np.linalg.norm(fs.x[0, 3:5]) < 0.3:
+                reached += 1
+                break
+        else:
+            break
+    out = {
+        "mean_tracking_error": float(fs.mean_tracking_error[0]),
+        "collisions": int(fs.collisions[0]),
+        "fallbacks": int(fs.fallbacks[0]),
+        "reached": reached == len(goals),
+        "sim_time_s": fs.t,
+        "wall_time_s": time.perf_counter() - started,
+        "replans": fs.replans,
+        "replan_wall_s": fs.timing["replan_s"],
+        "dynamics_wall_s": fs.timing["dynamics_s"],
+    }
+    if record:
+        out.update(path=np.asarray(path), global_trajectory=first_traj, plans=plans,
+                   belief=belief)
+    return out
