@@ -1,25 +1,40 @@
 """The paper's Sect. 4 experiments, reproduced: our figures beside its claims.
 
-:func:`paper_report` takes the comparisons of ``paper`` (adaptive, tour,
-random) and ``paper-center3x`` (adaptive, tour) and writes ``report.md`` and
+``paper`` is a fixed list of comparisons run as one experiment on the engine
+(:func:`paper_experiment`, :func:`run_paper`: one task list, one progress bar,
+resumable). :func:`paper_report` takes the comparisons of ``paper`` (adaptive,
+tour, random) and ``paper-center3x`` (adaptive, tour) and writes ``report.md`` and
 ``paper_results.json``: (a) adaptive vs the even tour vs random on the mean,
 the steady mean, the worst target and the longest gap (Fig. 9), (b) the centre
-vertex with 3x faster uncertainty growth (tour vs adaptive, paired by seed, its
-reduction's interval against the paper's 31 %), (c) the edge cost error falling
-over routing iterations (Fig. 8), (d) vehicle separation (Fig. 10) with the
-CL-RRT's separation margin on and off (:data:`PAPER_VARIANTS`), the speed, and
-the deviations from the paper (:mod:`windward.experiments.paper_deviations`).
-The claims are computed in :mod:`windward.experiments.paper_claims`. Intervals
-are Student-t 95 % over seeds (:mod:`windward.experiments.stats`).
+vertex with 3x faster uncertainty growth (its reduction's interval against the
+paper's 31 %), (c) the edge cost error falling over routing iterations (Fig. 8),
+(d) vehicle separation (Fig. 10) with the CL-RRT's separation margin on and off
+(:data:`PAPER_VARIANTS`), the speed, and the deviations from the paper
+(:mod:`~windward.experiments.paper_deviations`); the claims are computed in
+:mod:`~windward.experiments.paper_claims`. Intervals are Student-t 95 % over seeds.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from windward.experiments.compare import Comparison, comparison_figure
+from windward.experiments.compare import (
+    Comparison,
+    comparison_figure,
+    comparison_from_records,
+    write_comparison,
+)
+from windward.experiments.engine import (
+    CONNECT_TIMEOUT_S,
+    EngineProgress,
+    Experiment,
+    check_scheduler_address,
+    open_experiment,
+)
+from windward.experiments.execute import Runner
 from windward.experiments.paper_claims import (
     SEPARATION_OFF,
     claim_a,
@@ -28,16 +43,116 @@ from windward.experiments.paper_claims import (
     claims_markdown,
 )
 from windward.experiments.paper_deviations import deviations_markdown
-from windward.experiments.stats import format_ci, mean_ci
-from windward.scenario import Scenario
+from windward.experiments.records import build_table
+from windward.experiments.stats import ci_dict, format_ci_dict, paired_by_seed
+from windward.experiments.tasks import comparison_tasks
+from windward.io import write_table
+from windward.scenario import Scenario, ScenarioError
 
-__all__ = ["centre_target", "paper_report", "paired_ratio", "PAPER_STRATEGIES",
-           "PAPER_VARIANTS"]
+__all__ = ["centre_target", "paper_report", "paired_ratio", "paper_experiment", "run_paper",
+           "PAPER_STRATEGIES", "PAPER_VARIANTS", "PAPER_OUTPUTS"]
 
 PAPER_STRATEGIES = {"paper": ("adaptive", "tour", "random"), "paper-center3x": ("adaptive", "tour")}
 #: Further comparisons of the report: label -> (scenario, overrides, strategies). Claim (d)
 #: runs adaptive and tour on ``paper`` with the CL-RRT's separation margin off.
 PAPER_VARIANTS = {"paper-separation0": ("paper", (SEPARATION_OFF,), ("adaptive", "tour"))}
+PAPER_OUTPUTS = ("results.parquet", "report.md", "paper_results.json", "fig9_paper.png",
+                 "fig9_center3x_centre_vertex.png", *PAPER_STRATEGIES, *PAPER_VARIANTS)
+
+
+def paper_experiment(
+    seeds: int | str | Sequence[int],
+    duration: float | None = None,
+    overrides: Iterable[str] = (),
+) -> tuple[Experiment, dict[str, Scenario]]:
+    """The paper's comparisons (:data:`PAPER_STRATEGIES`) as one experiment.
+
+    Parameters
+    ----------
+    seeds
+        At least two (the intervals need them); repeats refused.
+    duration
+        Simulated seconds per run (s); None: the scenarios' 600 s.
+    overrides
+        ``key=value`` applied to both scenarios (``--set``).
+
+    Returns
+    -------
+    experiment, scenarios
+        The tasks (group = the comparison's label: a scenario name or a
+        :data:`PAPER_VARIANTS` label) and the resolved scenarios by label.
+
+    Raises
+    ------
+    ScenarioError
+        Fewer than two seeds, bad seeds or overrides.
+    """
+    from windward.scenario import load_scenario
+
+    overrides = list(overrides)
+    runs = {name: (name, (), strategies) for name, strategies in PAPER_STRATEGIES.items()}
+    runs |= PAPER_VARIANTS
+    scenarios = {label: load_scenario(name, [*overrides, *extra])
+                 for label, (name, extra, _) in runs.items()}
+    tasks = []
+    for label, (_, _, strategies) in runs.items():
+        tasks += comparison_tasks(scenarios[label], strategies, seeds, duration, group=label,
+                                  start=len(tasks))
+    if len({t.seed for t in tasks}) < 2:
+        raise ScenarioError("seeds", "need at least 2 seeds for confidence intervals")
+    config = {"scenarios": {n: s.model_dump(mode="json") for n, s in scenarios.items()},
+              "strategies": {n: list(v[2]) for n, v in runs.items()},
+              "seeds": sorted({t.seed for t in tasks}), "duration": duration}
+    return Experiment("paper", "paper", tasks, config, PAPER_OUTPUTS), scenarios
+
+
+def run_paper(
+    seeds: int | str | Sequence[int],
+    out_dir: str | Path,
+    duration: float | None = None,
+    overrides: Iterable[str] = (),
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[EngineProgress], None] | None = None,
+    *,
+    force: bool = False,
+    runner: Runner | None = None,
+    connect_timeout_s: float = CONNECT_TIMEOUT_S,
+) -> tuple[dict[str, Comparison], dict | None]:
+    """Run (or resume) the paper's experiments in ``out_dir`` and write its report.
+
+    Writes ``tasks/``, ``results.parquet`` (a ``group`` column names the
+    scenario), ``<scenario>/comparison.*`` and, when every run succeeded,
+    :func:`paper_report`'s ``report.md`` and ``paper_results.json``. Arguments
+    as in :func:`paper_experiment` and :func:`~windward.experiments.compare.compare`.
+
+    Returns
+    -------
+    comparisons, results
+        The comparisons by scenario; the report's results, None if a run failed
+        (the failed records are in ``comparisons[name].failed``; a rerun retries).
+    """
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers: must be >= 1 (got {workers})")
+    if scheduler is not None:
+        scheduler = check_scheduler_address(scheduler)
+    experiment, scenarios = paper_experiment(seeds, duration, overrides)
+    with open_experiment(out_dir, experiment, force) as exp_dir:
+        out = exp_dir.out
+
+        def rebuild(records) -> None:
+            write_table(build_table([], experiment.tasks, records), out / "results.parquet")
+
+        records = exp_dir.run(workers, scheduler, False, progress, runner, rebuild,
+                              connect_timeout_s=connect_timeout_s)
+        comps = {}
+        for name, scenario in scenarios.items():
+            tasks = [t for t in experiment.tasks if t.group == name]
+            comps[name] = comparison_from_records(scenario, tasks, records, out)
+            write_comparison(comps[name], out / name)
+        if any(c.failed for c in comps.values()):
+            return comps, None
+        return comps, paper_report(comps, out)
 
 
 def centre_target(scenario: Scenario) -> int:
@@ -91,8 +206,7 @@ def paper_report(
     res["d_separation"]["margin_off_runs"] = bool(off)
     res["d_separation"]["separation_m_default"] = base.scenario.planning.clrrt.separation_m
     rtf = [v for s in base.runs for v in base.metric(s, "real_time_factor")]
-    res["speed"] = {"real_time_factor": dict(zip(("mean", "ci_low", "ci_high"), mean_ci(rtf),
-                                                   strict=True)),
+    res["speed"] = {"real_time_factor": ci_dict(rtf),
                     "target": ">= 50x real time (see BENCHMARKS.md for the one-core figure)"}
     out_dir.mkdir(parents=True, exist_ok=True)
     save(comparison_figure(base, title="paper: Fig. 9, mean uncertainty per target"),
@@ -106,24 +220,22 @@ def paper_report(
 
 def _claim_c(base: Comparison) -> dict:
     """(c) the edge cost error of adaptive routing, last over first event, by seed."""
-    first = base.metric("adaptive", "edge_cost_error_first")
-    last = base.metric("adaptive", "edge_cost_error_last")
-    ratio_err = mean_ci(np.asarray(last, float) / np.asarray(first, float))
+    first = base.by_seed("adaptive", "edge_cost_error_first")
+    last = base.by_seed("adaptive", "edge_cost_error_last")
+    ratio_err = ci_dict(paired_by_seed(last, first, "ratio"))
     return {
-        "first": dict(zip(("mean", "ci_low", "ci_high"), mean_ci(first), strict=True)),
-        "last": dict(zip(("mean", "ci_low", "ci_high"), mean_ci(last), strict=True)),
-        "last_over_first": dict(zip(("mean", "ci_low", "ci_high"), ratio_err, strict=True)),
+        "first": ci_dict(list(first.values())),
+        "last": ci_dict(list(last.values())),
+        "last_over_first": ratio_err,
         "target": "last <= 50 % of first",
-        "met": bool(ratio_err[0] <= 0.5),
+        "met": bool(ratio_err["mean"] <= 0.5),
     }
 
 
 def paired_ratio(comp: Comparison, a: str, b: str, metric: str) -> dict:
-    """Mean and CI of the per-seed ratio a / b of a metric (seeds paired)."""
-    x = np.asarray(comp.metric(a, metric), float)
-    y = np.asarray(comp.metric(b, metric), float)
-    m, lo, hi = mean_ci(x / y)
-    return {"mean": m, "ci_low": lo, "ci_high": hi}
+    """Mean and CI of the per-seed ratio a / b of a metric (paired by seed:
+    :func:`~windward.experiments.stats.paired_by_seed`), as a ``ci_dict``."""
+    return ci_dict(paired_by_seed(comp.by_seed(a, metric), comp.by_seed(b, metric), "ratio"))
 
 
 def _verdict(ok: bool) -> str:
@@ -146,7 +258,7 @@ def _report_markdown(res: dict, base: Comparison, c3: Comparison) -> str:
     a, b, c, d = (res[k] for k in ("a_uncertainty", "b_centre_vertex",
                                     "c_edge_cost_error", "d_separation"))
     parts = claims_markdown(a, b, d, f"target {b['target_index']} ({b['target_name']})")
-    n = len(next(iter(base.runs.values())))
+    n = base.n_seeds()
     factor = max((r.multiplier for r in c3.scenario.belief.process_noise_regions), default=None)
     lines = [
         "# windward vs the paper (Desaraju, Liu, Michael, Sect. 4)",
@@ -174,7 +286,7 @@ def _report_markdown(res: dict, base: Comparison, c3: Comparison) -> str:
         "## (c) Edge cost error falls over routing iterations (Fig. 8)",
         "",
         f"adaptive on paper: first {c['first']['mean']:.3g}, last {c['last']['mean']:.3g}, "
-        f"last / first = {format_ci(*c['last_over_first'].values())}. "
+        f"last / first = {format_ci_dict(c['last_over_first'], n)}. "
         f"Target ({c['target']}): {_verdict(c['met'])}.",
         "",
         "## (d) Vehicles stay apart (Fig. 10)",
