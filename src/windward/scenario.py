@@ -403,12 +403,10 @@ class MissionConfig(_Model):
 class MetricsConfig(_Model):
     """How the run's summary metrics are computed (Sect. 4, Fig. 9)."""
 
-    warmup_s: NonNegFloat = Field(
-        60.0,
-        description="warm-up (s, >= 0) excluded from steady_mean_target_uncertainty: the "
+    warmup_s: float = num(
+        60.0, 0.0, 1e7, "s", "warm-up excluded from steady_mean_target_uncertainty: the "
         "decay from the prior (about 30 s on `paper`) is over by then; a run no longer than "
-        "the warm-up has no steady mean (null)",
-    )
+        "the warm-up has no steady mean (null)")
 
 
 class Scenario(_Model):
