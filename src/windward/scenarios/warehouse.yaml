@@ -388,3 +388,4 @@ planning:
   clrrt: {expansions: 200, batch_size: 50, horizon_s: 3.0, sample_std_m: 1.0, rollout_dt_s: 0.05, max_saturation_s: 0.5, segment_s: 1.0,
     clearance_m: 0.25, separation_m: 0.7}
 mission: {duration_s: 600.0, dt_s: 0.01, replan_period_s: 0.5, record_period_s: 0.5, seed: 0}
+metrics: {warmup_s: 60.0}
