@@ -127,6 +127,8 @@ def cmd_paper(args) -> int:
     for key, value in res.items():
         if "met" in value:
             print(f"{key}: {'met' if value['met'] else 'NOT met'} ({value['target']})")
+        elif "wording" in value:
+            print(f"{key}: {value['wording']}")
     print(f"wrote {out}/report.md and paper_results.json")
     return 0
 

@@ -40,6 +40,7 @@ from windward.experiments.execute import RunOutput, run_one_mission
 from windward.experiments.lock import OutDirBusy, OutDirError
 from windward.experiments.paper import (
     PAPER_STRATEGIES,
+    PAPER_VARIANTS,
     centre_target,
     paired_ratio,
     paper_experiment,
@@ -80,7 +81,8 @@ from windward.experiments.tasks import (
 __all__ = [
     "SUMMARY_METRICS", "Comparison", "RunDigest", "compare", "comparison_experiment",
     "comparison_figure", "comparison_from_records", "write_comparison",
-    "PAPER_STRATEGIES", "centre_target", "paired_ratio", "paper_experiment", "paper_report",
+    "PAPER_STRATEGIES", "PAPER_VARIANTS", "centre_target", "paired_ratio", "paper_experiment",
+    "paper_report",
     "run_paper", "EngineProgress", "Experiment", "ExperimentDir", "open_experiment",
     "OutDirBusy", "OutDirError", "RunOutput",
     "SchedulerError", "SweepProgress", "SweepResult", "run_sweep", "run_one_mission",

@@ -46,6 +46,8 @@ COMPARISON_OUTPUTS = ("comparison.png", "comparison.md", "comparison.json")
 
 SUMMARY_METRICS = (
     "mean_target_uncertainty",
+    "steady_mean_target_uncertainty",
+    "worst_target_mean_uncertainty",
     "edge_cost_error_first",
     "edge_cost_error_last",
     "min_vehicle_separation",
