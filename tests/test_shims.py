@@ -7,7 +7,7 @@ import importlib
 import pytest
 
 import windward
-from windward import geometry
+from windward import experiments, geometry, io
 from windward.sim import fleet, metrics, mission
 
 MOVED = [
@@ -28,6 +28,10 @@ MOVED = [
     ("windward.mission", "mission_rngs", mission),
     ("windward.mission", "STRATEGIES", mission),
     ("windward.routing", "edge_cost_error", metrics),
+    ("windward.rundir", "atomic_run_dir", io),
+    ("windward.rundir", "to_jsonable", io),
+    ("windward.sweep", "run_sweep", experiments),
+    ("windward.sweep", "load_sweep", experiments),
 ]
 
 
