@@ -16,13 +16,12 @@ import networkx as nx
 import numpy as np
 
 from windward import load_scenario
-from windward.belief import belief_from_scenario
 from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning.clrrt import CLRRT, ClosedLoopPropagator, PlanRequest, ValidityChecker
 from windward.planning.global_planner import grid_path, plan_global
 from windward.quadrotor import QuadrotorParams, hover_state
 from windward.routing.costs import traversal_graph
-from windward.sim.build import build_fleet
+from windward.sim.build import build_belief, build_fleet
 from windward.sim.mission import fly_route
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
@@ -41,7 +40,7 @@ def replan_latency(n_vehicles: int, backend: str = "numba", repeat: int = 40):
     s = load_scenario("paper")
     c = s.planning.clrrt
     grid = world_grid(s.world)
-    belief = belief_from_scenario(s)
+    belief = build_belief(s)
     v = s.vehicle
     params = QuadrotorParams.from_config(v)
     prop = ClosedLoopPropagator(params, belief.sample, c.rollout_dt_s, grid.extent, backend)
@@ -67,7 +66,7 @@ def rollout_rate(batch: int, steps: int = 20):
     """Vehicle-steps/s of the compiled rollout and of the numpy reference, same branches."""
     s = load_scenario("paper")
     grid = world_grid(s.world)
-    belief = belief_from_scenario(s)
+    belief = build_belief(s)
     params = QuadrotorParams.from_config(s.vehicle)
     rng = np.random.default_rng(0)
     x0 = hover_state(rng.uniform([1, 1], [19, 9], (batch, 2)))
@@ -87,7 +86,7 @@ def global_planner_times():
     s = load_scenario("paper")
     grid = world_grid(s.world)
     free = ~occupancy_grid(grid, s.world.obstacles, s.vehicle.radius_m)
-    cost = belief_from_scenario(s).cost_map()
+    cost = build_belief(s).cost_map()
     cases = [("paper 40x20", grid, free, cost, s.team.starts[0], s.targets[7].position)]
     rng = np.random.default_rng(1)
     g200 = Grid((0, 0), (200, 200), 0.5)
@@ -122,7 +121,7 @@ def mission_speed(sim_s: float = 60.0, backend: str = "numba"):
     grid = world_grid(s.world)
     free = ~occupancy_grid(grid, s.world.obstacles, s.vehicle.radius_m)
     fleet = build_fleet(s, field_from_config(s.field), grid, free, backend)
-    belief = belief_from_scenario(s)
+    belief = build_belief(s)
     rt, rp = (mission_rngs(0)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
     targets = [s.targets[i].position for i in (3, 7, 0, 5, 9, 1)]

@@ -22,12 +22,8 @@ import logging
 
 import numpy as np
 
-
-def _seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
+from windward.experiments import parse_seeds
+from windward.routing import STRATEGIES
 
 
 def _longest_stall(ts, targets, near_m: float, visit_m: float, period_s: float):
@@ -50,7 +46,7 @@ def _longest_stall(ts, targets, near_m: float, visit_m: float, period_s: float):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper")
-    ap.add_argument("--strategies", default="adaptive,tour,random")
+    ap.add_argument("--strategies", default=",".join(STRATEGIES))
     ap.add_argument("--seeds", default="0-3")
     ap.add_argument("--duration", type=float, default=None)
     args = ap.parse_args()
@@ -73,7 +69,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for strategy in args.strategies.split(","):
         rows = []
-        for seed in _seeds(args.seeds):
+        for seed in parse_seeds(args.seeds):
             r = run_mission(scenario, strategy, seed, duration=args.duration)
             s = r.summary
             te = np.asarray(r.timeseries["tracking_error"])

@@ -121,7 +121,7 @@ def main(argv=None) -> int:
         try:
             from windward.sim.mission import run_mission  # noqa: F401
         except ImportError as exc:
-            print(f"\nmissions: skipped, windward.mission does not import yet ({exc})")
+            print(f"\nmissions: skipped, windward.sim.mission does not import ({exc})")
             return 0
         missions(args.duration, args.runs)
     return 0

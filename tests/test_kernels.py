@@ -374,7 +374,10 @@ def test_compiled_step_equals_compiled_advance():
 
 @pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")
 def test_diverging_flight_raises(tmp_path):
-    """A non-finite state is reported (ValueError), never indexed into the gridded field."""
+    """A non-finite state is reported (NonFiniteStateError naming the vehicle), never indexed
+    into the gridded field."""
+    from windward.sim.health import NonFiniteStateError
+
     field = _every_component_field(tmp_path)
     table, values = sim_kernels.pack_field(field)
     got = sim_kernels.field_sample(table, values, np.array([[np.nan, 1.0]]), np.zeros((1, 2)))
@@ -389,6 +392,6 @@ def test_diverging_flight_raises(tmp_path):
                             ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
         fs = fleet.init_state(np.asarray(s.team.starts))
         fs.x[1, 4] = np.inf
-        with pytest.raises(ValueError, match="non-finite"):
+        with pytest.raises(NonFiniteStateError, match="vehicle state of vehicle 1"):
             fleet.advance(fs, build_belief(s), np.random.default_rng(0),
                           np.random.default_rng(1), 5)

@@ -1,10 +1,9 @@
 """Deprecated: figures moved to the :mod:`windward.figures` package.
 
-``mission_figures`` and ``replay_gif`` stay plain attributes (no warning):
-``MissionResult.save`` calls them through this module until the mission
-switches to :func:`windward.figures.mission.mission_figures` and
-:func:`windward.figures.mission.replay_gif`. Every other old name keeps working
-for one release with a DeprecationWarning.
+``mission_figures`` and ``replay_gif`` stay plain attributes (no warning; they are
+:func:`windward.figures.mission.mission_figures` and
+:func:`windward.figures.mission.replay_gif`). Every other old name keeps working for
+one release with a DeprecationWarning.
 """
 
 from __future__ import annotations

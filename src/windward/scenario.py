@@ -76,6 +76,8 @@ GRAVITY_MPS2 = 9.81
 # --------------------------------------------------------------------------- schema
 
 
+MAX_SEED = 2**32 - 1  # numpy SeedSequence entropy: one unsigned 32-bit word
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
@@ -397,7 +399,7 @@ class MissionConfig(_Model):
     dt_s: float = num(0.01, 1e-4, 0.05, "s", "simulation step of the true dynamics (RK4)")
     replan_period_s: float = num(0.5, 1e-4, 3600.0, "s", "CL-RRT replan period (>= dt_s)")
     record_period_s: float = num(0.5, 1e-4, 1e5, "s", "time-series sampling period")
-    seed: StrictInt = num(0, 0, 2**32 - 1, "", "seed of every random stream of the run")
+    seed: StrictInt = num(0, 0, MAX_SEED, "", "seed of every random stream of the run")
 
 
 class MetricsConfig(_Model):

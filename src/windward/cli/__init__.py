@@ -28,7 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
             "Multi-vehicle adaptive planning under an online-estimated disturbance force "
             "(Desaraju, Liu, Michael). A team of 2-D quadrotors watches fixed targets while "
             "learning the disturbance; routing, global A* and CL-RRT all adapt to the belief. "
-            "SCENARIO is a bundled name (paper, paper-center3x, crossing) or a YAML file."
+            "SCENARIO is a bundled name (paper, paper-center3x, crossing, warehouse) or a "
+            "YAML file."
         ),
         epilog="Run 'windward COMMAND --help' for the options of one command.",
     )

@@ -17,6 +17,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from windward.experiments.spec import MAX_TASKS  # missions per experiment
+from windward.scenario import MAX_SEED  # the schema's bound on mission.seed
+
 __all__ = ["EXIT_BAD_INPUT", "MAX_TASKS", "UsageError", "Progress", "TaskBar",
            "configure_logging", "load", "add_set", "add_engine_options", "engine_errors",
            "check_duration", "check_seed", "check_workers", "check_experiment_budget",
@@ -156,7 +159,6 @@ def parse_strategies(text: str) -> list[str]:
     return names
 
 
-MAX_SEED = 2**32 - 1  # the schema's bound on mission.seed (and the sweeps' seeds)
 MAX_DURATION_S = 1e7  # the schema's bound on mission.duration_s (about 116 days)
 MAX_BUDGET_FACTOR = 1000.0
 
@@ -190,7 +192,6 @@ def check_workers(value: int | None) -> None:
                          f"got {value}")
 
 
-MAX_TASKS = 100_000  # missions per experiment: records, the results table and its figures
 
 
 def check_experiment_budget(scenario, n_tasks: int, workers: int | None,

@@ -31,6 +31,7 @@ from windward.cli.common import (
     parse_strategies,
     seeds_arg,
 )
+from windward.routing.strategies import STRATEGIES
 
 __all__ = ["add_commands", "configure_sweep_parser"]
 
@@ -212,8 +213,8 @@ def add_commands(sub) -> None:
         "CIs). Finished runs are kept in DIR/tasks/: rerun the same command to resume.",
     )
     p.add_argument("scenario", metavar="SCENARIO")
-    p.add_argument("--strategies", default="adaptive,tour,random",
-                   help="comma-separated strategies (default adaptive,tour,random)")
+    p.add_argument("--strategies", default=",".join(STRATEGIES),
+                   help=f"comma-separated strategies (default {','.join(STRATEGIES)})")
     p.add_argument("--seeds", default="0-9",
                    help="seeds, e.g. 0-9, 0,3,5 or 0-3,7 (default 0-9)")
     _add_batch_options(p, "compare-SCENARIO")

@@ -71,6 +71,8 @@ def cmd_run(args) -> int:
 def _save_failed(s, strategy: str, seed: int, out: Path, exc) -> int:
     """A mission stopped on a non-finite state: a run directory holding the scenario and a
     ``summary.json`` marked ``"status": "failed"`` with the reason; one line; exit 1."""
+    import json
+
     from windward import io
 
     summary = {"status": "failed", "reason": str(exc), "failed_at_s": exc.t,
@@ -82,7 +84,10 @@ def _save_failed(s, strategy: str, seed: int, out: Path, exc) -> int:
         where = f"run directory {out} marked failed"
     except (OSError, io.RunDirError) as write_exc:
         kept = io.rescue_json(summary, "windward-failed-summary")
-        where = f"{out} could not be written ({write_exc}); the failure record is in {kept}"
+        if kept is None:
+            print(json.dumps(io.to_jsonable(summary)))
+        where = (f"{out} could not be written ({write_exc}); the failure record is "
+                 + (f"in {kept}" if kept is not None else "printed on stdout"))
     print(f"windward run: error: {exc}; {where}", file=sys.stderr)
     return 1
 
@@ -97,9 +102,13 @@ def _save(result, out: Path, figures: bool, log: bool) -> int:
 
     try:
         result.save(out, figures=figures, replay=figures, log=log)
-    except (OSError, RunDirError) as exc:
-        reason = (f"{exc.strerror} ({exc.filename or out})" if isinstance(exc, OSError)
-                  and exc.strerror else str(exc))
+    except Exception as exc:  # noqa: BLE001 - whatever broke the save, keep the finished result
+        if isinstance(exc, OSError) and exc.strerror:
+            reason = f"{exc.strerror} ({exc.filename or out})"
+        elif isinstance(exc, RunDirError):
+            reason = str(exc)
+        else:  # a figure or an export failed: the numbers are still kept below
+            reason = f"{type(exc).__name__}: {exc}"
         kept = rescue_json(result.summary, "windward-summary")
         where = (f"the summary was saved to {kept}" if kept is not None
                  else "the summary is printed on stdout")

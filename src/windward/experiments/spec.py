@@ -28,6 +28,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from windward.scenario import (
+    MAX_SEED,
     PlainName,
     ScenarioError,
     read_text_file,
@@ -42,7 +43,6 @@ log = logging.getLogger(__name__)
 
 MAX_SWEEP_BYTES = 1 << 20
 MAX_TASKS = 100_000
-MAX_SEED = 2**32 - 1
 _SEED_ITEM = re.compile(r"(\d+)(?:\s*-\s*(\d+))?")
 
 

@@ -616,7 +616,7 @@ class CLRRT:
                 raise ValueError(f"others must have shape (Q, T >= 1, 2), got {o.shape}")
             given.append(o)
         shapes = {o.shape for o in given}
-        if len(shapes) == 1 and len(given[0]):  # the executor's case: stack at once
+        if len(shapes) == 1 and len(given[0]):  # the fleet's case: stack at once
             others = np.stack(given)
             if not np.all(np.isfinite(others)):
                 raise ValueError("others must be finite")

@@ -65,7 +65,7 @@ class ValidityChecker:
 
     def collides(self, points) -> np.ndarray:
         """Bool (...,): the (..., 2) points lie out of bounds or within ``radius_m`` of an
-        obstacle. The executor counts collisions with this same test."""
+        obstacle. The fleet counts collisions with this same test."""
         p = np.asarray(points, dtype=float)
         b = self.bounds
         out = (p[..., 0] < b.y_min) | (p[..., 0] > b.y_max) | (p[..., 1] < b.z_min) | (

@@ -35,6 +35,7 @@ from windward.planning.global_planner import GlobalPlanner, NoPathError
 from windward.planning.trajectory import Trajectory
 from windward.quadrotor import QuadrotorParams, hover_state, rk4_step
 from windward.sim import kernels
+from windward.sim.health import NonFiniteStateError
 from windward.world import DisturbanceField
 
 __all__ = ["Fleet", "FleetState", "ReferenceCache", "future_positions",
@@ -107,8 +108,6 @@ class FleetState:
         CL-RRT fallbacks so far.
     replans : int
         CL-RRT calls so far.
-    pending_dt : float
-        Belief prediction time not yet applied (s).
     references : ReferenceCache or None
         The committed references evaluated from some step to the next replan instant
         (derived from ``plans`` / ``hold``; rebuilt when they change).
@@ -138,7 +137,6 @@ class FleetState:
     in_collision: np.ndarray
     fallbacks: np.ndarray
     replans: int = 0
-    pending_dt: float = 0.0
     timing: dict = field(default_factory=lambda: {"replan_s": 0.0, "dynamics_s": 0.0})
     references: ReferenceCache | None = None
     fallback_since: np.ndarray | None = None
@@ -335,8 +333,8 @@ class Fleet:
 
         Raises
         ------
-        ValueError
-            If the simulated state becomes non-finite.
+        windward.sim.health.NonFiniteStateError
+            If a vehicle's simulated state becomes non-finite (when and which vehicle).
         """
         remaining = int(n_steps)
         if watch is None:
@@ -353,9 +351,6 @@ class Fleet:
             remaining -= flown
             if flown < chunk:
                 break
-        if fs.pending_dt > 0:
-            belief.predict(fs.pending_dt)
-            fs.pending_dt = 0.0
         return fs
 
     def _replan(self, fs: FleetState, belief, rng_plan, due_only: bool) -> None:
@@ -491,13 +486,12 @@ class Fleet:
                                                watch, watch_r2)
         chunk, measure = flown, measure[:flown]
         if not finite:
-            raise ValueError(f"vehicle state became non-finite at t = {fs.t + chunk * dt:.3f} s")
+            bad = np.flatnonzero(~np.isfinite(fs.x).all(axis=1))
+            raise NonFiniteStateError(fs.t + chunk * dt,
+                                      f"vehicle state of vehicle {int(bad[0]) if len(bad) else 0}")
         # belief: predict up to each observation instant, then fuse it (time order); one
         # prediction of dt per step, so the summed prediction time is the same float
         # however the steps are chunked
-        if fs.pending_dt:
-            belief.predict(fs.pending_dt)
-            fs.pending_dt = 0.0
         elapsed = 0
         obs_steps = np.flatnonzero(measure) if len(obs_points) else ()
         for j, p, z in zip(obs_steps, obs_points, obs_z, strict=True):

@@ -1,16 +1,16 @@
 """Health of a running mission: stop cleanly when a state stops being a number (issue 12).
 
-A scenario that validates should never produce NaN or infinity (the schema's ranges
-and the budget are there for that), but if one ever does, the mission must not go on
-to write a run directory that looks complete. :func:`check_finite` looks at what a
-mission carries forward, the vehicles' states and tracking errors, the belief's mean
-and the last recorded target uncertainty (the belief's covariance at the targets),
-and raises :class:`NonFiniteStateError` saying what and when. :meth:`Mission.run
-<windward.sim.mission.Mission.run>` calls it after every tick for the vehicles (before
-the next replan sees a NaN) and once per simulated second and at the end for the
-belief (a few array scans: negligible beside the ticks). The CLI turns the error
-into one line, exit 1, and a run directory whose ``summary.json`` says
-``"status": "failed"`` with the reason.
+A scenario that validates should never produce NaN or infinity (the schema's ranges and
+the budget are there for that), but if one ever does, the mission must not go on to
+write a run directory that looks complete. :func:`check_finite` looks at what a mission
+carries forward, the vehicles' states and tracking errors, the belief's mean and the
+last recorded target uncertainty (the belief's covariance at the targets), and raises
+:class:`NonFiniteStateError` saying what and when. :meth:`Mission.run
+<windward.sim.mission.Mission.run>` calls it after every stretch the fleet flies (up to
+0.1 s; the fleet itself raises it at once for a vehicle state that diverges inside a
+stretch) and, for the belief, once per simulated second and at the end (a few array
+scans: negligible beside the ticks). The CLI turns the error into one line, exit 1, and
+a run directory whose ``summary.json`` says ``"status": "failed"`` with the reason.
 """
 
 from __future__ import annotations

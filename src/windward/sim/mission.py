@@ -46,6 +46,7 @@ __all__ = ["STRATEGIES", "Mission", "MissionState", "MissionResult", "run_missio
 
 log = logging.getLogger(__name__)
 
+REACHED_SPEED_MPS = 0.3  # fly_route: a waypoint counts as reached only when nearly at rest
 PATH_RECORD_PERIOD_S = 0.1  # executed paths for figures and the replay
 
 
@@ -553,7 +554,8 @@ def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
     -------
     dict
         ``mean_tracking_error`` (m), ``collisions``,
-        ``fallbacks``, ``reached`` (all waypoints within ``routing.visit_radius_m``),
+        ``fallbacks``, ``reached`` (each waypoint reached within ``routing.visit_radius_m``
+        at a speed under :data:`REACHED_SPEED_MPS`, in order),
         ``sim_time_s``, ``wall_time_s``, ``replans``; with ``record``: ``path`` (K, 2),
         ``global_trajectory``, ``plans`` (list of (t, LocalPlan)), ``belief``.
     """
@@ -583,7 +585,8 @@ def fly_route(scenario: Scenario, waypoints=None, seed: int | None = None,
             if record:
                 path.append(fs.x[0, :2].copy())
                 plans.append((fs.plan_t0[0], fs.plans[0]))
-            if np.linalg.norm(fs.x[0, :2] - goal) <= radius and np.linalg.norm(fs.x[0, 3:5]) < 0.3:
+            at_rest = np.linalg.norm(fs.x[0, 3:5]) < REACHED_SPEED_MPS
+            if np.linalg.norm(fs.x[0, :2] - goal) <= radius and at_rest:
                 reached += 1
                 break
         else:
