@@ -13,13 +13,13 @@ DeprecationWarning.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from windward import geometry
+from windward._deprecated import moved
 from windward.scenario import (
     Component,
     FieldConfig,
@@ -34,16 +34,7 @@ __all__ = ["DisturbanceField", "FieldTerm", "field_from_config"]
 _MOVED_TO_GEOMETRY = ("Grid", "world_grid", "occupancy_grid", "point_in_obstacle")
 
 
-def __getattr__(name: str):
-    if name in _MOVED_TO_GEOMETRY:
-        warnings.warn(
-            f"windward.world.{name} moved to windward.geometry.{name}; "
-            "the old path will be removed in the next release",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return getattr(geometry, name)
-    raise AttributeError(f"module 'windward.world' has no attribute {name!r}")
+__getattr__ = moved(__name__, "windward.geometry", _MOVED_TO_GEOMETRY)
 
 
 # --------------------------------------------------------------------------- the true field
