@@ -27,6 +27,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from windward.routing.strategies import STRATEGIES
 from windward.scenario import (
     MAX_SEED,
     PlainName,
@@ -175,7 +176,7 @@ class SweepSpec(BaseModel):
     fixed: dict[str, Any] = Field(default_factory=dict, alias="set")
     grid: dict[str, list[Any]] = Field(default_factory=dict)
     zipped: dict[str, list[Any]] = Field(default_factory=dict, alias="zip")
-    strategies: list[Literal["adaptive", "tour", "random"]] = Field(
+    strategies: list[Literal[STRATEGIES]] = Field(  # the names of routing.strategies
         default_factory=lambda: ["adaptive"], min_length=1
     )
     seeds: tuple[int, ...] = (0,)
