@@ -352,6 +352,9 @@ def test_ctrl_c_exits_130_without_traceback(tmp_path):
         [sys.executable, "-m", "windward.cli", "-v", "run", "paper", "--duration", "3000",
          "--no-figures", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # as in a terminal: a child inherits an ignored SIGINT (a background job of a
+        # script, or a test process that left it ignored) and Python keeps the ignore
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         seen = []
