@@ -10,8 +10,8 @@ reaching the next target of its route from outside that target's visit radius
 (:func:`inside_radius` at the tick before; counted by the mission), so a vehicle
 re-routed while it sits inside a radius does not count again; per target, the
 longest time without a visit counts from the mission's start to its end
-(:func:`longest_gaps`). :func:`min_pair_distance` runs every tick, so it is
-plain Python for a few vehicles.
+(:func:`longest_gaps`). The separation of a mission is taken every step inside the
+fleet's flying loop; :func:`min_pair_distance` is the same minimum for one instant.
 """
 
 from __future__ import annotations
