@@ -25,7 +25,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from windward.experiments.stats import format_ci, mean_ci
+from windward.experiments.stats import ci_dict, format_ci, paired_by_seed
 
 __all__ = ["A_METRICS", "run_metric", "paired", "claim_a", "claim_b", "claim_d",
            "tour_evenness", "claims_markdown", "SEPARATION_OFF"]
@@ -63,11 +63,6 @@ def _by_seed(comp, strategy: str, fn: Callable[[Mapping], float | None]) -> dict
     return out
 
 
-def _ci(values) -> dict:
-    m, lo, hi = mean_ci(list(values)) if len(values) else (math.nan,) * 3
-    return {"mean": m, "ci_low": lo, "ci_high": hi, "n": len(values)}
-
-
 def paired(comp, a: str, b: str, fn: Callable[[Mapping], float | None]) -> dict:
     """Paired (by seed) ratio a / b and difference a - b of a per-run value, with CIs.
 
@@ -77,9 +72,9 @@ def paired(comp, a: str, b: str, fn: Callable[[Mapping], float | None]) -> dict:
         ``ratio`` and ``difference``: {mean, ci_low, ci_high, n} over the seeds both have.
     """
     x, y = _by_seed(comp, a, fn), _by_seed(comp, b, fn)
-    seeds = sorted(set(x) & set(y))
-    ratio = [x[k] / y[k] for k in seeds if y[k] != 0]
-    return {"ratio": _ci(ratio), "difference": _ci([x[k] - y[k] for k in seeds])}
+    # a zero denominator gives NaN, which ci_dict leaves out (n counts what is left)
+    return {"ratio": ci_dict(paired_by_seed(x, y, "ratio")),
+            "difference": ci_dict(paired_by_seed(x, y, "difference"))}
 
 
 def tour_evenness(comp, strategy: str = "tour") -> dict:
@@ -95,7 +90,7 @@ def tour_evenness(comp, strategy: str = "tour") -> dict:
         dev.append(float(np.max(np.abs(v - v.mean())) / v.mean()))
         interval = s["sim_time_s"] * len(v) / v.sum()
         ratio.append(float(max(s["per_target_longest_gap_s"])) / interval)
-    return {"visits_max_deviation": _ci(dev), "gap_over_mean_interval": _ci(ratio),
+    return {"visits_max_deviation": ci_dict(dev), "gap_over_mean_interval": ci_dict(ratio),
             "visits_max_deviation_worst": max(dev, default=math.nan),
             "gap_over_mean_interval_worst": max(ratio, default=math.nan),
             "target": "visits per target within +-25 %; longest gap <= 1.6 x the mean "
@@ -109,7 +104,7 @@ def claim_a(comp) -> dict:
     for name in A_METRICS:
         def fn(s, name=name):
             return run_metric(s, name)
-        entry = {"per_strategy": {s: _ci(list(_by_seed(comp, s, fn).values()))
+        entry = {"per_strategy": {s: ci_dict(list(_by_seed(comp, s, fn).values()))
                                   for s in strategies}}
         for b in ("tour", "random"):
             if "adaptive" in comp.runs and b in comp.runs:
@@ -117,8 +112,8 @@ def claim_a(comp) -> dict:
         out["metrics"][name] = entry
     mean_ratio = out["metrics"]["mean_target_uncertainty"].get("adaptive_vs_tour", {})
     worst = out["metrics"]["worst_target_mean_uncertainty"].get("adaptive_vs_random", {})
-    r = mean_ratio.get("ratio", _ci([]))
-    d = worst.get("difference", _ci([]))
+    r = mean_ratio.get("ratio", ci_dict([]))
+    d = worst.get("difference", ci_dict([]))
     out["comparable_to_tour"] = {
         "target": "adaptive / tour mean ratio within [0.9, 1.1]",
         "ratio": r, "met": bool(0.9 <= r["mean"] <= 1.1),
@@ -138,11 +133,11 @@ def claim_b(c3, centre: int) -> dict:
         return float(s["per_target_mean_uncertainty"][centre])
     tour, adapt = _by_seed(c3, "tour", fn), _by_seed(c3, "adaptive", fn)
     seeds = sorted(set(tour) & set(adapt))
-    red = _ci([1 - adapt[k] / tour[k] for k in seeds])
+    red = ci_dict([1 - adapt[k] / tour[k] for k in seeds])
     inside = bool(red["ci_low"] <= PAPER_REDUCTION <= red["ci_high"])
     return {
-        "tour": _ci([tour[k] for k in seeds]), "adaptive": _ci([adapt[k] for k in seeds]),
-        "difference_tour_minus_adaptive": _ci([tour[k] - adapt[k] for k in seeds]),
+        "tour": ci_dict([tour[k] for k in seeds]), "adaptive": ci_dict([adapt[k] for k in seeds]),
+        "difference_tour_minus_adaptive": ci_dict([tour[k] - adapt[k] for k in seeds]),
         "reduction": red, "paper_reduction": PAPER_REDUCTION,
         "consistent_with_paper": inside,
         "wording": ("consistent with" if inside else "not consistent with")
@@ -169,7 +164,7 @@ def claim_d(default: Mapping, off: Mapping, radius_m: float) -> dict:
                 rows[f"{label}/{s} ({setting})"] = {
                     "setting": setting, "strategy": s,
                     "min_vehicle_separation": float(min(seps)) if seps else math.nan,
-                    "mean_min_separation": _ci(seps),
+                    "mean_min_separation": ci_dict(seps),
                     "runs_in_contact": int(sum(v < 2 * radius_m for v in seps)),
                     "runs": len(seps),
                     "collisions_total": int(np.sum(comp.metric(s, "collisions"))),
