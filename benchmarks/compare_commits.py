@@ -12,13 +12,15 @@ The figure is **CPU time** (``time.process_time``) of the process, which other l
 the machine inflates far less than wall time; the load average is printed beside each
 run. ``mission``: one ``paper`` adaptive mission of ``--duration`` s (after a 2 s warm-up
 for the JIT). ``routing``: ``plan_routes`` on fixed random k-NN instances (the generator
-of ``benchmarks/routing.py``, copied below so that both commits see the same instances).
+of this tree's ``benchmarks/routing.py``, handed to both commits so that they see the same
+instances).
 Results that must be equal (the mission summary, the total routing cost) are compared.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import statistics
@@ -55,28 +57,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from windward.routing import plan_routes
 
-def instance(rng, m, n, k=4, delta=20.0, spacing=4.0):
-    cols = int(np.ceil(np.sqrt(2 * m)))
-    cells = np.array([(i % cols, i // cols) for i in range(m)], float)
-    T = (cells + 0.5 + rng.uniform(-0.35, 0.35, (m, 2))) * spacing
-    lo, hi = T.min(0), T.max(0)
-    V = lo + rng.random((n, 2)) * (hi - lo)
-    tree = cKDTree(T)
-    A = np.full((m + n, m + n), np.inf)
-    _, idx = tree.query(T, k=min(k, m - 1) + 1)
-    for i in range(m):
-        for j in idx[i, 1:]:
-            d = np.linalg.norm(T[i] - T[j])
-            A[i, j] = d * rng.uniform(1, 2.5)
-            A[j, i] = d * rng.uniform(1, 2.5)
-    _, idx = tree.query(V, k=k)
-    for v in range(n):
-        for j in np.atleast_1d(idx[v]):
-            A[m + v, j] = np.linalg.norm(V[v] - T[j]) * rng.uniform(1, 2.5)
-    trace = rng.uniform(0.2, 2.0, m)
-    A[np.arange(m), np.arange(m)] = delta * trace / trace.sum()
-    goals = [int(g) for g in np.argsort(-trace, kind="stable")[:n]]
-    return A, list(range(m, m + n)), goals
+INSTANCE_SOURCE
 
 rng = np.random.default_rng(0)
 out = {}
@@ -95,6 +76,15 @@ for m, n, delta, reps in ((10, 3, 20, 200), (50, 10, 200, 20), (200, 20, 1000, 5
 print(json.dumps({"cpu_s": sum(v["median_ms"] for v in out.values()) / 1e3, "cases": out,
                   "check": {k: round(v["cost"], 9) for k, v in out.items()}}))
 """
+
+
+def instance_source() -> str:
+    """The source of ``instance()`` in this tree's ``benchmarks/routing.py``."""
+    path = Path(__file__).with_name("routing.py")
+    text = path.read_text(encoding="utf-8")
+    fn = next(n for n in ast.parse(text).body
+              if isinstance(n, ast.FunctionDef) and n.name == "instance")
+    return ast.get_source_segment(text, fn)
 
 
 def export(commit: str, into: Path) -> Path:
@@ -130,7 +120,8 @@ def main() -> None:
             (Path(tmp) / label).mkdir()
             trees[label] = export(getattr(args, label), Path(tmp) / label)
         for what in args.what.split(","):
-            code, extra = (MISSION, [str(args.duration)]) if what == "mission" else (ROUTING, [])
+            code, extra = ((MISSION, [str(args.duration)]) if what == "mission" else
+                           (ROUTING.replace("INSTANCE_SOURCE", instance_source()), []))
             cpu = {"before": [], "after": []}
             checks = {}
             for i in range(args.runs):

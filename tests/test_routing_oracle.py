@@ -62,6 +62,18 @@ def assert_route_system(A, starts, goals, routes):
     assert sorted(r[-1] for r in routes) == sorted(goals)
 
 
+def assert_plan_is_its_routes(A, starts, goals, plan):
+    """``plan`` is a valid route system whose ``unvisited`` and ``cost`` are those of its
+    routes (recomputed here, eq. (10))."""
+    assert_route_system(A, starts, goals, plan.routes)
+    interior = interior_of(len(A), starts, goals)
+    visited = {v for r in plan.routes for v in r}
+    assert plan.unvisited == [i for i in interior if i not in visited]
+    assert plan.cost == pytest.approx(
+        route_system_cost(A, plan.routes, interior), rel=1e-9, abs=1e-12
+    )
+
+
 def milp_optimum(A, starts, goals, *, allow_subtours=False):
     """Exact optimum of eq. (10) by a MILP (HiGHS, zero gap tolerance).
 
@@ -288,13 +300,7 @@ def check_against_oracle(cases):
             continue
         feasible += 1
         plan = plan_routes(A, starts, goals)
-        assert_route_system(A, starts, goals, plan.routes)
-        interior = interior_of(len(A), starts, goals)
-        visited = {v for r in plan.routes for v in r}
-        assert plan.unvisited == [i for i in interior if i not in visited]
-        assert plan.cost == pytest.approx(
-            route_system_cost(A, plan.routes, interior), rel=1e-9, abs=1e-12
-        )
+        assert_plan_is_its_routes(A, starts, goals, plan)
         assert plan.cost == pytest.approx(want[0], rel=1e-9, abs=1e-12), (
             f"router {plan.cost} vs optimum {want[0]} (claims optimal: {plan.proven_optimal})"
         )

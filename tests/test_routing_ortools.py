@@ -32,11 +32,9 @@ import pytest
 
 from test_routing_oracle import (
     PAPER_SIZE,
-    assert_route_system,
+    assert_plan_is_its_routes,
     instances,
-    interior_of,
     milp_optimum,
-    route_system_cost,
 )
 from windward.routing import NoRouteError, plan_routes
 
@@ -57,13 +55,7 @@ def test_ortools_plans_are_valid_and_mostly_optimal():
             continue
         feasible += 1
         plan = plan_routes(A, starts, goals, backend="ortools", time_limit_s=TIME_LIMIT_S)
-        assert_route_system(A, starts, goals, plan.routes)
-        interior = interior_of(len(A), starts, goals)
-        visited = {v for r in plan.routes for v in r}
-        assert plan.unvisited == [i for i in interior if i not in visited]
-        assert plan.cost == pytest.approx(
-            route_system_cost(A, plan.routes, interior), rel=1e-9, abs=1e-12
-        )
+        assert_plan_is_its_routes(A, starts, goals, plan)
         bound, _ = milp_optimum(A, starts, goals, allow_subtours=True)
         assert plan.lower_bound == pytest.approx(bound, rel=1e-9, abs=1e-12)
         assert plan.cost >= want[0] * (1 - 1e-9) - 1e-12

@@ -222,8 +222,9 @@ def add_commands(sub) -> None:
 
     p = sub.add_parser(
         "paper", help="reproduce the paper's Sect. 4 experiments and write report.md",
-        description="Run paper (adaptive, tour, random) and paper-center3x (adaptive, tour) "
-        "for every seed of --seeds and write report.md and paper_results.json: the paper's "
+        description="Run paper (adaptive, tour, random), paper-center3x (adaptive, tour) and "
+        "paper with the CL-RRT's separation margin off (adaptive, tour) for every seed of "
+        "--seeds and write report.md and paper_results.json: the paper's "
         "claims beside ours with 95 %% CIs, plus the comparison figures and tables. "
         "Finished runs are kept in DIR/tasks/: rerun the same command to resume.",
     )

@@ -169,9 +169,7 @@ def solve_assignment(C: np.ndarray) -> np.ndarray | None:
             r, c = linear_sum_assignment(C)
         except ValueError:
             return None
-        col = np.empty(len(C), dtype=np.intp)
-        col[r] = c
-        return col
+        return _columns(r, c, len(C))
     finite = np.isfinite(C)
     ri, ci = np.nonzero(finite)
     # + 1: every weight strictly positive so no edge is read as an explicit zero; a perfect
@@ -181,8 +179,13 @@ def solve_assignment(C: np.ndarray) -> np.ndarray | None:
         r, c = min_weight_full_bipartite_matching(biadj)
     except ValueError:
         return None
-    col = np.empty(len(C), dtype=np.intp)
-    col[r] = c
+    return _columns(r, c, len(C))
+
+
+def _columns(rows: np.ndarray, cols: np.ndarray, n: int) -> np.ndarray:
+    """The matched column of each of the ``n`` rows, from the solvers' (rows, cols) pairs."""
+    col = np.empty(n, dtype=np.intp)
+    col[rows] = cols
     return col
 
 
