@@ -30,6 +30,9 @@ def main() -> None:
     ap.add_argument("--strategy", default="adaptive")
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--outputs", action="store_true",
+                    help="also time the run directory (figures, GIF, replay.html, log.mcap) "
+                    "against the simulation")
     ap.add_argument("--profile-duration", type=float, default=60.0,
                     help="simulated seconds of the profiled run (profiling slows it)")
     args = ap.parse_args()
@@ -53,6 +56,16 @@ def main() -> None:
         print(f"  {k[5:]:<22} {v:8.2f} s  {100 * v / wall:5.1f} %")
     print(f"  routing iterations {s['routing_iterations']}, visits {s['visits']}, "
           f"fallbacks {s['fallbacks']}")
+
+    if args.outputs:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            result.save(os.path.join(tmp, "run"))
+            save_s = time.perf_counter() - t0
+        print(f"  outputs (run directory)  {save_s:8.2f} s  = {save_s / wall:.2f} x the "
+              "simulation (target < 0.25)")
 
     prof = cProfile.Profile()
     prof.enable()
