@@ -3,17 +3,17 @@
 Usage::
 
     python benchmarks/compare_commits.py BEFORE [AFTER] [--runs 3] [--duration 600]
-        [--what mission,routing]
+        [--what mission,routing] [--scenario paper]
 
 Each commit is exported with ``git archive`` into a temporary directory and run in a
 fresh interpreter with ``PYTHONPATH`` pointing at its ``src``, pinned to one core,
 BEFORE and AFTER alternately (B A B A ...), so slow drift of a shared machine hits both.
 The figure is **CPU time** (``time.process_time``) of the process, which other load on
 the machine inflates far less than wall time; the load average is printed beside each
-run. ``mission``: one ``paper`` adaptive mission of ``--duration`` s (after a 2 s warm-up
-for the JIT). ``routing``: ``plan_routes`` on fixed random k-NN instances (the generator
-of this tree's ``benchmarks/routing.py``, handed to both commits so that they see the same
-instances).
+run. ``mission``: one adaptive mission of ``--scenario`` (default ``paper``) of
+``--duration`` s (after a 2 s warm-up for the JIT). ``routing``: ``plan_routes`` on fixed
+random k-NN instances (the generator of this tree's ``benchmarks/routing.py``, handed to
+both commits so that they see the same instances).
 Results that must be equal (the mission summary, the total routing cost) are compared.
 """
 
@@ -40,7 +40,7 @@ try:
     from windward import run_mission
 except ImportError:  # commits before the public export
     from windward.mission import run_mission
-sc = windward.load_scenario("paper")
+sc = windward.load_scenario(sys.argv[2])
 run_mission(sc, "adaptive", 0, duration=2.0)
 c0 = time.process_time()
 r = run_mission(sc, "adaptive", 0, duration=float(sys.argv[1]))
@@ -113,6 +113,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--what", default="mission,routing")
+    ap.add_argument("--scenario", default="paper", help="the mission's scenario")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         trees = {}
@@ -120,7 +121,7 @@ def main() -> None:
             (Path(tmp) / label).mkdir()
             trees[label] = export(getattr(args, label), Path(tmp) / label)
         for what in args.what.split(","):
-            code, extra = ((MISSION, [str(args.duration)]) if what == "mission" else
+            code, extra = ((MISSION, [str(args.duration), args.scenario]) if what == "mission" else
                            (ROUTING.replace("INSTANCE_SOURCE", instance_source()), []))
             cpu = {"before": [], "after": []}
             checks = {}
