@@ -16,14 +16,15 @@ With ``planning.disturbance_aware = false`` the caller passes a zero cost map.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
 
 from windward.geometry import Grid
 from windward.planning.trajectory import Trajectory
-from windward.routing.costs import traversal_graph
+from windward.routing.costs import check_maps
 
 __all__ = ["GlobalPlan", "GlobalPlanner", "NoPathError", "plan_global", "grid_path", "shortcut"]
 
@@ -66,6 +67,119 @@ def _nearest_free_cell(grid: Grid, free: np.ndarray, point: np.ndarray) -> np.nd
     return idx[int(np.argmin(d))]
 
 
+# Kernels: float64 / bool C-contiguous arrays, one signature each, cached on disk, fastmath
+# off. Each is checked against the reference it transcribes (tests/test_planning_global.py).
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@_jit
+def _heap_push(hd, hv, size, d, v):
+    """Push (d, v) on the binary heap (hd, hv)[:size]; returns the new size. The top is the
+    least d, and of equal d the greatest v: the order of SciPy's queue of (-d, v) pairs."""
+    i = size
+    while i > 0:
+        parent = (i - 1) // 2
+        if hd[parent] < d or (hd[parent] == d and hv[parent] > v):
+            break
+        hd[i] = hd[parent]
+        hv[i] = hv[parent]
+        i = parent
+    hd[i] = d
+    hv[i] = v
+    return size + 1
+
+
+@_jit
+def _heap_pop(hd, hv, size):
+    """Remove the top of the heap (hd, hv)[:size]; returns the new size."""
+    size -= 1
+    d = hd[size]
+    v = hv[size]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        other = child + 1
+        if other < size and (hd[other] < hd[child]
+                             or (hd[other] == hd[child] and hv[other] > hv[child])):
+            child = other
+        if d < hd[child] or (d == hd[child] and v > hv[child]):
+            break
+        hd[i] = hd[child]
+        hv[i] = hv[child]
+        i = child
+    hd[i] = d
+    hv[i] = v
+    return size
+
+
+@_jit
+def _grid_search(m, free, cell_size, beta, s, g):
+    """Dijkstra on the traversal graph from flat cell ``s``, stopped when ``g`` is settled.
+
+    A transcription of ``scipy.sparse.csgraph.dijkstra`` (its priority queue of (-d, v)
+    pairs, strict improvement) on :func:`windward.routing.costs.traversal_graph`, whose
+    edges and weights are generated on the fly: the same pops in the same order, so the
+    same predecessors and distances. Returns the path's flat cells (K,) from s to g and
+    their distances (K,); empty arrays if g is unreachable.
+    """
+    ny, nz = free.shape
+    n = ny * nz
+    dist = np.full(n, np.inf)
+    pred = np.full(n, -1, np.int64)
+    hd = np.empty(8 * n + 1)  # each directed edge pushes at most once
+    hv = np.empty(8 * n + 1, np.int64)
+    dist[s] = 0.0
+    size = _heap_push(hd, hv, 0, 0.0, s)
+    diagonal = cell_size * math.sqrt(2.0)
+    half_beta = beta * 0.5
+    found = False
+    while size > 0:
+        d_v = hd[0]
+        v = hv[0]
+        size = _heap_pop(hd, hv, size)
+        if dist[v] < d_v:
+            continue  # a stale entry
+        if v == g:
+            found = True
+            break
+        iy = v // nz
+        iz = v - iy * nz
+        if not free[iy, iz]:
+            continue  # a blocked cell has no edges
+        m_v = m[iy, iz]
+        for y in range(max(iy - 1, 0), min(iy + 2, ny)):
+            for z in range(max(iz - 1, 0), min(iz + 2, nz)):
+                if (y == iy and z == iz) or not free[y, z]:
+                    continue
+                if y != iy and z != iz:
+                    if not (free[y, iz] and free[iy, z]):
+                        continue  # no corner cutting
+                    length = diagonal
+                else:
+                    length = cell_size
+                nd = d_v + length * (1.0 + half_beta * (m_v + m[y, z]))
+                j = y * nz + z
+                if dist[j] > nd:
+                    dist[j] = nd
+                    pred[j] = v
+                    size = _heap_push(hd, hv, size, nd, j)
+    if not found:
+        return np.empty(0, np.int64), np.empty(0)
+    k = 1
+    v = g
+    while v != s:
+        v = pred[v]
+        k += 1
+    path = np.empty(k, np.int64)
+    v = g
+    for i in range(k - 1, -1, -1):
+        path[i] = v
+        v = pred[v]
+    return path, dist[path]
+
+
 def grid_path(cost_map, free, cell_size: float, beta: float, start_cell, goal_cell):
     """The optimal cell path between two cells under the traversal cost.
 
@@ -94,19 +208,15 @@ def grid_path(cost_map, free, cell_size: float, beta: float, start_cell, goal_ce
     NoPathError
         If the goal is unreachable.
     """
-    m = np.asarray(cost_map, dtype=float)
-    graph = traversal_graph(m, free, cell_size, beta)
+    m, f = check_maps(cost_map, free, cell_size, beta)
     nz = m.shape[1]
     s = int(start_cell[0]) * nz + int(start_cell[1])
     g = int(goal_cell[0]) * nz + int(goal_cell[1])
-    dist, pred = dijkstra(graph, directed=True, indices=s, return_predecessors=True)
-    if not np.isfinite(dist[g]):
+    flat, cum = _grid_search(np.ascontiguousarray(m), np.ascontiguousarray(f),
+                             float(cell_size), float(beta), s, g)
+    if len(flat) == 0:
         raise NoPathError(f"no free path from cell {tuple(start_cell)} to cell {tuple(goal_cell)}")
-    path = [g]
-    while path[-1] != s:
-        path.append(int(pred[path[-1]]))
-    flat = np.asarray(path[::-1])
-    return np.stack([flat // nz, flat % nz], axis=1), dist[flat]
+    return np.stack([flat // nz, flat % nz], axis=1), cum
 
 
 _TOUCH = 1e-9  # cell widths: a segment this close to a cell touches it (see _segment_costs)

@@ -7,14 +7,313 @@ a C2 spline in space through the waypoints rounds the corners, a speed profile
 (nominal speed, ramps and a curvature limit, all within the acceleration
 limit) gives the time of each sample, and a clamped cubic spline in time
 through those samples is the result.
+
+The splines are built and evaluated by compiled (numba) kernels that transcribe, operation
+by operation, what ``scipy.interpolate.CubicSpline`` does (its tridiagonal system solved as
+LAPACK's ``dgtsv`` solves it, its Hermite coefficients, ``PPoly`` evaluation), so the
+numbers are SciPy's to the last bit (``tests/test_planning_trajectory.py`` checks this
+against SciPy itself); a SciPy spline costs ~0.1 ms of Python per construction.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from scipy.interpolate import CubicSpline
+import math
 
-__all__ = ["Trajectory"]
+import numba
+import numpy as np
+
+__all__ = ["Trajectory", "cubic_spline_coefficients", "evaluate_piecewise"]
+
+# float64 C-contiguous arrays, one signature each, cached on disk, fastmath off (the
+# arithmetic is SciPy's); coefficients c (4, K - 1, 2), highest power first (``PPoly.c``)
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_CLAMPED, _NATURAL = 1, 2
+# rising factorials of PPoly.derivative(1) and (2) for a cubic: poch(k, nu), k = 3, 2, 1
+_D1 = np.array([3.0, 2.0, 1.0])
+_D2 = np.array([6.0, 2.0])
+
+
+@_jit
+def _gtsv(dl, d, du, b):
+    """LAPACK ``dgtsv`` (reference, NRHS = 2, in place): solve the tridiagonal system,
+    Gaussian elimination with partial pivoting; the solution overwrites ``b`` (n, 2).
+    Returns ``info`` (0, or the 1-based index of a zero pivot)."""
+    n = d.shape[0]
+    for i in range(n - 1):
+        if abs(d[i]) >= abs(dl[i]):
+            if d[i] == 0.0:
+                return i + 1
+            fact = dl[i] / d[i]
+            d[i + 1] = d[i + 1] - fact * du[i]
+            for j in range(2):
+                b[i + 1, j] = b[i + 1, j] - fact * b[i, j]
+            if i < n - 2:
+                dl[i] = 0.0
+        else:
+            fact = d[i] / dl[i]
+            d[i] = dl[i]
+            temp = d[i + 1]
+            d[i + 1] = du[i] - fact * temp
+            if i < n - 2:
+                dl[i] = du[i + 1]
+                du[i + 1] = -fact * dl[i]
+            du[i] = temp
+            for j in range(2):
+                temp = b[i, j]
+                b[i, j] = b[i + 1, j]
+                b[i + 1, j] = temp - fact * b[i + 1, j]
+    if d[n - 1] == 0.0:
+        return n
+    for j in range(2):
+        b[n - 1, j] = b[n - 1, j] / d[n - 1]
+        if n > 1:
+            b[n - 2, j] = (b[n - 2, j] - du[n - 2] * b[n - 1, j]) / d[n - 2]
+        for i in range(n - 3, -1, -1):
+            b[i, j] = (b[i, j] - du[i] * b[i + 1, j] - dl[i] * b[i + 2, j]) / d[i]
+    return 0
+
+
+@_jit
+def cubic_spline_coefficients(x, y, bc):
+    """``CubicSpline(x, y, axis=0, bc_type=...).c`` for ``bc`` 1 (clamped) or 2 (natural).
+
+    Parameters
+    ----------
+    x : (K,) float
+        Strictly increasing breakpoints, K >= 2.
+    y : (K, 2) float
+        Values at the breakpoints.
+    bc : int
+        1: zero first derivative at both ends; 2: zero second derivative at both ends.
+
+    Returns
+    -------
+    (4, K - 1, 2) float
+        Polynomial coefficients per interval, highest power first (``PPoly.c``).
+    """
+    n = x.shape[0]
+    dx = x[1:] - x[:-1]
+    slope = np.empty((n - 1, 2))
+    for i in range(n - 1):
+        for j in range(2):
+            slope[i, j] = (y[i + 1, j] - y[i, j]) / dx[i]
+    # the banded matrix as CubicSpline fills it: du = A[0, 1:], d = A[1], dl = A[2, :-1]
+    du = np.zeros(n - 1)
+    d = np.zeros(n)
+    dl = np.zeros(n - 1)
+    b = np.empty((n, 2))
+    for i in range(1, n - 1):
+        d[i] = 2 * (dx[i - 1] + dx[i])
+        du[i] = dx[i - 1]
+        dl[i - 1] = dx[i]
+        for j in range(2):
+            b[i, j] = 3 * (dx[i] * slope[i - 1, j] + dx[i - 1] * slope[i, j])
+    if bc == _CLAMPED:
+        d[0] = 1.0
+        du[0] = 0.0
+        d[n - 1] = 1.0
+        dl[n - 2] = 0.0
+        for j in range(2):
+            b[0, j] = 0.0
+            b[n - 1, j] = 0.0
+    else:  # natural: -0.5 * 0 * dx^2 + 3 (y1 - y0) at the start, +0.5 * 0 ... at the end
+        d[0] = 2 * dx[0]
+        du[0] = dx[0]
+        d[n - 1] = 2 * dx[n - 2]
+        dl[n - 2] = dx[n - 2]
+        for j in range(2):
+            b[0, j] = -0.0 + 3 * (y[1, j] - y[0, j])
+            b[n - 1, j] = 0.0 + 3 * (y[n - 1, j] - y[n - 2, j])
+    if _gtsv(dl, d, du, b) != 0:
+        raise ValueError("singular spline system")
+    # CubicHermiteSpline(x, y, s): slope recomputed as SciPy does
+    c = np.empty((4, n - 1, 2))
+    for i in range(n - 1):
+        for j in range(2):
+            sl = (y[i + 1, j] - y[i, j]) / dx[i]
+            t = (b[i, j] + b[i + 1, j] - 2 * sl) / dx[i]
+            c[0, i, j] = t / dx[i]
+            c[1, i, j] = (sl - b[i, j]) / dx[i] - t
+            c[2, i, j] = b[i, j]
+            c[3, i, j] = y[i, j]
+    return c
+
+
+@_jit
+def _interval(x, xval, prev):
+    """SciPy's ``find_interval_ascending`` (extrapolating): i with x[i] <= xval < x[i + 1],
+    the last interval at or above x[-1], 0 below x[0], -1 for NaN."""
+    nx = x.shape[0]
+    if not (x[0] <= xval <= x[nx - 1]):
+        if xval < x[0]:
+            return 0
+        if xval > x[nx - 1]:
+            return nx - 2
+        return -1
+    if xval == x[nx - 1]:
+        return nx - 2
+    interval = prev if 0 <= prev < nx else 0
+    if xval >= x[interval]:
+        low, high = interval, nx - 2
+    else:
+        low, high = 0, interval
+    if xval < x[low + 1]:
+        high = low
+    while low < high:
+        mid = (high + low) // 2
+        if xval < x[mid]:
+            high = mid
+        elif xval >= x[mid + 1]:
+            low = mid + 1
+        else:
+            low = mid
+            break
+    return low
+
+
+@_jit
+def evaluate_piecewise(c, x, xp, nu):
+    """``PPoly(c, x)(xp, nu)``: SciPy's ``_ppoly.evaluate``, term by term.
+
+    Parameters
+    ----------
+    c : (k, m, 2) float
+        Coefficients, highest power first; x : (m + 1,) breakpoints.
+    xp : (r,) float
+        Evaluation points (extrapolated beyond the ends; NaN gives NaN).
+    nu : int
+        Derivative order, >= 0.
+
+    Returns
+    -------
+    (r, 2) float
+    """
+    k = c.shape[0]
+    out = np.empty((xp.shape[0], 2))
+    interval = 0
+    for ip in range(xp.shape[0]):
+        xval = xp[ip]
+        i = _interval(x, xval, interval)
+        if i < 0:
+            out[ip, 0] = np.nan
+            out[ip, 1] = np.nan
+            continue
+        interval = i
+        s = xval - x[i]
+        for jp in range(2):
+            res = 0.0
+            z = 1.0
+            for kp in range(k):
+                if kp < nu:
+                    continue
+                prefactor = 1.0
+                for q in range(kp, kp - nu, -1):
+                    prefactor *= q
+                res = res + c[k - kp - 1, i, jp] * z * prefactor
+                if kp < k - 1:
+                    z *= s
+            out[ip, jp] = res
+    return out
+
+
+@_jit
+def _space_samples(w, spacing):
+    """Step 1 of ``through_waypoints``: samples (n, 2) of the natural spline in space by
+    chord length, its first and second derivatives there, and their norm ``|d1|``."""
+    m = w.shape[0]
+    chord = np.empty(m)
+    chord[0] = 0.0
+    acc = 0.0
+    for i in range(m - 1):
+        dy = w[i + 1, 0] - w[i, 0]
+        dz = w[i + 1, 1] - w[i, 1]
+        acc += math.sqrt(dy * dy + dz * dz)
+        chord[i + 1] = acc
+    c = cubic_spline_coefficients(chord, w, _NATURAL)
+    n = max(int(math.ceil(chord[m - 1] / spacing)), 2) + 1
+    u = _linspace(chord[m - 1], n)
+    pts = evaluate_piecewise(c, chord, u, 0)
+    d1 = evaluate_piecewise(c, chord, u, 1)
+    d2 = evaluate_piecewise(c, chord, u, 2)
+    speed = np.empty(n)
+    for i in range(n):
+        speed[i] = math.sqrt(d1[i, 0] * d1[i, 0] + d1[i, 1] * d1[i, 1])
+    return pts, d1, d2, speed
+
+
+@_jit
+def _linspace(stop, num):
+    """``np.linspace(0.0, stop, num)``: i * (stop / (num - 1)), the last exactly ``stop``."""
+    step = stop / (num - 1)
+    u = np.empty(num)
+    for i in range(num):
+        u[i] = i * step + 0.0
+    u[num - 1] = stop
+    return u
+
+
+@_jit
+def _peak_norm(c, x, xp):
+    """max over ``xp`` of |PPoly(c, x)(xp)|."""
+    v = evaluate_piecewise(c, x, xp, 0)
+    peak = -np.inf
+    for i in range(v.shape[0]):
+        peak = max(peak, math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]))
+    return peak
+
+
+@_jit
+def _timed(pts, d1, d2, speed_cubed, speed, max_accel, d1_factor, d2_factor):
+    """Steps 2-4 of ``through_waypoints``: knot times (n,) and the clamped time spline's
+    coefficients; ``times[0] = -1`` if the times are not strictly increasing."""
+    n = pts.shape[0]
+    ds = np.empty(n - 1)
+    s = np.empty(n)
+    s[0] = 0.0
+    acc = 0.0
+    for i in range(n - 1):
+        dy = pts[i + 1, 0] - pts[i, 0]
+        dz = pts[i + 1, 1] - pts[i, 1]
+        ds[i] = math.sqrt(dy * dy + dz * dz)
+        acc += ds[i]
+        s[i + 1] = acc
+    length = s[n - 1]
+    a_half = 0.5 * max_accel
+    two_a = 2 * a_half
+    v = np.empty(n)
+    for i in range(n):
+        curv = abs(d1[i, 0] * d2[i, 1] - d1[i, 1] * d2[i, 0]) / max(speed_cubed[i], 1e-12)
+        vi = min(speed, math.sqrt(a_half / max(curv, 1e-12)))
+        vi = min(vi, math.sqrt(two_a * s[i]))
+        v[i] = min(vi, math.sqrt(two_a * (length - s[i])))
+    for i in range(1, n):
+        v[i] = min(v[i], math.sqrt(v[i - 1] * v[i - 1] + two_a * ds[i - 1]))
+    for i in range(n - 2, -1, -1):
+        v[i] = min(v[i], math.sqrt(v[i + 1] * v[i + 1] + two_a * ds[i]))
+    times = np.empty(n)
+    times[0] = 0.0
+    acc = 0.0
+    for i in range(n - 1):
+        acc += 2 * ds[i] / max(v[i] + v[i + 1], 1e-12)
+        times[i + 1] = acc
+    for i in range(n - 1):
+        if not times[i + 1] > times[i]:
+            times[0] = -1.0
+            return times, np.empty((4, n - 1, 2))
+    c = cubic_spline_coefficients(times, pts, _CLAMPED)
+    check = _linspace(times[n - 1], 20 * n)
+    a_peak = _peak_norm(c[:2] * d2_factor.reshape(2, 1, 1), times, check)
+    v_peak = _peak_norm(c[:3] * d1_factor.reshape(3, 1, 1), times, check)
+    stretch = max(1.0, math.sqrt(a_peak / max_accel), v_peak / (1.05 * speed))
+    if stretch > 1.0:
+        for i in range(n):
+            times[i] = times[i] * stretch
+        for i in range(n - 1):
+            if not times[i + 1] > times[i]:
+                times[0] = -1.0
+                return times, c
+        c = cubic_spline_coefficients(times, pts, _CLAMPED)
+    return times, c
 
 
 class Trajectory:
@@ -52,39 +351,55 @@ class Trajectory:
             raise ValueError(f"times must start at 0, got {t[0]}")
         if np.any(np.diff(t) <= 0):
             raise ValueError("times must be strictly increasing")
+        t = np.ascontiguousarray(t)
+        p = np.ascontiguousarray(p)
+        c = cubic_spline_coefficients(t, p, _CLAMPED) if len(t) > 1 else None
+        self._set(t, p, c)
+
+    def _set(self, t: np.ndarray, p: np.ndarray, c: np.ndarray | None) -> None:
         self.knot_times = t
         self.knot_points = p
         self.duration = float(t[-1])
         self._end = p[-1].copy()
-        if len(t) == 1:
-            self._spline = None
-        else:
-            self._spline = CubicSpline(t, p, axis=0, bc_type="clamped")
-            self._dspline = self._spline.derivative(1)
-            self._ddspline = self._spline.derivative(2)
+        self._c = c  # clamped spline coefficients (PPoly.c), None when standing still
+        if c is not None:  # PPoly.derivative(1) and (2): the rising factorials
+            self._dc = c[:3] * _D1[:, None, None]
+            self._ddc = c[:2] * _D2[:, None, None]
+
+    @classmethod
+    def _from_coefficients(cls, t: np.ndarray, p: np.ndarray, c: np.ndarray) -> Trajectory:
+        """A trajectory whose (validated) knots already have their spline coefficients."""
+        traj = cls.__new__(cls)
+        traj._set(t, p, c)
+        return traj
 
     # ------------------------------------------------------------------ evaluation
 
+    def _eval(self, c, t) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        flat = np.ascontiguousarray(np.clip(t, 0.0, self.duration).reshape(-1))
+        return evaluate_piecewise(c, self.knot_times, flat, 0).reshape(*t.shape, 2)
+
     def position(self, t) -> np.ndarray:
         """Position (..., 2) m at times ``t`` (...,) s."""
-        t = np.asarray(t, dtype=float)
-        if self._spline is None:
+        if self._c is None:
+            t = np.asarray(t, dtype=float)
             return np.broadcast_to(self._end, (*t.shape, 2)).copy()
-        return self._spline(np.clip(t, 0.0, self.duration))
+        return self._eval(self._c, t)
 
     def velocity(self, t) -> np.ndarray:
         """Velocity (..., 2) m/s at times ``t`` (...,) s; zero outside ``[0, duration]``."""
-        return self._derivative(self._dspline if self._spline is not None else None, t)
+        return self._derivative(self._dc if self._c is not None else None, t)
 
     def acceleration(self, t) -> np.ndarray:
         """Acceleration (..., 2) m/s^2 at times ``t`` (...,) s; zero outside ``[0, duration]``."""
-        return self._derivative(self._ddspline if self._spline is not None else None, t)
+        return self._derivative(self._ddc if self._c is not None else None, t)
 
-    def _derivative(self, spline, t) -> np.ndarray:
+    def _derivative(self, c, t) -> np.ndarray:
         t = np.asarray(t, dtype=float)
-        if spline is None:
+        if c is None:
             return np.zeros((*t.shape, 2))
-        out = spline(np.clip(t, 0.0, self.duration))
+        out = self._eval(c, t)
         outside = (t < 0.0) | (t > self.duration)
         if np.any(outside):
             out[outside] = 0.0
@@ -128,50 +443,30 @@ class Trajectory:
         ------
         ValueError
             If the waypoints are not finite (W, 2) or ``speed`` / ``max_accel`` not > 0.
+
+        Notes
+        -----
+        1. A natural C2 spline in space through the waypoints, by chord length, sampled
+           every ``sample_spacing_m`` with its first two derivatives.
+        2. The speed profile: cruise, the curvature limit ``sqrt(a_max / 2 / kappa)``, ramps
+           at ``a_max / 2``, then forward / backward passes keep the ramps feasible.
+        3. Times by the trapezoidal rule on ``dt = ds / v``; a clamped spline in time
+           through the samples.
+        4. Its speed and acceleration are checked on 20 points per sample and time is
+           stretched if they overshoot (``|v| <= 1.05 speed``, ``|a| <= max_accel``).
         """
         w = np.asarray(waypoints, dtype=float)
         if w.ndim != 2 or w.shape[1] != 2 or len(w) == 0 or not np.all(np.isfinite(w)):
             raise ValueError(f"waypoints must be a finite (W, 2) array, got shape {w.shape}")
         if not (speed > 0 and max_accel > 0):
             raise ValueError(f"speed and max_accel must be > 0, got {speed}, {max_accel}")
-        keep = np.r_[True, np.linalg.norm(np.diff(w, axis=0), axis=1) > 1e-9]
-        w = w[keep]
+        d = np.diff(w, axis=0)
+        w = w[np.r_[True, np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2) > 1e-9]]
         if len(w) == 1:
             return cls.stationary(w[0])
-        # 1. C2 space curve through the waypoints, parameterized by chord length
-        chord = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(w, axis=0), axis=1))]
-        space = CubicSpline(chord, w, axis=0, bc_type="natural")
-        n = max(int(np.ceil(chord[-1] / sample_spacing_m)), 2) + 1
-        u = np.linspace(0.0, chord[-1], n)
-        pts = space(u)
-        d1 = space(u, 1)
-        d2 = space(u, 2)
-        ds = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        s = np.r_[0.0, np.cumsum(ds)]
-        length = s[-1]
-        # 2. speed profile: cruise, curvature limit, ramps at half the acceleration limit
-        speed_d1 = np.linalg.norm(d1, axis=1)
-        curvature = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.maximum(
-            speed_d1**3, 1e-12
-        )
-        a_half = 0.5 * max_accel
-        v = np.minimum(speed, np.sqrt(a_half / np.maximum(curvature, 1e-12)))
-        v = np.minimum(v, np.sqrt(2 * a_half * s))
-        v = np.minimum(v, np.sqrt(2 * a_half * (length - s)))
-        # forward / backward passes keep the ramps feasible after the curvature limit
-        for i in range(1, n):
-            v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2 * a_half * ds[i - 1]))
-        for i in range(n - 2, -1, -1):
-            v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * a_half * ds[i]))
-        # 3. times: trapezoidal rule on dt = ds / v (v = 0 only at the two ends)
-        dt = 2 * ds / np.maximum(v[:-1] + v[1:], 1e-12)
-        times = np.r_[0.0, np.cumsum(dt)]
-        traj = cls(times, pts)
-        # 4. the time spline follows the samples closely; stretch time if it overshoots
-        check = np.linspace(0.0, traj.duration, 20 * n)
-        a_peak = float(np.max(np.linalg.norm(traj.acceleration(check), axis=-1)))
-        v_peak = float(np.max(np.linalg.norm(traj.velocity(check), axis=-1)))
-        stretch = max(1.0, np.sqrt(a_peak / max_accel), v_peak / (1.05 * speed))
-        if stretch > 1.0:
-            traj = cls(times * stretch, pts)
-        return traj
+        pts, d1, d2, speed_d1 = _space_samples(np.ascontiguousarray(w), float(sample_spacing_m))
+        # the cube stays in numpy: its power ufunc (SIMD) is not libm's pow to the last bit
+        times, c = _timed(pts, d1, d2, speed_d1**3, float(speed), float(max_accel), _D1, _D2)
+        if times[0] != 0.0:
+            raise ValueError("times must be strictly increasing")
+        return cls._from_coefficients(times, pts, c)
