@@ -55,16 +55,27 @@ class GlobalPlan:
     trajectory: Trajectory
 
 
-def _nearest_free_cell(grid: Grid, free: np.ndarray, point: np.ndarray) -> np.ndarray:
-    lo = [grid.extent[0], grid.extent[2]]
-    cell = grid.cell_of(np.clip(point, lo, [grid.extent[1], grid.extent[3]]))
-    if free[cell[0], cell[1]]:
-        return cell
+def _end_cell(grid: Grid, free: np.ndarray, point: np.ndarray) -> tuple[tuple[int, int], bool]:
+    """The search's end cell for ``point`` (2,) m and whether the point's own cell is free.
+
+    The point's cell, the point clipped into the grid (``grid.cell_of`` after ``np.clip``,
+    in scalar arithmetic); if that cell is blocked, the free cell of nearest centre.
+    """
+    y0, y1, z0, z1 = grid.extent
+    py, pz = float(point[0]), float(point[1])
+    if not (math.isfinite(py) and math.isfinite(pz)):
+        raise ValueError(f"end point ({py:g}, {pz:g}) is not finite")
+    ny, nz = grid.shape
+    iy = min(math.floor((min(max(py, y0), y1) - y0) / grid.cell_size), ny - 1)
+    iz = min(math.floor((min(max(pz, z0), z1) - z0) / grid.cell_size), nz - 1)
+    if free[iy, iz]:
+        return (iy, iz), True
     idx = np.argwhere(free)
     if len(idx) == 0:
         raise NoPathError("the grid has no free cell")
     d = np.linalg.norm(grid.center_of(idx) - point, axis=1)
-    return idx[int(np.argmin(d))]
+    near = idx[int(np.argmin(d))]
+    return (int(near[0]), int(near[1])), False
 
 
 # Kernels: float64 / bool C-contiguous arrays, one signature each, cached on disk, fastmath
@@ -209,22 +220,29 @@ def grid_path(cost_map, free, cell_size: float, beta: float, start_cell, goal_ce
         If the goal is unreachable.
     """
     m, f = check_maps(cost_map, free, cell_size, beta)
+    return _search(np.ascontiguousarray(m), np.ascontiguousarray(f), float(cell_size),
+                   float(beta), start_cell, goal_cell)
+
+
+def _search(m, free, cell_size, beta, start_cell, goal_cell):
+    """:func:`grid_path` on validated C-contiguous maps."""
     nz = m.shape[1]
     s = int(start_cell[0]) * nz + int(start_cell[1])
     g = int(goal_cell[0]) * nz + int(goal_cell[1])
-    flat, cum = _grid_search(np.ascontiguousarray(m), np.ascontiguousarray(f),
-                             float(cell_size), float(beta), s, g)
+    flat, cum = _grid_search(m, free, cell_size, beta, s, g)
     if len(flat) == 0:
         raise NoPathError(f"no free path from cell {tuple(start_cell)} to cell {tuple(goal_cell)}")
     return np.stack([flat // nz, flat % nz], axis=1), cum
 
 
-_TOUCH = 1e-9  # cell widths: a segment this close to a cell touches it (see _segment_costs)
+_TOUCH = 1e-9  # cell widths: a segment this close to a cell touches it (see segment_costs)
 _SIDES = (-_TOUCH, _TOUCH)
+_LOOKAHEAD = 48  # shortcut candidates per kept point
 
 
-def _segment_costs(grid: Grid, free, cost_map, beta, a: np.ndarray, b: np.ndarray):
-    """(valid, cost) of the straight segments a[j] -> b[j], by exact grid traversal.
+def segment_costs(grid: Grid, free, cost_map, beta, a: np.ndarray, b: np.ndarray):
+    """(valid, cost) of the straight segments a[j] -> b[j], by exact grid traversal (numpy;
+    :func:`shortcut` runs a compiled transcription of it, one segment at a time).
 
     Each segment is cut at every grid line it crosses (Amanatides-Woo, all segments at
     once on padded arrays), so it is known cell by cell, not by samples.
@@ -281,7 +299,7 @@ def _segment_costs(grid: Grid, free, cost_map, beta, a: np.ndarray, b: np.ndarra
 
 
 def shortcut(grid: Grid, free, cost_map, beta: float, points, cumulative_cost,
-             lookahead: int = 48) -> np.ndarray:
+             lookahead: int = _LOOKAHEAD) -> np.ndarray:
     """Indices of the kept points of a path after greedy shortcutting.
 
     From each kept point, the farthest later point is taken whose straight segment touches
@@ -307,20 +325,82 @@ def shortcut(grid: Grid, free, cost_map, beta: float, points, cumulative_cost,
     (W,) int ndarray
         Increasing indices into ``points``, first and last included.
     """
-    p = np.asarray(points, dtype=float)
-    c = np.asarray(cumulative_cost, dtype=float)
-    m = np.asarray(cost_map, dtype=float)
-    keep = [0]
+    p = np.ascontiguousarray(points, dtype=float)
+    c = np.ascontiguousarray(cumulative_cost, dtype=float)
+    m = np.ascontiguousarray(cost_map, dtype=float)
+    f = np.ascontiguousarray(free, dtype=bool)
+    origin = np.asarray(grid.origin, dtype=float)
+    return _shortcut(origin, grid.cell_size, f, m, float(beta), p, c, int(lookahead))
+
+
+@_jit
+def _segment(origin, cell_size, free, m, beta, a, b):
+    """:func:`segment_costs` of one segment a -> b (2,): (valid, cost). The same cut
+    points, cells and touching rule; the cost summed in order (the reference sums padded
+    rows pairwise, so the two agree to rounding)."""
+    ny, nz = free.shape
+    ua = (a - origin) / cell_size  # grid units
+    ub = (b - origin) / cell_size
+    d = ub - ua
+    counts = np.zeros(2, np.int64)
+    firsts = np.zeros(2)
+    for ax in range(2):
+        lo = min(ua[ax], ub[ax])
+        hi = max(ua[ax], ub[ax])
+        firsts[ax] = math.floor(lo) + 1.0
+        counts[ax] = int(max(math.ceil(hi) - firsts[ax], 0.0))
+    t = np.empty(2 + counts[0] + counts[1])
+    t[0] = 0.0
+    t[1] = 1.0
+    n_t = 2
+    for ax in range(2):
+        for q in range(counts[ax]):
+            t[n_t] = (firsts[ax] + q - ua[ax]) / d[ax]
+            n_t += 1
+    t.sort()
+    total = 0.0
+    for i in range(2 * n_t - 1):  # the cut points, then the middles of the pieces
+        if i < n_t:
+            u = t[i]
+        else:
+            u = 0.5 * (t[i - n_t + 1] + t[i - n_t])
+        py = ua[0] + u * d[0]
+        pz = ua[1] + u * d[1]
+        m_max = -np.inf
+        for sy in (-_TOUCH, _TOUCH):  # the cells within _TOUCH: 1, or up to 2 x 2
+            iy = int(min(max(math.floor(py + sy), 0.0), ny - 1.0))
+            for sz in (-_TOUCH, _TOUCH):
+                iz = int(min(max(math.floor(pz + sz), 0.0), nz - 1.0))
+                if not free[iy, iz]:
+                    return False, 0.0
+                m_max = max(m_max, m[iy, iz])
+        if i >= n_t:
+            total += (t[i - n_t + 1] - t[i - n_t]) * (1.0 + beta * m_max)
+    dy = b[0] - a[0]
+    dz = b[1] - a[1]
+    return True, math.sqrt(dy * dy + dz * dz) * total
+
+
+@_jit
+def _shortcut(origin, cell_size, free, m, beta, p, c, lookahead):
+    """:func:`shortcut`'s greedy loop: from each kept point the candidates are tried from
+    the farthest down, so the first one accepted is the farthest."""
+    last = p.shape[0] - 1
+    keep = np.empty(last + 1, np.int64)
+    keep[0] = 0
+    n_keep = 1
     i = 0
-    last = len(p) - 1
     while i < last:
-        j = np.arange(i + 1, min(last, i + lookahead) + 1)
-        ok, seg = _segment_costs(grid, free, m, beta, np.repeat(p[i : i + 1], len(j), 0), p[j])
-        ok &= seg <= (c[j] - c[i]) * (1 + 1e-9) + 1e-9
-        ok[0] = True  # the next grid step is always allowed
-        i = int(j[np.flatnonzero(ok)[-1]])
-        keep.append(i)
-    return np.asarray(keep)
+        nxt = i + 1  # the next grid step is always allowed
+        for j in range(min(last, i + lookahead), i + 1, -1):
+            ok, seg = _segment(origin, cell_size, free, m, beta, p[i], p[j])
+            if ok and seg <= (c[j] - c[i]) * (1 + 1e-9) + 1e-9:
+                nxt = j
+                break
+        i = nxt
+        keep[n_keep] = i
+        n_keep += 1
+    return keep[:n_keep]
 
 
 def plan_global(
@@ -369,22 +449,20 @@ def plan_global(
     >>> round(plan.cost, 3), len(plan.waypoints)
     (4.5, 2)
     """
-    free = np.asarray(free, dtype=bool)
-    m = np.asarray(cost_map, dtype=float)
+    m, free = check_maps(cost_map, np.asarray(free, dtype=bool), grid.cell_size, beta)
+    m, free = np.ascontiguousarray(m), np.ascontiguousarray(free)
     start = np.asarray(start, dtype=float)
     goal = np.asarray(goal, dtype=float)
-    s_cell = _nearest_free_cell(grid, free, start)
-    g_cell = _nearest_free_cell(grid, free, goal)
-    cells, cum = grid_path(m, free, grid.cell_size, beta, s_cell, g_cell)
+    s_cell, start_cell_free = _end_cell(grid, free, start)
+    g_cell, _ = _end_cell(grid, free, goal)
+    cells, cum = _search(m, free, grid.cell_size, float(beta), s_cell, g_cell)
     pts = grid.center_of(cells)
-    lo = [grid.extent[0], grid.extent[2]]
-    hi = [grid.extent[1], grid.extent[3]]
-    start_cell_free = bool(free[tuple(grid.cell_of(np.clip(start, lo, hi)))])
     # the exact end points replace the end cell centres
     if start_cell_free:
         pts[0] = start
     pts[-1] = goal
-    keep = shortcut(grid, free, m, beta, pts, cum)
+    keep = _shortcut(np.asarray(grid.origin), grid.cell_size, free, m, float(beta), pts, cum,
+                     _LOOKAHEAD)
     waypoints = pts[keep]
     if not start_cell_free:
         waypoints = np.vstack([start, waypoints])

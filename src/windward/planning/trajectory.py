@@ -253,13 +253,27 @@ def _linspace(stop, num):
 
 
 @_jit
-def _peak_norm(c, x, xp):
-    """max over ``xp`` of |PPoly(c, x)(xp)|."""
-    v = evaluate_piecewise(c, x, xp, 0)
-    peak = -np.inf
-    for i in range(v.shape[0]):
-        peak = max(peak, math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]))
-    return peak
+def _peaks(dc, ddc, x, xp):
+    """max over the ascending ``xp`` of |v| and of |a|, v and a the PPolys ``dc`` (3, m, 2)
+    and ``ddc`` (2, m, 2) on ``x``: :func:`evaluate_piecewise` (nu = 0, prefactor 1) fused
+    with the norms, the interval found by a moving pointer (the same unique interval)."""
+    last = x.shape[0] - 2
+    i = 0
+    v_peak = -np.inf
+    a_peak = -np.inf
+    for ip in range(xp.shape[0]):
+        xval = xp[ip]
+        while i < last and xval >= x[i + 1]:
+            i += 1
+        s = xval - x[i]
+        ss = s * s
+        vy = ((0.0 + dc[2, i, 0]) + dc[1, i, 0] * s) + dc[0, i, 0] * ss
+        vz = ((0.0 + dc[2, i, 1]) + dc[1, i, 1] * s) + dc[0, i, 1] * ss
+        ay = (0.0 + ddc[1, i, 0]) + ddc[0, i, 0] * s
+        az = (0.0 + ddc[1, i, 1]) + ddc[0, i, 1] * s
+        v_peak = max(v_peak, math.sqrt(vy * vy + vz * vz))
+        a_peak = max(a_peak, math.sqrt(ay * ay + az * az))
+    return v_peak, a_peak
 
 
 @_jit
@@ -302,8 +316,8 @@ def _timed(pts, d1, d2, speed_cubed, speed, max_accel, d1_factor, d2_factor):
             return times, np.empty((4, n - 1, 2))
     c = cubic_spline_coefficients(times, pts, _CLAMPED)
     check = _linspace(times[n - 1], 20 * n)
-    a_peak = _peak_norm(c[:2] * d2_factor.reshape(2, 1, 1), times, check)
-    v_peak = _peak_norm(c[:3] * d1_factor.reshape(3, 1, 1), times, check)
+    v_peak, a_peak = _peaks(c[:3] * d1_factor.reshape(3, 1, 1),
+                            c[:2] * d2_factor.reshape(2, 1, 1), times, check)
     stretch = max(1.0, math.sqrt(a_peak / max_accel), v_peak / (1.05 * speed))
     if stretch > 1.0:
         for i in range(n):
