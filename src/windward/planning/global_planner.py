@@ -132,8 +132,8 @@ def _grid_search(m, free, cell_size, beta, s, g):
     A transcription of ``scipy.sparse.csgraph.dijkstra`` (its priority queue of (-d, v)
     pairs, strict improvement) on :func:`windward.routing.costs.traversal_graph`, whose
     edges and weights are generated on the fly: the same pops in the same order, so the
-    same predecessors and distances. Returns the path's flat cells (K,) from s to g and
-    their distances (K,); empty arrays if g is unreachable.
+    same predecessors and distances. Returns the path's cells (K, 2) (iy, iz) from s to g
+    and their distances (K,); empty arrays if g is unreachable.
     """
     ny, nz = free.shape
     n = ny * nz
@@ -177,18 +177,21 @@ def _grid_search(m, free, cell_size, beta, s, g):
                     pred[j] = v
                     size = _heap_push(hd, hv, size, nd, j)
     if not found:
-        return np.empty(0, np.int64), np.empty(0)
+        return np.empty((0, 2), np.int64), np.empty(0)
     k = 1
     v = g
     while v != s:
         v = pred[v]
         k += 1
-    path = np.empty(k, np.int64)
+    cells = np.empty((k, 2), np.int64)
+    cum = np.empty(k)
     v = g
     for i in range(k - 1, -1, -1):
-        path[i] = v
+        cells[i, 0] = v // nz
+        cells[i, 1] = v % nz
+        cum[i] = dist[v]
         v = pred[v]
-    return path, dist[path]
+    return cells, cum
 
 
 def grid_path(cost_map, free, cell_size: float, beta: float, start_cell, goal_cell):
@@ -229,10 +232,10 @@ def _search(m, free, cell_size, beta, start_cell, goal_cell):
     nz = m.shape[1]
     s = int(start_cell[0]) * nz + int(start_cell[1])
     g = int(goal_cell[0]) * nz + int(goal_cell[1])
-    flat, cum = _grid_search(m, free, cell_size, beta, s, g)
-    if len(flat) == 0:
+    cells, cum = _grid_search(m, free, cell_size, beta, s, g)
+    if len(cells) == 0:
         raise NoPathError(f"no free path from cell {tuple(start_cell)} to cell {tuple(goal_cell)}")
-    return np.stack([flat // nz, flat % nz], axis=1), cum
+    return cells, cum
 
 
 _TOUCH = 1e-9  # cell widths: a segment this close to a cell touches it (see segment_costs)
@@ -403,6 +406,29 @@ def _shortcut(origin, cell_size, free, m, beta, p, c, lookahead):
     return keep[:n_keep]
 
 
+@_jit
+def _waypoints(origin, cell_size, free, m, beta, cells, cum, start, goal, start_free,
+               lookahead):
+    """:func:`plan_global`'s polyline (W, 2): the cell centres of the path, its end points
+    replaced by the exact ones (the start prepended when its own cell is blocked),
+    shortened by :func:`shortcut`."""
+    k = cells.shape[0]
+    pts = np.empty((k, 2))
+    for i in range(k):
+        for ax in range(2):
+            pts[i, ax] = origin[ax] + (cells[i, ax] + 0.5) * cell_size  # Grid.center_of
+    if start_free:
+        pts[0] = start
+    pts[k - 1] = goal
+    keep = _shortcut(origin, cell_size, free, m, beta, pts, cum, lookahead)
+    lead = 0 if start_free else 1
+    out = np.empty((len(keep) + lead, 2))
+    out[0] = start
+    for i in range(len(keep)):
+        out[i + lead] = pts[keep[i]]
+    return out
+
+
 def plan_global(
     grid: Grid,
     free,
@@ -456,16 +482,8 @@ def plan_global(
     s_cell, start_cell_free = _end_cell(grid, free, start)
     g_cell, _ = _end_cell(grid, free, goal)
     cells, cum = _search(m, free, grid.cell_size, float(beta), s_cell, g_cell)
-    pts = grid.center_of(cells)
-    # the exact end points replace the end cell centres
-    if start_cell_free:
-        pts[0] = start
-    pts[-1] = goal
-    keep = _shortcut(np.asarray(grid.origin), grid.cell_size, free, m, float(beta), pts, cum,
-                     _LOOKAHEAD)
-    waypoints = pts[keep]
-    if not start_cell_free:
-        waypoints = np.vstack([start, waypoints])
+    waypoints = _waypoints(np.asarray(grid.origin), grid.cell_size, free, m, float(beta),
+                           cells, cum, start, goal, start_cell_free, _LOOKAHEAD)
     traj = Trajectory.through_waypoints(waypoints, speed, max_accel)
     return GlobalPlan(cells, float(cum[-1]), waypoints, traj)
 

@@ -217,18 +217,31 @@ def evaluate_piecewise(c, x, xp, nu):
 
 
 @_jit
-def _space_samples(w, spacing):
+def _space_samples(waypoints, spacing):
     """Step 1 of ``through_waypoints``: samples (n, 2) of the natural spline in space by
-    chord length, its first and second derivatives there, and their norm ``|d1|``."""
-    m = w.shape[0]
-    chord = np.empty(m)
+    chord length, its first and second derivatives there, and their norm ``|d1|``; the
+    waypoints without consecutive duplicates first (if one is left, n = 0)."""
+    w = np.empty_like(waypoints)
+    w[0] = waypoints[0]
+    m = 1
+    chord = np.empty(waypoints.shape[0])
     chord[0] = 0.0
     acc = 0.0
-    for i in range(m - 1):
-        dy = w[i + 1, 0] - w[i, 0]
-        dz = w[i + 1, 1] - w[i, 1]
+    for i in range(1, waypoints.shape[0]):
+        dy = waypoints[i, 0] - waypoints[i - 1, 0]
+        dz = waypoints[i, 1] - waypoints[i - 1, 1]
+        if math.sqrt(dy * dy + dz * dz) > 1e-9:  # a step from the previous waypoint
+            w[m] = waypoints[i]
+            m += 1
+    for i in range(1, m):  # chord lengths between the kept ones
+        dy = w[i, 0] - w[i - 1, 0]
+        dz = w[i, 1] - w[i - 1, 1]
         acc += math.sqrt(dy * dy + dz * dz)
-        chord[i + 1] = acc
+        chord[i] = acc
+    if m == 1:
+        return w[:1], w[:0], w[:0], chord[:0]
+    w = w[:m]
+    chord = chord[:m]
     c = cubic_spline_coefficients(chord, w, _NATURAL)
     n = max(int(math.ceil(chord[m - 1] / spacing)), 2) + 1
     u = _linspace(chord[m - 1], n)
@@ -474,11 +487,9 @@ class Trajectory:
             raise ValueError(f"waypoints must be a finite (W, 2) array, got shape {w.shape}")
         if not (speed > 0 and max_accel > 0):
             raise ValueError(f"speed and max_accel must be > 0, got {speed}, {max_accel}")
-        d = np.diff(w, axis=0)
-        w = w[np.r_[True, np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2) > 1e-9]]
-        if len(w) == 1:
-            return cls.stationary(w[0])
         pts, d1, d2, speed_d1 = _space_samples(np.ascontiguousarray(w), float(sample_spacing_m))
+        if len(d1) == 0:
+            return cls.stationary(pts[0])
         # the cube stays in numpy: its power ufunc (SIMD) is not libm's pow to the last bit
         times, c = _timed(pts, d1, d2, speed_d1**3, float(speed), float(max_accel), _D1, _D2)
         if times[0] != 0.0:
