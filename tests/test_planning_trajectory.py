@@ -1,9 +1,11 @@
-"""Trajectory: spline derivatives vs finite differences, C2 continuity, limits, clamping."""
+"""Trajectory: spline derivatives vs finite differences, C2 continuity, limits, clamping; the
+compiled splines against SciPy's CubicSpline and PPoly, bit for bit."""
 
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline, PPoly
 
-from windward.planning.trajectory import Trajectory
+from windward.planning.trajectory import Trajectory, cubic_spline_coefficients, evaluate_piecewise
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +68,99 @@ def test_degenerate_and_bad_input():
         Trajectory.through_waypoints([[np.nan, 0.0]], 1.0, 1.0)
     with pytest.raises(ValueError, match="increasing"):
         Trajectory([0.0, 1.0, 1.0], np.zeros((3, 2)))
+
+
+# --------------------------------------------------------------------------- vs SciPy
+# The kernels transcribe scipy.interpolate.CubicSpline / PPoly: the oracle is SciPy itself,
+# to the bit (times > 1 s apart make LAPACK's dgtsv swap rows at the clamped first row).
+
+
+def _reference_through_waypoints(w, speed, max_accel, spacing=0.1):
+    """``Trajectory.through_waypoints`` as it was written on SciPy's CubicSpline (eae5ad0):
+    returns (times, points) of the time spline."""
+    w = np.asarray(w, float)
+    w = w[np.r_[True, np.linalg.norm(np.diff(w, axis=0), axis=1) > 1e-9]]
+    if len(w) == 1:
+        return np.zeros(1), w
+    chord = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(w, axis=0), axis=1))]
+    space = CubicSpline(chord, w, axis=0, bc_type="natural")
+    n = max(int(np.ceil(chord[-1] / spacing)), 2) + 1
+    u = np.linspace(0.0, chord[-1], n)
+    pts, d1, d2 = space(u), space(u, 1), space(u, 2)
+    ds = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(ds)]
+    speed_d1 = np.linalg.norm(d1, axis=1)
+    curvature = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / np.maximum(
+        speed_d1**3, 1e-12)
+    a_half = 0.5 * max_accel
+    v = np.minimum(speed, np.sqrt(a_half / np.maximum(curvature, 1e-12)))
+    v = np.minimum(v, np.sqrt(2 * a_half * s))
+    v = np.minimum(v, np.sqrt(2 * a_half * (s[-1] - s)))
+    for i in range(1, n):
+        v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2 * a_half * ds[i - 1]))
+    for i in range(n - 2, -1, -1):
+        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * a_half * ds[i]))
+    times = np.r_[0.0, np.cumsum(2 * ds / np.maximum(v[:-1] + v[1:], 1e-12))]
+    sp = CubicSpline(times, pts, axis=0, bc_type="clamped")
+    check = np.linspace(0.0, times[-1], 20 * n)
+    a_peak = float(np.max(np.linalg.norm(sp.derivative(2)(check), axis=-1)))
+    v_peak = float(np.max(np.linalg.norm(sp.derivative(1)(check), axis=-1)))
+    stretch = max(1.0, np.sqrt(a_peak / max_accel), v_peak / (1.05 * speed))
+    return (times * stretch if stretch > 1.0 else times), pts
+
+
+@pytest.mark.parametrize("bc", ["clamped", "natural"])
+def test_spline_coefficients_are_scipys_to_the_bit(bc):
+    rng = np.random.default_rng(1)
+    for n in (2, 3, 4, 7, 60):
+        for scale in (0.01, 1.0, 30.0):
+            x = np.cumsum(rng.uniform(0.05, 2.0, n)) * scale
+            x -= x[0]
+            y = rng.normal(0, 3, (n, 2))
+            ours = cubic_spline_coefficients(x, y, 1 if bc == "clamped" else 2)
+            np.testing.assert_array_equal(ours, CubicSpline(x, y, axis=0, bc_type=bc).c)
+
+
+def test_piecewise_evaluation_is_scipys_to_the_bit():
+    rng = np.random.default_rng(2)
+    x = np.cumsum(rng.uniform(0.1, 3.0, 12))
+    c = rng.normal(0, 1, (4, 11, 2))
+    xp = np.r_[rng.uniform(x[0] - 2, x[-1] + 2, 300), x, np.nan]  # outside, on knots, NaN
+    for nu in range(5):
+        np.testing.assert_array_equal(evaluate_piecewise(c, x, xp, nu), PPoly(c, x)(xp, nu))
+
+
+def test_trajectory_evaluates_as_scipys_clamped_spline():
+    rng = np.random.default_rng(3)
+    times = np.r_[0.0, np.cumsum(rng.uniform(0.2, 2.5, 30))]
+    pts = rng.normal(0, 2, (31, 2))
+    tr = Trajectory(times, pts)
+    sp = CubicSpline(times, pts, axis=0, bc_type="clamped")
+    t = rng.uniform(0, times[-1], (7, 9))
+    np.testing.assert_array_equal(tr.position(t), sp(t))
+    np.testing.assert_array_equal(tr.velocity(t), sp.derivative(1)(t))
+    np.testing.assert_array_equal(tr.acceleration(t), sp.derivative(2)(t))
+    np.testing.assert_array_equal(tr.position(times[-1] + 1.0), sp(times[-1]))  # held
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_through_waypoints_is_the_scipy_reference_to_the_bit(seed):
+    """Random polylines (duplicates, sharp turns, slow and fast limits, some stretched):
+    the same knot times and points as the SciPy implementation it replaces."""
+    rng = np.random.default_rng(seed)
+    for _ in range(10):
+        w = np.cumsum(rng.normal(0, 2, (int(rng.integers(2, 9)), 2)), axis=0)
+        w[rng.integers(len(w))] = w[0]  # a repeated point
+        if rng.random() < 0.3:
+            w = np.insert(w, 1, w[0], axis=0)  # a consecutive duplicate
+        speed, accel = rng.uniform(0.3, 3.0), rng.uniform(0.2, 4.0)
+        spacing = float(rng.choice([0.1, 0.4, 0.8]))  # coarse samples: time is stretched
+        try:
+            times, pts = _reference_through_waypoints(w, speed, accel, spacing)
+        except ValueError:  # an out-and-back polyline sampled coarsely: repeated times
+            with pytest.raises(ValueError, match="increasing"):
+                Trajectory.through_waypoints(w, speed, accel, spacing)
+            continue
+        tr = Trajectory.through_waypoints(w, speed, accel, spacing)
+        np.testing.assert_array_equal(tr.knot_times, times)
+        np.testing.assert_array_equal(tr.knot_points, pts)
