@@ -1,12 +1,20 @@
-"""Global planner: path cost equals routing's grid_path_costs; the shortcut's promises; no path."""
+"""Global planner: path cost equals routing's grid_path_costs; the shortcut's promises; no path;
+the compiled search and shortcut against SciPy's Dijkstra and the numpy segment test."""
 
 import numpy as np
 import pytest
+from scipy.sparse.csgraph import dijkstra
 
 from windward import load_scenario
 from windward.geometry import Grid, occupancy_grid, world_grid
-from windward.planning.global_planner import NoPathError, grid_path, plan_global, shortcut
-from windward.routing.costs import grid_path_costs
+from windward.planning.global_planner import (
+    NoPathError,
+    grid_path,
+    plan_global,
+    segment_costs,
+    shortcut,
+)
+from windward.routing.costs import grid_path_costs, traversal_graph
 from windward.sim.build import build_belief
 
 
@@ -239,3 +247,125 @@ def test_a_segment_touching_a_blocked_corner_or_edge_is_refused():
     dear = 3.6 * (1 + 0.5 * 3.0)
     assert _segment_kept(grid, open_, cost, 0.5, a, b, dear * (1 + 1e-9))
     assert not _segment_kept(grid, open_, cost, 0.5, a, b, dear * (1 - 1e-7))
+
+
+# --------------------------------------------------------------------------- references
+# The compiled search and shortcut against the code they replace: SciPy's Dijkstra on
+# routing's traversal graph (the very path, ties included) and the vectorized numpy
+# segment test (the very kept indices).
+
+
+def _scipy_grid_path(cost, free, cell_size, beta, a, b):
+    graph = traversal_graph(cost, free, cell_size, beta)
+    nz = cost.shape[1]
+    s, g = a[0] * nz + a[1], b[0] * nz + b[1]
+    dist, pred = dijkstra(graph, directed=True, indices=s, return_predecessors=True)
+    if not np.isfinite(dist[g]):
+        return None, None
+    path = [g]
+    while path[-1] != s:
+        path.append(int(pred[path[-1]]))
+    flat = np.asarray(path[::-1])
+    return np.stack([flat // nz, flat % nz], axis=1), dist[flat]
+
+
+def _reference_shortcut(grid, free, cost, beta, p, c, lookahead=48):
+    keep, i, last = [0], 0, len(p) - 1
+    while i < last:
+        j = np.arange(i + 1, min(last, i + lookahead) + 1)
+        ok, seg = segment_costs(grid, free, cost, beta, np.repeat(p[i : i + 1], len(j), 0), p[j])
+        ok &= seg <= (c[j] - c[i]) * (1 + 1e-9) + 1e-9
+        ok[0] = True
+        i = int(j[np.flatnonzero(ok)[-1]])
+        keep.append(i)
+    return np.asarray(keep)
+
+
+@pytest.mark.parametrize("kind", ["random", "zero", "levels", "maze"])
+def test_grid_path_is_scipys_dijkstra_path_ties_included(kind):
+    """Continuous random costs, a zero cost map, costs on 3 levels and a dense maze with
+    zero cost (straight corridors: many equal-cost paths, so the tie-breaking of SciPy's
+    queue decides): the very cells and distances."""
+    for seed in range(6):
+        rng, shape, free, cost = _random_world(seed)
+        if kind == "maze":
+            free = rng.random(shape) > 0.4
+        cost = {"random": cost, "zero": np.zeros(shape), "maze": np.zeros(shape),
+                "levels": rng.integers(0, 3, shape).astype(float)}[kind]
+        cells = np.argwhere(free)
+        for _ in range(4):
+            a, b = cells[rng.choice(len(cells), 2, replace=False)]
+            beta = float(rng.choice([0.0, 0.5, 1.0]))
+            ref_cells, ref_cum = _scipy_grid_path(cost, free, 0.5, beta, a, b)
+            if ref_cells is None:
+                with pytest.raises(NoPathError):
+                    grid_path(cost, free, 0.5, beta, a, b)
+                continue
+            path, cum = grid_path(cost, free, 0.5, beta, a, b)
+            np.testing.assert_array_equal(path, ref_cells)
+            np.testing.assert_array_equal(cum, ref_cum)
+
+
+def test_grid_path_breaks_ties_as_scipy_does():
+    """Around a blocked centre cell (no corner cutting): two paths of exactly 2.0 m; SciPy's
+    queue pops the greater cell index first among equal distances, so the path runs on
+    the high-index side, z = 2."""
+    free = np.ones((3, 3), bool)
+    free[1, 1] = False
+    path, cum = grid_path(np.zeros((3, 3)), free, 0.5, 1.0, (0, 1), (2, 1))
+    np.testing.assert_array_equal(path, [[0, 1], [0, 2], [1, 2], [2, 2], [2, 1]])
+    np.testing.assert_array_equal(path, _scipy_grid_path(np.zeros((3, 3)), free, 0.5, 1.0,
+                                                         (0, 1), (2, 1))[0])
+    assert cum[-1] == 2.0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_grid_path_on_mirror_symmetric_maps_is_scipys(seed):
+    """Maps mirror-symmetric about the column of both end cells: every path has a twin of
+    exactly equal cost, so each predecessor is decided by the queue's tie-breaking."""
+    rng, _, free, cost = _random_world(seed)
+    free, cost = free[:, :17].copy(), cost[:, :17].copy()
+    free[:, 9:], cost[:, 9:] = free[:, 7::-1], cost[:, 7::-1]
+    rows = np.flatnonzero(free[:, 8])
+    for _ in range(6):
+        a, b = [(int(r), 8) for r in rng.choice(rows, 2, replace=False)]
+        for m in (np.zeros_like(cost), cost):
+            ref_cells, ref_cum = _scipy_grid_path(m, free, 0.5, 1.0, a, b)
+            if ref_cells is None:
+                continue
+            path, cum = grid_path(m, free, 0.5, 1.0, a, b)
+            np.testing.assert_array_equal(path, ref_cells)
+            np.testing.assert_array_equal(cum, ref_cum)
+
+
+def test_grid_path_from_a_blocked_or_to_the_same_cell():
+    free = np.ones((5, 5), bool)
+    free[2, 2] = False
+    with pytest.raises(NoPathError):
+        grid_path(np.zeros((5, 5)), free, 1.0, 1.0, (2, 2), (0, 0))
+    path, cum = grid_path(np.zeros((5, 5)), free, 1.0, 1.0, (1, 3), (1, 3))
+    np.testing.assert_array_equal(path, [[1, 3]])
+    np.testing.assert_array_equal(cum, [0.0])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_shortcut_keeps_what_the_numpy_segment_test_keeps(seed):
+    """Grid paths (some with exact end points off the centres) on random maps, zero-cost
+    maps too (straight runs sit exactly at the 1e-9 acceptance margin): the same indices."""
+    rng, shape, free, cost = _random_world(seed)
+    grid = Grid((0.0, 0.0), shape, 0.5)
+    cells = np.argwhere(free)
+    for k in range(6):
+        m = cost if k % 2 else np.zeros(shape)
+        a, b = cells[rng.choice(len(cells), 2, replace=False)]
+        try:
+            path, cum = grid_path(m, free, 0.5, 1.0, a, b)
+        except NoPathError:
+            continue
+        pts = grid.center_of(path)
+        if k % 3 == 0:
+            pts[[0, -1]] += rng.uniform(-0.2, 0.2, (2, 2))  # still inside the end cells
+        ref = _reference_shortcut(grid, free, m, 1.0, pts, cum)
+        np.testing.assert_array_equal(shortcut(grid, free, m, 1.0, pts, cum), ref)
+        np.testing.assert_array_equal(shortcut(grid, free, m, 1.0, pts, cum, 5),
+                                      _reference_shortcut(grid, free, m, 1.0, pts, cum, 5))
