@@ -1,13 +1,15 @@
 """Global trajectory planner (Sect. 3.2): optimal grid path on the cost map, shortcut, C2 spline.
 
-1. The cheapest 8-connected cell path under DESIGN.md's traversal cost, searched on
-   the very graph the routing level uses (:func:`windward.routing.costs.traversal_graph`),
-   with SciPy's compiled Dijkstra (the paper's A* finds the same optimum). Its cost
-   therefore equals ``grid_path_costs`` between the same cells.
+1. The cheapest 8-connected cell path under DESIGN.md's traversal cost, on the graph the
+   routing level uses (:func:`windward.routing.costs.traversal_graph`, its edges made on
+   the fly): a compiled transcription of SciPy's Dijkstra, stopped when the goal is
+   settled (the paper's A* finds the same optimum; this finds SciPy's very path, ties
+   included). Its cost therefore equals ``grid_path_costs`` between the same cells.
 2. The cell path is shortened greedily: from each kept waypoint, jump to the farthest
    later cell whose straight segment touches only free cells and costs (exact line
    integral) no more than the grid path it replaces (so shortcuts never cut through a
-   high-cost region).
+   high-cost region). :func:`segment_costs` is the vectorized statement of that test;
+   the planner runs its compiled transcription, farthest candidate first.
 3. A C2 spline through the waypoints, time-parameterized at the nominal speed within
    the acceleration limit (:meth:`Trajectory.through_waypoints`).
 
@@ -26,7 +28,10 @@ from windward.geometry import Grid
 from windward.planning.trajectory import Trajectory
 from windward.routing.costs import check_maps
 
-__all__ = ["GlobalPlan", "GlobalPlanner", "NoPathError", "plan_global", "grid_path", "shortcut"]
+__all__ = [
+    "GlobalPlan", "GlobalPlanner", "NoPathError", "plan_global", "grid_path", "shortcut",
+    "segment_costs",
+]
 
 
 class NoPathError(ValueError):
