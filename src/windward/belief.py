@@ -12,16 +12,30 @@ The magnitude of the mean is the cost map; ``trace(cov)`` at a target is the
 surveillance uncertainty the router drives down (Sect. 3.3). All operations are
 vectorized over cells; several measurements of one cell in one ``update`` call
 are applied in the order given.
+
+:meth:`DisturbanceBelief.fuse_steps` is the simulator's path: the predictions and updates
+of a whole flying interval in one compiled (numba) call, an exact transcription of
+:meth:`~DisturbanceBelief.predict` and :meth:`~DisturbanceBelief.update` (the numpy
+reference; ``tests/test_belief.py`` checks them equal bit for bit). numpy's stacked
+2 x 2 ``@`` runs OpenBLAS's dgemm, which rounds ``a_i0 b_0j + a_i1 b_1j`` as one fused
+multiply-add ``fma(a_i1, b_1j, a_i0 b_0j)``; the kernel does the same (:func:`_fma`).
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 from windward._deprecated import moved
 from windward.geometry import Grid
 
 __all__ = ["DisturbanceBelief", "process_noise_map"]
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 
 def _as_cell_vectors(value, grid: Grid, name: str) -> np.ndarray:
@@ -84,6 +98,147 @@ def _chol2(m: np.ndarray) -> np.ndarray:
     out[..., 1, 0] = l21
     out[..., 1, 1] = l22
     return out
+
+
+# --------------------------------------------------------------------------- compiled path
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma intrinsic; the hardware instruction)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@_jit
+def _dot2(a0, b0, a1, b1, fused):
+    """One entry a0 b0 + a1 b1 of a 2 x 2 product, rounded as numpy's ``@`` rounds it."""
+    if fused:
+        return _fma(a1, b1, a0 * b0)
+    return a0 * b0 + a1 * b1
+
+
+@_jit
+def _mat2(a, b, fused):
+    """(2, 2) product a @ b (numpy's rounding, see :func:`_dot2`)."""
+    out = np.empty((2, 2))
+    for i in range(2):
+        for j in range(2):
+            out[i, j] = _dot2(a[i, 0], b[0, j], a[i, 1], b[1, j], fused)
+    return out
+
+
+@_jit
+def _mat2_t(a, b, fused):
+    """(2, 2) product a @ b.T (numpy's rounding, see :func:`_dot2`)."""
+    out = np.empty((2, 2))
+    for i in range(2):
+        for j in range(2):
+            out[i, j] = _dot2(a[i, 0], b[j, 0], a[i, 1], b[j, 1], fused)
+    return out
+
+
+@_jit
+def _update_cell(mean, cov, c, z0, z1, R, fused):
+    """One measurement of flat cell ``c``: the Joseph-form update of :meth:`update`."""
+    P = cov[c].copy()
+    a = P[0, 0] + R[0, 0]
+    b = P[0, 1] + R[0, 1]
+    cc = P[1, 0] + R[1, 0]
+    d = P[1, 1] + R[1, 1]
+    det = a * d - b * cc
+    inv = np.empty((2, 2))
+    inv[0, 0] = d / det
+    inv[0, 1] = -b / det
+    inv[1, 0] = -cc / det
+    inv[1, 1] = a / det
+    K = _mat2(P, inv, fused)
+    i0 = z0 - mean[c, 0]
+    i1 = z1 - mean[c, 1]
+    mean[c, 0] += K[0, 0] * i0 + K[0, 1] * i1  # einsum: plain products, summed in order
+    mean[c, 1] += K[1, 0] * i0 + K[1, 1] * i1
+    IK = np.empty((2, 2))
+    IK[0, 0] = 1.0 - K[0, 0]
+    IK[0, 1] = 0.0 - K[0, 1]
+    IK[1, 0] = 0.0 - K[1, 0]
+    IK[1, 1] = 1.0 - K[1, 1]
+    A = _mat2_t(_mat2(IK, P, fused), IK, fused)
+    B = _mat2_t(_mat2(K, R, fused), K, fused)
+    for i in range(2):
+        for j in range(2):
+            cov[c, i, j] = 0.5 * ((A[i, j] + B[i, j]) + (A[j, i] + B[j, i]))
+
+
+@_jit
+def _fuse_steps(mean, cov, Q, R, pending, dt, n_steps, steps, points, z, origin0, origin1,
+                cell_size, ny, nz, y0, y1, z0, z1, fused):
+    """:meth:`DisturbanceBelief.fuse_steps` on flat (C, 2) mean and (C, 2, 2) cov, Q.
+
+    Returns the pending prediction time and the index of the observation instant whose
+    measurements are not finite (-1: none; then nothing of that instant is applied)."""
+    elapsed = 0
+    n = points.shape[1]
+    for o in range(steps.shape[0]):
+        for _ in range(steps[o] - elapsed):
+            pending += dt
+        elapsed = steps[o]
+        m = 0
+        for i in range(n):
+            p0 = points[o, i, 0]
+            p1 = points[o, i, 1]
+            if p0 >= y0 and p0 <= y1 and p1 >= z0 and p1 <= z1:
+                m += 1
+                if not (math.isfinite(z[o, i, 0]) and math.isfinite(z[o, i, 1])):
+                    return pending, o
+        if m == 0:
+            continue
+        if pending:
+            for c in range(cov.shape[0]):
+                for a in range(2):
+                    for b in range(2):
+                        cov[c, a, b] += Q[c, a, b] * pending
+            pending = 0.0
+        for i in range(n):
+            p0 = points[o, i, 0]
+            p1 = points[o, i, 1]
+            if not (p0 >= y0 and p0 <= y1 and p1 >= z0 and p1 <= z1):
+                continue
+            iy = min(int(math.floor((p0 - origin0) / cell_size)), ny - 1)
+            iz = min(int(math.floor((p1 - origin1) / cell_size)), nz - 1)
+            _update_cell(mean, cov, iy * nz + iz, z[o, i, 0], z[o, i, 1], R, fused)
+    for _ in range(n_steps - elapsed):
+        pending += dt
+    return pending, -1
+
+
+def _kernel_rounding() -> bool | None:
+    """Which rounding of the 2 x 2 products makes the kernel equal numpy's :meth:`update`
+    here, bit for bit, on a random interval: True fused (OpenBLAS's FMA kernels), False
+    plain, None neither (then :meth:`DisturbanceBelief.fuse_steps` runs the reference)."""
+    rng = np.random.default_rng(12345)
+    grid = Grid((0.0, 0.0), (3, 4), 1.0)
+    a = rng.standard_normal((2, *grid.shape, 2, 2))
+    spd = a @ np.swapaxes(a, -1, -2) + 0.2 * np.eye(2)
+    b = DisturbanceBelief(grid, rng.standard_normal((*grid.shape, 2)), spd[0], 0.05 * spd[1],
+                          [[0.3, 0.1], [0.1, 0.2]])
+    steps = np.arange(0, 40, 4)
+    points = rng.uniform(0.0, 3.0, (len(steps), 5, 2))
+    z = rng.standard_normal(points.shape)
+    want = b.copy()
+    want.fuse_steps(0.01, 41, steps, points, z, compiled=False)
+    for fused in (True, False):
+        got = b.copy()
+        got._fuse_compiled(0.01, 41, steps, points, z, fused)
+        if np.array_equal(got.mean, want.mean) and np.array_equal(got.cov, want.cov):
+            return fused
+    return None
+
+
+_ROUNDING: list = []  # the probe's answer, computed on first use
 
 
 class DisturbanceBelief:
@@ -238,6 +393,72 @@ class DisturbanceBelief:
         # reshape() copies a non-contiguous array (e.g. an assigned view): write back
         self.mean = mean.reshape(self.mean.shape)
         self.cov = cov.reshape(self.cov.shape)
+
+    def fuse_steps(self, dt: float, n_steps: int, steps, points, z, compiled: bool = True):
+        """Predict and observe over ``n_steps`` steps of ``dt`` s (a simulator's interval).
+
+        Step j = 0 .. n_steps - 1 starts ``steps[o] == j`` with the observations ``z[o]``
+        (n, 2) N taken at ``points[o]`` (n, 2) m (``steps`` increasing); points outside
+        the grid observe nothing. The same as::
+
+            for each observation instant o, in order:
+                predict(dt) once per step since the previous instant
+                update(points[o][inside], z[o][inside])   # if any point is inside
+            predict(dt) once per remaining step
+
+        ``compiled`` (default): one compiled call, equal to that loop bit for bit
+        (:func:`_kernel_rounding`); False runs the loop itself (the reference).
+
+        Raises
+        ------
+        ValueError
+            If the measurements of an instant are not finite (as :meth:`update`; what came
+            before that instant is applied).
+        """
+        steps = np.asarray(steps, dtype=np.int64).reshape(-1)
+        points = np.asarray(points, dtype=float)
+        z = np.asarray(z, dtype=float)
+        if points.ndim != 3 or points.shape[0] != len(steps) or points.shape[2] != 2 \
+                or z.shape != points.shape:
+            raise ValueError(f"points {points.shape} and z {z.shape} must both have shape "
+                             f"({len(steps)}, n, 2)")
+        if not (np.isfinite(dt) and dt >= 0):
+            raise ValueError(f"dt must be finite and >= 0, got {dt}")
+        if compiled and not _ROUNDING:
+            _ROUNDING.append(_kernel_rounding())
+        if compiled and _ROUNDING[0] is not None:
+            self._fuse_compiled(dt, n_steps, steps, points, z, _ROUNDING[0])
+            return
+        elapsed = 0
+        for j, p, zz in zip(steps, points, z, strict=True):
+            for _ in range(j - elapsed):
+                self.predict(dt)
+            elapsed = j
+            inside = self.grid.contains(p)
+            if inside.all():
+                self.update(p, zz)
+            elif inside.any():
+                self.update(p[inside], zz[inside])
+        for _ in range(n_steps - elapsed):
+            self.predict(dt)
+
+    def _fuse_compiled(self, dt, n_steps, steps, points, z, fused: bool) -> None:
+        """:meth:`fuse_steps` as one call of the kernel, in place on mean and cov."""
+        g = self.grid
+        if not (self.mean.flags.c_contiguous and self._cov.flags.c_contiguous):
+            self.mean = np.ascontiguousarray(self.mean)
+            self._cov = np.ascontiguousarray(self._cov)
+        c = g.n_cells
+        y0, y1, z0, z1 = g.extent
+        pending, bad = _fuse_steps(
+            self.mean.reshape(c, 2), self._cov.reshape(c, 2, 2),
+            np.ascontiguousarray(self.process_noise).reshape(c, 2, 2), self.measurement_noise,
+            float(self._pending_dt), float(dt), int(n_steps), steps,
+            np.ascontiguousarray(points), np.ascontiguousarray(z), g.origin[0], g.origin[1],
+            g.cell_size, g.shape[0], g.shape[1], y0, y1, z0, z1, bool(fused))
+        self._pending_dt = pending
+        if bad >= 0:
+            raise ValueError("measurements hold NaN or infinite values")
 
     # ------------------------------------------------------------------ read-outs
 

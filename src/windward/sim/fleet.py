@@ -492,19 +492,9 @@ class Fleet:
         # belief: predict up to each observation instant, then fuse it (time order); one
         # prediction of dt per step, so the summed prediction time is the same float
         # however the steps are chunked
-        elapsed = 0
-        obs_steps = np.flatnonzero(measure) if len(obs_points) else ()
-        for j, p, z in zip(obs_steps, obs_points, obs_z, strict=True):
-            for _ in range(j - elapsed):
-                belief.predict(dt)
-            elapsed = j
-            inside = self.grid.contains(p)
-            if inside.all():
-                belief.update(p, z)
-            elif inside.any():
-                belief.update(p[inside], z[inside])
-        for _ in range(chunk - elapsed):
-            belief.predict(dt)
+        steps = np.flatnonzero(measure) if len(obs_points) else np.zeros(0, np.int64)
+        belief.fuse_steps(dt, chunk, steps, np.reshape(obs_points, (len(steps), fs.n, 2)),
+                          np.reshape(obs_z, (len(steps), fs.n, 2)), compiled=self._compiled)
         fs.k += chunk
         fs.t = fs.k * dt
         fs.timing["dynamics_s"] += time.perf_counter() - started
