@@ -292,7 +292,7 @@ class Fleet:
 
     def advance(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
                 rng_plan: np.random.Generator, n_steps: int, watch=None,
-                watch_radius_m: float = 0.0) -> FleetState:
+                watch_radius_m: float = 0.0, trace: np.ndarray | None = None) -> FleetState:
         """Advance all vehicles by ``n_steps`` steps of ``mission.dt_s``.
 
         Per step of ``mission.dt_s``, for all n vehicles at once:
@@ -331,6 +331,9 @@ class Fleet:
         steps leave them, so a caller that stops at events (a mission's visits) flies
         the same mission as one stepping tick by tick.
 
+        With ``trace`` (n_steps, n, 2), ``trace[j]`` receives the positions after step j of
+        the steps flown (a mission's executed paths).
+
         Raises
         ------
         windward.sim.health.NonFiniteStateError
@@ -342,13 +345,18 @@ class Fleet:
         else:
             watch = np.ascontiguousarray(watch, dtype=float).reshape(fs.n, 2)
             r2 = float(watch_radius_m) ** 2
+        if trace is None:
+            trace = np.empty((remaining, fs.n, 2))
+        done = 0
         while remaining > 0:
             if fs.k % self.replan_steps == 0 or fs.replan_due.any():
                 self._replan(fs, belief, rng_plan, due_only=fs.k % self.replan_steps != 0)
             to_next = self.replan_steps - fs.k % self.replan_steps
             chunk = min(remaining, to_next)
-            flown = self._fly(fs, belief, rng_truth, chunk, watch, r2)
+            flown = self._fly(fs, belief, rng_truth, chunk, watch, r2,
+                              trace[done : done + chunk])
             remaining -= flown
+            done += flown
             if flown < chunk:
                 break
         return fs
@@ -469,7 +477,8 @@ class Fleet:
             c = fs.references = ReferenceCache(fs.k, k1, ref, pred)
         return c, 2 * (fs.k - c.k0)
 
-    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int, watch, watch_r2) -> int:
+    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int, watch, watch_r2,
+             trace) -> int:
         """Fly up to ``chunk`` steps (fewer when a vehicle reaches its ``watch`` point, see
         :meth:`advance`): true dynamics, observations into the belief, bookkeeping.
         Returns the steps flown.
@@ -480,67 +489,59 @@ class Fleet:
         started = time.perf_counter()
         dt = self.dt
         cache, j0 = self._cached_references(fs, chunk)
-        measure = np.arange(fs.k, fs.k + chunk) % self.measure_steps == 0
         fly = self._fly_compiled if self._compiled else self._fly_numpy
-        obs_points, obs_z, finite, flown = fly(fs, cache, j0, chunk, measure, rng_truth,
-                                               watch, watch_r2)
-        chunk, measure = flown, measure[:flown]
+        steps, obs_points, obs_z, finite, flown = fly(fs, cache, j0, chunk, rng_truth, watch,
+                                                      watch_r2, trace)
         if not finite:
             bad = np.flatnonzero(~np.isfinite(fs.x).all(axis=1))
-            raise NonFiniteStateError(fs.t + chunk * dt,
+            raise NonFiniteStateError(fs.t + flown * dt,
                                       f"vehicle state of vehicle {int(bad[0]) if len(bad) else 0}")
         # belief: predict up to each observation instant, then fuse it (time order); one
         # prediction of dt per step, so the summed prediction time is the same float
         # however the steps are chunked
-        steps = np.flatnonzero(measure) if len(obs_points) else np.zeros(0, np.int64)
-        belief.fuse_steps(dt, chunk, steps, np.reshape(obs_points, (len(steps), fs.n, 2)),
-                          np.reshape(obs_z, (len(steps), fs.n, 2)), compiled=self._compiled)
-        fs.k += chunk
+        belief.fuse_steps(dt, flown, steps, obs_points, obs_z, compiled=self._compiled)
+        fs.k += flown
         fs.t = fs.k * dt
         fs.timing["dynamics_s"] += time.perf_counter() - started
-        return chunk
+        return flown
 
-    def _fly_compiled(self, fs, cache, j0, chunk, measure, rng_truth, watch, watch_r2):
+    def _fly_compiled(self, fs, cache, j0, chunk, rng_truth, watch, watch_r2, trace):
         """The flying loop as one kernel call (:func:`windward.sim.kernels.fly_steps`)."""
         n = fs.n
-        before = rng_truth.bit_generator.state if len(watch) else None
-        draws = rng_truth.standard_normal((chunk + int(measure.sum()), n, 2))
         x = np.array(fs.x, dtype=float, order="C")
         flying = np.array([p is not None for p in fs.plans])
         table, values = self._field
         in_collision = np.array(fs.in_collision, dtype=bool)
         fs.tracking_error = np.empty(n)
-        obs_points, obs_z, finite, flown, rows, min_d2 = kernels.fly_steps(
-            self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values, draws,
-            measure, float(self.sensor_std), self._bounds, self._obstacles,
-            float(self.checker.radius_m), flying, in_collision, fs.collisions,
-            fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error, watch, watch_r2,
+        steps, obs_points, obs_z, finite, flown, min_d2 = kernels.fly_steps(
+            self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values,
+            rng_truth, fs.k, self.measure_steps, float(self.sensor_std), self._bounds,
+            self._obstacles, float(self.checker.radius_m), flying, in_collision,
+            fs.collisions, fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error,
+            watch, watch_r2, trace,
         )
-        if rows < len(draws):  # stopped early: consume only the draws those steps used
-            rng_truth.bit_generator.state = before
-            rng_truth.standard_normal((rows, n, 2))
         fs.x = x
         fs.in_collision = in_collision
         fs.min_pair_d2 = min(fs.min_pair_d2, min_d2)
-        return obs_points, obs_z, finite, flown
+        return steps, obs_points, obs_z, finite, flown
 
-    def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth, watch, watch_r2):
+    def _fly_numpy(self, fs, cache, j0, chunk, rng_truth, watch, watch_r2, trace):
         """The numpy reference of the flying loop: RK4 and ``truth.sample`` per step, then
         tracking error and collisions over the steps flown."""
         n = fs.n
         x = fs.x
         ref = cache.ref
-        after = np.empty((chunk, n, 2))
-        obs_points, obs_z = [], []
+        steps, obs_points, obs_z = [], [], []
         flown = 0
         for j in range(chunk):
             d = self.truth.sample(x[:, :2], rng_truth)
-            if measure[j]:
+            if (fs.k + j) % self.measure_steps == 0:
+                steps.append(j)
                 obs_points.append(x[:, :2].copy())
                 obs_z.append(d + self.sensor_std * rng_truth.standard_normal((n, 2)))
             r = j0 + 2 * j
             x, _ = rk4_step(self.params, x, ref[r], ref[r + 1], ref[r + 2], d, self.dt)
-            after[j] = x[:, :2]
+            trace[j] = x[:, :2]
             flown += 1
             if n > 1:
                 gap = x[:, None, :2] - x[None, :, :2]
@@ -550,7 +551,7 @@ class Fleet:
             if (w[:, 0] ** 2 + w[:, 1] ** 2 <= watch_r2).any():
                 break
         chunk = flown
-        after = after[:chunk]
+        after = trace[:chunk]
         fs.x = x
         # tracking error against the committed prediction, collisions
         pred = cache.pred[j0 + 2 : j0 + 2 * chunk + 1 : 2]
@@ -563,7 +564,9 @@ class Fleet:
         entering = hit & ~np.vstack([fs.in_collision[None], hit[:-1]])
         fs.collisions += entering.sum(axis=0)
         fs.in_collision = hit[-1]
-        return obs_points, obs_z, bool(np.all(np.isfinite(x))), flown
+        o = len(steps)
+        return (np.array(steps, dtype=np.int64), np.reshape(obs_points, (o, n, 2)),
+                np.reshape(obs_z, (o, n, 2)), bool(np.all(np.isfinite(x))), flown)
 
 
 def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:

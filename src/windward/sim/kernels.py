@@ -23,7 +23,7 @@ import numpy as np
 
 from windward.planning.kernels import collides_point, rk4_inplace
 
-__all__ = ["field_sample", "fly_steps", "pack_field"]
+__all__ = ["field_sample", "fly_steps", "min_pair_d2", "pack_field"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -161,54 +161,100 @@ def field_sample(table, values, points, e):
 
 
 @_jit
-def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measure, sensor_std,
-              bounds, obstacles, radius, flying, in_collision, collisions, error_sum,
-              error_steps, error_last, watch, watch_r2):
+def min_pair_d2(x, order, best):
+    """Smallest squared distance ``dy * dy + dz * dz`` between two of the (n, 2+) positions
+    ``x`` when below ``best`` (else ``best``), by sort and sweep: ``order`` (n,) int, the
+    vehicles by y from the previous call, is re-sorted in place (insertion sort: nearly
+    sorted already), and a pair is skipped once its y gap alone reaches the best so far
+    (the sum of two squares rounds to at least either one), so the minimum is exactly that
+    over all pairs at O(n) work for vehicles spread out."""
+    n = order.shape[0]
+    for a in range(1, n):
+        v = order[a]
+        b = a - 1
+        while b >= 0 and x[order[b], 0] > x[v, 0]:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = v
+    for a in range(n):
+        ia = order[a]
+        for b in range(a + 1, n):
+            ib = order[b]
+            ey = x[ib, 0] - x[ia, 0]
+            if ey * ey >= best:
+                break
+            ez = x[ib, 1] - x[ia, 1]
+            d2 = ey * ey + ez * ez
+            if d2 < best:
+                best = d2
+    return best
+
+
+@_jit
+def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, rng, k0, measure_every,
+              sensor_std, bounds, obstacles, radius, flying, in_collision, collisions,
+              error_sum, error_steps, error_last, watch, watch_r2, trace):
     """Fly n vehicles ``n_steps`` RK4 steps in the TRUE field (the simulator's inner loop).
 
     Step j uses reference rows ``ref[j0 + 2 j + r]`` (r = 0, 1, 2 for t, t + dt/2, t + dt;
     ``ref`` (T, n, 3, 2)) and the force drawn from the field at the state's position,
-    held over the step. ``draws`` (R, n, 2) are the standard normals in the numpy loop's
-    order: per step the gust draw, then, where ``measure[j]``, the sensor noise of the
-    observation ``force + sensor_std e`` taken at the start of the step.
+    held over the step. ``rng`` (a numpy Generator) draws the standard normals in the numpy
+    loop's order: per step the gust draws (n, 2), then, at a measurement step (``(k0 + j)
+    % measure_every == 0``), the sensor noise (n, 2) of the observation ``force +
+    sensor_std e`` taken at the start of the step.
 
     In place: ``x`` (n, 6) advanced; per vehicle the tracking error against ``pred``
     (T, n, 2) at the end of each step (``error_last``; ``error_sum`` and ``error_steps``
     accumulate where ``flying``), ``collisions`` counts entries into a colliding position
-    (``in_collision`` holds the latest state).
+    (``in_collision`` holds the latest state); ``trace[j]`` (n_steps, n, 2) the positions
+    after step j.
 
     ``watch`` (W, 2) with W = n or 0: after every step, stop when some vehicle i lies within
     ``sqrt(watch_r2)`` of ``watch[i]`` (``dy * dy + dz * dz <= watch_r2``, the mission's
     visit test; NaN never matches); W = 0 flies all ``n_steps``.
 
-    Returns the observation points and values, each (measure steps flown, n, 2), whether
-    every state stayed finite, the steps flown, the rows of ``draws`` consumed and the
-    smallest squared distance between two vehicles after any step flown (inf for n < 2).
+    Returns the observation steps (o,) and their points and values (o, n, 2), whether
+    every state stayed finite, the steps flown and the smallest squared distance between
+    two vehicles after any step flown (inf for n < 2; :func:`min_pair_d2`).
     """
     n = x.shape[0]
     n_obs = 0
     for j in range(n_steps):
-        if measure[j]:
+        if (k0 + j) % measure_every == 0:
             n_obs += 1
+    obs_j = np.empty(n_obs, dtype=np.int64)
     obs_p = np.empty((n_obs, n, 2))
     obs_z = np.empty((n_obs, n, 2))
-    row = 0
+    gust = np.empty((n, 2))
+    noise = np.empty((n, 2))
+    order = np.argsort(x[:, 0])
     o = 0
     flown = 0
     min_d2 = np.inf
     for j in range(n_steps):
         k = j0 + 2 * j
+        measure = (k0 + j) % measure_every == 0
+        for i in range(n):
+            gust[i, 0] = rng.standard_normal()
+            gust[i, 1] = rng.standard_normal()
+        if measure:
+            for i in range(n):
+                noise[i, 0] = rng.standard_normal()
+                noise[i, 1] = rng.standard_normal()
+            obs_j[o] = j
         for i in range(n):
             xi = x[i]
             m0, m1, v0, v1 = _field_at(table, values, xi[0], xi[1])
-            dy = m0 + math.sqrt(v0) * draws[row, i, 0]
-            dz = m1 + math.sqrt(v1) * draws[row, i, 1]
-            if measure[j]:
+            dy = m0 + math.sqrt(v0) * gust[i, 0]
+            dz = m1 + math.sqrt(v1) * gust[i, 1]
+            if measure:
                 obs_p[o, i, 0] = xi[0]
                 obs_p[o, i, 1] = xi[1]
-                obs_z[o, i, 0] = dy + sensor_std * draws[row + 1, i, 0]
-                obs_z[o, i, 1] = dz + sensor_std * draws[row + 1, i, 1]
+                obs_z[o, i, 0] = dy + sensor_std * noise[i, 0]
+                obs_z[o, i, 1] = dz + sensor_std * noise[i, 1]
             rk4_inplace(params, xi, ref[k, i], ref[k + 1, i], ref[k + 2, i], dy, dz, dt)
+            trace[j, i, 0] = xi[0]
+            trace[j, i, 1] = xi[1]
             e0 = xi[0] - pred[k + 2, i, 0]
             e1 = xi[1] - pred[k + 2, i, 1]
             err = math.sqrt(e0 * e0 + e1 * e1)
@@ -220,17 +266,10 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measu
             if hit and not in_collision[i]:
                 collisions[i] += 1
             in_collision[i] = hit
-        row += 2 if measure[j] else 1
-        if measure[j]:
+        if measure:
             o += 1
         flown += 1
-        for a in range(n):  # the mission's min_pair_distance, squared, in its order
-            for b in range(a + 1, n):
-                ey = x[a, 0] - x[b, 0]
-                ez = x[a, 1] - x[b, 1]
-                d2 = ey * ey + ez * ez
-                if d2 < min_d2:
-                    min_d2 = d2
+        min_d2 = min_pair_d2(x, order, min_d2)
         stop = False
         for i in range(watch.shape[0]):
             wy = x[i, 0] - watch[i, 0]
@@ -243,4 +282,4 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measu
     for i in range(n):
         for c in range(6):
             finite = finite and math.isfinite(x[i, c])
-    return obs_p[:o], obs_z[:o], finite, flown, row, min_d2
+    return obs_j[:o], obs_p[:o], obs_z[:o], finite, flown, min_d2
