@@ -27,6 +27,7 @@ from windward.planning.clrrt import (
     CLRRT,
     ESCAPE_EPS_M,
     LocalPlan,
+    PiecewiseLinearReference,
     PlanRequest,
     ValidityChecker,
     zero_disturbance,
@@ -449,7 +450,9 @@ class Fleet:
         return float(window[int(np.argmin(d))])
 
     def _references(self, fs: FleetState, times: np.ndarray):
-        """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times."""
+        """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times
+        (a CL-RRT plan's rows by :func:`windward.sim.kernels.plan_rows` on the compiled
+        backend)."""
         n = fs.n
         ref = np.zeros((len(times), n, 3, 2))
         pred = np.empty((len(times), n, 2))
@@ -458,6 +461,11 @@ class Fleet:
             if plan is None:
                 ref[:, i, 0, :] = fs.hold[i]
                 pred[:, i] = fs.hold[i]
+            elif (self._compiled and type(plan) is LocalPlan
+                  and type(plan.reference) is PiecewiseLinearReference):
+                r = plan.reference
+                kernels.plan_rows(times, float(fs.plan_t0[i]), r.times, r.points,
+                                  plan.predicted_t, plan.predicted_x, i, ref, pred)
             else:
                 rel = times - fs.plan_t0[i]
                 ref[:, i] = plan.reference.reference(rel)

@@ -23,7 +23,8 @@ import numpy as np
 
 from windward.planning.kernels import collides_point, rk4_inplace
 
-__all__ = ["field_sample", "fly_steps", "min_pair_d2", "pack_field"]
+__all__ = ["field_sample", "fly_steps", "interp", "min_pair_d2", "pack_field",
+           "plan_rows"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -155,6 +156,77 @@ def field_sample(table, values, points, e):
         out[i, 0] = m0 + math.sqrt(v0) * e[i, 0]
         out[i, 1] = m1 + math.sqrt(v1) * e[i, 1]
     return out
+
+
+# --------------------------------------------------------------------------- references
+
+
+@_jit
+def interp(x, xp, fp, col):
+    """``np.interp(x, xp, fp[:, col])`` at one point, as numpy's C loop computes it (sorted
+    ``xp``; the ends held; an interior knot returns its value; the slope times the offset
+    from the knot below, retried from the knot above on a NaN)."""
+    n = xp.shape[0]
+    if n == 1:
+        return fp[0, col]
+    if math.isnan(x):
+        return x
+    if x < xp[0]:
+        return fp[0, col]
+    if x > xp[n - 1]:
+        return fp[n - 1, col]
+    lo = 0
+    hi = n
+    while lo < hi:  # j = the last knot <= x (searchsorted right - 1)
+        mid = lo + ((hi - lo) >> 1)
+        if x >= xp[mid]:
+            lo = mid + 1
+        else:
+            hi = mid
+    j = lo - 1
+    if j == n - 1 or xp[j] == x:
+        return fp[j, col]
+    slope = (fp[j + 1, col] - fp[j, col]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j, col]
+    if math.isnan(out):
+        out = slope * (x - xp[j + 1]) + fp[j + 1, col]
+        if math.isnan(out) and fp[j, col] == fp[j + 1, col]:
+            out = fp[j, col]
+    return out
+
+
+@_jit
+def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
+    """Vehicle ``i``'s rows of a reference cache at absolute ``times`` (T,) s, for a plan
+    committed at ``t0``: ``ref[:, i]`` (T, n, 3, 2) the rows (p_d, v_d, a_d) of its
+    piecewise-linear reference (knots ``knot_t`` (K,) s relative, ``knot_p`` (K, 2) m),
+    ``pred[:, i]`` (T, n, 2) its predicted positions (``pred_t`` (M,), ``pred_x``
+    (M, 6+)): ``PiecewiseLinearReference.reference`` and ``LocalPlan.predicted_position``
+    of :mod:`windward.planning.clrrt` at ``times - t0``."""
+    k = knot_t.shape[0]
+    for r in range(times.shape[0]):
+        t = times[r] - t0
+        for c in range(2):
+            ref[r, i, 1, c] = 0.0
+            ref[r, i, 2, c] = 0.0
+            if k == 1:
+                ref[r, i, 0, c] = knot_p[0, c]
+            else:
+                ref[r, i, 0, c] = interp(t, knot_t, knot_p, c)
+            pred[r, i, c] = interp(t, pred_t, pred_x, c)
+        if k > 1 and t >= knot_t[0] and t < knot_t[k - 1]:
+            lo = 0
+            hi = k
+            while lo < hi:
+                mid = lo + ((hi - lo) >> 1)
+                if t >= knot_t[mid]:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            piece = min(max(lo - 1, 0), k - 2)
+            for c in range(2):
+                ref[r, i, 1, c] = ((knot_p[piece + 1, c] - knot_p[piece, c])
+                                   / (knot_t[piece + 1] - knot_t[piece]))
 
 
 # --------------------------------------------------------------------------- the flying loop
