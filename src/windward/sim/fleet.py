@@ -516,18 +516,25 @@ class Fleet:
     def _fly_compiled(self, fs, cache, j0, chunk, rng_truth, watch, watch_r2, trace):
         """The flying loop as one kernel call (:func:`windward.sim.kernels.fly_steps`)."""
         n = fs.n
+        m = self.measure_steps
+        measures = (chunk - (-fs.k) % m + m - 1) // m  # k .. k + chunk - 1 divisible by m
+        before = rng_truth.bit_generator.state if len(watch) else None
+        draws = rng_truth.standard_normal((chunk + measures, n, 2))
         x = np.array(fs.x, dtype=float, order="C")
         flying = np.array([p is not None for p in fs.plans])
         table, values = self._field
         in_collision = np.array(fs.in_collision, dtype=bool)
         fs.tracking_error = np.empty(n)
-        steps, obs_points, obs_z, finite, flown, min_d2 = kernels.fly_steps(
+        steps, obs_points, obs_z, finite, flown, rows, min_d2 = kernels.fly_steps(
             self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values,
-            rng_truth, fs.k, self.measure_steps, float(self.sensor_std), self._bounds,
-            self._obstacles, float(self.checker.radius_m), flying, in_collision,
-            fs.collisions, fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error,
-            watch, watch_r2, trace,
+            draws, fs.k, m, float(self.sensor_std), self._bounds, self._obstacles,
+            float(self.checker.radius_m), flying, in_collision, fs.collisions,
+            fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error, watch, watch_r2,
+            trace,
         )
+        if rows < len(draws):  # stopped early: consume only the draws those steps used
+            rng_truth.bit_generator.state = before
+            rng_truth.standard_normal((rows, n, 2))
         fs.x = x
         fs.in_collision = in_collision
         fs.min_pair_d2 = min(fs.min_pair_d2, min_d2)

@@ -263,17 +263,18 @@ def min_pair_d2(x, order, best):
 
 
 @_jit
-def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, rng, k0, measure_every,
+def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, k0, measure_every,
               sensor_std, bounds, obstacles, radius, flying, in_collision, collisions,
               error_sum, error_steps, error_last, watch, watch_r2, trace):
     """Fly n vehicles ``n_steps`` RK4 steps in the TRUE field (the simulator's inner loop).
 
     Step j uses reference rows ``ref[j0 + 2 j + r]`` (r = 0, 1, 2 for t, t + dt/2, t + dt;
     ``ref`` (T, n, 3, 2)) and the force drawn from the field at the state's position,
-    held over the step. ``rng`` (a numpy Generator) draws the standard normals in the numpy
-    loop's order: per step the gust draws (n, 2), then, at a measurement step (``(k0 + j)
-    % measure_every == 0``), the sensor noise (n, 2) of the observation ``force +
-    sensor_std e`` taken at the start of the step.
+    held over the step. ``draws`` (R, n, 2) are the standard normals in the numpy loop's
+    order: per step the gust draw, then, at a measurement step (``(k0 + j) % measure_every
+    == 0``), the sensor noise of the observation ``force + sensor_std e`` taken at the
+    start of the step. (Drawn by the caller: numba types a Generator argument in ~16 us a
+    call, five times a short interval's flight.)
 
     In place: ``x`` (n, 6) advanced; per vehicle the tracking error against ``pred``
     (T, n, 2) at the end of each step (``error_last``; ``error_sum`` and ``error_steps``
@@ -286,7 +287,8 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, rng, k0, mea
     visit test; NaN never matches); W = 0 flies all ``n_steps``.
 
     Returns the observation steps (o,) and their points and values (o, n, 2), whether
-    every state stayed finite, the steps flown and the smallest squared distance between
+    every state stayed finite, the steps flown, the rows of ``draws`` consumed and the
+    smallest squared distance between
     two vehicles after any step flown (inf for n < 2; :func:`min_pair_d2`).
     """
     n = x.shape[0]
@@ -297,8 +299,7 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, rng, k0, mea
     obs_j = np.empty(n_obs, dtype=np.int64)
     obs_p = np.empty((n_obs, n, 2))
     obs_z = np.empty((n_obs, n, 2))
-    gust = np.empty((n, 2))
-    noise = np.empty((n, 2))
+    row = 0
     order = np.argsort(x[:, 0])
     o = 0
     flown = 0
@@ -306,24 +307,18 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, rng, k0, mea
     for j in range(n_steps):
         k = j0 + 2 * j
         measure = (k0 + j) % measure_every == 0
-        for i in range(n):
-            gust[i, 0] = rng.standard_normal()
-            gust[i, 1] = rng.standard_normal()
         if measure:
-            for i in range(n):
-                noise[i, 0] = rng.standard_normal()
-                noise[i, 1] = rng.standard_normal()
             obs_j[o] = j
         for i in range(n):
             xi = x[i]
             m0, m1, v0, v1 = _field_at(table, values, xi[0], xi[1])
-            dy = m0 + math.sqrt(v0) * gust[i, 0]
-            dz = m1 + math.sqrt(v1) * gust[i, 1]
+            dy = m0 + math.sqrt(v0) * draws[row, i, 0]
+            dz = m1 + math.sqrt(v1) * draws[row, i, 1]
             if measure:
                 obs_p[o, i, 0] = xi[0]
                 obs_p[o, i, 1] = xi[1]
-                obs_z[o, i, 0] = dy + sensor_std * noise[i, 0]
-                obs_z[o, i, 1] = dz + sensor_std * noise[i, 1]
+                obs_z[o, i, 0] = dy + sensor_std * draws[row + 1, i, 0]
+                obs_z[o, i, 1] = dz + sensor_std * draws[row + 1, i, 1]
             rk4_inplace(params, xi, ref[k, i], ref[k + 1, i], ref[k + 2, i], dy, dz, dt)
             trace[j, i, 0] = xi[0]
             trace[j, i, 1] = xi[1]
@@ -338,6 +333,7 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, rng, k0, mea
             if hit and not in_collision[i]:
                 collisions[i] += 1
             in_collision[i] = hit
+        row += 2 if measure else 1
         if measure:
             o += 1
         flown += 1
@@ -354,4 +350,4 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, rng, k0, mea
     for i in range(n):
         for c in range(6):
             finite = finite and math.isfinite(x[i, c])
-    return obs_j[:o], obs_p[:o], obs_z[:o], finite, flown, min_d2
+    return obs_j[:o], obs_p[:o], obs_z[:o], finite, flown, row, min_d2
