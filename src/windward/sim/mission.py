@@ -136,6 +136,9 @@ class Mission:
         self.dt = scenario.mission.dt_s
         self.record_every = max(1, int(round(scenario.mission.record_period_s / self.dt)))
         self.path_every = max(1, int(round(PATH_RECORD_PERIOD_S / self.dt)))
+        #: Visit checks (see :meth:`advance`): every path, record and progress tick.
+        self.check_every = math.gcd(self.path_every, self.record_every,
+                                    max(1, int(round(1.0 / self.dt))))
         self.visit_radius = scenario.routing.visit_radius_m
 
     # ------------------------------------------------------------------ state
@@ -212,26 +215,26 @@ class Mission:
         log.info("t=%.1f s routing #%d: goals %s, edge cost error %.3f",
                  state.t, len(state.events), state.goals, error)
 
-    def _visit(self, state: MissionState) -> np.ndarray:
+    def _visit(self, state: MissionState, nxt: np.ndarray, inside: np.ndarray) -> np.ndarray:
         """Advance routes past targets within the visit radius; which vehicles reached goals.
 
-        A target passed is a visit (``state.visits``, ``state.visit_times``) when the vehicle
-        was outside its radius at the previous tick (``state.inside``, updated by
-        :meth:`advance`): a vehicle re-routed to a target it sits on does not visit it again.
+        ``nxt`` (n,) is each vehicle's next target (-1: none). A target passed is a visit
+        (``state.visits``, ``state.visit_times``) when the vehicle was outside its radius
+        at the previous check (``inside`` (n, m), see :meth:`advance`): a vehicle re-routed
+        to a target it sits on does not visit it again.
         """
         pos = state.fleet.x[:, :2]
-        nxt = np.array([r[0] if r else -1 for r in state.routes])
         d = pos - self.targets[nxt]
         near = (d[:, 0] ** 2 + d[:, 1] ** 2 <= self.visit_radius**2) | (nxt < 0)
         arrived = np.zeros(len(state.routes), dtype=bool)
-        if not near.any():  # the common case: one vectorized test per tick
+        if not near.any():  # the common case: one vectorized test per call
             return arrived
         for i in np.flatnonzero(near):
             route = state.routes[i]
             moved = False
             while route and np.hypot(*(pos[i] - self.targets[route[0]])) <= self.visit_radius:
                 j = route.pop(0)
-                if not state.inside[i, j]:
+                if not inside[i, j]:
                     state.visits += 1
                     state.visit_times[j].append(state.t)
                 moved = True
@@ -282,31 +285,42 @@ class Mission:
         stopping after the first tick at which a vehicle comes within the visit radius of
         its next target (the only event decided tick by tick); the same mission as
         ``max_ticks`` calls of :meth:`step` (ticks without a visit change nothing else).
-        Path and record ticks must not fall inside the interval (:meth:`run` ends its
-        intervals there)."""
+        The executed paths of the path ticks flown come from the fleet's trace; record
+        ticks must not fall inside the interval (:meth:`run` ends its intervals there).
+
+        Whether a target passed is a visit is decided against ``state.inside`` (who was
+        within which target's radius) at the previous *check*: the end of the previous
+        call or, if later, the last multiple of ``check_every`` ticks before this one (the
+        boundaries of the 0.1 s intervals the mission once flew, so the count is that
+        mission's whatever the intervals)."""
         fs = state.fleet
         nxt = np.array([r[0] if r else -1 for r in state.routes])
         if (nxt < 0).any():  # a vehicle without a route is an event every tick
             max_ticks, watch = 1, None
         else:
             watch = self.targets[nxt]
-        k0 = fs.k
+        k0, tick0 = fs.k, state.tick
+        trace = np.empty((max_ticks, fs.n, 2))
         state.fleet = fs = self.fleet.advance(
             fs, state.belief, state.rngs["truth"], state.rngs["plan"], max_ticks, watch=watch,
-            watch_radius_m=self.visit_radius)
+            watch_radius_m=self.visit_radius, trace=trace)
         state.tick += fs.k - k0
         state.t = state.tick * self.dt
         pos = fs.x[:, :2]
         if len(pos) > 1:
             state.min_separation = min(state.min_separation, fs.min_pair_d2**0.5)
-        arrived = self._visit(state)
+        check = max(tick0, (state.tick - 1) // self.check_every * self.check_every)
+        inside = (state.inside if check == tick0 else
+                  inside_radius(trace[check - tick0 - 1], self.targets, self.visit_radius))
+        arrived = self._visit(state, nxt, inside)
         if arrived.any():
             self._route(state, arrived)
         # the interval stops at the first tick a vehicle is within its next target's radius,
         # so a vehicle outside a target now and inside it at the next call has entered it
         state.inside = inside_radius(pos, self.targets, self.visit_radius)
-        if state.tick % self.path_every == 0:
-            state.paths.append(pos.copy())
+        every = self.path_every
+        for tick in range((tick0 // every + 1) * every, state.tick + 1, every):
+            state.paths.append(trace[tick - tick0 - 1].copy())
         if state.tick % self.record_every == 0:
             self._record(state)
         return state
@@ -328,7 +342,7 @@ class Mission:
         n_ticks = int(round(duration / self.dt))
         every = max(1, int(round(1.0 / self.dt)))
         mid = n_ticks // 2
-        stride = math.gcd(self.path_every, self.record_every, every)
+        stride = math.gcd(self.record_every, every)
         while state.tick < n_ticks:
             k = state.tick
             # up to the next tick where something is recorded (or a visit: advance stops)
