@@ -468,7 +468,11 @@ class DisturbanceBelief:
 
     def uncertainty(self, points) -> np.ndarray:
         """trace(Sigma_D) (...,) N^2 of the cells holding the (..., 2) points (Sect. 2.2)."""
-        cells = self.grid.cell_of(points)
+        return self.cell_uncertainty(self.grid.cell_of(points))
+
+    def cell_uncertainty(self, cells) -> np.ndarray:
+        """trace(Sigma_D) (...,) N^2 of the cells of (..., 2) int indices (:meth:`uncertainty`
+        with the cells looked up once, e.g. a mission's fixed targets)."""
         c = self.cov[cells[..., 0], cells[..., 1]]
         return c[..., 0, 0] + c[..., 1, 1]
 

@@ -8,8 +8,9 @@ last recorded target uncertainty (the belief's covariance at the targets), and r
 :class:`NonFiniteStateError` saying what and when. :meth:`Mission.run
 <windward.sim.mission.Mission.run>` calls it after every stretch the fleet flies (up to
 the next record tick, 0.5 s in the paper; the fleet itself raises it for a vehicle state
-that diverges inside a stretch, at the end of its flight between two replans) and, for the belief, once per simulated second and at the end (a few array
-scans: negligible beside the ticks). The CLI turns the error into one line, exit 1, and
+that diverges inside a stretch, at the end of its flight between two replans) and, for
+the belief, once per simulated second and at the end (a few array scans: negligible
+beside the ticks). The CLI turns the error into one line, exit 1, and
 a run directory whose ``summary.json`` says ``"status": "failed"`` with the reason.
 """
 

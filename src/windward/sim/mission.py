@@ -131,6 +131,7 @@ class Mission:
             self.grid, self.free, raw, scenario.routing.k_nearest, scenario.routing.beta
         )
         self.targets = self.graph.targets
+        self.target_cells = self.grid.cell_of(self.targets)
         self.truth_target_edges = self.graph.target_adjacency(self.truth_cost_map)
         self.fleet = build_fleet(scenario, self.truth, self.grid, self.free)
         self.dt = scenario.mission.dt_s
@@ -170,7 +171,7 @@ class Mission:
         """trace(Sigma_D) at every target, (m,) N^2 (Sect. 2.2); applies the belief's
         pending predictions first (an explicit step: reading the belief never mutates)."""
         state.belief.apply_predictions()
-        return state.belief.uncertainty(self.targets)
+        return state.belief.cell_uncertainty(self.target_cells)
 
     # ------------------------------------------------------------------ routing
 
@@ -215,13 +216,14 @@ class Mission:
         log.info("t=%.1f s routing #%d: goals %s, edge cost error %.3f",
                  state.t, len(state.events), state.goals, error)
 
-    def _visit(self, state: MissionState, nxt: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    def _visit(self, state: MissionState, nxt: np.ndarray, inside) -> np.ndarray:
         """Advance routes past targets within the visit radius; which vehicles reached goals.
 
         ``nxt`` (n,) is each vehicle's next target (-1: none). A target passed is a visit
         (``state.visits``, ``state.visit_times``) when the vehicle was outside its radius
-        at the previous check (``inside`` (n, m), see :meth:`advance`): a vehicle re-routed
-        to a target it sits on does not visit it again.
+        at the previous check (``inside()``, (n, m) bool, called only when some vehicle is
+        near its target; see :meth:`advance`): a vehicle re-routed to a target it sits on
+        does not visit it again.
         """
         pos = state.fleet.x[:, :2]
         d = pos - self.targets[nxt]
@@ -229,6 +231,7 @@ class Mission:
         arrived = np.zeros(len(state.routes), dtype=bool)
         if not near.any():  # the common case: one vectorized test per call
             return arrived
+        inside = inside()
         for i in np.flatnonzero(near):
             route = state.routes[i]
             moved = False
@@ -310,8 +313,13 @@ class Mission:
         if len(pos) > 1:
             state.min_separation = min(state.min_separation, fs.min_pair_d2**0.5)
         check = max(tick0, (state.tick - 1) // self.check_every * self.check_every)
-        inside = (state.inside if check == tick0 else
-                  inside_radius(trace[check - tick0 - 1], self.targets, self.visit_radius))
+        before = state.inside
+
+        def inside():
+            if check == tick0:
+                return before
+            return inside_radius(trace[check - tick0 - 1], self.targets, self.visit_radius)
+
         arrived = self._visit(state, nxt, inside)
         if arrived.any():
             self._route(state, arrived)
