@@ -399,21 +399,26 @@ class Fleet:
         new_t0[ids] = fs.t
         for i, plan in zip(ids, plans, strict=True):
             new_plans[i] = plan
+        sep = self.checker.separation_m
+        boxes = np.array([_box(new_plans[i]) for i in ids])  # (P, 4): y, z min, y, z max
         for a, i in enumerate(ids):
-            earlier = ids[:a]
-            if len(earlier) == 0 or new_plans[i].fallback:
+            if a == 0 or new_plans[i].fallback:
                 continue
-            sep = self.checker.separation_m
-            if all(_far_apart(new_plans[i], new_plans[j], sep) for j in earlier):
-                continue  # their predicted paths' boxes are farther apart than sep
+            # broad phase: only the earlier vehicles whose predicted paths' boxes come
+            # within sep (one vectorized test); the narrow phase compares paths with them
+            near = ~_boxes_far_apart(boxes[a], boxes[:a], sep)
+            if not near.any():
+                continue
+            earlier = ids[:a][near]
             mine = future_positions([new_plans[i]], fs.t, fs.x[i : i + 1, :2], fs.t, rdt)[0]
             theirs = future_positions([new_plans[j] for j in earlier], new_t0[earlier],
                                       fs.hold[earlier], fs.t, rdt)
-            if not _conflicts(mine, theirs, self.checker.separation_m):
+            if not _conflicts(mine, theirs, sep):
                 continue
             future = future_positions(new_plans, new_t0, fs.hold, fs.t, rdt)
             retry = replace(requests[a], others=future[every != i])
             new_plans[i] = planner.plan([retry], rng_plan)[0]
+            boxes[a] = _box(new_plans[i])
             log.debug("vehicle %d at t = %.2f s: replanned after a conflict with %s", i, fs.t,
                       earlier.tolist())
         fs.references = None
@@ -618,12 +623,18 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
     return out
 
 
-def _far_apart(a: LocalPlan, b: LocalPlan, distance: float) -> bool:
-    """The bounding boxes of two plans' predicted positions are more than ``distance``
-    apart (so no two of their points can be closer)."""
-    pa, pb = a.predicted_x[:, :2], b.predicted_x[:, :2]
-    gap = np.maximum(pa.min(axis=0) - pb.max(axis=0), pb.min(axis=0) - pa.max(axis=0))
-    return bool(np.hypot(*np.maximum(gap, 0.0)) > distance)
+def _box(plan: LocalPlan) -> np.ndarray:
+    """(4,) bounding box (y_min, z_min, y_max, z_max) of a plan's predicted positions (m)."""
+    p = plan.predicted_x[:, :2]
+    return np.concatenate([p.min(axis=0), p.max(axis=0)])
+
+
+def _boxes_far_apart(box: np.ndarray, others: np.ndarray, distance: float) -> np.ndarray:
+    """(Q,) bool: the (4,) box is more than ``distance`` from each of the (Q, 4) boxes
+    (:func:`_box`), so no two of their points can be closer."""
+    gap = np.maximum(box[:2] - others[:, 2:], others[:, :2] - box[2:])
+    gap = np.maximum(gap, 0.0)
+    return np.hypot(gap[:, 0], gap[:, 1]) > distance
 
 
 def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> bool:
