@@ -619,7 +619,12 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
     tau = dt * np.arange(steps)
     out = np.empty((n, steps, 2))
     for i, plan in enumerate(plans):
-        out[i] = hold[i] if plan is None else plan.predicted_position(t - t0[i] + tau)
+        if plan is None:
+            out[i] = hold[i]
+        elif type(plan) is LocalPlan:  # its predicted_position, compiled
+            kernels.predicted_rows(t - t0[i], tau, plan.predicted_t, plan.predicted_x, i, out)
+        else:
+            out[i] = plan.predicted_position(t - t0[i] + tau)
     return out
 
 

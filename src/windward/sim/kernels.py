@@ -24,7 +24,7 @@ import numpy as np
 from windward.planning.kernels import collides_point, rk4_inplace
 
 __all__ = ["field_sample", "fly_steps", "interp", "min_pair_d2", "pack_field",
-           "plan_rows"]
+           "plan_rows", "predicted_rows"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -227,6 +227,16 @@ def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
             for c in range(2):
                 ref[r, i, 1, c] = ((knot_p[piece + 1, c] - knot_p[piece, c])
                                    / (knot_t[piece + 1] - knot_t[piece]))
+
+
+@_jit
+def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
+    """``out[i, k]`` (n, T, 2) = ``LocalPlan.predicted_position(rel0 + tau[k])`` of a plan
+    with predicted states ``pred_x`` (M, 6+) at relative times ``pred_t`` (M,)."""
+    for k in range(tau.shape[0]):
+        t = rel0 + tau[k]
+        out[i, k, 0] = interp(t, pred_t, pred_x, 0)
+        out[i, k, 1] = interp(t, pred_t, pred_x, 1)
 
 
 # --------------------------------------------------------------------------- the flying loop
