@@ -508,3 +508,86 @@ def test_apply_predictions_adds_sigma_w_times_the_pending_time():
     assert_allclose(b.cov, prior + 3.0 * b.process_noise, rtol=1e-12)
     b.apply_predictions()  # nothing pending: nothing changes
     assert_allclose(b.cov, prior + 3.0 * b.process_noise, rtol=1e-12)
+
+
+# --------------------------------------------------------------------------- fuse_steps
+
+
+def _interval(seed: int, grid: Grid = GRID, n: int = 4, n_steps: int = 60):
+    """Random observation instants of an interval: several vehicles, some outside the grid,
+    some sharing a cell (a point on the upper edge too)."""
+    rng = np.random.default_rng(seed)
+    steps = np.sort(rng.choice(n_steps, size=rng.integers(1, 12), replace=False))
+    y0, y1, z0, z1 = grid.extent
+    points = rng.uniform([y0 - 0.5, z0 - 0.5], [y1 + 0.5, z1 + 0.5], (len(steps), n, 2))
+    points[:, 0] = points[:, 1]  # two vehicles in one cell
+    points[0, -1] = (y1, z1)
+    z = rng.normal(0, 2.0, points.shape)
+    return steps, points, z
+
+
+@SETTINGS
+@given(st.integers(0, 2**32 - 1), st.booleans())
+def test_compiled_fuse_steps_equals_the_predict_update_loop_bit_for_bit(seed, pending):
+    """The compiled interval (one call) against predict / update step by step (numpy)."""
+    steps, points, z = _interval(seed)
+    a, b = random_belief(seed), random_belief(seed)
+    if pending:
+        a.predict(0.37)
+        b.predict(0.37)
+    a.fuse_steps(0.01, 60, steps, points, z)
+    b.fuse_steps(0.01, 60, steps, points, z, compiled=False)
+    assert_array_equal(a.mean, b.mean)
+    assert_array_equal(a.cov, b.cov)
+    assert a.pending_dt == b.pending_dt
+
+
+def test_fuse_steps_reference_is_predict_then_update():
+    """The reference path itself: predictions of dt per step, then update() of the points
+    inside the grid at each instant, in time order."""
+    steps, points, z = _interval(7)
+    a, b = random_belief(7), random_belief(7)
+    a.fuse_steps(0.02, 60, steps, points, z, compiled=False)
+    elapsed = 0
+    for j, p, zz in zip(steps, points, z, strict=True):
+        for _ in range(j - elapsed):
+            b.predict(0.02)
+        elapsed = j
+        inside = GRID.contains(p)
+        if inside.any():
+            b.update(p[inside], zz[inside])
+    for _ in range(60 - elapsed):
+        b.predict(0.02)
+    assert_array_equal(a.mean, b.mean)
+    assert_array_equal(a.cov, b.cov)
+
+
+def test_kernel_rounding_is_the_one_that_matches_numpy():
+    """The 2 x 2 products are rounded as numpy's ``@`` rounds them here: the probe picks
+    one rounding, and the other one does not reproduce numpy (so the probe decides)."""
+    import windward.belief as belief_module
+
+    fused = belief_module._kernel_rounding()
+    assert fused is not None
+    steps, points, z = _interval(11)
+    want = random_belief(11)
+    want.fuse_steps(0.01, 60, steps, points, z, compiled=False)
+    other = random_belief(11)
+    other._fuse_compiled(0.01, 60, steps, points, z, not fused)
+    assert not (np.array_equal(other.cov, want.cov) and np.array_equal(other.mean, want.mean))
+
+
+def test_fuse_steps_rejects_non_finite_measurements_as_update_does():
+    steps, points, z = _interval(3)
+    points[:] = 1.5  # all inside
+    z[2, 1, 0] = np.nan
+    a, b = random_belief(3), random_belief(3)
+    for belief, compiled in ((a, True), (b, False)):
+        with pytest.raises(ValueError, match="NaN or infinite"):
+            belief.fuse_steps(0.01, 60, steps, points, z, compiled=compiled)
+    # what came before the bad instant is applied, identically
+    assert_array_equal(a.mean, b.mean)
+    assert_array_equal(a.cov, b.cov)
+    assert a.pending_dt == b.pending_dt
+    with pytest.raises(ValueError, match="shape"):
+        a.fuse_steps(0.01, 60, steps, points[:, :, :1], z)

@@ -395,3 +395,107 @@ def test_diverging_flight_raises(tmp_path):
         with pytest.raises(NonFiniteStateError, match="vehicle state of vehicle 1"):
             fleet.advance(fs, build_belief(s), np.random.default_rng(0),
                           np.random.default_rng(1), 5)
+
+
+# --------------------------------------------------------------------------- references
+
+
+def _random_plan(rng, k, m):
+    """A LocalPlan with k reference knots (repeated times too) and m predicted states."""
+    from windward.planning.clrrt import LocalPlan, PiecewiseLinearReference
+
+    kt = np.cumsum(np.r_[0.0, rng.choice([0.0, 0.05, 0.3, 0.7], size=k - 1)])
+    ref = PiecewiseLinearReference(kt, rng.uniform(0, 10, (k, 2)))
+    pt = np.cumsum(np.r_[0.0, rng.uniform(0.01, 0.2, m - 1)])
+    return LocalPlan(ref, pt, rng.normal(0, 3, (m, 6)), False, 0.0, np.zeros(1, int),
+                     np.zeros((1, 1, 2)), np.zeros(1, int), np.zeros(1, int), 0)
+
+
+def test_interp_equals_numpy_interp_bit_for_bit():
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        n = int(rng.integers(1, 9))
+        xp = np.sort(rng.choice(np.round(rng.uniform(-2, 2, 6), 1), size=n))  # repeats
+        fp = rng.normal(0, 1, (n, 2))
+        fp[rng.random(n) < 0.1] = np.inf
+        x = np.r_[rng.uniform(-3, 3, 30), xp, np.nan, -np.inf, np.inf]
+        for col in (0, 1):
+            want = np.interp(x, xp, fp[:, col])
+            got = np.array([sim_kernels.interp(v, xp, fp, col) for v in x])
+            np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
+
+
+@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning")  # repeated knots
+@pytest.mark.parametrize("k", [1, 2, 5])
+def test_plan_rows_and_predicted_rows_equal_the_plan_methods(k):
+    rng = np.random.default_rng(k)
+    plan = _random_plan(rng, k, 17)
+    t0 = 3.25
+    times = t0 + np.r_[-0.2, np.linspace(0, 3.0, 61), plan.reference.times]
+    ref = np.full((len(times), 3, 3, 2), np.nan)
+    pred = np.full((len(times), 3, 2), np.nan)
+    r = plan.reference
+    sim_kernels.plan_rows(times, t0, r.times, r.points, plan.predicted_t, plan.predicted_x, 1,
+                          ref, pred)
+    np.testing.assert_array_equal(ref[:, 1], r.reference(times - t0))
+    np.testing.assert_array_equal(pred[:, 1], plan.predicted_position(times - t0))
+    assert np.isnan(ref[:, [0, 2]]).all()  # the other vehicles' rows untouched
+    tau = 0.05 * np.arange(40)
+    out = np.zeros((2, 40, 2))
+    sim_kernels.predicted_rows(0.4, tau, plan.predicted_t, plan.predicted_x, 1, out)
+    np.testing.assert_array_equal(out[1], plan.predicted_position(0.4 + tau))
+
+
+def test_min_pair_d2_equals_all_pairs():
+    rng = np.random.default_rng(4)
+    for trial in range(300):
+        n = int(rng.integers(1, 25))
+        x = rng.uniform(0, rng.choice([0.5, 5.0, 50.0]), (n, 6))
+        if n > 3 and trial % 3 == 0:
+            x[1, :2] = x[0, :2]  # a tie at distance 0
+            x[2, 0] = x[3, 0]  # equal y
+        best = np.inf if trial % 2 else float(rng.uniform(0, 1))
+        order = rng.permutation(n)  # any starting order
+        d2 = [(x[a, 0] - x[b, 0]) ** 2 + (x[a, 1] - x[b, 1]) ** 2
+              for a in range(n) for b in range(a + 1, n)]
+        assert sim_kernels.min_pair_d2(x, order, best) == min([best, *d2])
+        np.testing.assert_array_equal(np.sort(order), np.arange(n))  # still a permutation
+        assert (np.diff(x[order, 0]) >= 0).all()  # sorted by y
+
+
+def test_boxes_far_apart_means_every_pair_of_points_is_farther():
+    """The broad phase of the replan's priority check: far-apart boxes never hold two
+    points closer than the distance; boxes it keeps can (a point of each near enough)."""
+    from windward.sim.fleet import _boxes_far_apart
+
+    rng = np.random.default_rng(9)
+    for _ in range(500):
+        a, b = (rng.uniform(0, 1, (8, 2)) + rng.uniform(0, 2.5, 2) for _ in range(2))
+        box = lambda p: np.r_[p.min(axis=0), p.max(axis=0)]  # noqa: E731
+        far = _boxes_far_apart(box(a), box(b)[None], 0.5)[0]
+        closest = np.min(np.linalg.norm(a[:, None] - b[None], axis=-1))
+        if far:
+            assert closest > 0.5
+        corner_gap = np.maximum(np.maximum(box(a)[:2] - box(b)[2:], box(b)[:2] - box(a)[2:]),
+                                0)
+        assert far == (np.hypot(*corner_gap) > 0.5)
+
+
+def test_fleet_trace_holds_the_positions_of_every_step():
+    """advance's trace equals the positions after each single step, on both backends."""
+    for backend in ("numba", "numpy"):
+        s = load_scenario("paper", ["planning.clrrt.expansions=40",
+                                    "planning.clrrt.batch_size=20"])
+        g = world_grid(s.world)
+        fleet = build_fleet(s, field_from_config(s.field), g,
+                            ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
+        belief = build_belief(s)
+        rt, rp = (mission_rngs(3)[k] for k in ("truth", "plan"))
+        fs = fleet.init_state(np.asarray(s.team.starts))
+        for i in range(fs.n - 1):  # as _flight
+            fleet.set_goal(fs, i, s.targets[i + 3].position, belief)
+        trace = np.full((60, fs.n, 2), np.nan)
+        fleet.advance(fs, belief, rt, rp, 60, trace=trace)
+        for j in (0, 17, 49, 59):
+            stepped, _, _ = _flight(backend, [], j + 1, stepwise=True)
+            np.testing.assert_array_equal(trace[j], stepped.x[:, :2])

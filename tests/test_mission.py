@@ -150,3 +150,66 @@ def test_summary_keys_keep_their_order():
 
     result = run_mission(load_scenario("crossing"), "tour", seed=0, duration=0.5)
     assert list(result.summary) == OLD_KEYS + NEW_KEYS
+
+
+@pytest.mark.parametrize("strategy", ["adaptive", "tour"])
+def test_run_equals_the_mission_flown_in_path_tick_intervals(strategy):
+    """run() flies from record tick to record tick (stopping at visits); flown instead in
+    0.1 s intervals (each path tick a call, as the loop once did) the mission is the same:
+    paths, visits, records and routing events."""
+    mission = Mission(load_scenario("paper"), strategy, seed=2)
+    duration = 15.0
+    result = mission.run(duration)
+    state = mission.initial_state()
+    n_ticks = int(round(duration / mission.dt))
+    every = mission.path_every
+    while state.tick < n_ticks:
+        k = state.tick
+        mission.advance(state, min(n_ticks, (k // every + 1) * every) - k)
+    assert state.visits == result.summary["visits"] > 0
+    np.testing.assert_array_equal(np.asarray(state.paths), result.paths)
+    assert len(result.paths) == n_ticks // every + 1
+    for key in ("t", "positions", "target_uncertainty", "tracking_error", "pair_distance"):
+        np.testing.assert_array_equal(np.asarray(state.records[key]), result.timeseries[key])
+    assert [(e.t, e.routes) for e in state.events] == [(e.t, e.routes) for e in result.events]
+
+
+def test_a_visit_is_decided_against_the_last_check_inside_a_long_interval(paper, monkeypatch):
+    """Who was inside which radius is looked up at the last 0.1 s check before a visit,
+    even when run() flies a longer interval: vehicle 0 (route a, b, c) sits in b's radius
+    at the check of tick 20, leaves, and at tick 25 is within both a's and b's: a is a
+    visit, b is not (it was inside at the previous check), exactly as when flown in
+    0.1 s calls. The fleet is a fake that places vehicle 0 (the others hover)."""
+    def run(calls):
+        mission = Mission(paper, "tour", seed=0)
+        mission.targets = mission.targets.copy()
+        mission.targets[1] = mission.targets[0] + [0.3, 0.0]  # a and b 0.3 m apart
+        a = mission.targets[0]
+        at = {20: a + [0.45, 0.0], 25: a + [0.15, 0.0]}  # in b's radius only; in both
+        state = mission.initial_state()
+        far = state.fleet.x[0, :2].copy()
+        state.routes[0] = [0, 1, 2]
+        state.inside[:] = False
+
+        def fake_advance(fs, belief, rt, rp, n_steps, watch=None, watch_radius_m=0.0,
+                         trace=None):
+            for j in range(n_steps):
+                fs.k += 1
+                fs.t = fs.k * mission.dt
+                fs.x[0, :2] = at.get(fs.k, far)
+                trace[j] = fs.x[:, :2]
+                d = fs.x[:, :2] - watch
+                if (d[:, 0] ** 2 + d[:, 1] ** 2 <= watch_radius_m**2).any():
+                    break
+            return fs
+
+        monkeypatch.setattr(mission.fleet, "advance", fake_advance)
+        for n in calls:
+            mission.advance(state, n)
+        return state
+
+    for calls in ([30], [10, 10, 10]):
+        state = run(calls)
+        assert state.tick == 25
+        assert state.visits == 1 and state.visit_times[0] == [0.25] and state.visit_times[1] == []
+        assert state.routes[0] == [2]
