@@ -47,8 +47,9 @@ def _kernel_names():
     from windward.planning import kernels as planning_kernels
     from windward.sim import kernels as sim_kernels
 
+    # the simulator's kernels the old module held (the ones added since never lived there)
     return ([(n, planning_kernels) for n in planning_kernels.__all__]
-            + [(n, sim_kernels) for n in sim_kernels.__all__])
+            + [(n, sim_kernels) for n in ("field_sample", "fly_steps", "pack_field")])
 
 
 @pytest.mark.parametrize(("name", "new"), _kernel_names(), ids=[n for n, _ in _kernel_names()])

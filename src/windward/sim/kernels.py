@@ -283,8 +283,7 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, k0, m
     held over the step. ``draws`` (R, n, 2) are the standard normals in the numpy loop's
     order: per step the gust draw, then, at a measurement step (``(k0 + j) % measure_every
     == 0``), the sensor noise of the observation ``force + sensor_std e`` taken at the
-    start of the step. (Drawn by the caller: numba types a Generator argument in ~16 us a
-    call, five times a short interval's flight.)
+    start of the step (drawn by the caller: numba types a Generator argument in ~16 us).
 
     In place: ``x`` (n, 6) advanced; per vehicle the tracking error against ``pred``
     (T, n, 2) at the end of each step (``error_last``; ``error_sum`` and ``error_steps``
@@ -302,10 +301,7 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, k0, m
     two vehicles after any step flown (inf for n < 2; :func:`min_pair_d2`).
     """
     n = x.shape[0]
-    n_obs = 0
-    for j in range(n_steps):
-        if (k0 + j) % measure_every == 0:
-            n_obs += 1
+    n_obs = (n_steps - (-k0) % measure_every + measure_every - 1) // measure_every
     obs_j = np.empty(n_obs, dtype=np.int64)
     obs_p = np.empty((n_obs, n, 2))
     obs_z = np.empty((n_obs, n, 2))
