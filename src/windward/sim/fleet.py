@@ -27,6 +27,7 @@ from windward.planning.clrrt import (
     CLRRT,
     ESCAPE_EPS_M,
     LocalPlan,
+    PiecewiseLinearReference,
     PlanRequest,
     ValidityChecker,
     zero_disturbance,
@@ -292,7 +293,7 @@ class Fleet:
 
     def advance(self, fs: FleetState, belief: DisturbanceBelief, rng_truth: np.random.Generator,
                 rng_plan: np.random.Generator, n_steps: int, watch=None,
-                watch_radius_m: float = 0.0) -> FleetState:
+                watch_radius_m: float = 0.0, trace: np.ndarray | None = None) -> FleetState:
         """Advance all vehicles by ``n_steps`` steps of ``mission.dt_s``.
 
         Per step of ``mission.dt_s``, for all n vehicles at once:
@@ -331,6 +332,9 @@ class Fleet:
         steps leave them, so a caller that stops at events (a mission's visits) flies
         the same mission as one stepping tick by tick.
 
+        With ``trace`` (n_steps, n, 2), ``trace[j]`` receives the positions after step j of
+        the steps flown (a mission's executed paths).
+
         Raises
         ------
         windward.sim.health.NonFiniteStateError
@@ -342,13 +346,18 @@ class Fleet:
         else:
             watch = np.ascontiguousarray(watch, dtype=float).reshape(fs.n, 2)
             r2 = float(watch_radius_m) ** 2
+        if trace is None:
+            trace = np.empty((remaining, fs.n, 2))
+        done = 0
         while remaining > 0:
             if fs.k % self.replan_steps == 0 or fs.replan_due.any():
                 self._replan(fs, belief, rng_plan, due_only=fs.k % self.replan_steps != 0)
             to_next = self.replan_steps - fs.k % self.replan_steps
             chunk = min(remaining, to_next)
-            flown = self._fly(fs, belief, rng_truth, chunk, watch, r2)
+            flown = self._fly(fs, belief, rng_truth, chunk, watch, r2,
+                              trace[done : done + chunk])
             remaining -= flown
+            done += flown
             if flown < chunk:
                 break
         return fs
@@ -390,21 +399,26 @@ class Fleet:
         new_t0[ids] = fs.t
         for i, plan in zip(ids, plans, strict=True):
             new_plans[i] = plan
+        sep = self.checker.separation_m
+        boxes = np.array([_box(new_plans[i]) for i in ids])  # (P, 4): y, z min, y, z max
         for a, i in enumerate(ids):
-            earlier = ids[:a]
-            if len(earlier) == 0 or new_plans[i].fallback:
+            if a == 0 or new_plans[i].fallback:
                 continue
-            sep = self.checker.separation_m
-            if all(_far_apart(new_plans[i], new_plans[j], sep) for j in earlier):
-                continue  # their predicted paths' boxes are farther apart than sep
+            # broad phase: only the earlier vehicles whose predicted paths' boxes come
+            # within sep (one vectorized test); the narrow phase compares paths with them
+            near = ~_boxes_far_apart(boxes[a], boxes[:a], sep)
+            if not near.any():
+                continue
+            earlier = ids[:a][near]
             mine = future_positions([new_plans[i]], fs.t, fs.x[i : i + 1, :2], fs.t, rdt)[0]
             theirs = future_positions([new_plans[j] for j in earlier], new_t0[earlier],
                                       fs.hold[earlier], fs.t, rdt)
-            if not _conflicts(mine, theirs, self.checker.separation_m):
+            if not _conflicts(mine, theirs, sep):
                 continue
             future = future_positions(new_plans, new_t0, fs.hold, fs.t, rdt)
             retry = replace(requests[a], others=future[every != i])
             new_plans[i] = planner.plan([retry], rng_plan)[0]
+            boxes[a] = _box(new_plans[i])
             log.debug("vehicle %d at t = %.2f s: replanned after a conflict with %s", i, fs.t,
                       earlier.tolist())
         fs.references = None
@@ -441,7 +455,9 @@ class Fleet:
         return float(window[int(np.argmin(d))])
 
     def _references(self, fs: FleetState, times: np.ndarray):
-        """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times."""
+        """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times
+        (a CL-RRT plan's rows by :func:`windward.sim.kernels.plan_rows` on the compiled
+        backend)."""
         n = fs.n
         ref = np.zeros((len(times), n, 3, 2))
         pred = np.empty((len(times), n, 2))
@@ -450,6 +466,11 @@ class Fleet:
             if plan is None:
                 ref[:, i, 0, :] = fs.hold[i]
                 pred[:, i] = fs.hold[i]
+            elif (self._compiled and type(plan) is LocalPlan
+                  and type(plan.reference) is PiecewiseLinearReference):
+                r = plan.reference
+                kernels.plan_rows(times, float(fs.plan_t0[i]), r.times, r.points,
+                                  plan.predicted_t, plan.predicted_x, i, ref, pred)
             else:
                 rel = times - fs.plan_t0[i]
                 ref[:, i] = plan.reference.reference(rel)
@@ -469,7 +490,8 @@ class Fleet:
             c = fs.references = ReferenceCache(fs.k, k1, ref, pred)
         return c, 2 * (fs.k - c.k0)
 
-    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int, watch, watch_r2) -> int:
+    def _fly(self, fs: FleetState, belief, rng_truth, chunk: int, watch, watch_r2,
+             trace) -> int:
         """Fly up to ``chunk`` steps (fewer when a vehicle reaches its ``watch`` point, see
         :meth:`advance`): true dynamics, observations into the belief, bookkeeping.
         Returns the steps flown.
@@ -480,51 +502,40 @@ class Fleet:
         started = time.perf_counter()
         dt = self.dt
         cache, j0 = self._cached_references(fs, chunk)
-        measure = np.arange(fs.k, fs.k + chunk) % self.measure_steps == 0
         fly = self._fly_compiled if self._compiled else self._fly_numpy
-        obs_points, obs_z, finite, flown = fly(fs, cache, j0, chunk, measure, rng_truth,
-                                               watch, watch_r2)
-        chunk, measure = flown, measure[:flown]
+        steps, obs_points, obs_z, finite, flown = fly(fs, cache, j0, chunk, rng_truth, watch,
+                                                      watch_r2, trace)
         if not finite:
             bad = np.flatnonzero(~np.isfinite(fs.x).all(axis=1))
-            raise NonFiniteStateError(fs.t + chunk * dt,
+            raise NonFiniteStateError(fs.t + flown * dt,
                                       f"vehicle state of vehicle {int(bad[0]) if len(bad) else 0}")
         # belief: predict up to each observation instant, then fuse it (time order); one
         # prediction of dt per step, so the summed prediction time is the same float
         # however the steps are chunked
-        elapsed = 0
-        obs_steps = np.flatnonzero(measure) if len(obs_points) else ()
-        for j, p, z in zip(obs_steps, obs_points, obs_z, strict=True):
-            for _ in range(j - elapsed):
-                belief.predict(dt)
-            elapsed = j
-            inside = self.grid.contains(p)
-            if inside.all():
-                belief.update(p, z)
-            elif inside.any():
-                belief.update(p[inside], z[inside])
-        for _ in range(chunk - elapsed):
-            belief.predict(dt)
-        fs.k += chunk
+        belief.fuse_steps(dt, flown, steps, obs_points, obs_z, compiled=self._compiled)
+        fs.k += flown
         fs.t = fs.k * dt
         fs.timing["dynamics_s"] += time.perf_counter() - started
-        return chunk
+        return flown
 
-    def _fly_compiled(self, fs, cache, j0, chunk, measure, rng_truth, watch, watch_r2):
+    def _fly_compiled(self, fs, cache, j0, chunk, rng_truth, watch, watch_r2, trace):
         """The flying loop as one kernel call (:func:`windward.sim.kernels.fly_steps`)."""
         n = fs.n
+        m = self.measure_steps
+        measures = (chunk - (-fs.k) % m + m - 1) // m  # k .. k + chunk - 1 divisible by m
         before = rng_truth.bit_generator.state if len(watch) else None
-        draws = rng_truth.standard_normal((chunk + int(measure.sum()), n, 2))
+        draws = rng_truth.standard_normal((chunk + measures, n, 2))
         x = np.array(fs.x, dtype=float, order="C")
         flying = np.array([p is not None for p in fs.plans])
         table, values = self._field
         in_collision = np.array(fs.in_collision, dtype=bool)
         fs.tracking_error = np.empty(n)
-        obs_points, obs_z, finite, flown, rows, min_d2 = kernels.fly_steps(
-            self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values, draws,
-            measure, float(self.sensor_std), self._bounds, self._obstacles,
+        steps, obs_points, obs_z, finite, flown, rows, min_d2 = kernels.fly_steps(
+            self._params, x, cache.ref, cache.pred, j0, chunk, self.dt, table, values,
+            draws, fs.k, m, float(self.sensor_std), self._bounds, self._obstacles,
             float(self.checker.radius_m), flying, in_collision, fs.collisions,
             fs.tracking_error_sum, fs.tracking_steps, fs.tracking_error, watch, watch_r2,
+            trace,
         )
         if rows < len(draws):  # stopped early: consume only the draws those steps used
             rng_truth.bit_generator.state = before
@@ -532,25 +543,25 @@ class Fleet:
         fs.x = x
         fs.in_collision = in_collision
         fs.min_pair_d2 = min(fs.min_pair_d2, min_d2)
-        return obs_points, obs_z, finite, flown
+        return steps, obs_points, obs_z, finite, flown
 
-    def _fly_numpy(self, fs, cache, j0, chunk, measure, rng_truth, watch, watch_r2):
+    def _fly_numpy(self, fs, cache, j0, chunk, rng_truth, watch, watch_r2, trace):
         """The numpy reference of the flying loop: RK4 and ``truth.sample`` per step, then
         tracking error and collisions over the steps flown."""
         n = fs.n
         x = fs.x
         ref = cache.ref
-        after = np.empty((chunk, n, 2))
-        obs_points, obs_z = [], []
+        steps, obs_points, obs_z = [], [], []
         flown = 0
         for j in range(chunk):
             d = self.truth.sample(x[:, :2], rng_truth)
-            if measure[j]:
+            if (fs.k + j) % self.measure_steps == 0:
+                steps.append(j)
                 obs_points.append(x[:, :2].copy())
                 obs_z.append(d + self.sensor_std * rng_truth.standard_normal((n, 2)))
             r = j0 + 2 * j
             x, _ = rk4_step(self.params, x, ref[r], ref[r + 1], ref[r + 2], d, self.dt)
-            after[j] = x[:, :2]
+            trace[j] = x[:, :2]
             flown += 1
             if n > 1:
                 gap = x[:, None, :2] - x[None, :, :2]
@@ -560,7 +571,7 @@ class Fleet:
             if (w[:, 0] ** 2 + w[:, 1] ** 2 <= watch_r2).any():
                 break
         chunk = flown
-        after = after[:chunk]
+        after = trace[:chunk]
         fs.x = x
         # tracking error against the committed prediction, collisions
         pred = cache.pred[j0 + 2 : j0 + 2 * chunk + 1 : 2]
@@ -573,7 +584,9 @@ class Fleet:
         entering = hit & ~np.vstack([fs.in_collision[None], hit[:-1]])
         fs.collisions += entering.sum(axis=0)
         fs.in_collision = hit[-1]
-        return obs_points, obs_z, bool(np.all(np.isfinite(x))), flown
+        o = len(steps)
+        return (np.array(steps, dtype=np.int64), np.reshape(obs_points, (o, n, 2)),
+                np.reshape(obs_z, (o, n, 2)), bool(np.all(np.isfinite(x))), flown)
 
 
 def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
@@ -606,16 +619,27 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
     tau = dt * np.arange(steps)
     out = np.empty((n, steps, 2))
     for i, plan in enumerate(plans):
-        out[i] = hold[i] if plan is None else plan.predicted_position(t - t0[i] + tau)
+        if plan is None:
+            out[i] = hold[i]
+        elif type(plan) is LocalPlan:  # its predicted_position, compiled
+            kernels.predicted_rows(t - t0[i], tau, plan.predicted_t, plan.predicted_x, i, out)
+        else:
+            out[i] = plan.predicted_position(t - t0[i] + tau)
     return out
 
 
-def _far_apart(a: LocalPlan, b: LocalPlan, distance: float) -> bool:
-    """The bounding boxes of two plans' predicted positions are more than ``distance``
-    apart (so no two of their points can be closer)."""
-    pa, pb = a.predicted_x[:, :2], b.predicted_x[:, :2]
-    gap = np.maximum(pa.min(axis=0) - pb.max(axis=0), pb.min(axis=0) - pa.max(axis=0))
-    return bool(np.hypot(*np.maximum(gap, 0.0)) > distance)
+def _box(plan: LocalPlan) -> np.ndarray:
+    """(4,) bounding box (y_min, z_min, y_max, z_max) of a plan's predicted positions (m)."""
+    p = plan.predicted_x[:, :2]
+    return np.concatenate([p.min(axis=0), p.max(axis=0)])
+
+
+def _boxes_far_apart(box: np.ndarray, others: np.ndarray, distance: float) -> np.ndarray:
+    """(Q,) bool: the (4,) box is more than ``distance`` from each of the (Q, 4) boxes
+    (:func:`_box`), so no two of their points can be closer."""
+    gap = np.maximum(box[:2] - others[:, 2:], others[:, :2] - box[2:])
+    gap = np.maximum(gap, 0.0)
+    return np.hypot(gap[:, 0], gap[:, 1]) > distance
 
 
 def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> bool:

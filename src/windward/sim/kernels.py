@@ -23,7 +23,8 @@ import numpy as np
 
 from windward.planning.kernels import collides_point, rk4_inplace
 
-__all__ = ["field_sample", "fly_steps", "pack_field"]
+__all__ = ["field_sample", "fly_steps", "interp", "min_pair_d2", "pack_field",
+           "plan_rows", "predicted_rows"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -157,58 +158,176 @@ def field_sample(table, values, points, e):
     return out
 
 
+# --------------------------------------------------------------------------- references
+
+
+@_jit
+def interp(x, xp, fp, col):
+    """``np.interp(x, xp, fp[:, col])`` at one point, as numpy's C loop computes it (sorted
+    ``xp``; the ends held; an interior knot returns its value; the slope times the offset
+    from the knot below, retried from the knot above on a NaN)."""
+    n = xp.shape[0]
+    if n == 1:
+        return fp[0, col]
+    if math.isnan(x):
+        return x
+    if x < xp[0]:
+        return fp[0, col]
+    if x > xp[n - 1]:
+        return fp[n - 1, col]
+    lo = 0
+    hi = n
+    while lo < hi:  # j = the last knot <= x (searchsorted right - 1)
+        mid = lo + ((hi - lo) >> 1)
+        if x >= xp[mid]:
+            lo = mid + 1
+        else:
+            hi = mid
+    j = lo - 1
+    if j == n - 1 or xp[j] == x:
+        return fp[j, col]
+    slope = (fp[j + 1, col] - fp[j, col]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j, col]
+    if math.isnan(out):
+        out = slope * (x - xp[j + 1]) + fp[j + 1, col]
+        if math.isnan(out) and fp[j, col] == fp[j + 1, col]:
+            out = fp[j, col]
+    return out
+
+
+@_jit
+def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
+    """Vehicle ``i``'s rows of a reference cache at absolute ``times`` (T,) s, for a plan
+    committed at ``t0``: ``ref[:, i]`` (T, n, 3, 2) the rows (p_d, v_d, a_d) of its
+    piecewise-linear reference (knots ``knot_t`` (K,) s relative, ``knot_p`` (K, 2) m),
+    ``pred[:, i]`` (T, n, 2) its predicted positions (``pred_t`` (M,), ``pred_x``
+    (M, 6+)): ``PiecewiseLinearReference.reference`` and ``LocalPlan.predicted_position``
+    of :mod:`windward.planning.clrrt` at ``times - t0``."""
+    k = knot_t.shape[0]
+    for r in range(times.shape[0]):
+        t = times[r] - t0
+        for c in range(2):
+            ref[r, i, 1, c] = 0.0
+            ref[r, i, 2, c] = 0.0
+            if k == 1:
+                ref[r, i, 0, c] = knot_p[0, c]
+            else:
+                ref[r, i, 0, c] = interp(t, knot_t, knot_p, c)
+            pred[r, i, c] = interp(t, pred_t, pred_x, c)
+        if k > 1 and t >= knot_t[0] and t < knot_t[k - 1]:
+            lo = 0
+            hi = k
+            while lo < hi:
+                mid = lo + ((hi - lo) >> 1)
+                if t >= knot_t[mid]:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            piece = min(max(lo - 1, 0), k - 2)
+            for c in range(2):
+                ref[r, i, 1, c] = ((knot_p[piece + 1, c] - knot_p[piece, c])
+                                   / (knot_t[piece + 1] - knot_t[piece]))
+
+
+@_jit
+def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
+    """``out[i, k]`` (n, T, 2) = ``LocalPlan.predicted_position(rel0 + tau[k])`` of a plan
+    with predicted states ``pred_x`` (M, 6+) at relative times ``pred_t`` (M,)."""
+    for k in range(tau.shape[0]):
+        t = rel0 + tau[k]
+        out[i, k, 0] = interp(t, pred_t, pred_x, 0)
+        out[i, k, 1] = interp(t, pred_t, pred_x, 1)
+
+
 # --------------------------------------------------------------------------- the flying loop
 
 
 @_jit
-def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measure, sensor_std,
-              bounds, obstacles, radius, flying, in_collision, collisions, error_sum,
-              error_steps, error_last, watch, watch_r2):
+def min_pair_d2(x, order, best):
+    """Smallest squared distance ``dy * dy + dz * dz`` between two of the (n, 2+) positions
+    ``x`` when below ``best`` (else ``best``), by sort and sweep: ``order`` (n,) int, the
+    vehicles by y from the previous call, is re-sorted in place (insertion sort: nearly
+    sorted already), and a pair is skipped once its y gap alone reaches the best so far
+    (the sum of two squares rounds to at least either one), so the minimum is exactly that
+    over all pairs at O(n) work for vehicles spread out."""
+    n = order.shape[0]
+    for a in range(1, n):
+        v = order[a]
+        b = a - 1
+        while b >= 0 and x[order[b], 0] > x[v, 0]:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = v
+    for a in range(n):
+        ia = order[a]
+        for b in range(a + 1, n):
+            ib = order[b]
+            ey = x[ib, 0] - x[ia, 0]
+            if ey * ey >= best:
+                break
+            ez = x[ib, 1] - x[ia, 1]
+            d2 = ey * ey + ez * ez
+            if d2 < best:
+                best = d2
+    return best
+
+
+@_jit
+def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, k0, measure_every,
+              sensor_std, bounds, obstacles, radius, flying, in_collision, collisions,
+              error_sum, error_steps, error_last, watch, watch_r2, trace):
     """Fly n vehicles ``n_steps`` RK4 steps in the TRUE field (the simulator's inner loop).
 
     Step j uses reference rows ``ref[j0 + 2 j + r]`` (r = 0, 1, 2 for t, t + dt/2, t + dt;
     ``ref`` (T, n, 3, 2)) and the force drawn from the field at the state's position,
     held over the step. ``draws`` (R, n, 2) are the standard normals in the numpy loop's
-    order: per step the gust draw, then, where ``measure[j]``, the sensor noise of the
-    observation ``force + sensor_std e`` taken at the start of the step.
+    order: per step the gust draw, then, at a measurement step (``(k0 + j) % measure_every
+    == 0``), the sensor noise of the observation ``force + sensor_std e`` taken at the
+    start of the step (drawn by the caller: numba types a Generator argument in ~16 us).
 
     In place: ``x`` (n, 6) advanced; per vehicle the tracking error against ``pred``
     (T, n, 2) at the end of each step (``error_last``; ``error_sum`` and ``error_steps``
     accumulate where ``flying``), ``collisions`` counts entries into a colliding position
-    (``in_collision`` holds the latest state).
+    (``in_collision`` holds the latest state); ``trace[j]`` (n_steps, n, 2) the positions
+    after step j.
 
     ``watch`` (W, 2) with W = n or 0: after every step, stop when some vehicle i lies within
     ``sqrt(watch_r2)`` of ``watch[i]`` (``dy * dy + dz * dz <= watch_r2``, the mission's
     visit test; NaN never matches); W = 0 flies all ``n_steps``.
 
-    Returns the observation points and values, each (measure steps flown, n, 2), whether
+    Returns the observation steps (o,) and their points and values (o, n, 2), whether
     every state stayed finite, the steps flown, the rows of ``draws`` consumed and the
-    smallest squared distance between two vehicles after any step flown (inf for n < 2).
+    smallest squared distance between
+    two vehicles after any step flown (inf for n < 2; :func:`min_pair_d2`).
     """
     n = x.shape[0]
-    n_obs = 0
-    for j in range(n_steps):
-        if measure[j]:
-            n_obs += 1
+    n_obs = (n_steps - (-k0) % measure_every + measure_every - 1) // measure_every
+    obs_j = np.empty(n_obs, dtype=np.int64)
     obs_p = np.empty((n_obs, n, 2))
     obs_z = np.empty((n_obs, n, 2))
     row = 0
+    order = np.argsort(x[:, 0])
     o = 0
     flown = 0
     min_d2 = np.inf
     for j in range(n_steps):
         k = j0 + 2 * j
+        measure = (k0 + j) % measure_every == 0
+        if measure:
+            obs_j[o] = j
         for i in range(n):
             xi = x[i]
             m0, m1, v0, v1 = _field_at(table, values, xi[0], xi[1])
             dy = m0 + math.sqrt(v0) * draws[row, i, 0]
             dz = m1 + math.sqrt(v1) * draws[row, i, 1]
-            if measure[j]:
+            if measure:
                 obs_p[o, i, 0] = xi[0]
                 obs_p[o, i, 1] = xi[1]
                 obs_z[o, i, 0] = dy + sensor_std * draws[row + 1, i, 0]
                 obs_z[o, i, 1] = dz + sensor_std * draws[row + 1, i, 1]
             rk4_inplace(params, xi, ref[k, i], ref[k + 1, i], ref[k + 2, i], dy, dz, dt)
+            trace[j, i, 0] = xi[0]
+            trace[j, i, 1] = xi[1]
             e0 = xi[0] - pred[k + 2, i, 0]
             e1 = xi[1] - pred[k + 2, i, 1]
             err = math.sqrt(e0 * e0 + e1 * e1)
@@ -220,17 +339,11 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measu
             if hit and not in_collision[i]:
                 collisions[i] += 1
             in_collision[i] = hit
-        row += 2 if measure[j] else 1
-        if measure[j]:
+        row += 2 if measure else 1
+        if measure:
             o += 1
         flown += 1
-        for a in range(n):  # the mission's min_pair_distance, squared, in its order
-            for b in range(a + 1, n):
-                ey = x[a, 0] - x[b, 0]
-                ez = x[a, 1] - x[b, 1]
-                d2 = ey * ey + ez * ez
-                if d2 < min_d2:
-                    min_d2 = d2
+        min_d2 = min_pair_d2(x, order, min_d2)
         stop = False
         for i in range(watch.shape[0]):
             wy = x[i, 0] - watch[i, 0]
@@ -243,4 +356,4 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, measu
     for i in range(n):
         for c in range(6):
             finite = finite and math.isfinite(x[i, c])
-    return obs_p[:o], obs_z[:o], finite, flown, row, min_d2
+    return obs_j[:o], obs_p[:o], obs_z[:o], finite, flown, row, min_d2
