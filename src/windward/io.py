@@ -49,6 +49,7 @@ __all__ = [
     "temp_sibling",
     "write_json",
     "write_parquet",
+    "arrow_column",
     "write_table",
     "read_parquet",
     "read_bounded",
@@ -277,11 +278,31 @@ def write_table(table: Any, path: str | Path) -> Path:
     return write_atomic(path, sink.getvalue().to_pybytes())
 
 
+def arrow_column(values: np.ndarray):
+    """A ``pyarrow.Array`` of the 1-D array ``values``, the same as ``pyarrow.array(values)``.
+
+    A numeric column (signed / unsigned integers, floats) is wrapped from its buffer
+    without a copy; ``pyarrow.array`` on a numpy array imports pandas to look for pandas
+    types (about 0.3 s, more than the whole table takes to write), so only other dtypes
+    (bool, strings, objects) go through it.
+    """
+    import pyarrow as pa
+
+    a = np.asarray(values)
+    if a.ndim == 1 and a.dtype.kind in "iuf" and a.dtype.isnative:
+        a = np.ascontiguousarray(a)
+        return pa.Array.from_buffers(pa.from_numpy_dtype(a.dtype), len(a),
+                                     [None, pa.py_buffer(a)])
+    return pa.array(a)
+
+
 def write_parquet(path: str | Path, columns: Mapping[str, np.ndarray]) -> Path:
     """Write equal-length 1-D columns as a Parquet table, atomically."""
     import pyarrow as pa
 
-    return write_table(pa.table({k: np.asarray(v) for k, v in columns.items()}), path)
+    names = list(columns)
+    table = pa.Table.from_arrays([arrow_column(columns[k]) for k in names], names=names)
+    return write_table(table, path)
 
 
 def read_parquet(path: str | Path) -> dict[str, np.ndarray]:
