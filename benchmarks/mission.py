@@ -3,11 +3,16 @@
 Usage::
 
     python benchmarks/mission.py [--duration 600] [--scenario paper] [--strategy adaptive]
+        [--outputs [--workers N]]
 
 Runs one mission pinned to one core (``os.sched_setaffinity``; BLAS threads
 limited to 1) and prints the real-time factor (simulated / wall seconds: the
 baseline is real time itself), the wall time of each planning level from the
 mission's own timers, and the top functions of a cProfile run of the same mission.
+``--outputs`` also writes the run directory of that mission (the first-use imports of
+matplotlib, pyarrow and foxglove included, as in ``windward run``) and prints its time
+against the simulation and each file's; ``--workers N`` writes it with N processes
+on every core (a user's machine) instead of in the pinned process.
 """
 
 from __future__ import annotations
@@ -33,6 +38,9 @@ def main() -> None:
     ap.add_argument("--outputs", action="store_true",
                     help="also time the run directory (figures, GIF, replay.html, log.mcap) "
                     "against the simulation")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="with --outputs: processes writing them (default 1: this pinned "
+                    "process; N > 1 unpins them onto every core, as on a user's machine)")
     ap.add_argument("--profile-duration", type=float, default=60.0,
                     help="simulated seconds of the profiled run (profiling slows it)")
     args = ap.parse_args()
@@ -58,14 +66,7 @@ def main() -> None:
           f"fallbacks {s['fallbacks']}")
 
     if args.outputs:
-        import tempfile
-
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            result.save(os.path.join(tmp, "run"))
-            save_s = time.perf_counter() - t0
-        print(f"  outputs (run directory)  {save_s:8.2f} s  = {save_s / wall:.2f} x the "
-              "simulation (target < 0.25)")
+        _time_outputs(result, wall, args.workers)
 
     prof = cProfile.Profile()
     prof.enable()
@@ -75,6 +76,28 @@ def main() -> None:
     pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(15)
     print(f"\ncProfile of a {args.profile_duration:g} s mission, top functions by own time:")
     print("\n".join(buf.getvalue().splitlines()[6:26]))
+
+
+def _time_outputs(result, sim_wall: float, workers: int) -> None:
+    """Write the run directory once with ``workers`` processes; print each file's time."""
+    import tempfile
+
+    from windward.export.run_dir import write_run_dir
+
+    if workers > 1 and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    timings: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        w0, c0 = time.perf_counter(), time.process_time()
+        write_run_dir(result, os.path.join(tmp, "run"), workers=workers, timings=timings)
+        save_s, save_cpu = time.perf_counter() - w0, time.process_time() - c0
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    print(f"  outputs (run directory, {workers} process{'es' if workers > 1 else ''}) "
+          f"{save_s:6.2f} s wall = {save_s / sim_wall:.2f} x the simulation (target < 0.25); "
+          f"this process's CPU {save_cpu:.2f} s")
+    for name, (w, c) in timings.items():
+        print(f"    {name:<32} {w:6.3f} s wall {c:6.3f} s CPU")
 
 
 if __name__ == "__main__":

@@ -30,3 +30,56 @@ def test_arrow_column_is_pyarrow_array(values):
     assert got.null_count == want.null_count == 0  # NaN stays a value, as pyarrow keeps it
     np.testing.assert_array_equal(got.to_numpy(zero_copy_only=False),
                                   want.to_numpy(zero_copy_only=False))
+
+
+@pytest.fixture(scope="module")
+def result():
+    from windward import load_scenario
+    from windward.sim.mission import run_mission
+
+    s = load_scenario("paper", ["mission.record_period_s=0.5"])
+    return run_mission(s, "adaptive", seed=0, duration=6.0)
+
+
+def _files(root):
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file()}
+
+
+def test_forked_workers_write_the_same_files_as_one_process(result, tmp_path):
+    """Byte for byte: the records, every figure, the GIF, the log and the page (the workers
+    draw from the inherited result exactly what this process draws); the files are those
+    output_names lists, records first, and the timings name each of them."""
+    from windward.export.run_dir import output_names, write_run_dir
+
+    timings: dict = {}
+    one = _files(write_run_dir(result, tmp_path / "one", workers=1, timings=timings))
+    three = _files(write_run_dir(result, tmp_path / "three", workers=3))
+    names = output_names()
+    assert sorted(one) == sorted(names) == sorted(three)
+    assert list(timings) == names
+    assert names[:4] == ["scenario.yaml", "summary.json", "timeseries.parquet", "events.json"]
+    for name in names:
+        assert one[name] == three[name], name
+    assert {n for n in names if n.startswith("figures/")} == {
+        f"figures/{n}" for n in ("fig5_planning_step.png", "fig6_environment.png",
+                                 "fig7_snapshots.png", "fig8_edge_cost_error.png",
+                                 "fig9_uncertainty.png", "fig10_separation.png")}
+
+
+def test_a_failing_worker_leaves_no_run_directory(result, tmp_path, monkeypatch):
+    """An output that raises in a forked worker raises here, and the half-written
+    directory is removed (the CLI then keeps the summary elsewhere)."""
+    from windward.export import run_dir
+    from windward.figures import mission as mission_figures
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("planted figure failure")
+
+    monkeypatch.setattr(mission_figures, "separation_figure", broken)
+    monkeypatch.setattr(mission_figures, "MISSION_FIGURES", tuple(
+        (n, broken if n == "fig10_separation.png" else f)
+        for n, f in mission_figures.MISSION_FIGURES))
+    with pytest.raises(RuntimeError, match="planted figure failure"):
+        run_dir.write_run_dir(result, tmp_path / "run", workers=2)
+    assert list(tmp_path.iterdir()) == []

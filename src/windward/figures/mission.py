@@ -40,6 +40,8 @@ __all__ = [
     "snapshots_figure",
     "final_plan_figure",
     "mission_figures",
+    "write_mission_figure",
+    "MISSION_FIGURES",
     "replay_gif",
 ]
 
@@ -237,26 +239,35 @@ def _zoom_on_vehicle(ax, result, vehicle: int, route_pts) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.2, 1.0), fontsize=7)  # off the vehicle
 
 
-def mission_figures(result, directory) -> list[Path]:
-    """Write the paper's Figs. 5-10 for one mission into ``directory``.
+def _environment(result):
+    """Fig. 6 of a run: the truth, its cost map, the navigation graph, the true edge costs."""
+    return environment_figure(result.scenario, result.grid, result.truth_cost_map,
+                              result.truth_target_edges)
+
+
+MISSION_FIGURES = (
+    ("fig5_planning_step.png", final_plan_figure),
+    ("fig6_environment.png", _environment),
+    ("fig7_snapshots.png", snapshots_figure),
+    ("fig8_edge_cost_error.png", edge_cost_error_figure),
+    ("fig9_uncertainty.png", uncertainty_figure),
+    ("fig10_separation.png", separation_figure),
+)  # (file name in figures/, the function drawing it from a result)
+
+
+def write_mission_figure(result, name: str, directory) -> Path:
+    """Draw the figure ``name`` of :data:`MISSION_FIGURES` and write it into ``directory``.
 
     The figures are laid out by constrained layout, which already trims the margins, so
     each is drawn once (no ``bbox_inches="tight"`` pass, which draws it twice)."""
-    d = Path(directory)
-    figures = [
-        (final_plan_figure, "fig5_planning_step.png"),
-        (lambda r: environment_figure(r.scenario, r.grid, r.truth_cost_map,
-                                      r.truth_target_edges), "fig6_environment.png"),
-        (snapshots_figure, "fig7_snapshots.png"),
-        (edge_cost_error_figure, "fig8_edge_cost_error.png"),
-        (uncertainty_figure, "fig9_uncertainty.png"),
-        (separation_figure, "fig10_separation.png"),
-    ]
-    out = []
-    for make, name in figures:
-        fig = make(result)
-        out.append(save(fig, d / name, tight=fig.get_layout_engine() is None))
-    return out
+    make = dict(MISSION_FIGURES)[name]
+    fig = make(result)
+    return save(fig, Path(directory) / name, tight=fig.get_layout_engine() is None)
+
+
+def mission_figures(result, directory) -> list[Path]:
+    """Write the paper's Figs. 5-10 for one mission into ``directory``."""
+    return [write_mission_figure(result, name, directory) for name, _ in MISSION_FIGURES]
 
 
 def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) -> Path:

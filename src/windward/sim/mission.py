@@ -458,39 +458,23 @@ class MissionResult:
         return cols
 
     def save(self, directory: str | Path, figures: bool = True, replay: bool = True,
-             log: bool = True) -> Path:
+             log: bool = True, workers: int | None = None) -> Path:
         """Write the run directory (DESIGN.md Outputs) atomically; returns its path.
 
-        ``log`` adds ``log.mcap`` (Foxglove) and ``replay.html`` (:mod:`windward.export`).
+        The records (scenario, summary, time series, events) first, then the figures,
+        ``replay.gif`` and, with ``log``, ``log.mcap`` (Foxglove) and ``replay.html``:
+        :func:`windward.export.run_dir.write_run_dir` (``workers`` processes, default
+        one per available core).
 
         Raises
         ------
         windward.io.RunDirError
             If ``directory`` exists and is not empty, or cannot be created.
         """
-        from dataclasses import asdict
+        from windward.export.run_dir import write_run_dir
 
-        from windward import io
-
-        with io.atomic_run_dir(directory) as tmp:
-            (tmp / "scenario.yaml").write_text(self.scenario.to_yaml(), encoding="utf-8")
-            io.write_parquet(tmp / "timeseries.parquet", self.timeseries_columns())
-            io.write_json(tmp / "events.json", [asdict(e) for e in self.events])
-            if figures:
-                from windward.figures import mission as mission_figures
-
-                mission_figures.mission_figures(self, tmp / "figures")
-            if replay:
-                from windward.figures import mission as mission_figures
-
-                mission_figures.replay_gif(self, tmp / "replay.gif")
-            if log:
-                from windward.export import write_mcap, write_replay_html
-
-                write_mcap(self, tmp / "log.mcap")
-                write_replay_html(self, tmp / "replay.html")
-            io.write_json(tmp / "summary.json", self.summary)
-        return Path(directory)
+        return write_run_dir(self, directory, figures=figures, replay=replay, log=log,
+                             workers=workers)
 
 
 def run_mission(
