@@ -5,7 +5,8 @@ Fig. 5 (:func:`final_plan_figure`, the last planning step of a vehicle),
 Fig. 6 (the environment with the true edge costs), Fig. 7 (snapshots of
 trajectories, goals and routes over the belief), Fig. 8 (edge cost error per
 routing iteration), Fig. 9 (uncertainty per target over time), Fig. 10
-(vehicle separation). :func:`replay_gif` animates the mission.
+(vehicle separation). :func:`replay_gif` (:mod:`windward.figures.replay`)
+animates the mission.
 A *result* is duck-typed (``windward.sim.mission.MissionResult``: scenario, grid,
 timeseries, events, snapshots, paths, ...): figures sit below the mission and
 never import it.
@@ -20,6 +21,7 @@ import numpy as np
 
 from windward.figures.base import colormap, save, subplots, vehicle_colors
 from windward.figures.planning import draw_planning_step
+from windward.figures.replay import replay_gif
 from windward.figures.routing import draw_edge_costs, environment_figure
 from windward.figures.world import (
     LABELLED_TARGETS,
@@ -28,7 +30,6 @@ from windward.figures.world import (
     draw_targets,
     marker_area,
 )
-from windward.io import replacing
 
 if TYPE_CHECKING:
     from windward.sim.mission import MissionResult  # noqa: F401 - for readers only
@@ -268,81 +269,3 @@ def write_mission_figure(result, name: str, directory) -> Path:
 def mission_figures(result, directory) -> list[Path]:
     """Write the paper's Figs. 5-10 for one mission into ``directory``."""
     return [write_mission_figure(result, name, directory) for name, _ in MISSION_FIGURES]
-
-
-def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) -> Path:
-    """An animation of the mission: vehicles with 10 s trails over the truth cost map,
-    targets coloured by their current uncertainty trace(Sigma_D), current goals circled.
-
-    Rendered from one Agg canvas: the static part (cost map, obstacles, axes, colour bar)
-    is laid out and drawn once, then each frame restores it and draws only the artists
-    that change (trails, vehicles, target colours, goal rings, title); the frames share
-    one palette (that of the first frame plus the target colour scale), so no frame is
-    quantized on its own.
-    """
-    from PIL import Image
-
-    ts = result.timeseries
-    t, pos, unc, goals = ts["t"], ts["positions"], ts["target_uncertainty"], ts["goals"]
-    scenario = result.scenario
-    grid = result.grid
-    frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
-    trail = max(1, int(round(10.0 / max(scenario.mission.record_period_s, 1e-9))))
-    y0, y1, z0, z1 = grid.extent
-    wide = (y1 - y0) > 40  # a large floor gets a larger frame (11 in: 770 px at 70 dpi)
-    fig, ax = subplots(figsize=(11, 6.0) if wide else (7, 3.9))
-    fig.set_dpi(dpi)
-    draw_cost_map(ax, grid, result.truth_cost_map)
-    draw_obstacles(ax, scenario.world.obstacles)
-    tp = np.array([tg.position for tg in scenario.targets])
-    vmax = float(np.percentile(unc, 99)) or 1.0
-    sc = ax.scatter(tp[:, 0], tp[:, 1], c=unc[0], cmap="cool", vmin=0, vmax=vmax, marker="s",
-                    s=marker_area(len(tp), 50), edgecolors="k",
-                    linewidths=0.5 if len(tp) > LABELLED_TARGETS else 1.0, zorder=5)
-    fig.colorbar(sc, ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
-    colors = vehicle_colors(pos.shape[1])
-    lines = [ax.plot([], [], color=c, lw=1.5)[0] for c in colors]
-    dots = [ax.plot([], [], "o", color=c, mec="k", ms=7, zorder=7)[0] for c in colors]
-    rings = ax.scatter([], [], s=marker_area(len(tp), 180), facecolors="none", edgecolors="c",
-                       lw=2 if len(tp) <= LABELLED_TARGETS else 1.5, zorder=6)
-    title = ax.set_title(" ")
-    ax.set_xlim(y0, y1)
-    ax.set_ylim(z0, z1)
-    moving = sorted([*lines, *dots, sc, rings, title], key=lambda a: a.get_zorder())
-    for a in moving:
-        a.set_animated(True)
-    canvas = fig.canvas
-    canvas.draw()  # the layout and the static part, once
-    fig.set_layout_engine("none")
-    background = canvas.copy_from_bbox(fig.bbox)
-
-    def render(k) -> np.ndarray:
-        lo = max(0, k - trail)
-        for i in range(pos.shape[1]):
-            lines[i].set_data(pos[lo : k + 1, i, 0], pos[lo : k + 1, i, 1])
-            dots[i].set_data([pos[k, i, 0]], [pos[k, i, 1]])
-        sc.set_array(unc[k])
-        g = [int(v) for v in goals[k] if v >= 0]
-        rings.set_offsets(tp[g] if g else np.empty((0, 2)))
-        title.set_text(f"{scenario.name} / {result.strategy}: t = {t[k]:5.1f} s, "
-                       f"mean uncertainty {unc[k].mean():.2f}")
-        canvas.restore_region(background)
-        for a in moving:
-            fig.draw_artist(a)
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
-
-    rgb = [render(k) for k in frames]
-    # one palette for all frames: the first frame's colours, the target colour scale and
-    # the vehicles' colours (a strip under the frame that only the palette sees)
-    scale = np.vstack([sc.get_cmap()(np.linspace(0, 1, 64)), np.repeat(colors, 8, axis=0)])
-    scale = np.round(255 * scale[:, :3]).astype(np.uint8)[: rgb[0].shape[1]]
-    atlas = np.concatenate([rgb[0], np.zeros((8, rgb[0].shape[1], 3), np.uint8)])
-    atlas[-8:, : len(scale)] = scale[None]
-    palette = Image.fromarray(atlas).quantize(colors=255, method=Image.Quantize.MEDIANCUT)
-    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)
-              for f in rgb]
-    path = Path(path)
-    with replacing(path) as tmp:  # a killed run leaves no truncated GIF
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                       duration=int(round(1000 / fps)), loop=0)
-    return path

@@ -1,0 +1,162 @@
+"""The replay GIF of one mission (``replay.gif`` in a run directory).
+
+Vehicles with 10 s trails over the truth cost map, targets coloured by their current
+uncertainty trace(Sigma_D), current goals circled, the time and the mean uncertainty
+in the title. Rendered from one Agg canvas: the static part (cost map, obstacles, axes,
+colour bar) is laid out and drawn once; each frame restores it and draws only the
+artists that change, the trails as one line collection and the vehicles as one scatter
+(a warehouse has 20 of each). The title, the one text that changes, is stamped on each
+frame by Pillow's FreeType renderer in matplotlib's own font and size at the place the
+layout reserved for it (matplotlib 3.11 lays text out glyph by glyph in Python, which
+was half of a frame). The frames share one palette (the first frame's colours, the
+target colour scale and the vehicles' colours), so no frame is quantized on its own.
+A *result* is duck-typed (``windward.sim.mission.MissionResult``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from windward.figures.base import subplots, vehicle_colors
+from windward.figures.world import LABELLED_TARGETS, draw_cost_map, draw_obstacles, marker_area
+from windward.io import replacing
+
+__all__ = ["replay_gif", "TitleStamp"]
+
+
+class TitleStamp:
+    """Draws a one-line title into RGB frames where an Axes' (blank) title sits.
+
+    Parameters
+    ----------
+    title : matplotlib.text.Text
+        The Axes title, already laid out (the figure drawn once); its font, size,
+        colour, horizontal alignment and baseline are used.
+    """
+
+    def __init__(self, title):
+        from matplotlib import font_manager
+        from matplotlib.colors import to_rgba
+        from PIL import ImageFont
+
+        fig = title.figure
+        prop = title.get_fontproperties()
+        size_px = prop.get_size_in_points() * fig.dpi / 72.0
+        # the basic layout advances by whole (hinted) pixels, as matplotlib does
+        self.font = ImageFont.truetype(font_manager.findfont(prop), size_px,
+                                       layout_engine=ImageFont.Layout.BASIC)
+        x, y = title.get_transform().transform(title.get_unitless_position())
+        self.xy = (float(x), float(fig.bbox.height - y))  # PIL: from the top, baseline
+        self.anchor = {"center": "ms", "left": "ls", "right": "rs"}[title.get_ha()]
+        self.fill = tuple(int(round(255 * v)) for v in to_rgba(title.get_color())[:3])
+
+    def stamp(self, rgb: np.ndarray, text: str) -> np.ndarray:
+        """``rgb`` (H, W, 3) uint8 with ``text`` drawn on it (a new array)."""
+        from PIL import Image, ImageDraw
+
+        im = Image.fromarray(rgb)
+        ImageDraw.Draw(im).text(self.xy, text, font=self.font, fill=self.fill,
+                                anchor=self.anchor)
+        return np.asarray(im)
+
+
+def _canvas(result, dpi: int):
+    """The laid-out figure, its moving artists and the saved static background."""
+    from matplotlib.collections import LineCollection
+
+    ts = result.timeseries
+    scenario, grid = result.scenario, result.grid
+    y0, y1, z0, z1 = grid.extent
+    wide = (y1 - y0) > 40  # a large floor gets a larger frame (11 in: 770 px at 70 dpi)
+    fig, ax = subplots(figsize=(11, 6.0) if wide else (7, 3.9))
+    fig.set_dpi(dpi)
+    draw_cost_map(ax, grid, result.truth_cost_map)
+    draw_obstacles(ax, scenario.world.obstacles)
+    tp = np.array([tg.position for tg in scenario.targets])
+    unc = ts["target_uncertainty"]
+    vmax = float(np.percentile(unc, 99)) or 1.0
+    art = {"targets": tp}
+    art["sc"] = ax.scatter(tp[:, 0], tp[:, 1], c=unc[0], cmap="cool", vmin=0, vmax=vmax,
+                           marker="s", s=marker_area(len(tp), 50), edgecolors="k",
+                           linewidths=0.5 if len(tp) > LABELLED_TARGETS else 1.0, zorder=5)
+    fig.colorbar(art["sc"], ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
+    colors = vehicle_colors(ts["positions"].shape[1])
+    art["colors"] = colors
+    art["trails"] = ax.add_collection(LineCollection([], colors=colors, linewidths=1.5),
+                                      autolim=False)
+    p0 = ts["positions"][0]
+    art["dots"] = ax.scatter(p0[:, 0], p0[:, 1], s=49, color=colors, edgecolors="k",
+                             linewidths=1.0, zorder=7)
+    art["rings"] = ax.scatter([], [], s=marker_area(len(tp), 180), facecolors="none",
+                              edgecolors="c", lw=2 if len(tp) <= LABELLED_TARGETS else 1.5,
+                              zorder=6)
+    title = ax.set_title(" ")
+    ax.set_xlim(y0, y1)
+    ax.set_ylim(z0, z1)
+    moving = sorted([art[k] for k in ("trails", "dots", "sc", "rings")],
+                    key=lambda a: a.get_zorder())
+    for a in moving:
+        a.set_animated(True)
+    fig.canvas.draw()  # the layout and the static part, once
+    fig.set_layout_engine("none")
+    art["moving"] = moving
+    art["title"] = TitleStamp(title)
+    art["background"] = fig.canvas.copy_from_bbox(fig.bbox)
+    return fig, art
+
+
+def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) -> Path:
+    """Write the replay animation of ``result`` to ``path`` (a GIF, replaced atomically).
+
+    Parameters
+    ----------
+    result : windward.sim.mission.MissionResult
+    path : str or Path
+    max_frames : int
+        Record ticks shown at most, evenly spaced.
+    fps : int
+        Frames per second of the animation.
+    dpi : int
+        Pixels per inch of the frame (7 x 3.9 in, 11 x 6 in on a floor wider than 40 m).
+    """
+    from PIL import Image
+
+    ts = result.timeseries
+    t, pos, unc, goals = ts["t"], ts["positions"], ts["target_uncertainty"], ts["goals"]
+    frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
+    trail = max(1, int(round(10.0 / max(result.scenario.mission.record_period_s, 1e-9))))
+    fig, art = _canvas(result, dpi)
+    canvas, tp = fig.canvas, art["targets"]
+    name = f"{result.scenario.name} / {result.strategy}"
+
+    def render(k) -> np.ndarray:
+        art["trails"].set_segments(list(pos[max(0, k - trail): k + 1].transpose(1, 0, 2)))
+        art["dots"].set_offsets(pos[k])
+        art["sc"].set_array(unc[k])
+        g = [int(v) for v in goals[k] if v >= 0]
+        art["rings"].set_offsets(tp[g] if g else np.empty((0, 2)))
+        canvas.restore_region(art["background"])
+        for a in art["moving"]:
+            fig.draw_artist(a)
+        rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+        return art["title"].stamp(rgb, f"{name}: t = {t[k]:5.1f} s, "
+                                       f"mean uncertainty {unc[k].mean():.2f}")
+
+    rgb = [render(k) for k in frames]
+    # one palette for all frames: the first frame's colours, the target colour scale and
+    # the vehicles' colours (a strip under the frame that only the palette sees)
+    scale = np.vstack([art["sc"].get_cmap()(np.linspace(0, 1, 64)),
+                       np.repeat(art["colors"], 8, axis=0)])
+    scale = np.round(255 * scale[:, :3]).astype(np.uint8)[: rgb[0].shape[1]]
+    atlas = np.concatenate([rgb[0], np.zeros((8, rgb[0].shape[1], 3), np.uint8)])
+    atlas[-8:, : len(scale)] = scale[None]
+    palette = Image.fromarray(atlas).quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)
+              for f in rgb]
+    path = Path(path)
+    with replacing(path) as tmp:  # a killed run leaves no truncated GIF
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=int(round(1000 / fps)), loop=0)
+    return path
