@@ -135,59 +135,106 @@ def grid_message(t: float, grid, values: np.ndarray, field: str) -> fm.Grid:
 # --------------------------------------------------------------------------- messages
 
 
+class _Cache:
+    """The message parts that do not change from tick to tick, built once per log.
+
+    A trail is a slice of one list of ``Point3`` per vehicle (every executed sample), so
+    the ~100 points of each trail are not rebuilt at every tick; colours, the targets'
+    poses and sizes are built once."""
+
+    def __init__(self, result):
+        scenario = result.scenario
+        n = result.paths.shape[1]
+        self.colors = [_color(c) for c in vehicle_colors(n)]
+        self.diameter = 2.0 * scenario.vehicle.radius_m
+        d = self.diameter
+        self.size = fm.Vector3(x=d, y=d, z=d)
+        self.targets = np.array([tg.position for tg in scenario.targets], dtype=float)
+        self.names = [tg.name or str(j) for j, tg in enumerate(scenario.targets)]
+        self.target_poses = [_pose(*p) for p in self.targets]
+        self.target_label_poses = [_pose(y, z - 0.45, 0.3) for y, z in self.targets]
+        self.cube = fm.Vector3(x=0.35, y=0.35, z=0.1)
+        self.ring = fm.Vector3(x=0.7, y=0.7, z=0.05)
+        self.cyan = fm.Color(r=0, g=1, b=1, a=0.5)
+        self.white = _color((1, 1, 1, 1))
+        self.origin = _pose()
+        self.trail_points = [_points(result.paths[:, i]) for i in range(n)]
+
+    def label(self, pose: fm.Pose, text: str) -> fm.TextPrimitive:
+        return fm.TextPrimitive(pose=pose, billboard=True, font_size=14.0,
+                                scale_invariant=True, color=self.white, text=text)
+
+
+def _entity_at(stamp: fm.Timestamp, name: str, **primitives) -> fm.SceneEntity:
+    return fm.SceneEntity(timestamp=stamp, frame_id=FRAME, id=name, **primitives)
+
+
+def _vehicles(c: _Cache, stamp, pos) -> fm.SceneUpdate:
+    return fm.SceneUpdate(entities=[
+        _entity_at(stamp, f"vehicle-{i}",
+                   spheres=[fm.SpherePrimitive(pose=_pose(y, z), size=c.size,
+                                               color=c.colors[i])],
+                   texts=[c.label(_pose(y, z + c.diameter, 0.3), f"v{i}")])
+        for i, (y, z) in enumerate(pos.tolist())])
+
+
+def _trails(c: _Cache, stamp, lo: int, end: int) -> fm.SceneUpdate:
+    return fm.SceneUpdate(entities=[
+        _entity_at(stamp, f"trail-{i}", lines=[fm.LinePrimitive(
+            type=fm.LinePrimitiveLineType.LineStrip, pose=c.origin, thickness=0.05,
+            points=points[lo:end + 1], color=c.colors[i])])
+        for i, points in enumerate(c.trail_points)])
+
+
+def _targets(c: _Cache, stamp, unc: np.ndarray, rgba: np.ndarray) -> fm.SceneUpdate:
+    return fm.SceneUpdate(entities=[
+        _entity_at(stamp, f"target-{j}",
+                   cubes=[fm.CubePrimitive(pose=c.target_poses[j], size=c.cube,
+                                           color=fm.Color(r=r, g=g, b=b, a=a))],
+                   texts=[c.label(c.target_label_poses[j], f"{j} {c.names[j]}: {u:.2f}")],
+                   metadata=[fm.KeyValuePair(key="trace_sigma_d_N2", value=f"{u:.4f}")])
+        for j, (u, (r, g, b, a)) in enumerate(zip(unc.tolist(), rgba.tolist(), strict=True))])
+
+
+def _goals(c: _Cache, stamp, goals: list[int]) -> fm.SceneUpdate:
+    return fm.SceneUpdate(
+        deletions=[fm.SceneEntityDeletion(timestamp=stamp, type=fm.SceneEntityDeletionType.All)],
+        entities=[_entity_at(stamp, f"goal-{i}", cylinders=[fm.CylinderPrimitive(
+            pose=c.target_poses[g], size=c.ring, bottom_scale=1.0, top_scale=1.0,
+            color=c.cyan)]) for i, g in enumerate(goals) if g >= 0])
+
+
+def _json_list(a: np.ndarray) -> list:
+    """``to_jsonable(a)`` of a 1-D array: its values, non-finite ones as None."""
+    return a.tolist() if np.isfinite(a).all() else to_jsonable(a)
+
+
 def _record_messages(result):
     """(t, topic key, message) of the vehicles, trails, targets, goals and metrics per tick."""
     ts = result.timeseries
-    scenario = result.scenario
-    n = ts["positions"].shape[1]
-    colors = vehicle_colors(n)
-    diameter = 2.0 * scenario.vehicle.radius_m
-    size = fm.Vector3(x=diameter, y=diameter, z=diameter)
-    targets = np.array([tg.position for tg in scenario.targets], dtype=float)
-    names = [tg.name or str(j) for j, tg in enumerate(scenario.targets)]
+    c = _Cache(result)
     cool = colormap("cool")
     vmax = target_color_scale(result)
     trail_k = max(1, int(round(TRAIL_S / result.path_period_s)))
-    ends = path_index(result, ts["t"])
+    ends = path_index(result, ts["t"]).tolist()
     ev_t = np.array([e.t for e in result.events])
     ev_err = np.array([e.edge_cost_error for e in result.events])
     for k, t in enumerate(ts["t"]):
-        pos = ts["positions"][k]
-        yield t, "vehicles", fm.SceneUpdate(entities=[
-            _entity(t, f"vehicle-{i}",
-                    spheres=[fm.SpherePrimitive(pose=_pose(*pos[i]), size=size,
-                                                color=_color(colors[i]))],
-                    texts=[_label(pos[i, 0], pos[i, 1] + diameter, f"v{i}")])
-            for i in range(n)])
-        lo = max(0, ends[k] - trail_k)
-        yield t, "trails", fm.SceneUpdate(entities=[
-            _entity(t, f"trail-{i}", lines=[_line(result.paths[lo:ends[k] + 1, i], colors[i])])
-            for i in range(n)])
+        stamp = _stamp(t)
+        yield t, "vehicles", _vehicles(c, stamp, ts["positions"][k])
+        yield t, "trails", _trails(c, stamp, max(0, ends[k] - trail_k), ends[k])
         unc = ts["target_uncertainty"][k]
-        rgba = cool(np.clip(unc / vmax, 0.0, 1.0))
-        yield t, "targets", fm.SceneUpdate(entities=[
-            _entity(t, f"target-{j}",
-                    cubes=[fm.CubePrimitive(pose=_pose(*targets[j]),
-                                            size=fm.Vector3(x=0.35, y=0.35, z=0.1),
-                                            color=_color(rgba[j]))],
-                    texts=[_label(targets[j, 0], targets[j, 1] - 0.45,
-                                  f"{j} {names[j]}: {unc[j]:.2f}")],
-                    metadata=[fm.KeyValuePair(key="trace_sigma_d_N2", value=f"{unc[j]:.4f}")])
-            for j in range(len(targets))])
+        yield t, "targets", _targets(c, stamp, unc, cool(np.clip(unc / vmax, 0.0, 1.0)))
         goals = [int(g) for g in ts["goals"][k]]
-        yield t, "goals", fm.SceneUpdate(
-            deletions=[fm.SceneEntityDeletion(timestamp=_stamp(t),
-                                              type=fm.SceneEntityDeletionType.All)],
-            entities=[_entity(t, f"goal-{i}", cylinders=[fm.CylinderPrimitive(
-                pose=_pose(*targets[g]), size=fm.Vector3(x=0.7, y=0.7, z=0.05),
-                bottom_scale=1.0, top_scale=1.0, color=fm.Color(r=0, g=1, b=1, a=0.5))])
-                for i, g in enumerate(goals) if g >= 0])
+        yield t, "goals", _goals(c, stamp, goals)
         done = int(np.searchsorted(ev_t, t, side="right"))
         dist = ts["pair_distance"][k]
         yield t, "metrics", {
             "t": float(t), "mean_target_uncertainty": float(unc.mean()),
-            "target_uncertainty": unc, "tracking_error": ts["tracking_error"][k],
-            "pair_distance": dist, "min_separation": float(dist.min()) if dist.size else None,
+            "target_uncertainty": _json_list(unc),
+            "tracking_error": _json_list(ts["tracking_error"][k]),
+            "pair_distance": _json_list(dist),
+            "min_separation": float(dist.min()) if dist.size else None,
             "goals": goals, "edge_cost_error": float(ev_err[done - 1]) if done else None,
             "routing_iterations": done,
         }
@@ -284,7 +331,7 @@ def write_mcap(result, path: str | Path) -> Path:
                           media_type="application/yaml",
                           data=result.scenario.to_yaml().encode("utf-8"))
             for t, key, msg in messages:
-                if isinstance(msg, dict):
+                if isinstance(msg, dict) and key != "metrics":  # metrics: built JSON-ready
                     msg = to_jsonable(msg)
                 channels[key].log(msg, log_time=_ns(t))
         finally:
