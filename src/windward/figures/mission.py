@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from matplotlib.collections import LineCollection
 
 from windward.figures.base import colormap, save, subplots, vehicle_colors
 from windward.figures.planning import draw_planning_step
@@ -76,7 +77,9 @@ def uncertainty_figure(result):
         for j in range(m):
             ax.plot(t, unc[:, j], lw=0.8, color=cmap(j % 20), label=f"{j} {names[j]}")
     else:
-        ax.plot(t, unc, lw=0.3, color="0.6", alpha=0.35)
+        lines = np.stack([np.broadcast_to(t[:, None], unc.shape), unc], axis=-1)
+        ax.add_collection(LineCollection(list(lines.transpose(1, 0, 2)), linewidths=0.3,
+                                         colors="0.6", alpha=0.35))
         ax.plot([], [], lw=0.6, color="0.6", label=f"each of the {m} targets")
         lo, hi = np.percentile(unc, [10, 90], axis=1)
         ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.3, label="10-90 % of targets")
@@ -121,17 +124,18 @@ def separation_figure(result):
     ax.set_ylabel("distance (m)")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7)  # "best": placed off the lines (Line2D, which it sees)
     ax.set_title(f"Fig. 10: vehicle separation ({result.strategy}, seed {result.seed})")
     return fig
 
 
 def _draw_paths(ax, paths: np.ndarray, upto: int | None = None, lw: float = 1.0) -> None:
+    """The executed paths (one line collection) and each vehicle's last position."""
     colors = vehicle_colors(paths.shape[1])
     p = paths[: upto if upto is not None else len(paths)]
-    for i in range(p.shape[1]):
-        ax.plot(p[:, i, 0], p[:, i, 1], color=colors[i], lw=lw, alpha=0.9)
-        ax.plot(p[-1, i, 0], p[-1, i, 1], "o", color=colors[i], mec="k", ms=6, zorder=7)
+    ax.add_collection(LineCollection(list(p.transpose(1, 0, 2)), colors=colors, linewidths=lw,
+                                     alpha=0.9), autolim=False)
+    ax.scatter(p[-1, :, 0], p[-1, :, 1], s=36, color=colors, edgecolors="k", zorder=7)
 
 
 def _draw_goals(ax, scenario, goals) -> None:
@@ -174,10 +178,12 @@ def snapshots_figure(result):
         upto = int(np.searchsorted(path_t, snap.t, side="right"))
         _draw_paths(ax, result.paths, upto=max(upto, 1))
         _draw_goals(ax, scenario, snap.goals)
-        for i, route in enumerate(snap.routes):
-            seq = np.vstack([snap.positions[i][None], pts[route]]) if route else None
-            if seq is not None:
-                ax.plot(seq[:, 0], seq[:, 1], ls=":", color=colors[i], lw=1.5)
+        routes = [(np.vstack([snap.positions[i][None], pts[r]]), colors[i])
+                  for i, r in enumerate(snap.routes) if r]
+        if routes:
+            ax.add_collection(LineCollection([q for q, _ in routes], linestyles=":",
+                                             colors=[c for _, c in routes], linewidths=1.5),
+                              autolim=False)
         y0, y1, z0, z1 = grid.extent
         ax.set_xlim(y0, y1)
         ax.set_ylim(z0, z1)

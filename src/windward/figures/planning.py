@@ -56,6 +56,7 @@ def draw_planning_step(
     -------
     matplotlib.axes.Axes
     """
+    from matplotlib.collections import LineCollection
     from matplotlib.patches import Rectangle
 
     y0, y1, z0, z1 = grid.extent
@@ -75,11 +76,11 @@ def draw_planning_step(
         ax.plot(p[:, 0], p[:, 1], "r-", lw=2, label="global trajectory")
         ax.scatter(*p[-1], c="lime", s=80, edgecolors="k", zorder=6, label="goal")
     if plan is not None:
-        first = True
-        for path, k in zip(plan.tree_paths[1:], plan.tree_steps[1:], strict=True):
-            ax.plot(path[: k + 1, 0], path[: k + 1, 1], color="orange", lw=0.6, alpha=0.8,
-                    label="CL-RRT tree" if first else None)
-            first = False
+        branches = [path[: k + 1, :2]
+                    for path, k in zip(plan.tree_paths[1:], plan.tree_steps[1:], strict=True)]
+        if branches:  # one collection: a tree has hundreds of branches
+            ax.add_collection(LineCollection(branches, colors="orange", linewidths=0.6,
+                                             alpha=0.8, label="CL-RRT tree"), autolim=False)
         px = plan.predicted_x
         ax.plot(px[:, 0], px[:, 1], "b-", lw=2.5, label="chosen branch")
         ax.plot(plan.reference.points[:, 0], plan.reference.points[:, 1], "b:", lw=1,

@@ -282,15 +282,22 @@ def navigation_graph_figure(path_or_axes, scenario=None, *, graph=None, cost_map
 def draw_graph(ax, points: np.ndarray, A: np.ndarray, color="w", lw: float = 0.8) -> None:
     """Directed edges of the navigation graph (finite off-diagonal entries of A (m, m))
     between the (m, 2) vertex positions; a pair joined both ways is drawn once, solid,
-    a one-way edge dashed (Fig. 6(c))."""
+    a one-way edge dashed (Fig. 6(c)). Each kind is one line collection (a warehouse
+    graph has about a thousand edges)."""
+    from matplotlib.collections import LineCollection
+
     m = len(points)
     finite = np.isfinite(A[:m, :m]) & ~np.eye(m, dtype=bool)
-    for i, j in zip(*np.nonzero(finite), strict=True):
-        both = finite[j, i]
-        if both and j < i:
-            continue
-        ax.plot(*zip(points[i], points[j], strict=True), color=color, lw=lw, alpha=0.8,
-                ls="-" if both else "--", zorder=4)
+    ii, jj = np.nonzero(finite)
+    both = finite[jj, ii]
+    keep = ~both | (jj > ii)
+    pts = np.asarray(points, dtype=float)
+    for two_way, style in ((True, "-"), (False, "--")):
+        sel = keep & (both == two_way)
+        if sel.any():
+            segments = np.stack([pts[ii[sel]], pts[jj[sel]]], axis=1)
+            ax.add_collection(LineCollection(segments, colors=color, linewidths=lw, alpha=0.8,
+                                             linestyles=style, zorder=4), autolim=False)
 
 
 def environment_figure(scenario, grid: Grid, truth_cost_map: np.ndarray, A_truth: np.ndarray):
