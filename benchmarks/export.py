@@ -3,6 +3,7 @@
 Usage::
 
     python benchmarks/export.py [--rounds 2] [--scenario paper] [--duration 600]
+    python benchmarks/export.py --commits BEFORE [AFTER] [--rounds 3] [--scenario paper]
 
 Runs ``python -m windward.cli run SCENARIO --out DIR`` with and without
 ``--no-log``, alternately (``--rounds`` times each), in fresh processes, and prints
@@ -10,6 +11,14 @@ each wall time, the mean of each kind and their ratio (the baseline is the run
 without the writers, measured in the same session; the target is <= 1.10). It then
 prints the size of the two files and the time of each writer on the last run's
 result.
+
+``--commits``: the whole run directory (``MissionResult.save``) of one mission of this
+tree, written by the code of two commits alternately (B A B A ...), each in a fresh
+interpreter pinned to one core (``git archive`` of each commit, as in
+``benchmarks/compare_commits.py``); the figure is the CPU time of the save, first-use
+imports included (as after a ``windward run``), and the ratio of the medians. The
+mission's result is handed over pickled, so both commits must share the fields of
+``MissionResult``.
 """
 
 from __future__ import annotations
@@ -30,12 +39,61 @@ def _run(scenario: str, duration: float, out: Path, log: bool) -> float:
     return time.perf_counter() - t0
 
 
+SAVE = r"""
+import json, pickle, sys, time, warnings
+warnings.simplefilter("ignore")
+with open(sys.argv[1], "rb") as fh:
+    result = pickle.load(fh)
+w0, c0 = time.perf_counter(), time.process_time()
+result.save(sys.argv[2])
+print(json.dumps({"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - w0}))
+"""
+
+
+def compare_commits(before: str, after: str, scenario: str, duration: float,
+                    rounds: int) -> None:
+    """The run directory of one mission written by two commits alternately (CPU s)."""
+    import pickle
+    import statistics
+
+    from compare_commits import export, run
+    from windward import load_scenario
+    from windward.sim.mission import run_mission
+
+    result = run_mission(load_scenario(scenario), "adaptive", seed=0, duration=duration)
+    cpu: dict[str, list[float]] = {"before": [], "after": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        with open(tmp / "result.pkl", "wb") as fh:
+            pickle.dump(result, fh)
+        srcs = {}
+        for label, commit in (("before", before), ("after", after)):
+            (tmp / label).mkdir()
+            srcs[label] = export(commit, tmp / label)
+        for k in range(rounds):
+            for label in ("before", "after") if k % 2 == 0 else ("after", "before"):
+                res = run(srcs[label], SAVE, str(tmp / "result.pkl"), str(tmp / f"run-{label}-{k}"))
+                cpu[label].append(res["cpu_s"])
+                print(f"{label} ({before if label == 'before' else after}) round {k}: "
+                      f"cpu {res['cpu_s']:.3f} s, wall {res['wall_s']:.3f} s", flush=True)
+    med = {k: statistics.median(v) for k, v in cpu.items()}
+    print(f"{scenario} {duration:g} s: run directory median cpu before {med['before']:.3f} s, "
+          f"after {med['after']:.3f} s, ratio {med['before'] / med['after']:.2f}x "
+          f"(mission wall {result.summary['wall_time_s']:.1f} s in this process)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper")
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--commits", nargs="+", metavar="COMMIT",
+                    help="BEFORE [AFTER (default HEAD)]: time the run directory of both")
     args = ap.parse_args()
+    if args.commits:
+        before, after = (*args.commits, "HEAD")[:2]
+        compare_commits(before, after, args.scenario, args.duration, args.rounds)
+        return
     walls: dict[bool, list[float]] = {True: [], False: []}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.rounds):
