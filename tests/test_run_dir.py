@@ -46,14 +46,24 @@ def _files(root):
             if p.is_file()}
 
 
-def test_forked_workers_write_the_same_files_as_one_process(result, tmp_path):
+@pytest.fixture(scope="module")
+def serial(result, tmp_path_factory):
+    """(files, timings) of the run directory written in this process."""
+    from windward.export.run_dir import write_run_dir
+
+    timings: dict = {}
+    out = write_run_dir(result, tmp_path_factory.mktemp("serial") / "one", workers=1,
+                        timings=timings)
+    return _files(out), timings
+
+
+def test_forked_workers_write_the_same_files_as_one_process(result, serial, tmp_path):
     """Byte for byte: the records, every figure, the GIF, the log and the page (the workers
     draw from the inherited result exactly what this process draws); the files are those
     output_names lists, records first, and the timings name each of them."""
     from windward.export.run_dir import output_names, write_run_dir
 
-    timings: dict = {}
-    one = _files(write_run_dir(result, tmp_path / "one", workers=1, timings=timings))
+    one, timings = serial
     three = _files(write_run_dir(result, tmp_path / "three", workers=3))
     names = output_names()
     assert sorted(one) == sorted(names) == sorted(three)
@@ -83,3 +93,19 @@ def test_a_failing_worker_leaves_no_run_directory(result, tmp_path, monkeypatch)
     with pytest.raises(RuntimeError, match="planted figure failure"):
         run_dir.write_run_dir(result, tmp_path / "run", workers=2)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_workers_started_with_the_mission_write_the_same_files(result, serial, tmp_path):
+    """Workers forked before the mission (Fig. 6 drawn from the mission, the rest from
+    the pickled result) write byte for byte what one process writes."""
+    from windward import load_scenario
+    from windward.export.run_dir import OutputWorkers, write_run_dir
+    from windward.sim.mission import Mission
+
+    mission = Mission(load_scenario("paper", ["mission.record_period_s=0.5"]), "adaptive", 0)
+    with OutputWorkers.start(mission, workers=2) as workers:
+        started = _files(write_run_dir(result, tmp_path / "started", workers=workers))
+    one = serial[0]
+    assert sorted(started) == sorted(one)
+    for name in one:
+        assert started[name] == one[name], name

@@ -26,9 +26,9 @@ __all__ = ["add_commands"]
 
 
 def cmd_run(args) -> int:
+    from windward.export.run_dir import OutputWorkers
     from windward.io import default_run_dir
     from windward.routing import STRATEGIES
-    from windward.sim.health import NonFiniteStateError
     from windward.sim.mission import Mission
 
     if args.strategy not in STRATEGIES:
@@ -44,9 +44,24 @@ def cmd_run(args) -> int:
     if args.duration is not None:
         extra.append(f"mission.duration_s={args.duration!r}")
     s = load(args, tuple(extra))
-    seed, duration = s.mission.seed, s.mission.duration_s
+    seed = s.mission.seed
     out = Path(args.out) if args.out else default_run_dir("runs", s.name, args.strategy, seed)
     check_out_dir(out)
+    mission = Mission(s, args.strategy, seed)
+    # with cores to spare, the outputs' workers start now (before the progress bar's
+    # thread): they import the drawing libraries and draw Fig. 6 while the mission runs
+    workers = None if args.no_figures else OutputWorkers.start(mission)
+    try:
+        return _run_and_save(args, mission, out, workers)
+    finally:
+        if workers is not None:
+            workers.close()
+
+
+def _run_and_save(args, mission, out: Path, workers) -> int:
+    from windward.sim.health import NonFiniteStateError
+
+    s, seed, duration = mission.scenario, mission.seed, mission.scenario.mission.duration_s
     bar = Progress(round(duration), "sim s", f"{s.name}/{args.strategy}")
     last = [0]
 
@@ -55,7 +70,7 @@ def cmd_run(args) -> int:
         last[0] = int(t)
 
     try:
-        result = Mission(s, args.strategy, seed).run(duration, progress)
+        result = mission.run(duration, progress)
     except NonFiniteStateError as exc:
         return _save_failed(s, args.strategy, seed, out, exc)
     finally:
@@ -65,7 +80,7 @@ def cmd_run(args) -> int:
     if shown:
         print("writing figures and replay ...", file=sys.stderr)
     print(_summary(s.name, args.strategy, seed, result.summary))
-    return _save(result, out, not args.no_figures, not args.no_log)
+    return _save(result, out, not args.no_figures, not args.no_log, workers)
 
 
 def _save_failed(s, strategy: str, seed: int, out: Path, exc) -> int:
@@ -92,16 +107,17 @@ def _save_failed(s, strategy: str, seed: int, out: Path, exc) -> int:
     return 1
 
 
-def _save(result, out: Path, figures: bool, log: bool) -> int:
-    """Write the run directory; if that fails, never lose the finished result: one line
-    naming the path and the OS error, the summary written elsewhere (named) or printed,
-    exit 1."""
+def _save(result, out: Path, figures: bool, log: bool, workers=None) -> int:
+    """Write the run directory (with the started ``workers``, if any); if that fails,
+    never lose the finished result: one line naming the path and the OS error, the
+    summary written elsewhere (named) or printed, exit 1."""
     import json
 
+    from windward.export.run_dir import write_run_dir
     from windward.io import RunDirError, rescue_json, to_jsonable
 
     try:
-        result.save(out, figures=figures, replay=figures, log=log)
+        write_run_dir(result, out, figures=figures, replay=figures, log=log, workers=workers)
     except Exception as exc:  # noqa: BLE001 - whatever broke the save, keep the finished result
         if isinstance(exc, OSError) and exc.strerror:
             reason = f"{exc.strerror} ({exc.filename or out})"

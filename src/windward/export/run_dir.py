@@ -9,9 +9,10 @@ other, so with more than one core available (``os.sched_getaffinity``) they are 
 forked worker processes (each inherits the result and the imported modules, nothing is
 pickled but the file names); on one core, in a pinned benchmark or where ``fork`` is
 missing, they are written one after the other in this process. The files are the same
-either way. ``timings`` collects the wall and CPU seconds of each file
-(``benchmarks/mission.py --outputs`` prints them). A *result* is duck-typed
-(``windward.sim.mission.MissionResult``).
+either way. :class:`OutputWorkers` starts the workers with the mission instead
+(``windward run`` does): they import the libraries and draw Fig. 6 while it runs.
+``timings`` collects the wall and CPU seconds of each file (``benchmarks/mission.py
+--outputs`` prints them). A *result* is duck-typed (``windward.sim.mission.MissionResult``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from pathlib import Path
 
 from windward import io
 
-__all__ = ["write_run_dir", "output_names", "available_cores", "MAX_WORKERS"]
+__all__ = ["write_run_dir", "OutputWorkers", "output_names", "available_cores",
+           "MAX_WORKERS"]
 
 MAX_WORKERS = 4  # more processes than this only pay their start-up (9 outputs, 3 heavy)
 _JOB: dict = {}  # the result and directory a forked worker writes from (set before forking)
@@ -132,6 +134,104 @@ def _parallel(result, d: Path, tasks, workers: int) -> list[tuple[str, float, fl
         _JOB.clear()
 
 
+_EARLY = ("figures/fig6_environment.png",)  # drawn from what a mission knows before it runs
+_CACHED: dict = {}  # in a worker: the last result unpickled, by its payload's identity
+
+
+def _init_worker(cores) -> None:
+    """A worker's start: its cores, the drawing libraries imported, the fonts loaded."""
+    import io as _io
+
+    if cores and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, cores)
+    import windward.export.html  # noqa: F401
+    import windward.export.mcap  # noqa: F401
+    from windward.figures.base import subplots
+
+    fig, ax = subplots(figsize=(1, 1))
+    ax.set_title(r"$\Sigma_D$ 0.5")
+    fig.savefig(_io.BytesIO(), format="png")
+
+
+def _draw_early(name: str, early) -> tuple[bytes, float, float]:
+    """In a worker: the figure ``name`` drawn from ``early`` (no result yet), as bytes."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        _, wall, cpu = _timed(name, dict(_outputs(True, False, False))[name], early, Path(tmp))
+        return (Path(tmp) / name).read_bytes(), wall, cpu
+
+
+def _run_pickled(name: str, token: str, payload: bytes, d: Path) -> tuple[str, float, float]:
+    """In a worker: the task ``name`` on the pickled result (unpickled once per worker)."""
+    import pickle
+
+    if _CACHED.get("token") != token:
+        _CACHED.update(token=token, result=pickle.loads(payload))
+    return _timed(name, dict(_outputs(True, True, True))[name], _CACHED["result"], d)
+
+
+class OutputWorkers:
+    """Processes that write a run directory's outputs, started before its mission runs.
+
+    :meth:`start` forks them when more than one core is available; while the mission
+    runs they import the drawing libraries, load the fonts and draw Fig. 6 (the truth,
+    its cost map and navigation graph: all known before the first step) on the cores
+    the mission leaves idle. :func:`write_run_dir` then hands them the result (pickled:
+    about 1 MB and 10 ms for the paper mission) and they write the other outputs. Close
+    them (or use ``with``) when done.
+    """
+
+    def __init__(self, pool, early: dict):
+        self.pool, self.early = pool, early
+
+    @classmethod
+    def start(cls, mission, workers: int | None = None, cores=None) -> OutputWorkers | None:
+        """Workers for the run directory of ``mission`` (scenario, grid, truth_cost_map,
+        truth_target_edges); None on one core or without ``fork``. ``cores``: the cores
+        they run on (default: inherited)."""
+        from concurrent.futures import ProcessPoolExecutor
+        from types import SimpleNamespace
+
+        n = min(available_cores() if workers is None else workers, MAX_WORKERS)
+        if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+            return None
+        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"),
+                                   initializer=_init_worker, initargs=(cores,))
+        early = SimpleNamespace(scenario=mission.scenario, grid=mission.grid,
+                                truth_cost_map=mission.truth_cost_map,
+                                truth_target_edges=mission.truth_target_edges)
+        return cls(pool, {name: pool.submit(_draw_early, name, early) for name in _EARLY})
+
+    def write(self, result, d: Path, outputs) -> list[tuple[str, float, float]]:
+        """Write ``outputs`` of ``result`` into ``d``; (name, wall s, CPU s) of each."""
+        import pickle
+        import uuid
+
+        (d / "figures").mkdir(exist_ok=True)
+        payload, token = pickle.dumps(result, protocol=5), uuid.uuid4().hex
+        futures = {name: self.pool.submit(_run_pickled, name, token, payload, d)
+                   for name, _ in outputs if name not in self.early}
+        done = {}
+        for name, _ in outputs:
+            if name in self.early:
+                data, wall, cpu = self.early[name].result()
+                io.write_atomic(d / name, data)
+                done[name] = (name, wall, cpu)
+        done.update({name: f.result() for name, f in futures.items()})
+        return [done[name] for name, _ in outputs]
+
+    def close(self) -> None:
+        """Stop the workers (pending tasks cancelled)."""
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> OutputWorkers:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay: bool = True,
                   log: bool = True, workers: int | None = None,
                   timings: dict | None = None) -> Path:
@@ -146,9 +246,10 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
         The run directory (must not exist, or be empty).
     figures, replay, log : bool
         Write ``figures/`` (Figs. 5-10), ``replay.gif``, ``log.mcap`` and ``replay.html``.
-    workers : int, optional
-        Processes writing the outputs; default the available cores (at most
-        :data:`MAX_WORKERS`). 1 writes them in this process.
+    workers : int or OutputWorkers, optional
+        Processes writing the outputs, forked now: default the available cores (at
+        most :data:`MAX_WORKERS`); 1 writes them in this process. Or workers started
+        with the mission (:meth:`OutputWorkers.start`).
     timings : dict, optional
         Filled with ``{file: (wall s, CPU s)}`` in the order written.
 
@@ -158,11 +259,15 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
         If ``directory`` exists and is not empty, or cannot be created.
     """
     outputs = _outputs(figures, replay, log)
-    n = min(available_cores() if workers is None else workers, MAX_WORKERS, len(outputs))
+    started = workers if isinstance(workers, OutputWorkers) else None
+    n = 1 if started else min(available_cores() if workers is None else workers,
+                              MAX_WORKERS, len(outputs))
     forked = n > 1 and "fork" in multiprocessing.get_all_start_methods()
     with io.atomic_run_dir(directory) as tmp:
         done = [_timed(name, write, result, tmp) for name, write in _records(result)]
-        if forked:
+        if started is not None:
+            done += started.write(result, tmp, outputs)
+        elif forked:
             done += _parallel(result, tmp, outputs, n)
         else:
             done += [_timed(name, write, result, tmp) for name, write in outputs]
