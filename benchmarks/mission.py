@@ -11,8 +11,9 @@ baseline is real time itself), the wall time of each planning level from the
 mission's own timers, and the top functions of a cProfile run of the same mission.
 ``--outputs`` also writes the run directory of that mission (the first-use imports of
 matplotlib, pyarrow and foxglove included, as in ``windward run``) and prints its time
-against the simulation and each file's; ``--workers N`` writes it with N processes
-on every core (a user's machine) instead of in the pinned process.
+against the simulation and each file's; ``--workers N`` writes it with N worker
+processes on every core, started with the mission (as ``windward run`` does on a
+user's machine; the mission itself stays on one core).
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ def main() -> None:
                     "against the simulation")
     ap.add_argument("--workers", type=int, default=1,
                     help="with --outputs: processes writing them (default 1: this pinned "
-                    "process; N > 1 unpins them onto every core, as on a user's machine)")
+                    "process; N > 1: N workers on every core, started with the mission as "
+                    "`windward run` does on a machine with cores to spare)")
     ap.add_argument("--profile-duration", type=float, default=60.0,
                     help="simulated seconds of the profiled run (profiling slows it)")
     args = ap.parse_args()
@@ -48,12 +50,17 @@ def main() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
     from windward import load_scenario
-    from windward.sim.mission import run_mission
+    from windward.sim.mission import Mission, run_mission
 
     scenario = load_scenario(args.scenario)
     run_mission(scenario, args.strategy, args.seed, duration=2.0)  # warm up (JIT, imports)
     t0 = time.perf_counter()
-    result = run_mission(scenario, args.strategy, args.seed, duration=args.duration)
+    mission, workers = Mission(scenario, args.strategy, args.seed), None
+    if args.outputs and args.workers > 1:  # as `windward run` does on a machine with cores
+        from windward.export.run_dir import OutputWorkers
+
+        workers = OutputWorkers.start(mission, args.workers, cores=range(os.cpu_count() or 1))
+    result = mission.run(args.duration)
     wall = time.perf_counter() - t0
     s = result.summary
     print(f"{args.scenario}/{args.strategy} seed {args.seed}: {s['sim_time_s']:.0f} s simulated "
@@ -66,7 +73,9 @@ def main() -> None:
           f"fallbacks {s['fallbacks']}")
 
     if args.outputs:
-        _time_outputs(result, wall, args.workers)
+        _time_outputs(result, wall, workers or 1)
+        if workers is not None:
+            workers.close()
 
     prof = cProfile.Profile()
     prof.enable()
@@ -78,24 +87,21 @@ def main() -> None:
     print("\n".join(buf.getvalue().splitlines()[6:26]))
 
 
-def _time_outputs(result, sim_wall: float, workers: int) -> None:
-    """Write the run directory once with ``workers`` processes; print each file's time."""
+def _time_outputs(result, sim_wall: float, workers) -> None:
+    """Write the run directory once (in this process, or by the started ``workers``);
+    print its time against the simulation and each file's."""
     import tempfile
 
     from windward.export.run_dir import write_run_dir
 
-    if workers > 1 and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, range(os.cpu_count() or 1))
     timings: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         w0, c0 = time.perf_counter(), time.process_time()
         write_run_dir(result, os.path.join(tmp, "run"), workers=workers, timings=timings)
         save_s, save_cpu = time.perf_counter() - w0, time.process_time() - c0
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    print(f"  outputs (run directory, {workers} process{'es' if workers > 1 else ''}) "
-          f"{save_s:6.2f} s wall = {save_s / sim_wall:.2f} x the simulation (target < 0.25); "
-          f"this process's CPU {save_cpu:.2f} s")
+    how = "1 process" if workers == 1 else f"{workers.n} workers"
+    print(f"  outputs (run directory, {how}) {save_s:6.2f} s wall = {save_s / sim_wall:.2f} x "
+          f"the simulation (target < 0.25); this process's CPU {save_cpu:.2f} s")
     for name, (w, c) in timings.items():
         print(f"    {name:<32} {w:6.3f} s wall {c:6.3f} s CPU")
 

@@ -3,8 +3,10 @@
 :func:`write_mcap` writes ``log.mcap`` for Foxglove (Foxglove's own schemas,
 simulated time); :func:`write_replay_html` writes ``replay.html``, one
 self-contained page (data and code inline) that plays the mission in any
-browser. Both read a duck-typed ``windward.sim.mission.MissionResult``: this
-package sits at the figures layer and never imports the simulator.
+browser. :mod:`windward.export.run_dir` writes a whole run directory (the records,
+the figures, the GIF and these two) in parallel workers when cores are spare. All
+read a duck-typed ``windward.sim.mission.MissionResult``: this package sits above
+the figures and never imports the simulator.
 """
 
 from windward.export.html import REPLAY_ROOT_ID, write_replay_html

@@ -182,8 +182,8 @@ class OutputWorkers:
     them (or use ``with``) when done.
     """
 
-    def __init__(self, pool, early: dict):
-        self.pool, self.early = pool, early
+    def __init__(self, pool, early: dict, n: int):
+        self.pool, self.early, self.n = pool, early, n  # n: the number of processes
 
     @classmethod
     def start(cls, mission, workers: int | None = None, cores=None) -> OutputWorkers | None:
@@ -201,7 +201,7 @@ class OutputWorkers:
         early = SimpleNamespace(scenario=mission.scenario, grid=mission.grid,
                                 truth_cost_map=mission.truth_cost_map,
                                 truth_target_edges=mission.truth_target_edges)
-        return cls(pool, {name: pool.submit(_draw_early, name, early) for name in _EARLY})
+        return cls(pool, {name: pool.submit(_draw_early, name, early) for name in _EARLY}, n)
 
     def write(self, result, d: Path, outputs) -> list[tuple[str, float, float]]:
         """Write ``outputs`` of ``result`` into ``d``; (name, wall s, CPU s) of each."""

@@ -458,13 +458,14 @@ class MissionResult:
         return cols
 
     def save(self, directory: str | Path, figures: bool = True, replay: bool = True,
-             log: bool = True, workers: int | None = None) -> Path:
+             log: bool = True, workers: int | None = 1) -> Path:
         """Write the run directory (DESIGN.md Outputs) atomically; returns its path.
 
         The records (scenario, summary, time series, events) first, then the figures,
         ``replay.gif`` and, with ``log``, ``log.mcap`` (Foxglove) and ``replay.html``:
-        :func:`windward.export.run_dir.write_run_dir` (``workers`` processes, default
-        one per available core).
+        :func:`windward.export.run_dir.write_run_dir` with ``workers`` forked processes
+        (default 1: in this process, as inside an experiment's worker; None: one per
+        available core).
 
         Raises
         ------
