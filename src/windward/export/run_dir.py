@@ -125,7 +125,8 @@ def _parallel(result, d: Path, tasks, workers: int) -> list[tuple[str, float, fl
 
     (d / "figures").mkdir(exist_ok=True)
     _JOB.update(result=result, dir=d, tasks=dict(tasks))
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                               initializer=_ignore_interrupt)
     try:
         futures = [pool.submit(_run_forked, name) for name, _ in tasks]
         return [f.result() for f in futures]
@@ -138,10 +139,19 @@ _EARLY = ("figures/fig6_environment.png",)  # drawn from what a mission knows be
 _CACHED: dict = {}  # in a worker: the last result unpickled, by its payload's identity
 
 
+def _ignore_interrupt() -> None:
+    """A worker leaves Ctrl-C to its parent, which cancels the pending outputs, waits for
+    the running ones (each under a second) and removes the partial directory."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _init_worker(cores) -> None:
     """A worker's start: its cores, the drawing libraries imported, the fonts loaded."""
     import io as _io
 
+    _ignore_interrupt()
     if cores and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, cores)
     import windward.export.html  # noqa: F401
