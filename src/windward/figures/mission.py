@@ -5,7 +5,8 @@ Fig. 5 (:func:`final_plan_figure`, the last planning step of a vehicle),
 Fig. 6 (the environment with the true edge costs), Fig. 7 (snapshots of
 trajectories, goals and routes over the belief), Fig. 8 (edge cost error per
 routing iteration), Fig. 9 (uncertainty per target over time), Fig. 10
-(vehicle separation). :func:`replay_gif` animates the mission.
+(vehicle separation). :func:`replay_gif` (:mod:`windward.figures.replay`)
+animates the mission.
 A *result* is duck-typed (``windward.sim.mission.MissionResult``: scenario, grid,
 timeseries, events, snapshots, paths, ...): figures sit below the mission and
 never import it.
@@ -17,9 +18,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from matplotlib.collections import LineCollection
 
 from windward.figures.base import colormap, save, subplots, vehicle_colors
 from windward.figures.planning import draw_planning_step
+from windward.figures.replay import replay_gif
 from windward.figures.routing import draw_edge_costs, environment_figure
 from windward.figures.world import (
     LABELLED_TARGETS,
@@ -28,7 +31,6 @@ from windward.figures.world import (
     draw_targets,
     marker_area,
 )
-from windward.io import replacing
 
 if TYPE_CHECKING:
     from windward.sim.mission import MissionResult  # noqa: F401 - for readers only
@@ -40,6 +42,8 @@ __all__ = [
     "snapshots_figure",
     "final_plan_figure",
     "mission_figures",
+    "write_mission_figure",
+    "MISSION_FIGURES",
     "replay_gif",
 ]
 
@@ -73,7 +77,9 @@ def uncertainty_figure(result):
         for j in range(m):
             ax.plot(t, unc[:, j], lw=0.8, color=cmap(j % 20), label=f"{j} {names[j]}")
     else:
-        ax.plot(t, unc, lw=0.3, color="0.6", alpha=0.35)
+        lines = np.stack([np.broadcast_to(t[:, None], unc.shape), unc], axis=-1)
+        ax.add_collection(LineCollection(list(lines.transpose(1, 0, 2)), linewidths=0.3,
+                                         colors="0.6", alpha=0.35))
         ax.plot([], [], lw=0.6, color="0.6", label=f"each of the {m} targets")
         lo, hi = np.percentile(unc, [10, 90], axis=1)
         ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.3, label="10-90 % of targets")
@@ -118,17 +124,18 @@ def separation_figure(result):
     ax.set_ylabel("distance (m)")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7)  # "best": placed off the lines (Line2D, which it sees)
     ax.set_title(f"Fig. 10: vehicle separation ({result.strategy}, seed {result.seed})")
     return fig
 
 
 def _draw_paths(ax, paths: np.ndarray, upto: int | None = None, lw: float = 1.0) -> None:
+    """The executed paths (one line collection) and each vehicle's last position."""
     colors = vehicle_colors(paths.shape[1])
     p = paths[: upto if upto is not None else len(paths)]
-    for i in range(p.shape[1]):
-        ax.plot(p[:, i, 0], p[:, i, 1], color=colors[i], lw=lw, alpha=0.9)
-        ax.plot(p[-1, i, 0], p[-1, i, 1], "o", color=colors[i], mec="k", ms=6, zorder=7)
+    ax.add_collection(LineCollection(list(p.transpose(1, 0, 2)), colors=colors, linewidths=lw,
+                                     alpha=0.9), autolim=False)
+    ax.scatter(p[-1, :, 0], p[-1, :, 1], s=36, color=colors, edgecolors="k", zorder=7)
 
 
 def _draw_goals(ax, scenario, goals) -> None:
@@ -171,10 +178,12 @@ def snapshots_figure(result):
         upto = int(np.searchsorted(path_t, snap.t, side="right"))
         _draw_paths(ax, result.paths, upto=max(upto, 1))
         _draw_goals(ax, scenario, snap.goals)
-        for i, route in enumerate(snap.routes):
-            seq = np.vstack([snap.positions[i][None], pts[route]]) if route else None
-            if seq is not None:
-                ax.plot(seq[:, 0], seq[:, 1], ls=":", color=colors[i], lw=1.5)
+        routes = [(np.vstack([snap.positions[i][None], pts[r]]), colors[i])
+                  for i, r in enumerate(snap.routes) if r]
+        if routes:
+            ax.add_collection(LineCollection([q for q, _ in routes], linestyles=":",
+                                             colors=[c for _, c in routes], linewidths=1.5),
+                              autolim=False)
         y0, y1, z0, z1 = grid.extent
         ax.set_xlim(y0, y1)
         ax.set_ylim(z0, z1)
@@ -237,101 +246,32 @@ def _zoom_on_vehicle(ax, result, vehicle: int, route_pts) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.2, 1.0), fontsize=7)  # off the vehicle
 
 
-def mission_figures(result, directory) -> list[Path]:
-    """Write the paper's Figs. 5-10 for one mission into ``directory``.
+def _environment(result):
+    """Fig. 6 of a run: the truth, its cost map, the navigation graph, the true edge costs."""
+    return environment_figure(result.scenario, result.grid, result.truth_cost_map,
+                              result.truth_target_edges)
+
+
+MISSION_FIGURES = (
+    ("fig5_planning_step.png", final_plan_figure),
+    ("fig6_environment.png", _environment),
+    ("fig7_snapshots.png", snapshots_figure),
+    ("fig8_edge_cost_error.png", edge_cost_error_figure),
+    ("fig9_uncertainty.png", uncertainty_figure),
+    ("fig10_separation.png", separation_figure),
+)  # (file name in figures/, the function drawing it from a result)
+
+
+def write_mission_figure(result, name: str, directory) -> Path:
+    """Draw the figure ``name`` of :data:`MISSION_FIGURES` and write it into ``directory``.
 
     The figures are laid out by constrained layout, which already trims the margins, so
     each is drawn once (no ``bbox_inches="tight"`` pass, which draws it twice)."""
-    d = Path(directory)
-    figures = [
-        (final_plan_figure, "fig5_planning_step.png"),
-        (lambda r: environment_figure(r.scenario, r.grid, r.truth_cost_map,
-                                      r.truth_target_edges), "fig6_environment.png"),
-        (snapshots_figure, "fig7_snapshots.png"),
-        (edge_cost_error_figure, "fig8_edge_cost_error.png"),
-        (uncertainty_figure, "fig9_uncertainty.png"),
-        (separation_figure, "fig10_separation.png"),
-    ]
-    out = []
-    for make, name in figures:
-        fig = make(result)
-        out.append(save(fig, d / name, tight=fig.get_layout_engine() is None))
-    return out
+    make = dict(MISSION_FIGURES)[name]
+    fig = make(result)
+    return save(fig, Path(directory) / name, tight=fig.get_layout_engine() is None)
 
 
-def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) -> Path:
-    """An animation of the mission: vehicles with 10 s trails over the truth cost map,
-    targets coloured by their current uncertainty trace(Sigma_D), current goals circled.
-
-    Rendered from one Agg canvas: the static part (cost map, obstacles, axes, colour bar)
-    is laid out and drawn once, then each frame restores it and draws only the artists
-    that change (trails, vehicles, target colours, goal rings, title); the frames share
-    one palette (that of the first frame plus the target colour scale), so no frame is
-    quantized on its own.
-    """
-    from PIL import Image
-
-    ts = result.timeseries
-    t, pos, unc, goals = ts["t"], ts["positions"], ts["target_uncertainty"], ts["goals"]
-    scenario = result.scenario
-    grid = result.grid
-    frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
-    trail = max(1, int(round(10.0 / max(scenario.mission.record_period_s, 1e-9))))
-    y0, y1, z0, z1 = grid.extent
-    wide = (y1 - y0) > 40  # a large floor gets a larger frame (11 in: 770 px at 70 dpi)
-    fig, ax = subplots(figsize=(11, 6.0) if wide else (7, 3.9))
-    fig.set_dpi(dpi)
-    draw_cost_map(ax, grid, result.truth_cost_map)
-    draw_obstacles(ax, scenario.world.obstacles)
-    tp = np.array([tg.position for tg in scenario.targets])
-    vmax = float(np.percentile(unc, 99)) or 1.0
-    sc = ax.scatter(tp[:, 0], tp[:, 1], c=unc[0], cmap="cool", vmin=0, vmax=vmax, marker="s",
-                    s=marker_area(len(tp), 50), edgecolors="k",
-                    linewidths=0.5 if len(tp) > LABELLED_TARGETS else 1.0, zorder=5)
-    fig.colorbar(sc, ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
-    colors = vehicle_colors(pos.shape[1])
-    lines = [ax.plot([], [], color=c, lw=1.5)[0] for c in colors]
-    dots = [ax.plot([], [], "o", color=c, mec="k", ms=7, zorder=7)[0] for c in colors]
-    rings = ax.scatter([], [], s=marker_area(len(tp), 180), facecolors="none", edgecolors="c",
-                       lw=2 if len(tp) <= LABELLED_TARGETS else 1.5, zorder=6)
-    title = ax.set_title(" ")
-    ax.set_xlim(y0, y1)
-    ax.set_ylim(z0, z1)
-    moving = sorted([*lines, *dots, sc, rings, title], key=lambda a: a.get_zorder())
-    for a in moving:
-        a.set_animated(True)
-    canvas = fig.canvas
-    canvas.draw()  # the layout and the static part, once
-    fig.set_layout_engine("none")
-    background = canvas.copy_from_bbox(fig.bbox)
-
-    def render(k) -> np.ndarray:
-        lo = max(0, k - trail)
-        for i in range(pos.shape[1]):
-            lines[i].set_data(pos[lo : k + 1, i, 0], pos[lo : k + 1, i, 1])
-            dots[i].set_data([pos[k, i, 0]], [pos[k, i, 1]])
-        sc.set_array(unc[k])
-        g = [int(v) for v in goals[k] if v >= 0]
-        rings.set_offsets(tp[g] if g else np.empty((0, 2)))
-        title.set_text(f"{scenario.name} / {result.strategy}: t = {t[k]:5.1f} s, "
-                       f"mean uncertainty {unc[k].mean():.2f}")
-        canvas.restore_region(background)
-        for a in moving:
-            fig.draw_artist(a)
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
-
-    rgb = [render(k) for k in frames]
-    # one palette for all frames: the first frame's colours, the target colour scale and
-    # the vehicles' colours (a strip under the frame that only the palette sees)
-    scale = np.vstack([sc.get_cmap()(np.linspace(0, 1, 64)), np.repeat(colors, 8, axis=0)])
-    scale = np.round(255 * scale[:, :3]).astype(np.uint8)[: rgb[0].shape[1]]
-    atlas = np.concatenate([rgb[0], np.zeros((8, rgb[0].shape[1], 3), np.uint8)])
-    atlas[-8:, : len(scale)] = scale[None]
-    palette = Image.fromarray(atlas).quantize(colors=255, method=Image.Quantize.MEDIANCUT)
-    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)
-              for f in rgb]
-    path = Path(path)
-    with replacing(path) as tmp:  # a killed run leaves no truncated GIF
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                       duration=int(round(1000 / fps)), loop=0)
-    return path
+def mission_figures(result, directory) -> list[Path]:
+    """Write the paper's Figs. 5-10 for one mission into ``directory``."""
+    return [write_mission_figure(result, name, directory) for name, _ in MISSION_FIGURES]

@@ -1,0 +1,286 @@
+"""The run directory of one mission, records first, pictures after, in parallel when it can.
+
+:func:`write_run_dir` builds the directory atomically (:func:`windward.io.atomic_run_dir`):
+first the records a user cannot lose (``scenario.yaml``, ``summary.json``,
+``timeseries.parquet``, ``events.json``), then the outputs drawn from them, one task per
+file: the paper's Figs. 5-10 (:data:`windward.figures.mission.MISSION_FIGURES`),
+``replay.gif``, ``log.mcap`` and ``replay.html``. The outputs are independent of each
+other, so with more than one core available (``os.sched_getaffinity``) they are written by
+forked worker processes (each inherits the result and the imported modules, nothing is
+pickled but the file names); on one core, in a pinned benchmark or where ``fork`` is
+missing, they are written one after the other in this process. The files are the same
+either way. :class:`OutputWorkers` starts the workers with the mission instead
+(``windward run`` does): they import the libraries and draw Fig. 6 while it runs.
+``timings`` collects the wall and CPU seconds of each file (``benchmarks/mission.py
+--outputs`` prints them). A *result* is duck-typed (``windward.sim.mission.MissionResult``).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+from windward import io
+
+__all__ = ["write_run_dir", "OutputWorkers", "output_names", "available_cores",
+           "MAX_WORKERS"]
+
+MAX_WORKERS = 4  # more processes than this only pay their start-up (9 outputs, 3 heavy)
+_JOB: dict = {}  # the result and directory a forked worker writes from (set before forking)
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its affinity where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def _write_figure(name: str) -> Callable:
+    def write(result, d: Path) -> None:
+        from windward.figures import mission as mission_figures
+
+        mission_figures.write_mission_figure(result, name, d / "figures")
+
+    return write
+
+
+def _write_gif(result, d: Path) -> None:
+    from windward.figures import mission as mission_figures
+
+    mission_figures.replay_gif(result, d / "replay.gif")
+
+
+def _write_mcap(result, d: Path) -> None:
+    from windward.export.mcap import write_mcap
+
+    write_mcap(result, d / "log.mcap")
+
+
+def _write_html(result, d: Path) -> None:
+    from windward.export.html import write_replay_html
+
+    write_replay_html(result, d / "replay.html")
+
+
+def _records(result) -> list[tuple[str, Callable]]:
+    return [
+        ("scenario.yaml", lambda r, d: (d / "scenario.yaml").write_text(
+            r.scenario.to_yaml(), encoding="utf-8")),
+        ("summary.json", lambda r, d: io.write_json(d / "summary.json", r.summary)),
+        ("timeseries.parquet", lambda r, d: io.write_parquet(d / "timeseries.parquet",
+                                                             r.timeseries_columns())),
+        ("events.json", lambda r, d: io.write_json(d / "events.json",
+                                                   [asdict(e) for e in r.events])),
+    ]
+
+
+def _outputs(figures: bool, replay: bool, log: bool) -> list[tuple[str, Callable]]:
+    """The output tasks, the costliest first (so that parallel workers finish together)."""
+    from windward.figures.mission import MISSION_FIGURES
+
+    tasks = []
+    if replay:
+        tasks.append(("replay.gif", _write_gif))
+    if figures:
+        costly = ("fig7_snapshots.png", "fig6_environment.png", "fig5_planning_step.png")
+        names = [*costly, *(n for n, _ in MISSION_FIGURES if n not in costly)]
+        tasks += [(f"figures/{n}", _write_figure(n)) for n in names]
+    if log:
+        tasks[1:1] = [("log.mcap", _write_mcap)]
+        tasks.append(("replay.html", _write_html))
+    return tasks
+
+
+def output_names(figures: bool = True, replay: bool = True, log: bool = True) -> list[str]:
+    """The files :func:`write_run_dir` writes, records first (paths in the directory)."""
+    return [n for n, _ in _records(None) + _outputs(figures, replay, log)]
+
+
+def _timed(name: str, write: Callable, result, d: Path) -> tuple[str, float, float]:
+    w0, c0 = time.perf_counter(), time.process_time()
+    write(result, d)
+    return name, time.perf_counter() - w0, time.process_time() - c0
+
+
+def _run_forked(name: str) -> tuple[str, float, float]:
+    """In a forked worker: the task ``name`` on the result of :data:`_JOB`."""
+    return _timed(name, _JOB["tasks"][name], _JOB["result"], _JOB["dir"])
+
+
+def _parallel(result, d: Path, tasks, workers: int) -> list[tuple[str, float, float]]:
+    from concurrent.futures import ProcessPoolExecutor
+
+    # import the drawing libraries once here, so that every worker inherits them
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+
+    import windward.export.html  # noqa: F401
+    import windward.export.mcap  # noqa: F401
+    import windward.figures.mission  # noqa: F401
+
+    (d / "figures").mkdir(exist_ok=True)
+    _JOB.update(result=result, dir=d, tasks=dict(tasks))
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                               initializer=_ignore_interrupt)
+    try:
+        futures = [pool.submit(_run_forked, name) for name, _ in tasks]
+        return [f.result() for f in futures]
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        _JOB.clear()
+
+
+_EARLY = ("figures/fig6_environment.png",)  # drawn from what a mission knows before it runs
+_CACHED: dict = {}  # in a worker: the last result unpickled, by its payload's identity
+
+
+def _ignore_interrupt() -> None:
+    """A worker leaves Ctrl-C to its parent, which cancels the pending outputs, waits for
+    the running ones (each under a second) and removes the partial directory."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _init_worker(cores) -> None:
+    """A worker's start: its cores, the drawing libraries imported, the fonts loaded."""
+    import io as _io
+
+    _ignore_interrupt()
+    if cores and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, cores)
+    import windward.export.html  # noqa: F401
+    import windward.export.mcap  # noqa: F401
+    from windward.figures.base import subplots
+
+    fig, ax = subplots(figsize=(1, 1))
+    ax.set_title(r"$\Sigma_D$ 0.5")
+    fig.savefig(_io.BytesIO(), format="png")
+
+
+def _draw_early(name: str, early) -> tuple[bytes, float, float]:
+    """In a worker: the figure ``name`` drawn from ``early`` (no result yet), as bytes."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        _, wall, cpu = _timed(name, dict(_outputs(True, False, False))[name], early, Path(tmp))
+        return (Path(tmp) / name).read_bytes(), wall, cpu
+
+
+def _run_pickled(name: str, token: str, payload: bytes, d: Path) -> tuple[str, float, float]:
+    """In a worker: the task ``name`` on the pickled result (unpickled once per worker)."""
+    import pickle
+
+    if _CACHED.get("token") != token:
+        _CACHED.update(token=token, result=pickle.loads(payload))
+    return _timed(name, dict(_outputs(True, True, True))[name], _CACHED["result"], d)
+
+
+class OutputWorkers:
+    """Processes that write a run directory's outputs, started before its mission runs.
+
+    :meth:`start` forks them when more than one core is available; while the mission
+    runs they import the drawing libraries, load the fonts and draw Fig. 6 (the truth,
+    its cost map and navigation graph: all known before the first step) on the cores
+    the mission leaves idle. :func:`write_run_dir` then hands them the result (pickled:
+    about 1 MB and 10 ms for the paper mission) and they write the other outputs. Close
+    them (or use ``with``) when done.
+    """
+
+    def __init__(self, pool, early: dict, n: int):
+        self.pool, self.early, self.n = pool, early, n  # n: the number of processes
+
+    @classmethod
+    def start(cls, mission, workers: int | None = None, cores=None) -> OutputWorkers | None:
+        """Workers for the run directory of ``mission`` (scenario, grid, truth_cost_map,
+        truth_target_edges); None on one core or without ``fork``. ``cores``: the cores
+        they run on (default: inherited)."""
+        from concurrent.futures import ProcessPoolExecutor
+        from types import SimpleNamespace
+
+        n = min(available_cores() if workers is None else workers, MAX_WORKERS)
+        if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+            return None
+        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"),
+                                   initializer=_init_worker, initargs=(cores,))
+        early = SimpleNamespace(scenario=mission.scenario, grid=mission.grid,
+                                truth_cost_map=mission.truth_cost_map,
+                                truth_target_edges=mission.truth_target_edges)
+        return cls(pool, {name: pool.submit(_draw_early, name, early) for name in _EARLY}, n)
+
+    def write(self, result, d: Path, outputs) -> list[tuple[str, float, float]]:
+        """Write ``outputs`` of ``result`` into ``d``; (name, wall s, CPU s) of each."""
+        import pickle
+        import uuid
+
+        (d / "figures").mkdir(exist_ok=True)
+        payload, token = pickle.dumps(result, protocol=5), uuid.uuid4().hex
+        futures = {name: self.pool.submit(_run_pickled, name, token, payload, d)
+                   for name, _ in outputs if name not in self.early}
+        done = {}
+        for name, _ in outputs:
+            if name in self.early:
+                data, wall, cpu = self.early[name].result()
+                io.write_atomic(d / name, data)
+                done[name] = (name, wall, cpu)
+        done.update({name: f.result() for name, f in futures.items()})
+        return [done[name] for name, _ in outputs]
+
+    def close(self) -> None:
+        """Stop the workers (pending tasks cancelled)."""
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> OutputWorkers:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay: bool = True,
+                  log: bool = True, workers: int | None = None,
+                  timings: dict | None = None) -> Path:
+    """Write the run directory of ``result`` atomically; returns its path.
+
+    Parameters
+    ----------
+    result : windward.sim.mission.MissionResult
+        Duck-typed: scenario, summary, events, timeseries_columns(), and what the
+        figures and exporters read.
+    directory : str or Path
+        The run directory (must not exist, or be empty).
+    figures, replay, log : bool
+        Write ``figures/`` (Figs. 5-10), ``replay.gif``, ``log.mcap`` and ``replay.html``.
+    workers : int or OutputWorkers, optional
+        Processes writing the outputs, forked now: default the available cores (at
+        most :data:`MAX_WORKERS`); 1 writes them in this process. Or workers started
+        with the mission (:meth:`OutputWorkers.start`).
+    timings : dict, optional
+        Filled with ``{file: (wall s, CPU s)}`` in the order written.
+
+    Raises
+    ------
+    windward.io.RunDirError
+        If ``directory`` exists and is not empty, or cannot be created.
+    """
+    outputs = _outputs(figures, replay, log)
+    started = workers if isinstance(workers, OutputWorkers) else None
+    n = 1 if started else min(available_cores() if workers is None else workers,
+                              MAX_WORKERS, len(outputs))
+    forked = n > 1 and "fork" in multiprocessing.get_all_start_methods()
+    with io.atomic_run_dir(directory) as tmp:
+        done = [_timed(name, write, result, tmp) for name, write in _records(result)]
+        if started is not None:
+            done += started.write(result, tmp, outputs)
+        elif forked:
+            done += _parallel(result, tmp, outputs, n)
+        else:
+            done += [_timed(name, write, result, tmp) for name, write in outputs]
+    if timings is not None:
+        timings.update({name: (wall, cpu) for name, wall, cpu in done})
+    return Path(directory)

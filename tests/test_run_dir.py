@@ -1,0 +1,111 @@
+"""The run directory's writers: Parquet columns, the order and content of the outputs.
+
+``arrow_column`` (the pandas-free Parquet column) is checked against
+``pyarrow.array`` itself on every dtype a time series holds and a few it does not.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+from windward.io import arrow_column
+
+
+@pytest.mark.parametrize("values", [
+    np.linspace(-1.0, 1.0, 9),
+    np.array([0.5, np.nan, np.inf, -np.inf, -0.0]),
+    np.arange(9, dtype=np.int64) - 4,
+    np.arange(9, dtype=np.int32),
+    np.arange(9, dtype=np.uint8),
+    np.ones(9, dtype=np.float32),
+    np.arange(18.0)[::2],  # a strided view (a column of a 2-D record)
+    np.array([True, False, True]),
+    np.array([], dtype=float),
+])
+def test_arrow_column_is_pyarrow_array(values):
+    got, want = arrow_column(values), pa.array(values)
+    assert got.type == want.type and len(got) == len(want)
+    assert got.null_count == want.null_count == 0  # NaN stays a value, as pyarrow keeps it
+    np.testing.assert_array_equal(got.to_numpy(zero_copy_only=False),
+                                  want.to_numpy(zero_copy_only=False))
+
+
+@pytest.fixture(scope="module")
+def result():
+    from windward import load_scenario
+    from windward.sim.mission import run_mission
+
+    s = load_scenario("paper", ["mission.record_period_s=0.5"])
+    return run_mission(s, "adaptive", seed=0, duration=6.0)
+
+
+def _files(root):
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def serial(result, tmp_path_factory):
+    """(files, timings) of the run directory written in this process."""
+    from windward.export.run_dir import write_run_dir
+
+    timings: dict = {}
+    out = write_run_dir(result, tmp_path_factory.mktemp("serial") / "one", workers=1,
+                        timings=timings)
+    return _files(out), timings
+
+
+def test_forked_workers_write_the_same_files_as_one_process(result, serial, tmp_path):
+    """Byte for byte: the records, every figure, the GIF, the log and the page (the workers
+    draw from the inherited result exactly what this process draws); the files are those
+    output_names lists, records first, and the timings name each of them."""
+    from windward.export.run_dir import output_names, write_run_dir
+
+    one, timings = serial
+    three = _files(write_run_dir(result, tmp_path / "three", workers=3))
+    names = output_names()
+    assert sorted(one) == sorted(names) == sorted(three)
+    assert list(timings) == names
+    assert names[:4] == ["scenario.yaml", "summary.json", "timeseries.parquet", "events.json"]
+    for name in names:
+        assert one[name] == three[name], name
+    assert {n for n in names if n.startswith("figures/")} == {
+        f"figures/{n}" for n in ("fig5_planning_step.png", "fig6_environment.png",
+                                 "fig7_snapshots.png", "fig8_edge_cost_error.png",
+                                 "fig9_uncertainty.png", "fig10_separation.png")}
+
+
+def test_a_failing_worker_leaves_no_run_directory(result, tmp_path, monkeypatch):
+    """An output that raises in a forked worker raises here, and the half-written
+    directory is removed (the CLI then keeps the summary elsewhere)."""
+    from windward.export import run_dir
+    from windward.figures import mission as mission_figures
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("planted figure failure")
+
+    monkeypatch.setattr(mission_figures, "separation_figure", broken)
+    monkeypatch.setattr(mission_figures, "MISSION_FIGURES", tuple(
+        (n, broken if n == "fig10_separation.png" else f)
+        for n, f in mission_figures.MISSION_FIGURES))
+    with pytest.raises(RuntimeError, match="planted figure failure"):
+        run_dir.write_run_dir(result, tmp_path / "run", workers=2)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_workers_started_with_the_mission_write_the_same_files(result, serial, tmp_path):
+    """Workers forked before the mission (Fig. 6 drawn from the mission, the rest from
+    the pickled result) write byte for byte what one process writes."""
+    from windward import load_scenario
+    from windward.export.run_dir import OutputWorkers, write_run_dir
+    from windward.sim.mission import Mission
+
+    mission = Mission(load_scenario("paper", ["mission.record_period_s=0.5"]), "adaptive", 0)
+    with OutputWorkers.start(mission, workers=2) as workers:
+        started = _files(write_run_dir(result, tmp_path / "started", workers=workers))
+    one = serial[0]
+    assert sorted(started) == sorted(one)
+    for name in one:
+        assert started[name] == one[name], name
