@@ -325,7 +325,9 @@ def test_collides_equals_validity_checker(tmp_path):
 # --------------------------------------------------------------------------- the executor
 
 
-def _flight(backend, overrides, n_steps, stepwise=False):
+def _fleet_with_goals(backend, overrides=()):
+    """The paper fleet (small CL-RRT budget) with goals for all but its last vehicle (which
+    keeps hovering, no plan): fleet, state, belief and the truth and plan generators."""
     s = load_scenario("paper", ["planning.clrrt.expansions=40", "planning.clrrt.batch_size=20",
                                 *overrides])
     g = world_grid(s.world)
@@ -334,8 +336,13 @@ def _flight(backend, overrides, n_steps, stepwise=False):
     belief = build_belief(s)
     rt, rp = (mission_rngs(3)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
-    for i in range(fs.n - 1):  # the last vehicle keeps hovering (no plan)
+    for i in range(fs.n - 1):
         fleet.set_goal(fs, i, s.targets[i + 3].position, belief)
+    return fleet, fs, belief, rt, rp
+
+
+def _flight(backend, overrides, n_steps, stepwise=False):
+    fleet, fs, belief, rt, rp = _fleet_with_goals(backend, overrides)
     if stepwise:
         for _ in range(n_steps):
             fleet.step(fs, belief, rt, rp)
@@ -484,16 +491,7 @@ def test_boxes_far_apart_means_every_pair_of_points_is_farther():
 def test_fleet_trace_holds_the_positions_of_every_step():
     """advance's trace equals the positions after each single step, on both backends."""
     for backend in ("numba", "numpy"):
-        s = load_scenario("paper", ["planning.clrrt.expansions=40",
-                                    "planning.clrrt.batch_size=20"])
-        g = world_grid(s.world)
-        fleet = build_fleet(s, field_from_config(s.field), g,
-                            ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m), backend)
-        belief = build_belief(s)
-        rt, rp = (mission_rngs(3)[k] for k in ("truth", "plan"))
-        fs = fleet.init_state(np.asarray(s.team.starts))
-        for i in range(fs.n - 1):  # as _flight
-            fleet.set_goal(fs, i, s.targets[i + 3].position, belief)
+        fleet, fs, belief, rt, rp = _fleet_with_goals(backend)
         trace = np.full((60, fs.n, 2), np.nan)
         fleet.advance(fs, belief, rt, rp, 60, trace=trace)
         for j in (0, 17, 49, 59):
