@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 
 from windward.geometry import Grid
 from windward.routing.costs import check_maps, grid_edges, shortest_costs, weighted_graph
+from windward.routing.incremental import EdgeCostCache
 
 __all__ = ["NavigationGraph"]
 
@@ -120,6 +121,7 @@ class NavigationGraph:
         self.edge_mask[rows, self.neighbors.ravel()] = True
         self._free_centres = grid.centers()[self.free]
         self._free_flat = np.flatnonzero(self.free.ravel())
+        self._cache = EdgeCostCache(self.free, grid.cell_size, self.beta)
 
     @classmethod
     def from_scenario(cls, scenario) -> NavigationGraph:
@@ -167,15 +169,21 @@ class NavigationGraph:
 
     # ------------------------------------------------------------------ weights
 
+    def _checked_map(self, cost_map) -> np.ndarray:
+        mp, _ = check_maps(cost_map, self.free, self.grid.cell_size, self.beta)
+        if mp.shape != self.grid.shape:
+            raise ValueError(f"cost_map shape {mp.shape} must equal the grid's {self.grid.shape}")
+        return mp
+
     def vertex_costs(self, cost_map, vehicle_positions) -> np.ndarray:
         """Traversal cost from every vertex to every target, (m + n, m).
 
         Row i < m is target i, row m + v is vehicle v. One multi-source Dijkstra
-        from the m target cells (symmetric step cost). ``inf`` = unreachable.
+        from the m target cells over the whole grid (symmetric step cost). ``inf`` =
+        unreachable. The routing events need only the edges' entries: :meth:`edge_costs`
+        gives those, the same bits, searching far less.
         """
-        mp, _ = check_maps(cost_map, self.free, self.grid.cell_size, self.beta)
-        if mp.shape != self.grid.shape:
-            raise ValueError(f"cost_map shape {mp.shape} must equal the grid's {self.grid.shape}")
+        mp = self._checked_map(cost_map)
         veh = self.vehicle_cells(vehicle_positions) if len(vehicle_positions) else np.zeros(0, int)
         graph = weighted_graph(mp.ravel(), self._edges, self.beta, mp.size)
         # always search from the target cells (so every caller sees the same round-off);
@@ -183,11 +191,47 @@ class NavigationGraph:
         src = np.concatenate([self._target_flat, veh])
         return shortest_costs(graph, self._target_flat, src, from_smaller=False).T
 
+    def edge_costs(self, cost_map, vehicle_positions, extra_edges=()) -> np.ndarray:
+        """:meth:`vertex_costs` on the entries the adjacency reads, NaN elsewhere, (m + n, m).
+
+        The entries: target i -> its k nearest targets, vehicle v -> its k nearest targets
+        (:meth:`vehicle_neighbors`) and the ``extra_edges`` (i, j) (vertex i -> target j).
+        Each is the cost from target j's cell by a search that stops once its entries are
+        settled, redone only where the cost map changed since the last call
+        (:class:`~windward.routing.incremental.EdgeCostCache`): the very bits of
+        :meth:`vertex_costs`.
+        """
+        mp = self._checked_map(cost_map)
+        p = self._positions(vehicle_positions) if len(vehicle_positions) else np.zeros((0, 2))
+        n, m = len(p), self.m
+        veh = self.vehicle_cells(p) if n else np.zeros(0, np.intp)
+        rows = [np.repeat(np.arange(m), self.neighbors.shape[1])]
+        cols = [self.neighbors.ravel()]
+        if n:
+            vn = self.vehicle_neighbors(p)
+            rows.append(np.repeat(np.arange(m, m + n), vn.shape[1]))
+            cols.append(vn.ravel())
+        extra = np.asarray(list(extra_edges), dtype=np.intp).reshape(-1, 2)
+        if len(extra) and (np.any(extra < 0) or np.any(extra[:, 0] >= m + n)
+                           or np.any(extra[:, 1] >= m)):
+            raise ValueError("extra edges must go from a vertex to a target")
+        rows.append(extra[:, 0])
+        cols.append(extra[:, 1])
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        order = np.argsort(c, kind="stable")
+        r, c = r[order], c[order]
+        cells = np.concatenate([self._target_flat, veh])[r]
+        split = np.searchsorted(c, np.arange(1, m))
+        dists = self._cache.distances(mp.ravel(), self._target_flat, np.split(cells, split))
+        costs = np.full((m + n, m), np.nan)
+        costs[r, c] = np.concatenate(dists)
+        return costs
+
     def target_adjacency(self, cost_map) -> np.ndarray:
         """Target-only edge weights (m, m): traversal cost on the k-NN edges, inf elsewhere
         (including the diagonal). The cheap input of the edge cost error (Fig. 8,
         :func:`windward.sim.metrics.edge_cost_error`)."""
-        costs = self.vertex_costs(cost_map, np.zeros((0, 2)))
+        costs = self.edge_costs(cost_map, np.zeros((0, 2)))
         return np.where(self.edge_mask, costs[: self.m], np.inf)
 
     def adjacency_from_costs(
@@ -198,7 +242,8 @@ class NavigationGraph:
         Parameters
         ----------
         costs : (m + n, m)
-            Output of :meth:`vertex_costs` for the same vehicle positions.
+            Output of :meth:`edge_costs` (or :meth:`vertex_costs`) for the same vehicle
+            positions (and extra edges).
         vehicle_positions : (n, 2)
             Vehicle positions (m), for their k nearest targets.
         vertex_weights : (m,)
@@ -255,5 +300,5 @@ class NavigationGraph:
         (m + n, m + n) ndarray
             inf = no edge (see :meth:`adjacency_from_costs`).
         """
-        costs = self.vertex_costs(cost_map, vehicle_positions)
+        costs = self.edge_costs(cost_map, vehicle_positions)
         return self.adjacency_from_costs(costs, vehicle_positions, vertex_weights)

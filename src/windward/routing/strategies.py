@@ -365,7 +365,7 @@ class _RoutedStrategy(_Strategy):
 
     def _plan(self, positions, goals, weights, cost_map) -> tuple[RoutePlan, np.ndarray]:
         g = self.graph
-        costs = g.vertex_costs(cost_map, positions)
+        costs = g.edge_costs(cost_map, positions)
         A = g.adjacency_from_costs(costs, positions, weights)
         starts = list(range(self.m, self.m + self.n))
         try:
@@ -374,7 +374,9 @@ class _RoutedStrategy(_Strategy):
             # the k-NN graph has no vertex-disjoint system to these goals (a goal with
             # few in-edges, vehicles sharing their nearest targets): add direct edges
             # from every start to every goal, which always admit one
-            extra = [(s, goal) for s in starts for goal in goals if np.isfinite(costs[s, goal])]
+            pairs = [(s, goal) for s in starts for goal in goals]
+            costs = g.edge_costs(cost_map, positions, extra_edges=pairs)
+            extra = [(s, goal) for s, goal in pairs if np.isfinite(costs[s, goal])]
             log.info("routing: %s; adding direct start -> goal edges", exc)
             A = g.adjacency_from_costs(costs, positions, weights, extra_edges=extra)
             return self._solve(A, starts, goals), A
