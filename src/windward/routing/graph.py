@@ -218,13 +218,9 @@ class NavigationGraph:
         rows.append(extra[:, 0])
         cols.append(extra[:, 1])
         r, c = np.concatenate(rows), np.concatenate(cols)
-        order = np.argsort(c, kind="stable")
-        r, c = r[order], c[order]
-        cells = np.concatenate([self._target_flat, veh])[r]
-        split = np.searchsorted(c, np.arange(1, m))
-        dists = self._cache.distances(mp.ravel(), self._target_flat, np.split(cells, split))
+        cells = np.concatenate([self._target_flat, veh])
         costs = np.full((m + n, m), np.nan)
-        costs[r, c] = np.concatenate(dists)
+        costs[r, c] = self._cache.costs(mp.ravel(), self._target_flat[c], cells[r])
         return costs
 
     def target_adjacency(self, cost_map) -> np.ndarray:

@@ -1,24 +1,22 @@
-"""Exact edge costs at routing events: bounded searches, recomputed only where the map changed.
+"""Exact edge costs at routing events: short searches, redone only where the map changed.
 
 The navigation graph needs the traversal cost (:mod:`windward.routing.costs`) of its k-NN
 edges only, and a vehicle's edges only to its k nearest targets: short searches, not m
-full Dijkstras over the floor. :class:`EdgeCostCache` runs one Dijkstra per source cell
-that stops once its query cells are settled (plus a margin, so a vehicle's next cell is
-often inside already), keeps the settled ball (distances and shortest-path tree), and at
-the next event reuses a source's costs when they provably did not change:
+full Dijkstras over the floor. :class:`EdgeCostCache` answers a list of (source cell,
+query cell) pairs with one A* per pair (an octile lower bound), or one Dijkstra for a
+source with many pairs, and keeps the answers. At the next call it keeps an answer d when
+no changed cell c can touch it: every path through c costs at least
+``(octile(s, c) + octile(c, q)) (1 + beta min(cost))`` (a step costs at least its length
+times that factor), on the old map as on the new one, so when that bound exceeds d the
+old shortest path avoided c and no path through c undercuts it. The belief's mean moves
+only where a vehicle observed, so most edges are kept; the ones the vehicles fly along
+are searched again (exactly: "an edge keeps its cost only if no path got cheaper").
 
-* the cost map changed only in some cells C (the belief's mean moves only where a vehicle
-  observed); an edge's weight changes only if an end lies in C;
-* a query's stored shortest path avoids C, so its cost is unchanged and still an upper
-  bound; any other path that touches C first enters it at some c from an unchanged cell u,
-  and costs at least ``lb(u) + w(u, c) + h(c, q)`` (``lb`` = the stored distance, or the
-  search's frontier key for a cell beyond the ball; ``h`` = the octile length, since a step
-  costs at least its length); if no such bound undercuts the stored cost, it is the cost.
-
-Distances are float sums in path order from the source, exactly as
+Distances are float sums in path order from the source, as
 ``scipy.sparse.csgraph.dijkstra`` forms them (``d[u] + w``, weights as
-:func:`~windward.routing.costs.weighted_graph` forms them), so the results are the very
-bits of the full search: ``tests/test_routing_incremental.py`` checks that against
+:func:`~windward.routing.costs.weighted_graph` forms them), and the A* reopens cells and
+stops only with a slack no rounding bridges, so results are the very bits of the full
+search: ``tests/test_routing_incremental.py`` checks that against
 :meth:`~windward.routing.graph.NavigationGraph.vertex_costs` on random belief changes.
 """
 
@@ -31,16 +29,13 @@ import numpy as np
 
 from windward.routing.costs import grid_edges
 
-__all__ = ["EdgeCostCache", "bounded_dijkstra", "still_exact"]
+__all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed"]
 
 # float64 C-contiguous arrays, int64 indices; fastmath off so the arithmetic is numpy's
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
-# a bound undercuts a stored cost only by more than this relative slack: a float path sum
-# of K steps is at least (1 - K eps) times its real value, K <= 1e6 cells here
-_SLACK = 1.0 - 1e-9
-
-
+# Relative slack of every bound below: a float path sum of K steps is at least
+# (1 - K eps) times its real value, 1e-9 covers K up to ~1e6 steps.
 @_jit
 def _push(keys, cells, size, key, cell):
     i = size
@@ -79,45 +74,50 @@ def _pop(keys, cells, size):
 
 
 @_jit
-def bounded_dijkstra(indptr, nbr, length, cost, beta, source, queries, rel, extra,
-                     dist, pred, done, isq, touched, heap_k, heap_c):
-    """Dijkstra from ``source`` until every query cell is settled, then on to
-    ``d_last (1 + rel) + extra`` (cost units, ~m).
+def _octile(a, b, nz, step, diag):
+    """Length (m) of the shortest 8-connected path between flat cells a and b, no obstacle."""
+    dy = abs(a // nz - b // nz)
+    dz = abs(a % nz - b % nz)
+    lo = min(dy, dz)
+    return step * (max(dy, dz) - lo) + diag * lo
 
-    Scratch ``dist`` (inf), ``pred``, ``done`` / ``isq`` (False), ``touched`` (N) and the heap
-    (len(nbr) + 1) are left as found. Returns the settled cells sorted, their distances and
-    predecessor cells (-1 at the source), and the frontier key: every unsettled cell's
-    distance is at least it (inf when the source's whole component is settled).
+
+@_jit
+def _reset(touched, n_touched, dist, done):
+    for i in range(n_touched):
+        c = touched[i]
+        dist[c] = np.inf
+        done[c] = False
+
+
+@_jit
+def dijkstra_to(indptr, nbr, length, cost, beta, source, queries, out,
+                dist, done, isq, touched, heap_k, heap_c):
+    """Costs ``out`` from ``source`` to the ``queries`` (inf: unreachable) by a Dijkstra
+    that stops once all are settled.
+
+    Scratch ``dist`` (inf), ``done`` / ``isq`` (False), ``touched`` (N) and the heap
+    (len(nbr) + 1) are left as found.
     """
     need = 0
     for q in queries:
         if not isq[q]:
             isq[q] = True
             need += 1
-    n_touched = 0
     dist[source] = 0.0
-    pred[source] = -1
-    touched[n_touched] = source
-    n_touched += 1
+    touched[0] = source
+    n_touched = 1
     size = _push(heap_k, heap_c, 0, 0.0, source)
-    limit = np.inf
     half = beta * 0.5
-    n_done = 0
-    while size > 0:
+    while size > 0 and need > 0:
         d = heap_k[0]
         u = heap_c[0]
-        if done[u] or d > dist[u]:
-            size = _pop(heap_k, heap_c, size)
-            continue
-        if d > limit:
-            break
         size = _pop(heap_k, heap_c, size)
+        if done[u] or d > dist[u]:
+            continue
         done[u] = True
-        n_done += 1
         if isq[u]:
             need -= 1
-        if need == 0 and limit == np.inf:
-            limit = d * (1.0 + rel) + extra
         cu = cost[u]
         for e in range(indptr[u], indptr[u + 1]):
             v = nbr[e]
@@ -130,112 +130,105 @@ def bounded_dijkstra(indptr, nbr, length, cost, beta, source, queries, rel, extr
                     touched[n_touched] = v
                     n_touched += 1
                 dist[v] = nd
-                pred[v] = u
                 size = _push(heap_k, heap_c, size, nd, v)
-    frontier = heap_k[0] if size > 0 else np.inf
-    out_c = np.empty(n_done, np.int64)
-    k = 0
-    for i in range(n_touched):
-        c = touched[i]
-        if done[c]:
-            out_c[k] = c
-            k += 1
-    out_c.sort()
-    out_d = np.empty(n_done)
-    out_p = np.empty(n_done, np.int64)
-    for i in range(n_done):
-        out_d[i] = dist[out_c[i]]
-        out_p[i] = pred[out_c[i]]
-    for i in range(n_touched):
-        c = touched[i]
-        dist[c] = np.inf
-        done[c] = False
+    for k in range(len(queries)):
+        out[k] = dist[queries[k]] if done[queries[k]] else np.inf
     for q in queries:
         isq[q] = False
-    return out_c, out_d, out_p, frontier
+    _reset(touched, n_touched, dist, done)
 
 
 @_jit
-def _find(cells, c):
-    """Index of ``c`` in the sorted ``cells``, or -1."""
-    i = np.searchsorted(cells, c)
-    if i < len(cells) and cells[i] == c:
-        return i
-    return -1
+def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
+          dist, done, touched, heap_k, heap_c):
+    """Cost from ``source`` to ``target`` (inf: unreachable): A* with the lower bound
+    ``octile * lo`` (``lo = 1 + beta min(cost)``, every step costs at least its length
+    times lo), exact to the bit.
 
-
-@_jit
-def _octile(a, b, nz, step, diag):
-    """Lower bound (m) of an 8-connected path's length between flat cells a and b."""
-    dy = abs(a // nz - b // nz)
-    dz = abs(a % nz - b % nz)
-    lo = min(dy, dz)
-    return step * (max(dy, dz) - lo) + diag * lo
-
-
-@_jit
-def _stored_costs(cells, dists, preds, frontier, version, source, queries, stamp, out):
-    """Stored costs of the queries whose shortest paths avoid the cells changed since
-    ``version``; returns their largest finite cost, or -1 when one must be searched anew."""
-    if stamp[source] > version:
-        return -1.0
-    worst = 0.0
-    for k in range(len(queries)):
-        i = _find(cells, queries[k])
-        if i < 0:
-            if frontier == np.inf:  # not in the source's component: unreachable for ever
-                out[k] = np.inf
-                continue
-            return -1.0
-        out[k] = dists[i]
-        worst = max(worst, dists[i])
-        while i >= 0:  # the stored path, back to the source
-            if stamp[cells[i]] > version:
-                return -1.0
-            p = preds[i]
-            i = _find(cells, p) if p >= 0 else -1
-    return worst
-
-
-@_jit
-def still_exact(cells, dists, preds, frontier, version, source, queries, stamp, recent,
-                cost, beta, indptr, nbr, length, nz, step, out):
-    """True if a stored search (:func:`bounded_dijkstra` at ``version``) still gives the
-    exact costs of ``queries`` on ``cost``; then ``out`` holds them.
-
-    ``stamp[c]`` is the version at which cell c last changed; ``recent`` lists every cell
-    that changed since ``version`` (and maybe more). See the module docstring for the bound.
+    A cell improved after its expansion is opened again, and the search ends only when no
+    open key is within a relative 1e-9 of the target's cost, which float rounding of the
+    keys cannot bridge: the result is the least path-order float sum over all paths, the
+    value a Dijkstra computes. Scratch as :func:`dijkstra_to`.
     """
-    worst = _stored_costs(cells, dists, preds, frontier, version, source, queries, stamp,
-                          out)
-    if worst < 0.0:
-        return False
     diag = step * math.sqrt(2.0)
     half = beta * 0.5
-    for c in recent:
-        if stamp[c] <= version:
+    dist[source] = 0.0
+    touched[0] = source
+    n_touched = 1
+    size = _push(heap_k, heap_c, 0, _octile(source, target, nz, step, diag) * lo, source)
+    stop = np.inf
+    while size > 0:
+        key = heap_k[0]
+        u = heap_c[0]
+        if key > stop:
+            break
+        size = _pop(heap_k, heap_c, size)
+        d = dist[u]
+        if done[u] or key > d + _octile(u, target, nz, step, diag) * lo:
+            continue  # stale entry
+        done[u] = True
+        if u == target:
+            stop = d * (1.0 + 1e-9)
+        cu = cost[u]
+        for e in range(indptr[u], indptr[u + 1]):
+            v = nbr[e]
+            nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+            if nd < dist[v]:
+                if dist[v] == np.inf:
+                    touched[n_touched] = v
+                    n_touched += 1
+                if size == len(heap_k):  # cells opened again too often: let Dijkstra do it
+                    _reset(touched, n_touched, dist, done)
+                    return np.nan
+                dist[v] = nd
+                done[v] = False
+                size = _push(heap_k, heap_c, size,
+                             nd + _octile(v, target, nz, step, diag) * lo, v)
+    out = dist[target]
+    _reset(touched, n_touched, dist, done)
+    return out
+
+
+@_jit
+def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz, step,
+                out, dist, done, isq, touched, heap_k, heap_c):
+    """Costs of the pairs ``(src[k], dst[k])``, grouped by source (group g =
+    ``starts[g]:starts[g + 1]``): one :func:`dijkstra_to` for a group of at least ``many``
+    pairs, one :func:`astar` per pair otherwise."""
+    for g in range(len(starts) - 1):
+        a, b = starts[g], starts[g + 1]
+        if b - a >= many:
+            dijkstra_to(indptr, nbr, length, cost, beta, src[a], dst[a:b], out[a:b],
+                        dist, done, isq, touched, heap_k, heap_c)
+        else:
+            for k in range(a, b):
+                out[k] = astar(indptr, nbr, length, cost, beta, lo, src[k], dst[k], nz, step,
+                               dist, done, touched, heap_k, heap_c)
+                if np.isnan(out[k]):
+                    dijkstra_to(indptr, nbr, length, cost, beta, src[k], dst[k:k + 1],
+                                out[k:k + 1], dist, done, isq, touched, heap_k, heap_c)
+
+
+@_jit
+def mark_changed(src, dst, d, changed, lo, nz, step, fresh):
+    """Clear ``fresh[k]`` for each stored cost ``d[k]`` (src -> dst) that a change of the
+    ``changed`` cells may have altered: a path through c costs at least
+    ``(octile(src, c) + octile(c, dst)) lo``, and a stored path through c costs no more
+    than d (``lo`` valid for the maps before and after). An unreachable pair stays so."""
+    diag = step * math.sqrt(2.0)
+    for k in range(len(src)):
+        if not fresh[k] or d[k] == np.inf:
             continue
-        if _octile(source, c, nz, step, diag) * _SLACK > worst:
-            continue  # every path through c costs more than any query
-        entry = np.inf  # lower bound of a path's cost up to its first changed cell c
-        for e in range(indptr[c], indptr[c + 1]):
-            u = nbr[e]
-            if stamp[u] > version:
-                continue
-            i = _find(cells, u)
-            lb = dists[i] if i >= 0 else frontier
-            entry = min(entry, lb + length[e] * (1.0 + half * (cost[u] + cost[c])))
-        if entry == np.inf:
-            continue
-        for k in range(len(queries)):
-            d = out[k]
-            if d < np.inf and d > (entry + _octile(c, queries[k], nz, step, diag)) * _SLACK:
-                return False
-    return True
+        s, q = src[k], dst[k]
+        bound = d[k] * (1.0 + 1e-9) / lo
+        for c in changed:
+            if _octile(s, c, nz, step, diag) + _octile(c, q, nz, step, diag) <= bound:
+                fresh[k] = False
+                break
 
 
 class EdgeCostCache:
-    """Exact traversal costs from source cells to query cells, searched only where needed.
+    """Exact traversal costs between pairs of cells, searched again only where needed.
 
     Parameters
     ----------
@@ -245,21 +238,17 @@ class EdgeCostCache:
         Cell edge (m).
     beta : float
         Weight of the cost map, 1/N.
-    margin : (float, float)
-        A search goes on past its last query to ``d (1 + margin[0]) + margin[1]`` (cost
-        units, ~m), so that a vehicle's next position is often inside the stored ball.
-    refresh : int
-        A stored search older than this many cost-map versions is redone (bounds the list
-        of changed cells each check reads).
+    many : int
+        A source with at least this many pairs to search gets one Dijkstra to all of them,
+        fewer get one A* each.
 
     Notes
     -----
-    The results are a function of (cost map, sources, queries) alone: the cache only
-    decides which searches to redo. Not thread-safe.
+    The results are a function of (cost map, pairs) alone: the cache only decides which
+    searches to redo. Pairs not asked for in a call are forgotten. Not thread-safe.
     """
 
-    def __init__(self, free, cell_size: float, beta: float, margin=(0.25, 2.0),
-                 refresh: int = 64):
+    def __init__(self, free, cell_size: float, beta: float, many: int = 8):
         f = np.asarray(free, dtype=bool)
         self.shape = f.shape
         n = f.size
@@ -274,82 +263,71 @@ class EdgeCostCache:
         np.cumsum(np.bincount(rows, minlength=n), out=self._indptr[1:])
         self.step = float(cell_size)
         self.beta = float(beta)
-        self.margin = (float(margin[0]), float(margin[1]))
-        self.refresh = int(refresh)
+        self.many = int(many)
         self._dist = np.full(n, np.inf)
-        self._pred = np.zeros(n, np.int64)
         self._done = np.zeros(n, bool)
         self._isq = np.zeros(n, bool)
         self._touched = np.zeros(n, np.int64)
         self._heap_k = np.zeros(len(self._nbr) + 1)
         self._heap_c = np.zeros(len(self._nbr) + 1, np.int64)
         self._cost: np.ndarray | None = None
-        self._stamp = np.zeros(n, np.int64)
-        self._version = 0
-        self._store: dict[int, tuple] = {}
-        self.searches = 0  # searches run (for benchmarks and tests)
-        self.reused = 0  # stored searches reused
+        self._keys = np.zeros(0, np.int64)  # stored pairs, src * N + dst, sorted
+        self._vals = np.zeros(0)
+        self.searched = 0  # pairs searched (for benchmarks and tests)
+        self.reused = 0  # pairs answered from the store
 
-    def _update(self, cost: np.ndarray) -> None:
-        if self._cost is None or self._cost.shape != cost.shape:
-            self._version += 1
-            self._stamp[:] = self._version
-        else:
-            changed = np.flatnonzero(cost != self._cost)
-            if len(changed) == 0:
-                return
-            self._version += 1
-            self._stamp[changed] = self._version
-        self._cost = cost.copy()
+    def _forget_changed(self, cost: np.ndarray) -> None:
+        """Drop the stored costs that the change from the previous map may have altered."""
+        prev, self._cost = self._cost, cost.copy()
+        if prev is None or prev.shape != cost.shape:
+            self._keys, self._vals = self._keys[:0], self._vals[:0]
+            return
+        changed = np.flatnonzero(cost != prev).astype(np.int64)
+        if len(changed) == 0 or len(self._keys) == 0:
+            return
+        lo = 1.0 + self.beta * min(float(prev.min()), float(cost.min()))
+        n = cost.size
+        fresh = np.ones(len(self._keys), bool)
+        mark_changed(self._keys // n, self._keys % n, self._vals, changed, lo, self.shape[1],
+                     self.step, fresh)
+        self._keys, self._vals = self._keys[fresh], self._vals[fresh]
 
-    def distances(self, cost_flat, sources, queries) -> list[np.ndarray]:
-        """Traversal cost from each source cell to each of its query cells.
+    def costs(self, cost_flat, src, dst) -> np.ndarray:
+        """Traversal cost of each pair ``src[k] -> dst[k]`` of flat cells.
 
         Parameters
         ----------
         cost_flat : (ny * nz,) float
             The validated cost map, flat (N).
-        sources : (S,) int
-            Flat source cells.
-        queries : list of S int arrays
-            Flat query cells of each source.
+        src, dst : (P,) int
+            Flat cells.
 
         Returns
         -------
-        list of S float arrays
-            ``out[s][k]`` = cost from ``sources[s]`` to ``queries[s][k]`` (inf: unreachable),
-            bit for bit the value of a full ``scipy.sparse.csgraph.dijkstra``.
+        (P,) float
+            Bit for bit what a full ``scipy.sparse.csgraph.dijkstra`` from ``src[k]`` gives
+            at ``dst[k]`` on :func:`~windward.routing.costs.weighted_graph` (inf: unreachable).
         """
         cost = np.ascontiguousarray(cost_flat, dtype=float)
-        self._update(cost)
-        versions = [st[4] for st in self._store.values()]
-        oldest = min(versions) if versions else self._version
-        recent = np.flatnonzero(self._stamp > oldest).astype(np.int64)
-        out = []
-        for s, q in zip(sources, queries, strict=True):
-            s = int(s)
-            q = np.ascontiguousarray(q, dtype=np.int64)
-            res = np.empty(len(q))
-            st = self._store.get(s)
-            if (st is not None and st[4] >= self._version - self.refresh
-                    and still_exact(st[0], st[1], st[2], st[3], st[4], s, q, self._stamp,
-                                    recent, cost, self.beta, self._indptr, self._nbr,
-                                    self._len, self.shape[1], self.step, res)):
-                self.reused += 1
-                out.append(res)
-                continue
-            cells, dists = self._search(cost, s, q)[:2]
-            # an unreachable query is never settled: inf
-            i = np.minimum(np.searchsorted(cells, q), len(cells) - 1)
-            out.append(np.where(cells[i] == q, dists[i], np.inf))
-        return out
-
-    def _search(self, cost, s, q) -> tuple:
-        cells, dists, preds, frontier = bounded_dijkstra(
-            self._indptr, self._nbr, self._len, cost, self.beta, s, q, self.margin[0],
-            self.margin[1], self._dist, self._pred, self._done, self._isq, self._touched,
-            self._heap_k, self._heap_c)
-        st = (cells, dists, preds, frontier, self._version)
-        self._store[s] = st
-        self.searches += 1
-        return st
+        n = cost.size
+        self._forget_changed(cost)
+        keys = np.asarray(src, np.int64) * n + np.asarray(dst, np.int64)
+        uniq, inverse = np.unique(keys, return_inverse=True)
+        vals = np.empty(len(uniq))
+        at = np.minimum(np.searchsorted(self._keys, uniq), max(len(self._keys) - 1, 0))
+        hit = (self._keys[at] == uniq) if len(self._keys) else np.zeros(len(uniq), bool)
+        vals[hit] = self._vals[at[hit]]
+        todo = uniq[~hit]  # sorted, so grouped by source
+        if len(todo):
+            s, q = todo // n, todo % n
+            starts = np.flatnonzero(np.r_[True, s[1:] != s[:-1], True]).astype(np.int64)
+            out = np.empty(len(todo))
+            lo = 1.0 + self.beta * float(cost.min())
+            solve_pairs(self._indptr, self._nbr, self._len, cost, self.beta, lo, s, q, starts,
+                        self.many, self.shape[1], self.step, out, self._dist, self._done,
+                        self._isq, self._touched, self._heap_k, self._heap_c)
+            vals[~hit] = out
+        self.searched += int(len(todo))
+        self.reused += int(hit.sum())
+        self._keys, self._vals = uniq, vals
+        return vals[inverse.ravel()]
