@@ -52,27 +52,32 @@ def splice_cycles(P: PlanState, cycles: list[list[int]], a: np.ndarray) -> int:
     """Splice every subtour into the cheapest route position when that beats paying its
     vertex weights; returns how many were spliced (the rest stays unvisited)."""
     spliced = 0
+    diag = np.diag(a)
     for cyc in cycles:
-        L = len(cyc)
         c = np.asarray(cyc)
         entries = np.roll(c, -1)  # break the cycle at edge c[t] -> c[t+1]: enter at c[t+1]
-        exits = c
         cyc_cost = float(a[c, entries].sum())
-        inner = cyc_cost - a[c, entries]  # (L,) cost of the path c[t+1] .. c[t]
-        unvisited_cost = float(np.diag(a)[c].sum())
-        pairs = [(u, P.nxt[u]) for u in range(P.N) if P.route[u] >= 0 and P.nxt[u] != -1]
-        U = np.array([p[0] for p in pairs])
-        V = np.array([p[1] for p in pairs])
-        delta = (
-            a[U[:, None], entries[None, :]] + inner[None, :] + a[exits[None, :], V[:, None]]
-            - a[U, V][:, None]
-        )
-        k = int(np.argmin(delta))
-        e, t = divmod(k, L)
-        if delta[e, t] < unvisited_cost - P.eps:
-            u = int(U[e])
-            order = [int(x) for x in np.roll(c, -(t + 1))]  # c[t+1], ..., c[t]
-            for x in order:
+        inner = (cyc_cost - a[c, entries]).tolist()  # (L,) cost of the path c[t+1] .. c[t]
+        unvisited_cost = float(diag[c].sum())
+        # the cheapest routed edge u -> v to put the path between: only the routed
+        # in-neighbours u of an entry can take it (other insertions cost inf); ties go to
+        # the smallest u, then the smallest t
+        best, best_u, best_t = np.inf, -1, -1
+        for t, (x, y) in enumerate(zip(entries.tolist(), cyc, strict=True)):
+            out_y = P.out[y]  # y = c[t] exits to v
+            for u, w_ux in P.inn[x].items():
+                v = P.nxt[u]
+                if P.route[u] < 0 or v == -1:
+                    continue
+                w_yv = out_y.get(v)
+                if w_yv is None:
+                    continue
+                d = w_ux + inner[t] + w_yv - P.out[u][v]
+                if d < best or (d == best and (u, t) < (best_u, best_t)):
+                    best, best_u, best_t = d, u, t
+        if best < unvisited_cost - P.eps:
+            u = best_u
+            for x in np.roll(c, -(best_t + 1)).tolist():  # c[t+1], ..., c[t]
                 P.insert(x, u)
                 u = x
             spliced += 1
