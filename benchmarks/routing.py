@@ -8,8 +8,13 @@ their k nearest targets, goals = the n targets of largest random trace, vertex
 weights delta * lambda_i (Sect. 3.3). Instances without a vertex-disjoint
 route system are redrawn.
 
+The speed cases (1000 targets x 50 vehicles, median of 5) also run on heavy vertex
+weights, comparable to the edge weights (``instance(..., heavy=...)``): most interior
+targets are then worth a detour, the hard case for the local search.
+
 Run:  /work/venv/bin/python benchmarks/routing.py            (about 1-2 minutes)
       /work/venv/bin/python benchmarks/routing.py --quick    (fewer instances)
+      /work/venv/bin/python benchmarks/routing.py --speed    (the speed cases only)
 """
 
 from __future__ import annotations
@@ -25,7 +30,10 @@ from windward.routing.ortools import build_model, search_parameters
 from windward.routing.problem import validate_problem
 
 
-def instance(rng, m, n, k=4, delta=20.0, spacing=4.0):
+def instance(rng, m, n, k=4, delta=20.0, spacing=4.0, heavy=None):
+    """One random instance (A, starts, goals); ``heavy``: vertex weights ``heavy`` x the
+    median target edge weight x U(0.5, 1.5) instead of delta * lambda_i (weights
+    comparable to the edges: most interior targets are worth a detour)."""
     cols = int(np.ceil(np.sqrt(2 * m)))
     cells = np.array([(i % cols, i // cols) for i in range(m)], float)
     T = (cells + 0.5 + rng.uniform(-0.35, 0.35, (m, 2))) * spacing
@@ -45,13 +53,16 @@ def instance(rng, m, n, k=4, delta=20.0, spacing=4.0):
             A[m + v, j] = np.linalg.norm(V[v] - T[j]) * rng.uniform(1, 2.5)
     trace = rng.uniform(0.2, 2.0, m)
     A[np.arange(m), np.arange(m)] = delta * trace / trace.sum()
+    if heavy is not None:
+        edges = A[:m, :m][np.isfinite(A[:m, :m]) & ~np.eye(m, dtype=bool)]
+        A[np.arange(m), np.arange(m)] = heavy * np.median(edges) * rng.uniform(0.5, 1.5, m)
     goals = [int(g) for g in np.argsort(-trace, kind="stable")[:n]]
     return A, list(range(m, m + n)), goals
 
 
-def feasible_instance(rng, m, n, delta):
+def feasible_instance(rng, m, n, delta, heavy=None):
     for _ in range(100):
-        A, s, g = instance(rng, m, n, delta=delta)
+        A, s, g = instance(rng, m, n, delta=delta, heavy=heavy)
         try:
             plan_routes(A, s, g, improve=False)
             return A, s, g
@@ -148,11 +159,44 @@ def scaling(rng, sizes, gls_s, feasible_cap_s):
               f"| {first_txt} | {ff_txt} | {ratio} | {gls_ratio} | {gap:.2%} |", flush=True)
 
 
+def speed(seed, instances=3, m=1000, n=50):
+    """plan_routes at m targets x n vehicles, median of 5 runs per instance: the light
+    weights delta * lambda_i (delta = 20) and the heavy ones (vertex weights 1x and 2x the
+    median edge weight)."""
+    print(f"\n## speed: plan_routes at {m} targets x {n} vehicles, median of 5 runs, "
+          f"{instances} instances per case (target <= 50 ms)")
+    print("| case | median ms per instance | cost per instance | visited interior |")
+    print("|---|---|---|---|")
+    for name, delta, heavy in (("light, delta = 20", 20.0, None),
+                               ("heavy, vertex weights ~ 1x edge", 20.0, 1.0),
+                               ("heavy, vertex weights ~ 2x edge", 20.0, 2.0)):
+        rng = np.random.default_rng(seed)
+        ms, costs, visited = [], [], []
+        for _ in range(instances):
+            A, s, g = feasible_instance(rng, m, n, delta, heavy)
+            times = []
+            for _ in range(5):
+                t = time.perf_counter()
+                plan = plan_routes(A, s, g)
+                times.append(time.perf_counter() - t)
+            ms.append(1e3 * float(np.median(times)))
+            costs.append(plan.cost)
+            visited.append(sum(len(r) - 2 for r in plan.routes))
+        print(f"| {name} | {', '.join(f'{x:.1f}' for x in ms)} | "
+              f"{', '.join(f'{c:.4f}' for c in costs)} | {', '.join(map(str, visited))} |",
+              flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer instances, shorter OR-Tools runs")
+    ap.add_argument("--speed", action="store_true",
+                    help="only the 1000 x 50 speed cases (light and heavy vertex weights)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    speed(args.seed)
+    if args.speed:
+        return
     rng = np.random.default_rng(args.seed)
     quality(rng, 10 if args.quick else 40, 1.0)
     sizes = [(10, 3, 20.0), (50, 5, 50.0), (50, 10, 200.0), (200, 10, 200.0), (200, 20, 1000.0),
