@@ -347,3 +347,62 @@ def test_spliced_assignment_is_the_documented_construction(seed):
         assert plan.cost == pytest.approx(want, rel=1e-9), (plan.routes, routes)
         checked += 1
     assert checked >= 5
+
+
+# --------------------------------------------------------------------------- sparse assignment
+
+
+def _random_cost(rng, n, density, scale, ties):
+    C = np.where(rng.random((n, n)) < density, rng.random((n, n)) * scale, inf)
+    return np.round(C * 4) / 4 if ties else C
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_sparse_assignment_reaches_scipys_optimum(seed):
+    """The compiled solver (used above 256 rows) against SciPy's dense solver: the same
+    optimal value, a permutation, None exactly when no perfect matching exists."""
+    from scipy.optimize import linear_sum_assignment
+
+    from windward.routing.lap import sparse_assignment
+
+    rng = np.random.default_rng(seed)
+    infeasible = 0
+    for t in range(150):
+        n = int(rng.integers(1, 45))
+        C = _random_cost(rng, n, rng.uniform(0.05, 0.6), [1.0, 10.0, 1e3][t % 3], t % 2 == 0)
+        col = sparse_assignment(C)
+        try:
+            r, c = linear_sum_assignment(C)
+        except ValueError:
+            infeasible += 1
+            assert col is None
+            continue
+        assert sorted(col.tolist()) == list(range(n))
+        np.testing.assert_allclose(C[np.arange(n), col].sum(), C[r, c].sum(), rtol=1e-12)
+    assert 10 <= infeasible <= 140
+
+
+def test_large_problems_reach_the_optimum_of_scipys_sparse_solver():
+    """Above the dense size, solve_assignment's value equals SciPy's sparse solver's on
+    routing-shaped instances (k-NN edges, a self-match per target), light and heavy."""
+    import sys
+    from pathlib import Path
+
+    from windward.routing.problem import (
+        bipartite_matrix,
+        scipy_sparse_assignment,
+        solve_assignment,
+        validate_problem,
+    )
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    from routing import feasible_instance
+
+    for heavy in (None, 1.0):
+        rng = np.random.default_rng(5)
+        A, s, g = feasible_instance(rng, 400, 20, 20.0, heavy)
+        C = bipartite_matrix(*validate_problem(A, s, g))[0]
+        assert len(C) > 256
+        mine, ref = solve_assignment(C), scipy_sparse_assignment(C)
+        np.testing.assert_allclose(C[np.arange(len(C)), mine].sum(),
+                                   C[np.arange(len(C)), ref].sum(), rtol=1e-12)

@@ -285,6 +285,9 @@ class EdgeCostCache:
         changed = np.flatnonzero(cost != prev).astype(np.int64)
         if len(changed) == 0 or len(self._keys) == 0:
             return
+        if len(changed) > cost.size // 8:  # a new map rather than a belief update
+            self._keys, self._vals = self._keys[:0], self._vals[:0]
+            return
         lo = 1.0 + self.beta * min(float(prev.min()), float(cost.min()))
         n = cost.size
         fresh = np.ones(len(self._keys), bool)

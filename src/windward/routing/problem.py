@@ -26,6 +26,8 @@ import scipy.sparse as sp
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
+from windward.routing.lap import sparse_assignment
+
 __all__ = [
     "RoutePlan",
     "NoRouteError",
@@ -163,13 +165,22 @@ def bipartite_matrix(a: np.ndarray, starts, goals, interior) -> tuple[np.ndarray
 
 
 def solve_assignment(C: np.ndarray) -> np.ndarray | None:
-    """Column of each row in a min-cost perfect matching of C (inf = forbidden); None if none."""
+    """Column of each row in a min-cost perfect matching of C (inf = forbidden); None if none.
+
+    SciPy's dense solver up to 256 rows, the compiled sparse one
+    (:func:`~windward.routing.lap.sparse_assignment`) above."""
     if len(C) <= _DENSE_MAX:
         try:
             r, c = linear_sum_assignment(C)
         except ValueError:
             return None
         return _columns(r, c, len(C))
+    return sparse_assignment(C)
+
+
+def scipy_sparse_assignment(C: np.ndarray) -> np.ndarray | None:
+    """:func:`solve_assignment` by ``scipy.sparse.csgraph.min_weight_full_bipartite_matching``
+    (the sparse solver before :mod:`~windward.routing.lap`; kept as its reference)."""
     finite = np.isfinite(C)
     ri, ci = np.nonzero(finite)
     # + 1: every weight strictly positive so no edge is read as an explicit zero; a perfect
