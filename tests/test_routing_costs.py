@@ -183,3 +183,23 @@ def test_the_last_row_and_column_are_inside():
 def test_cost_map_must_be_2d(cost_map):
     with pytest.raises(ValueError, match=r"cost_map must be a 2-D \(ny, nz\) array"):
         grid_path_costs(cost_map, np.ones((3, 3), bool), 1.0, 1.0, [[0, 0]], [[2, 2]])
+
+
+def test_traversal_graph_is_weighted_graph_laid_out_directly():
+    """traversal_graph builds its CSR from a per-mask cached layout: the very arrays
+    weighted_graph's COO construction gives, for new masks, repeated ones (a cache hit with
+    another cost map) and after the cache has dropped old masks."""
+    from windward.routing.costs import grid_edges, weighted_graph
+
+    rng = np.random.default_rng(11)
+    masks = [rng.random((int(rng.integers(1, 25)), int(rng.integers(1, 25)))) > 0.3
+             for _ in range(12)]
+    for t in range(36):
+        free = masks[t % 12] if t < 24 else masks[int(rng.integers(12))]
+        cost = rng.random(free.shape) * 3.0
+        beta = [0.0, 0.7, 2.0][t % 3]
+        got = traversal_graph(cost, free, 0.4, beta)
+        want = weighted_graph(cost.ravel(), grid_edges(free, 0.4), beta, cost.size)
+        for attr in ("indptr", "indices", "data"):
+            np.testing.assert_array_equal(getattr(got, attr), getattr(want, attr))
+        assert got.shape == want.shape

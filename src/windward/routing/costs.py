@@ -121,6 +121,32 @@ def weighted_graph(
     return sp.csr_matrix((np.concatenate([w, w]), (rows, cols)), shape=(n, n))
 
 
+_STRUCTURES: dict[tuple, tuple] = {}  # grid structure per (free mask, cell size), a few kept
+_STRUCTURES_KEPT = 8
+
+
+def _structure(f: np.ndarray, cell_size: float) -> tuple:
+    """:func:`grid_edges` of a free mask and the canonical CSR layout of its symmetric
+    graph (row pointers, sorted column indices, and the position in the concatenated
+    ``[w, w]`` data of each stored entry), computed once per mask."""
+    key = (f.shape, float(cell_size), f.tobytes())
+    hit = _STRUCTURES.get(key)
+    if hit is not None:
+        return hit
+    edges = grid_edges(f, cell_size)
+    a, b, _ = edges
+    rows = np.concatenate([a, b])
+    cols = np.concatenate([b, a])
+    order = np.lexsort((cols, rows))
+    indptr = np.zeros(f.size + 1, dtype=np.int32)
+    np.cumsum(np.bincount(rows, minlength=f.size), out=indptr[1:])
+    hit = (edges, indptr, cols[order].astype(np.int32), order)
+    if len(_STRUCTURES) >= _STRUCTURES_KEPT:
+        _STRUCTURES.pop(next(iter(_STRUCTURES)))
+    _STRUCTURES[key] = hit
+    return hit
+
+
 def traversal_graph(cost_map, free, cell_size: float, beta: float) -> sp.csr_matrix:
     """Sparse graph of the traversal cost (DESIGN.md) over the grid cells.
 
@@ -157,7 +183,13 @@ def traversal_graph(cost_map, free, cell_size: float, beta: float) -> sp.csr_mat
     ((4, 4), 12)
     """
     m, f = check_maps(cost_map, free, cell_size, beta)
-    return weighted_graph(m.ravel(), grid_edges(f, float(cell_size)), float(beta), m.size)
+    # the matrix weighted_graph builds, laid out directly (the structure depends on the
+    # obstacles only, the weights are weighted_graph's arithmetic)
+    (a, b, length), indptr, indices, order = _structure(f, float(cell_size))
+    flat = m.ravel()
+    w = length * (1.0 + float(beta) * 0.5 * (flat[a] + flat[b]))
+    data = np.concatenate([w, w])[order]
+    return sp.csr_matrix((data, indices, indptr), shape=(m.size, m.size))
 
 
 def _as_cells(cells, shape: tuple[int, int], name: str) -> np.ndarray:
