@@ -1,0 +1,336 @@
+"""Exact edge costs at routing events: short searches, redone only where the map changed.
+
+The navigation graph needs the traversal cost (:mod:`windward.routing.costs`) of its k-NN
+edges only, and a vehicle's edges only to its k nearest targets: short searches, not m
+full Dijkstras over the floor. :class:`EdgeCostCache` answers a list of (source cell,
+query cell) pairs with one A* per pair (an octile lower bound), or one Dijkstra for a
+source with many pairs, and keeps the answers. At the next call it keeps an answer d when
+no changed cell c can touch it: every path through c costs at least
+``(octile(s, c) + octile(c, q)) (1 + beta min(cost))`` (a step costs at least its length
+times that factor), on the old map as on the new one, so when that bound exceeds d the
+old shortest path avoided c and no path through c undercuts it. The belief's mean moves
+only where a vehicle observed, so most edges are kept; the ones the vehicles fly along
+are searched again (exactly: "an edge keeps its cost only if no path got cheaper").
+
+Distances are float sums in path order from the source, as
+``scipy.sparse.csgraph.dijkstra`` forms them (``d[u] + w``, weights as
+:func:`~windward.routing.costs.weighted_graph` forms them), and the A* reopens cells and
+stops only with a slack no rounding bridges, so results are the very bits of the full
+search: ``tests/test_routing_incremental.py`` checks that against
+:meth:`~windward.routing.graph.NavigationGraph.vertex_costs` on random belief changes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from windward.routing.costs import grid_edges
+
+__all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed"]
+
+# float64 C-contiguous arrays, int64 indices; fastmath off so the arithmetic is numpy's
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+# Relative slack of every bound below: a float path sum of K steps is at least
+# (1 - K eps) times its real value, 1e-9 covers K up to ~1e6 steps.
+@_jit
+def _push(keys, cells, size, key, cell):
+    i = size
+    keys[i] = key
+    cells[i] = cell
+    while i > 0:
+        parent = (i - 1) >> 1
+        if keys[parent] <= keys[i]:
+            break
+        keys[parent], keys[i] = keys[i], keys[parent]
+        cells[parent], cells[i] = cells[i], cells[parent]
+        i = parent
+    return size + 1
+
+
+@_jit
+def _pop(keys, cells, size):
+    """Remove the root of the binary heap of ``size`` entries; returns the new size."""
+    size -= 1
+    keys[0] = keys[size]
+    cells[0] = cells[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        small = left
+        if left + 1 < size and keys[left + 1] < keys[left]:
+            small = left + 1
+        if keys[i] <= keys[small]:
+            break
+        keys[small], keys[i] = keys[i], keys[small]
+        cells[small], cells[i] = cells[i], cells[small]
+        i = small
+    return size
+
+
+@_jit
+def _octile(a, b, nz, step, diag):
+    """Length (m) of the shortest 8-connected path between flat cells a and b, no obstacle."""
+    dy = abs(a // nz - b // nz)
+    dz = abs(a % nz - b % nz)
+    lo = min(dy, dz)
+    return step * (max(dy, dz) - lo) + diag * lo
+
+
+@_jit
+def _reset(touched, n_touched, dist, done):
+    for i in range(n_touched):
+        c = touched[i]
+        dist[c] = np.inf
+        done[c] = False
+
+
+@_jit
+def dijkstra_to(indptr, nbr, length, cost, beta, source, queries, out,
+                dist, done, isq, touched, heap_k, heap_c):
+    """Costs ``out`` from ``source`` to the ``queries`` (inf: unreachable) by a Dijkstra
+    that stops once all are settled.
+
+    Scratch ``dist`` (inf), ``done`` / ``isq`` (False), ``touched`` (N) and the heap
+    (len(nbr) + 1) are left as found.
+    """
+    need = 0
+    for q in queries:
+        if not isq[q]:
+            isq[q] = True
+            need += 1
+    dist[source] = 0.0
+    touched[0] = source
+    n_touched = 1
+    size = _push(heap_k, heap_c, 0, 0.0, source)
+    half = beta * 0.5
+    while size > 0 and need > 0:
+        d = heap_k[0]
+        u = heap_c[0]
+        size = _pop(heap_k, heap_c, size)
+        if done[u] or d > dist[u]:
+            continue
+        done[u] = True
+        if isq[u]:
+            need -= 1
+        cu = cost[u]
+        for e in range(indptr[u], indptr[u + 1]):
+            v = nbr[e]
+            if done[v]:
+                continue
+            # weighted_graph's weight, in its order of operations
+            nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+            if nd < dist[v]:
+                if dist[v] == np.inf:
+                    touched[n_touched] = v
+                    n_touched += 1
+                dist[v] = nd
+                size = _push(heap_k, heap_c, size, nd, v)
+    for k in range(len(queries)):
+        out[k] = dist[queries[k]] if done[queries[k]] else np.inf
+    for q in queries:
+        isq[q] = False
+    _reset(touched, n_touched, dist, done)
+
+
+@_jit
+def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
+          dist, done, touched, heap_k, heap_c):
+    """Cost from ``source`` to ``target`` (inf: unreachable): A* with the lower bound
+    ``octile * lo`` (``lo = 1 + beta min(cost)``, every step costs at least its length
+    times lo), exact to the bit.
+
+    A cell improved after its expansion is opened again, and the search ends only when no
+    open key is within a relative 1e-9 of the target's cost, which float rounding of the
+    keys cannot bridge: the result is the least path-order float sum over all paths, the
+    value a Dijkstra computes. Scratch as :func:`dijkstra_to`.
+    """
+    diag = step * math.sqrt(2.0)
+    half = beta * 0.5
+    dist[source] = 0.0
+    touched[0] = source
+    n_touched = 1
+    size = _push(heap_k, heap_c, 0, _octile(source, target, nz, step, diag) * lo, source)
+    stop = np.inf
+    while size > 0:
+        key = heap_k[0]
+        u = heap_c[0]
+        if key > stop:
+            break
+        size = _pop(heap_k, heap_c, size)
+        d = dist[u]
+        if done[u] or key > d + _octile(u, target, nz, step, diag) * lo:
+            continue  # stale entry
+        done[u] = True
+        if u == target:
+            stop = d * (1.0 + 1e-9)
+        cu = cost[u]
+        for e in range(indptr[u], indptr[u + 1]):
+            v = nbr[e]
+            nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+            if nd < dist[v]:
+                if dist[v] == np.inf:
+                    touched[n_touched] = v
+                    n_touched += 1
+                if size == len(heap_k):  # cells opened again too often: let Dijkstra do it
+                    _reset(touched, n_touched, dist, done)
+                    return np.nan
+                dist[v] = nd
+                done[v] = False
+                size = _push(heap_k, heap_c, size,
+                             nd + _octile(v, target, nz, step, diag) * lo, v)
+    out = dist[target]
+    _reset(touched, n_touched, dist, done)
+    return out
+
+
+@_jit
+def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz, step,
+                out, dist, done, isq, touched, heap_k, heap_c):
+    """Costs of the pairs ``(src[k], dst[k])``, grouped by source (group g =
+    ``starts[g]:starts[g + 1]``): one :func:`dijkstra_to` for a group of at least ``many``
+    pairs, one :func:`astar` per pair otherwise."""
+    for g in range(len(starts) - 1):
+        a, b = starts[g], starts[g + 1]
+        if b - a >= many:
+            dijkstra_to(indptr, nbr, length, cost, beta, src[a], dst[a:b], out[a:b],
+                        dist, done, isq, touched, heap_k, heap_c)
+        else:
+            for k in range(a, b):
+                out[k] = astar(indptr, nbr, length, cost, beta, lo, src[k], dst[k], nz, step,
+                               dist, done, touched, heap_k, heap_c)
+                if np.isnan(out[k]):
+                    dijkstra_to(indptr, nbr, length, cost, beta, src[k], dst[k:k + 1],
+                                out[k:k + 1], dist, done, isq, touched, heap_k, heap_c)
+
+
+@_jit
+def mark_changed(src, dst, d, changed, lo, nz, step, fresh):
+    """Clear ``fresh[k]`` for each stored cost ``d[k]`` (src -> dst) that a change of the
+    ``changed`` cells may have altered: a path through c costs at least
+    ``(octile(src, c) + octile(c, dst)) lo``, and a stored path through c costs no more
+    than d (``lo`` valid for the maps before and after). An unreachable pair stays so."""
+    diag = step * math.sqrt(2.0)
+    for k in range(len(src)):
+        if not fresh[k] or d[k] == np.inf:
+            continue
+        s, q = src[k], dst[k]
+        bound = d[k] * (1.0 + 1e-9) / lo
+        for c in changed:
+            if _octile(s, c, nz, step, diag) + _octile(c, q, nz, step, diag) <= bound:
+                fresh[k] = False
+                break
+
+
+class EdgeCostCache:
+    """Exact traversal costs between pairs of cells, searched again only where needed.
+
+    Parameters
+    ----------
+    free : (ny, nz) bool
+        Passable cells.
+    cell_size : float
+        Cell edge (m).
+    beta : float
+        Weight of the cost map, 1/N.
+    many : int
+        A source with at least this many pairs to search gets one Dijkstra to all of them,
+        fewer get one A* each.
+
+    Notes
+    -----
+    The results are a function of (cost map, pairs) alone: the cache only decides which
+    searches to redo. Pairs not asked for in a call are forgotten. Not thread-safe.
+    """
+
+    def __init__(self, free, cell_size: float, beta: float, many: int = 8):
+        f = np.asarray(free, dtype=bool)
+        self.shape = f.shape
+        n = f.size
+        a, b, length = grid_edges(f, float(cell_size))
+        rows = np.concatenate([a, b]).astype(np.int64)
+        cols = np.concatenate([b, a]).astype(np.int64)
+        lens = np.concatenate([length, length])
+        order = np.argsort(rows, kind="stable")
+        self._nbr = np.ascontiguousarray(cols[order])
+        self._len = np.ascontiguousarray(lens[order])
+        self._indptr = np.zeros(n + 1, np.int64)
+        np.cumsum(np.bincount(rows, minlength=n), out=self._indptr[1:])
+        self.step = float(cell_size)
+        self.beta = float(beta)
+        self.many = int(many)
+        self._dist = np.full(n, np.inf)
+        self._done = np.zeros(n, bool)
+        self._isq = np.zeros(n, bool)
+        self._touched = np.zeros(n, np.int64)
+        self._heap_k = np.zeros(len(self._nbr) + 1)
+        self._heap_c = np.zeros(len(self._nbr) + 1, np.int64)
+        self._cost: np.ndarray | None = None
+        self._keys = np.zeros(0, np.int64)  # stored pairs, src * N + dst, sorted
+        self._vals = np.zeros(0)
+        self.searched = 0  # pairs searched (for benchmarks and tests)
+        self.reused = 0  # pairs answered from the store
+
+    def _forget_changed(self, cost: np.ndarray) -> None:
+        """Drop the stored costs that the change from the previous map may have altered."""
+        prev, self._cost = self._cost, cost.copy()
+        if prev is None or prev.shape != cost.shape:
+            self._keys, self._vals = self._keys[:0], self._vals[:0]
+            return
+        changed = np.flatnonzero(cost != prev).astype(np.int64)
+        if len(changed) == 0 or len(self._keys) == 0:
+            return
+        if len(changed) > cost.size // 8:  # a new map rather than a belief update
+            self._keys, self._vals = self._keys[:0], self._vals[:0]
+            return
+        lo = 1.0 + self.beta * min(float(prev.min()), float(cost.min()))
+        n = cost.size
+        fresh = np.ones(len(self._keys), bool)
+        mark_changed(self._keys // n, self._keys % n, self._vals, changed, lo, self.shape[1],
+                     self.step, fresh)
+        self._keys, self._vals = self._keys[fresh], self._vals[fresh]
+
+    def costs(self, cost_flat, src, dst) -> np.ndarray:
+        """Traversal cost of each pair ``src[k] -> dst[k]`` of flat cells.
+
+        Parameters
+        ----------
+        cost_flat : (ny * nz,) float
+            The validated cost map, flat (N).
+        src, dst : (P,) int
+            Flat cells.
+
+        Returns
+        -------
+        (P,) float
+            Bit for bit what a full ``scipy.sparse.csgraph.dijkstra`` from ``src[k]`` gives
+            at ``dst[k]`` on :func:`~windward.routing.costs.weighted_graph` (inf: unreachable).
+        """
+        cost = np.ascontiguousarray(cost_flat, dtype=float)
+        n = cost.size
+        self._forget_changed(cost)
+        keys = np.asarray(src, np.int64) * n + np.asarray(dst, np.int64)
+        uniq, inverse = np.unique(keys, return_inverse=True)
+        vals = np.empty(len(uniq))
+        at = np.minimum(np.searchsorted(self._keys, uniq), max(len(self._keys) - 1, 0))
+        hit = (self._keys[at] == uniq) if len(self._keys) else np.zeros(len(uniq), bool)
+        vals[hit] = self._vals[at[hit]]
+        todo = uniq[~hit]  # sorted, so grouped by source
+        if len(todo):
+            s, q = todo // n, todo % n
+            starts = np.flatnonzero(np.r_[True, s[1:] != s[:-1], True]).astype(np.int64)
+            out = np.empty(len(todo))
+            lo = 1.0 + self.beta * float(cost.min())
+            solve_pairs(self._indptr, self._nbr, self._len, cost, self.beta, lo, s, q, starts,
+                        self.many, self.shape[1], self.step, out, self._dist, self._done,
+                        self._isq, self._touched, self._heap_k, self._heap_c)
+            vals[~hit] = out
+        self.searched += int(len(todo))
+        self.reused += int(hit.sum())
+        self._keys, self._vals = uniq, vals
+        return vals[inverse.ravel()]
