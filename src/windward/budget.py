@@ -6,11 +6,12 @@ time with pure arithmetic: grid cells (``area / cell_size^2``) times the bytes a
 costs (belief, cost maps, navigation graph, snapshots), time steps (``duration / dt``)
 times the cost of one tick per vehicle, CL-RRT work per replan (``expansions x
 segment_s / rollout_dt``), record sizes (``duration / record_period x (targets +
-vehicles ...)``) and routing events (cells per Dijkstra and A*, ``(m + n)^3`` per
-assignment). :func:`check_budget` compares it with a :class:`Budget` (default: 8 GiB
-and 12 h per mission, which fits a 2-core, 24 GiB machine running two missions at
-once) and names the field that drives the largest part. The per-unit costs below were
-measured on that machine (``benchmarks/fuzz.py --calibrate`` prints them again) and
+vehicles ...)``) and routing events (cells per Dijkstra and A*, ``(m + n)^2`` per
+sparse assignment and local search). :func:`check_budget` compares it with a
+:class:`Budget` (default: 8 GiB and 12 h per mission, which fits a 2-core, 24 GiB
+machine running two missions at once) and names the field that drives the largest part.
+The per-unit costs below were measured on that machine (the mission's level timers,
+``benchmarks/mission.py``; ``benchmarks/routing.py --speed`` for the assignment) and
 rounded up about 1.5x: the estimate is an upper bound of the typical run, not a
 promise to the byte. This module imports nothing from windward (the scenario is read
 through its attributes), so :mod:`windward.scenario` can call it during validation.
@@ -38,7 +39,7 @@ S_PER_VEHICLE_TICK = 80e-6  # dynamics (RK4), belief update, collision test: ~40
 S_PER_REPLAN = 5e-3  # CL-RRT set-up and choice per vehicle and replan
 S_PER_ROLLOUT_STEP = 12e-6  # one expansion step of one branch: ~7 us measured
 S_PER_CELL_EVENT = 8e-6  # Dijkstra + A* per cell per routing event: ~4.4 us measured
-S_PER_ASSIGN_VERTEX3 = 1e-8  # the assignment's (m + n)^3
+S_PER_ASSIGN_VERTEX2 = 5e-8  # plan_routes per (m + n)^2: 27-39 ms at 1000 x 50 measured
 PATH_PERIOD_S = 0.1
 
 
@@ -151,7 +152,7 @@ def estimate(s, duration_s: float | None = None) -> Estimate:
                         ("mission.replan_period_s", 0.5 / ms.replan_period_s), dur)
     record_field = _driver(("mission.record_period_s", 0.5 / ms.record_period_s), dur)
     event_field = _driver(("world.cell_size_m", (0.5 / cell) ** 2), ("world.bounds", area / 200),
-                          ("targets", ((m + n) / 13) ** 3), dur)
+                          ("targets", ((m + n) / 13) ** 2), dur)
     memory = [
         (grid_field, cells * BYTES_PER_CELL, f"{cells:.3g} grid cells"),
         (record_field, records * (BYTES_PER_RECORD + per_record * BYTES_PER_RECORD_FLOAT)
@@ -165,7 +166,7 @@ def estimate(s, duration_s: float | None = None) -> Estimate:
          f"{ticks:.3g} ticks x {n} vehicle(s)"),
         (rrt_field, replans * (S_PER_REPLAN + rrt.expansions * edge_steps * S_PER_ROLLOUT_STEP),
          f"{replans:.3g} replans x {rrt.expansions} expansions x {edge_steps} steps"),
-        (event_field, events * (cells * S_PER_CELL_EVENT + (m + n) ** 3 * S_PER_ASSIGN_VERTEX3),
+        (event_field, events * (cells * S_PER_CELL_EVENT + (m + n) ** 2 * S_PER_ASSIGN_VERTEX2),
          f"about {events:.3g} routing events over {cells:.3g} cells"),
     ]
     mem, tim = _parts(memory), _parts(time_parts)
