@@ -207,6 +207,46 @@ def test_branch_feasibility_equals_the_numpy_test():
     assert (limits.clear_floor < 0.25).any() and (limits.sep_floor[active] < 0.8).any()
 
 
+def test_feasibility_in_a_crowd_equals_the_all_pairs_test():
+    """The kernels skip the others whose paths' boxes stay beyond the floor of a branch's
+    (or a held point's) box: in a crowd of 15 others at 0-12 m, passing by and far, the
+    verdicts, violations and shortfalls equal the numpy all-pairs reference, and the crowd
+    holds others of every kind (kept and skipped for some branches, near and far)."""
+    rng = np.random.default_rng(21)
+    n_req, per, q = 2, 300, 15
+    n = n_req * per
+    roots = [np.array([6.0, 5.0]), np.array([13.0, 4.0])]
+    x0 = _random_states(rng, n, spread=1.0)
+    for p, r in enumerate(roots):
+        x0[p * per : (p + 1) * per, :2] = r + rng.normal(0, 0.5, (per, 2))
+    steps = rng.integers(1, 21, n)
+    prop = ClosedLoopPropagator(PARAMS, zero_disturbance, 0.05, (0.0, 20.0, 0.0, 10.0))
+    xs, sat = prop.rollout(x0, x0[:, :2], rng.normal(0, 1.0, (n, 2)), steps, rng)
+    requests = []
+    for r in roots:
+        start = r + np.concatenate([rng.normal(0, 1.0, (3, 1, 2)),
+                                    rng.uniform(-12, 12, (q - 3, 1, 2))])
+        others = start + np.linspace(0, 1, 40)[None, :, None] * rng.normal(0, 3.0, (q, 1, 2))
+        requests.append(PlanRequest(np.r_[r, 0.0, 0.0, 0.0, 0.0], r, r, r[None], others))
+    owner = np.repeat(np.arange(n_req), per)
+    t0 = rng.integers(0, 30, n)
+    out = []
+    for backend in ("numba", "numpy"):
+        planner = _planner(backend, [], zero_disturbance, clearance_m=0.0, separation_m=0.8)
+        limits = planner._limits(requests)
+        out.append((*planner._feasible(xs, sat, steps, np.zeros(n), owner, t0, limits),
+                    planner._tail_shortfall(xs[-1, :, :2], t0 + steps, owner, limits,
+                                            limits.sep_floor)))
+    for got, want in zip(*out, strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
+    valid, tail = out[1][0], out[1][3]
+    assert 0.1 < valid.mean() < 0.95 and (tail > 0).any() and (tail == 0).any()
+    # the crowd: per request, others within a branch's reach and far beyond it
+    d = np.linalg.norm(np.stack([r.others for r in requests])[:, :, 0]
+                       - np.stack(roots)[:, None], axis=-1)
+    assert (d < 2).any() and (d > 8).any()
+
+
 def test_clearance_kernel_equals_numpy_clearance():
     rng = np.random.default_rng(12)
     obstacles = (Rect(y_min=5.0, y_max=6.0, z_min=0.0, z_max=3.5),

@@ -29,6 +29,7 @@ __all__ = [
     "branch_feasibility",
     "clearance",
     "tail_shortfall",
+    "others_boxes",
     "collides",
     "collides_point",
     "pack_rects",
@@ -391,6 +392,36 @@ def clearance(bounds, obstacles, radius, points):
 
 
 @_jit
+def others_boxes(others, n_others):
+    """(P, Q, 4) bounding boxes ``(y_min, y_max, z_min, z_max)`` of the other vehicles'
+    predicted positions over all T steps (``others`` (P, Q, T, 2); rows q >= ``n_others[p]``
+    are left at zero and never read)."""
+    n_req, q_max, t_len = others.shape[0], others.shape[1], others.shape[2]
+    out = np.zeros((n_req, q_max, 4))
+    for p in range(n_req):
+        for q in range(n_others[p]):
+            y0 = y1 = others[p, q, 0, 0]
+            z0 = z1 = others[p, q, 0, 1]
+            for j in range(1, t_len):
+                y0 = min(y0, others[p, q, j, 0])
+                y1 = max(y1, others[p, q, j, 0])
+                z0 = min(z0, others[p, q, j, 1])
+                z1 = max(z1, others[p, q, j, 1])
+            out[p, q, 0], out[p, q, 1], out[p, q, 2], out[p, q, 3] = y0, y1, z0, z1
+    return out
+
+
+@_jit
+def _box_gap(y0, y1, z0, z1, box):
+    """Distance (m) between the box [y0, y1] x [z0, z1] and ``box`` (y_min, y_max, z_min,
+    z_max): a lower bound, also in floating point (rounding is monotone), of the distance
+    between any point of one and any point of the other."""
+    gy = max(y0 - box[1], box[0] - y1, 0.0)
+    gz = max(z0 - box[3], box[2] - z1, 0.0)
+    return math.sqrt(gy * gy + gz * gz)
+
+
+@_jit
 def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, radius,
                        max_pitch, max_saturation, clear_floor, t0_step, owner, others, n_others,
                        sep_floor, unsafe_penalty):
@@ -414,12 +445,28 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     valid = np.empty(n, dtype=np.bool_)
     run_end = np.empty(n)
     violation = np.empty(n)
+    boxes = others_boxes(others, n_others)
+    near = np.empty(others.shape[1], dtype=np.int64)
     for b in range(n):
         p = owner[b]
         floor = clear_floor[b]
         ok = True
         worst = 0.0
         unsafe = False
+        # broad phase: the others whose predicted paths' boxes come within the floor of
+        # this branch's box (a farther one passes every step and adds no deficit)
+        y0 = y1 = states[1, b, 0]
+        z0 = z1 = states[1, b, 1]
+        for k in range(2, n_steps[b] + 1):
+            y0 = min(y0, states[k, b, 0])
+            y1 = max(y1, states[k, b, 0])
+            z0 = min(z0, states[k, b, 1])
+            z1 = max(z1, states[k, b, 1])
+        n_near = 0
+        for q in range(n_others[p]):
+            if not _box_gap(y0, y1, z0, z1, boxes[p, q]) >= sep_floor[p, q]:
+                near[n_near] = q
+                n_near += 1
         for k in range(1, n_steps[b] + 1):
             y = states[k, b, 0]
             z = states[k, b, 1]
@@ -431,7 +478,8 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
                 unsafe = True
             worst = max(worst, floor - c)
             j = min(t0_step[b] + k, t_len - 1)
-            for q in range(n_others[p]):
+            for r in range(n_near):
+                q = near[r]
                 dy = y - others[p, q, j, 0]
                 dz = z - others[p, q, j, 1]
                 s = math.sqrt(dy * dy + dz * dz)
@@ -458,11 +506,15 @@ def tail_shortfall(pos, step, owner, others, n_others, sep_floor):
     n = pos.shape[0]
     t_len = others.shape[2]
     out = np.zeros(n)
+    boxes = others_boxes(others, n_others)
     for b in range(n):
         p = owner[b]
         worst = 0.0
         first = min(max(step[b], 0), t_len - 1)
         for q in range(n_others[p]):
+            y, z = pos[b, 0], pos[b, 1]
+            if _box_gap(y, y, z, z, boxes[p, q]) >= sep_floor[p, q]:
+                continue  # every distance >= the floor: no shortfall
             for j in range(first, t_len):
                 dy = pos[b, 0] - others[p, q, j, 0]
                 dz = pos[b, 1] - others[p, q, j, 1]
