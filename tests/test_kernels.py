@@ -247,6 +247,40 @@ def test_feasibility_in_a_crowd_equals_the_all_pairs_test():
     assert (d < 2).any() and (d > 8).any()
 
 
+def test_near_obstacles_keeps_every_obstacle_that_decides_a_point():
+    """The broad phase of the feasibility kernel: over each of 400 random boxes among 30
+    random rectangles (a warehouse's shelves), the clearance and the collision verdict of
+    points of the box (corners, edges, inside) computed from the kept obstacles alone equal
+    those from all of them, to the bit; the phase drops obstacles (else it would prune
+    nothing) but never one a box overlaps."""
+    rng = np.random.default_rng(31)
+    bounds = np.array([0.0, 80.0, 0.0, 40.0])
+    lo = rng.uniform([0, 0], [78, 38], (30, 2))
+    obstacles = np.column_stack([lo[:, 0], lo[:, 0] + rng.uniform(0.2, 6, 30),
+                                 lo[:, 1], lo[:, 1] + rng.uniform(0.2, 3, 30)])
+    kept = np.empty(30, dtype=np.int64)
+    dropped, several = 0, 0
+    for size in rng.choice([0.05, 0.5, 2.0, 8.0], 400):
+        y0, z0 = rng.uniform([0, 0], [80 - size, 40 - size])
+        y1, z1 = y0 + size * rng.uniform(0.1, 1), z0 + size * rng.uniform(0.1, 1)
+        n = planning_kernels.near_obstacles(bounds, obstacles, 0.2, y0, y1, z0, z1, kept)
+        sub = np.ascontiguousarray(obstacles[kept[:n]]).reshape(-1, 4)
+        u = rng.uniform(0, 1, (40, 2))
+        u[:4] = [[0, 0], [0, 1], [1, 0], [1, 1]]
+        u[4:8, 0] = 0  # on an edge
+        pts = np.column_stack([y0 + u[:, 0] * (y1 - y0), z0 + u[:, 1] * (z1 - z0)])
+        np.testing.assert_array_equal(planning_kernels.clearance(bounds, sub, 0.2, pts),
+                                      planning_kernels.clearance(bounds, obstacles, 0.2, pts))
+        np.testing.assert_array_equal(planning_kernels.collides(bounds, sub, 0.2, pts),
+                                      planning_kernels.collides(bounds, obstacles, 0.2, pts))
+        overlap = ((obstacles[:, 0] <= y1) & (obstacles[:, 1] >= y0)
+                   & (obstacles[:, 2] <= z1) & (obstacles[:, 3] >= z0))
+        assert set(np.flatnonzero(overlap)) <= set(kept[:n].tolist())
+        dropped += 30 - n
+        several += n > 1
+    assert dropped > 0 and several > 0  # both the pruned and the kept side are exercised
+
+
 def test_clearance_kernel_equals_numpy_clearance():
     rng = np.random.default_rng(12)
     obstacles = (Rect(y_min=5.0, y_max=6.0, z_min=0.0, z_max=3.5),

@@ -30,6 +30,7 @@ __all__ = [
     "clearance",
     "tail_shortfall",
     "others_boxes",
+    "near_obstacles",
     "collides",
     "collides_point",
     "pack_rects",
@@ -348,11 +349,63 @@ def collides_point(bounds, obstacles, radius, p0, p1):
         return True
     r2 = radius * radius
     for o in range(obstacles.shape[0]):
-        dy = max(0.0, max(obstacles[o, 0] - p0, p0 - obstacles[o, 1]))
-        dz = max(0.0, max(obstacles[o, 2] - p1, p1 - obstacles[o, 3]))
-        if dy * dy + dz * dz <= r2:
+        if _touches(obstacles, o, r2, p0, p1):
             return True
     return False
+
+
+@_jit
+def _touches(obstacles, o, r2, p0, p1):
+    """The point is within sqrt(``r2``) of obstacle ``o`` (:func:`collides_point`'s test)."""
+    dy = max(0.0, max(obstacles[o, 0] - p0, p0 - obstacles[o, 1]))
+    dz = max(0.0, max(obstacles[o, 2] - p1, p1 - obstacles[o, 3]))
+    return dy * dy + dz * dz <= r2
+
+
+@_jit
+def _signed_distance(obstacles, o, radius, p0, p1):
+    """Signed distance of the point to obstacle ``o`` minus ``radius`` (:func:`_clearance`)."""
+    qy = max(obstacles[o, 0] - p0, p0 - obstacles[o, 1])
+    qz = max(obstacles[o, 2] - p1, p1 - obstacles[o, 3])
+    oy = max(qy, 0.0)
+    oz = max(qz, 0.0)
+    return math.sqrt(oy * oy + oz * oz) + min(max(qy, qz), 0.0) - radius
+
+
+@_jit
+def _walls(bounds, radius, p0, p1):
+    """Distance of the point to the nearest wall of ``bounds`` minus ``radius``."""
+    return min(min(p0 - bounds[0], bounds[1] - p0), min(p1 - bounds[2], bounds[3] - p1)) - radius
+
+
+@_jit
+def near_obstacles(bounds, obstacles, radius, y0, y1, z0, z1, kept):
+    """Broad phase of the clearance and collision tests over the box [y0, y1] x [z0, z1]:
+    writes into ``kept`` the obstacles that can be the nearest one (or touched) at some
+    point of the box and returns their count, in index order.
+
+    Every point's clearance is at most U, the least over the walls and the obstacles of
+    the largest value on the box (at a corner: a signed distance to a convex set is
+    convex); an obstacle the box does not meet, whose gap g to the box has
+    ``g - radius > U`` (plus 1e-9 for rounding), is never the least, and one with
+    ``g > radius`` is never touched: both dropped, the least over the rest is the same
+    number (and ``collides_point`` the same verdict)."""
+    upper = min(min(y1 - bounds[0], bounds[1] - y0), min(z1 - bounds[2], bounds[3] - z0)) - radius
+    for o in range(obstacles.shape[0]):
+        corner = max(max(_signed_distance(obstacles, o, radius, y0, z0),
+                         _signed_distance(obstacles, o, radius, y0, z1)),
+                     max(_signed_distance(obstacles, o, radius, y1, z0),
+                         _signed_distance(obstacles, o, radius, y1, z1)))
+        upper = min(upper, corner)
+    n = 0
+    for o in range(obstacles.shape[0]):
+        gy = max(obstacles[o, 0] - y1, y0 - obstacles[o, 1], 0.0)
+        gz = max(obstacles[o, 2] - z1, z0 - obstacles[o, 3], 0.0)
+        gap = math.sqrt(gy * gy + gz * gz)
+        if gap <= radius or not (gap - radius > upper + 1e-9):
+            kept[n] = o
+            n += 1
+    return n
 
 
 @_jit
@@ -370,14 +423,9 @@ def collides(bounds, obstacles, radius, points):
 def _clearance(bounds, obstacles, radius, p0, p1):
     """Signed clearance of one point (ValidityChecker.clearance): the least of its signed
     distance to every obstacle rectangle and to the bounds' walls, minus ``radius``."""
-    c = min(min(p0 - bounds[0], bounds[1] - p0), min(p1 - bounds[2], bounds[3] - p1)) - radius
+    c = _walls(bounds, radius, p0, p1)
     for o in range(obstacles.shape[0]):
-        qy = max(obstacles[o, 0] - p0, p0 - obstacles[o, 1])
-        qz = max(obstacles[o, 2] - p1, p1 - obstacles[o, 3])
-        oy = max(qy, 0.0)
-        oz = max(qz, 0.0)
-        d = math.sqrt(oy * oy + oz * oz) + min(max(qy, qz), 0.0) - radius
-        c = min(c, d)
+        c = min(c, _signed_distance(obstacles, o, radius, p0, p1))
     return c
 
 
@@ -447,6 +495,8 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     violation = np.empty(n)
     boxes = others_boxes(others, n_others)
     near = np.empty(others.shape[1], dtype=np.int64)
+    kept = np.empty(obstacles.shape[0], dtype=np.int64)
+    r2 = radius * radius
     for b in range(n):
         p = owner[b]
         floor = clear_floor[b]
@@ -467,11 +517,17 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
             if not _box_gap(y0, y1, z0, z1, boxes[p, q]) >= sep_floor[p, q]:
                 near[n_near] = q
                 n_near += 1
+        n_kept = near_obstacles(bounds, obstacles, radius, y0, y1, z0, z1, kept)
         for k in range(1, n_steps[b] + 1):
             y = states[k, b, 0]
             z = states[k, b, 1]
-            hit = collides_point(bounds, obstacles, radius, y, z)
-            c = _clearance(bounds, obstacles, radius, y, z)
+            # collides_point and _clearance over the kept obstacles (the same results)
+            hit = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
+            c = _walls(bounds, radius, y, z)
+            for r in range(n_kept):
+                o = kept[r]
+                hit = hit or _touches(obstacles, o, r2, y, z)
+                c = min(c, _signed_distance(obstacles, o, radius, y, z))
             if hit or not (abs(states[k, b, 2]) <= max_pitch) or not (c >= floor):
                 ok = False
             if hit and c < floor:
