@@ -77,9 +77,15 @@ def test_forked_workers_write_the_same_files_as_one_process(result, serial, tmp_
                                  "fig9_uncertainty.png", "fig10_separation.png")}
 
 
-def test_a_failing_worker_leaves_no_run_directory(result, tmp_path, monkeypatch):
-    """An output that raises in a forked worker raises here, and the half-written
-    directory is removed (the CLI then keeps the summary elsewhere)."""
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failing_output_keeps_the_records(result, tmp_path, monkeypatch, workers):
+    """An output that raises (in this process or a forked worker) raises OutputsError
+    naming it, and the records are in the directory, complete: the summary equals the
+    result's, the time series has its rows; the other outputs are whole or absent."""
+    import json
+
+    import pyarrow.parquet as pq
+
     from windward.export import run_dir
     from windward.figures import mission as mission_figures
 
@@ -90,9 +96,17 @@ def test_a_failing_worker_leaves_no_run_directory(result, tmp_path, monkeypatch)
     monkeypatch.setattr(mission_figures, "MISSION_FIGURES", tuple(
         (n, broken if n == "fig10_separation.png" else f)
         for n, f in mission_figures.MISSION_FIGURES))
-    with pytest.raises(RuntimeError, match="planted figure failure"):
-        run_dir.write_run_dir(result, tmp_path / "run", workers=2)
-    assert list(tmp_path.iterdir()) == []
+    out = tmp_path / "run"
+    with pytest.raises(run_dir.OutputsError, match="planted figure failure"):
+        run_dir.write_run_dir(result, out, workers=workers)
+    from windward.io import to_jsonable
+
+    assert json.loads((out / "summary.json").read_text()) == to_jsonable(result.summary)
+    rows = len(result.timeseries_columns()["t"])
+    assert pq.read_table(out / "timeseries.parquet").num_rows == rows
+    assert (out / "events.json").is_file() and (out / "scenario.yaml").is_file()
+    assert not (out / "figures" / "fig10_separation.png").exists()
+    assert not [p for p in out.rglob("*") if p.name.startswith(".")]  # no partial file
 
 
 def test_workers_started_with_the_mission_write_the_same_files(result, serial, tmp_path):

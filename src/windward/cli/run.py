@@ -109,15 +109,19 @@ def _save_failed(s, strategy: str, seed: int, out: Path, exc) -> int:
 
 def _save(result, out: Path, figures: bool, log: bool, workers=None) -> int:
     """Write the run directory (with the started ``workers``, if any); if that fails,
-    never lose the finished result: one line naming the path and the OS error, the
-    summary written elsewhere (named) or printed, exit 1."""
+    never lose the finished result: one line naming the path and the error, exit 1, and
+    where the directory could not be made the summary written elsewhere (named) or
+    printed; where only an output failed, the records are in the directory."""
     import json
 
-    from windward.export.run_dir import write_run_dir
+    from windward.export.run_dir import OutputsError, write_run_dir
     from windward.io import RunDirError, rescue_json, to_jsonable
 
     try:
         write_run_dir(result, out, figures=figures, replay=figures, log=log, workers=workers)
+    except OutputsError as exc:  # the records are written: say which output failed
+        print(f"windward run: error: {exc}", file=sys.stderr)
+        return 1
     except Exception as exc:  # noqa: BLE001 - whatever broke the save, keep the finished result
         if isinstance(exc, OSError) and exc.strerror:
             reason = f"{exc.strerror} ({exc.filename or out})"

@@ -1,12 +1,13 @@
 """The run directory of one mission, records first, pictures after, in parallel when it can.
 
-:func:`write_run_dir` builds the directory atomically (:func:`windward.io.atomic_run_dir`):
-first the records a user cannot lose (``scenario.yaml``, ``summary.json``,
-``timeseries.parquet``, ``events.json``), then the outputs drawn from them, one task per
-file: the paper's Figs. 5-10 (:data:`windward.figures.mission.MISSION_FIGURES`),
-``replay.gif``, ``log.mcap`` and ``replay.html``. The outputs are independent of each
-other, so with more than one core available (``os.sched_getaffinity``) they are written by
-forked worker processes (each inherits the result and the imported modules, nothing is
+:func:`write_run_dir` first puts the records a user cannot lose in place, atomically
+(``scenario.yaml``, ``summary.json``, ``timeseries.parquet``, ``events.json``:
+:func:`windward.io.atomic_run_dir`), then adds the outputs drawn from them, one task and
+one atomically written file each (a failure or Ctrl-C leaves the records): the paper's
+Figs. 5-10 (:data:`windward.figures.mission.MISSION_FIGURES`), ``replay.gif``,
+``log.mcap`` and ``replay.html``. The outputs are independent of each other, so with
+``workers`` > 1 (``windward run``: the cores available) they are written by forked
+worker processes (each inherits the result and the imported modules, nothing is
 pickled but the file names); on one core, in a pinned benchmark or where ``fork`` is
 missing, they are written one after the other in this process. The files are the same
 either way. :class:`OutputWorkers` starts the workers with the mission instead
@@ -26,11 +27,21 @@ from pathlib import Path
 
 from windward import io
 
-__all__ = ["write_run_dir", "OutputWorkers", "output_names", "available_cores",
-           "MAX_WORKERS"]
+__all__ = ["write_run_dir", "OutputWorkers", "OutputsError", "output_names",
+           "available_cores", "MAX_WORKERS"]
 
 MAX_WORKERS = 4  # more processes than this only pay their start-up (9 outputs, 3 heavy)
 _JOB: dict = {}  # the result and directory a forked worker writes from (set before forking)
+
+
+class OutputsError(Exception):
+    """An output of a run directory failed after its records were written (they are kept
+    in ``path``; ``cause`` is the output's own exception)."""
+
+    def __init__(self, path: Path, cause: BaseException):
+        super().__init__(f"the records are in {path}, but an output failed: "
+                         f"{type(cause).__name__}: {cause}")
+        self.path, self.cause = path, cause
 
 
 def available_cores() -> int:
@@ -140,8 +151,8 @@ _CACHED: dict = {}  # in a worker: the last result unpickled, by its payload's i
 
 
 def _ignore_interrupt() -> None:
-    """A worker leaves Ctrl-C to its parent, which cancels the pending outputs, waits for
-    the running ones (each under a second) and removes the partial directory."""
+    """A worker leaves Ctrl-C to its parent, which cancels the pending outputs and waits
+    for the running ones (each under a second); the records stay."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -223,12 +234,22 @@ class OutputWorkers:
         futures = {name: self.pool.submit(_run_pickled, name, token, payload, d)
                    for name, _ in outputs if name not in self.early}
         done = {}
-        for name, _ in outputs:
-            if name in self.early:
-                data, wall, cpu = self.early[name].result()
-                io.write_atomic(d / name, data)
-                done[name] = (name, wall, cpu)
-        done.update({name: f.result() for name, f in futures.items()})
+        try:
+            for name, _ in outputs:
+                if name in self.early:
+                    data, wall, cpu = self.early[name].result()
+                    io.write_atomic(d / name, data)
+                    done[name] = (name, wall, cpu)
+            done.update({name: f.result() for name, f in futures.items()})
+        except BaseException:
+            # a failure or Ctrl-C: the pending outputs are cancelled and the running ones
+            # (each under a second) finish before the caller goes on
+            from concurrent.futures import wait
+
+            for f in futures.values():
+                f.cancel()
+            wait(futures.values())
+            raise
         return [done[name] for name, _ in outputs]
 
     def close(self) -> None:
@@ -245,7 +266,12 @@ class OutputWorkers:
 def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay: bool = True,
                   log: bool = True, workers: int | None = None,
                   timings: dict | None = None) -> Path:
-    """Write the run directory of ``result`` atomically; returns its path.
+    """Write the run directory of ``result``, records first; returns its path.
+
+    The records (``scenario.yaml``, ``summary.json``, ``timeseries.parquet``,
+    ``events.json``) appear at once (:func:`windward.io.atomic_run_dir`); the outputs are
+    then added one whole file at a time, so a failure or an interrupt while drawing them
+    never takes the records with it.
 
     Parameters
     ----------
@@ -257,30 +283,37 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
     figures, replay, log : bool
         Write ``figures/`` (Figs. 5-10), ``replay.gif``, ``log.mcap`` and ``replay.html``.
     workers : int or OutputWorkers, optional
-        Processes writing the outputs, forked now: default the available cores (at
-        most :data:`MAX_WORKERS`); 1 writes them in this process. Or workers started
-        with the mission (:meth:`OutputWorkers.start`).
+        Processes writing the outputs, forked now (at most :data:`MAX_WORKERS`; default
+        1: this process, which is safe in a threaded caller). Or workers started with
+        the mission (:meth:`OutputWorkers.start`).
     timings : dict, optional
         Filled with ``{file: (wall s, CPU s)}`` in the order written.
 
     Raises
     ------
     windward.io.RunDirError
-        If ``directory`` exists and is not empty, or cannot be created.
+        If ``directory`` exists and is not empty, or cannot be created (nothing written).
+    OutputsError
+        If an output failed after the records were written (they are kept).
     """
     outputs = _outputs(figures, replay, log)
     started = workers if isinstance(workers, OutputWorkers) else None
-    n = 1 if started else min(available_cores() if workers is None else workers,
-                              MAX_WORKERS, len(outputs))
+    n = 1 if started else min(1 if workers is None else workers, MAX_WORKERS, len(outputs))
     forked = n > 1 and "fork" in multiprocessing.get_all_start_methods()
     with io.atomic_run_dir(directory) as tmp:
         done = [_timed(name, write, result, tmp) for name, write in _records(result)]
+    # the records are in place: whatever happens to the outputs from here on (a failure,
+    # Ctrl-C) leaves them, and every output file is written atomically (whole or absent)
+    path = Path(directory)
+    try:
         if started is not None:
-            done += started.write(result, tmp, outputs)
+            done += started.write(result, path, outputs)
         elif forked:
-            done += _parallel(result, tmp, outputs, n)
+            done += _parallel(result, path, outputs, n)
         else:
-            done += [_timed(name, write, result, tmp) for name, write in outputs]
+            done += [_timed(name, write, result, path) for name, write in outputs]
+    except Exception as exc:
+        raise OutputsError(path, exc) from exc
     if timings is not None:
         timings.update({name: (wall, cpu) for name, wall, cpu in done})
-    return Path(directory)
+    return path
