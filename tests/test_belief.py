@@ -568,13 +568,33 @@ def test_kernel_rounding_is_the_one_that_matches_numpy():
     import windward.belief as belief_module
 
     fused = belief_module._kernel_rounding()
-    assert fused is not None
+    if fused is None:  # a CPU / BLAS whose rounding the kernel cannot copy: see the next test
+        pytest.skip("neither rounding reproduces numpy's @ here; the reference runs")
     steps, points, z = _interval(11)
     want = random_belief(11)
     want.fuse_steps(0.01, 60, steps, points, z, compiled=False)
     other = random_belief(11)
     other._fuse_compiled(0.01, 60, steps, points, z, not fused)
     assert not (np.array_equal(other.cov, want.cov) and np.array_equal(other.mean, want.mean))
+
+
+def test_fuse_steps_runs_the_reference_where_no_rounding_matches(monkeypatch, caplog):
+    """Where the probe finds no rounding equal to numpy's, fuse_steps warns once and runs
+    the numpy reference: the same numbers as predict / update."""
+    import windward.belief as belief_module
+
+    monkeypatch.setattr(belief_module, "_ROUNDING", [])
+    monkeypatch.setattr(belief_module, "_kernel_rounding", lambda: None)
+    steps, points, z = _interval(5)
+    got, want = random_belief(5), random_belief(5)
+    with caplog.at_level("WARNING", logger="windward.belief"):
+        got.fuse_steps(0.01, 60, steps, points, z, compiled=True)
+        got2 = random_belief(5)
+        got2.fuse_steps(0.01, 60, steps, points, z, compiled=True)
+    want.fuse_steps(0.01, 60, steps, points, z, compiled=False)
+    assert_array_equal(got.mean, want.mean)
+    assert_array_equal(got.cov, want.cov)
+    assert sum("matches numpy's rounding neither" in r.message for r in caplog.records) == 1
 
 
 def test_fuse_steps_rejects_non_finite_measurements_as_update_does():

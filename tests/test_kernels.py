@@ -211,7 +211,7 @@ def test_feasibility_in_a_crowd_equals_the_all_pairs_test():
     """The kernels skip the others whose paths' boxes stay beyond the floor of a branch's
     (or a held point's) box: in a crowd of 15 others at 0-12 m, passing by and far, the
     verdicts, violations and shortfalls equal the numpy all-pairs reference, and the crowd
-    holds others of every kind (kept and skipped for some branches, near and far)."""
+    holds pairs of both kinds (skipped and kept by the broad phase)."""
     rng = np.random.default_rng(21)
     n_req, per, q = 2, 300, 15
     n = n_req * per
@@ -241,10 +241,21 @@ def test_feasibility_in_a_crowd_equals_the_all_pairs_test():
         np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
     valid, tail = out[1][0], out[1][3]
     assert 0.1 < valid.mean() < 0.95 and (tail > 0).any() and (tail == 0).any()
-    # the crowd: per request, others within a branch's reach and far beyond it
-    d = np.linalg.norm(np.stack([r.others for r in requests])[:, :, 0]
-                       - np.stack(roots)[:, None], axis=-1)
-    assert (d < 2).any() and (d > 8).any()
+    # the broad phase both skips and keeps (branch, other) pairs here: the gap between
+    # each branch's box (steps 1..n) and each other's box, against the separation floor
+    k = np.arange(xs.shape[0])[:, None]
+    inside = (k >= 1) & (k <= steps[None, :])
+    y, z = xs[..., 0], xs[..., 1]
+    box = [np.where(inside, v, fill).min(0) if f == "min" else np.where(inside, v, fill).max(0)
+           for v, f, fill in ((y, "min", np.inf), (y, "max", -np.inf), (z, "min", np.inf),
+                              (z, "max", -np.inf))]
+    o = np.stack([r.others for r in requests])[owner]  # (B, Q, T, 2)
+    gy = np.maximum.reduce([o[..., 0].min(-1) - box[1][:, None],
+                            box[0][:, None] - o[..., 0].max(-1), np.zeros((n, q))])
+    gz = np.maximum.reduce([o[..., 1].min(-1) - box[3][:, None],
+                            box[2][:, None] - o[..., 1].max(-1), np.zeros((n, q))])
+    skipped = np.hypot(gy, gz) >= 0.8
+    assert skipped.any() and (~skipped).any()
 
 
 def test_near_obstacles_keeps_every_obstacle_that_decides_a_point():

@@ -382,7 +382,7 @@ def test_sparse_assignment_reaches_scipys_optimum(seed):
     assert 10 <= infeasible <= 140
 
 
-def test_large_problems_reach_the_optimum_of_scipys_sparse_solver():
+def test_large_problems_reach_the_optimum_of_scipys_sparse_solver(monkeypatch):
     """Above the dense size, solve_assignment's value equals SciPy's sparse solver's on
     routing-shaped instances (k-NN edges, a self-match per target), light and heavy."""
     import sys
@@ -395,7 +395,9 @@ def test_large_problems_reach_the_optimum_of_scipys_sparse_solver():
         validate_problem,
     )
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    # the benchmark's instance generator, imported for this test only
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    monkeypatch.delitem(sys.modules, "routing", raising=False)
     from routing import feasible_instance
 
     for heavy in (None, 1.0):

@@ -23,6 +23,7 @@ multiply-add ``fma(a_i1, b_1j, a_i0 b_0j)``; the kernel does the same (:func:`_f
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numba
@@ -34,6 +35,8 @@ from windward._deprecated import moved
 from windward.geometry import Grid
 
 __all__ = ["DisturbanceBelief", "process_noise_map"]
+
+log = logging.getLogger(__name__)
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -426,6 +429,10 @@ class DisturbanceBelief:
             raise ValueError(f"dt must be finite and >= 0, got {dt}")
         if compiled and not _ROUNDING:
             _ROUNDING.append(_kernel_rounding())
+            if _ROUNDING[0] is None:
+                log.warning("belief: the compiled update matches numpy's rounding neither "
+                            "fused nor plain on this machine; the numpy reference runs "
+                            "(same numbers, slower)")
         if compiled and _ROUNDING[0] is not None:
             self._fuse_compiled(dt, n_steps, steps, points, z, _ROUNDING[0])
             return

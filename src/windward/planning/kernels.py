@@ -470,6 +470,20 @@ def _box_gap(y0, y1, z0, z1, box):
 
 
 @_jit
+def _branch_box(states, b, n):
+    """Bounding box (y_min, y_max, z_min, z_max) of branch ``b``'s positions at steps
+    1..n of ``states`` (S + 1, B, 6)."""
+    y0 = y1 = states[1, b, 0]
+    z0 = z1 = states[1, b, 1]
+    for k in range(2, n + 1):
+        y0 = min(y0, states[k, b, 0])
+        y1 = max(y1, states[k, b, 0])
+        z0 = min(z0, states[k, b, 1])
+        z1 = max(z1, states[k, b, 1])
+    return y0, y1, z0, z1
+
+
+@_jit
 def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, radius,
                        max_pitch, max_saturation, clear_floor, t0_step, owner, others, n_others,
                        sep_floor, unsafe_penalty):
@@ -505,13 +519,7 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
         unsafe = False
         # broad phase: the others whose predicted paths' boxes come within the floor of
         # this branch's box (a farther one passes every step and adds no deficit)
-        y0 = y1 = states[1, b, 0]
-        z0 = z1 = states[1, b, 1]
-        for k in range(2, n_steps[b] + 1):
-            y0 = min(y0, states[k, b, 0])
-            y1 = max(y1, states[k, b, 0])
-            z0 = min(z0, states[k, b, 1])
-            z1 = max(z1, states[k, b, 1])
+        y0, y1, z0, z1 = _branch_box(states, b, n_steps[b])
         n_near = 0
         for q in range(n_others[p]):
             if not _box_gap(y0, y1, z0, z1, boxes[p, q]) >= sep_floor[p, q]:

@@ -28,49 +28,12 @@ import numba
 import numpy as np
 
 from windward.routing.costs import grid_edges
+from windward.routing.heap import heap_pop, heap_push
 
 __all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed"]
 
 # float64 C-contiguous arrays, int64 indices; fastmath off so the arithmetic is numpy's
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
-
-# Relative slack of every bound below: a float path sum of K steps is at least
-# (1 - K eps) times its real value, 1e-9 covers K up to ~1e6 steps.
-@_jit
-def _push(keys, cells, size, key, cell):
-    i = size
-    keys[i] = key
-    cells[i] = cell
-    while i > 0:
-        parent = (i - 1) >> 1
-        if keys[parent] <= keys[i]:
-            break
-        keys[parent], keys[i] = keys[i], keys[parent]
-        cells[parent], cells[i] = cells[i], cells[parent]
-        i = parent
-    return size + 1
-
-
-@_jit
-def _pop(keys, cells, size):
-    """Remove the root of the binary heap of ``size`` entries; returns the new size."""
-    size -= 1
-    keys[0] = keys[size]
-    cells[0] = cells[size]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            break
-        small = left
-        if left + 1 < size and keys[left + 1] < keys[left]:
-            small = left + 1
-        if keys[i] <= keys[small]:
-            break
-        keys[small], keys[i] = keys[i], keys[small]
-        cells[small], cells[i] = cells[i], cells[small]
-        i = small
-    return size
 
 
 @_jit
@@ -107,12 +70,12 @@ def dijkstra_to(indptr, nbr, length, cost, beta, source, queries, out,
     dist[source] = 0.0
     touched[0] = source
     n_touched = 1
-    size = _push(heap_k, heap_c, 0, 0.0, source)
+    size = heap_push(heap_k, heap_c, 0, 0.0, source)
     half = beta * 0.5
     while size > 0 and need > 0:
         d = heap_k[0]
         u = heap_c[0]
-        size = _pop(heap_k, heap_c, size)
+        size = heap_pop(heap_k, heap_c, size)
         if done[u] or d > dist[u]:
             continue
         done[u] = True
@@ -130,7 +93,7 @@ def dijkstra_to(indptr, nbr, length, cost, beta, source, queries, out,
                     touched[n_touched] = v
                     n_touched += 1
                 dist[v] = nd
-                size = _push(heap_k, heap_c, size, nd, v)
+                size = heap_push(heap_k, heap_c, size, nd, v)
     for k in range(len(queries)):
         out[k] = dist[queries[k]] if done[queries[k]] else np.inf
     for q in queries:
@@ -155,14 +118,14 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
     dist[source] = 0.0
     touched[0] = source
     n_touched = 1
-    size = _push(heap_k, heap_c, 0, _octile(source, target, nz, step, diag) * lo, source)
+    size = heap_push(heap_k, heap_c, 0, _octile(source, target, nz, step, diag) * lo, source)
     stop = np.inf
     while size > 0:
         key = heap_k[0]
         u = heap_c[0]
         if key > stop:
             break
-        size = _pop(heap_k, heap_c, size)
+        size = heap_pop(heap_k, heap_c, size)
         d = dist[u]
         if done[u] or key > d + _octile(u, target, nz, step, diag) * lo:
             continue  # stale entry
@@ -182,7 +145,7 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
                     return np.nan
                 dist[v] = nd
                 done[v] = False
-                size = _push(heap_k, heap_c, size,
+                size = heap_push(heap_k, heap_c, size,
                              nd + _octile(v, target, nz, step, diag) * lo, v)
     out = dist[target]
     _reset(touched, n_touched, dist, done)

@@ -20,45 +20,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from windward.routing.heap import heap_pop, heap_push
+
 __all__ = ["sparse_assignment"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
-
-
-@_jit
-def _push(keys, items, size, key, item):
-    i = size
-    keys[i] = key
-    items[i] = item
-    while i > 0:
-        parent = (i - 1) >> 1
-        if keys[parent] <= keys[i]:
-            break
-        keys[parent], keys[i] = keys[i], keys[parent]
-        items[parent], items[i] = items[i], items[parent]
-        i = parent
-    return size + 1
-
-
-@_jit
-def _pop(keys, items, size):
-    size -= 1
-    keys[0] = keys[size]
-    items[0] = items[size]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            break
-        small = left
-        if left + 1 < size and keys[left + 1] < keys[left]:
-            small = left + 1
-        if keys[i] <= keys[small]:
-            break
-        keys[small], keys[i] = keys[i], keys[small]
-        items[small], items[i] = items[i], items[small]
-        i = small
-    return size
 
 
 @_jit
@@ -86,12 +52,12 @@ def _augment(indptr, cols, w, start, u, v, row4col, col4row, spc, path, done, sc
                     n_touched += 1
                 spc[j] = r
                 path[j] = i
-                size = _push(heap_k, heap_c, size, r, j)
+                size = heap_push(heap_k, heap_c, size, r, j)
         j = -1
         while size > 0:
             key = heap_k[0]
             c = heap_c[0]
-            size = _pop(heap_k, heap_c, size)
+            size = heap_pop(heap_k, heap_c, size)
             if not done[c] and key == spc[c]:
                 j = c
                 break

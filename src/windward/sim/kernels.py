@@ -297,8 +297,8 @@ def fly_steps(params, x, ref, pred, j0, n_steps, dt, table, values, draws, k0, m
 
     Returns the observation steps (o,) and their points and values (o, n, 2), whether
     every state stayed finite, the steps flown, the rows of ``draws`` consumed and the
-    smallest squared distance between
-    two vehicles after any step flown (inf for n < 2; :func:`min_pair_d2`).
+    smallest squared distance between two vehicles after any step flown (inf for n < 2;
+    :func:`min_pair_d2`).
     """
     n = x.shape[0]
     n_obs = (n_steps - (-k0) % measure_every + measure_every - 1) // measure_every
