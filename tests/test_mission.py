@@ -89,19 +89,34 @@ def test_routing_event_keeps_unvisited_goals(paper):
     assert len(state.events) == 2
 
 
-def test_interrupted_save_leaves_no_complete_looking_dir(paper, tmp_path, monkeypatch):
+def test_interrupted_save_keeps_the_records_and_says_it_is_incomplete(paper, tmp_path,
+                                                                      monkeypatch):
+    """Ctrl-C while the outputs are drawn: the records stay (the finished result is never
+    lost), and the directory does not look complete: OUTPUTS_INCOMPLETE.txt names the
+    interrupt and every output that is missing; a save that completes leaves no such file."""
+    import json
+
+    from windward.export.run_dir import INCOMPLETE, output_names
     from windward.figures import mission as mission_figures
+    from windward.io import to_jsonable
 
     result = run_mission(paper, "tour", seed=0, duration=1.0)
+    result.save(tmp_path / "whole")
+    assert not (tmp_path / "whole" / INCOMPLETE).exists()
 
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(mission_figures, "replay_gif", boom)
+    out = tmp_path / "run"
     with pytest.raises(KeyboardInterrupt):
-        result.save(tmp_path / "run")
-    assert not (tmp_path / "run").exists()
-    assert list(tmp_path.iterdir()) == []
+        result.save(out)
+    assert json.loads((out / "summary.json").read_text()) == to_jsonable(result.summary)
+    note = (out / INCOMPLETE).read_text()
+    assert "KeyboardInterrupt" in note
+    missing = [n for n in output_names()[4:] if not (out / n).exists()]
+    assert "replay.gif" in missing
+    assert all(f"  {n}\n" in note for n in missing)
 
 
 def test_rerouting_a_vehicle_inside_a_radius_adds_no_visit(paper):

@@ -107,6 +107,8 @@ def test_a_failing_output_keeps_the_records(result, tmp_path, monkeypatch, worke
     assert (out / "events.json").is_file() and (out / "scenario.yaml").is_file()
     assert not (out / "figures" / "fig10_separation.png").exists()
     assert not [p for p in out.rglob("*") if p.name.startswith(".")]  # no partial file
+    note = (out / run_dir.INCOMPLETE).read_text()
+    assert "planted figure failure" in note and "  figures/fig10_separation.png\n" in note
 
 
 def test_workers_started_with_the_mission_write_the_same_files(result, serial, tmp_path):

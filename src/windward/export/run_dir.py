@@ -27,11 +27,30 @@ from pathlib import Path
 
 from windward import io
 
-__all__ = ["write_run_dir", "OutputWorkers", "OutputsError", "output_names",
+__all__ = ["write_run_dir", "OutputWorkers", "OutputsError", "INCOMPLETE", "output_names",
            "available_cores", "MAX_WORKERS"]
 
 MAX_WORKERS = 4  # more processes than this only pay their start-up (9 outputs, 3 heavy)
 _JOB: dict = {}  # the result and directory a forked worker writes from (set before forking)
+
+
+#: Present in a run directory while (or because) some of its outputs are missing.
+INCOMPLETE = "OUTPUTS_INCOMPLETE.txt"
+
+
+def _mark_incomplete(d: Path, outputs, exc: BaseException | None) -> None:
+    """Write :data:`INCOMPLETE` in ``d``: the outputs not there yet and, after ``exc``,
+    why (best effort: a directory that cannot take it keeps its records anyway)."""
+    missing = [name for name, _ in outputs if not (d / name).is_file()]
+    why = ("being written" if exc is None else
+           f"not written: {type(exc).__name__}: {exc}".rstrip(": "))
+    text = (f"The outputs of this run are {why}.\nThe records (scenario.yaml, summary.json, "
+            "timeseries.parquet, events.json) are complete.\nMissing:\n"
+            + "".join(f"  {name}\n" for name in missing))
+    try:
+        io.write_atomic(d / INCOMPLETE, text.encode("utf-8"))
+    except OSError:
+        pass
 
 
 class OutputsError(Exception):
@@ -269,9 +288,10 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
     """Write the run directory of ``result``, records first; returns its path.
 
     The records (``scenario.yaml``, ``summary.json``, ``timeseries.parquet``,
-    ``events.json``) appear at once (:func:`windward.io.atomic_run_dir`); the outputs are
-    then added one whole file at a time, so a failure or an interrupt while drawing them
-    never takes the records with it.
+    ``events.json``) appear at once (:func:`windward.io.atomic_run_dir`) with
+    :data:`INCOMPLETE`, which lists the outputs to come; they are then added one whole file
+    at a time and the list removed at the end. A failure or an interrupt while drawing them
+    never takes the records with it, and the list stays, saying what is missing and why.
 
     Parameters
     ----------
@@ -302,6 +322,8 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
     forked = n > 1 and "fork" in multiprocessing.get_all_start_methods()
     with io.atomic_run_dir(directory) as tmp:
         done = [_timed(name, write, result, tmp) for name, write in _records(result)]
+        if outputs:  # the directory appears with its records and says what is to come
+            _mark_incomplete(tmp, outputs, None)
     # the records are in place: whatever happens to the outputs from here on (a failure,
     # Ctrl-C) leaves them, and every output file is written atomically (whole or absent)
     path = Path(directory)
@@ -312,8 +334,12 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
             done += _parallel(result, path, outputs, n)
         else:
             done += [_timed(name, write, result, path) for name, write in outputs]
-    except Exception as exc:
-        raise OutputsError(path, exc) from exc
+    except BaseException as exc:
+        _mark_incomplete(path, outputs, exc)
+        if isinstance(exc, Exception):
+            raise OutputsError(path, exc) from exc
+        raise
+    (path / INCOMPLETE).unlink(missing_ok=True)
     if timings is not None:
         timings.update({name: (wall, cpu) for name, wall, cpu in done})
     return path
