@@ -575,8 +575,8 @@ def tail_shortfall(pos, step, owner, others, n_others, sep_floor):
         p = owner[b]
         worst = 0.0
         first = min(max(step[b], 0), t_len - 1)
+        y, z = pos[b, 0], pos[b, 1]
         for q in range(n_others[p]):
-            y, z = pos[b, 0], pos[b, 1]
             if _box_gap(y, y, z, z, boxes[p, q]) >= sep_floor[p, q]:
                 continue  # every distance >= the floor: no shortfall
             for j in range(first, t_len):

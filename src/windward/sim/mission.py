@@ -481,18 +481,20 @@ class MissionResult:
 
     def save(self, directory: str | Path, figures: bool = True, replay: bool = True,
              log: bool = True, workers: int | None = 1) -> Path:
-        """Write the run directory (DESIGN.md Outputs) atomically; returns its path.
+        """Write the run directory (DESIGN.md Outputs); returns its path.
 
-        The records (scenario, summary, time series, events) first, then the figures,
-        ``replay.gif`` and, with ``log``, ``log.mcap`` (Foxglove) and ``replay.html``:
-        :func:`windward.export.run_dir.write_run_dir` with ``workers`` forked processes
-        (default 1: in this process, as inside an experiment's worker; None: one per
-        available core).
+        The records (scenario, summary, time series, events) first, at once, then the
+        figures, ``replay.gif`` and, with ``log``, ``log.mcap`` (Foxglove) and
+        ``replay.html``: :func:`windward.export.run_dir.write_run_dir` with ``workers``
+        forked processes (default 1 or None: in this process, as inside an experiment's
+        worker).
 
         Raises
         ------
         windward.io.RunDirError
             If ``directory`` exists and is not empty, or cannot be created.
+        windward.export.run_dir.OutputsError
+            If an output failed after the records were written (they are kept).
         """
         from windward.export.run_dir import write_run_dir
 
