@@ -8,8 +8,10 @@ artists that change, the trails as one line collection and the vehicles as one s
 (a warehouse has 20 of each). The title, the one text that changes, is stamped on each
 frame by Pillow's FreeType renderer in matplotlib's own font and size at the place the
 layout reserved for it (matplotlib 3.11 lays text out glyph by glyph in Python, which
-was half of a frame). The frames share one palette (the first frame's colours, the
-target colour scale and the vehicles' colours), so no frame is quantized on its own.
+was half of a frame). Each frame is read from the canvas buffer in place and copied
+once, to RGB, by Pillow (no NumPy copies). The frames share one palette (the first
+frame's colours, the target colour scale and the vehicles' colours), so no frame is
+quantized on its own.
 A *result* is duck-typed (``windward.sim.mission.MissionResult``).
 """
 
@@ -54,12 +56,17 @@ class TitleStamp:
 
     def stamp(self, rgb: np.ndarray, text: str) -> np.ndarray:
         """``rgb`` (H, W, 3) uint8 with ``text`` drawn on it (a new array)."""
-        from PIL import Image, ImageDraw
+        from PIL import Image
 
-        im = Image.fromarray(rgb)
+        return np.asarray(self.stamp_image(Image.fromarray(rgb), text))
+
+    def stamp_image(self, im, text: str):
+        """The PIL image ``im`` (RGB) with ``text`` drawn on it, in place; returns ``im``."""
+        from PIL import ImageDraw
+
         ImageDraw.Draw(im).text(self.xy, text, font=self.font, fill=self.fill,
                                 anchor=self.anchor)
-        return np.asarray(im)
+        return im
 
 
 def _canvas(result, dpi: int):
@@ -107,6 +114,20 @@ def _canvas(result, dpi: int):
     return fig, art
 
 
+def _palette(first, art):
+    """One palette for all frames: the first frame's colours, the target colour scale and
+    the vehicles' colours (a strip under the frame that only the palette sees)."""
+    from PIL import Image
+
+    rgb0 = np.asarray(first)
+    scale = np.vstack([art["sc"].get_cmap()(np.linspace(0, 1, 64)),
+                       np.repeat(art["colors"], 8, axis=0)])
+    scale = np.round(255 * scale[:, :3]).astype(np.uint8)[: rgb0.shape[1]]
+    atlas = np.concatenate([rgb0, np.zeros((8, rgb0.shape[1], 3), np.uint8)])
+    atlas[-8:, : len(scale)] = scale[None]
+    return Image.fromarray(atlas).quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+
+
 def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) -> Path:
     """Write the replay animation of ``result`` to ``path`` (a GIF, replaced atomically).
 
@@ -131,7 +152,7 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) 
     canvas, tp = fig.canvas, art["targets"]
     name = f"{result.scenario.name} / {result.strategy}"
 
-    def render(k) -> np.ndarray:
+    def render(k):
         art["trails"].set_segments(list(pos[max(0, k - trail): k + 1].transpose(1, 0, 2)))
         art["dots"].set_offsets(pos[k])
         art["sc"].set_array(unc[k])
@@ -140,21 +161,17 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) 
         canvas.restore_region(art["background"])
         for a in art["moving"]:
             fig.draw_artist(a)
-        rgb = np.asarray(canvas.buffer_rgba())[..., :3]
-        return art["title"].stamp(rgb, f"{name}: t = {t[k]:5.1f} s, "
-                                       f"mean uncertainty {unc[k].mean():.2f}")
+        # the canvas's RGBA buffer read in place, its RGB copied once (C), titled
+        im = Image.frombuffer("RGBA", size, canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+        return art["title"].stamp_image(im.convert("RGB"), f"{name}: t = {t[k]:5.1f} s, "
+                                        f"mean uncertainty {unc[k].mean():.2f}")
 
-    rgb = [render(k) for k in frames]
-    # one palette for all frames: the first frame's colours, the target colour scale and
-    # the vehicles' colours (a strip under the frame that only the palette sees)
-    scale = np.vstack([art["sc"].get_cmap()(np.linspace(0, 1, 64)),
-                       np.repeat(art["colors"], 8, axis=0)])
-    scale = np.round(255 * scale[:, :3]).astype(np.uint8)[: rgb[0].shape[1]]
-    atlas = np.concatenate([rgb[0], np.zeros((8, rgb[0].shape[1], 3), np.uint8)])
-    atlas[-8:, : len(scale)] = scale[None]
-    palette = Image.fromarray(atlas).quantize(colors=255, method=Image.Quantize.MEDIANCUT)
-    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)
-              for f in rgb]
+    size = canvas.get_width_height(physical=True)
+    first = render(frames[0])
+    palette = _palette(first, art)
+    images = [first.quantize(palette=palette, dither=Image.Dither.NONE)]
+    images += [render(k).quantize(palette=palette, dither=Image.Dither.NONE)
+               for k in frames[1:]]
     path = Path(path)
     with replacing(path) as tmp:  # a killed run leaves no truncated GIF
         images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
