@@ -25,6 +25,7 @@ __all__ = [
     "final_plan_lines",
     "snapshot_maps",
     "target_color_scale",
+    "json_list",
 ]
 
 PLAN_SAMPLE_S = 0.1  # the global trajectory sampled every 0.1 s for its polyline
@@ -87,3 +88,25 @@ def target_color_scale(result) -> float:
     """Upper end (N^2) of the target colour scale: the 99th percentile of trace(Sigma_D)
     over targets and time (as in the replay GIF); 1 when that is zero."""
     return float(np.percentile(result.timeseries["target_uncertainty"], 99)) or 1.0
+
+
+def json_list(a) -> list:
+    """A flat list of the numbers in ``a``, non-finite ones as None (JSON-ready).
+
+    The same as ``windward.io.to_jsonable(np.ravel(a))`` of a numeric array, without a
+    Python call per element.
+
+    Examples
+    --------
+    >>> json_list(np.array([[1.5, np.nan], [np.inf, 2.0]]))
+    [1.5, None, None, 2.0]
+    """
+    a = np.asarray(a).ravel()
+    if a.dtype.kind in "biu":
+        return a.tolist()
+    finite = np.isfinite(a)
+    if finite.all():
+        return a.tolist()
+    out = np.array(a.tolist(), dtype=object)
+    out[~finite] = None
+    return out.tolist()

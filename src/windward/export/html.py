@@ -26,11 +26,12 @@ from windward.export.common import (
     event_positions,
     final_plan_lines,
     frame_indices,
+    json_list,
     snapshot_maps,
     target_color_scale,
 )
 from windward.figures.base import colormap, vehicle_colors
-from windward.io import to_jsonable, write_atomic
+from windward.io import write_atomic
 
 __all__ = ["write_replay_html", "replay_data", "REPLAY_ROOT_ID", "MAX_FRAMES", "TRAIL_S"]
 
@@ -43,7 +44,7 @@ _TITLE = "__WINDWARD_TITLE__"
 
 def _round(a, decimals: int) -> list:
     """A flat list of ``a`` rounded to ``decimals`` (non-finite -> None)."""
-    return to_jsonable(np.round(np.asarray(a, dtype=float), decimals).ravel())
+    return json_list(np.round(np.asarray(a, dtype=float), decimals))
 
 
 def _lut(name: str) -> str:
@@ -103,7 +104,7 @@ def replay_data(result, max_frames: int | None = MAX_FRAMES) -> dict:
             "t": _round(ts["t"][idx], 3),
             "pos": _round(ts["positions"][idx], 2),
             "unc": _round(ts["target_uncertainty"][idx], 4),
-            "goals": to_jsonable(np.asarray(ts["goals"][idx], dtype=int).ravel()),
+            "goals": json_list(np.asarray(ts["goals"][idx], dtype=int)),
         },
         "unc_vmax": target_color_scale(result),
         "events": {

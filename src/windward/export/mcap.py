@@ -30,6 +30,7 @@ from foxglove import messages as fm
 from windward.export.common import (
     event_positions,
     final_plan_lines,
+    json_list,
     path_index,
     snapshot_maps,
     target_color_scale,
@@ -204,11 +205,6 @@ def _goals(c: _Cache, stamp, goals: list[int]) -> fm.SceneUpdate:
             color=c.cyan)]) for i, g in enumerate(goals) if g >= 0])
 
 
-def _json_list(a: np.ndarray) -> list:
-    """``to_jsonable(a)`` of a 1-D array: its values, non-finite ones as None."""
-    return a.tolist() if np.isfinite(a).all() else to_jsonable(a)
-
-
 def _record_messages(result):
     """(t, topic key, message) of the vehicles, trails, targets, goals and metrics per tick."""
     ts = result.timeseries
@@ -231,9 +227,9 @@ def _record_messages(result):
         dist = ts["pair_distance"][k]
         yield t, "metrics", {
             "t": float(t), "mean_target_uncertainty": float(unc.mean()),
-            "target_uncertainty": _json_list(unc),
-            "tracking_error": _json_list(ts["tracking_error"][k]),
-            "pair_distance": _json_list(dist),
+            "target_uncertainty": json_list(unc),
+            "tracking_error": json_list(ts["tracking_error"][k]),
+            "pair_distance": json_list(dist),
             "min_separation": float(dist.min()) if dist.size else None,
             "goals": goals, "edge_cost_error": float(ev_err[done - 1]) if done else None,
             "routing_iterations": done,
