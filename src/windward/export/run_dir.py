@@ -109,21 +109,31 @@ def _records(result) -> list[tuple[str, Callable]]:
     ]
 
 
-def _outputs(figures: bool, replay: bool, log: bool) -> list[tuple[str, Callable]]:
-    """The output tasks, the costliest first (so that parallel workers finish together)."""
-    from windward.figures.mission import MISSION_FIGURES
+# the outputs by their CPU time on the paper mission (fig7 0.56 s, fig6 0.48, replay.gif
+# 0.39, log.mcap 0.29, fig5 0.21, fig9 0.15, fig10 0.14, fig8 0.08, replay.html 0.01), so
+# that workers taking the next task as they get free (longest first) finish together
+_BY_COST = ("figures/fig7_snapshots.png", "figures/fig6_environment.png", "replay.gif",
+            "log.mcap", "figures/fig5_planning_step.png", "figures/fig9_uncertainty.png",
+            "figures/fig10_separation.png", "figures/fig8_edge_cost_error.png",
+            "replay.html")
 
-    tasks = []
+
+def _outputs(figures: bool, replay: bool, log: bool) -> list[tuple[str, Callable]]:
+    """The output tasks, the costliest first (so that parallel workers finish together).
+
+    Named without importing matplotlib (:data:`windward.figures.MISSION_FIGURE_FILES`):
+    the process handing them to workers never draws."""
+    from windward.figures import MISSION_FIGURE_FILES
+
+    tasks = {}
     if replay:
-        tasks.append(("replay.gif", _write_gif))
+        tasks["replay.gif"] = _write_gif
     if figures:
-        costly = ("fig7_snapshots.png", "fig6_environment.png", "fig5_planning_step.png")
-        names = [*costly, *(n for n, _ in MISSION_FIGURES if n not in costly)]
-        tasks += [(f"figures/{n}", _write_figure(n)) for n in names]
+        tasks.update({f"figures/{n}": _write_figure(n) for n in MISSION_FIGURE_FILES})
     if log:
-        tasks[1:1] = [("log.mcap", _write_mcap)]
-        tasks.append(("replay.html", _write_html))
-    return tasks
+        tasks.update({"log.mcap": _write_mcap, "replay.html": _write_html})
+    rank = {name: k for k, name in enumerate(_BY_COST)}
+    return sorted(tasks.items(), key=lambda kv: rank.get(kv[0], -1))
 
 
 def output_names(figures: bool = True, replay: bool = True, log: bool = True) -> list[str]:

@@ -16,4 +16,16 @@ module of its level, drawn with the ``draw_*`` helpers, written with
 
 from windward.figures.base import new_figure, save, subplots
 
-__all__ = ["new_figure", "save", "subplots"]
+__all__ = ["new_figure", "save", "subplots", "MISSION_FIGURE_FILES"]
+
+#: The files of the paper's Figs. 5-10 in a run directory's ``figures/``, in the order of
+#: :data:`windward.figures.mission.MISSION_FIGURES` (here, so that a run directory can name
+#: them without importing matplotlib).
+MISSION_FIGURE_FILES = (
+    "fig5_planning_step.png",
+    "fig6_environment.png",
+    "fig7_snapshots.png",
+    "fig8_edge_cost_error.png",
+    "fig9_uncertainty.png",
+    "fig10_separation.png",
+)

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from matplotlib.collections import LineCollection
 
+from windward.figures import MISSION_FIGURE_FILES
 from windward.figures.base import colormap, save, subplots, vehicle_colors
 from windward.figures.planning import draw_planning_step
 from windward.figures.replay import replay_gif
@@ -252,14 +253,10 @@ def _environment(result):
                               result.truth_target_edges)
 
 
-MISSION_FIGURES = (
-    ("fig5_planning_step.png", final_plan_figure),
-    ("fig6_environment.png", _environment),
-    ("fig7_snapshots.png", snapshots_figure),
-    ("fig8_edge_cost_error.png", edge_cost_error_figure),
-    ("fig9_uncertainty.png", uncertainty_figure),
-    ("fig10_separation.png", separation_figure),
-)  # (file name in figures/, the function drawing it from a result)
+MISSION_FIGURES = tuple(zip(MISSION_FIGURE_FILES, (
+    final_plan_figure, _environment, snapshots_figure, edge_cost_error_figure,
+    uncertainty_figure, separation_figure), strict=True))
+# (file name in figures/, the function drawing it from a result)
 
 
 def write_mission_figure(result, name: str, directory) -> Path:
