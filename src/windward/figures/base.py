@@ -34,22 +34,59 @@ def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
     return fig, fig.subplots(nrows, ncols, **kwargs)
 
 
+PNG_COMPRESS_LEVEL = 3  # zlib level of a PNG: 6 (Pillow's default) took 1.5x the time
+
+
 def save(fig, path: str | Path, dpi: int = 120, *, tight: bool = True) -> Path:
     """Write ``fig`` to ``path`` atomically (parents created); the format is the suffix.
 
-    ``tight`` crops the white margin (``bbox_inches="tight"``). A pyplot figure
-    (one with a manager) is closed afterwards, so pyplot does not keep it alive.
+    ``tight`` crops the white margin (``bbox_inches="tight"``). Without it, a PNG whose
+    pixels are all opaque is written as RGB at zlib level :data:`PNG_COMPRESS_LEVEL`
+    (:func:`_write_png`: the same pixels as ``savefig``'s RGBA, a smaller file, in about
+    0.6x the time). A pyplot figure (one with a manager) is closed afterwards, so pyplot
+    does not keep it alive.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    fmt = path.suffix.lstrip(".") or "png"
     with replacing(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None,
-                    format=path.suffix.lstrip(".") or "png")
+        if tight or fmt != "png" or not _write_png(fig, tmp, dpi):
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None, format=fmt)
     if getattr(fig.canvas, "manager", None) is not None:
         import matplotlib.pyplot as plt
 
         plt.close(fig)
     return path
+
+
+def _write_png(fig, path: Path, dpi: int) -> bool:
+    """Draw ``fig`` at ``dpi`` on its Agg canvas and write it to ``path`` as an RGB PNG,
+    with the metadata ``savefig`` writes (software, dpi); False (nothing written) if the
+    figure has a transparent pixel or another canvas."""
+    import matplotlib
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image, PngImagePlugin
+
+    if type(fig.canvas) is not FigureCanvasAgg:
+        return False
+    old_dpi = fig.dpi
+    fig.set_dpi(dpi)
+    try:
+        fig.canvas.draw()
+        rgba = fig.canvas.buffer_rgba()
+        if np.asarray(rgba)[..., 3].min() < 255:
+            return False
+        size = fig.canvas.get_width_height(physical=True)
+        im = Image.frombuffer("RGBA", size, rgba, "raw", "RGBA", 0, 1).convert("RGB")
+    finally:
+        fig.set_dpi(old_dpi)
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Software", f"Matplotlib version{matplotlib.__version__}, "
+                  "https://matplotlib.org/")
+    im.save(path, format="png", dpi=(dpi, dpi), pnginfo=info,
+            compress_level=PNG_COMPRESS_LEVEL)
+    return True
 
 
 def colormap(name: str):
