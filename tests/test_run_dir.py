@@ -125,3 +125,52 @@ def test_workers_started_with_the_mission_write_the_same_files(result, serial, t
     assert sorted(started) == sorted(one)
     for name in one:
         assert started[name] == one[name], name
+
+
+@pytest.mark.parametrize("started", [False, True])
+def test_the_worker_split_writes_every_file_exactly_once(result, tmp_path, monkeypatch,
+                                                         started):
+    """Every file output_names lists is written by exactly one task (the records by this
+    process, Fig. 6 by the early task when the workers started with the mission, the rest
+    by the pool), and no task writes a file that is not listed; the outputs are handed out
+    longest first (Fig. 7 before the GIF before the log, replay.html last), and naming
+    them imports no matplotlib into this process."""
+    import os
+    import subprocess
+    import sys
+
+    from windward import load_scenario
+    from windward.export import run_dir
+    from windward.sim.mission import Mission
+
+    log = tmp_path / "writes.log"
+    timed = run_dir._timed
+
+    def logged(name, write, res, d):  # forked workers inherit this; O_APPEND lines
+        with open(log, "a") as fh:
+            fh.write(f"{name} {os.getpid()}\n")
+        return timed(name, write, res, d)
+
+    monkeypatch.setattr(run_dir, "_timed", logged)
+    out = tmp_path / "run"
+    if started:
+        mission = Mission(load_scenario("paper", ["mission.record_period_s=0.5"]),
+                          "adaptive", 0)
+        with run_dir.OutputWorkers.start(mission, workers=2) as workers:
+            run_dir.write_run_dir(result, out, workers=workers)
+    else:
+        run_dir.write_run_dir(result, out, workers=2)
+    written = [line.split()[0] for line in log.read_text().splitlines()]
+    names = run_dir.output_names()
+    assert sorted(written) == sorted(names)  # each exactly once
+    assert sorted(_files(out)) == sorted(names)
+    outputs = names[4:]
+    assert outputs[:4] == ["figures/fig7_snapshots.png", "figures/fig6_environment.png",
+                           "replay.gif", "log.mcap"] and outputs[-1] == "replay.html"
+    main = {line.split()[1] for line in log.read_text().splitlines()[:4]}
+    assert main == {str(os.getpid())}  # the records: this process, first
+    code = ("import sys; from windward.export.run_dir import output_names; output_names(); "
+            "print('matplotlib' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.stdout.strip() == "False", proc.stderr

@@ -263,7 +263,8 @@ def write_mission_figure(result, name: str, directory) -> Path:
     """Draw the figure ``name`` of :data:`MISSION_FIGURES` and write it into ``directory``.
 
     The figures are laid out by constrained layout, which already trims the margins, so
-    each is drawn once (no ``bbox_inches="tight"`` pass, which draws it twice)."""
+    each is drawn once, on its own canvas (:func:`windward.figures.base.save` without
+    ``bbox_inches="tight"`` nor savefig's layout pass, each of which draws it again)."""
     make = dict(MISSION_FIGURES)[name]
     fig = make(result)
     return save(fig, Path(directory) / name, tight=fig.get_layout_engine() is None)
