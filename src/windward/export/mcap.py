@@ -176,7 +176,7 @@ def _vehicles(c: _Cache, stamp, pos) -> fm.SceneUpdate:
                    spheres=[fm.SpherePrimitive(pose=_pose(y, z), size=c.size,
                                                color=c.colors[i])],
                    texts=[c.label(_pose(y, z + c.diameter, 0.3), f"v{i}")])
-        for i, (y, z) in enumerate(pos.tolist())])
+        for i, (y, z) in enumerate(pos)])
 
 
 def _trails(c: _Cache, stamp, lo: int, end: int) -> fm.SceneUpdate:
@@ -187,14 +187,14 @@ def _trails(c: _Cache, stamp, lo: int, end: int) -> fm.SceneUpdate:
         for i, points in enumerate(c.trail_points)])
 
 
-def _targets(c: _Cache, stamp, unc: np.ndarray, rgba: np.ndarray) -> fm.SceneUpdate:
+def _targets(c: _Cache, stamp, unc: list, rgba: list) -> fm.SceneUpdate:
     return fm.SceneUpdate(entities=[
         _entity_at(stamp, f"target-{j}",
                    cubes=[fm.CubePrimitive(pose=c.target_poses[j], size=c.cube,
                                            color=fm.Color(r=r, g=g, b=b, a=a))],
                    texts=[c.label(c.target_label_poses[j], f"{j} {c.names[j]}: {u:.2f}")],
                    metadata=[fm.KeyValuePair(key="trace_sigma_d_N2", value=f"{u:.4f}")])
-        for j, (u, (r, g, b, a)) in enumerate(zip(unc.tolist(), rgba.tolist(), strict=True))])
+        for j, (u, (r, g, b, a)) in enumerate(zip(unc, rgba, strict=True))])
 
 
 def _goals(c: _Cache, stamp, goals: list[int]) -> fm.SceneUpdate:
@@ -205,34 +205,45 @@ def _goals(c: _Cache, stamp, goals: list[int]) -> fm.SceneUpdate:
             color=c.cyan)]) for i, g in enumerate(goals) if g >= 0])
 
 
+def _rows(a: np.ndarray) -> list:
+    """Per row of ``a``: :func:`json_list` of it (one ``tolist`` when all are finite)."""
+    return a.tolist() if np.isfinite(a).all() else [json_list(row) for row in a]
+
+
 def _record_messages(result):
-    """(t, topic key, message) of the vehicles, trails, targets, goals and metrics per tick."""
+    """(t, topic key, message) of the vehicles, trails, targets, goals and metrics per tick.
+
+    What is numeric is computed for all ticks at once (colours, means, minima, the routing
+    events done) and turned into Python lists once; only the messages are built per tick."""
     ts = result.timeseries
     c = _Cache(result)
-    cool = colormap("cool")
     vmax = target_color_scale(result)
     trail_k = max(1, int(round(TRAIL_S / result.path_period_s)))
     ends = path_index(result, ts["t"]).tolist()
     ev_t = np.array([e.t for e in result.events])
-    ev_err = np.array([e.edge_cost_error for e in result.events])
-    for k, t in enumerate(ts["t"]):
+    ev_err = np.array([e.edge_cost_error for e in result.events]).tolist()
+    unc = ts["target_uncertainty"]
+    rgba = colormap("cool")(np.clip(unc / vmax, 0.0, 1.0)).tolist()
+    mean_unc = unc.mean(axis=1).tolist()
+    dist = ts["pair_distance"]
+    min_sep = dist.min(axis=1).tolist() if dist.shape[1] else [None] * len(dist)
+    done = np.searchsorted(ev_t, ts["t"], side="right").tolist()
+    unc_rows, err_rows, dist_rows = _rows(unc), _rows(ts["tracking_error"]), _rows(dist)
+    unc_list = unc.tolist()  # the labels print NaN as "nan"; the metrics hold None
+    pos, goal_rows = ts["positions"].tolist(), np.asarray(ts["goals"]).astype(int).tolist()
+    for k, t in enumerate(ts["t"].tolist()):
         stamp = _stamp(t)
-        yield t, "vehicles", _vehicles(c, stamp, ts["positions"][k])
+        yield t, "vehicles", _vehicles(c, stamp, pos[k])
         yield t, "trails", _trails(c, stamp, max(0, ends[k] - trail_k), ends[k])
-        unc = ts["target_uncertainty"][k]
-        yield t, "targets", _targets(c, stamp, unc, cool(np.clip(unc / vmax, 0.0, 1.0)))
-        goals = [int(g) for g in ts["goals"][k]]
+        yield t, "targets", _targets(c, stamp, unc_list[k], rgba[k])
+        goals = goal_rows[k]
         yield t, "goals", _goals(c, stamp, goals)
-        done = int(np.searchsorted(ev_t, t, side="right"))
-        dist = ts["pair_distance"][k]
         yield t, "metrics", {
-            "t": float(t), "mean_target_uncertainty": float(unc.mean()),
-            "target_uncertainty": json_list(unc),
-            "tracking_error": json_list(ts["tracking_error"][k]),
-            "pair_distance": json_list(dist),
-            "min_separation": float(dist.min()) if dist.size else None,
-            "goals": goals, "edge_cost_error": float(ev_err[done - 1]) if done else None,
-            "routing_iterations": done,
+            "t": t, "mean_target_uncertainty": mean_unc[k],
+            "target_uncertainty": unc_rows[k], "tracking_error": err_rows[k],
+            "pair_distance": dist_rows[k], "min_separation": min_sep[k],
+            "goals": goals, "edge_cost_error": ev_err[done[k] - 1] if done[k] else None,
+            "routing_iterations": done[k],
         }
 
 
