@@ -188,7 +188,10 @@ def _ignore_interrupt() -> None:
 
 
 def _init_worker(cores) -> None:
-    """A worker's start: its cores, the drawing libraries imported, the fonts loaded."""
+    """A worker's start: its cores, the drawing libraries imported, the fonts loaded, the
+    compiled spline evaluation loaded (the plans' lines in log.mcap, replay.html and Fig. 5:
+    0.17 s from numba's cache on first use, which a worker forked before the mission's
+    first plan would otherwise pay after it)."""
     import io as _io
 
     _ignore_interrupt()
@@ -197,6 +200,9 @@ def _init_worker(cores) -> None:
     import windward.export.html  # noqa: F401
     import windward.export.mcap  # noqa: F401
     from windward.figures.base import subplots
+    from windward.planning.trajectory import Trajectory
+
+    Trajectory([0.0, 1.0], [[0.0, 0.0], [1.0, 0.0]]).position([0.5])
 
     fig, ax = subplots(figsize=(1, 1))
     ax.set_title(r"$\Sigma_D$ 0.5")
