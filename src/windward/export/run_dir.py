@@ -109,9 +109,10 @@ def _records(result) -> list[tuple[str, Callable]]:
     ]
 
 
-# the outputs by their CPU time on the paper mission (fig7 0.56 s, fig6 0.48, replay.gif
-# 0.39, log.mcap 0.29, fig5 0.21, fig9 0.15, fig10 0.14, fig8 0.08, replay.html 0.01), so
-# that workers taking the next task as they get free (longest first) finish together
+# the outputs by their CPU time on the 600 s paper mission (warm: fig7 0.50 s, fig6 0.41,
+# replay.gif 0.39, log.mcap 0.27, fig5 0.17, fig9 0.13, fig10 0.11, fig8 0.08, replay.html
+# 0.01), so that workers taking the next task as they get free (longest first) finish
+# together
 _BY_COST = ("figures/fig7_snapshots.png", "figures/fig6_environment.png", "replay.gif",
             "log.mcap", "figures/fig5_planning_step.png", "figures/fig9_uncertainty.png",
             "figures/fig10_separation.png", "figures/fig8_edge_cost_error.png",
