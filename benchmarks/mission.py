@@ -104,6 +104,12 @@ def _time_outputs(result, sim_wall: float, workers) -> None:
           f"the simulation (target < 0.25); this process's CPU {save_cpu:.2f} s")
     for name, (w, c) in timings.items():
         print(f"    {name:<32} {w:6.3f} s wall {c:6.3f} s CPU")
+    if workers != 1:  # what the wall time cannot go under on idle cores (a loaded machine
+        # stretches the wall time, much less the CPU time)
+        after = sum(c for name, (_, c) in timings.items() if name not in workers.early)
+        print(f"  outputs' CPU after the simulation {after:.2f} s in all = {after / workers.n:.2f}"
+              f" s per worker on {workers.n} idle cores = {after / workers.n / sim_wall:.2f} x "
+              "the simulation")
 
 
 if __name__ == "__main__":
