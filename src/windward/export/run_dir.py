@@ -109,21 +109,32 @@ def _records(result) -> list[tuple[str, Callable]]:
     ]
 
 
-def _outputs(figures: bool, replay: bool, log: bool) -> list[tuple[str, Callable]]:
-    """The output tasks, the costliest first (so that parallel workers finish together)."""
-    from windward.figures.mission import MISSION_FIGURES
+# the outputs by their CPU time on the 600 s paper mission (warm: fig7 0.50 s, fig6 0.41,
+# replay.gif 0.39, log.mcap 0.27, fig5 0.17, fig9 0.13, fig10 0.11, fig8 0.08, replay.html
+# 0.01), so that workers taking the next task as they get free (longest first) finish
+# together
+_BY_COST = ("figures/fig7_snapshots.png", "figures/fig6_environment.png", "replay.gif",
+            "log.mcap", "figures/fig5_planning_step.png", "figures/fig9_uncertainty.png",
+            "figures/fig10_separation.png", "figures/fig8_edge_cost_error.png",
+            "replay.html")
 
-    tasks = []
+
+def _outputs(figures: bool, replay: bool, log: bool) -> list[tuple[str, Callable]]:
+    """The output tasks, the costliest first (so that parallel workers finish together).
+
+    Named without importing matplotlib (:data:`windward.figures.MISSION_FIGURE_FILES`):
+    the process handing them to workers never draws."""
+    from windward.figures import MISSION_FIGURE_FILES
+
+    tasks = {}
     if replay:
-        tasks.append(("replay.gif", _write_gif))
+        tasks["replay.gif"] = _write_gif
     if figures:
-        costly = ("fig7_snapshots.png", "fig6_environment.png", "fig5_planning_step.png")
-        names = [*costly, *(n for n, _ in MISSION_FIGURES if n not in costly)]
-        tasks += [(f"figures/{n}", _write_figure(n)) for n in names]
+        tasks.update({f"figures/{n}": _write_figure(n) for n in MISSION_FIGURE_FILES})
     if log:
-        tasks[1:1] = [("log.mcap", _write_mcap)]
-        tasks.append(("replay.html", _write_html))
-    return tasks
+        tasks.update({"log.mcap": _write_mcap, "replay.html": _write_html})
+    rank = {name: k for k, name in enumerate(_BY_COST)}
+    return sorted(tasks.items(), key=lambda kv: rank.get(kv[0], -1))
 
 
 def output_names(figures: bool = True, replay: bool = True, log: bool = True) -> list[str]:
@@ -178,7 +189,10 @@ def _ignore_interrupt() -> None:
 
 
 def _init_worker(cores) -> None:
-    """A worker's start: its cores, the drawing libraries imported, the fonts loaded."""
+    """A worker's start: its cores, the drawing libraries imported, the fonts loaded, the
+    compiled spline evaluation loaded (the plans' lines in log.mcap, replay.html and Fig. 5:
+    0.17 s from numba's cache on first use, which a worker forked before the mission's
+    first plan would otherwise pay after it)."""
     import io as _io
 
     _ignore_interrupt()
@@ -187,6 +201,9 @@ def _init_worker(cores) -> None:
     import windward.export.html  # noqa: F401
     import windward.export.mcap  # noqa: F401
     from windward.figures.base import subplots
+    from windward.planning.trajectory import Trajectory
+
+    Trajectory([0.0, 1.0], [[0.0, 0.0], [1.0, 0.0]]).position([0.5])
 
     fig, ax = subplots(figsize=(1, 1))
     ax.set_title(r"$\Sigma_D$ 0.5")
