@@ -107,7 +107,7 @@ class NumpyBackend:
         count += valid.sum(axis=1)
 
     def feasible(self, xs, sat, n_steps, run0, dt, checker, max_saturation_s, floor, t0_step,
-                 owner, others, n_others, sep_floor, unsafe_penalty):
+                 owner, others, n_others, sep_floor, unsafe_penalty, index=None):
         """Per branch (B,): feasible, saturation run at its end (s), violation (m); see
         ``CLRRT._feasible`` for the test. ``floor`` (B,) is the clearance floor of each
         branch, ``others`` (P, Q, T, 2), ``n_others`` (P,), ``sep_floor`` (P, Q) those of
@@ -142,7 +142,14 @@ class NumpyBackend:
             worst = np.maximum(worst, run)
         return valid & (worst <= max_saturation_s + 1e-12), run, violation
 
-    def tail_shortfall(self, pos, step, owner, others, n_others, sep_floor):
+    def others_index(self, others, n_others):
+        """What the backend precomputes once per replan from the others' predictions
+        ``others`` (P, Q, T, 2), ``n_others`` (P,) for :meth:`feasible` and
+        :meth:`tail_shortfall` (their ``index``): nothing here, the compiled backend's
+        broad-phase boxes."""
+        return None
+
+    def tail_shortfall(self, pos, step, owner, others, n_others, sep_floor, index=None):
         """(B,) largest shortfall (m) below ``sep_floor`` of vehicles holding ``pos`` (B, 2)
         from rollout step ``step`` (B,) on (and always at the last step) against the other
         vehicles of their requests ``owner`` (B,); ``others`` has at least one vehicle."""
@@ -193,21 +200,50 @@ class NumbaBackend(NumpyBackend):
     def append(self, valid, run, par, start, vel, n_steps, xs, dt, trees) -> None:
         kernels.append_branches(valid, run, par, start, vel, n_steps, xs, float(dt), *trees)
 
+    def others_index(self, others, n_others):
+        return kernels.others_boxes(others, n_others, kernels.BOX_STEPS)
+
     def feasible(self, xs, sat, n_steps, run0, dt, checker, max_saturation_s, floor, t0_step,
-                 owner, others, n_others, sep_floor, unsafe_penalty):
+                 owner, others, n_others, sep_floor, unsafe_penalty, index=None):
         bounds, obstacles = checker.packed
+        if index is None:
+            index = self.others_index(others, n_others)
+        cells, counts, cell = _obstacle_cells(checker)
         return kernels.branch_feasibility(
             xs, sat, np.ascontiguousarray(n_steps, dtype=np.int64),
             np.ascontiguousarray(run0, dtype=float), float(dt), bounds, obstacles,
             float(checker.radius_m), float(checker.max_pitch_rad), float(max_saturation_s),
             floor, np.ascontiguousarray(t0_step, dtype=np.int64), owner, others, n_others,
-            sep_floor, float(unsafe_penalty),
+            sep_floor, float(unsafe_penalty), index, cells, counts, cell,
         )
 
-    def tail_shortfall(self, pos, step, owner, others, n_others, sep_floor):
+    def tail_shortfall(self, pos, step, owner, others, n_others, sep_floor, index=None):
+        if index is None:
+            index = self.others_index(others, n_others)
         return kernels.tail_shortfall(
             np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(step, dtype=np.int64),
-            owner, others, n_others, np.ascontiguousarray(sep_floor, dtype=float))
+            owner, others, n_others, np.ascontiguousarray(sep_floor, dtype=float), index)
+
+
+#: Cells of the obstacle broad phase per checker (id -> (checker, cells, counts, cell m)).
+_CELLS: dict = {}
+#: At most this many cells in the grid of :func:`_obstacle_cells` (finer: no more than 0.25 m).
+MAX_CELLS = 4096
+
+
+def _obstacle_cells(checker):
+    """:func:`windward.planning.kernels.obstacle_cells` of ``checker``, computed once (a
+    checker is immutable): cells of about ``MAX_CELLS`` over its bounds, at least 0.25 m."""
+    hit = _CELLS.get(id(checker))
+    if hit is None or hit[0] is not checker:
+        bounds, obstacles = checker.packed
+        area = (bounds[1] - bounds[0]) * (bounds[3] - bounds[2])
+        cell = max(0.25, float(np.sqrt(max(area, 0.0) / MAX_CELLS)))
+        cells, counts = kernels.obstacle_cells(bounds, obstacles, float(checker.radius_m), cell)
+        if len(_CELLS) > 16:
+            _CELLS.clear()
+        hit = _CELLS[id(checker)] = (checker, cells, counts, cell)
+    return hit[1:]
 
 
 #: The backends by name, one instance each (they hold no state).

@@ -186,6 +186,7 @@ class _Limits(NamedTuple):
     others: np.ndarray  # (P, Q, T, 2) m: other vehicles' predicted positions, padded
     n_others: np.ndarray  # (P,) int64
     sep_floor: np.ndarray  # (P, Q) m: min(separation_m, root distance - ESCAPE_EPS_M)
+    index: object = None  # the backend's precomputed broad phase of ``others`` (others_index)
 
 class _Tree(NamedTuple):
     """The padded trees of one replan over (request, node) (see :meth:`CLRRT._grow`)."""
@@ -576,7 +577,7 @@ class CLRRT:
             return np.zeros(len(pos))
         owner = np.ascontiguousarray(owner, dtype=np.int64)
         return self.ops.tail_shortfall(pos, step, owner, limits.others, limits.n_others,
-                                       sep_floor)
+                                       sep_floor, limits.index)
 
     def _steer(self, ref, count, samples):
         """Parent, segment start, reference velocity and step count of every new branch.
@@ -621,8 +622,10 @@ class CLRRT:
             if not np.all(np.isfinite(others)):
                 raise ValueError("others must be finite")
             d0 = np.linalg.norm(roots[:, None, :2] - others[:, :, 0], axis=-1)
-            return _Limits(clear_floor, others, np.full(n_req, others.shape[1], dtype=np.int64),
-                           np.minimum(self.checker.separation_m, d0 - eps))
+            n_others = np.full(n_req, others.shape[1], dtype=np.int64)
+            return _Limits(clear_floor, others, n_others,
+                           np.minimum(self.checker.separation_m, d0 - eps),
+                           self.ops.others_index(others, n_others))
         if not all(np.all(np.isfinite(o)) for o in given):
             raise ValueError("others must be finite")
         q_max = max(len(o) for o in given)
@@ -639,7 +642,8 @@ class CLRRT:
             n_others[i] = q
             d0 = np.linalg.norm(roots[i, :2] - o[:, 0], axis=1)
             sep_floor[i, :q] = np.minimum(self.checker.separation_m, d0 - eps)
-        return _Limits(clear_floor, others, n_others, sep_floor)
+        return _Limits(clear_floor, others, n_others, sep_floor,
+                       self.ops.others_index(others, n_others))
 
     def _feasible(self, xs, sat, n_steps, run0, owner, t0_step, limits: _Limits):
         """Per branch (B,): feasible, its thrust-saturation run at the end (s), violation (m).
@@ -657,7 +661,8 @@ class CLRRT:
         floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
         return self.ops.feasible(xs, sat, n_steps, run0, self.propagator.dt, self.checker,
                                  self.max_saturation_s, floor, t0_step, owner, limits.others,
-                                 limits.n_others, limits.sep_floor, UNSAFE_PENALTY_M)
+                                 limits.n_others, limits.sep_floor, UNSAFE_PENALTY_M,
+                                 limits.index)
 
     def _samples(self, requests, goals, b: int, rng: np.random.Generator) -> np.ndarray:
         """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal."""

@@ -30,6 +30,8 @@ __all__ = [
     "clearance",
     "tail_shortfall",
     "others_boxes",
+    "obstacle_cells",
+    "BOX_STEPS",
     "near_obstacles",
     "collides",
     "collides_point",
@@ -439,34 +441,93 @@ def clearance(bounds, obstacles, radius, points):
     return out
 
 
+#: Rollout steps per box of :func:`others_boxes` (a branch's window spans a few boxes).
+BOX_STEPS = 8
+
+
 @_jit
-def others_boxes(others, n_others):
-    """(P, Q, 4) bounding boxes ``(y_min, y_max, z_min, z_max)`` of the other vehicles'
-    predicted positions over all T steps (``others`` (P, Q, T, 2); rows q >= ``n_others[p]``
-    are left at zero and never read)."""
+def others_boxes(others, n_others, window):
+    """(P, Q, C, 4) bounding boxes ``(y_min, y_max, z_min, z_max)`` of the other vehicles'
+    predicted positions over the steps ``[c window, (c + 1) window)`` of the T steps, C =
+    ceil(T / window) (``others`` (P, Q, T, 2); rows q >= ``n_others[p]`` are left at zero
+    and never read). :func:`_window_gap` unites the boxes of a span of steps."""
     n_req, q_max, t_len = others.shape[0], others.shape[1], others.shape[2]
-    out = np.zeros((n_req, q_max, 4))
+    n_box = (t_len + window - 1) // window
+    out = np.zeros((n_req, q_max, n_box, 4))
     for p in range(n_req):
         for q in range(n_others[p]):
-            y0 = y1 = others[p, q, 0, 0]
-            z0 = z1 = others[p, q, 0, 1]
-            for j in range(1, t_len):
-                y0 = min(y0, others[p, q, j, 0])
-                y1 = max(y1, others[p, q, j, 0])
-                z0 = min(z0, others[p, q, j, 1])
-                z1 = max(z1, others[p, q, j, 1])
-            out[p, q, 0], out[p, q, 1], out[p, q, 2], out[p, q, 3] = y0, y1, z0, z1
+            for c in range(n_box):
+                j0 = c * window
+                y0 = y1 = others[p, q, j0, 0]
+                z0 = z1 = others[p, q, j0, 1]
+                for j in range(j0 + 1, min(j0 + window, t_len)):
+                    y0 = min(y0, others[p, q, j, 0])
+                    y1 = max(y1, others[p, q, j, 0])
+                    z0 = min(z0, others[p, q, j, 1])
+                    z1 = max(z1, others[p, q, j, 1])
+                out[p, q, c, 0], out[p, q, c, 1] = y0, y1
+                out[p, q, c, 2], out[p, q, c, 3] = z0, z1
     return out
 
 
 @_jit
-def _box_gap(y0, y1, z0, z1, box):
-    """Distance (m) between the box [y0, y1] x [z0, z1] and ``box`` (y_min, y_max, z_min,
-    z_max): a lower bound, also in floating point (rounding is monotone), of the distance
-    between any point of one and any point of the other."""
-    gy = max(y0 - box[1], box[0] - y1, 0.0)
-    gz = max(z0 - box[3], box[2] - z1, 0.0)
+def _window_gap(y0, y1, z0, z1, boxes, p, q, j0, j1, window):
+    """Distance (m) between the box [y0, y1] x [z0, z1] and other vehicle q's predicted
+    positions at steps j0..j1 (their boxes ``boxes[p, q]`` of :func:`others_boxes` united):
+    a lower bound of every distance between a point of the box and one of those positions."""
+    c0 = j0 // window
+    c1 = j1 // window
+    by0 = boxes[p, q, c0, 0]
+    by1 = boxes[p, q, c0, 1]
+    bz0 = boxes[p, q, c0, 2]
+    bz1 = boxes[p, q, c0, 3]
+    for c in range(c0 + 1, c1 + 1):
+        by0 = min(by0, boxes[p, q, c, 0])
+        by1 = max(by1, boxes[p, q, c, 1])
+        bz0 = min(bz0, boxes[p, q, c, 2])
+        bz1 = max(bz1, boxes[p, q, c, 3])
+    gy = max(y0 - by1, by0 - y1, 0.0)
+    gz = max(z0 - bz1, bz0 - z1, 0.0)
     return math.sqrt(gy * gy + gz * gz)
+
+
+@_jit
+def obstacle_cells(bounds, obstacles, radius, cell):
+    """Per cell of a ``cell`` m grid over ``bounds``: the obstacles that can decide the
+    clearance or collision test of a point in it (:func:`near_obstacles` over the cell's box,
+    grown by 1e-6 m for rounding of the cell index), in index order.
+
+    Returns (ny, nz, K) int64 lists and (ny, nz) int64 counts; :func:`_cell_of` finds a
+    point's cell."""
+    ny = max(1, int(math.ceil((bounds[1] - bounds[0]) / cell)))
+    nz = max(1, int(math.ceil((bounds[3] - bounds[2]) / cell)))
+    k = obstacles.shape[0]
+    lists = np.zeros((ny, nz, max(k, 1)), dtype=np.int64)
+    counts = np.zeros((ny, nz), dtype=np.int64)
+    kept = np.empty(max(k, 1), dtype=np.int64)
+    grow = 1e-6
+    for i in range(ny):
+        y0 = bounds[0] + i * cell - grow
+        y1 = bounds[0] + (i + 1) * cell + grow
+        for j in range(nz):
+            z0 = bounds[2] + j * cell - grow
+            z1 = bounds[2] + (j + 1) * cell + grow
+            n = near_obstacles(bounds, obstacles, radius, y0, y1, z0, z1, kept)
+            for r in range(n):
+                lists[i, j, r] = kept[r]
+            counts[i, j] = n
+    return lists, counts
+
+
+@_jit
+def _cell_of(bounds, cell, ny, nz, y, z):
+    """Cell (i, j) of :func:`obstacle_cells` holding the point, (-1, -1) outside ``bounds``
+    (or NaN)."""
+    if not (y >= bounds[0] and y <= bounds[1] and z >= bounds[2] and z <= bounds[3]):
+        return -1, -1
+    i = min(int((y - bounds[0]) / cell), ny - 1)
+    j = min(int((z - bounds[2]) / cell), nz - 1)
+    return i, j
 
 
 @_jit
@@ -486,7 +547,7 @@ def _branch_box(states, b, n):
 @_jit
 def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, radius,
                        max_pitch, max_saturation, clear_floor, t0_step, owner, others, n_others,
-                       sep_floor, unsafe_penalty):
+                       sep_floor, unsafe_penalty, boxes, cells, cell_counts, cell):
     """Per branch (B,): valid flag, the thrust-saturation run at its end and its violation.
 
     Valid: every state of steps 1..n_steps[b] is in bounds, clear of the inflated
@@ -500,16 +561,18 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     Violation (m): the largest deficit over the steps, max(0, clear_floor - clearance,
     sep_floor - distance), plus ``unsafe_penalty`` if a step is in real collision and
     closer than ``clear_floor`` (the fallback's ranking; pitch and saturation ignored).
-    Mirrors ``NumpyBackend.feasible``.
+    Mirrors ``NumpyBackend.feasible``. Broad phases (the same numbers): ``boxes`` of
+    :func:`others_boxes` (window ``BOX_STEPS``) skip the others far from the branch over
+    its steps; a point's obstacles are its cell's of :func:`obstacle_cells` (``cells``,
+    ``cell_counts``, ``cell`` m), all of them outside ``bounds``.
     """
     n = states.shape[1]
     t_len = others.shape[2]
+    ny, nz = cell_counts.shape[0], cell_counts.shape[1]
     valid = np.empty(n, dtype=np.bool_)
     run_end = np.empty(n)
     violation = np.empty(n)
-    boxes = others_boxes(others, n_others)
     near = np.empty(others.shape[1], dtype=np.int64)
-    kept = np.empty(obstacles.shape[0], dtype=np.int64)
     r2 = radius * radius
     for b in range(n):
         p = owner[b]
@@ -517,25 +580,34 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
         ok = True
         worst = 0.0
         unsafe = False
-        # broad phase: the others whose predicted paths' boxes come within the floor of
-        # this branch's box (a farther one passes every step and adds no deficit)
-        y0, y1, z0, z1 = _branch_box(states, b, n_steps[b])
+        # broad phase: the others whose predicted positions over the branch's steps come
+        # within the floor of its box (a farther one passes every step, adds no deficit)
         n_near = 0
-        for q in range(n_others[p]):
-            if not _box_gap(y0, y1, z0, z1, boxes[p, q]) >= sep_floor[p, q]:
-                near[n_near] = q
-                n_near += 1
-        n_kept = near_obstacles(bounds, obstacles, radius, y0, y1, z0, z1, kept)
+        if n_others[p] > 0:
+            y0, y1, z0, z1 = _branch_box(states, b, n_steps[b])
+            j0 = min(t0_step[b] + 1, t_len - 1)
+            j1 = min(t0_step[b] + n_steps[b], t_len - 1)
+            for q in range(n_others[p]):
+                if not _window_gap(y0, y1, z0, z1, boxes, p, q, j0, j1,
+                                   BOX_STEPS) >= sep_floor[p, q]:
+                    near[n_near] = q
+                    n_near += 1
         for k in range(1, n_steps[b] + 1):
             y = states[k, b, 0]
             z = states[k, b, 1]
-            # collides_point and _clearance over the kept obstacles (the same results)
+            # collides_point and _clearance over the cell's obstacles (the same results)
             hit = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
             c = _walls(bounds, radius, y, z)
-            for r in range(n_kept):
-                o = kept[r]
-                hit = hit or _touches(obstacles, o, r2, y, z)
-                c = min(c, _signed_distance(obstacles, o, radius, y, z))
+            ci, cj = _cell_of(bounds, cell, ny, nz, y, z)
+            if ci < 0:
+                for o in range(obstacles.shape[0]):
+                    hit = hit or _touches(obstacles, o, r2, y, z)
+                    c = min(c, _signed_distance(obstacles, o, radius, y, z))
+            else:
+                for r in range(cell_counts[ci, cj]):
+                    o = cells[ci, cj, r]
+                    hit = hit or _touches(obstacles, o, r2, y, z)
+                    c = min(c, _signed_distance(obstacles, o, radius, y, z))
             if hit or not (abs(states[k, b, 2]) <= max_pitch) or not (c >= floor):
                 ok = False
             if hit and c < floor:
@@ -562,22 +634,23 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
 
 
 @_jit
-def tail_shortfall(pos, step, owner, others, n_others, sep_floor):
+def tail_shortfall(pos, step, owner, others, n_others, sep_floor, boxes):
     """Per point (B,): the largest shortfall (m, >= 0) below ``sep_floor[p, q]`` of a
     vehicle holding ``pos[b]`` from step ``step[b]`` on against each other vehicle q of its
     request p = ``owner[b]`` (``others`` (P, Q, T, 2), from that step to T - 1 and always
-    at T - 1). Mirrors ``NumpyBackend.tail_shortfall``."""
+    at T - 1; ``boxes`` of :func:`others_boxes`, window ``BOX_STEPS``, skip the far ones).
+    Mirrors ``NumpyBackend.tail_shortfall``."""
     n = pos.shape[0]
     t_len = others.shape[2]
     out = np.zeros(n)
-    boxes = others_boxes(others, n_others)
     for b in range(n):
         p = owner[b]
         worst = 0.0
         first = min(max(step[b], 0), t_len - 1)
         y, z = pos[b, 0], pos[b, 1]
         for q in range(n_others[p]):
-            if _box_gap(y, y, z, z, boxes[p, q]) >= sep_floor[p, q]:
+            if _window_gap(y, y, z, z, boxes, p, q, first, t_len - 1,
+                           BOX_STEPS) >= sep_floor[p, q]:
                 continue  # every distance >= the floor: no shortfall
             for j in range(first, t_len):
                 dy = pos[b, 0] - others[p, q, j, 0]
