@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from windward.planning import kernels
+from windward.planning import kernels, tree_kernels
 from windward.quadrotor import rk4_step
 
 __all__ = ["NumpyBackend", "NumbaBackend", "make_backend", "BACKENDS"]
@@ -162,6 +162,84 @@ class NumpyBackend:
         short = np.where(later & active, sep_floor[owner][..., None] - d, 0.0)
         return np.maximum(short.max(axis=(1, 2)), 0.0)
 
+    # ---- the glue of CL-RRT's tree steps (windward.planning.tree_kernels mirrors these)
+
+    def place_samples(self, guides, pick, noise, std, u, goal_bias, goals):
+        """(P, B, 2) samples: guide points ``guides[p, pick]`` (``guides`` (P, G, 2)) plus
+        ``std`` times the normals ``noise`` (P, B, 2); ``goals[p]`` where ``u < goal_bias``."""
+        out = guides[np.arange(len(pick))[:, None], pick] + std * noise
+        return np.where((u < goal_bias)[..., None], goals[:, None, :], out)
+
+    def branch_roots(self, state, node_t, sat_run, par, dt):
+        """Start state (P B, 6), step ``rint(node_t / dt)`` (P B,) and saturation run (P B,)
+        of the branches from the nodes ``par`` (P, B) of the padded trees."""
+        rows = np.arange(len(par))[:, None]
+        return (state[rows, par].reshape(-1, 6),
+                np.rint(node_t[rows, par] / dt).astype(np.int64).ravel(),
+                sat_run[rows, par].ravel())
+
+    def stop_candidates(self, rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed,
+                        accel, has_accel, k_max, others, n_others, sep_floor, index):
+        """Scores (P, N) of the grown nodes (time from the root plus the time to go from
+        the settled point ``rest`` (P, N, 2) + ``bias`` (P, 2) to ``goals`` (P, 2); inf where
+        the vehicle held at the node falls short of the separation floor) and the ``k_max``
+        best per tree: request, node, state, reference point, step, saturation run."""
+        n_req, cap = node_t.shape
+        grown = np.arange(cap)[None, :] < count[:, None]
+        grown[:, 0] = False  # the root is no plan
+        owners, nodes = np.nonzero(grown)
+        if others.shape[1] == 0 or len(owners) == 0:
+            tails = np.zeros(len(owners))
+        else:
+            tails = self.tail_shortfall(state[owners, nodes, :2],
+                                        np.rint(node_t[owners, nodes] / dt), owners, others,
+                                        n_others, sep_floor, index)
+        d = np.linalg.norm(rest[owners, nodes] + bias[owners] - goals[owners], axis=1)
+        if has_accel:
+            a = accel
+            ttg = np.where(d >= speed * speed / a, d / speed + speed / a,
+                           2.0 * np.sqrt(np.maximum(d, 0.0) / a))
+        else:
+            ttg = d / speed
+        score = np.full((n_req, cap), np.inf)
+        score[owners, nodes] = np.where(tails > 0, np.inf, node_t[owners, nodes] + ttg)
+        best_k = np.argsort(score, axis=1, kind="stable")[:, :k_max]  # (P, K)
+        finite = np.isfinite(np.take_along_axis(score, best_k, axis=1))
+        req, slot = np.nonzero(finite)  # request-major, score order within a request
+        node = best_k[req, slot]
+        return (score, req, node, state[req, node], ref[req, node],
+                np.rint(node_t[req, node] / dt).astype(np.int64), sat_run[req, node])
+
+    def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
+        """Chains root to ``best[p]`` (skipped where < 0) concatenated with offsets (P + 1,),
+        and the predicted times and states along them (edges' own steps, then the braking
+        tail ``stops[p]`` (K, 6)) concatenated with offsets (P + 1,)."""
+        chains, pts, pxs = [], [], []
+        for i, b in enumerate(best):
+            if b < 0:
+                chains.append(np.zeros(0, dtype=np.int64))
+                pts.append(np.zeros(0))
+                pxs.append(np.zeros((0, 6)))
+                continue
+            chain = [int(b)]
+            while chain[-1] != 0:
+                chain.append(int(parent[i, chain[-1]]))
+            chain = np.asarray(chain[::-1], dtype=np.int64)
+            pt_parts = [np.zeros(1)]
+            px_parts = [state[i, :1]]
+            for c in chain[1:]:
+                k = steps[i, c]
+                pt_parts.append(node_t[i, parent[i, c]] + dt * np.arange(1, k + 1))
+                px_parts.append(paths[i, c, 1 : k + 1])
+            pt_parts.append(node_t[i, b] + dt * np.arange(1, len(stops[i]) + 1))
+            px_parts.append(stops[i])
+            chains.append(chain)
+            pts.append(np.concatenate(pt_parts))
+            pxs.append(np.concatenate(px_parts))
+        off = np.r_[0, np.cumsum([len(c) for c in chains])]
+        pred_off = np.r_[0, np.cumsum([len(t) for t in pts])]
+        return np.concatenate(chains), off, np.concatenate(pts), np.concatenate(pxs), pred_off
+
 
 class NumbaBackend(NumpyBackend):
     """The compiled kernels of :mod:`windward.planning.kernels` (the rollout falls back to
@@ -223,6 +301,28 @@ class NumbaBackend(NumpyBackend):
         return kernels.tail_shortfall(
             np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(step, dtype=np.int64),
             owner, others, n_others, np.ascontiguousarray(sep_floor, dtype=float), index)
+
+    def place_samples(self, guides, pick, noise, std, u, goal_bias, goals):
+        return tree_kernels.place_samples(guides, pick, noise, float(std), u, float(goal_bias),
+                                          goals)
+
+    def branch_roots(self, state, node_t, sat_run, par, dt):
+        return tree_kernels.branch_roots(state, node_t, sat_run, par, float(dt))
+
+    def stop_candidates(self, rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed,
+                        accel, has_accel, k_max, others, n_others, sep_floor, index):
+        if index is None:
+            index = self.others_index(others, n_others)
+        return tree_kernels.stop_candidates(
+            np.ascontiguousarray(rest, dtype=float), np.ascontiguousarray(bias, dtype=float),
+            np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, sat_run,
+            float(dt), float(speed), float(accel), bool(has_accel), int(k_max), others,
+            n_others, np.ascontiguousarray(sep_floor, dtype=float), index)
+
+    def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
+        return tree_kernels.plan_chains(parent, node_t, steps, paths, state,
+                                        np.ascontiguousarray(best, dtype=np.int64),
+                                        np.ascontiguousarray(stops, dtype=float), float(dt))
 
 
 #: Cells of the obstacle broad phase per checker (id -> (checker, cells, counts, cell m)).

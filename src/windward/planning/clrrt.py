@@ -380,11 +380,13 @@ class CLRRT:
         bias = self.rest_bias(requests)  # (P, 2)
         goal_refs = self.propagator.steady_reference(goals - bias)
         tree = self._grow(requests, goal_refs, limits, rng, started)  # steps 1 to 3
-        chosen, stops, score = self._choose(tree, goals, bias, limits, rng)  # step 4
-        fallback = self._fallback(requests, [i for i in range(n_req) if i not in chosen],
+        best, stops, score = self._choose(tree, goals, bias, limits, rng)  # step 4
+        fallback = self._fallback(requests, [i for i in range(n_req) if best[i] < 0],
                                   limits, rng)  # step 5
-        return [self._local_plan(tree, i, chosen.get(i), stops.get(i), score, fallback.get(i),
-                                 requests[i]) for i in range(n_req)]
+        chains = self.ops.plan_chains(tree.parent, tree.node_t, tree.steps, tree.paths,
+                                      tree.state, best, stops, self.propagator.dt)
+        return [self._local_plan(tree, i, chains, score, fallback.get(i), requests[i])
+                for i in range(n_req)]
 
     def use_disturbance(self, disturbance: DisturbanceSampler) -> None:
         """Draw the rollouts' disturbance from ``disturbance`` from now on (the propagator is
@@ -412,23 +414,27 @@ class CLRRT:
             tree.ref[i, 0] = r.root_ref
             tree.state[i, 0] = r.root_state
             tree.paths[i, 0, 0] = r.root_state
-        rows = np.arange(n_req)[:, None]
+        guides = [np.asarray(r.guide, float) for r in requests]
+        if len({len(g) for g in guides}) == 1:  # the usual case: all at once
+            guides = np.ascontiguousarray(np.stack(guides))
+        goal_refs = np.ascontiguousarray(goal_refs, dtype=float)
         tried = 0
+        owner = floor = None
         # ---- 2. expansions in rounds
         while tried < self.expansions:
             b = min(self.batch_size, self.expansions - tried)
-            samples = self._samples(requests, goal_refs, b, rng)  # (P, B, 2)
+            samples = self._samples(guides, goal_refs, b, rng)  # (P, B, 2)
             # nearest node (by reference point), straight segment toward the sample
             par, start, vel, n_steps = self._steer(tree.ref, tree.count, samples)  # (P, B, ...)
-            xs, sat = self.propagator.rollout(
-                tree.state[rows, par].reshape(-1, 6), start.reshape(-1, 2), vel.reshape(-1, 2),
-                n_steps.ravel(), rng,
-            )
+            x0, t0, run0 = self.ops.branch_roots(tree.state, tree.node_t, tree.sat_run, par, dt)
+            xs, sat = self.propagator.rollout(x0, start.reshape(-1, 2), vel.reshape(-1, 2),
+                                              n_steps.ravel(), rng)
             # ---- 3. feasibility along each edge's own steps (time-aligned with the others)
-            owner = np.repeat(np.arange(n_req), b)
-            t0 = np.rint(tree.node_t[rows, par] / dt).astype(np.int64).ravel()
-            valid, run, _ = self._feasible(xs, sat, n_steps.ravel(),
-                                           tree.sat_run[rows, par].ravel(), owner, t0, limits)
+            if owner is None or len(owner) != n_req * b:
+                owner = np.repeat(np.arange(n_req, dtype=np.int64), b)
+                floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
+            valid, run, _ = self._feasible(xs, sat, n_steps.ravel(), run0, owner, t0, limits,
+                                           floor)
             # ---- append feasible children
             self._append(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
                          n_steps, xs, tree[:8])
@@ -446,78 +452,59 @@ class CLRRT:
 
         Braking to hover at its last reference point keeps the floors and, held there,
         stays apart from the others (Kuwata et al.); the ``STOP_CANDIDATES`` best nodes are
-        tried at once. Returns {request: node}, {request: braking states (K, 6)} and the
-        (P, N) node scores (inf: not a candidate).
+        tried at once. Returns the chosen node of every request (P,) (-1: none), the braking
+        states (P, K, 6) of the chosen ones and the (P, N) node scores (inf: not a
+        candidate).
         """
         n_req, cap = tree.ref.shape[:2]
         dt = self.propagator.dt
         grown = np.arange(cap)[None, :] < tree.count[:, None]
         grown[:, 0] = False  # the root is no plan
-        owners, nodes = np.nonzero(grown)
-        tails = self._tail_shortfall(tree.state[owners, nodes, :2],
-                                     np.rint(tree.node_t[owners, nodes] / dt), owners, limits,
-                                     limits.sep_floor)
         # score by where the closed loop comes to rest after the safe stop (the held
         # reference's settled point), not by where the reference ends
-        rest = self.propagator.settled(tree.ref[owners, nodes]) + bias[owners]
-        score = np.full((n_req, cap), np.inf)
-        score[owners, nodes] = np.where(
-            tails > 0, np.inf,
-            tree.node_t[owners, nodes] + self.time_to_go(np.linalg.norm(rest - goals[owners],
-                                                                        axis=1)))
-        best_k = np.argsort(score, axis=1, kind="stable")[:, :STOP_CANDIDATES]  # (P, K)
-        finite = np.isfinite(np.take_along_axis(score, best_k, axis=1))
-        req_idx, slot = np.nonzero(finite)  # request-major, score order within a request
-        node_idx = best_k[req_idx, slot]
-        chosen_node = {}
-        stops = {}
+        rest = np.zeros((n_req, cap, 2))
+        rest[grown] = self.propagator.settled(tree.ref[grown])
+        accel = self.accel_mps2
+        score, req_idx, node_idx, x_end, ref_end, t0, run0 = self.ops.stop_candidates(
+            rest, bias, goals, tree.node_t, tree.count, tree.state, tree.ref, tree.sat_run, dt,
+            self.nominal_speed, 0.0 if accel is None else accel, accel is not None,
+            STOP_CANDIDATES, limits.others, limits.n_others, limits.sep_floor, limits.index)
+        best = np.full(n_req, -1, dtype=np.int64)
+        stops = np.zeros((n_req, self.brake_steps, 6))
         if len(req_idx):
-            t0 = np.rint(tree.node_t[req_idx, node_idx] / dt).astype(np.int64)
-            xs_b, ok, _, _ = self._brake(tree.state[req_idx, node_idx],
-                                         tree.ref[req_idx, node_idx], t0, req_idx,
-                                         tree.sat_run[req_idx, node_idx], limits, rng,
+            xs_b, ok, _, _ = self._brake(x_end, ref_end, t0, req_idx, run0, limits, rng,
                                          limits.sep_floor)
             for j in range(len(req_idx)):  # candidates of a request in score order
                 i = int(req_idx[j])
-                if ok[j] and i not in chosen_node:
-                    chosen_node[i] = int(node_idx[j])
+                if ok[j] and best[i] < 0:
+                    best[i] = node_idx[j]
                     stops[i] = xs_b[1:, j]
-        return chosen_node, stops, score
+        return best, stops, score
 
-    def _local_plan(self, tree: _Tree, i: int, best, stop, score, fallback,
+    def _local_plan(self, tree: _Tree, i: int, chains, score, fallback,
                     request: PlanRequest) -> LocalPlan:
-        """The :class:`LocalPlan` of request ``i``: the root-to-``best`` chain with its
-        braking tail ``stop``, or the ``fallback`` (reference, t, x, violation)."""
-        dt = self.propagator.dt
+        """The :class:`LocalPlan` of request ``i``: its chain root to the chosen node with
+        the predicted times and states (``chains`` of ``ops.plan_chains``), or the
+        ``fallback`` (reference, t, x, violation)."""
         n = tree.count[i]
         tried = int(tree.tried[0])
         tree_paths = tree.paths[i, :n, :, :2]
         parent = tree.parent
         if fallback is not None:
             ref_i, pt, px, violation = fallback
-            log.debug("CL-RRT: no feasible branch from %s; %s (violation %.3f m)",
-                      np.round(request.root_state[:2], 3).tolist(),
-                      "hover" if len(ref_i.times) == 1 else "escape", violation)
+            if log.isEnabledFor(logging.DEBUG):
+                log.debug("CL-RRT: no feasible branch from %s; %s (violation %.3f m)",
+                          np.round(request.root_state[:2], 3).tolist(),
+                          "hover" if len(ref_i.times) == 1 else "escape", violation)
             return LocalPlan(ref_i, pt, px, True, np.inf, parent[i, :n].copy(), tree_paths,
                              tree.steps[i, :n].copy(), np.array([0]), tried, violation)
-        chain = [best]
-        while chain[-1] != 0:
-            chain.append(int(parent[i, chain[-1]]))
-        chain = np.asarray(chain[::-1])
-        reference = PiecewiseLinearReference(tree.node_t[i, chain].copy(),
-                                             tree.ref[i, chain].copy())
-        pt_parts = [np.zeros(1)]
-        px_parts = [tree.state[i, :1]]
-        for c in chain[1:]:
-            k = tree.steps[i, c]
-            t0 = tree.node_t[i, parent[i, c]]
-            pt_parts.append(t0 + dt * np.arange(1, k + 1))
-            px_parts.append(tree.paths[i, c, 1 : k + 1])
-        pt_parts.append(tree.node_t[i, best] + dt * np.arange(1, len(stop) + 1))
-        px_parts.append(stop)
-        return LocalPlan(reference, np.concatenate(pt_parts), np.concatenate(px_parts),
-                         False, float(score[i, best]), parent[i, :n].copy(),
-                         tree_paths, tree.steps[i, :n].copy(), chain, tried)
+        flat, off, pt, px, pred_off = chains
+        chain = flat[off[i] : off[i + 1]]
+        rows = slice(pred_off[i], pred_off[i + 1])
+        reference = PiecewiseLinearReference(tree.node_t[i, chain], tree.ref[i, chain])
+        return LocalPlan(reference, pt[rows], px[rows], False, float(score[i, chain[-1]]),
+                         parent[i, :n].copy(), tree_paths, tree.steps[i, :n].copy(), chain,
+                         tried)
 
     def rest_bias(self, requests: Sequence[PlanRequest]) -> np.ndarray:
         """Observed rest error (P, 2) m of each request: the planner's integral action.
@@ -645,7 +632,7 @@ class CLRRT:
         return _Limits(clear_floor, others, n_others, sep_floor,
                        self.ops.others_index(others, n_others))
 
-    def _feasible(self, xs, sat, n_steps, run0, owner, t0_step, limits: _Limits):
+    def _feasible(self, xs, sat, n_steps, run0, owner, t0_step, limits: _Limits, floor=None):
         """Per branch (B,): feasible, its thrust-saturation run at the end (s), violation (m).
 
         Feasible: every state of the edge's own steps 1..n_steps passes
@@ -655,32 +642,34 @@ class CLRRT:
         ``limits.others``), and no run of saturated steps, continuing the parent's
         ``run0``, exceeds ``max_saturation_s``. Violation: the largest shortfall below the
         floors, plus ``UNSAFE_PENALTY_M`` for entering a real collision closer than the
-        floor (the fallback's ranking).
+        floor (the fallback's ranking). ``floor``: ``limits.clear_floor[owner]`` if given.
         """
         owner = np.ascontiguousarray(owner, dtype=np.int64)
-        floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
+        if floor is None:
+            floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
         return self.ops.feasible(xs, sat, n_steps, run0, self.propagator.dt, self.checker,
                                  self.max_saturation_s, floor, t0_step, owner, limits.others,
                                  limits.n_others, limits.sep_floor, UNSAFE_PENALTY_M,
                                  limits.index)
 
-    def _samples(self, requests, goals, b: int, rng: np.random.Generator) -> np.ndarray:
-        """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal."""
-        guides = [np.asarray(r.guide, float) for r in requests]
-        n_req = len(requests)
-        if len({len(g) for g in guides}) == 1:  # the usual case: all at once
-            g = np.stack(guides)
-            pick = rng.integers(0, g.shape[1], (n_req, b))
-            out = g[np.arange(n_req)[:, None], pick] + self.sample_std_m * rng.standard_normal(
-                (n_req, b, 2))
-        else:
-            out = np.empty((n_req, b, 2))
-            for i, g in enumerate(guides):
-                pick = rng.integers(0, len(g), b)
-                out[i] = g[pick] + self.sample_std_m * rng.standard_normal((b, 2))
-        on_goal = rng.random((len(requests), b)) < self.goal_bias
-        out = np.where(on_goal[..., None], goals[:, None, :], out)
-        return out
+    def _samples(self, guides, goals, b: int, rng: np.random.Generator) -> np.ndarray:
+        """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal.
+
+        ``guides``: the requests' guide points, one (P, G, 2) array when all have G, else a
+        list of (G_p, 2) arrays; ``goals`` (P, 2) the goal references."""
+        n_req = len(guides)
+        if isinstance(guides, np.ndarray):  # the usual case: all at once
+            pick = rng.integers(0, guides.shape[1], (n_req, b))
+            noise = rng.standard_normal((n_req, b, 2))
+            u = rng.random((n_req, b))
+            return self.ops.place_samples(guides, pick, noise, self.sample_std_m, u,
+                                          self.goal_bias, goals)
+        out = np.empty((n_req, b, 2))
+        for i, g in enumerate(guides):
+            pick = rng.integers(0, len(g), b)
+            out[i] = g[pick] + self.sample_std_m * rng.standard_normal((b, 2))
+        on_goal = rng.random((n_req, b)) < self.goal_bias
+        return np.where(on_goal[..., None], goals[:, None, :], out)
 
     def _fallback(self, requests, ids, limits: _Limits, rng):
         """Fallback plans for the requests ``ids``: {i: (reference, t, x, violation)}.

@@ -32,6 +32,8 @@ __all__ = [
     "others_boxes",
     "obstacle_cells",
     "BOX_STEPS",
+    "window_gap",
+    "held_shortfall",
     "near_obstacles",
     "collides",
     "collides_point",
@@ -450,7 +452,7 @@ def others_boxes(others, n_others, window):
     """(P, Q, C, 4) bounding boxes ``(y_min, y_max, z_min, z_max)`` of the other vehicles'
     predicted positions over the steps ``[c window, (c + 1) window)`` of the T steps, C =
     ceil(T / window) (``others`` (P, Q, T, 2); rows q >= ``n_others[p]`` are left at zero
-    and never read). :func:`_window_gap` unites the boxes of a span of steps."""
+    and never read). :func:`window_gap` unites the boxes of a span of steps."""
     n_req, q_max, t_len = others.shape[0], others.shape[1], others.shape[2]
     n_box = (t_len + window - 1) // window
     out = np.zeros((n_req, q_max, n_box, 4))
@@ -471,7 +473,7 @@ def others_boxes(others, n_others, window):
 
 
 @_jit
-def _window_gap(y0, y1, z0, z1, boxes, p, q, j0, j1, window):
+def window_gap(y0, y1, z0, z1, boxes, p, q, j0, j1, window):
     """Distance (m) between the box [y0, y1] x [z0, z1] and other vehicle q's predicted
     positions at steps j0..j1 (their boxes ``boxes[p, q]`` of :func:`others_boxes` united):
     a lower bound of every distance between a point of the box and one of those positions."""
@@ -588,7 +590,7 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
             j0 = min(t0_step[b] + 1, t_len - 1)
             j1 = min(t0_step[b] + n_steps[b], t_len - 1)
             for q in range(n_others[p]):
-                if not _window_gap(y0, y1, z0, z1, boxes, p, q, j0, j1,
+                if not window_gap(y0, y1, z0, z1, boxes, p, q, j0, j1,
                                    BOX_STEPS) >= sep_floor[p, q]:
                     near[n_near] = q
                     n_near += 1
@@ -634,6 +636,23 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
 
 
 @_jit
+def held_shortfall(y, z, first, p, others, n_others, sep_floor, boxes):
+    """The largest shortfall (m, >= 0) below ``sep_floor[p, q]`` of a vehicle holding
+    (y, z) from step ``first`` (in 0..T - 1) to T - 1 against each other vehicle q of
+    request p (:func:`tail_shortfall` of one point)."""
+    t_len = others.shape[2]
+    worst = 0.0
+    for q in range(n_others[p]):
+        if window_gap(y, y, z, z, boxes, p, q, first, t_len - 1, BOX_STEPS) >= sep_floor[p, q]:
+            continue  # every distance >= the floor: no shortfall
+        for j in range(first, t_len):
+            dy = y - others[p, q, j, 0]
+            dz = z - others[p, q, j, 1]
+            worst = max(worst, sep_floor[p, q] - math.sqrt(dy * dy + dz * dz))
+    return worst
+
+
+@_jit
 def tail_shortfall(pos, step, owner, others, n_others, sep_floor, boxes):
     """Per point (B,): the largest shortfall (m, >= 0) below ``sep_floor[p, q]`` of a
     vehicle holding ``pos[b]`` from step ``step[b]`` on against each other vehicle q of its
@@ -644,17 +663,7 @@ def tail_shortfall(pos, step, owner, others, n_others, sep_floor, boxes):
     t_len = others.shape[2]
     out = np.zeros(n)
     for b in range(n):
-        p = owner[b]
-        worst = 0.0
         first = min(max(step[b], 0), t_len - 1)
-        y, z = pos[b, 0], pos[b, 1]
-        for q in range(n_others[p]):
-            if _window_gap(y, y, z, z, boxes, p, q, first, t_len - 1,
-                           BOX_STEPS) >= sep_floor[p, q]:
-                continue  # every distance >= the floor: no shortfall
-            for j in range(first, t_len):
-                dy = pos[b, 0] - others[p, q, j, 0]
-                dz = pos[b, 1] - others[p, q, j, 1]
-                worst = max(worst, sep_floor[p, q] - math.sqrt(dy * dy + dz * dz))
-        out[b] = worst
+        out[b] = held_shortfall(pos[b, 0], pos[b, 1], first, owner[b], others, n_others,
+                                sep_floor, boxes)
     return out

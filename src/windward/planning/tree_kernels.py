@@ -1,0 +1,201 @@
+"""Compiled (numba) glue of CL-RRT's tree steps (Sect. 3.2) around the rollout.
+
+A replan's own arithmetic besides the rollout and the feasibility test is small, but in
+numpy it is many small array operations per round and per request: placing the samples
+(:func:`place_samples`), gathering the parents' states of a round's branches
+(:func:`branch_roots`), scoring every node and picking the best ones to try a safe stop
+from (:func:`stop_candidates`), and laying out the chosen chains' references and
+predictions (:func:`plan_chains`). Each kernel here does one of them in one call and is
+an exact transcription, in the same order of floating-point operations, of the
+:class:`windward.planning.backend.NumpyBackend` method of the same name (the numpy
+reference); ``tests/test_kernels.py`` checks them bit for bit. Randomness stays with the
+caller: the kernels take the generator's draws as arrays. The array conventions are
+those of :mod:`windward.planning.kernels`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from windward.planning.kernels import held_shortfall
+
+__all__ = ["place_samples", "branch_roots", "stop_candidates", "plan_chains"]
+
+# as in windward.planning.kernels: one signature, cached, fastmath off
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@_jit
+def place_samples(guides, pick, noise, std, u, goal_bias, goals):
+    """(P, B, 2) sample points: ``guides[p, pick[p, b]] + std * noise[p, b]``, or the goal
+    reference ``goals[p]`` where ``u[p, b] < goal_bias`` (``NumpyBackend.place_samples``)."""
+    n_req, n_b = pick.shape[0], pick.shape[1]
+    out = np.empty((n_req, n_b, 2))
+    for p in range(n_req):
+        for b in range(n_b):
+            if u[p, b] < goal_bias:
+                out[p, b, 0] = goals[p, 0]
+                out[p, b, 1] = goals[p, 1]
+            else:
+                g = pick[p, b]
+                out[p, b, 0] = guides[p, g, 0] + std * noise[p, b, 0]
+                out[p, b, 1] = guides[p, g, 1] + std * noise[p, b, 1]
+    return out
+
+
+@_jit
+def branch_roots(state, node_t, sat_run, par, dt):
+    """Start state (P B, 6), start step ``rint(node_t / dt)`` (P B,) and saturation run
+    (P B,) of the branches growing from the nodes ``par`` (P, B) of the padded trees
+    (``NumpyBackend.branch_roots``)."""
+    n_req, n_b = par.shape[0], par.shape[1]
+    x0 = np.empty((n_req * n_b, 6))
+    t0 = np.empty(n_req * n_b, dtype=np.int64)
+    run0 = np.empty(n_req * n_b)
+    for p in range(n_req):
+        for b in range(n_b):
+            f = p * n_b + b
+            node = par[p, b]
+            for c in range(6):
+                x0[f, c] = state[p, node, c]
+            t0[f] = np.int64(np.rint(node_t[p, node] / dt))
+            run0[f] = sat_run[p, node]
+    return x0, t0, run0
+
+
+@_jit
+def _time_to_go(d, speed, accel, has_accel):
+    """``CLRRT.time_to_go`` of one distance d (m)."""
+    if not has_accel:
+        return d / speed
+    if d >= speed * speed / accel:
+        return d / speed + speed / accel
+    return 2.0 * math.sqrt((d if not d < 0.0 else 0.0) / accel)
+
+
+@_jit
+def stop_candidates(rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed, accel,
+                    has_accel, k_max, others, n_others, sep_floor, boxes):
+    """Score every grown node but the root and pick the ``k_max`` best of each tree.
+
+    Score (s): ``node_t + time_to_go(|rest + bias[p] - goals[p]|)`` (``rest`` (P, N, 2): the
+    settled points of the nodes' references), inf when the vehicle held at the node's
+    state from its step on falls short of the separation floor (:func:`held_shortfall`;
+    only when there are others, Q > 0). The candidates are, per tree in request order, its
+    ``k_max`` least finite scores, ties to the lower node (a stable sort).
+
+    Returns score (P, N) (inf: not a candidate), and for the C candidates their request,
+    node, state (C, 6), reference point (C, 2), step (C,) and saturation run (C,)
+    (``NumpyBackend.stop_candidates``).
+    """
+    n_req, cap = node_t.shape[0], node_t.shape[1]
+    t_len = others.shape[2]
+    check = others.shape[1] > 0
+    score = np.full((n_req, cap), np.inf)
+    req = np.empty(n_req * k_max, dtype=np.int64)
+    node = np.empty(n_req * k_max, dtype=np.int64)
+    n_cand = 0
+    picked = np.zeros(cap, dtype=np.bool_)
+    for p in range(n_req):
+        for n in range(1, count[p]):
+            tail = 0.0
+            if check:
+                step = np.int64(np.rint(node_t[p, n] / dt))
+                first = min(max(step, 0), t_len - 1)
+                tail = held_shortfall(state[p, n, 0], state[p, n, 1], first, p, others,
+                                      n_others, sep_floor, boxes)
+            dy = (rest[p, n, 0] + bias[p, 0]) - goals[p, 0]
+            dz = (rest[p, n, 1] + bias[p, 1]) - goals[p, 1]
+            d = math.sqrt(dy * dy + dz * dz)
+            if not tail > 0:
+                score[p, n] = node_t[p, n] + _time_to_go(d, speed, accel, has_accel)
+        picked[:] = False
+        for _ in range(k_max):
+            best = np.inf
+            arg = -1
+            for n in range(cap):
+                if not picked[n] and score[p, n] < best:
+                    best = score[p, n]
+                    arg = n
+            if arg < 0:
+                break
+            picked[arg] = True
+            req[n_cand] = p
+            node[n_cand] = arg
+            n_cand += 1
+    x_end = np.empty((n_cand, 6))
+    ref_end = np.empty((n_cand, 2))
+    t0 = np.empty(n_cand, dtype=np.int64)
+    run0 = np.empty(n_cand)
+    for j in range(n_cand):
+        p, n = req[j], node[j]
+        for c in range(6):
+            x_end[j, c] = state[p, n, c]
+        ref_end[j, 0] = ref[p, n, 0]
+        ref_end[j, 1] = ref[p, n, 1]
+        t0[j] = np.int64(np.rint(node_t[p, n] / dt))
+        run0[j] = sat_run[p, n]
+    return score, req[:n_cand].copy(), node[:n_cand].copy(), x_end, ref_end, t0, run0
+
+
+@_jit
+def plan_chains(parent, node_t, steps, paths, state, best, stops, dt):
+    """The root-to-``best[p]`` chain of every tree p with ``best[p] >= 0``, and the
+    predicted times and states along it: the root state, each edge's own steps, then the
+    braking tail ``stops[p]`` (K, 6) (``NumpyBackend.plan_chains``).
+
+    Returns the chains (node indices, root first) concatenated, their offsets (P + 1,), the
+    times (s from the root) and states (., 6) concatenated, and their offsets (P + 1,);
+    a tree with ``best[p] < 0`` has empty slices.
+    """
+    n_req = parent.shape[0]
+    n_stop = stops.shape[1]
+    chain_off = np.zeros(n_req + 1, dtype=np.int64)
+    pred_off = np.zeros(n_req + 1, dtype=np.int64)
+    for p in range(n_req):  # lengths first
+        n_chain = 0
+        n_pred = 0
+        if best[p] >= 0:
+            n_chain = 1
+            n_pred = 1 + n_stop
+            c = best[p]
+            while c != 0:
+                n_chain += 1
+                n_pred += steps[p, c]
+                c = parent[p, c]
+        chain_off[p + 1] = chain_off[p] + n_chain
+        pred_off[p + 1] = pred_off[p] + n_pred
+    chains = np.empty(chain_off[n_req], dtype=np.int64)
+    pt = np.empty(pred_off[n_req])
+    px = np.empty((pred_off[n_req], 6))
+    for p in range(n_req):
+        if best[p] < 0:
+            continue
+        a, z = chain_off[p], chain_off[p + 1]
+        c = best[p]
+        for r in range(z - 1, a - 1, -1):
+            chains[r] = c
+            c = parent[p, c] if c != 0 else 0
+        row = pred_off[p]
+        pt[row] = 0.0
+        for v in range(6):
+            px[row, v] = state[p, 0, v]
+        row += 1
+        for r in range(a + 1, z):
+            c = chains[r]
+            t0 = node_t[p, parent[p, c]]
+            for k in range(1, steps[p, c] + 1):
+                pt[row] = t0 + dt * k
+                for v in range(6):
+                    px[row, v] = paths[p, c, k, v]
+                row += 1
+        t_end = node_t[p, best[p]]
+        for k in range(1, n_stop + 1):
+            pt[row] = t_end + dt * k
+            for v in range(6):
+                px[row, v] = stops[p, k - 1, v]
+            row += 1
+    return chains, chain_off, pt, px, pred_off
