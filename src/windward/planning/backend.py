@@ -24,7 +24,8 @@ import numpy as np
 from windward.planning import kernels, tree_kernels
 from windward.quadrotor import rk4_step
 
-__all__ = ["NumpyBackend", "NumbaBackend", "make_backend", "BACKENDS"]
+__all__ = ["NumpyBackend", "NumbaBackend", "make_backend", "obstacle_index", "BACKENDS",
+           "MAX_CELLS"]
 
 
 class NumpyBackend:
@@ -286,7 +287,7 @@ class NumbaBackend(NumpyBackend):
         bounds, obstacles = checker.packed
         if index is None:
             index = self.others_index(others, n_others)
-        cells, counts, cell = _obstacle_cells(checker)
+        cells, counts, cell = obstacle_index(checker)
         return kernels.branch_feasibility(
             xs, sat, np.ascontiguousarray(n_steps, dtype=np.int64),
             np.ascontiguousarray(run0, dtype=float), float(dt), bounds, obstacles,
@@ -327,11 +328,11 @@ class NumbaBackend(NumpyBackend):
 
 #: Cells of the obstacle broad phase per checker (id -> (checker, cells, counts, cell m)).
 _CELLS: dict = {}
-#: At most this many cells in the grid of :func:`_obstacle_cells` (finer: no more than 0.25 m).
+#: At most this many cells in the grid of :func:`obstacle_index` (finer: no more than 0.25 m).
 MAX_CELLS = 4096
 
 
-def _obstacle_cells(checker):
+def obstacle_index(checker):
     """:func:`windward.planning.kernels.obstacle_cells` of ``checker``, computed once (a
     checker is immutable): cells of about ``MAX_CELLS`` over its bounds, at least 0.25 m."""
     hit = _CELLS.get(id(checker))

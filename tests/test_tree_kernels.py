@@ -1,0 +1,186 @@
+"""CL-RRT's compiled glue and broad phases against their oracles, bit for bit.
+
+The kernels of :mod:`windward.planning.tree_kernels` against the numpy references of
+:class:`windward.planning.backend.NumpyBackend` (``np.testing.assert_array_equal``: the
+missions' results must not move by one ulp); the broad phases of the feasibility and
+tail kernels (obstacles per grid cell, the others' boxes per window of steps) against the
+same kernels with no broad phase at all (every obstacle in every cell, boxes that
+contain the plane).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from windward.planning import kernels
+from windward.planning.backend import BACKENDS, MAX_CELLS, obstacle_index
+from windward.planning.validity import ValidityChecker
+from windward.scenario import Rect
+
+REF = BACKENDS["numpy"]
+FAST = BACKENDS["numba"]
+
+
+def _assert_same(got, want):
+    assert len(got) == len(want)
+    for g, w in zip(got, want, strict=True):
+        g, w = np.asarray(g), np.asarray(w)
+        assert g.shape == w.shape
+        np.testing.assert_array_equal(g, w)
+
+
+def _trees(rng, n_req=5, cap=40, steps=6):
+    """Random padded trees with valid parent links (parent index < node) and ties."""
+    count = rng.integers(1, cap + 1, n_req)
+    count[0] = cap
+    count[1] = 1  # a root alone
+    parent = np.full((n_req, cap), -1, dtype=np.int64)
+    for p in range(n_req):
+        for n in range(1, cap):
+            parent[p, n] = rng.integers(0, n)
+    n_steps = rng.integers(1, steps + 1, (n_req, cap))
+    n_steps[:, 0] = 0
+    node_t = np.zeros((n_req, cap))
+    for n in range(1, cap):
+        node_t[:, n] = node_t[np.arange(n_req), parent[:, n]] + 0.05 * n_steps[:, n]
+    state = rng.normal(0, 3, (n_req, cap, 6))
+    ref = rng.normal(0, 3, (n_req, cap, 2))
+    ref[:, 5:9] = ref[:, 4:5]  # equal points: tied scores
+    node_t[:, 5:9] = node_t[:, 4:5]
+    paths = rng.normal(0, 3, (n_req, cap, steps + 1, 6))
+    return dict(count=count, parent=parent, steps=n_steps, node_t=node_t, state=state,
+                ref=ref, paths=paths, sat_run=rng.uniform(0, 0.4, (n_req, cap)))
+
+
+def _others(rng, n_req, q, t):
+    others = rng.uniform(-4, 4, (n_req, q, 1, 2)) + np.cumsum(
+        rng.normal(0, 0.2, (n_req, q, t, 2)), axis=2)
+    n_others = rng.integers(0, q + 1, n_req).astype(np.int64)
+    sep = rng.uniform(0.3, 2.5, (n_req, q))
+    return np.ascontiguousarray(others), n_others, sep
+
+
+def test_place_samples_equals_the_numpy_placement():
+    rng = np.random.default_rng(0)
+    guides = rng.normal(0, 5, (4, 7, 2))
+    pick = rng.integers(0, 7, (4, 33))
+    noise = rng.standard_normal((4, 33, 2))
+    u = rng.random((4, 33))
+    goals = rng.normal(0, 5, (4, 2))
+    u[0, :3] = 0.1  # exactly the bias: not on the goal
+    want = REF.place_samples(guides, pick, noise, 0.7, u, 0.1, goals)
+    _assert_same([FAST.place_samples(guides, pick, noise, 0.7, u, 0.1, goals)], [want])
+    on_goal = (want == goals[:, None, :]).all(-1)
+    assert on_goal.any() and (~on_goal).any()
+
+
+def test_branch_roots_equals_the_numpy_gather():
+    rng = np.random.default_rng(1)
+    t = _trees(rng)
+    t["node_t"][0, :10] = 0.05 * (np.arange(10) + 0.5)  # halves: rint to even
+    par = np.stack([rng.integers(0, c, 17) for c in t["count"]])
+    par[0, :10] = np.arange(10)
+    args = (t["state"], t["node_t"], t["sat_run"], par, 0.05)
+    _assert_same(FAST.branch_roots(*args), REF.branch_roots(*args))
+
+
+@pytest.mark.parametrize("q", [0, 3])
+@pytest.mark.parametrize("accel", [None, 1.5])
+def test_stop_candidates_equal_the_numpy_scores_and_stable_sort(q, accel):
+    rng = np.random.default_rng(2 + q)
+    t = _trees(rng, n_req=6, cap=50)
+    n_req, cap = t["node_t"].shape
+    others, n_others, sep = _others(rng, n_req, q, 25)
+    if q:
+        t["state"][:, :, :2] = rng.uniform(-4, 4, (n_req, cap, 2))  # some held too close
+    rest = t["ref"] + 0.1
+    bias = rng.normal(0, 0.1, (n_req, 2))
+    goals = rng.normal(0, 3, (n_req, 2))
+    goals[2] = rest[2, 3] + bias[2]  # a node resting on its goal: d = 0
+    args = [rest, bias, goals, t["node_t"], t["count"], t["state"], t["ref"], t["sat_run"],
+            0.05, 1.2, 0.0 if accel is None else accel, accel is not None, 8, others,
+            n_others, sep]
+    want = REF.stop_candidates(*args, None)
+    _assert_same(FAST.stop_candidates(*args, FAST.others_index(others, n_others)), want)
+    score, req = want[0], want[1]
+    assert np.isfinite(score).sum() > 8 and len(req) > 8
+    if q:
+        assert (np.isinf(score[:, 1:]) & (np.arange(1, cap) < t["count"][:, None])).any()
+
+
+def test_plan_chains_equal_the_numpy_chains():
+    rng = np.random.default_rng(3)
+    t = _trees(rng, n_req=5, cap=30)
+    best = np.array([29, -1, 7, 1, -1])
+    best[3] = min(1, t["count"][3] - 1) if t["count"][3] > 1 else -1
+    stops = rng.normal(0, 1, (5, 9, 6))
+    args = (t["parent"], t["node_t"], t["steps"], t["paths"], t["state"], best, stops, 0.05)
+    got, want = FAST.plan_chains(*args), REF.plan_chains(*args)
+    _assert_same(got, want)
+    chains, off = want[0], want[1]
+    assert chains[off[0]] == 0 and chains[off[1] - 1] == 29 and off[2] == off[1]
+
+
+def testobstacle_index_keep_the_deciding_obstacles_bit_for_bit():
+    """Feasibility with the per-cell obstacle lists equals it with every obstacle in every
+    cell (no broad phase): points on cell borders, near corners, outside the bounds."""
+    rng = np.random.default_rng(4)
+    rects = tuple(Rect(y_min=y, y_max=y + w, z_min=z, z_max=z + h) for y, z, w, h in
+                  rng.uniform([0, 0, 0.2, 0.2], [18, 9, 3, 1.5], (25, 4)))
+    checker = ValidityChecker(Rect(y_min=0, y_max=20, z_min=0, z_max=10), rects, 0.2, 0.6)
+    bounds, obstacles = checker.packed
+    cells, counts, cell = obstacle_index(checker)
+    assert counts.size <= MAX_CELLS + 200 and counts.max() < len(rects)
+    n, s = 3000, 12
+    xs = np.zeros((s + 1, n, 6))
+    xs[..., :2] = rng.uniform([-0.5, -0.5], [20.5, 10.5], (n, 2)) + np.cumsum(
+        rng.normal(0, 0.1, (s + 1, n, 2)), axis=0)
+    xs[1:4, :200, :2] = np.round(xs[1:4, :200, :2] / cell) * cell  # on cell borders
+    xs[..., 2] = rng.normal(0, 0.4, (s + 1, n))
+    sat = np.zeros((s, n), dtype=bool)
+    n_steps = rng.integers(1, s + 1, n).astype(np.int64)
+    others, n_others, sep = np.zeros((1, 0, 1, 2)), np.zeros(1, dtype=np.int64), np.zeros((1, 0))
+    boxes = kernels.others_boxes(others, n_others, kernels.BOX_STEPS)
+    every = np.broadcast_to(np.arange(len(rects)), counts.shape + (len(rects),)).copy()
+    floor = rng.choice([0.0, 0.25, -0.1], n)
+    out = [kernels.branch_feasibility(
+        xs, sat, n_steps, np.zeros(n), 0.05, bounds, obstacles, 0.2, 0.6, 0.5, floor,
+        np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64), others, n_others, sep, 1e3,
+        boxes, c, k, cell) for c, k in ((cells, counts), (every, np.full_like(counts, len(rects))))]
+    _assert_same(out[0], out[1])
+    valid, _, violation = out[1]
+    assert 0.05 < valid.mean() < 0.95 and (violation > 1e3).any()
+
+
+def test_others_boxes_skip_only_the_far_ones_bit_for_bit():
+    """Feasibility and the held tails with the others' boxes per window of steps equal
+    them with boxes containing the plane (every other vehicle tested at every step)."""
+    rng = np.random.default_rng(5)
+    n_req, q, t_len, s, per = 3, 12, 45, 20, 400
+    others, n_others, sep = _others(rng, n_req, q, t_len)
+    n_others[0] = q
+    n = n_req * per
+    xs = np.zeros((s + 1, n, 6))
+    xs[..., :2] = rng.uniform(-5, 5, (n, 2)) + np.cumsum(rng.normal(0, 0.1, (s + 1, n, 2)), 0)
+    sat = rng.random((s, n)) < 0.1
+    n_steps = rng.integers(1, s + 1, n).astype(np.int64)
+    owner = np.repeat(np.arange(n_req, dtype=np.int64), per)
+    t0 = rng.integers(0, t_len + 10, n).astype(np.int64)  # some past the others' ends
+    bounds = np.array([-50.0, 50.0, -50.0, 50.0])
+    obstacles = np.zeros((0, 4))
+    cells, counts = kernels.obstacle_cells(bounds, obstacles, 0.2, 10.0)
+    boxes = kernels.others_boxes(others, n_others, kernels.BOX_STEPS)
+    plane = np.empty_like(boxes)
+    plane[..., 0::2], plane[..., 1::2] = -np.inf, np.inf
+    got, want = (kernels.branch_feasibility(
+        xs, sat, n_steps, np.zeros(n), 0.05, bounds, obstacles, 0.2, 0.6, 0.3,
+        np.full(n, -1.0), t0, owner, others, n_others, sep, 1e3, b, cells, counts, 10.0)
+        for b in (boxes, plane))
+    _assert_same(got, want)
+    assert 0.05 < want[0].mean() < 0.95
+    pos = np.ascontiguousarray(xs[-1, :, :2])
+    got, want = (kernels.tail_shortfall(pos, t0, owner, others, n_others, sep, b)
+                 for b in (boxes, plane))
+    _assert_same([got], [want])
+    assert (want > 0).any() and (want == 0).any()
