@@ -15,6 +15,7 @@ import pytest
 
 from windward.planning import kernels
 from windward.planning.backend import BACKENDS, MAX_CELLS, obstacle_index
+from windward.planning.clrrt import PiecewiseLinearReference
 from windward.planning.validity import ValidityChecker
 from windward.scenario import Rect
 
@@ -184,3 +185,21 @@ def test_others_boxes_skip_only_the_far_ones_bit_for_bit():
                  for b in (boxes, plane))
     _assert_same([got], [want])
     assert (want > 0).any() and (want == 0).any()
+
+
+@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning",
+                            "ignore:invalid value:RuntimeWarning")  # repeated knots
+def test_reference_position_at_one_instant_equals_the_array_evaluation():
+    """The scalar path of ``PiecewiseLinearReference.position`` (the fleet's replans)
+    equals ``reference(t)[..., 0, :]`` (np.interp) bit for bit: knots, repeated knot times,
+    before, after, NaN."""
+    rng = np.random.default_rng(6)
+    for trial in range(300):
+        k = int(rng.integers(1, 7))
+        times = np.sort(rng.choice(np.round(rng.uniform(0, 3, 5), 1), size=k))  # repeats
+        ref = PiecewiseLinearReference(times, rng.normal(0, 4, (k, 2)))
+        ts = np.r_[rng.uniform(-1, 4, 20), times, times + 1e-12, np.nan]
+        want = ref.reference(ts)[:, 0, :]
+        got = np.stack([ref.position(t) for t in ts])
+        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
+        assert ref.position(np.float64(ts[0])).shape == (2,)
