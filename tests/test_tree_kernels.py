@@ -203,3 +203,13 @@ def test_reference_position_at_one_instant_equals_the_array_evaluation():
         got = np.stack([ref.position(t) for t in ts])
         np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
         assert ref.position(np.float64(ts[0])).shape == (2,)
+
+
+def test_clearance_kernel_equals_the_checker_bit_for_bit():
+    """The roots' clearance of ``CLRRT._limits`` through either backend: the same numbers."""
+    rng = np.random.default_rng(7)
+    rects = tuple(Rect(y_min=y, y_max=y + w, z_min=z, z_max=z + h) for y, z, w, h in
+                  rng.uniform([0, 0, 0.2, 0.2], [18, 9, 3, 1.5], (25, 4)))
+    checker = ValidityChecker(Rect(y_min=0, y_max=20, z_min=0, z_max=10), rects, 0.2, 0.6)
+    points = rng.uniform([-1, -1], [21, 11], (4000, 2))
+    _assert_same([FAST.clearance(checker, points)], [REF.clearance(checker, points)])

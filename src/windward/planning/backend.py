@@ -143,6 +143,10 @@ class NumpyBackend:
             worst = np.maximum(worst, run)
         return valid & (worst <= max_saturation_s + 1e-12), run, violation
 
+    def clearance(self, checker, points):
+        """Signed clearance (N,) m of the (N, 2) ``points`` (``checker.clearance``)."""
+        return checker.clearance(points)
+
     def others_index(self, others, n_others):
         """What the backend precomputes once per replan from the others' predictions
         ``others`` (P, Q, T, 2), ``n_others`` (P,) for :meth:`feasible` and
@@ -278,6 +282,11 @@ class NumbaBackend(NumpyBackend):
 
     def append(self, valid, run, par, start, vel, n_steps, xs, dt, trees) -> None:
         kernels.append_branches(valid, run, par, start, vel, n_steps, xs, float(dt), *trees)
+
+    def clearance(self, checker, points):
+        bounds, obstacles = checker.packed
+        return kernels.clearance(bounds, obstacles, float(checker.radius_m),
+                                 np.ascontiguousarray(points, dtype=float))
 
     def others_index(self, others, n_others):
         return kernels.others_boxes(others, n_others, kernels.BOX_STEPS)

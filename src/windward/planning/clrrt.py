@@ -632,7 +632,7 @@ class CLRRT:
             raise ValueError("root_state must be finite (6,) states")
         eps = ESCAPE_EPS_M
         clear_floor = np.minimum(self.checker.clearance_m,
-                                 self.checker.clearance(roots[:, :2]) - eps)
+                                 self.ops.clearance(self.checker, roots[:, :2]) - eps)
         given = []
         for r in requests:
             o = np.zeros((0, 1, 2)) if r.others is None else np.asarray(r.others, dtype=float)
