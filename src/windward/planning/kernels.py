@@ -449,13 +449,15 @@ BOX_STEPS = 8
 
 @_jit
 def others_boxes(others, n_others, window):
-    """(P, Q, C, 4) bounding boxes ``(y_min, y_max, z_min, z_max)`` of the other vehicles'
-    predicted positions over the steps ``[c window, (c + 1) window)`` of the T steps, C =
-    ceil(T / window) (``others`` (P, Q, T, 2); rows q >= ``n_others[p]`` are left at zero
-    and never read). :func:`window_gap` unites the boxes of a span of steps."""
+    """Bounding boxes ``(y_min, y_max, z_min, z_max)`` of the other vehicles' predicted
+    positions (``others`` (P, Q, T, 2)), shape (P, Q, 2, C, 4), C = ceil(T / window):
+    ``[p, q, 0, c]`` over the steps ``[c window, (c + 1) window)`` (:func:`window_gap`
+    unites those of a span of steps), ``[p, q, 1, c]`` over the steps from ``c window`` to
+    T - 1 (a held point's test, :func:`held_shortfall`). Rows q >= ``n_others[p]`` are left
+    at zero and never read."""
     n_req, q_max, t_len = others.shape[0], others.shape[1], others.shape[2]
     n_box = (t_len + window - 1) // window
-    out = np.zeros((n_req, q_max, n_box, 4))
+    out = np.zeros((n_req, q_max, 2, n_box, 4))
     for p in range(n_req):
         for q in range(n_others[p]):
             for c in range(n_box):
@@ -467,30 +469,45 @@ def others_boxes(others, n_others, window):
                     y1 = max(y1, others[p, q, j, 0])
                     z0 = min(z0, others[p, q, j, 1])
                     z1 = max(z1, others[p, q, j, 1])
-                out[p, q, c, 0], out[p, q, c, 1] = y0, y1
-                out[p, q, c, 2], out[p, q, c, 3] = z0, z1
+                out[p, q, 0, c, 0], out[p, q, 0, c, 1] = y0, y1
+                out[p, q, 0, c, 2], out[p, q, 0, c, 3] = z0, z1
+            for v in range(4):
+                out[p, q, 1, n_box - 1, v] = out[p, q, 0, n_box - 1, v]
+            for c in range(n_box - 2, -1, -1):
+                out[p, q, 1, c, 0] = min(out[p, q, 0, c, 0], out[p, q, 1, c + 1, 0])
+                out[p, q, 1, c, 1] = max(out[p, q, 0, c, 1], out[p, q, 1, c + 1, 1])
+                out[p, q, 1, c, 2] = min(out[p, q, 0, c, 2], out[p, q, 1, c + 1, 2])
+                out[p, q, 1, c, 3] = max(out[p, q, 0, c, 3], out[p, q, 1, c + 1, 3])
     return out
+
+
+@_jit
+def _gap(y0, y1, z0, z1, by0, by1, bz0, bz1):
+    """Distance (m) between the boxes [y0, y1] x [z0, z1] and [by0, by1] x [bz0, bz1]: a
+    lower bound, also in floating point (rounding is monotone), of the distance between
+    any point of one and any point of the other."""
+    gy = max(y0 - by1, by0 - y1, 0.0)
+    gz = max(z0 - bz1, bz0 - z1, 0.0)
+    return math.sqrt(gy * gy + gz * gz)
 
 
 @_jit
 def window_gap(y0, y1, z0, z1, boxes, p, q, j0, j1, window):
     """Distance (m) between the box [y0, y1] x [z0, z1] and other vehicle q's predicted
-    positions at steps j0..j1 (their boxes ``boxes[p, q]`` of :func:`others_boxes` united):
-    a lower bound of every distance between a point of the box and one of those positions."""
+    positions at steps j0..j1 (their boxes ``boxes[p, q, 0]`` of :func:`others_boxes`
+    united): a lower bound of every distance between a point of the box and one of them."""
     c0 = j0 // window
     c1 = j1 // window
-    by0 = boxes[p, q, c0, 0]
-    by1 = boxes[p, q, c0, 1]
-    bz0 = boxes[p, q, c0, 2]
-    bz1 = boxes[p, q, c0, 3]
+    by0 = boxes[p, q, 0, c0, 0]
+    by1 = boxes[p, q, 0, c0, 1]
+    bz0 = boxes[p, q, 0, c0, 2]
+    bz1 = boxes[p, q, 0, c0, 3]
     for c in range(c0 + 1, c1 + 1):
-        by0 = min(by0, boxes[p, q, c, 0])
-        by1 = max(by1, boxes[p, q, c, 1])
-        bz0 = min(bz0, boxes[p, q, c, 2])
-        bz1 = max(bz1, boxes[p, q, c, 3])
-    gy = max(y0 - by1, by0 - y1, 0.0)
-    gz = max(z0 - bz1, bz0 - z1, 0.0)
-    return math.sqrt(gy * gy + gz * gz)
+        by0 = min(by0, boxes[p, q, 0, c, 0])
+        by1 = max(by1, boxes[p, q, 0, c, 1])
+        bz0 = min(bz0, boxes[p, q, 0, c, 2])
+        bz1 = max(bz1, boxes[p, q, 0, c, 3])
+    return _gap(y0, y1, z0, z1, by0, by1, bz0, bz1)
 
 
 @_jit
@@ -522,13 +539,14 @@ def obstacle_cells(bounds, obstacles, radius, cell):
 
 
 @_jit
-def _cell_of(bounds, cell, ny, nz, y, z):
-    """Cell (i, j) of :func:`obstacle_cells` holding the point, (-1, -1) outside ``bounds``
-    (or NaN)."""
+def _cell_of(bounds, inv_cell, ny, nz, y, z):
+    """Cell (i, j) of :func:`obstacle_cells` (``inv_cell`` = 1 / cell size) holding the
+    point, (-1, -1) outside ``bounds`` (or NaN); rounding may place a point within 1e-6 m
+    of a border in the neighbouring cell, whose grown box holds it too."""
     if not (y >= bounds[0] and y <= bounds[1] and z >= bounds[2] and z <= bounds[3]):
         return -1, -1
-    i = min(int((y - bounds[0]) / cell), ny - 1)
-    j = min(int((z - bounds[2]) / cell), nz - 1)
+    i = min(int((y - bounds[0]) * inv_cell), ny - 1)
+    j = min(int((z - bounds[2]) * inv_cell), nz - 1)
     return i, j
 
 
@@ -576,6 +594,7 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     violation = np.empty(n)
     near = np.empty(others.shape[1], dtype=np.int64)
     r2 = radius * radius
+    inv_cell = 1.0 / cell
     for b in range(n):
         p = owner[b]
         floor = clear_floor[b]
@@ -600,7 +619,7 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
             # collides_point and _clearance over the cell's obstacles (the same results)
             hit = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
             c = _walls(bounds, radius, y, z)
-            ci, cj = _cell_of(bounds, cell, ny, nz, y, z)
+            ci, cj = _cell_of(bounds, inv_cell, ny, nz, y, z)
             if ci < 0:
                 for o in range(obstacles.shape[0]):
                     hit = hit or _touches(obstacles, o, r2, y, z)
@@ -643,7 +662,9 @@ def held_shortfall(y, z, first, p, others, n_others, sep_floor, boxes):
     t_len = others.shape[2]
     worst = 0.0
     for q in range(n_others[p]):
-        if window_gap(y, y, z, z, boxes, p, q, first, t_len - 1, BOX_STEPS) >= sep_floor[p, q]:
+        c = first // BOX_STEPS  # the box of the steps from c BOX_STEPS <= first on
+        if _gap(y, y, z, z, boxes[p, q, 1, c, 0], boxes[p, q, 1, c, 1], boxes[p, q, 1, c, 2],
+                boxes[p, q, 1, c, 3]) >= sep_floor[p, q]:
             continue  # every distance >= the floor: no shortfall
         for j in range(first, t_len):
             dy = y - others[p, q, j, 0]
