@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import bisect
 import logging
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -387,7 +388,7 @@ class CLRRT:
 
     @property
     def max_edge_steps(self) -> int:
-        return max(1, int(np.ceil(self.segment_s / self.propagator.dt - 1e-9)))
+        return max(1, math.ceil(self.segment_s / self.propagator.dt - 1e-9))
     def plan(self, requests: Sequence[PlanRequest], rng: np.random.Generator,
              disturbance: DisturbanceSampler | None = None) -> list[LocalPlan]:
         """Replan every request; returns one :class:`LocalPlan` each (same order).
@@ -571,7 +572,7 @@ class CLRRT:
     @property
     def brake_steps(self) -> int:
         """Rollout steps of the braking tail of every plan (``fallback_horizon_s``)."""
-        return max(1, int(np.ceil(self.fallback_horizon_s / self.propagator.dt - 1e-9)))
+        return max(1, math.ceil(self.fallback_horizon_s / self.propagator.dt - 1e-9))
 
     def _brake(self, x_end, ref_end, t0_step, owner, run0, limits: _Limits, rng, sep_floor):
         """Brake to hover at ``ref_end`` (B, 2) from the states ``x_end`` (B, 6) reached at
