@@ -10,11 +10,17 @@ same object, so the switch is made in one place. Both meet one small interface:
   straight segment toward each sample;
 * ``append(valid, run, par, start, vel, n_steps, xs, dt, trees)``: feasible branches
   into the padded trees;
-* ``feasible(...)`` and ``tail_shortfall(...)``: the safety tests of a branch.
+* ``feasible(...)`` and ``tail_shortfall(...)``: the safety tests of a branch (with
+  ``others_index``, what they precompute once per replan from the others' plans, and
+  ``clearance``, the roots' clearance);
+* ``place_samples``, ``branch_roots``, ``stop_candidates``, ``plan_chains``: the glue of
+  the tree steps around them (samples, the parents' states, node scores and the best
+  nodes to try a safe stop from, the chosen chains).
 
 :class:`NumpyBackend` is the vectorized reference; :class:`NumbaBackend` runs the kernels
-of :mod:`windward.planning.kernels`, each an exact transcription of the reference method
-of the same name here. Same generator state, same trees.
+of :mod:`windward.planning.kernels` and :mod:`windward.planning.tree_kernels`, each an
+exact transcription of the reference method of the same name here. Same generator state,
+same trees.
 """
 
 from __future__ import annotations
