@@ -10,21 +10,28 @@ same object, so the switch is made in one place. Both meet one small interface:
   straight segment toward each sample;
 * ``append(valid, run, par, start, vel, n_steps, xs, dt, trees)``: feasible branches
   into the padded trees;
-* ``feasible(...)`` and ``tail_shortfall(...)``: the safety tests of a branch.
+* ``feasible(...)`` and ``tail_shortfall(...)``: the safety tests of a branch (with
+  ``others_index``, what they precompute once per replan from the others' plans, and
+  ``clearance``, the roots' clearance);
+* ``place_samples``, ``branch_roots``, ``stop_candidates``, ``plan_chains``: the glue of
+  the tree steps around them (samples, the parents' states, node scores and the best
+  nodes to try a safe stop from, the chosen chains).
 
 :class:`NumpyBackend` is the vectorized reference; :class:`NumbaBackend` runs the kernels
-of :mod:`windward.planning.kernels`, each an exact transcription of the reference method
-of the same name here. Same generator state, same trees.
+of :mod:`windward.planning.kernels` and :mod:`windward.planning.tree_kernels`, each an
+exact transcription of the reference method of the same name here. Same generator state,
+same trees.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from windward.planning import kernels
+from windward.planning import kernels, tree_kernels
 from windward.quadrotor import rk4_step
 
-__all__ = ["NumpyBackend", "NumbaBackend", "make_backend", "BACKENDS"]
+__all__ = ["NumpyBackend", "NumbaBackend", "make_backend", "obstacle_index", "BACKENDS",
+           "MAX_CELLS"]
 
 
 class NumpyBackend:
@@ -107,7 +114,7 @@ class NumpyBackend:
         count += valid.sum(axis=1)
 
     def feasible(self, xs, sat, n_steps, run0, dt, checker, max_saturation_s, floor, t0_step,
-                 owner, others, n_others, sep_floor, unsafe_penalty):
+                 owner, others, n_others, sep_floor, unsafe_penalty, index=None):
         """Per branch (B,): feasible, saturation run at its end (s), violation (m); see
         ``CLRRT._feasible`` for the test. ``floor`` (B,) is the clearance floor of each
         branch, ``others`` (P, Q, T, 2), ``n_others`` (P,), ``sep_floor`` (P, Q) those of
@@ -142,7 +149,18 @@ class NumpyBackend:
             worst = np.maximum(worst, run)
         return valid & (worst <= max_saturation_s + 1e-12), run, violation
 
-    def tail_shortfall(self, pos, step, owner, others, n_others, sep_floor):
+    def clearance(self, checker, points):
+        """Signed clearance (N,) m of the (N, 2) ``points`` (``checker.clearance``)."""
+        return checker.clearance(points)
+
+    def others_index(self, others, n_others):
+        """What the backend precomputes once per replan from the others' predictions
+        ``others`` (P, Q, T, 2), ``n_others`` (P,) for :meth:`feasible` and
+        :meth:`tail_shortfall` (their ``index``): nothing here, the compiled backend's
+        broad-phase boxes."""
+        return None
+
+    def tail_shortfall(self, pos, step, owner, others, n_others, sep_floor, index=None):
         """(B,) largest shortfall (m) below ``sep_floor`` of vehicles holding ``pos`` (B, 2)
         from rollout step ``step`` (B,) on (and always at the last step) against the other
         vehicles of their requests ``owner`` (B,); ``others`` has at least one vehicle."""
@@ -154,6 +172,84 @@ class NumpyBackend:
         active = (np.arange(q_max)[None, :] < n_others[owner][:, None])[..., None]
         short = np.where(later & active, sep_floor[owner][..., None] - d, 0.0)
         return np.maximum(short.max(axis=(1, 2)), 0.0)
+
+    # ---- the glue of CL-RRT's tree steps (windward.planning.tree_kernels mirrors these)
+
+    def place_samples(self, guides, pick, noise, std, u, goal_bias, goals):
+        """(P, B, 2) samples: guide points ``guides[p, pick]`` (``guides`` (P, G, 2)) plus
+        ``std`` times the normals ``noise`` (P, B, 2); ``goals[p]`` where ``u < goal_bias``."""
+        out = guides[np.arange(len(pick))[:, None], pick] + std * noise
+        return np.where((u < goal_bias)[..., None], goals[:, None, :], out)
+
+    def branch_roots(self, state, node_t, sat_run, par, dt):
+        """Start state (P B, 6), step ``rint(node_t / dt)`` (P B,) and saturation run (P B,)
+        of the branches from the nodes ``par`` (P, B) of the padded trees."""
+        rows = np.arange(len(par))[:, None]
+        return (state[rows, par].reshape(-1, 6),
+                np.rint(node_t[rows, par] / dt).astype(np.int64).ravel(),
+                sat_run[rows, par].ravel())
+
+    def stop_candidates(self, rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed,
+                        accel, has_accel, k_max, others, n_others, sep_floor, index):
+        """Scores (P, N) of the grown nodes (time from the root plus the time to go from
+        the settled point ``rest`` (P, N, 2) + ``bias`` (P, 2) to ``goals`` (P, 2); inf where
+        the vehicle held at the node falls short of the separation floor) and the ``k_max``
+        best per tree: request, node, state, reference point, step, saturation run."""
+        n_req, cap = node_t.shape
+        grown = np.arange(cap)[None, :] < count[:, None]
+        grown[:, 0] = False  # the root is no plan
+        owners, nodes = np.nonzero(grown)
+        if others.shape[1] == 0 or len(owners) == 0:
+            tails = np.zeros(len(owners))
+        else:
+            tails = self.tail_shortfall(state[owners, nodes, :2],
+                                        np.rint(node_t[owners, nodes] / dt), owners, others,
+                                        n_others, sep_floor, index)
+        d = np.linalg.norm(rest[owners, nodes] + bias[owners] - goals[owners], axis=1)
+        if has_accel:
+            a = accel
+            ttg = np.where(d >= speed * speed / a, d / speed + speed / a,
+                           2.0 * np.sqrt(np.maximum(d, 0.0) / a))
+        else:
+            ttg = d / speed
+        score = np.full((n_req, cap), np.inf)
+        score[owners, nodes] = np.where(tails > 0, np.inf, node_t[owners, nodes] + ttg)
+        best_k = np.argsort(score, axis=1, kind="stable")[:, :k_max]  # (P, K)
+        finite = np.isfinite(np.take_along_axis(score, best_k, axis=1))
+        req, slot = np.nonzero(finite)  # request-major, score order within a request
+        node = best_k[req, slot]
+        return (score, req, node, state[req, node], ref[req, node],
+                np.rint(node_t[req, node] / dt).astype(np.int64), sat_run[req, node])
+
+    def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
+        """Chains root to ``best[p]`` (skipped where < 0) concatenated with offsets (P + 1,),
+        and the predicted times and states along them (edges' own steps, then the braking
+        tail ``stops[p]`` (K, 6)) concatenated with offsets (P + 1,)."""
+        chains, pts, pxs = [], [], []
+        for i, b in enumerate(best):
+            if b < 0:
+                chains.append(np.zeros(0, dtype=np.int64))
+                pts.append(np.zeros(0))
+                pxs.append(np.zeros((0, 6)))
+                continue
+            chain = [int(b)]
+            while chain[-1] != 0:
+                chain.append(int(parent[i, chain[-1]]))
+            chain = np.asarray(chain[::-1], dtype=np.int64)
+            pt_parts = [np.zeros(1)]
+            px_parts = [state[i, :1]]
+            for c in chain[1:]:
+                k = steps[i, c]
+                pt_parts.append(node_t[i, parent[i, c]] + dt * np.arange(1, k + 1))
+                px_parts.append(paths[i, c, 1 : k + 1])
+            pt_parts.append(node_t[i, b] + dt * np.arange(1, len(stops[i]) + 1))
+            px_parts.append(stops[i])
+            chains.append(chain)
+            pts.append(np.concatenate(pt_parts))
+            pxs.append(np.concatenate(px_parts))
+        off = np.r_[0, np.cumsum([len(c) for c in chains])]
+        pred_off = np.r_[0, np.cumsum([len(t) for t in pts])]
+        return np.concatenate(chains), off, np.concatenate(pts), np.concatenate(pxs), pred_off
 
 
 class NumbaBackend(NumpyBackend):
@@ -193,21 +289,77 @@ class NumbaBackend(NumpyBackend):
     def append(self, valid, run, par, start, vel, n_steps, xs, dt, trees) -> None:
         kernels.append_branches(valid, run, par, start, vel, n_steps, xs, float(dt), *trees)
 
-    def feasible(self, xs, sat, n_steps, run0, dt, checker, max_saturation_s, floor, t0_step,
-                 owner, others, n_others, sep_floor, unsafe_penalty):
+    def clearance(self, checker, points):
         bounds, obstacles = checker.packed
+        return kernels.clearance(bounds, obstacles, float(checker.radius_m),
+                                 np.ascontiguousarray(points, dtype=float))
+
+    def others_index(self, others, n_others):
+        return kernels.others_boxes(others, n_others, kernels.BOX_STEPS)
+
+    def feasible(self, xs, sat, n_steps, run0, dt, checker, max_saturation_s, floor, t0_step,
+                 owner, others, n_others, sep_floor, unsafe_penalty, index=None):
+        bounds, obstacles = checker.packed
+        if index is None:
+            index = self.others_index(others, n_others)
+        cells, counts, cell = obstacle_index(checker)
         return kernels.branch_feasibility(
             xs, sat, np.ascontiguousarray(n_steps, dtype=np.int64),
             np.ascontiguousarray(run0, dtype=float), float(dt), bounds, obstacles,
             float(checker.radius_m), float(checker.max_pitch_rad), float(max_saturation_s),
             floor, np.ascontiguousarray(t0_step, dtype=np.int64), owner, others, n_others,
-            sep_floor, float(unsafe_penalty),
+            sep_floor, float(unsafe_penalty), index, cells, counts, cell,
         )
 
-    def tail_shortfall(self, pos, step, owner, others, n_others, sep_floor):
+    def tail_shortfall(self, pos, step, owner, others, n_others, sep_floor, index=None):
+        if index is None:
+            index = self.others_index(others, n_others)
         return kernels.tail_shortfall(
             np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(step, dtype=np.int64),
-            owner, others, n_others, np.ascontiguousarray(sep_floor, dtype=float))
+            owner, others, n_others, np.ascontiguousarray(sep_floor, dtype=float), index)
+
+    def place_samples(self, guides, pick, noise, std, u, goal_bias, goals):
+        return tree_kernels.place_samples(guides, pick, noise, float(std), u, float(goal_bias),
+                                          goals)
+
+    def branch_roots(self, state, node_t, sat_run, par, dt):
+        return tree_kernels.branch_roots(state, node_t, sat_run, par, float(dt))
+
+    def stop_candidates(self, rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed,
+                        accel, has_accel, k_max, others, n_others, sep_floor, index):
+        if index is None:
+            index = self.others_index(others, n_others)
+        return tree_kernels.stop_candidates(
+            np.ascontiguousarray(rest, dtype=float), np.ascontiguousarray(bias, dtype=float),
+            np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, sat_run,
+            float(dt), float(speed), float(accel), bool(has_accel), int(k_max), others,
+            n_others, np.ascontiguousarray(sep_floor, dtype=float), index)
+
+    def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
+        return tree_kernels.plan_chains(parent, node_t, steps, paths, state,
+                                        np.ascontiguousarray(best, dtype=np.int64),
+                                        np.ascontiguousarray(stops, dtype=float), float(dt))
+
+
+#: Cells of the obstacle broad phase per checker (id -> (checker, cells, counts, cell m)).
+_CELLS: dict = {}
+#: At most this many cells in the grid of :func:`obstacle_index` (finer: no more than 0.25 m).
+MAX_CELLS = 4096
+
+
+def obstacle_index(checker):
+    """:func:`windward.planning.kernels.obstacle_cells` of ``checker``, computed once (a
+    checker is immutable): cells of about ``MAX_CELLS`` over its bounds, at least 0.25 m."""
+    hit = _CELLS.get(id(checker))
+    if hit is None or hit[0] is not checker:
+        bounds, obstacles = checker.packed
+        area = (bounds[1] - bounds[0]) * (bounds[3] - bounds[2])
+        cell = max(0.25, float(np.sqrt(max(area, 0.0) / MAX_CELLS)))
+        cells, counts = kernels.obstacle_cells(bounds, obstacles, float(checker.radius_m), cell)
+        if len(_CELLS) > 16:
+            _CELLS.clear()
+        hit = _CELLS[id(checker)] = (checker, cells, counts, cell)
+    return hit[1:]
 
 
 #: The backends by name, one instance each (they hold no state).
