@@ -273,6 +273,32 @@ def test_cost_map_is_the_magnitude_of_the_mean():
     assert_allclose(z.cost_map(), np.full(GRID.shape, 5.0))
 
 
+def test_cost_map_is_numpys_norm_bit_for_bit_and_follows_every_change_of_the_mean():
+    # oracle: np.linalg.norm(mean, axis=-1), the code the cached map replaced, compared
+    # exactly after each way the mean changes (update, fused steps, in place, assigned)
+    rng = np.random.default_rng(3)
+    b = random_belief(11)
+    b.mean = rng.standard_normal(b.mean.shape) * 10.0 ** rng.integers(-300, 300, b.mean.shape)
+
+    def same():
+        with np.errstate(over="ignore", under="ignore"):  # squares out of range: inf or 0
+            got, want = b.cost_map(), np.linalg.norm(b.mean, axis=-1)
+        assert_array_equal(got, want, strict=True)
+        return got
+
+    first = same()
+    first[:] = -1.0  # the caller's copy: writing into it leaves the belief's map alone
+    same()
+    b.update([[0.5, 0.5]], [[3.0, -4.0]])
+    same()
+    b.fuse_steps(0.01, 3, [0, 2], rng.uniform(0, 3, (2, 2, 2)), rng.standard_normal((2, 2, 2)))
+    same()
+    b.mean[1, 2] = [7.0, -24.0]
+    assert same()[1, 2] == 25.0
+    b.mean = np.zeros_like(b.mean)
+    assert not same().any()
+    assert not b.copy().cost_map().any()
+
 def test_point_queries_read_the_holding_cell():
     b = random_belief(10)
     rng = np.random.default_rng(0)

@@ -301,6 +301,7 @@ class DisturbanceBelief:
             raise ValueError(f"measurement_noise must be a scalar or (2, 2), got {r.shape}")
         one_cell = Grid((0, 0), (1, 1), 1.0)
         self.measurement_noise = _as_cell_matrices(r, one_cell, "measurement_noise")[0, 0]
+        self._cost_cache: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ filter
 
@@ -470,8 +471,20 @@ class DisturbanceBelief:
     # ------------------------------------------------------------------ read-outs
 
     def cost_map(self) -> np.ndarray:
-        """Cost map (ny, nz): the magnitude of the mean force in each cell (N), Sect. 2.2."""
-        return np.linalg.norm(self.mean, axis=-1)
+        """Cost map (ny, nz): the magnitude of the mean force in each cell (N), Sect. 2.2.
+
+        A new array per call (the caller may write into it). The magnitudes are kept with a
+        copy of the mean they were computed from and recomputed only when the mean differs
+        from it (a mission asks once per vehicle whose goal changes at the same instant);
+        ``sqrt(f_y * f_y + f_z * f_z)`` is ``np.linalg.norm(mean, axis=-1)`` bit for bit
+        (its sum over an axis of two is that one addition), without its generic reduction.
+        """
+        m = self.mean
+        cached = getattr(self, "_cost_cache", None)
+        if cached is None or not np.array_equal(cached[0], m):
+            cached = self._cost_cache = (m.copy(), np.sqrt(m[..., 0] * m[..., 0]
+                                                           + m[..., 1] * m[..., 1]))
+        return cached[1].copy()
 
     def uncertainty(self, points) -> np.ndarray:
         """trace(Sigma_D) (...,) N^2 of the cells holding the (..., 2) points (Sect. 2.2)."""
@@ -508,6 +521,7 @@ class DisturbanceBelief:
         new.cov = self.cov.copy()  # the pending predictions included; the original unchanged
         new.process_noise = self.process_noise
         new.measurement_noise = self.measurement_noise
+        new._cost_cache = None
         return new
 
 
