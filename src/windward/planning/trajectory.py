@@ -217,6 +217,35 @@ def evaluate_piecewise(c, x, xp, nu):
 
 
 @_jit
+def _nearest_index(c, x, duration, times, p0, p1):
+    """Index of the first of ``times`` (r,) >= 1 whose position (the spline ``c`` on the
+    breakpoints ``x``, times clipped to ``[0, duration]``) is nearest ``(p0, p1)``: the
+    numpy ``argmin(norm(position(times) - p, axis=-1))`` (the first NaN distance wins, as
+    argmin's), with the same arithmetic (``sqrt(dy * dy + dz * dz)``)."""
+    clipped = np.empty(times.shape[0])
+    for r in range(times.shape[0]):
+        v = times[r]
+        if v < 0.0:
+            v = 0.0
+        if v > duration:
+            v = duration
+        clipped[r] = v
+    pos = evaluate_piecewise(c, x, clipped, 0)
+    best_r = 0
+    best = np.inf
+    for r in range(times.shape[0]):
+        dy = pos[r, 0] - p0
+        dz = pos[r, 1] - p1
+        d = math.sqrt(dy * dy + dz * dz)
+        if math.isnan(d):
+            return r
+        if r == 0 or d < best:
+            best = d
+            best_r = r
+    return best_r
+
+
+@_jit
 def _space_samples(waypoints, spacing):
     """Step 1 of ``through_waypoints``: samples (n, 2) of the natural spline in space by
     chord length, its first and second derivatives there, and their norm ``|d1|``; the
@@ -413,6 +442,19 @@ class Trajectory:
             t = np.asarray(t, dtype=float)
             return np.broadcast_to(self._end, (*t.shape, 2)).copy()
         return self._eval(self._c, t)
+
+    def nearest_index(self, times, point) -> int:
+        """Index of the first of ``times`` (r,) s, r >= 1, whose :meth:`position` is nearest
+        ``point`` (2,) m: ``argmin(norm(position(times) - point, axis=-1))`` bit for bit, in
+        one compiled call (a NaN distance, as argmin's, is the minimum)."""
+        t = np.ascontiguousarray(times, dtype=float).reshape(-1)
+        p = np.asarray(point, dtype=float).reshape(2)
+        if len(t) == 0:
+            raise ValueError("times must not be empty")
+        if self._c is None:  # standing still: every time is as near as the first
+            return 0
+        return int(_nearest_index(self._c, self.knot_times, self.duration, t, float(p[0]),
+                                  float(p[1])))
 
     def velocity(self, t) -> np.ndarray:
         """Velocity (..., 2) m/s at times ``t`` (...,) s; zero outside ``[0, duration]``."""

@@ -232,6 +232,7 @@ class Fleet:
         self.sensor_std = float(sensor_noise_std_N)
         self.horizon_s = float(horizon_s)
         self.rollout_dt = local_planner.propagator.dt
+        self._ahead = np.linspace(0.0, self.horizon_s, _GUIDE_POINTS)  # guide times (s)
         # the compiled loop evaluates a DisturbanceField exactly; other fields: numpy loop
         self._compiled = backend == "numba" and isinstance(truth_field, DisturbanceField)
         if self._compiled:
@@ -369,28 +370,15 @@ class Fleet:
         fs.replan_due[:] = False
         if len(ids) == 0:
             return
-        horizon = self.horizon_s
-        requests = []
-        for i in ids:
-            traj: Trajectory = fs.global_trajectories[i]
-            fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], horizon)
-            ahead = fs.progress_s[i] + np.linspace(0.0, horizon, _GUIDE_POINTS)
-            guide = traj.position(ahead)
-            root_ref = (
-                fs.plans[i].reference.position(fs.t - fs.plan_t0[i])
-                if fs.plans[i] is not None else fs.x[i, :2].copy()
-            )
-            requests.append(PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide))
-        if self.aware:
-            belief.apply_predictions()  # the rollouts read the covariance
-        planner = self.planner
-        planner.use_disturbance(belief.sample if self.aware else zero_disturbance)
         # the others' plans committed before this replan, time-aligned on the rollout step
         rdt = self.rollout_dt
         future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt)
         every = np.arange(fs.n)
-        requests = [replace(r, others=future[every != i]) for r, i in
-                    zip(requests, ids, strict=True)]
+        requests = [self._request(fs, i, future[every != i]) for i in ids]
+        if self.aware:
+            belief.apply_predictions()  # the rollouts read the covariance
+        planner = self.planner
+        planner.use_disturbance(belief.sample if self.aware else zero_disturbance)
         plans = planner.plan(requests, rng_plan)
         # priority within the batch: a plan conflicting with an earlier vehicle's new plan
         # is replanned against the new plans (one single-vehicle call, rare)
@@ -443,6 +431,25 @@ class Fleet:
         fs.replans += 1
         fs.timing["replan_s"] += time.perf_counter() - started
 
+    def _request(self, fs: FleetState, i: int, others: np.ndarray) -> PlanRequest:
+        """Vehicle ``i``'s CL-RRT request (its progress along its global trajectory updated):
+        the guide points ``horizon_s`` ahead, the local goal the last of them, the root
+        reference its committed reference now (:func:`windward.sim.kernels.interp`, the
+        arithmetic of ``PiecewiseLinearReference.position``, for CL-RRT's plans)."""
+        traj: Trajectory = fs.global_trajectories[i]
+        fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], self.horizon_s)
+        guide = traj.position(fs.progress_s[i] + self._ahead)
+        plan = fs.plans[i]
+        if plan is None:
+            root_ref = fs.x[i, :2].copy()
+        elif type(plan) is LocalPlan and type(plan.reference) is PiecewiseLinearReference:
+            r, rel = plan.reference, fs.t - fs.plan_t0[i]
+            root_ref = np.array([kernels.interp(rel, r.times, r.points, 0),
+                                 kernels.interp(rel, r.times, r.points, 1)])
+        else:
+            root_ref = plan.reference.position(fs.t - fs.plan_t0[i])
+        return PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide, others)
+
     @staticmethod
     def _progress(traj: Trajectory, position, previous: float, horizon: float) -> float:
         """Time along ``traj`` of the point nearest ``position``, searched forward of
@@ -451,8 +458,7 @@ class Fleet:
                            _PROGRESS_STEP_S)
         if len(window) == 0:
             return float(min(previous, traj.duration))
-        d = np.linalg.norm(traj.position(window) - position, axis=-1)
-        return float(window[int(np.argmin(d))])
+        return float(window[traj.nearest_index(window, position)])
 
     def _references(self, fs: FleetState, times: np.ndarray):
         """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times

@@ -1,0 +1,99 @@
+"""The mission loop's bookkeeping outside the planners, against the code each speed-up replaced.
+
+Oracles: the numpy expressions the compiled / hoisted versions replaced (issue 14, part 4),
+copied here verbatim and compared bit for bit: the nearest point of a global trajectory
+(``argmin(norm(position(window) - p))``), a replan's requests (the root reference by
+``PiecewiseLinearReference.position``, the guide by ``np.linspace``), the reference cache
+and the others' predicted positions (one call per vehicle).
+"""
+
+import copy
+
+import numpy as np
+import pytest
+from numpy.testing import assert_array_equal
+
+from windward import load_scenario
+from windward.geometry import occupancy_grid, world_grid
+from windward.planning.trajectory import Trajectory
+from windward.sim.build import build_belief, build_fleet
+from windward.sim.fleet import _GUIDE_POINTS, _PROGRESS_STEP_S
+from windward.sim.seeds import mission_rngs
+from windward.world import field_from_config
+
+FAST = ["planning.clrrt.expansions=60", "planning.clrrt.batch_size=30"]
+
+
+def _nearest_oracle(traj, times, p):
+    """The numpy code ``Fleet._progress`` ran before ``Trajectory.nearest_index``."""
+    return int(np.argmin(np.linalg.norm(traj.position(times) - p, axis=-1)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_nearest_index_is_numpys_argmin_of_the_norm(seed):
+    rng = np.random.default_rng(seed)
+    w = np.cumsum(rng.normal(0, 2.0, (int(rng.integers(2, 9)), 2)), axis=0)
+    traj = Trajectory.through_waypoints(w, 1.0, 1.0)
+    d = traj.duration
+    for _ in range(40):
+        a = rng.uniform(-1.0, d + 1.0)  # times outside [0, duration] are clipped
+        times = np.arange(a, a + rng.uniform(0.0, 3.0) + 1e-9, _PROGRESS_STEP_S)
+        p = traj.position(rng.uniform(0, d)) + rng.normal(0, 0.5, 2)
+        assert traj.nearest_index(times, p) == _nearest_oracle(traj, times, p)
+    # ties (times repeated, or all beyond the end) keep the first; NaN wins as in argmin
+    times = np.array([d + 1.0, d + 2.0, d + 3.0])
+    assert traj.nearest_index(times, [0.0, 0.0]) == _nearest_oracle(traj, times, [0, 0]) == 0
+    times = np.array([0.5, 0.2, 0.2, np.nan, 0.1])
+    assert traj.nearest_index(times, w[0]) == _nearest_oracle(traj, times, w[0]) == 3
+    assert traj.nearest_index([0.3], [np.inf, 0.0]) == 0
+    still = Trajectory.stationary([1.0, 2.0])
+    assert still.nearest_index([0.0, 1.0, 2.0], [5.0, 5.0]) == 0
+
+
+def _old_request(fleet, fs, i):
+    """The request loop of ``Fleet._replan`` before ``Fleet._request``."""
+    traj = fs.global_trajectories[i]
+    horizon = fleet.horizon_s
+    window = np.arange(fs.progress_s[i], min(fs.progress_s[i] + 2 * horizon, traj.duration)
+                       + 1e-9, _PROGRESS_STEP_S)
+    if len(window) == 0:
+        progress = float(min(fs.progress_s[i], traj.duration))
+    else:
+        d = np.linalg.norm(traj.position(window) - fs.x[i, :2], axis=-1)
+        progress = float(window[int(np.argmin(d))])
+    guide = traj.position(progress + np.linspace(0.0, horizon, _GUIDE_POINTS))
+    root_ref = (fs.plans[i].reference.position(fs.t - fs.plan_t0[i])
+                if fs.plans[i] is not None else fs.x[i, :2].copy())
+    return progress, root_ref, guide
+
+
+def _flown(n_steps, scenario="paper"):
+    s = load_scenario(scenario, FAST)
+    g = world_grid(s.world)
+    fleet = build_fleet(s, field_from_config(s.field), g,
+                        ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m))
+    belief = build_belief(s)
+    rt, rp = (mission_rngs(0)[k] for k in ("truth", "plan"))
+    fs = fleet.init_state(np.asarray(s.team.starts))
+    for i in range(fs.n):
+        fleet.set_goal(fs, i, s.targets[i + 3].position, belief)
+    fleet.advance(fs, belief, rt, rp, n_steps)
+    return fleet, fs
+
+
+@pytest.mark.parametrize("n_steps", [0, 37, 180])
+def test_requests_equal_the_loop_they_replaced(n_steps):
+    fleet, fs = _flown(n_steps)
+    # mid-interval (37 steps: t is not a replan instant) the root reference is interpolated
+    assert (n_steps == 0) == all(p is None for p in fs.plans)
+    others = np.zeros((fs.n - 1, 3, 2))
+    for i in range(fs.n):
+        before = copy.deepcopy(fs)
+        progress, root_ref, guide = _old_request(fleet, before, i)
+        r = fleet._request(fs, i, others)
+        assert fs.progress_s[i] == progress
+        assert_array_equal(r.root_ref, root_ref, strict=True)
+        assert_array_equal(r.guide, guide, strict=True)
+        assert_array_equal(r.goal, guide[-1], strict=True)
+        assert_array_equal(r.root_state, fs.x[i], strict=True)
+        assert r.others is others
