@@ -8,7 +8,6 @@ and the others' predicted positions (one call per vehicle).
 """
 
 import copy
-from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -16,11 +15,9 @@ from numpy.testing import assert_array_equal
 
 from windward import load_scenario
 from windward.geometry import occupancy_grid, world_grid
-from windward.planning.clrrt import LocalPlan, PiecewiseLinearReference
 from windward.planning.trajectory import Trajectory
-from windward.sim import kernels
 from windward.sim.build import build_belief, build_fleet
-from windward.sim.fleet import _GUIDE_POINTS, _PROGRESS_STEP_S, future_positions
+from windward.sim.fleet import _GUIDE_POINTS, _PROGRESS_STEP_S
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
@@ -100,66 +97,3 @@ def test_requests_equal_the_loop_they_replaced(n_steps):
         assert_array_equal(r.goal, guide[-1], strict=True)
         assert_array_equal(r.root_state, fs.x[i], strict=True)
         assert r.others is others
-
-
-def _old_references(fleet, fs, times):
-    """``Fleet._references`` before the batched kernel: one ``plan_rows`` call per plan."""
-    ref = np.zeros((len(times), fs.n, 3, 2))
-    pred = np.empty((len(times), fs.n, 2))
-    for i, plan in enumerate(fs.plans):
-        if plan is None:
-            ref[:, i, 0, :] = fs.hold[i]
-            pred[:, i] = fs.hold[i]
-        elif type(plan) is LocalPlan and type(plan.reference) is PiecewiseLinearReference:
-            r = plan.reference
-            kernels.plan_rows(times, float(fs.plan_t0[i]), r.times, r.points,
-                              plan.predicted_t, plan.predicted_x, i, ref, pred)
-        else:
-            rel = times - fs.plan_t0[i]
-            ref[:, i] = plan.reference.reference(rel)
-            pred[:, i] = plan.predicted_position(rel)
-    return ref, pred
-
-
-def _old_future(plans, plan_t0, hold, t, dt):
-    """``future_positions`` before the batched kernel: one ``predicted_rows`` per plan."""
-    n = len(plans)
-    t0 = np.broadcast_to(np.asarray(plan_t0, dtype=float), (n,))
-    remaining = [p.predicted_t[-1] - (t - t0[i]) for i, p in enumerate(plans) if p is not None]
-    steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1
-    tau = dt * np.arange(steps)
-    out = np.empty((n, steps, 2))
-    for i, plan in enumerate(plans):
-        if plan is None:
-            out[i] = hold[i]
-        elif type(plan) is LocalPlan:
-            kernels.predicted_rows(t - t0[i], tau, plan.predicted_t, plan.predicted_x, i, out)
-        else:
-            out[i] = plan.predicted_position(t - t0[i] + tau)
-    return out
-
-
-class _OtherPlan(LocalPlan):
-    """A plan type the kernels do not read (the numpy path)."""
-
-
-@pytest.mark.parametrize("mix", ["clrrt", "mixed", "none"])
-def test_reference_cache_and_predictions_equal_one_call_per_plan(mix):
-    fleet, fs = _flown(130)
-    if mix != "clrrt":
-        fs.plans[1] = None
-        fs.hold[1] = [0.3, 0.7]
-        p = fs.plans[2]
-        fs.plans[2] = _OtherPlan(**{f.name: getattr(p, f.name) for f in fields(p)})
-    if mix == "none":
-        fs.plans[0] = None
-    fs.plan_t0[:] = fs.t - np.array([0.11, 0.3, 0.27])  # each plan committed at its own time
-    end = max(p.predicted_t[-1] for p in fs.plans if p is not None) + 0.5
-    times = fs.t + np.linspace(-0.02, end, 500)  # before, inside and beyond the plans
-    for got, want in zip(fleet._references(fs, times), _old_references(fleet, fs, times),
-                         strict=True):
-        assert_array_equal(got, want, strict=True)
-    rdt = fleet.rollout_dt
-    for t0 in (fs.plan_t0, fs.t - 0.2):
-        assert_array_equal(future_positions(fs.plans, t0, fs.hold, fs.t, rdt),
-                           _old_future(fs.plans, t0, fs.hold, fs.t, rdt), strict=True)

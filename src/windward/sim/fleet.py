@@ -442,7 +442,7 @@ class Fleet:
         plan = fs.plans[i]
         if plan is None:
             root_ref = fs.x[i, :2].copy()
-        elif _is_clrrt_plan(plan):
+        elif type(plan) is LocalPlan and type(plan.reference) is PiecewiseLinearReference:
             r, rel = plan.reference, fs.t - fs.plan_t0[i]
             root_ref = np.array([kernels.interp(rel, r.times, r.points, 0),
                                  kernels.interp(rel, r.times, r.points, 1)])
@@ -467,23 +467,20 @@ class Fleet:
         n = fs.n
         ref = np.zeros((len(times), n, 3, 2))
         pred = np.empty((len(times), n, 2))
-        compiled = []  # the CL-RRT plans: one kernel call for all of them
         for i in range(n):
             plan: LocalPlan | None = fs.plans[i]
             if plan is None:
                 ref[:, i, 0, :] = fs.hold[i]
                 pred[:, i] = fs.hold[i]
-            elif self._compiled and _is_clrrt_plan(plan):
-                compiled.append(i)
+            elif (self._compiled and type(plan) is LocalPlan
+                  and type(plan.reference) is PiecewiseLinearReference):
+                r = plan.reference
+                kernels.plan_rows(times, float(fs.plan_t0[i]), r.times, r.points,
+                                  plan.predicted_t, plan.predicted_x, i, ref, pred)
             else:
                 rel = times - fs.plan_t0[i]
                 ref[:, i] = plan.reference.reference(rel)
                 pred[:, i] = plan.predicted_position(rel)
-        if compiled:
-            vehicles = np.array(compiled, dtype=np.int64)
-            kernels.all_plan_rows(times, fs.plan_t0[vehicles], vehicles,
-                                  *kernels.stack_plans([fs.plans[i] for i in compiled]),
-                                  ref, pred)
         return ref, pred
 
     def _cached_references(self, fs: FleetState, chunk: int) -> tuple[ReferenceCache, int]:
@@ -627,25 +624,14 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
     steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1
     tau = dt * np.arange(steps)
     out = np.empty((n, steps, 2))
-    compiled = []  # LocalPlan's predicted_position: one kernel call for all of them
     for i, plan in enumerate(plans):
         if plan is None:
             out[i] = hold[i]
-        elif type(plan) is LocalPlan:
-            compiled.append(i)
+        elif type(plan) is LocalPlan:  # its predicted_position, compiled
+            kernels.predicted_rows(t - t0[i], tau, plan.predicted_t, plan.predicted_x, i, out)
         else:
             out[i] = plan.predicted_position(t - t0[i] + tau)
-    if compiled:
-        vehicles = np.array(compiled, dtype=np.int64)
-        _, _, _, at, pred_t, pred_x = kernels.stack_plans([plans[i] for i in compiled],
-                                                          with_knots=False)
-        kernels.all_predicted_rows(t - t0[vehicles], tau, vehicles, at, pred_t, pred_x, out)
     return out
-
-
-def _is_clrrt_plan(plan) -> bool:
-    """A CL-RRT plan (``LocalPlan`` with a ``PiecewiseLinearReference``) the kernels read."""
-    return type(plan) is LocalPlan and type(plan.reference) is PiecewiseLinearReference
 
 
 def _box(plan: LocalPlan) -> np.ndarray:

@@ -23,8 +23,8 @@ import numpy as np
 
 from windward.planning.kernels import collides_point, rk4_inplace
 
-__all__ = ["all_plan_rows", "all_predicted_rows", "field_sample", "fly_steps", "interp",
-           "min_pair_d2", "pack_field", "plan_rows", "predicted_rows", "stack_plans"]
+__all__ = ["field_sample", "fly_steps", "interp", "min_pair_d2", "pack_field",
+           "plan_rows", "predicted_rows"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -237,47 +237,6 @@ def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
         t = rel0 + tau[k]
         out[i, k, 0] = interp(t, pred_t, pred_x, 0)
         out[i, k, 1] = interp(t, pred_t, pred_x, 1)
-
-
-@_jit
-def all_plan_rows(times, t0, vehicles, knot_at, knot_t, knot_p, pred_at, pred_t, pred_x, ref,
-                  pred):
-    """:func:`plan_rows` of several plans in one call: plan a = 0 .. P - 1 is vehicle
-    ``vehicles[a]``'s, committed at ``t0[a]``, its knots the rows ``knot_at[a]`` ..
-    ``knot_at[a + 1] - 1`` of the stacked ``knot_t`` / ``knot_p``, its predictions the rows
-    ``pred_at[a] .. pred_at[a + 1] - 1`` of ``pred_t`` / ``pred_x``
-    (:func:`stack_plans`)."""
-    for a in range(vehicles.shape[0]):
-        k0, k1, m0, m1 = knot_at[a], knot_at[a + 1], pred_at[a], pred_at[a + 1]
-        plan_rows(times, t0[a], knot_t[k0:k1], knot_p[k0:k1], pred_t[m0:m1], pred_x[m0:m1],
-                  vehicles[a], ref, pred)
-
-
-@_jit
-def all_predicted_rows(rel0, tau, vehicles, pred_at, pred_t, pred_x, out):
-    """:func:`predicted_rows` of several plans in one call: plan a's at ``rel0[a]``, for
-    vehicle ``vehicles[a]``, its predictions stacked as in :func:`all_plan_rows`."""
-    for a in range(vehicles.shape[0]):
-        m0, m1 = pred_at[a], pred_at[a + 1]
-        predicted_rows(rel0[a], tau, pred_t[m0:m1], pred_x[m0:m1], vehicles[a], out)
-
-
-def stack_plans(plans, with_knots: bool = True):
-    """The arrays of several CL-RRT plans (``LocalPlan`` with a piecewise-linear reference)
-    stacked for :func:`all_plan_rows` / :func:`all_predicted_rows`: ``(knot_at, knot_t,
-    knot_p, pred_at, pred_t, pred_x)`` (P + 1 row offsets and the rows; the knots None when
-    ``with_knots`` is False); predicted states cut to their positions (M, 2)."""
-    offsets = np.zeros(len(plans) + 1, dtype=np.int64)
-    np.cumsum([len(p.predicted_t) for p in plans], out=offsets[1:])
-    pred_t = np.concatenate([p.predicted_t for p in plans])
-    pred_x = np.concatenate([p.predicted_x[:, :2] for p in plans])
-    if not with_knots:
-        return None, None, None, offsets, pred_t, pred_x
-    knot_at = np.zeros(len(plans) + 1, dtype=np.int64)
-    np.cumsum([len(p.reference.times) for p in plans], out=knot_at[1:])
-    knot_t = np.concatenate([p.reference.times for p in plans])
-    knot_p = np.concatenate([p.reference.points for p in plans])
-    return knot_at, knot_t, knot_p, offsets, pred_t, pred_x
 
 
 # --------------------------------------------------------------------------- the flying loop
