@@ -4,10 +4,11 @@ Oracles: the numpy expressions the compiled / hoisted versions replaced (issue 1
 copied here verbatim and compared bit for bit: the nearest point of a global trajectory
 (``argmin(norm(position(window) - p))``), a replan's requests (the root reference by
 ``PiecewiseLinearReference.position``, the guide by ``np.linspace``), the reference cache
-and the others' predicted positions (one call per vehicle).
+and the others' predicted positions (the plans' numpy methods, ``np.interp``).
 """
 
 import copy
+from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -15,9 +16,10 @@ from numpy.testing import assert_array_equal
 
 from windward import load_scenario
 from windward.geometry import occupancy_grid, world_grid
+from windward.planning.clrrt import LocalPlan
 from windward.planning.trajectory import Trajectory
 from windward.sim.build import build_belief, build_fleet
-from windward.sim.fleet import _GUIDE_POINTS, _PROGRESS_STEP_S
+from windward.sim.fleet import _GUIDE_POINTS, _PROGRESS_STEP_S, future_positions
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
@@ -76,7 +78,7 @@ def _flown(n_steps, scenario="paper"):
     rt, rp = (mission_rngs(0)[k] for k in ("truth", "plan"))
     fs = fleet.init_state(np.asarray(s.team.starts))
     for i in range(fs.n):
-        fleet.set_goal(fs, i, s.targets[i + 3].position, belief)
+        fleet.set_goal(fs, i, s.targets[(i + 3) % len(s.targets)].position, belief)
     fleet.advance(fs, belief, rt, rp, n_steps)
     return fleet, fs
 
@@ -97,3 +99,55 @@ def test_requests_equal_the_loop_they_replaced(n_steps):
         assert_array_equal(r.goal, guide[-1], strict=True)
         assert_array_equal(r.root_state, fs.x[i], strict=True)
         assert r.others is others
+
+
+def _numpy_references(fs, times):
+    """The reference cache by the plans' own numpy methods (``Fleet._references``' path for
+    plans the kernels do not read): ``PiecewiseLinearReference.reference`` (np.interp, the
+    slope of the piece) and ``LocalPlan.predicted_position`` (np.interp)."""
+    ref = np.zeros((len(times), fs.n, 3, 2))
+    pred = np.empty((len(times), fs.n, 2))
+    for i, plan in enumerate(fs.plans):
+        if plan is None:
+            ref[:, i, 0, :] = fs.hold[i]
+            pred[:, i] = fs.hold[i]
+        else:
+            rel = times - fs.plan_t0[i]
+            ref[:, i] = plan.reference.reference(rel)
+            pred[:, i] = plan.predicted_position(rel)
+    return ref, pred
+
+
+class _OtherPlan(LocalPlan):
+    """A plan type the kernels do not read (the numpy path)."""
+
+
+@pytest.mark.parametrize("scenario, mix", [("paper", "clrrt"), ("paper", "mixed"),
+                                           ("crossing", "clrrt")])
+def test_reference_cache_and_predictions_equal_the_numpy_plan_methods(scenario, mix):
+    # increasing, shuffled and NaN times, on the knots and between them
+    fleet, fs = _flown(130, scenario)
+    if mix == "mixed":
+        fs.plans[1] = None
+        fs.hold[1] = [0.3, 0.7]
+        p = fs.plans[2]
+        fs.plans[2] = _OtherPlan(**{f.name: getattr(p, f.name) for f in fields(p)})
+    fs.plan_t0[:] = fs.t - np.linspace(0.11, 0.3, fs.n)  # each committed at its own time
+    end = max(p.predicted_t[-1] for p in fs.plans if p is not None) + 0.5
+    grid = fs.t + np.linspace(-0.02, end, 500)  # before, inside and beyond the plans
+    knots = np.concatenate([fs.plan_t0[i] + p.predicted_t for i, p in enumerate(fs.plans)
+                            if p is not None])  # exactly on the knots too
+    rng = np.random.default_rng(1)
+    for times in (grid, rng.permutation(np.concatenate([grid, knots, [np.nan]]))):
+        for got, want in zip(fleet._references(fs, times), _numpy_references(fs, times),
+                             strict=True):
+            assert_array_equal(got, want, strict=True)
+    rdt = fleet.rollout_dt
+    for t0 in (fs.plan_t0, fs.t - 0.2):
+        got = future_positions(fs.plans, t0, fs.hold, fs.t, rdt)
+        t0 = np.broadcast_to(t0, (fs.n,))
+        for i, p in enumerate(fs.plans):
+            want = fs.hold[i] if p is None else p.predicted_position(
+                fs.t - t0[i] + rdt * np.arange(got.shape[1]))
+            assert_array_equal(got[i], np.broadcast_to(want, got[i].shape))
+
