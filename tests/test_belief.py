@@ -299,6 +299,30 @@ def test_cost_map_is_numpys_norm_bit_for_bit_and_follows_every_change_of_the_mea
     assert not same().any()
     assert not b.copy().cost_map().any()
 
+def test_applied_predictions_are_the_pending_sum_bit_for_bit_and_pickle_without_buffers():
+    # oracle: the read-out cov + Sigma_w dt (the expression apply_predictions once ran)
+    import pickle
+
+    rng = np.random.default_rng(4)
+    b = random_belief(12)
+    for dt in (0.37, 1e-3, 12.5):
+        b.predict(dt)
+        b.predict(rng.uniform(0, 1))
+        want = b.cov  # pending: a new array cov + Sigma_w * pending
+        b.apply_predictions()
+        assert b.pending_dt == 0.0
+        assert_array_equal(b.cov, want, strict=True)
+    b.cost_map()
+    c = pickle.loads(pickle.dumps(b))
+    assert "_scratch" not in c.__dict__ and c._cost_cache is None
+    b.predict(0.5)
+    c.predict(0.5)
+    b.apply_predictions()
+    c.apply_predictions()
+    assert_array_equal(c.cov, b.cov, strict=True)
+    assert_array_equal(c.cost_map(), b.cost_map(), strict=True)
+
+
 def test_point_queries_read_the_holding_cell():
     b = random_belief(10)
     rng = np.random.default_rng(0)

@@ -327,8 +327,21 @@ class DisturbanceBelief:
         so does the simulator wherever it reads the covariance in bulk (before a replan,
         before recording the targets' uncertainty), so those reads allocate nothing."""
         if self._pending_dt:
-            self._cov += self.process_noise * self._pending_dt
+            # cov += Sigma_w dt through a kept buffer: the same two roundings, without
+            # allocating (and faulting in) a covariance-sized temporary per call
+            q = getattr(self, "_scratch", None)
+            if q is None or q.shape != self.process_noise.shape:
+                q = self._scratch = np.empty(self.process_noise.shape)
+            np.multiply(self.process_noise, self._pending_dt, out=q)
+            self._cov += q
             self._pending_dt = 0.0
+
+    def __getstate__(self) -> dict:
+        """Pickled without the kept buffers (``cost_map``'s and ``apply_predictions``')."""
+        state = dict(self.__dict__)
+        state.pop("_scratch", None)
+        state["_cost_cache"] = None
+        return state
 
     @cov.setter
     def cov(self, value) -> None:
