@@ -4,7 +4,8 @@ Oracles: the numpy expressions the compiled / hoisted versions replaced (issue 1
 copied here verbatim and compared bit for bit: the nearest point of a global trajectory
 (``argmin(norm(position(window) - p))``), a replan's requests (the root reference by
 ``PiecewiseLinearReference.position``, the guide by ``np.linspace``), the reference cache
-and the others' predicted positions (the plans' numpy methods, ``np.interp``).
+and the others' predicted positions (the plans' numpy methods, ``np.interp``), the
+broad phase of a replan's conflicts (numpy's min / max boxes, one box against the rest).
 """
 
 import copy
@@ -16,10 +17,17 @@ from numpy.testing import assert_array_equal
 
 from windward import load_scenario
 from windward.geometry import occupancy_grid, world_grid
-from windward.planning.clrrt import LocalPlan
+from windward.planning.clrrt import LocalPlan, PiecewiseLinearReference
 from windward.planning.trajectory import Trajectory
+from windward.sim import kernels
 from windward.sim.build import build_belief, build_fleet
-from windward.sim.fleet import _GUIDE_POINTS, _PROGRESS_STEP_S, future_positions
+from windward.sim.fleet import (
+    _GUIDE_POINTS,
+    _PROGRESS_STEP_S,
+    _boxes_far_apart,
+    _far_apart_pairs,
+    future_positions,
+)
 from windward.sim.seeds import mission_rngs
 from windward.world import field_from_config
 
@@ -151,3 +159,61 @@ def test_reference_cache_and_predictions_equal_the_numpy_plan_methods(scenario, 
                 fs.t - t0[i] + rdt * np.arange(got.shape[1]))
             assert_array_equal(got[i], np.broadcast_to(want, got[i].shape))
 
+
+
+def test_plan_boxes_and_all_pairs_far_apart_equal_the_per_plan_numpy_code():
+    # oracles: the (4,) box by numpy's min / max over the predicted positions, and the
+    # broad phase one box against the earlier ones (_boxes_far_apart, row by row)
+    rng = np.random.default_rng(5)
+    for trial in range(30):
+        p = int(rng.integers(1, 12))
+        paths = [np.cumsum(rng.normal(0, 0.3, (int(rng.integers(1, 40)), 6)), axis=0)
+                 + rng.uniform(0, 8, 6) for _ in range(p)]
+        if trial == 0:
+            paths[0][3, 1] = np.nan
+        boxes = np.empty((p, 4))
+        for a, x in enumerate(paths):
+            kernels.plan_box(x, boxes, a)
+            want = np.concatenate([x[:, :2].min(axis=0), x[:, :2].max(axis=0)])
+            assert_array_equal(boxes[a], want, strict=True)
+        sep = rng.uniform(0.1, 2.0)
+        far = _far_apart_pairs(boxes, sep)
+        for a in range(p):
+            assert_array_equal(far[a], _boxes_far_apart(boxes[a], boxes, sep), strict=True)
+
+
+def _line_plan(a, b):
+    """A LocalPlan flying straight from ``a`` to ``b`` (m) in 2 s (for a scripted planner)."""
+    t = np.linspace(0.0, 2.0, 21)
+    x = np.zeros((len(t), 6))
+    x[:, :2] = np.asarray(a) + (t / 2.0)[:, None] * (np.subtract(b, a))
+    return LocalPlan(PiecewiseLinearReference(np.array([0.0]), x[-1:, :2].copy()), t, x, False,
+                     0.0, np.array([-1]), x[None, :1, :2], np.array([0]), np.array([0]), 1)
+
+
+class _Scripted:
+    """A planner returning scripted plans: the batch, then one plan per retry."""
+
+    def __init__(self, batch, retries):
+        self.batch, self.retries, self.calls = batch, list(retries), 0
+
+    def use_disturbance(self, sampler):
+        pass
+
+    def plan(self, requests, rng):
+        self.calls += 1
+        return self.batch if self.calls == 1 else [self.retries.pop(0)]
+
+
+def test_a_retried_plan_is_checked_by_the_later_vehicles_against_its_new_box():
+    # vehicle 1 conflicts with 0 and is replanned onto vehicle 2's way: 2 must see the new
+    # plan (its box recomputed) and be replanned too
+    fleet, fs = _flown(0)
+    scripted = _Scripted(
+        [_line_plan([1, 4], [1, 1]), _line_plan([1, -2], [1, 1]), _line_plan([5, 8], [5, 5])],
+        [_line_plan([5, 2], [5, 5]), _line_plan([9, 8], [9, 9])])
+    fleet = copy.copy(fleet)
+    fleet.planner = scripted
+    fleet._replan(fs, build_belief(load_scenario("paper")), np.random.default_rng(0), False)
+    assert scripted.calls == 3 and not scripted.retries
+    assert_array_equal(fs.plans[2].predicted_x[-1, :2], [9, 9])

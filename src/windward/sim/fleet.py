@@ -388,13 +388,16 @@ class Fleet:
         for i, plan in zip(ids, plans, strict=True):
             new_plans[i] = plan
         sep = self.checker.separation_m
-        boxes = np.array([_box(new_plans[i]) for i in ids])  # (P, 4): y, z min, y, z max
+        boxes = np.empty((len(ids), 4))  # (P, 4): y, z min, y, z max
+        for a, i in enumerate(ids):
+            kernels.plan_box(new_plans[i].predicted_x, boxes, a)
+        far = _far_apart_pairs(boxes, sep)
         for a, i in enumerate(ids):
             if a == 0 or new_plans[i].fallback:
                 continue
             # broad phase: only the earlier vehicles whose predicted paths' boxes come
-            # within sep (one vectorized test); the narrow phase compares paths with them
-            near = ~_boxes_far_apart(boxes[a], boxes[:a], sep)
+            # within sep (all pairs in one vectorized test); the narrow phase compares paths
+            near = ~far[a, :a]
             if not near.any():
                 continue
             earlier = ids[:a][near]
@@ -406,7 +409,8 @@ class Fleet:
             future = future_positions(new_plans, new_t0, fs.hold, fs.t, rdt)
             retry = replace(requests[a], others=future[every != i])
             new_plans[i] = planner.plan([retry], rng_plan)[0]
-            boxes[a] = _box(new_plans[i])
+            kernels.plan_box(new_plans[i].predicted_x, boxes, a)
+            far = _far_apart_pairs(boxes, sep)
             log.debug("vehicle %d at t = %.2f s: replanned after a conflict with %s", i, fs.t,
                       earlier.tolist())
         fs.references = None
@@ -634,18 +638,22 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
     return out
 
 
-def _box(plan: LocalPlan) -> np.ndarray:
-    """(4,) bounding box (y_min, z_min, y_max, z_max) of a plan's predicted positions (m)."""
-    p = plan.predicted_x[:, :2]
-    return np.concatenate([p.min(axis=0), p.max(axis=0)])
-
-
 def _boxes_far_apart(box: np.ndarray, others: np.ndarray, distance: float) -> np.ndarray:
     """(Q,) bool: the (4,) box is more than ``distance`` from each of the (Q, 4) boxes
-    (:func:`_box`), so no two of their points can be closer."""
+    (y_min, z_min, y_max, z_max, :func:`windward.sim.kernels.plan_box`), so no two of their
+    points can be closer."""
     gap = np.maximum(box[:2] - others[:, 2:], others[:, :2] - box[2:])
     gap = np.maximum(gap, 0.0)
     return np.hypot(gap[:, 0], gap[:, 1]) > distance
+
+
+def _far_apart_pairs(boxes: np.ndarray, distance: float) -> np.ndarray:
+    """(P, P) bool: entry (a, b) is :func:`_boxes_far_apart` of box a against box b of the
+    (P, 4) boxes, for all pairs in one vectorized test (the same arithmetic)."""
+    gap = np.maximum(boxes[:, None, :2] - boxes[None, :, 2:],
+                     boxes[None, :, :2] - boxes[:, None, 2:])
+    gap = np.maximum(gap, 0.0)
+    return np.hypot(gap[..., 0], gap[..., 1]) > distance
 
 
 def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> bool:

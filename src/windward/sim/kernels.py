@@ -23,7 +23,7 @@ import numpy as np
 
 from windward.planning.kernels import collides_point, rk4_inplace
 
-__all__ = ["field_sample", "fly_steps", "interp", "min_pair_d2", "pack_field",
+__all__ = ["field_sample", "fly_steps", "interp", "min_pair_d2", "pack_field", "plan_box",
            "plan_rows", "predicted_rows"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -237,6 +237,24 @@ def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
         t = rel0 + tau[k]
         out[i, k, 0] = interp(t, pred_t, pred_x, 0)
         out[i, k, 1] = interp(t, pred_t, pred_x, 1)
+
+
+@_jit
+def plan_box(pred_x, boxes, a):
+    """``boxes[a]`` = (y_min, z_min, y_max, z_max) of the (M, 2+) predicted positions
+    ``pred_x`` (M >= 1), as numpy's ``min`` / ``max`` over them (a NaN gives NaN)."""
+    for c in range(2):
+        lo = pred_x[0, c]
+        hi = lo
+        for r in range(1, pred_x.shape[0]):
+            v = pred_x[r, c]
+            if math.isnan(v) or math.isnan(lo):
+                lo = hi = math.nan
+            else:
+                lo = min(lo, v)
+                hi = max(hi, v)
+        boxes[a, c] = lo
+        boxes[a, 2 + c] = hi
 
 
 # --------------------------------------------------------------------------- the flying loop
