@@ -232,6 +232,7 @@ class Fleet:
         self.sensor_std = float(sensor_noise_std_N)
         self.horizon_s = float(horizon_s)
         self.rollout_dt = local_planner.propagator.dt
+        self._ahead = np.linspace(0.0, self.horizon_s, _GUIDE_POINTS)  # guide times (s)
         # the compiled loop evaluates a DisturbanceField exactly; other fields: numpy loop
         self._compiled = backend == "numba" and isinstance(truth_field, DisturbanceField)
         if self._compiled:
@@ -369,28 +370,15 @@ class Fleet:
         fs.replan_due[:] = False
         if len(ids) == 0:
             return
-        horizon = self.horizon_s
-        requests = []
-        for i in ids:
-            traj: Trajectory = fs.global_trajectories[i]
-            fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], horizon)
-            ahead = fs.progress_s[i] + np.linspace(0.0, horizon, _GUIDE_POINTS)
-            guide = traj.position(ahead)
-            root_ref = (
-                fs.plans[i].reference.position(fs.t - fs.plan_t0[i])
-                if fs.plans[i] is not None else fs.x[i, :2].copy()
-            )
-            requests.append(PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide))
-        if self.aware:
-            belief.apply_predictions()  # the rollouts read the covariance
-        planner = self.planner
-        planner.use_disturbance(belief.sample if self.aware else zero_disturbance)
         # the others' plans committed before this replan, time-aligned on the rollout step
         rdt = self.rollout_dt
         future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt)
         every = np.arange(fs.n)
-        requests = [replace(r, others=future[every != i]) for r, i in
-                    zip(requests, ids, strict=True)]
+        requests = [self._request(fs, i, future[every != i]) for i in ids]
+        if self.aware:
+            belief.apply_predictions()  # the rollouts read the covariance
+        planner = self.planner
+        planner.use_disturbance(belief.sample if self.aware else zero_disturbance)
         plans = planner.plan(requests, rng_plan)
         # priority within the batch: a plan conflicting with an earlier vehicle's new plan
         # is replanned against the new plans (one single-vehicle call, rare)
@@ -400,13 +388,16 @@ class Fleet:
         for i, plan in zip(ids, plans, strict=True):
             new_plans[i] = plan
         sep = self.checker.separation_m
-        boxes = np.array([_box(new_plans[i]) for i in ids])  # (P, 4): y, z min, y, z max
+        boxes = np.empty((len(ids), 4))  # (P, 4): y, z min, y, z max
+        for a, i in enumerate(ids):
+            kernels.plan_box(new_plans[i].predicted_x, boxes, a)
+        far = _far_apart_pairs(boxes, sep)
         for a, i in enumerate(ids):
             if a == 0 or new_plans[i].fallback:
                 continue
             # broad phase: only the earlier vehicles whose predicted paths' boxes come
-            # within sep (one vectorized test); the narrow phase compares paths with them
-            near = ~_boxes_far_apart(boxes[a], boxes[:a], sep)
+            # within sep (all pairs in one vectorized test); the narrow phase compares paths
+            near = ~far[a, :a]
             if not near.any():
                 continue
             earlier = ids[:a][near]
@@ -418,7 +409,8 @@ class Fleet:
             future = future_positions(new_plans, new_t0, fs.hold, fs.t, rdt)
             retry = replace(requests[a], others=future[every != i])
             new_plans[i] = planner.plan([retry], rng_plan)[0]
-            boxes[a] = _box(new_plans[i])
+            kernels.plan_box(new_plans[i].predicted_x, boxes, a)
+            far = _far_apart_pairs(boxes, sep)
             log.debug("vehicle %d at t = %.2f s: replanned after a conflict with %s", i, fs.t,
                       earlier.tolist())
         fs.references = None
@@ -443,6 +435,25 @@ class Fleet:
         fs.replans += 1
         fs.timing["replan_s"] += time.perf_counter() - started
 
+    def _request(self, fs: FleetState, i: int, others: np.ndarray) -> PlanRequest:
+        """Vehicle ``i``'s CL-RRT request (its progress along its global trajectory updated):
+        the guide points ``horizon_s`` ahead, the local goal the last of them, the root
+        reference its committed reference now (:func:`windward.sim.kernels.interp`, the
+        arithmetic of ``PiecewiseLinearReference.position``, for CL-RRT's plans)."""
+        traj: Trajectory = fs.global_trajectories[i]
+        fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], self.horizon_s)
+        guide = traj.position(fs.progress_s[i] + self._ahead)
+        plan = fs.plans[i]
+        if plan is None:
+            root_ref = fs.x[i, :2].copy()
+        elif type(plan) is LocalPlan and type(plan.reference) is PiecewiseLinearReference:
+            r, rel = plan.reference, fs.t - fs.plan_t0[i]
+            root_ref = np.array([kernels.interp(rel, r.times, r.points, 0),
+                                 kernels.interp(rel, r.times, r.points, 1)])
+        else:
+            root_ref = plan.reference.position(fs.t - fs.plan_t0[i])
+        return PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide, others)
+
     @staticmethod
     def _progress(traj: Trajectory, position, previous: float, horizon: float) -> float:
         """Time along ``traj`` of the point nearest ``position``, searched forward of
@@ -451,8 +462,7 @@ class Fleet:
                            _PROGRESS_STEP_S)
         if len(window) == 0:
             return float(min(previous, traj.duration))
-        d = np.linalg.norm(traj.position(window) - position, axis=-1)
-        return float(window[int(np.argmin(d))])
+        return float(window[traj.nearest_index(window, position)])
 
     def _references(self, fs: FleetState, times: np.ndarray):
         """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times
@@ -628,18 +638,22 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
     return out
 
 
-def _box(plan: LocalPlan) -> np.ndarray:
-    """(4,) bounding box (y_min, z_min, y_max, z_max) of a plan's predicted positions (m)."""
-    p = plan.predicted_x[:, :2]
-    return np.concatenate([p.min(axis=0), p.max(axis=0)])
-
-
 def _boxes_far_apart(box: np.ndarray, others: np.ndarray, distance: float) -> np.ndarray:
     """(Q,) bool: the (4,) box is more than ``distance`` from each of the (Q, 4) boxes
-    (:func:`_box`), so no two of their points can be closer."""
+    (y_min, z_min, y_max, z_max, :func:`windward.sim.kernels.plan_box`), so no two of their
+    points can be closer."""
     gap = np.maximum(box[:2] - others[:, 2:], others[:, :2] - box[2:])
     gap = np.maximum(gap, 0.0)
     return np.hypot(gap[:, 0], gap[:, 1]) > distance
+
+
+def _far_apart_pairs(boxes: np.ndarray, distance: float) -> np.ndarray:
+    """(P, P) bool: entry (a, b) is :func:`_boxes_far_apart` of box a against box b of the
+    (P, 4) boxes, for all pairs in one vectorized test (the same arithmetic)."""
+    gap = np.maximum(boxes[:, None, :2] - boxes[None, :, 2:],
+                     boxes[None, :, :2] - boxes[:, None, 2:])
+    gap = np.maximum(gap, 0.0)
+    return np.hypot(gap[..., 0], gap[..., 1]) > distance
 
 
 def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> bool:

@@ -1,0 +1,219 @@
+"""The mission loop's bookkeeping outside the planners, against the code each speed-up replaced.
+
+Oracles: the numpy expressions the compiled / hoisted versions replaced (issue 14, part 4),
+copied here verbatim and compared bit for bit: the nearest point of a global trajectory
+(``argmin(norm(position(window) - p))``), a replan's requests (the root reference by
+``PiecewiseLinearReference.position``, the guide by ``np.linspace``), the reference cache
+and the others' predicted positions (the plans' numpy methods, ``np.interp``), the
+broad phase of a replan's conflicts (numpy's min / max boxes, one box against the rest).
+"""
+
+import copy
+from dataclasses import fields
+
+import numpy as np
+import pytest
+from numpy.testing import assert_array_equal
+
+from windward import load_scenario
+from windward.geometry import occupancy_grid, world_grid
+from windward.planning.clrrt import LocalPlan, PiecewiseLinearReference
+from windward.planning.trajectory import Trajectory
+from windward.sim import kernels
+from windward.sim.build import build_belief, build_fleet
+from windward.sim.fleet import (
+    _GUIDE_POINTS,
+    _PROGRESS_STEP_S,
+    _boxes_far_apart,
+    _far_apart_pairs,
+    future_positions,
+)
+from windward.sim.seeds import mission_rngs
+from windward.world import field_from_config
+
+FAST = ["planning.clrrt.expansions=60", "planning.clrrt.batch_size=30"]
+
+
+def _nearest_oracle(traj, times, p):
+    """The numpy code ``Fleet._progress`` ran before ``Trajectory.nearest_index``."""
+    return int(np.argmin(np.linalg.norm(traj.position(times) - p, axis=-1)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_nearest_index_is_numpys_argmin_of_the_norm(seed):
+    rng = np.random.default_rng(seed)
+    w = np.cumsum(rng.normal(0, 2.0, (int(rng.integers(2, 9)), 2)), axis=0)
+    traj = Trajectory.through_waypoints(w, 1.0, 1.0)
+    d = traj.duration
+    for _ in range(40):
+        a = rng.uniform(-1.0, d + 1.0)  # times outside [0, duration] are clipped
+        times = np.arange(a, a + rng.uniform(0.0, 3.0) + 1e-9, _PROGRESS_STEP_S)
+        p = traj.position(rng.uniform(0, d)) + rng.normal(0, 0.5, 2)
+        assert traj.nearest_index(times, p) == _nearest_oracle(traj, times, p)
+    # ties (times repeated, or all beyond the end) keep the first; NaN wins as in argmin
+    times = np.array([d + 1.0, d + 2.0, d + 3.0])
+    assert traj.nearest_index(times, [0.0, 0.0]) == _nearest_oracle(traj, times, [0, 0]) == 0
+    times = np.array([0.5, 0.2, 0.2, np.nan, 0.1])
+    assert traj.nearest_index(times, w[0]) == _nearest_oracle(traj, times, w[0]) == 3
+    assert traj.nearest_index([0.3], [np.inf, 0.0]) == 0
+    still = Trajectory.stationary([1.0, 2.0])
+    assert still.nearest_index([0.0, 1.0, 2.0], [5.0, 5.0]) == 0
+
+
+def _old_request(fleet, fs, i):
+    """The request loop of ``Fleet._replan`` before ``Fleet._request``."""
+    traj = fs.global_trajectories[i]
+    horizon = fleet.horizon_s
+    window = np.arange(fs.progress_s[i], min(fs.progress_s[i] + 2 * horizon, traj.duration)
+                       + 1e-9, _PROGRESS_STEP_S)
+    if len(window) == 0:
+        progress = float(min(fs.progress_s[i], traj.duration))
+    else:
+        d = np.linalg.norm(traj.position(window) - fs.x[i, :2], axis=-1)
+        progress = float(window[int(np.argmin(d))])
+    guide = traj.position(progress + np.linspace(0.0, horizon, _GUIDE_POINTS))
+    root_ref = (fs.plans[i].reference.position(fs.t - fs.plan_t0[i])
+                if fs.plans[i] is not None else fs.x[i, :2].copy())
+    return progress, root_ref, guide
+
+
+def _flown(n_steps, scenario="paper"):
+    s = load_scenario(scenario, FAST)
+    g = world_grid(s.world)
+    fleet = build_fleet(s, field_from_config(s.field), g,
+                        ~occupancy_grid(g, s.world.obstacles, s.vehicle.radius_m))
+    belief = build_belief(s)
+    rt, rp = (mission_rngs(0)[k] for k in ("truth", "plan"))
+    fs = fleet.init_state(np.asarray(s.team.starts))
+    for i in range(fs.n):
+        fleet.set_goal(fs, i, s.targets[(i + 3) % len(s.targets)].position, belief)
+    fleet.advance(fs, belief, rt, rp, n_steps)
+    return fleet, fs
+
+
+@pytest.mark.parametrize("n_steps", [0, 37, 180])
+def test_requests_equal_the_loop_they_replaced(n_steps):
+    fleet, fs = _flown(n_steps)
+    # mid-interval (37 steps: t is not a replan instant) the root reference is interpolated
+    assert (n_steps == 0) == all(p is None for p in fs.plans)
+    others = np.zeros((fs.n - 1, 3, 2))
+    for i in range(fs.n):
+        before = copy.deepcopy(fs)
+        progress, root_ref, guide = _old_request(fleet, before, i)
+        r = fleet._request(fs, i, others)
+        assert fs.progress_s[i] == progress
+        assert_array_equal(r.root_ref, root_ref, strict=True)
+        assert_array_equal(r.guide, guide, strict=True)
+        assert_array_equal(r.goal, guide[-1], strict=True)
+        assert_array_equal(r.root_state, fs.x[i], strict=True)
+        assert r.others is others
+
+
+def _numpy_references(fs, times):
+    """The reference cache by the plans' own numpy methods (``Fleet._references``' path for
+    plans the kernels do not read): ``PiecewiseLinearReference.reference`` (np.interp, the
+    slope of the piece) and ``LocalPlan.predicted_position`` (np.interp)."""
+    ref = np.zeros((len(times), fs.n, 3, 2))
+    pred = np.empty((len(times), fs.n, 2))
+    for i, plan in enumerate(fs.plans):
+        if plan is None:
+            ref[:, i, 0, :] = fs.hold[i]
+            pred[:, i] = fs.hold[i]
+        else:
+            rel = times - fs.plan_t0[i]
+            ref[:, i] = plan.reference.reference(rel)
+            pred[:, i] = plan.predicted_position(rel)
+    return ref, pred
+
+
+class _OtherPlan(LocalPlan):
+    """A plan type the kernels do not read (the numpy path)."""
+
+
+@pytest.mark.parametrize("scenario, mix", [("paper", "clrrt"), ("paper", "mixed"),
+                                           ("crossing", "clrrt")])
+def test_reference_cache_and_predictions_equal_the_numpy_plan_methods(scenario, mix):
+    # increasing, shuffled and NaN times, on the knots and between them
+    fleet, fs = _flown(130, scenario)
+    if mix == "mixed":
+        fs.plans[1] = None
+        fs.hold[1] = [0.3, 0.7]
+        p = fs.plans[2]
+        fs.plans[2] = _OtherPlan(**{f.name: getattr(p, f.name) for f in fields(p)})
+    fs.plan_t0[:] = fs.t - np.linspace(0.11, 0.3, fs.n)  # each committed at its own time
+    end = max(p.predicted_t[-1] for p in fs.plans if p is not None) + 0.5
+    grid = fs.t + np.linspace(-0.02, end, 500)  # before, inside and beyond the plans
+    knots = np.concatenate([fs.plan_t0[i] + p.predicted_t for i, p in enumerate(fs.plans)
+                            if p is not None])  # exactly on the knots too
+    rng = np.random.default_rng(1)
+    for times in (grid, rng.permutation(np.concatenate([grid, knots, [np.nan]]))):
+        for got, want in zip(fleet._references(fs, times), _numpy_references(fs, times),
+                             strict=True):
+            assert_array_equal(got, want, strict=True)
+    rdt = fleet.rollout_dt
+    for t0 in (fs.plan_t0, fs.t - 0.2):
+        got = future_positions(fs.plans, t0, fs.hold, fs.t, rdt)
+        t0 = np.broadcast_to(t0, (fs.n,))
+        for i, p in enumerate(fs.plans):
+            want = fs.hold[i] if p is None else p.predicted_position(
+                fs.t - t0[i] + rdt * np.arange(got.shape[1]))
+            assert_array_equal(got[i], np.broadcast_to(want, got[i].shape))
+
+
+
+def test_plan_boxes_and_all_pairs_far_apart_equal_the_per_plan_numpy_code():
+    # oracles: the (4,) box by numpy's min / max over the predicted positions, and the
+    # broad phase one box against the earlier ones (_boxes_far_apart, row by row)
+    rng = np.random.default_rng(5)
+    for trial in range(30):
+        p = int(rng.integers(1, 12))
+        paths = [np.cumsum(rng.normal(0, 0.3, (int(rng.integers(1, 40)), 6)), axis=0)
+                 + rng.uniform(0, 8, 6) for _ in range(p)]
+        if trial == 0:
+            paths[0][3, 1] = np.nan
+        boxes = np.empty((p, 4))
+        for a, x in enumerate(paths):
+            kernels.plan_box(x, boxes, a)
+            want = np.concatenate([x[:, :2].min(axis=0), x[:, :2].max(axis=0)])
+            assert_array_equal(boxes[a], want, strict=True)
+        sep = rng.uniform(0.1, 2.0)
+        far = _far_apart_pairs(boxes, sep)
+        for a in range(p):
+            assert_array_equal(far[a], _boxes_far_apart(boxes[a], boxes, sep), strict=True)
+
+
+def _line_plan(a, b):
+    """A LocalPlan flying straight from ``a`` to ``b`` (m) in 2 s (for a scripted planner)."""
+    t = np.linspace(0.0, 2.0, 21)
+    x = np.zeros((len(t), 6))
+    x[:, :2] = np.asarray(a) + (t / 2.0)[:, None] * (np.subtract(b, a))
+    return LocalPlan(PiecewiseLinearReference(np.array([0.0]), x[-1:, :2].copy()), t, x, False,
+                     0.0, np.array([-1]), x[None, :1, :2], np.array([0]), np.array([0]), 1)
+
+
+class _Scripted:
+    """A planner returning scripted plans: the batch, then one plan per retry."""
+
+    def __init__(self, batch, retries):
+        self.batch, self.retries, self.calls = batch, list(retries), 0
+
+    def use_disturbance(self, sampler):
+        pass
+
+    def plan(self, requests, rng):
+        self.calls += 1
+        return self.batch if self.calls == 1 else [self.retries.pop(0)]
+
+
+def test_a_retried_plan_is_checked_by_the_later_vehicles_against_its_new_box():
+    # vehicle 1 conflicts with 0 and is replanned onto vehicle 2's way: 2 must see the new
+    # plan (its box recomputed) and be replanned too
+    fleet, fs = _flown(0)
+    scripted = _Scripted(
+        [_line_plan([1, 4], [1, 1]), _line_plan([1, -2], [1, 1]), _line_plan([5, 8], [5, 5])],
+        [_line_plan([5, 2], [5, 5]), _line_plan([9, 8], [9, 9])])
+    fleet = copy.copy(fleet)
+    fleet.planner = scripted
+    fleet._replan(fs, build_belief(load_scenario("paper")), np.random.default_rng(0), False)
+    assert scripted.calls == 3 and not scripted.retries
+    assert_array_equal(fs.plans[2].predicted_x[-1, :2], [9, 9])
