@@ -15,6 +15,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from windward.geometry import Grid
 from windward.routing import NavigationGraph
+from windward.routing import incremental as inc
 from windward.routing.costs import grid_edges, weighted_graph
 from windward.routing.incremental import EdgeCostCache
 
@@ -118,3 +119,93 @@ def test_pair_costs_equal_scipy_dijkstra(many):
     row = np.searchsorted(np.unique(src), src)
     np.testing.assert_array_equal(got, want[row, dst])
     assert np.isinf(got).any() and np.isfinite(got).any()
+
+
+def random_field_problem(seed):
+    rng = np.random.default_rng(100 + seed)
+    free = rng.random((30, 40)) > 0.2
+    if seed % 3 == 2:
+        free[:, 20] = False  # a closed wall: half the floor unreachable
+    cost = rng.gamma(1.5, 0.5, free.shape) * (rng.random(free.shape) > 0.2)
+    cache = EdgeCostCache(free, 0.5, 1.7)
+    return rng, free, cost.ravel(), cache
+
+
+def scipy_field(free, cost, source, beta=1.7):
+    graph = weighted_graph(cost, grid_edges(free, 0.5), beta, free.size)
+    return dijkstra(graph, directed=True, indices=source)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_repaired_field_equals_new_search(seed):
+    """A kept field repaired after changes (up, down, at and next to its source, anywhere,
+    far cheaper) is bit for bit scipy's Dijkstra on the new map, and each label is its
+    parent's plus the step (the chain the next repair relies on)."""
+    rng, free, cost, c = random_field_problem(seed)
+    n = free.size
+    source = int(rng.choice(np.flatnonzero(free.ravel())))
+    dist, parent = np.empty(n), np.empty(n, np.int64)
+    args = (c._indptr, c._nbr, c._len)
+    inc.full_field(*args, cost, c.beta, source, dist, parent, c._heap_k, c._heap_c)
+    np.testing.assert_array_equal(dist, scipy_field(free, cost, source))
+    ny, nz = free.shape
+    cleared = 0
+    for step in range(24):
+        kind = step % 6
+        if kind == 0:  # a trail moving a little either way
+            cells = rng.integers(0, n, 1) + np.cumsum(rng.integers(-1, 2, 12) * nz
+                                                      + rng.integers(-1, 2, 12))
+        elif kind == 1:  # at the source and its neighbours: the whole field behind them
+            cells = source + np.array([0, 1, -1, nz, -nz, nz + 1])
+        elif kind == 2:  # far cheaper: shortcuts through them
+            cells = rng.integers(0, n, 6)
+        elif kind == 3:  # random cells anywhere, large changes
+            cells = rng.integers(0, n, 20)
+        elif kind == 4:  # one cell up
+            cells = rng.integers(0, n, 1)
+        else:  # nothing
+            cells = np.zeros(0, np.int64)
+        cells = np.unique(np.clip(cells, 0, n - 1))
+        old = cost.copy()
+        if kind == 2:
+            cost[cells] = 0.0
+        elif kind in (0, 1):
+            cost[cells] = np.maximum(0.0, cost[cells] + rng.normal(0.0, 0.4, len(cells)))
+        else:
+            cost[cells] = rng.gamma(2.0, 1.0, len(cells))
+        changed = np.flatnonzero(old != cost).astype(np.int64)
+        stack, gone, child, child_ptr = c._scratch
+        cleared += inc.repair_field(*args, cost, c.beta, source, changed, dist, parent, c._done,
+                                    stack, gone, child_ptr, child, c._heap_k, c._heap_c)
+        want = scipy_field(free, cost, source)
+        np.testing.assert_array_equal(dist, want)
+        assert not c._done.any()
+        has = parent >= 0
+        u, v = parent[has], np.flatnonzero(has)
+        e = {(a, b): w for a, b, w in zip(*grid_edges(free, 0.5), strict=True)}
+        step_len = np.array([e.get((a, b), e.get((b, a))) for a, b in zip(u, v, strict=True)])
+        np.testing.assert_array_equal(
+            dist[v], dist[u] + step_len * (1.0 + c.beta * 0.5 * (cost[u] + cost[v])))
+        assert set(np.flatnonzero(np.isfinite(dist) & ~has)) == {source}
+    assert 0 < cleared < 24 * n / 2  # repairs searched again a part of the floor, not all
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_far_pairs_from_kept_fields_equal_full_search(seed):
+    """The routing fallback's pairs (every start to every goal, across the floor) come from
+    kept fields repaired event after event: the full search's bits."""
+    g, rng = make_graph(seed, shape=(48, 30), m=24, wall=seed == 2)
+    cost = rng.gamma(2.0, 0.3, g.grid.shape)
+    free_centres = g.grid.centers()[g.free]
+    n = 10
+    goals = list(rng.choice(g.m, n, replace=False))
+    for event in range(12):
+        vehicles = free_centres[rng.choice(len(free_centres), n)]
+        goals[event % n] = int(rng.integers(g.m))  # one goal new per event, the rest kept
+        extra = [(g.m + v, j) for v in range(n) for j in set(goals)]
+        check_against_full(g, cost, vehicles, extra)
+        flat = cost.ravel()
+        for _ in range(3):
+            c = trail(rng, g, 8)
+            flat[c] = np.maximum(0.0, flat[c] + rng.normal(0.0, 0.3, len(c)))
+    assert g._cache.repaired > 0 and len(g._cache._fields) > 0

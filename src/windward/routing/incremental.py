@@ -4,13 +4,17 @@ The navigation graph needs the traversal cost (:mod:`windward.routing.costs`) of
 edges only, and a vehicle's edges only to its k nearest targets: short searches, not m
 full Dijkstras over the floor. :class:`EdgeCostCache` answers a list of (source cell,
 query cell) pairs with one A* per pair (an octile lower bound), or one Dijkstra for a
-source with many pairs, and keeps the answers. At the next call it keeps an answer d when
-no changed cell c can touch it: every path through c costs at least
+source with many nearby pairs, and keeps the answers. At the next call it keeps an answer
+d when no changed cell c can touch it: every path through c costs at least
 ``(octile(s, c) + octile(c, q)) (1 + beta min(cost))`` (a step costs at least its length
 times that factor), on the old map as on the new one, so when that bound exceeds d the
 old shortest path avoided c and no path through c undercuts it. The belief's mean moves
 only where a vehicle observed, so most edges are kept; the ones the vehicles fly along
 are searched again (exactly: "an edge keeps its cost only if no path got cheaper").
+A source with many far pairs (the routing fallback's start -> goal edges, across the
+floor) gets its whole field instead, kept and repaired at its next use
+(:func:`repair_field`: only the cells whose shortest path crossed a changed cell, and
+those a cheaper cell now reaches, are searched again).
 
 Distances are float sums in path order from the source, as
 ``scipy.sparse.csgraph.dijkstra`` forms them (``d[u] + w``, weights as
@@ -23,6 +27,7 @@ search: ``tests/test_routing_incremental.py`` checks that against
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numba
 import numpy as np
@@ -30,7 +35,8 @@ import numpy as np
 from windward.routing.costs import grid_edges
 from windward.routing.heap import heap_pop, heap_push
 
-__all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed"]
+__all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed", "full_field",
+           "repair_field"]
 
 # float64 C-contiguous arrays, int64 indices; fastmath off so the arithmetic is numpy's
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -190,6 +196,120 @@ def mark_changed(src, dst, d, changed, lo, nz, step, fresh):
                 break
 
 
+@_jit
+def full_field(indptr, nbr, length, cost, beta, source, dist, parent, heap_k, heap_c):
+    """Fill ``dist`` with the cost from ``source`` to every cell (inf: unreachable) and
+    ``parent`` with the cell each was reached from (-1: the source, unreachable): a Dijkstra
+    over the whole grid, the arithmetic of :func:`dijkstra_to`. The heap needs
+    len(nbr) + len(dist) + 1 slots."""
+    dist[:] = np.inf
+    parent[:] = -1
+    dist[source] = 0.0
+    size = heap_push(heap_k, heap_c, 0, 0.0, source)
+    _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, size)
+
+
+@_jit
+def _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, size):
+    """Run the heap empty: pop the least key, relax its steps (a key above the cell's
+    label is stale). Every label is a path-order float sum along its parent chain."""
+    half = beta * 0.5
+    while size > 0:
+        d = heap_k[0]
+        u = heap_c[0]
+        size = heap_pop(heap_k, heap_c, size)
+        if d > dist[u]:
+            continue
+        cu = cost[u]
+        for e in range(indptr[u], indptr[u + 1]):
+            v = nbr[e]
+            nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+            if nd < dist[v]:
+                dist[v] = nd
+                parent[v] = u
+                size = heap_push(heap_k, heap_c, size, nd, v)
+
+
+@_jit
+def repair_field(indptr, nbr, length, cost, beta, source, changed, dist, parent,
+                 inv, stack, gone, child_ptr, child, heap_k, heap_c):
+    """Bring a :func:`full_field` up to date after the costs of the ``changed`` cells moved:
+    the very bits :func:`full_field` gives on the new map, searching only what moved.
+
+    A cell whose parent chain avoids the changed cells keeps its label (that path's steps
+    and their float sum are unchanged, so the label is still a path's cost, an upper
+    bound); the changed cells and their descendants are cleared and seeded from their kept
+    neighbours; a Dijkstra from the seeds lowers every label a cheaper path now reaches,
+    kept ones included. At the end every step satisfies ``d[v] <= d[u] + w(u, v)`` and
+    every label is its parent chain's float sum, so each is the least path-order float
+    sum over all paths: the one value any Dijkstra computes (a step costs at least half a
+    cell, far above an ulp, so labels rise strictly along a chain). Scratch ``inv``
+    (False, left so), ``stack`` / ``gone`` / ``child`` (N), ``child_ptr`` (N + 1); the heap
+    as :func:`full_field`. Returns the number of cells cleared.
+    """
+    n = len(dist)
+    child_ptr[:] = 0
+    for v in range(n):  # the children of each cell, a CSR built from the parent array
+        if parent[v] >= 0:
+            child_ptr[parent[v] + 1] += 1
+    for v in range(n):
+        child_ptr[v + 1] += child_ptr[v]
+    for v in range(n):
+        u = parent[v]
+        if u >= 0:
+            child[child_ptr[u]] = v
+            child_ptr[u] += 1
+    for v in range(n - 1, 0, -1):  # the fill moved each start to the next: move back
+        child_ptr[v] = child_ptr[v - 1]
+    child_ptr[0] = 0
+    top = 0
+    n_gone = 0
+    for c in changed:  # the changed cells and their subtrees
+        if not inv[c]:
+            inv[c] = True
+            stack[top] = c
+            top += 1
+    while top > 0:
+        top -= 1
+        u = stack[top]
+        gone[n_gone] = u
+        n_gone += 1
+        for k in range(child_ptr[u], child_ptr[u + 1]):
+            v = child[k]
+            if not inv[v]:
+                inv[v] = True
+                stack[top] = v
+                top += 1
+    for k in range(n_gone):
+        v = gone[k]
+        dist[v] = np.inf
+        parent[v] = -1
+    half = beta * 0.5
+    size = 0
+    for k in range(n_gone):  # seeds: the best step in from a kept neighbour
+        v = gone[k]
+        if v == source:
+            dist[v] = 0.0
+            size = heap_push(heap_k, heap_c, size, 0.0, v)
+            continue
+        cv = cost[v]
+        for e in range(indptr[v], indptr[v + 1]):
+            u = nbr[e]
+            if inv[u] or dist[u] == np.inf:
+                continue
+            # the step u -> v in dijkstra_to's order of operations (cost[u] first)
+            nd = dist[u] + length[e] * (1.0 + half * (cost[u] + cv))
+            if nd < dist[v]:
+                dist[v] = nd
+                parent[v] = u
+        if dist[v] < np.inf:
+            size = heap_push(heap_k, heap_c, size, dist[v], v)
+    for k in range(n_gone):
+        inv[gone[k]] = False
+    _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, size)
+    return n_gone
+
+
 class EdgeCostCache:
     """Exact traversal costs between pairs of cells, searched again only where needed.
 
@@ -202,8 +322,11 @@ class EdgeCostCache:
     beta : float
         Weight of the cost map, 1/N.
     many : int
-        A source with at least this many pairs to search gets one Dijkstra to all of them,
-        fewer get one A* each.
+        A source with at least this many pairs to search gets its whole field (the cost to
+        every cell), kept and repaired where the map changed (:func:`repair_field`); fewer
+        get one A* each.
+    fields : int
+        Fields kept (the ones used last): about 0.25 MB each per 10^4 cells.
 
     Notes
     -----
@@ -211,7 +334,8 @@ class EdgeCostCache:
     searches to redo. Pairs not asked for in a call are forgotten. Not thread-safe.
     """
 
-    def __init__(self, free, cell_size: float, beta: float, many: int = 8):
+    def __init__(self, free, cell_size: float, beta: float, many: int = 8,
+                 fields: int = 64):
         f = np.asarray(free, dtype=bool)
         self.shape = f.shape
         n = f.size
@@ -231,8 +355,13 @@ class EdgeCostCache:
         self._done = np.zeros(n, bool)
         self._isq = np.zeros(n, bool)
         self._touched = np.zeros(n, np.int64)
-        self._heap_k = np.zeros(len(self._nbr) + 1)
-        self._heap_c = np.zeros(len(self._nbr) + 1, np.int64)
+        self._heap_k = np.zeros(len(self._nbr) + n + 1)
+        self._heap_c = np.zeros(len(self._nbr) + n + 1, np.int64)
+        self._scratch = [np.zeros(n, np.int64) for _ in range(3)] + [np.zeros(n + 1, np.int64)]
+        # source cell -> (dist, parent, the map they are exact on), the last used last
+        self._fields: OrderedDict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
+        self.max_fields = int(fields)
+        self.repaired = 0  # cells searched again by field repairs (for benchmarks and tests)
         self._cost: np.ndarray | None = None
         self._keys = np.zeros(0, np.int64)  # stored pairs, src * N + dst, sorted
         self._vals = np.zeros(0)
@@ -285,15 +414,68 @@ class EdgeCostCache:
         vals[hit] = self._vals[at[hit]]
         todo = uniq[~hit]  # sorted, so grouped by source
         if len(todo):
-            s, q = todo // n, todo % n
-            starts = np.flatnonzero(np.r_[True, s[1:] != s[:-1], True]).astype(np.int64)
-            out = np.empty(len(todo))
-            lo = 1.0 + self.beta * float(cost.min())
-            solve_pairs(self._indptr, self._nbr, self._len, cost, self.beta, lo, s, q, starts,
-                        self.many, self.shape[1], self.step, out, self._dist, self._done,
-                        self._isq, self._touched, self._heap_k, self._heap_c)
-            vals[~hit] = out
+            vals[~hit] = self._search(cost, todo // n, todo % n)
         self.searched += int(len(todo))
         self.reused += int(hit.sum())
         self._keys, self._vals = uniq, vals
         return vals[inverse.ravel()]
+
+    def _search(self, cost: np.ndarray, s: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Costs of the pairs s[k] -> q[k] (sorted by source): a source with at least
+        ``many`` pairs from its kept field, the others by A*."""
+        starts = np.flatnonzero(np.r_[True, s[1:] != s[:-1], True]).astype(np.int64)
+        big = [g for g in np.flatnonzero(np.diff(starts) >= self.many)
+               if self._far(int(s[starts[g]]), q[starts[g]:starts[g + 1]])]
+        out = np.empty(len(s))
+        small = np.ones(len(s), bool)
+        for g in big:
+            a, b = starts[g], starts[g + 1]
+            out[a:b] = self._field(cost, int(s[a]))[q[a:b]]
+            small[a:b] = False
+        if small.any():
+            ss, qs = s[small], q[small]
+            st = np.flatnonzero(np.r_[True, ss[1:] != ss[:-1], True]).astype(np.int64)
+            res = np.empty(len(ss))
+            lo = 1.0 + self.beta * float(cost.min())
+            solve_pairs(self._indptr, self._nbr, self._len, cost, self.beta, lo, ss, qs, st,
+                        self.many, self.shape[1], self.step, res, self._dist, self._done,
+                        self._isq, self._touched, self._heap_k, self._heap_c)
+            out[small] = res
+        return out
+
+    def _far(self, source: int, queries: np.ndarray) -> bool:
+        """Whether a search from ``source`` to ``queries`` reaches over a quarter of the
+        floor (the box of the farthest query's Chebyshev radius), so that a whole field,
+        kept and repaired, is worth it; or whether ``source`` has a field already."""
+        if source in self._fields:
+            return True
+        nz = self.shape[1]
+        r = int(max(np.abs(queries // nz - source // nz).max(),
+                    np.abs(queries % nz - source % nz).max()))
+        ys = min(source // nz + r, self.shape[0] - 1) - max(source // nz - r, 0) + 1
+        zs = min(source % nz + r, nz - 1) - max(source % nz - r, 0) + 1
+        return 4 * ys * zs >= self.shape[0] * nz
+
+    def _field(self, cost: np.ndarray, source: int) -> np.ndarray:
+        """The cost from ``source`` to every cell on ``cost`` (the map this call stored in
+        ``self._cost``): the kept field repaired, or a new one."""
+        args = (self._indptr, self._nbr, self._len, cost, self.beta, source)
+        kept = self._fields.pop(source, None)
+        if kept is not None and kept[2].shape == cost.shape:
+            dist, parent, old = kept
+            if old is not self._cost:
+                changed = np.flatnonzero(old != cost).astype(np.int64)
+                if len(changed) > cost.size // 8:  # a new map: search it all
+                    full_field(*args, dist, parent, self._heap_k, self._heap_c)
+                elif len(changed):
+                    stack, gone, child, child_ptr = self._scratch
+                    self.repaired += repair_field(*args, changed, dist, parent, self._done,
+                                                  stack, gone, child_ptr, child, self._heap_k,
+                                                  self._heap_c)
+        else:
+            dist, parent = np.empty(cost.size), np.empty(cost.size, np.int64)
+            full_field(*args, dist, parent, self._heap_k, self._heap_c)
+        self._fields[source] = (dist, parent, self._cost)
+        while len(self._fields) > self.max_fields:
+            self._fields.popitem(last=False)
+        return dist
