@@ -52,6 +52,15 @@ def _octile(a, b, nz, step, diag):
 
 
 @_jit
+def _octile_yz(a, yq, zq, cy, cz, step, diag):
+    """:func:`_octile` from cell a to the cell (yq, zq), a's row and column looked up."""
+    dy = abs(cy[a] - yq)
+    dz = abs(cz[a] - zq)
+    lo = min(dy, dz)
+    return step * (max(dy, dz) - lo) + diag * lo
+
+
+@_jit
 def _reset(touched, n_touched, dist, done):
     for i in range(n_touched):
         c = touched[i]
@@ -109,7 +118,7 @@ def dijkstra_to(indptr, nbr, length, cost, beta, source, queries, out,
 
 @_jit
 def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
-          dist, done, touched, heap_k, heap_c):
+          dist, done, touched, heap_k, heap_c, cy, cz):
     """Cost from ``source`` to ``target`` (inf: unreachable): A* with the lower bound
     ``octile * lo`` (``lo = 1 + beta min(cost)``, every step costs at least its length
     times lo), exact to the bit.
@@ -124,7 +133,9 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
     dist[source] = 0.0
     touched[0] = source
     n_touched = 1
-    size = heap_push(heap_k, heap_c, 0, _octile(source, target, nz, step, diag) * lo, source)
+    yq, zq = target // nz, target % nz
+    size = heap_push(heap_k, heap_c, 0, _octile_yz(source, yq, zq, cy, cz, step, diag) * lo,
+                     source)
     stop = np.inf
     while size > 0:
         key = heap_k[0]
@@ -133,7 +144,7 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
             break
         size = heap_pop(heap_k, heap_c, size)
         d = dist[u]
-        if done[u] or key > d + _octile(u, target, nz, step, diag) * lo:
+        if done[u] or key > d + _octile_yz(u, yq, zq, cy, cz, step, diag) * lo:
             continue  # stale entry
         done[u] = True
         if u == target:
@@ -152,7 +163,7 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
                 dist[v] = nd
                 done[v] = False
                 size = heap_push(heap_k, heap_c, size,
-                             nd + _octile(v, target, nz, step, diag) * lo, v)
+                                 nd + _octile_yz(v, yq, zq, cy, cz, step, diag) * lo, v)
     out = dist[target]
     _reset(touched, n_touched, dist, done)
     return out
@@ -160,7 +171,7 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
 
 @_jit
 def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz, step,
-                out, dist, done, isq, touched, heap_k, heap_c):
+                out, dist, done, isq, touched, heap_k, heap_c, cy, cz):
     """Costs of the pairs ``(src[k], dst[k])``, grouped by source (group g =
     ``starts[g]:starts[g + 1]``): one :func:`dijkstra_to` for a group of at least ``many``
     pairs, one :func:`astar` per pair otherwise."""
@@ -172,7 +183,7 @@ def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz,
         else:
             for k in range(a, b):
                 out[k] = astar(indptr, nbr, length, cost, beta, lo, src[k], dst[k], nz, step,
-                               dist, done, touched, heap_k, heap_c)
+                               dist, done, touched, heap_k, heap_c, cy, cz)
                 if np.isnan(out[k]):
                     dijkstra_to(indptr, nbr, length, cost, beta, src[k], dst[k:k + 1],
                                 out[k:k + 1], dist, done, isq, touched, heap_k, heap_c)
@@ -185,13 +196,16 @@ def mark_changed(src, dst, d, changed, lo, nz, step, fresh):
     ``(octile(src, c) + octile(c, dst)) lo``, and a stored path through c costs no more
     than d (``lo`` valid for the maps before and after). An unreachable pair stays so."""
     diag = step * math.sqrt(2.0)
+    yc, zc = changed // nz, changed % nz
     for k in range(len(src)):
         if not fresh[k] or d[k] == np.inf:
             continue
         s, q = src[k], dst[k]
+        ys, zs, yq, zq = s // nz, s % nz, q // nz, q % nz
         bound = d[k] * (1.0 + 1e-9) / lo
-        for c in changed:
-            if _octile(s, c, nz, step, diag) + _octile(c, q, nz, step, diag) <= bound:
+        for i in range(len(changed)):
+            if (_octile_yz(i, ys, zs, yc, zc, step, diag)
+                    + _octile_yz(i, yq, zq, yc, zc, step, diag) <= bound):
                 fresh[k] = False
                 break
 
@@ -355,6 +369,7 @@ class EdgeCostCache:
         self._done = np.zeros(n, bool)
         self._isq = np.zeros(n, bool)
         self._touched = np.zeros(n, np.int64)
+        self._cy, self._cz = np.divmod(np.arange(n, dtype=np.int64), f.shape[1])
         self._heap_k = np.zeros(len(self._nbr) + n + 1)
         self._heap_c = np.zeros(len(self._nbr) + n + 1, np.int64)
         self._scratch = [np.zeros(n, np.int64) for _ in range(3)] + [np.zeros(n + 1, np.int64)]
@@ -439,7 +454,8 @@ class EdgeCostCache:
             lo = 1.0 + self.beta * float(cost.min())
             solve_pairs(self._indptr, self._nbr, self._len, cost, self.beta, lo, ss, qs, st,
                         self.many, self.shape[1], self.step, res, self._dist, self._done,
-                        self._isq, self._touched, self._heap_k, self._heap_c)
+                        self._isq, self._touched, self._heap_k, self._heap_c, self._cy,
+                        self._cz)
             out[small] = res
         return out
 
