@@ -144,7 +144,7 @@ def test_repaired_field_equals_new_search(seed):
     rng, free, cost, c = random_field_problem(seed)
     n = free.size
     source = int(rng.choice(np.flatnonzero(free.ravel())))
-    dist, parent = np.empty(n), np.empty(n, np.int64)
+    dist, parent = np.empty(n), np.empty(n, np.int32)
     args = (c._indptr, c._nbr, c._len)
     inc.full_field(*args, cost, c.beta, source, dist, parent, c._heap_k, c._heap_c)
     np.testing.assert_array_equal(dist, scipy_field(free, cost, source))

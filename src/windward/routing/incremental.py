@@ -340,7 +340,8 @@ class EdgeCostCache:
         every cell), kept and repaired where the map changed (:func:`repair_field`); fewer
         get one A* each.
     fields : int
-        Fields kept (the ones used last): about 0.25 MB each per 10^4 cells.
+        Fields kept (the ones used last): 0.12 MB each per 10^4 cells, and the map each
+        is exact on (shared by the fields of one call).
 
     Notes
     -----
@@ -489,7 +490,7 @@ class EdgeCostCache:
                                                   stack, gone, child_ptr, child, self._heap_k,
                                                   self._heap_c)
         else:
-            dist, parent = np.empty(cost.size), np.empty(cost.size, np.int64)
+            dist, parent = np.empty(cost.size), np.empty(cost.size, np.int32)
             full_field(*args, dist, parent, self._heap_k, self._heap_c)
         self._fields[source] = (dist, parent, self._cost)
         while len(self._fields) > self.max_fields:
