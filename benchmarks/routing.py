@@ -15,6 +15,8 @@ targets are then worth a detour, the hard case for the local search.
 Run:  /work/venv/bin/python benchmarks/routing.py            (about 1-2 minutes)
       /work/venv/bin/python benchmarks/routing.py --quick    (fewer instances)
       /work/venv/bin/python benchmarks/routing.py --speed    (the speed cases only)
+      /work/venv/bin/python benchmarks/routing.py --edge-costs 120   (a routing event's
+          edge costs: a warehouse mission's calls recorded, then replayed pinned, CPU time)
 """
 
 from __future__ import annotations
@@ -187,13 +189,74 @@ def speed(seed, instances=3, m=1000, n=50):
               flush=True)
 
 
+def edge_costs(duration, scenario="warehouse", check_every=10):
+    """The edge costs of a mission's routing events (:meth:`NavigationGraph.edge_costs`,
+    the bulk of a warehouse routing event): fly ``duration`` s of ``scenario`` (adaptive,
+    seed 0) recording each call's cost map, positions and extra edges, then replay them on
+    a fresh graph, pinned to one core: CPU seconds of the plain calls and of the fallback
+    ones (direct start -> goal edges), pairs searched and reused, cells of kept fields
+    searched again; every ``check_every``-th call checked bit for bit against
+    :meth:`NavigationGraph.vertex_costs` (one full scipy Dijkstra from the targets)."""
+    import os
+
+    from windward import load_scenario
+    from windward.routing import NavigationGraph
+    from windward.sim.mission import run_mission
+
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    sc = load_scenario(scenario)
+    calls, plain = [], NavigationGraph.edge_costs
+
+    def recording(self, cost_map, vehicle_positions, extra_edges=()):
+        calls.append((np.array(cost_map, float), np.array(vehicle_positions, float),
+                      list(extra_edges)))
+        return plain(self, cost_map, vehicle_positions, extra_edges)
+
+    NavigationGraph.edge_costs = recording
+    try:
+        run_mission(sc, "adaptive", 0, duration=duration)
+    finally:
+        NavigationGraph.edge_costs = plain
+    warm = NavigationGraph.from_scenario(sc)  # compile once, off the clock
+    for cm, p, ex in calls[:3] + [c for c in calls if c[2]][:2]:
+        warm.edge_costs(cm, p, ex)
+    g = NavigationGraph.from_scenario(sc)
+    cpu = {False: 0.0, True: 0.0}
+    checked = 0
+    for i, (cm, p, ex) in enumerate(calls):
+        t = time.process_time()
+        got = g.edge_costs(cm, p, ex)
+        cpu[bool(ex)] += time.process_time() - t
+        if i % check_every == 0:
+            asked = ~np.isnan(got)
+            want = g.vertex_costs(cm, p)
+            if not np.array_equal(got[asked], want[asked]):
+                raise AssertionError(f"call {i}: edge costs differ from the full search")
+            checked += 1
+    c = g._cache
+    n_fb = sum(bool(x[2]) for x in calls)
+    print(f"\n## edge costs: {scenario}, {duration:g} s adaptive seed 0, {len(calls)} calls "
+          f"({n_fb} with the fallback's direct edges), replayed pinned, CPU time")
+    print("| plain calls s | fallback calls s | pairs searched | reused | field cells "
+          "searched again | checked calls (bit for bit) |")
+    print("|---|---|---|---|---|---|")
+    print(f"| {cpu[False]:.3f} | {cpu[True]:.3f} | {c.searched} | {c.reused} | "
+          f"{getattr(c, 'repaired', 0)} | {checked} |")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer instances, shorter OR-Tools runs")
     ap.add_argument("--speed", action="store_true",
                     help="only the 1000 x 50 speed cases (light and heavy vertex weights)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--edge-costs", type=float, metavar="DURATION",
+                    help="only the edge costs of a warehouse mission of DURATION s, replayed")
     args = ap.parse_args(argv)
+    if args.edge_costs:
+        edge_costs(args.edge_costs)
+        return
     speed(args.seed)
     if args.speed:
         return
