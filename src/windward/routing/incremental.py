@@ -245,23 +245,11 @@ def _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, size)
 
 
 @_jit
-def repair_field(indptr, nbr, length, cost, beta, source, changed, dist, parent,
-                 inv, stack, gone, child_ptr, child, heap_k, heap_c):
-    """Bring a :func:`full_field` up to date after the costs of the ``changed`` cells moved:
-    the very bits :func:`full_field` gives on the new map, searching only what moved.
-
-    A cell whose parent chain avoids the changed cells keeps its label (that path's steps
-    and their float sum are unchanged, so the label is still a path's cost, an upper
-    bound); the changed cells and their descendants are cleared and seeded from their kept
-    neighbours; a Dijkstra from the seeds lowers every label a cheaper path now reaches,
-    kept ones included. At the end every step satisfies ``d[v] <= d[u] + w(u, v)`` and
-    every label is its parent chain's float sum, so each is the least path-order float
-    sum over all paths: the one value any Dijkstra computes (a step costs at least half a
-    cell, far above an ulp, so labels rise strictly along a chain). Scratch ``inv``
-    (False, left so), ``stack`` / ``gone`` / ``child`` (N), ``child_ptr`` (N + 1); the heap
-    as :func:`full_field`. Returns the number of cells cleared.
-    """
-    n = len(dist)
+def _subtrees(changed, parent, inv, stack, gone, child_ptr, child):
+    """Mark (``inv``) and list (``gone``) the ``changed`` cells and every cell whose parent
+    chain passes through one; returns how many. The children of each cell come from the
+    parent array as a CSR (``child_ptr``, ``child``); ``stack`` is scratch."""
+    n = len(parent)
     child_ptr[:] = 0
     for v in range(n):  # the children of each cell, a CSR built from the parent array
         if parent[v] >= 0:
@@ -294,6 +282,27 @@ def repair_field(indptr, nbr, length, cost, beta, source, changed, dist, parent,
                 inv[v] = True
                 stack[top] = v
                 top += 1
+    return n_gone
+
+
+@_jit
+def repair_field(indptr, nbr, length, cost, beta, source, changed, dist, parent,
+                 inv, stack, gone, child_ptr, child, heap_k, heap_c):
+    """Bring a :func:`full_field` up to date after the costs of the ``changed`` cells moved:
+    the very bits :func:`full_field` gives on the new map, searching only what moved.
+
+    A cell whose parent chain avoids the changed cells keeps its label (that path's steps
+    and their float sum are unchanged, so the label is still a path's cost, an upper
+    bound); the changed cells and their descendants are cleared and seeded from their kept
+    neighbours; a Dijkstra from the seeds lowers every label a cheaper path now reaches,
+    kept ones included. At the end every step satisfies ``d[v] <= d[u] + w(u, v)`` and
+    every label is its parent chain's float sum, so each is the least path-order float
+    sum over all paths: the one value any Dijkstra computes (a step costs at least half a
+    cell, far above an ulp, so labels rise strictly along a chain). Scratch ``inv``
+    (False, left so), ``stack`` / ``gone`` / ``child`` (N), ``child_ptr`` (N + 1); the heap
+    as :func:`full_field`. Returns the number of cells cleared.
+    """
+    n_gone = _subtrees(changed, parent, inv, stack, gone, child_ptr, child)
     for k in range(n_gone):
         v = gone[k]
         dist[v] = np.inf
