@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from windward.planning import kernels
+from windward.planning.rollout_kernel import draw_order, rollout_soa
 from windward.quadrotor import rk4_step
 
 __all__ = ["NumpyBackend", "NumbaBackend", "make_backend", "BACKENDS"]
@@ -169,21 +170,26 @@ class NumbaBackend(NumpyBackend):
         aware, belief = compiled
         x = np.ascontiguousarray(x0, dtype=float)
         n_steps = np.ascontiguousarray(n_steps, dtype=np.int64)
+        perm, n_active = draw_order(n_steps)
         lo = np.array([prop.bounds[0], prop.bounds[2]])
         hi = np.array([prop.bounds[1], prop.bounds[3]])
         if aware:
-            e = rng.standard_normal((int(n_steps.max()), len(x), 2))
+            e_pad = rng.standard_normal((int(n_steps.max()), len(x), 2))
+            k_idx = np.repeat(np.arange(len(n_active)), n_active)
+            b_idx = perm[np.arange(len(k_idx)) - np.repeat(np.cumsum(n_active) - n_active,
+                                                           n_active)]
+            e = e_pad[k_idx, b_idx]
             mean = np.ascontiguousarray(belief.mean, dtype=float)
             cov = np.ascontiguousarray(belief.cov, dtype=float)
             origin = np.asarray(belief.grid.origin, dtype=float)
             cell = belief.grid.cell_size
         else:
-            e, mean, cov = np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2))
+            e, mean, cov = np.zeros((1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2))
             origin, cell = lo, 1.0
-        return kernels.rollout_branches(
+        return rollout_soa(
             prop.params_array, x, np.ascontiguousarray(ref_start, dtype=float),
-            np.ascontiguousarray(ref_vel, dtype=float), n_steps, float(prop.dt), lo, hi, e,
-            mean, cov, origin, float(cell), aware,
+            np.ascontiguousarray(ref_vel, dtype=float), n_steps, perm, n_active,
+            float(prop.dt), lo, hi, e, mean, cov, origin, float(cell), aware,
         )
 
     def steer(self, ref, count, samples, max_len, step_len, dt, max_steps):
