@@ -19,11 +19,19 @@ import math
 
 import numba
 import numpy as np
+from llvmlite import binding as llvm_binding
+
+from windward.planning.detmath import atan2, sincos
 
 __all__ = ["rollout_soa", "draw_order"]
 
 # fastmath off (IEEE arithmetic, no contraction into FMA); error_model "numpy": a float
 # division by zero gives inf / nan as in numpy instead of raising (no branch in the loop).
+# The step loop's flat arrays need a few more runtime no-wrap checks than LLVM's default
+# budget (16) allows before it vectorises the loop; raising the budget changes no result
+# (vectorised IEEE arithmetic is the scalar arithmetic lane by lane), only which loops of
+# the process's later compilations get vectorised.
+llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
 _jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 _inline = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy",
                      inline="always")
@@ -45,18 +53,6 @@ def draw_order(n_steps) -> tuple[np.ndarray, np.ndarray]:
 
 
 @_inline
-def _sincos(x):
-    """(sin x, cos x)."""
-    return math.sin(x), math.cos(x)
-
-
-@_inline
-def _atan2(y, x):
-    """atan2(y, x)."""
-    return math.atan2(y, x)
-
-
-@_inline
 def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
     """Closed-loop derivative of one state with a_d = 0 (``kernels._derivative``, same
     operations; the clips as selects)."""
@@ -64,10 +60,10 @@ def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
     g = pr[8]
     fy = m * 0.0 - pr[2] * (x0 - py) - pr[3] * (x3 - vy)
     fz = m * (0.0 + g) - pr[2] * (x1 - pz) - pr[3] * (x4 - vz)
-    s, c = _sincos(x2)
+    s, c = sincos(x2)
     raw = c * fz - s * fy
     thrust = 0.0 if raw < 0.0 else (pr[6] if raw > pr[6] else raw)  # NaN passes
-    theta_d = _atan2(-fy, fz)
+    theta_d = atan2(-fy, fz)
     moment = pr[4] * (theta_d - x2) - pr[5] * x5
     moment = -pr[7] if moment < -pr[7] else (pr[7] if moment > pr[7] else moment)
     inv_m = 1.0 / m
@@ -75,48 +71,57 @@ def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
             moment * (1.0 / pr[1]), raw != thrust)
 
 
-@_inline
-def _draw(p0, p1, lo0, lo1, hi0, hi1, org0, org1, cell, mean, cov, e0, e1):
-    """(dy, dz, bad): ``belief.sample`` at the clipped point with the normals (e0, e1)
-    (``kernels._belief_draw``'s arithmetic); ``bad`` flags a non-finite or off-grid point
-    (its draw is then made at ``lo`` and must not be used)."""
-    bad = not (math.isfinite(p0) and math.isfinite(p1))
-    q0 = lo0 if bad else min(max(p0, lo0), hi0)
-    q1 = lo1 if bad else min(max(p1, lo1), hi1)
-    i = min(int(math.floor((q0 - org0) / cell)), mean.shape[0] - 1)
-    j = min(int(math.floor((q1 - org1) / cell)), mean.shape[1] - 1)
-    bad = bad or i < 0 or j < 0
-    i = max(i, 0)
-    j = max(j, 0)
-    l11 = math.sqrt(cov[i, j, 0, 0])
-    l21 = cov[i, j, 1, 0] / l11
-    v = cov[i, j, 1, 1] - l21 * l21
-    l22 = math.sqrt(0.0 if v < 0.0 else v)
-    return mean[i, j, 0] + (l11 * e0 + 0.0 * e1), mean[i, j, 1] + (l21 * e0 + l22 * e1), bad
+@_jit
+def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov):
+    """D of the first ``n_act`` branches (``dd[2 i + r]``): ``belief.sample`` at the clipped point
+    of each with the normals ``e[e_off + i]`` (``kernels._belief_draw``'s arithmetic).
+    Returns True if a point was not finite or off the grid (its D is then made at ``lo``
+    and must not be used)."""
+    bad = False
+    ny1 = mean.shape[0] - 1
+    nz1 = mean.shape[1] - 1
+    for i in range(n_act):
+        p0 = xs[6 * i]
+        p1 = xs[6 * i + 1]
+        nonfinite = not (p0 - p0 == 0.0 and p1 - p1 == 0.0)
+        q0 = lo[0] if nonfinite else min(max(p0, lo[0]), hi[0])
+        q1 = lo[1] if nonfinite else min(max(p1, lo[1]), hi[1])
+        ci = min(int(math.floor((q0 - org[0]) / cell)), ny1)
+        cj = min(int(math.floor((q1 - org[1]) / cell)), nz1)
+        if nonfinite or ci < 0 or cj < 0:
+            bad = True
+            ci = max(ci, 0)
+            cj = max(cj, 0)
+        e0 = e[e_off + i, 0]
+        e1 = e[e_off + i, 1]
+        l11 = math.sqrt(cov[ci, cj, 0, 0])
+        l21 = cov[ci, cj, 1, 0] / l11
+        v = cov[ci, cj, 1, 1] - l21 * l21
+        l22 = math.sqrt(0.0 if v < 0.0 else v)
+        dd[2 * i] = mean[ci, cj, 0] + (l11 * e0 + 0.0 * e1)
+        dd[2 * i + 1] = mean[ci, cj, 1] + (l21 * e0 + l22 * e1)
+    return bad
 
 
 @_jit
-def _step(pr, xs, nxt, ref, e, e_off, n_act, t0, tm, t1, dt, lo, hi, org, cell, mean, cov,
-          aware):
-    """One RK4 step of the first ``n_act`` branches: ``xs`` (6, B) -> ``nxt`` (7, B) (row 6
-    the saturation flag as 0 / 1); ``ref`` (5, B) rows start y, z, velocity y, z, segment
-    time; the normals of branch i are ``e[e_off + i]``. Returns True if a sample point was
-    bad."""
-    bad = False
+def _step(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
+    """One RK4 step of the first ``n_act`` branches: states ``xs[6 i + c]`` -> ``nxt[7 i +
+    c]`` (c = 6: the saturation flag as 0 / 1); ``ref[5 i + r]``: start y, z, velocity y,
+    z, segment time; ``dd[2 i + r]`` the disturbances; ``pr`` the parameters as a tuple.
+    Flat arrays with constant strides and no loads of ``pr`` in the loop: LLVM can check
+    their overlap in four comparisons and vectorise the loop."""
     h = 0.5 * dt
     w = dt / 6.0
     for i in range(n_act):
-        x0, x1, x2, x3, x4, x5 = xs[0, i], xs[1, i], xs[2, i], xs[3, i], xs[4, i], xs[5, i]
-        sy, sz, vy, vz, seg = ref[0, i], ref[1, i], ref[2, i], ref[3, i], ref[4, i]
-        dy = 0.0
-        dz = 0.0
-        if aware:
-            dy, dz, b = _draw(x0, x1, lo[0], lo[1], hi[0], hi[1], org[0], org[1], cell, mean,
-                              cov, e[e_off + i, 0], e[e_off + i, 1])
-            bad = bad or b
-        u0 = min(t0, seg)
-        um = min(tm, seg)
-        u1 = min(t1, seg)
+        x0, x1, x2 = xs[6 * i], xs[6 * i + 1], xs[6 * i + 2]
+        x3, x4, x5 = xs[6 * i + 3], xs[6 * i + 4], xs[6 * i + 5]
+        sy, sz, vy, vz = ref[5 * i], ref[5 * i + 1], ref[5 * i + 2], ref[5 * i + 3]
+        seg = ref[5 * i + 4]
+        dy = dd[2 * i]
+        dz = dd[2 * i + 1]
+        u0 = t0 if t0 < seg else seg
+        um = tm if tm < seg else seg
+        u1 = t1 if t1 < seg else seg
         on0 = t0 <= seg + 1e-12
         onm = tm <= seg + 1e-12
         on1 = t1 <= seg + 1e-12
@@ -137,14 +142,13 @@ def _step(pr, xs, nxt, ref, e, e_off, n_act, t0, tm, t1, dt, lo, hi, org, cell, 
             pr, x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3, x4 + dt * c4,
             x5 + dt * c5, sy + vy * u1, sz + vz * u1, vy if on1 else 0.0, vz if on1 else 0.0,
             dy, dz)
-        nxt[0, i] = x0 + w * (a0 + 2.0 * (b0 + c0) + d0)
-        nxt[1, i] = x1 + w * (a1 + 2.0 * (b1 + c1) + d1)
-        nxt[2, i] = x2 + w * (a2 + 2.0 * (b2 + c2) + d2)
-        nxt[3, i] = x3 + w * (a3 + 2.0 * (b3 + c3) + d3)
-        nxt[4, i] = x4 + w * (a4 + 2.0 * (b4 + c4) + d4)
-        nxt[5, i] = x5 + w * (a5 + 2.0 * (b5 + c5) + d5)
-        nxt[6, i] = 1.0 if sat else 0.0
-    return bad
+        nxt[7 * i + 0] = x0 + w * (a0 + 2.0 * (b0 + c0) + d0)
+        nxt[7 * i + 1] = x1 + w * (a1 + 2.0 * (b1 + c1) + d1)
+        nxt[7 * i + 2] = x2 + w * (a2 + 2.0 * (b2 + c2) + d2)
+        nxt[7 * i + 3] = x3 + w * (a3 + 2.0 * (b3 + c3) + d3)
+        nxt[7 * i + 4] = x4 + w * (a4 + 2.0 * (b4 + c4) + d4)
+        nxt[7 * i + 5] = x5 + w * (a5 + 2.0 * (b5 + c5) + d5)
+        nxt[7 * i + 6] = 1.0 if sat else 0.0
 
 
 @_jit
@@ -166,35 +170,39 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, perm, n_active, dt, lo
     s_max = n_active.shape[0]
     states = np.empty((s_max + 1, n, 6))
     saturated = np.zeros((s_max, n), dtype=np.bool_)
-    xs = np.empty((6, n))
-    nxt = np.empty((7, n))
-    ref = np.empty((5, n))
+    xs = np.empty(6 * n)
+    nxt = np.empty(7 * n)
+    ref = np.empty(5 * n)
+    dd = np.zeros(2 * n)
+    pr = (params[0], params[1], params[2], params[3], params[4], params[5], params[6],
+          params[7], params[8])
     for i in range(n):
         b = perm[i]
         for c in range(6):
-            xs[c, i] = x0s[b, c]
+            xs[6 * i + c] = x0s[b, c]
             states[0, b, c] = x0s[b, c]
-        ref[0, i] = ref_start[b, 0]
-        ref[1, i] = ref_start[b, 1]
-        ref[2, i] = ref_vel[b, 0]
-        ref[3, i] = ref_vel[b, 1]
-        ref[4, i] = n_steps[b] * dt
+        ref[5 * i] = ref_start[b, 0]
+        ref[5 * i + 1] = ref_start[b, 1]
+        ref[5 * i + 2] = ref_vel[b, 0]
+        ref[5 * i + 3] = ref_vel[b, 1]
+        ref[5 * i + 4] = n_steps[b] * dt
     hdt = 0.5 * dt
     e_off = 0
     for k in range(s_max):
         m = n_active[k]
-        if _step(params, xs, nxt, ref, e, e_off, m, (2 * k) * hdt, (2 * k + 1) * hdt,
-                 (2 * k + 2) * hdt, dt, lo, hi, origin, cell_size, mean, cov, aware):
+        if aware and _draws(xs, dd, e, e_off, m, lo, hi, origin, cell_size, mean, cov):
             raise ValueError("rollout: a sample point is not finite or off the belief grid")
+        _step(pr, xs, nxt, ref, dd, m, (2 * k) * hdt, (2 * k + 1) * hdt, (2 * k + 2) * hdt,
+              dt)
         e_off += m
         for i in range(m):
             b = perm[i]
             for c in range(6):
-                xs[c, i] = nxt[c, i]
-                states[k + 1, b, c] = nxt[c, i]
-            saturated[k, b] = nxt[6, i] != 0.0
+                xs[6 * i + c] = nxt[7 * i + c]
+                states[k + 1, b, c] = nxt[7 * i + c]
+            saturated[k, b] = nxt[7 * i + 6] != 0.0
         for i in range(m, n):
             b = perm[i]
             for c in range(6):
-                states[k + 1, b, c] = xs[c, i]
+                states[k + 1, b, c] = xs[6 * i + c]
     return states, saturated
