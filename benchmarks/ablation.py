@@ -4,6 +4,12 @@ Usage::
 
     python benchmarks/ablation.py --set planning.clrrt.rollout_dt_s=0.1 \
         [--scenario paper] [--strategy adaptive] [--seeds 0-9] [--duration 600] [--workers 2]
+    python benchmarks/ablation.py --commits BEFORE AFTER [same options]
+
+With ``--commits`` the two arms are two commits instead (a change of code that changes
+results, e.g. another draw order): each is exported with ``git archive``
+(``compare_commits.export``) and its missions run in fresh interpreters on its ``src``;
+"default" is BEFORE, "variant" AFTER.
 
 Flies the scenario for every seed twice, with the scenario as it is and with the
 ``--set`` overrides (an ablation changes one thing; several ``--set`` are one change
@@ -18,9 +24,16 @@ mission does not get worse.
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
+
+from compare_commits import export
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -44,10 +57,51 @@ def fly(job):
     return arm, seed, r.summary, time.process_time() - c0
 
 
+#: One mission of an exported commit, in a fresh interpreter (``--commits``).
+FLY_COMMIT = r"""
+import json, sys, time, warnings
+warnings.simplefilter("ignore")
+from windward import load_scenario, run_mission
+name, strategy, seed, duration = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+sc = load_scenario(name)
+c0 = time.process_time()
+r = run_mission(sc, strategy, seed, duration=duration)
+print(json.dumps({"summary": r.summary, "cpu": time.process_time() - c0}))
+"""
+
+
+def fly_commit(job):
+    """One mission of an exported commit: (arm, seed, summary, CPU seconds)."""
+    src, scenario_name, strategy, seed, duration, arm = job
+    env = dict(os.environ, PYTHONPATH=str(src), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    proc = subprocess.run([sys.executable, "-c", FLY_COMMIT, scenario_name, strategy, str(seed),
+                           str(duration)], env=env, check=True, capture_output=True, text=True)
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    return arm, seed, out["summary"], out["cpu"]
+
+
+def run_jobs(args, seeds, tmp):
+    """The missions of both arms: the ``--set`` overrides or the two ``--commits``."""
+    if args.commits:
+        srcs = {}
+        for arm, commit in zip(("default", "variant"), args.commits, strict=True):
+            (Path(tmp) / arm).mkdir()
+            srcs[arm] = export(commit, Path(tmp) / arm)
+        jobs = [(srcs[arm], args.scenario, args.strategy, s, args.duration, arm)
+                for s in seeds for arm in ("default", "variant")]
+        return ThreadPoolExecutor(max_workers=max(1, args.workers)), fly_commit, jobs
+    jobs = [(args.scenario, args.strategy, ov, s, args.duration, arm)
+            for s in seeds for arm, ov in (("default", ()), ("variant", tuple(args.overrides)))]
+    return ProcessPoolExecutor(max_workers=max(1, args.workers)), fly, jobs
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--set", dest="overrides", action="append", required=True,
-                    metavar="KEY=VALUE", help="scenario override of the variant arm")
+    arms = ap.add_mutually_exclusive_group(required=True)
+    arms.add_argument("--set", dest="overrides", action="append", metavar="KEY=VALUE",
+                      help="scenario override of the variant arm")
+    arms.add_argument("--commits", nargs=2, metavar=("BEFORE", "AFTER"),
+                      help="two commits as the arms (default BEFORE, variant AFTER)")
     ap.add_argument("--scenario", default="paper")
     ap.add_argument("--strategy", default="adaptive")
     ap.add_argument("--seeds", default="0-9")
@@ -59,22 +113,23 @@ def main() -> None:
     from windward.experiments.spec import parse_seeds
     from windward.experiments.stats import format_ci, mean_ci, paired_diff_ci
 
-    load_scenario(args.scenario, args.overrides)  # a bad override fails here, before any run
+    load_scenario(args.scenario, args.overrides or [])  # a bad override fails here
     seeds = parse_seeds(args.seeds)
-    jobs = [(args.scenario, args.strategy, ov, s, args.duration, arm)
-            for s in seeds for arm, ov in (("default", ()), ("variant", tuple(args.overrides)))]
     out = {"default": {}, "variant": {}}
     cpu = {"default": 0.0, "variant": 0.0}
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
-        for done, (arm, seed, summary, c) in enumerate(pool.map(fly, jobs), 1):
-            out[arm][seed] = summary
-            cpu[arm] += c
-            print(f"\r{done}/{len(jobs)} missions, {time.perf_counter() - t0:.0f} s", end="",
-                  flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        pool, fn, jobs = run_jobs(args, seeds, tmp)
+        with pool:
+            for done, (arm, seed, summary, c) in enumerate(pool.map(fn, jobs), 1):
+                out[arm][seed] = summary
+                cpu[arm] += c
+                print(f"\r{done}/{len(jobs)} missions, {time.perf_counter() - t0:.0f} s",
+                      end="", flush=True)
     print()
     print(f"{args.scenario}/{args.strategy}, seeds {args.seeds}, {args.duration:g} s: "
-          f"default vs {' '.join(args.overrides)}")
+          + (f"{args.commits[0]} (default) vs {args.commits[1]}" if args.commits else
+             f"default vs {' '.join(args.overrides)}"))
     print(f"{'metric':<32} {'default':>10} {'variant':>10}   variant - default [95 % CI]")
     for m in METRICS:
         a = [out["variant"][s].get(m) for s in seeds]

@@ -49,20 +49,22 @@ class NumpyBackend:
         lo = np.array([prop.bounds[0], prop.bounds[2]])
         hi = np.array([prop.bounds[1], prop.bounds[3]])
         states = np.empty((s_max + 1, *x.shape))
-        saturated = np.empty((s_max, len(x)), dtype=bool)
+        saturated = np.zeros((s_max, len(x)), dtype=bool)
         states[0] = x
         aware = not prop.zero
-        zero = np.zeros((len(x), 2))
+        perm, n_active = draw_order(n_steps)
+        x = x.copy()
         for k in range(s_max):
-            d = prop.disturbance(np.clip(x[:, :2], lo, hi), rng) if aware else zero
-            x, saturated[k] = rk4_step(
-                prop.params, x, ref[2 * k], ref[2 * k + 1], ref[2 * k + 2], d, dt
+            # the branches still running, in the draw order: the sampler's draws (and so
+            # the generator's numbers) go to them in this order, step after step
+            run = perm[: n_active[k]]
+            d = (prop.disturbance(np.clip(x[run, :2], lo, hi), rng) if aware
+                 else np.zeros((len(run), 2)))
+            x[run], saturated[k, run] = rk4_step(
+                prop.params, x[run], ref[2 * k, run], ref[2 * k + 1, run], ref[2 * k + 2, run],
+                d, dt
             )
-            states[k + 1] = x
-        # a branch ends after its own steps: repeat its end state
-        k_idx = np.arange(s_max + 1)[:, None]
-        states = states[np.minimum(k_idx, n_steps[None, :]), np.arange(len(x))[None, :]]
-        saturated &= k_idx[:-1] < n_steps[None, :]
+            states[k + 1] = x  # a branch that has ended keeps its end state
         return states, saturated
 
     def steer(self, ref, count, samples, max_len, step_len, dt, max_steps):
@@ -174,11 +176,8 @@ class NumbaBackend(NumpyBackend):
         lo = np.array([prop.bounds[0], prop.bounds[2]])
         hi = np.array([prop.bounds[1], prop.bounds[3]])
         if aware:
-            e_pad = rng.standard_normal((int(n_steps.max()), len(x), 2))
-            k_idx = np.repeat(np.arange(len(n_active)), n_active)
-            b_idx = perm[np.arange(len(k_idx)) - np.repeat(np.cumsum(n_active) - n_active,
-                                                           n_active)]
-            e = e_pad[k_idx, b_idx]
+            # one pair of normals per step simulated, in the draw order (the reference's)
+            e = rng.standard_normal((int(n_active.sum()), 2))
             mean = np.ascontiguousarray(belief.mean, dtype=float)
             cov = np.ascontiguousarray(belief.cov, dtype=float)
             origin = np.asarray(belief.grid.origin, dtype=float)

@@ -183,7 +183,10 @@ class ClosedLoopPropagator:
         ref_start, ref_vel : (B, 2) ndarray, m and m/s
         n_steps : (B,) int ndarray, >= 1
         rng : numpy.random.Generator
-            Drives the disturbance sampler: S = max(n_steps) draws of (B, 2), one per step.
+            Drives the disturbance sampler: one call per step k with the points of the
+            branches still running (more than k steps), in the draw order of
+            :func:`windward.planning.rollout_kernel.draw_order` (decreasing step count,
+            ties by index): sum(n_steps) draws of (2,) in all, step-major.
 
         Returns
         -------
