@@ -13,6 +13,7 @@ from windward import load_scenario
 from windward.belief import DisturbanceBelief
 from windward.geometry import Grid, occupancy_grid, world_grid
 from windward.planning import kernels as planning_kernels
+from windward.planning import rollout_kernel as planning_rollout
 from windward.planning.clrrt import (
     CLRRT,
     ClosedLoopPropagator,
@@ -582,3 +583,42 @@ def test_fleet_trace_holds_the_positions_of_every_step():
         for j in (0, 17, 49, 59):
             stepped, _, _ = _flight(backend, [], j + 1, stepwise=True)
             np.testing.assert_array_equal(trace[j], stepped.x[:, :2])
+
+
+def test_draw_order_is_decreasing_steps_with_ties_by_index():
+    n_steps = np.random.default_rng(4).integers(1, 9, 200)
+    perm, n_active = planning_rollout.draw_order(n_steps)
+    want = sorted(range(len(n_steps)), key=lambda b: (-n_steps[b], b))  # brute force
+    np.testing.assert_array_equal(perm, want)
+    np.testing.assert_array_equal(n_active, [(n_steps > k).sum() for k in range(8)])
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_rollout_draws_one_pair_per_simulated_step_in_the_draw_order(backend):
+    """The reference calls the sampler once per step with the running branches' points in
+    the draw order; both backends consume sum(n_steps) pairs of normals, no padding."""
+    rng = np.random.default_rng(5)
+    grid = Grid((0.0, 0.0), (40, 20), 0.5)
+    belief = _random_spd_belief(rng, grid)
+    n = 40
+    x0 = _random_states(rng, n)
+    steps = rng.integers(1, 12, n)
+    seen = []
+
+    def recording(points, r):
+        seen.append(points.copy())
+        return belief.sample(points, r)
+
+    sampler = belief.sample if backend == "numba" else recording
+    prop = ClosedLoopPropagator(PARAMS, sampler, 0.05, grid.extent, backend)
+    r = np.random.default_rng(6)
+    xs, _ = prop.rollout(x0, x0[:, :2], rng.normal(0, 1.0, (n, 2)), steps, r)
+    after = np.random.default_rng(6)
+    after.standard_normal((int(steps.sum()), 2))
+    assert r.standard_normal() == after.standard_normal()
+    if backend == "numpy":
+        perm, n_active = planning_rollout.draw_order(steps)
+        assert [len(p) for p in seen] == list(n_active)
+        for k, p in enumerate(seen):
+            np.testing.assert_array_equal(p, np.clip(xs[k, perm[: n_active[k]], :2],
+                                                     *np.reshape(grid.extent, (2, 2)).T))

@@ -27,11 +27,6 @@ __all__ = ["rollout_soa", "draw_order"]
 
 # fastmath off (IEEE arithmetic, no contraction into FMA); error_model "numpy": a float
 # division by zero gives inf / nan as in numpy instead of raising (no branch in the loop).
-# The step loop's flat arrays need a few more runtime no-wrap checks than LLVM's default
-# budget (16) allows before it vectorises the loop; raising the budget changes no result
-# (vectorised IEEE arithmetic is the scalar arithmetic lane by lane), only which loops of
-# the process's later compilations get vectorised.
-llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
 _jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 _inline = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy",
                      inline="always")
@@ -73,38 +68,38 @@ def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
 
 @_jit
 def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov):
-    """D of the first ``n_act`` branches (``dd[2 i + r]``): ``belief.sample`` at the clipped point
-    of each with the normals ``e[e_off + i]`` (``kernels._belief_draw``'s arithmetic).
-    Returns True if a point was not finite or off the grid (its D is then made at ``lo``
-    and must not be used)."""
-    bad = False
+    """D of the first ``n_act`` branches (``dd[2 i + r]``): ``belief.sample`` at the
+    clipped point of each with the normals ``e[e_off + i]`` (``kernels._belief_draw``'s
+    arithmetic). Returns the count of points not finite or off the grid (their D is made
+    at ``lo`` or at the grid's edge and must not be used). Not vectorised: LLVM cannot
+    bound the cells' addresses to check them against the stores."""
+    n_bad = 0
+    lo0, lo1, hi0, hi1, org0, org1 = lo[0], lo[1], hi[0], hi[1], org[0], org[1]
     ny1 = mean.shape[0] - 1
     nz1 = mean.shape[1] - 1
     for i in range(n_act):
         p0 = xs[6 * i]
         p1 = xs[6 * i + 1]
         nonfinite = not (p0 - p0 == 0.0 and p1 - p1 == 0.0)
-        q0 = lo[0] if nonfinite else min(max(p0, lo[0]), hi[0])
-        q1 = lo[1] if nonfinite else min(max(p1, lo[1]), hi[1])
-        ci = min(int(math.floor((q0 - org[0]) / cell)), ny1)
-        cj = min(int(math.floor((q1 - org[1]) / cell)), nz1)
-        if nonfinite or ci < 0 or cj < 0:
-            bad = True
-            ci = max(ci, 0)
-            cj = max(cj, 0)
-        e0 = e[e_off + i, 0]
-        e1 = e[e_off + i, 1]
+        q0 = lo0 if nonfinite else min(max(p0, lo0), hi0)
+        q1 = lo1 if nonfinite else min(max(p1, lo1), hi1)
+        ci = min(int(math.floor((q0 - org0) / cell)), ny1)
+        cj = min(int(math.floor((q1 - org1) / cell)), nz1)
+        n_bad += 1 if (nonfinite or ci < 0 or cj < 0) else 0
+        ci = max(ci, 0)
+        cj = max(cj, 0)
+        e0 = e[2 * (e_off + i)]
+        e1 = e[2 * (e_off + i) + 1]
         l11 = math.sqrt(cov[ci, cj, 0, 0])
         l21 = cov[ci, cj, 1, 0] / l11
         v = cov[ci, cj, 1, 1] - l21 * l21
         l22 = math.sqrt(0.0 if v < 0.0 else v)
         dd[2 * i] = mean[ci, cj, 0] + (l11 * e0 + 0.0 * e1)
         dd[2 * i + 1] = mean[ci, cj, 1] + (l21 * e0 + l22 * e1)
-    return bad
+    return n_bad
 
 
-@_jit
-def _step(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
+def _step_impl(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
     """One RK4 step of the first ``n_act`` branches: states ``xs[6 i + c]`` -> ``nxt[7 i +
     c]`` (c = 6: the saturation flag as 0 / 1); ``ref[5 i + r]``: start y, z, velocity y,
     z, segment time; ``dd[2 i + r]`` the disturbances; ``pr`` the parameters as a tuple.
@@ -151,6 +146,23 @@ def _step(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
         nxt[7 * i + 6] = 1.0 if sat else 0.0
 
 
+# _step is compiled when imported, with two LLVM options set for it alone: its loop's flat
+# arrays need a few more runtime no-wrap checks than LLVM's default budget (16) before it
+# is vectorised, and 8 lanes (AVX-512; two 4-lane halves on AVX2) run it ~1.5x faster
+# than the 4 LLVM picks. Neither changes a result (vectorised IEEE arithmetic is the scalar
+# arithmetic lane by lane, fastmath off); both are reset to LLVM's defaults at once.
+_STEP_SIG = (numba.types.UniTuple(numba.float64, 9), *(numba.float64[::1],) * 4, numba.int64,
+             *(numba.float64,) * 4)
+llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
+llvm_binding.set_option("", "-force-vector-width=8")
+try:
+    _step = numba.njit(numba.void(*_STEP_SIG), cache=True, fastmath=False, nogil=True,
+                       error_model="numpy")(_step_impl)
+finally:
+    llvm_binding.set_option("", "-vectorize-scev-check-threshold=16")
+    llvm_binding.set_option("", "-force-vector-width=0")
+
+
 @_jit
 def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, perm, n_active, dt, lo, hi, e, mean,
                 cov, origin, cell_size, aware):
@@ -187,10 +199,11 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, perm, n_active, dt, lo
         ref[5 * i + 3] = ref_vel[b, 1]
         ref[5 * i + 4] = n_steps[b] * dt
     hdt = 0.5 * dt
+    e_flat = e.reshape(e.size)
     e_off = 0
     for k in range(s_max):
         m = n_active[k]
-        if aware and _draws(xs, dd, e, e_off, m, lo, hi, origin, cell_size, mean, cov):
+        if aware and _draws(xs, dd, e_flat, e_off, m, lo, hi, origin, cell_size, mean, cov) > 0:
             raise ValueError("rollout: a sample point is not finite or off the belief grid")
         _step(pr, xs, nxt, ref, dd, m, (2 * k) * hdt, (2 * k + 1) * hdt, (2 * k + 2) * hdt,
               dt)
