@@ -170,25 +170,22 @@ class NumbaBackend(NumpyBackend):
         if compiled is None:
             return super().rollout(prop, x0, ref_start, ref_vel, n_steps, rng)
         aware, belief = compiled
-        x = np.ascontiguousarray(x0, dtype=float)
-        n_steps = np.ascontiguousarray(n_steps, dtype=np.int64)
-        perm, n_active = draw_order(n_steps)
         lo = np.array([prop.bounds[0], prop.bounds[2]])
         hi = np.array([prop.bounds[1], prop.bounds[3]])
         if aware:
-            # one pair of normals per step simulated, in the draw order (the reference's)
-            e = rng.standard_normal((int(n_active.sum()), 2))
             mean = np.ascontiguousarray(belief.mean, dtype=float)
             cov = np.ascontiguousarray(belief.cov, dtype=float)
             origin = np.asarray(belief.grid.origin, dtype=float)
             cell = belief.grid.cell_size
         else:
-            e, mean, cov = np.zeros((1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2))
-            origin, cell = lo, 1.0
+            mean, cov, origin, cell = np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2)), lo, 1.0
+        # the kernel draws the normals from rng itself, in the reference's order
         return rollout_soa(
-            prop.params_array, x, np.ascontiguousarray(ref_start, dtype=float),
-            np.ascontiguousarray(ref_vel, dtype=float), n_steps, perm, n_active,
-            float(prop.dt), lo, hi, e, mean, cov, origin, float(cell), aware,
+            prop.params_array, np.ascontiguousarray(x0, dtype=float),
+            np.ascontiguousarray(ref_start, dtype=float),
+            np.ascontiguousarray(ref_vel, dtype=float),
+            np.ascontiguousarray(n_steps, dtype=np.int64), float(prop.dt), lo, hi, rng, mean,
+            cov, origin, float(cell), aware,
         )
 
     def steer(self, ref, count, samples, max_len, step_len, dt, max_steps):

@@ -7,10 +7,11 @@ straight-line body (no calls, no exceptions: a bad sample point raises after the
 Branches are visited in the *draw order* (:func:`draw_order`: decreasing step count, ties
 by index), so the branches still running at step k are the first ``n_active[k]`` of it.
 
-The standard normals of the disturbance draws are drawn by the caller, one (2,) row per
-step actually simulated, step-major: the rows of step k follow those of steps < k, and
-within a step come the running branches in the draw order (the order in which the
-reference calls the sampler).
+The standard normals of the disturbance draws come from the caller's
+``numpy.random.Generator`` (numba draws numpy's very numbers and shares its state), one
+pair per step actually simulated, step-major: the pairs of step k follow those of steps
+< k, and within a step come the running branches in the draw order (the order in which
+the reference hands their points to the sampler).
 """
 
 from __future__ import annotations
@@ -164,22 +165,37 @@ finally:
 
 
 @_jit
-def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, perm, n_active, dt, lo, hi, e, mean,
-                cov, origin, cell_size, aware):
+def _draw_order(n_steps):
+    """:func:`draw_order` compiled (numba's mergesort is stable, as numpy's)."""
+    perm = np.argsort(-n_steps, kind="mergesort")
+    s_max = n_steps[perm[0]]
+    n_active = np.zeros(s_max, dtype=np.int64)
+    for b in range(n_steps.shape[0]):
+        for k in range(n_steps[b]):
+            n_active[k] += 1
+    return perm, n_active
+
+
+@_jit
+def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rng, mean, cov, origin,
+                cell_size, aware):
     """Roll out B branches along straight references (``NumpyBackend.rollout``).
 
     Branch b follows ``p_d = ref_start[b] + ref_vel[b] tau`` for ``n_steps[b]`` steps; at
     each step D is drawn from the belief cell (``mean`` (ny, nz, 2), ``cov`` (ny, nz, 2,
-    2)) holding the state's position clipped to [lo, hi] with the next row of the standard
-    normals ``e`` (sum(n_steps), 2) in the module's draw order (``perm``, ``n_active`` from
-    :func:`draw_order`); ``aware`` False means D = 0. Steps after ``n_steps[b]`` repeat the
+    2)) holding the state's position clipped to [lo, hi] with the next pair of standard
+    normals of the generator ``rng`` in the module's draw order (when ``aware``: drawn at
+    once, sum(n_steps) pairs, the numbers numpy would draw); ``aware`` False means D = 0
+    (no draw). Steps after ``n_steps[b]`` repeat the
     end state (``saturated`` False).
 
     Returns states (S + 1, B, 6) and saturated (S, B); raises ValueError if a sample point
     is not finite or off the belief grid.
     """
     n = x0s.shape[0]
+    perm, n_active = _draw_order(n_steps)
     s_max = n_active.shape[0]
+    e_flat = rng.standard_normal(2 * n_active.sum()) if aware else np.zeros(2)
     states = np.empty((s_max + 1, n, 6))
     saturated = np.zeros((s_max, n), dtype=np.bool_)
     xs = np.empty(6 * n)
@@ -199,7 +215,6 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, perm, n_active, dt, lo
         ref[5 * i + 3] = ref_vel[b, 1]
         ref[5 * i + 4] = n_steps[b] * dt
     hdt = 0.5 * dt
-    e_flat = e.reshape(e.size)
     e_off = 0
     for k in range(s_max):
         m = n_active[k]
