@@ -51,11 +51,12 @@ class ClosedLoopPropagator:
     backend : {"numba", "numpy"}
         Chosen once here (:func:`windward.planning.backend.make_backend`, the ``ops``
         attribute, which the CL-RRT built on this propagator uses too). ``"numba"``
-        (default) runs the compiled kernel :func:`windward.planning.kernels.rollout_branches`
+        (default) runs the compiled kernel :func:`windward.planning.rollout_kernel.rollout_soa`
         when the sampler is ``belief.sample`` or :func:`zero_disturbance`; ``"numpy"`` (and
-        any other sampler) the vectorized numpy reference. Both give the same result from the
-        same generator state: the kernel applies ``belief.sample``'s ``mean + chol(cov) e``
-        to the standard normals ``e`` the reference would draw.
+        any other sampler) the vectorized numpy reference. Both give the same result (to
+        ~1e-12: the kernel's sin/cos/atan2 are within 2 ulp of libm's) from the same
+        generator state: the kernel draws the standard normals the reference's
+        ``belief.sample`` would draw, in the same order, and applies its ``mean + chol(cov) e``.
     """
 
     params: QuadrotorParams
