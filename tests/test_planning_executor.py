@@ -286,7 +286,10 @@ def test_goal_in_a_steady_wind_is_reached_only_by_the_aware_planner(d):
 def test_rest_error_corrects_a_belief_that_never_learns_the_wind():
     # the belief's mean is zero and (std 1 mN) never moves: the model predicts the vehicle
     # rests on its reference, the truth pushes it D/kp downwind. Only the planner's observed
-    # rest error (CLRRT.rest_bias, aware only) brings it onto the goal.
+    # rest error (CLRRT.rest_bias, aware only) brings it onto the goal. Oracle: the unaware
+    # vehicle rests at goal + D/kp (0.42 m off, outside the visit radius); the aware one must
+    # come within the visit radius on every seed (how soon it is also slow enough to count as
+    # a visit depends on the tree's samples, so "reached" is not asserted per seed).
     d = (1.2, -1.2)
     field = f"[{{type: uniform, force_N: [{d[0]}, {d[1]}]}}]"
     base = ["world.obstacles=[]", f"field.components={field}", "belief.prior.components=[]",
@@ -294,18 +297,21 @@ def test_rest_error_corrects_a_belief_that_never_learns_the_wind():
             "planning.clrrt.expansions=100",
             "team.starts=[[6.0, 5.0]]"]
     goal = np.array([10.0, 5.0])
-    out = {}
-    for flag in ("true", "false"):
-        s = load_scenario("paper", [*base, f"planning.disturbance_aware={flag}"])
-        out[flag] = fly_route(s, waypoints=[goal], seed=0, max_time_s=15.0, record=True)
-    assert np.abs(out["true"]["belief"].mean_at(goal)).max() < 0.01  # it learned nothing
-    again = fly_route(load_scenario("paper", [*base, "planning.disturbance_aware=true"]),
-                      waypoints=[goal], seed=0, max_time_s=15.0, record=True)
-    np.testing.assert_array_equal(again["path"], out["true"]["path"])  # deterministic
-    assert out["true"]["reached"] and out["true"]["collisions"] == 0
-    assert not out["false"]["reached"]
-    np.testing.assert_allclose(out["false"]["path"][-1], goal + np.asarray(d) / s.vehicle.kp,
+    aware = load_scenario("paper", [*base, "planning.disturbance_aware=true"])
+    unaware = load_scenario("paper", [*base, "planning.disturbance_aware=false"])
+    radius = aware.routing.visit_radius_m
+    off = fly_route(unaware, waypoints=[goal], seed=0, max_time_s=15.0, record=True)
+    assert not off["reached"]
+    np.testing.assert_allclose(off["path"][-1], goal + np.asarray(d) / aware.vehicle.kp,
                                atol=0.05)
+    assert np.linalg.norm(off["path"] - goal, axis=1).min() > radius
+    for seed in range(4):
+        out = fly_route(aware, waypoints=[goal], seed=seed, max_time_s=15.0, record=True)
+        assert np.abs(out["belief"].mean_at(goal)).max() < 0.01  # it learned nothing
+        assert out["collisions"] == 0
+        assert np.linalg.norm(out["path"] - goal, axis=1).min() < radius, seed
+    again = fly_route(aware, waypoints=[goal], seed=3, max_time_s=15.0, record=True)
+    np.testing.assert_array_equal(again["path"], out["path"])  # deterministic
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])

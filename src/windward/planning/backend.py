@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from windward.planning import kernels, tree_kernels
+from windward.planning.rollout_kernel import draw_order, rollout_soa
 from windward.quadrotor import rk4_step
 
 __all__ = ["NumpyBackend", "NumbaBackend", "make_backend", "obstacle_index", "BACKENDS",
@@ -55,20 +56,22 @@ class NumpyBackend:
         lo = np.array([prop.bounds[0], prop.bounds[2]])
         hi = np.array([prop.bounds[1], prop.bounds[3]])
         states = np.empty((s_max + 1, *x.shape))
-        saturated = np.empty((s_max, len(x)), dtype=bool)
+        saturated = np.zeros((s_max, len(x)), dtype=bool)
         states[0] = x
         aware = not prop.zero
-        zero = np.zeros((len(x), 2))
+        perm, n_active = draw_order(n_steps)
+        x = x.copy()
         for k in range(s_max):
-            d = prop.disturbance(np.clip(x[:, :2], lo, hi), rng) if aware else zero
-            x, saturated[k] = rk4_step(
-                prop.params, x, ref[2 * k], ref[2 * k + 1], ref[2 * k + 2], d, dt
+            # the branches still running, in the draw order: the sampler's draws (and so
+            # the generator's numbers) go to them in this order, step after step
+            run = perm[: n_active[k]]
+            d = (prop.disturbance(np.clip(x[run, :2], lo, hi), rng) if aware
+                 else np.zeros((len(run), 2)))
+            x[run], saturated[k, run] = rk4_step(
+                prop.params, x[run], ref[2 * k, run], ref[2 * k + 1, run], ref[2 * k + 2, run],
+                d, dt
             )
-            states[k + 1] = x
-        # a branch ends after its own steps: repeat its end state
-        k_idx = np.arange(s_max + 1)[:, None]
-        states = states[np.minimum(k_idx, n_steps[None, :]), np.arange(len(x))[None, :]]
-        saturated &= k_idx[:-1] < n_steps[None, :]
+            states[k + 1] = x  # a branch that has ended keeps its end state
         return states, saturated
 
     def steer(self, ref, count, samples, max_len, step_len, dt, max_steps):
@@ -263,23 +266,22 @@ class NumbaBackend(NumpyBackend):
         if compiled is None:
             return super().rollout(prop, x0, ref_start, ref_vel, n_steps, rng)
         aware, belief = compiled
-        x = np.ascontiguousarray(x0, dtype=float)
-        n_steps = np.ascontiguousarray(n_steps, dtype=np.int64)
         lo = np.array([prop.bounds[0], prop.bounds[2]])
         hi = np.array([prop.bounds[1], prop.bounds[3]])
         if aware:
-            e = rng.standard_normal((int(n_steps.max()), len(x), 2))
             mean = np.ascontiguousarray(belief.mean, dtype=float)
             cov = np.ascontiguousarray(belief.cov, dtype=float)
             origin = np.asarray(belief.grid.origin, dtype=float)
             cell = belief.grid.cell_size
         else:
-            e, mean, cov = np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2))
-            origin, cell = lo, 1.0
-        return kernels.rollout_branches(
-            prop.params_array, x, np.ascontiguousarray(ref_start, dtype=float),
-            np.ascontiguousarray(ref_vel, dtype=float), n_steps, float(prop.dt), lo, hi, e,
-            mean, cov, origin, float(cell), aware,
+            mean, cov, origin, cell = np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2)), lo, 1.0
+        # the kernel draws the normals from rng itself, in the reference's order
+        return rollout_soa(
+            prop.params_array, np.ascontiguousarray(x0, dtype=float),
+            np.ascontiguousarray(ref_start, dtype=float),
+            np.ascontiguousarray(ref_vel, dtype=float),
+            np.ascontiguousarray(n_steps, dtype=np.int64), float(prop.dt), lo, hi, rng, mean,
+            cov, origin, float(cell), aware,
         )
 
     def steer(self, ref, count, samples, max_len, step_len, dt, max_steps):

@@ -1,0 +1,236 @@
+"""The compiled CL-RRT rollout in structure-of-arrays form (Sect. 3.2, eq. (1)).
+
+:func:`rollout_soa` rolls out B branches along straight references, as
+:meth:`windward.planning.backend.NumpyBackend.rollout` (its reference) does: step-major,
+the branches' states held in (6, B) arrays so that the inner loop over branches is one
+straight-line body (no calls, no exceptions: a bad sample point raises after the loop).
+Branches are visited in the *draw order* (:func:`draw_order`: decreasing step count, ties
+by index), so the branches still running at step k are the first ``n_active[k]`` of it.
+
+The standard normals of the disturbance draws come from the caller's
+``numpy.random.Generator`` (numba draws numpy's very numbers and shares its state), one
+pair per step actually simulated, step-major: the pairs of step k follow those of steps
+< k, and within a step come the running branches in the draw order (the order in which
+the reference hands their points to the sampler).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from llvmlite import binding as llvm_binding
+
+from windward.planning.detmath import atan2, sincos
+
+__all__ = ["rollout_soa", "draw_order"]
+
+# fastmath off (IEEE arithmetic, no contraction into FMA); error_model "numpy": a float
+# division by zero gives inf / nan as in numpy instead of raising (no branch in the loop).
+_jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+_inline = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy",
+                     inline="always")
+
+
+def draw_order(n_steps) -> tuple[np.ndarray, np.ndarray]:
+    """The draw order of B branches and the count running at each step.
+
+    Returns ``perm`` (B,) int64, the branch indices by decreasing ``n_steps`` (stable:
+    ties in index order), and ``n_active`` (S,) int64, ``n_active[k]`` = the number of
+    branches with more than k steps (the first ``n_active[k]`` of ``perm``).
+    """
+    n = np.asarray(n_steps, dtype=np.int64)
+    perm = np.argsort(-n, kind="stable").astype(np.int64)
+    s_max = int(n.max())
+    n_active = np.searchsorted(-n[perm], -np.arange(s_max), side="left")
+    # -n[perm] is increasing; the count of n > k is the count of -n < -k
+    return perm, n_active.astype(np.int64)
+
+
+@_inline
+def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
+    """Closed-loop derivative of one state with a_d = 0 (``kernels._derivative``, same
+    operations; the clips as selects)."""
+    m = pr[0]
+    g = pr[8]
+    fy = m * 0.0 - pr[2] * (x0 - py) - pr[3] * (x3 - vy)
+    fz = m * (0.0 + g) - pr[2] * (x1 - pz) - pr[3] * (x4 - vz)
+    s, c = sincos(x2)
+    raw = c * fz - s * fy
+    thrust = 0.0 if raw < 0.0 else (pr[6] if raw > pr[6] else raw)  # NaN passes
+    theta_d = atan2(-fy, fz)
+    moment = pr[4] * (theta_d - x2) - pr[5] * x5
+    moment = -pr[7] if moment < -pr[7] else (pr[7] if moment > pr[7] else moment)
+    inv_m = 1.0 / m
+    return (x3, x4, x5, (dy - thrust * s) * inv_m, (dz + thrust * c) * inv_m - g,
+            moment * (1.0 / pr[1]), raw != thrust)
+
+
+@_jit
+def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov):
+    """D of the first ``n_act`` branches (``dd[2 i + r]``): ``belief.sample`` at the
+    clipped point of each with the normals ``e[e_off + i]`` (``kernels._belief_draw``'s
+    arithmetic). Returns the count of points not finite or off the grid (their D is made
+    at ``lo`` or at the grid's edge and must not be used). Not vectorised: LLVM cannot
+    bound the cells' addresses to check them against the stores."""
+    n_bad = 0
+    lo0, lo1, hi0, hi1, org0, org1 = lo[0], lo[1], hi[0], hi[1], org[0], org[1]
+    ny1 = mean.shape[0] - 1
+    nz1 = mean.shape[1] - 1
+    for i in range(n_act):
+        p0 = xs[6 * i]
+        p1 = xs[6 * i + 1]
+        nonfinite = not (p0 - p0 == 0.0 and p1 - p1 == 0.0)
+        q0 = lo0 if nonfinite else min(max(p0, lo0), hi0)
+        q1 = lo1 if nonfinite else min(max(p1, lo1), hi1)
+        ci = min(int(math.floor((q0 - org0) / cell)), ny1)
+        cj = min(int(math.floor((q1 - org1) / cell)), nz1)
+        n_bad += 1 if (nonfinite or ci < 0 or cj < 0) else 0
+        ci = max(ci, 0)
+        cj = max(cj, 0)
+        e0 = e[2 * (e_off + i)]
+        e1 = e[2 * (e_off + i) + 1]
+        l11 = math.sqrt(cov[ci, cj, 0, 0])
+        l21 = cov[ci, cj, 1, 0] / l11
+        v = cov[ci, cj, 1, 1] - l21 * l21
+        l22 = math.sqrt(0.0 if v < 0.0 else v)
+        dd[2 * i] = mean[ci, cj, 0] + (l11 * e0 + 0.0 * e1)
+        dd[2 * i + 1] = mean[ci, cj, 1] + (l21 * e0 + l22 * e1)
+    return n_bad
+
+
+def _step_impl(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
+    """One RK4 step of the first ``n_act`` branches: states ``xs[6 i + c]`` -> ``nxt[7 i +
+    c]`` (c = 6: the saturation flag as 0 / 1); ``ref[5 i + r]``: start y, z, velocity y,
+    z, segment time; ``dd[2 i + r]`` the disturbances; ``pr`` the parameters as a tuple.
+    Flat arrays with constant strides and no loads of ``pr`` in the loop: LLVM can check
+    their overlap in four comparisons and vectorise the loop."""
+    h = 0.5 * dt
+    w = dt / 6.0
+    for i in range(n_act):
+        x0, x1, x2 = xs[6 * i], xs[6 * i + 1], xs[6 * i + 2]
+        x3, x4, x5 = xs[6 * i + 3], xs[6 * i + 4], xs[6 * i + 5]
+        sy, sz, vy, vz = ref[5 * i], ref[5 * i + 1], ref[5 * i + 2], ref[5 * i + 3]
+        seg = ref[5 * i + 4]
+        dy = dd[2 * i]
+        dz = dd[2 * i + 1]
+        u0 = t0 if t0 < seg else seg
+        um = tm if tm < seg else seg
+        u1 = t1 if t1 < seg else seg
+        on0 = t0 <= seg + 1e-12
+        onm = tm <= seg + 1e-12
+        on1 = t1 <= seg + 1e-12
+        a0, a1, a2, a3, a4, a5, sat = _deriv(
+            pr, x0, x1, x2, x3, x4, x5, sy + vy * u0, sz + vz * u0,
+            vy if on0 else 0.0, vz if on0 else 0.0, dy, dz)
+        pmy = sy + vy * um
+        pmz = sz + vz * um
+        vmy = vy if onm else 0.0
+        vmz = vz if onm else 0.0
+        b0, b1, b2, b3, b4, b5, _ = _deriv(
+            pr, x0 + h * a0, x1 + h * a1, x2 + h * a2, x3 + h * a3, x4 + h * a4, x5 + h * a5,
+            pmy, pmz, vmy, vmz, dy, dz)
+        c0, c1, c2, c3, c4, c5, _ = _deriv(
+            pr, x0 + h * b0, x1 + h * b1, x2 + h * b2, x3 + h * b3, x4 + h * b4, x5 + h * b5,
+            pmy, pmz, vmy, vmz, dy, dz)
+        d0, d1, d2, d3, d4, d5, _ = _deriv(
+            pr, x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3, x4 + dt * c4,
+            x5 + dt * c5, sy + vy * u1, sz + vz * u1, vy if on1 else 0.0, vz if on1 else 0.0,
+            dy, dz)
+        nxt[7 * i + 0] = x0 + w * (a0 + 2.0 * (b0 + c0) + d0)
+        nxt[7 * i + 1] = x1 + w * (a1 + 2.0 * (b1 + c1) + d1)
+        nxt[7 * i + 2] = x2 + w * (a2 + 2.0 * (b2 + c2) + d2)
+        nxt[7 * i + 3] = x3 + w * (a3 + 2.0 * (b3 + c3) + d3)
+        nxt[7 * i + 4] = x4 + w * (a4 + 2.0 * (b4 + c4) + d4)
+        nxt[7 * i + 5] = x5 + w * (a5 + 2.0 * (b5 + c5) + d5)
+        nxt[7 * i + 6] = 1.0 if sat else 0.0
+
+
+# _step is compiled when imported, with two LLVM options set for it alone: its loop's flat
+# arrays need a few more runtime no-wrap checks than LLVM's default budget (16) before it
+# is vectorised, and 8 lanes (AVX-512; two 4-lane halves on AVX2) run it ~1.5x faster
+# than the 4 LLVM picks. Neither changes a result (vectorised IEEE arithmetic is the scalar
+# arithmetic lane by lane, fastmath off); both are reset to LLVM's defaults at once.
+_STEP_SIG = (numba.types.UniTuple(numba.float64, 9), *(numba.float64[::1],) * 4, numba.int64,
+             *(numba.float64,) * 4)
+llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
+llvm_binding.set_option("", "-force-vector-width=8")
+try:
+    _step = numba.njit(numba.void(*_STEP_SIG), cache=True, fastmath=False, nogil=True,
+                       error_model="numpy")(_step_impl)
+finally:
+    llvm_binding.set_option("", "-vectorize-scev-check-threshold=16")
+    llvm_binding.set_option("", "-force-vector-width=0")
+
+
+@_jit
+def _draw_order(n_steps):
+    """:func:`draw_order` compiled (numba's mergesort is stable, as numpy's)."""
+    perm = np.argsort(-n_steps, kind="mergesort")
+    s_max = n_steps[perm[0]]
+    n_active = np.zeros(s_max, dtype=np.int64)
+    for b in range(n_steps.shape[0]):
+        for k in range(n_steps[b]):
+            n_active[k] += 1
+    return perm, n_active
+
+
+@_jit
+def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rng, mean, cov, origin,
+                cell_size, aware):
+    """Roll out B branches along straight references (``NumpyBackend.rollout``).
+
+    Branch b follows ``p_d = ref_start[b] + ref_vel[b] tau`` for ``n_steps[b]`` steps; at
+    each step D is drawn from the belief cell (``mean`` (ny, nz, 2), ``cov`` (ny, nz, 2,
+    2)) holding the state's position clipped to [lo, hi] with the next pair of standard
+    normals of the generator ``rng`` in the module's draw order (when ``aware``: drawn at
+    once, sum(n_steps) pairs, the numbers numpy would draw); ``aware`` False means D = 0
+    (no draw). Steps after ``n_steps[b]`` repeat the
+    end state (``saturated`` False).
+
+    Returns states (S + 1, B, 6) and saturated (S, B); raises ValueError if a sample point
+    is not finite or off the belief grid.
+    """
+    n = x0s.shape[0]
+    perm, n_active = _draw_order(n_steps)
+    s_max = n_active.shape[0]
+    e_flat = rng.standard_normal(2 * n_active.sum()) if aware else np.zeros(2)
+    states = np.empty((s_max + 1, n, 6))
+    saturated = np.zeros((s_max, n), dtype=np.bool_)
+    xs = np.empty(6 * n)
+    nxt = np.empty(7 * n)
+    ref = np.empty(5 * n)
+    dd = np.zeros(2 * n)
+    pr = (params[0], params[1], params[2], params[3], params[4], params[5], params[6],
+          params[7], params[8])
+    for i in range(n):
+        b = perm[i]
+        for c in range(6):
+            xs[6 * i + c] = x0s[b, c]
+            states[0, b, c] = x0s[b, c]
+        ref[5 * i] = ref_start[b, 0]
+        ref[5 * i + 1] = ref_start[b, 1]
+        ref[5 * i + 2] = ref_vel[b, 0]
+        ref[5 * i + 3] = ref_vel[b, 1]
+        ref[5 * i + 4] = n_steps[b] * dt
+    hdt = 0.5 * dt
+    e_off = 0
+    for k in range(s_max):
+        m = n_active[k]
+        if aware and _draws(xs, dd, e_flat, e_off, m, lo, hi, origin, cell_size, mean, cov) > 0:
+            raise ValueError("rollout: a sample point is not finite or off the belief grid")
+        _step(pr, xs, nxt, ref, dd, m, (2 * k) * hdt, (2 * k + 1) * hdt, (2 * k + 2) * hdt,
+              dt)
+        e_off += m
+        for i in range(m):
+            b = perm[i]
+            for c in range(6):
+                xs[6 * i + c] = nxt[7 * i + c]
+                states[k + 1, b, c] = nxt[7 * i + c]
+            saturated[k, b] = nxt[7 * i + 6] != 0.0
+        for i in range(m, n):
+            b = perm[i]
+            for c in range(6):
+                states[k + 1, b, c] = xs[6 * i + c]
+    return states, saturated
