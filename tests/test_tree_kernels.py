@@ -213,3 +213,42 @@ def test_clearance_kernel_equals_the_checker_bit_for_bit():
     checker = ValidityChecker(Rect(y_min=0, y_max=20, z_min=0, z_max=10), rects, 0.2, 0.6)
     points = rng.uniform([-1, -1], [21, 11], (4000, 2))
     _assert_same([FAST.clearance(checker, points)], [REF.clearance(checker, points)])
+
+
+def test_others_boxes_windows_hold_every_step_of_the_branch_and_of_the_tail():
+    """One other vehicle far away but at one step j* on the branch: the branch is
+    infeasible exactly when one of its steps j = min(t0 + k, T - 1), k = 1..n, is j*, and
+    a point held from step ``first`` falls short exactly when j* >= first (oracle: that
+    count, and the kernels with boxes containing the plane). A window one step short at
+    either end, or a held box starting a window late, misses j*."""
+    t_len, s = 29, 11
+    t0 = np.repeat(np.arange(t_len + 3, dtype=np.int64), s)
+    n_steps = np.tile(np.arange(1, s + 1, dtype=np.int64), t_len + 3)
+    n = len(t0)
+    xs = np.zeros((s + 1, n, 6))
+    sat = np.zeros((s, n), dtype=bool)
+    bounds = np.array([-50.0, 50.0, -50.0, 50.0])
+    obstacles = np.zeros((0, 4))
+    cells, counts = kernels.obstacle_cells(bounds, obstacles, 0.2, 10.0)
+    owner = np.zeros(n, dtype=np.int64)
+    n_others, sep = np.ones(1, dtype=np.int64), np.full((1, 1), 0.5)
+    k = np.arange(1, s + 1)
+    for j_star in range(t_len):
+        others = np.full((1, 1, t_len, 2), 40.0)
+        others[0, 0, j_star] = 0.0
+        boxes = kernels.others_boxes(others, n_others, kernels.BOX_STEPS)
+        plane = np.empty_like(boxes)
+        plane[..., 0::2], plane[..., 1::2] = -np.inf, np.inf
+        got, want = (kernels.branch_feasibility(
+            xs, sat, n_steps, np.zeros(n), 0.05, bounds, obstacles, 0.2, 0.6, 0.3,
+            np.full(n, -1.0), t0, owner, others, n_others, sep, 1e3, b, cells, counts, 10.0)
+            for b in (boxes, plane))
+        _assert_same(got, want)
+        hits = ((np.minimum(t0[:, None] + k, t_len - 1) == j_star)
+                & (k <= n_steps[:, None])).any(axis=1)
+        np.testing.assert_array_equal(got[0], ~hits)
+        pos = np.zeros((n, 2))
+        got, want = (kernels.tail_shortfall(pos, t0, owner, others, n_others, sep, b)
+                     for b in (boxes, plane))
+        _assert_same([got], [want])
+        np.testing.assert_array_equal(got > 0, j_star >= np.minimum(t0, t_len - 1))
