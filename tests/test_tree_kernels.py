@@ -123,7 +123,7 @@ def test_plan_chains_equal_the_numpy_chains():
     assert chains[off[0]] == 0 and chains[off[1] - 1] == 29 and off[2] == off[1]
 
 
-def testobstacle_index_keep_the_deciding_obstacles_bit_for_bit():
+def test_obstacle_index_keeps_the_deciding_obstacles_bit_for_bit():
     """Feasibility with the per-cell obstacle lists equals it with every obstacle in every
     cell (no broad phase): points on cell borders, near corners, outside the bounds."""
     rng = np.random.default_rng(4)
@@ -154,6 +154,30 @@ def testobstacle_index_keep_the_deciding_obstacles_bit_for_bit():
     assert 0.05 < valid.mean() < 0.95 and (violation > 1e3).any()
 
 
+def _boxes_and_plane(others, n_others):
+    """The others' boxes of :func:`kernels.others_boxes` and boxes containing the plane
+    (no broad phase)."""
+    boxes = kernels.others_boxes(others, n_others, kernels.BOX_STEPS)
+    plane = np.empty_like(boxes)
+    plane[..., 0::2], plane[..., 1::2] = -np.inf, np.inf
+    return boxes, plane
+
+
+def _with_and_without_boxes(xs, sat, n_steps, t0, owner, others, n_others, sep):
+    """``branch_feasibility`` in open space (no obstacles) with the others' boxes and with
+    boxes containing the plane, asserted equal; returns both."""
+    bounds = np.array([-50.0, 50.0, -50.0, 50.0])
+    obstacles = np.zeros((0, 4))
+    cells, counts = kernels.obstacle_cells(bounds, obstacles, 0.2, 10.0)
+    n = len(n_steps)
+    got, want = (kernels.branch_feasibility(
+        xs, sat, n_steps, np.zeros(n), 0.05, bounds, obstacles, 0.2, 0.6, 0.3,
+        np.full(n, -1.0), t0, owner, others, n_others, sep, 1e3, b, cells, counts, 10.0)
+        for b in _boxes_and_plane(others, n_others))
+    _assert_same(got, want)
+    return got, want
+
+
 def test_others_boxes_skip_only_the_far_ones_bit_for_bit():
     """Feasibility and the held tails with the others' boxes per window of steps equal
     them with boxes containing the plane (every other vehicle tested at every step)."""
@@ -168,21 +192,11 @@ def test_others_boxes_skip_only_the_far_ones_bit_for_bit():
     n_steps = rng.integers(1, s + 1, n).astype(np.int64)
     owner = np.repeat(np.arange(n_req, dtype=np.int64), per)
     t0 = rng.integers(0, t_len + 10, n).astype(np.int64)  # some past the others' ends
-    bounds = np.array([-50.0, 50.0, -50.0, 50.0])
-    obstacles = np.zeros((0, 4))
-    cells, counts = kernels.obstacle_cells(bounds, obstacles, 0.2, 10.0)
-    boxes = kernels.others_boxes(others, n_others, kernels.BOX_STEPS)
-    plane = np.empty_like(boxes)
-    plane[..., 0::2], plane[..., 1::2] = -np.inf, np.inf
-    got, want = (kernels.branch_feasibility(
-        xs, sat, n_steps, np.zeros(n), 0.05, bounds, obstacles, 0.2, 0.6, 0.3,
-        np.full(n, -1.0), t0, owner, others, n_others, sep, 1e3, b, cells, counts, 10.0)
-        for b in (boxes, plane))
-    _assert_same(got, want)
+    got, want = _with_and_without_boxes(xs, sat, n_steps, t0, owner, others, n_others, sep)
     assert 0.05 < want[0].mean() < 0.95
     pos = np.ascontiguousarray(xs[-1, :, :2])
     got, want = (kernels.tail_shortfall(pos, t0, owner, others, n_others, sep, b)
-                 for b in (boxes, plane))
+                 for b in _boxes_and_plane(others, n_others))
     _assert_same([got], [want])
     assert (want > 0).any() and (want == 0).any()
 
@@ -227,28 +241,18 @@ def test_others_boxes_windows_hold_every_step_of_the_branch_and_of_the_tail():
     n = len(t0)
     xs = np.zeros((s + 1, n, 6))
     sat = np.zeros((s, n), dtype=bool)
-    bounds = np.array([-50.0, 50.0, -50.0, 50.0])
-    obstacles = np.zeros((0, 4))
-    cells, counts = kernels.obstacle_cells(bounds, obstacles, 0.2, 10.0)
     owner = np.zeros(n, dtype=np.int64)
     n_others, sep = np.ones(1, dtype=np.int64), np.full((1, 1), 0.5)
     k = np.arange(1, s + 1)
     for j_star in range(t_len):
         others = np.full((1, 1, t_len, 2), 40.0)
         others[0, 0, j_star] = 0.0
-        boxes = kernels.others_boxes(others, n_others, kernels.BOX_STEPS)
-        plane = np.empty_like(boxes)
-        plane[..., 0::2], plane[..., 1::2] = -np.inf, np.inf
-        got, want = (kernels.branch_feasibility(
-            xs, sat, n_steps, np.zeros(n), 0.05, bounds, obstacles, 0.2, 0.6, 0.3,
-            np.full(n, -1.0), t0, owner, others, n_others, sep, 1e3, b, cells, counts, 10.0)
-            for b in (boxes, plane))
-        _assert_same(got, want)
+        got, _ = _with_and_without_boxes(xs, sat, n_steps, t0, owner, others, n_others, sep)
         hits = ((np.minimum(t0[:, None] + k, t_len - 1) == j_star)
                 & (k <= n_steps[:, None])).any(axis=1)
         np.testing.assert_array_equal(got[0], ~hits)
         pos = np.zeros((n, 2))
         got, want = (kernels.tail_shortfall(pos, t0, owner, others, n_others, sep, b)
-                     for b in (boxes, plane))
+                     for b in _boxes_and_plane(others, n_others))
         _assert_same([got], [want])
         np.testing.assert_array_equal(got > 0, j_star >= np.minimum(t0, t_len - 1))
