@@ -21,6 +21,7 @@ import math
 import numba
 import numpy as np
 from llvmlite import binding as llvm_binding
+from numba.core.compiler_lock import global_compiler_lock
 
 from windward.planning.detmath import atan2, sincos
 
@@ -154,14 +155,17 @@ def _step_impl(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
 # arithmetic lane by lane, fastmath off); both are reset to LLVM's defaults at once.
 _STEP_SIG = (numba.types.UniTuple(numba.float64, 9), *(numba.float64[::1],) * 4, numba.int64,
              *(numba.float64,) * 4)
-llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
-llvm_binding.set_option("", "-force-vector-width=8")
-try:
-    _step = numba.njit(numba.void(*_STEP_SIG), cache=True, fastmath=False, nogil=True,
-                       error_model="numpy")(_step_impl)
-finally:
-    llvm_binding.set_option("", "-vectorize-scev-check-threshold=16")
-    llvm_binding.set_option("", "-force-vector-width=0")
+# The options are process-wide: numba's compiler lock, held from set to reset, keeps
+# another thread (a threaded Dask worker) from compiling its own functions with them.
+with global_compiler_lock:
+    llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
+    llvm_binding.set_option("", "-force-vector-width=8")
+    try:
+        _step = numba.njit(numba.void(*_STEP_SIG), cache=True, fastmath=False, nogil=True,
+                           error_model="numpy")(_step_impl)
+    finally:
+        llvm_binding.set_option("", "-vectorize-scev-check-threshold=16")
+        llvm_binding.set_option("", "-force-vector-width=0")
 
 
 @_jit
