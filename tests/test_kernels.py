@@ -622,3 +622,17 @@ def test_rollout_draws_one_pair_per_simulated_step_in_the_draw_order(backend):
         for k, p in enumerate(seen):
             np.testing.assert_array_equal(p, np.clip(xs[k, perm[: n_active[k]], :2],
                                                      *np.reshape(grid.extent, (2, 2)).T))
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("n_x, n_s", [(0, 0), (3, 2)])
+def test_rollout_of_no_branches_or_mismatched_ones_raises(backend, n_x, n_s):
+    """No branch (the numpy reference's max of an empty array) or fewer step counts than
+    states: a ValueError, not a read past the arrays (the compiled loops check no bounds)."""
+    grid = Grid((0.0, 0.0), (40, 20), 0.5)
+    belief = _random_spd_belief(np.random.default_rng(2), grid)
+    x0 = hover_state(np.full((n_x, 2), 3.0))
+    prop = ClosedLoopPropagator(PARAMS, belief.sample, 0.05, grid.extent, backend)
+    with pytest.raises(ValueError):
+        prop.rollout(x0, x0[:, :2], np.zeros((n_x, 2)), np.full(n_s, 3),
+                     np.random.default_rng(0))

@@ -194,9 +194,12 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rng, mean,
     end state (``saturated`` False).
 
     Returns states (S + 1, B, 6) and saturated (S, B); raises ValueError if a sample point
-    is not finite or off the belief grid.
+    is not finite or off the belief grid, or if there is no branch or the arrays disagree
+    on B (the loops read without bounds checks).
     """
     n = x0s.shape[0]
+    if n == 0 or n_steps.shape[0] != n or ref_start.shape[0] != n or ref_vel.shape[0] != n:
+        raise ValueError("rollout: x0s, ref_start, ref_vel and n_steps need the same B >= 1")
     perm, n_active = _draw_order(n_steps)
     s_max = n_active.shape[0]
     e_flat = rng.standard_normal(2 * n_active.sum()) if aware else np.zeros(2)
