@@ -8,7 +8,7 @@ from (:func:`stop_candidates`), and laying out the chosen chains' references and
 predictions (:func:`plan_chains`). Each kernel here does one of them in one call and is
 an exact transcription, in the same order of floating-point operations, of the
 :class:`windward.planning.backend.NumpyBackend` method of the same name (the numpy
-reference); ``tests/test_kernels.py`` checks them bit for bit. Randomness stays with the
+reference); ``tests/test_tree_kernels.py`` checks them bit for bit. Randomness stays with the
 caller: the kernels take the generator's draws as arrays. The array conventions are
 those of :mod:`windward.planning.kernels`.
 """
