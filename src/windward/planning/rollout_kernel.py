@@ -21,6 +21,7 @@ import math
 import numba
 import numpy as np
 from llvmlite import binding as llvm_binding
+from numba.core.compiler_lock import global_compiler_lock
 
 from windward.planning.detmath import atan2, sincos
 
@@ -154,14 +155,17 @@ def _step_impl(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
 # arithmetic lane by lane, fastmath off); both are reset to LLVM's defaults at once.
 _STEP_SIG = (numba.types.UniTuple(numba.float64, 9), *(numba.float64[::1],) * 4, numba.int64,
              *(numba.float64,) * 4)
-llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
-llvm_binding.set_option("", "-force-vector-width=8")
-try:
-    _step = numba.njit(numba.void(*_STEP_SIG), cache=True, fastmath=False, nogil=True,
-                       error_model="numpy")(_step_impl)
-finally:
-    llvm_binding.set_option("", "-vectorize-scev-check-threshold=16")
-    llvm_binding.set_option("", "-force-vector-width=0")
+# The options are process-wide: numba's compiler lock, held from set to reset, keeps
+# another thread (a threaded Dask worker) from compiling its own functions with them.
+with global_compiler_lock:
+    llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
+    llvm_binding.set_option("", "-force-vector-width=8")
+    try:
+        _step = numba.njit(numba.void(*_STEP_SIG), cache=True, fastmath=False, nogil=True,
+                           error_model="numpy")(_step_impl)
+    finally:
+        llvm_binding.set_option("", "-vectorize-scev-check-threshold=16")
+        llvm_binding.set_option("", "-force-vector-width=0")
 
 
 @_jit
@@ -190,9 +194,12 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rng, mean,
     end state (``saturated`` False).
 
     Returns states (S + 1, B, 6) and saturated (S, B); raises ValueError if a sample point
-    is not finite or off the belief grid.
+    is not finite or off the belief grid, or if there is no branch or the arrays disagree
+    on B (the loops read without bounds checks).
     """
     n = x0s.shape[0]
+    if n == 0 or n_steps.shape[0] != n or ref_start.shape[0] != n or ref_vel.shape[0] != n:
+        raise ValueError("rollout: x0s, ref_start, ref_vel and n_steps need the same B >= 1")
     perm, n_active = _draw_order(n_steps)
     s_max = n_active.shape[0]
     e_flat = rng.standard_normal(2 * n_active.sum()) if aware else np.zeros(2)
