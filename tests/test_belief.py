@@ -295,6 +295,10 @@ def test_cost_map_is_numpys_norm_bit_for_bit_and_follows_every_change_of_the_mea
     same()
     b.mean[1, 2] = [7.0, -24.0]
     assert same()[1, 2] == 25.0
+    b.mean[0, 1] = [np.nan, 1.0]  # a NaN (a diverged update) is kept, then replaced
+    assert np.isnan(same()[0, 1])
+    b.mean[0, 1] = [3.0, 4.0]
+    assert same()[0, 1] == 5.0
     b.mean = np.zeros_like(b.mean)
     assert not same().any()
     assert not b.copy().cost_map().any()

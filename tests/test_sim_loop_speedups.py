@@ -182,6 +182,11 @@ def test_plan_boxes_and_all_pairs_far_apart_equal_the_per_plan_numpy_code():
             assert_array_equal(far[a], _boxes_far_apart(boxes[a], boxes, sep), strict=True)
 
 
+def test_the_box_of_a_plan_without_predictions_is_an_error_not_garbage():
+    with pytest.raises(ValueError, match="no predicted positions"):
+        kernels.plan_box(np.empty((0, 6)), np.empty((1, 4)), 0)
+
+
 def _line_plan(a, b):
     """A LocalPlan flying straight from ``a`` to ``b`` (m) in 2 s (for a scripted planner)."""
     t = np.linspace(0.0, 2.0, 21)

@@ -488,13 +488,14 @@ class DisturbanceBelief:
 
         A new array per call (the caller may write into it). The magnitudes are kept with a
         copy of the mean they were computed from and recomputed only when the mean differs
-        from it (a mission asks once per vehicle whose goal changes at the same instant);
+        from it (a mission asks once per vehicle whose goal changes at the same instant; NaNs
+        compare equal, so a mean holding one is not recomputed at every call);
         ``sqrt(f_y * f_y + f_z * f_z)`` is ``np.linalg.norm(mean, axis=-1)`` bit for bit
         (its sum over an axis of two is that one addition), without its generic reduction.
         """
         m = self.mean
         cached = getattr(self, "_cost_cache", None)
-        if cached is None or not np.array_equal(cached[0], m):
+        if cached is None or not np.array_equal(cached[0], m, equal_nan=True):
             cached = self._cost_cache = (m.copy(), np.sqrt(m[..., 0] * m[..., 0]
                                                            + m[..., 1] * m[..., 1]))
         return cached[1].copy()

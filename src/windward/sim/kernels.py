@@ -242,7 +242,10 @@ def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
 @_jit
 def plan_box(pred_x, boxes, a):
     """``boxes[a]`` = (y_min, z_min, y_max, z_max) of the (M, 2+) predicted positions
-    ``pred_x`` (M >= 1), as numpy's ``min`` / ``max`` over them (a NaN gives NaN)."""
+    ``pred_x`` (M >= 1), as numpy's ``min`` / ``max`` over them (a NaN gives NaN); a plan
+    with no predicted rows raises ValueError (as numpy's reduction of an empty array)."""
+    if pred_x.shape[0] == 0:
+        raise ValueError("plan_box: the plan has no predicted positions")
     for c in range(2):
         lo = pred_x[0, c]
         hi = lo
