@@ -14,7 +14,8 @@ planners given the same closed loop and the same validity rules:
 * the state is (y, z, pitch, vy, vz, pitch rate, reference y, reference z, t); a control
   is a heading, flown as a straight reference at the nominal speed (CL-RRT's segments);
   the StatePropagator is windward's closed loop (RK4 at ``rollout_dt_s``, the gust drawn
-  from the belief at every step: :func:`windward.planning.kernels.rollout_branches`);
+  from the belief at every step: :func:`windward.planning.rollout_kernel.rollout_soa`, the
+  kernel CL-RRT's own rollouts run);
 * the StateValidityChecker is CL-RRT's floors: out of the inflated obstacles, pitch
   limit, clearance >= min(clearance_m, root clearance - eps), separation >= its floor
   from every other vehicle's predicted position at the same instant;
@@ -40,6 +41,7 @@ import numba
 import numpy as np
 
 from windward.planning import kernels
+from windward.planning.rollout_kernel import rollout_soa
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -228,9 +230,8 @@ def solve_ompl(problem: Problem, planner_name: str, seed: int, goal_radius: floa
         heading = control[0]
         vel = np.array([[v * math.cos(heading), v * math.sin(heading)]])
         ref0 = np.array([[start[6], start[7]]])
-        e = rng.standard_normal((n, 1, 2))
-        xs, _ = kernels.rollout_branches(params, x0, ref0, vel, np.array([n]), dt, blo, bhi, e,
-                                         mean, cov, origin, cell, True)
+        xs, _ = rollout_soa(params, x0, ref0, vel, np.array([n]), dt, blo, bhi, rng, mean, cov,
+                            origin, cell, True)
         counter["steps"] += n
         for i in range(6):
             result[i] = float(xs[n, 0, i])
