@@ -593,6 +593,18 @@ def test_draw_order_is_decreasing_steps_with_ties_by_index():
     np.testing.assert_array_equal(n_active, [(n_steps > k).sum() for k in range(8)])
 
 
+@pytest.mark.parametrize("low, high, size", [(1, 9, 200), (0, 3, 50), (0, 1, 7), (5, 6, 1),
+                                             (1, 2000, 40), (-3, 5, 30)])
+def test_compiled_draw_order_is_the_stable_argsort(low, high, size):
+    """The kernel's counting sort (and its mergesort fallback for negative or widely spread
+    counts) against numpy's stable argsort: ties, zeros, one branch."""
+    n_steps = np.random.default_rng(high).integers(low, high, size)
+    perm, n_active = planning_rollout._draw_order(n_steps)
+    want = np.argsort(-n_steps, kind="stable")
+    np.testing.assert_array_equal(perm, want)
+    np.testing.assert_array_equal(n_active, [(n_steps > k).sum() for k in range(n_steps.max())])
+
+
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_rollout_draws_one_pair_per_simulated_step_in_the_draw_order(backend):
     """The reference calls the sampler once per step with the running branches' points in

@@ -170,13 +170,40 @@ with global_compiler_lock:
 
 @_jit
 def _draw_order(n_steps):
-    """:func:`draw_order` compiled (numba's mergesort is stable, as numpy's)."""
-    perm = np.argsort(-n_steps, kind="mergesort")
-    s_max = n_steps[perm[0]]
-    n_active = np.zeros(s_max, dtype=np.int64)
-    for b in range(n_steps.shape[0]):
-        for k in range(n_steps[b]):
-            n_active[k] += 1
+    """:func:`draw_order` compiled: a counting sort by decreasing step count, stable (the
+    permutation of numpy's stable argsort, which is unique), and ``n_active`` as the
+    counts' suffix sums. Step counts below 0 or spread over more than 4 B + 64 values:
+    numba's mergesort (stable, as numpy's)."""
+    n = n_steps.shape[0]
+    s_min = n_steps[0]
+    s_max = n_steps[0]
+    for b in range(n):
+        s_min = min(s_min, n_steps[b])
+        s_max = max(s_max, n_steps[b])
+    if s_min < 0 or s_max > 4 * n + 64:
+        perm = np.argsort(-n_steps, kind="mergesort")
+        n_active = np.zeros(n_steps[perm[0]], dtype=np.int64)
+        for b in range(n):
+            for k in range(n_steps[b]):
+                n_active[k] += 1
+        return perm, n_active
+    # start[v]: the first place of the branches with v steps (larger counts first)
+    start = np.zeros(s_max + 2, dtype=np.int64)
+    for b in range(n):
+        start[n_steps[b]] += 1
+    n_active = np.empty(s_max, dtype=np.int64)
+    above = 0  # branches with more than v steps
+    for v in range(s_max, -1, -1):
+        c = start[v]
+        start[v] = above
+        above += c
+        if v > 0:
+            n_active[v - 1] = above
+    perm = np.empty(n, dtype=np.int64)
+    for b in range(n):
+        v = n_steps[b]
+        perm[start[v]] = b
+        start[v] += 1
     return perm, n_active
 
 
@@ -201,8 +228,8 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rng, mean,
     if n == 0 or n_steps.shape[0] != n or ref_start.shape[0] != n or ref_vel.shape[0] != n:
         raise ValueError("rollout: x0s, ref_start, ref_vel and n_steps need the same B >= 1")
     perm, n_active = _draw_order(n_steps)
-    s_max = n_active.shape[0]
     e_flat = rng.standard_normal(2 * n_active.sum()) if aware else np.zeros(2)
+    s_max = n_active.shape[0]
     states = np.empty((s_max + 1, n, 6))
     saturated = np.zeros((s_max, n), dtype=np.bool_)
     xs = np.empty(6 * n)
