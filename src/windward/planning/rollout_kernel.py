@@ -69,12 +69,14 @@ def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
 
 
 @_jit
-def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov):
+def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov, chol):
     """D of the first ``n_act`` branches (``dd[2 i + r]``): ``belief.sample`` at the
     clipped point of each with the normals ``e[e_off + i]`` (``kernels._belief_draw``'s
-    arithmetic). Returns the count of points not finite or off the grid (their D is made
-    at ``lo`` or at the grid's edge and must not be used). Not vectorised: LLVM cannot
-    bound the cells' addresses to check them against the stores."""
+    arithmetic). ``chol`` (ny nz, 3): the cells' Cholesky factors l11, l21, l22, computed
+    at a cell's first use in the call (l11 NaN until then; the same operations, so the
+    same bits, as at every draw). Returns the count of points not finite or off the grid
+    (their D is made at ``lo`` or at the grid's edge and must not be used). Not
+    vectorised: LLVM cannot bound the cells' addresses to check them against the stores."""
     n_bad = 0
     lo0, lo1, hi0, hi1, org0, org1 = lo[0], lo[1], hi[0], hi[1], org[0], org[1]
     ny1 = mean.shape[0] - 1
@@ -92,10 +94,17 @@ def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov):
         cj = max(cj, 0)
         e0 = e[2 * (e_off + i)]
         e1 = e[2 * (e_off + i) + 1]
-        l11 = math.sqrt(cov[ci, cj, 0, 0])
-        l21 = cov[ci, cj, 1, 0] / l11
-        v = cov[ci, cj, 1, 1] - l21 * l21
-        l22 = math.sqrt(0.0 if v < 0.0 else v)
+        cc = ci * (nz1 + 1) + cj
+        if chol[cc, 0] != chol[cc, 0]:  # first use (a NaN factor is made again: the same)
+            l11 = math.sqrt(cov[ci, cj, 0, 0])
+            l21 = cov[ci, cj, 1, 0] / l11
+            v = cov[ci, cj, 1, 1] - l21 * l21
+            chol[cc, 0] = l11
+            chol[cc, 1] = l21
+            chol[cc, 2] = math.sqrt(0.0 if v < 0.0 else v)
+        l11 = chol[cc, 0]
+        l21 = chol[cc, 1]
+        l22 = chol[cc, 2]
         dd[2 * i] = mean[ci, cj, 0] + (l11 * e0 + 0.0 * e1)
         dd[2 * i + 1] = mean[ci, cj, 1] + (l21 * e0 + l22 * e1)
     return n_bad
@@ -153,6 +162,10 @@ def _step_impl(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
 # is vectorised, and 8 lanes (AVX-512; two 4-lane halves on AVX2) run it ~1.5x faster
 # than the 4 LLVM picks. Neither changes a result (vectorised IEEE arithmetic is the scalar
 # arithmetic lane by lane, fastmath off); both are reset to LLVM's defaults at once.
+# The step's vector width: a tail of r >= 3 branches past the last whole vector runs as one
+# more vector (a vector costs ~2.3 scalar iterations); its lanes past n_act compute states
+# that are not used (each lane's arithmetic is its own: the used lanes' bits are the same)
+_LANES = 8
 _STEP_SIG = (numba.types.UniTuple(numba.float64, 9), *(numba.float64[::1],) * 4, numba.int64,
              *(numba.float64,) * 4)
 # The options are process-wide: numba's compiler lock, held from set to reset, keeps
@@ -232,10 +245,12 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rng, mean,
     s_max = n_active.shape[0]
     states = np.empty((s_max + 1, n, 6))
     saturated = np.zeros((s_max, n), dtype=np.bool_)
-    xs = np.empty(6 * n)
-    nxt = np.empty(7 * n)
-    ref = np.empty(5 * n)
-    dd = np.zeros(2 * n)
+    # _LANES - 1 lanes past the B for the step's last vector (zeros: finite states)
+    xs = np.zeros(6 * (n + _LANES - 1))
+    nxt = np.empty(7 * (n + _LANES - 1))
+    ref = np.zeros(5 * (n + _LANES - 1))
+    dd = np.zeros(2 * (n + _LANES - 1))
+    chol = np.full((mean.shape[0] * mean.shape[1] if aware else 1, 3), np.nan)
     pr = (params[0], params[1], params[2], params[3], params[4], params[5], params[6],
           params[7], params[8])
     for i in range(n):
@@ -252,10 +267,12 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rng, mean,
     e_off = 0
     for k in range(s_max):
         m = n_active[k]
-        if aware and _draws(xs, dd, e_flat, e_off, m, lo, hi, origin, cell_size, mean, cov) > 0:
+        if aware and _draws(xs, dd, e_flat, e_off, m, lo, hi, origin, cell_size, mean, cov,
+                            chol) > 0:
             raise ValueError("rollout: a sample point is not finite or off the belief grid")
-        _step(pr, xs, nxt, ref, dd, m, (2 * k) * hdt, (2 * k + 1) * hdt, (2 * k + 2) * hdt,
-              dt)
+        r = m % _LANES
+        _step(pr, xs, nxt, ref, dd, m + (_LANES - r if r >= 3 else 0), (2 * k) * hdt,
+              (2 * k + 1) * hdt, (2 * k + 2) * hdt, dt)
         e_off += m
         for i in range(m):
             b = perm[i]
