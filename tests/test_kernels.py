@@ -636,6 +636,28 @@ def test_rollout_draws_one_pair_per_simulated_step_in_the_draw_order(backend):
                                                      *np.reshape(grid.extent, (2, 2)).T))
 
 
+@pytest.mark.parametrize("n", [1, 3, 7, 8, 11, 13, 21])
+def test_compiled_rollout_branches_are_independent_lanes(n):
+    """Each branch of a compiled rollout (no disturbance) has the very bits of its rollout
+    alone: the step's 8-lane vectors, their padding lanes past the running branches and
+    the scalar tail compute each lane by itself (all tails 0-7 are met as branches end)."""
+    rng = np.random.default_rng(n)
+    x0 = _random_states(rng, n)
+    steps = rng.permutation(np.arange(1, n + 1)) + 2
+    start, vel = x0[:, :2], rng.normal(0, 1.0, (n, 2))
+    prop = ClosedLoopPropagator(PARAMS, zero_disturbance, 0.05, (0.0, 20.0, 0.0, 10.0),
+                                "numba")
+    xs, sat = prop.rollout(x0, start, vel, steps, rng)
+    for b in range(n):
+        one, one_sat = prop.rollout(x0[b:b + 1], start[b:b + 1], vel[b:b + 1], steps[b:b + 1],
+                                    rng)
+        np.testing.assert_array_equal(xs[: steps[b] + 1, b], one[:, 0])
+        np.testing.assert_array_equal(xs[steps[b]:, b], np.broadcast_to(one[-1, 0],
+                                                                        xs[steps[b]:, b].shape))
+        np.testing.assert_array_equal(sat[: steps[b], b], one_sat[:, 0])
+        assert not sat[steps[b]:, b].any()
+
+
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 @pytest.mark.parametrize("n_x, n_s", [(0, 0), (3, 2)])
 def test_rollout_of_no_branches_or_mismatched_ones_raises(backend, n_x, n_s):
