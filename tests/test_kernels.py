@@ -593,6 +593,18 @@ def test_draw_order_is_decreasing_steps_with_ties_by_index():
     np.testing.assert_array_equal(n_active, [(n_steps > k).sum() for k in range(8)])
 
 
+@pytest.mark.parametrize("low, high, size", [(1, 9, 200), (0, 3, 50), (0, 1, 7), (5, 6, 1),
+                                             (1, 2000, 40), (-3, 5, 30)])
+def test_compiled_draw_order_is_the_stable_argsort(low, high, size):
+    """The kernel's counting sort (and its mergesort fallback for negative or widely spread
+    counts) against numpy's stable argsort: ties, zeros, one branch."""
+    n_steps = np.random.default_rng(high).integers(low, high, size)
+    perm, n_active = planning_rollout._draw_order(n_steps)
+    want = np.argsort(-n_steps, kind="stable")
+    np.testing.assert_array_equal(perm, want)
+    np.testing.assert_array_equal(n_active, [(n_steps > k).sum() for k in range(n_steps.max())])
+
+
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_rollout_draws_one_pair_per_simulated_step_in_the_draw_order(backend):
     """The reference calls the sampler once per step with the running branches' points in
@@ -622,6 +634,28 @@ def test_rollout_draws_one_pair_per_simulated_step_in_the_draw_order(backend):
         for k, p in enumerate(seen):
             np.testing.assert_array_equal(p, np.clip(xs[k, perm[: n_active[k]], :2],
                                                      *np.reshape(grid.extent, (2, 2)).T))
+
+
+@pytest.mark.parametrize("n", [1, 3, 7, 8, 11, 13, 21])
+def test_compiled_rollout_branches_are_independent_lanes(n):
+    """Each branch of a compiled rollout (no disturbance) has the very bits of its rollout
+    alone: the step's 8-lane vectors, their padding lanes past the running branches and
+    the scalar tail compute each lane by itself (all tails 0-7 are met as branches end)."""
+    rng = np.random.default_rng(n)
+    x0 = _random_states(rng, n)
+    steps = rng.permutation(np.arange(1, n + 1)) + 2
+    start, vel = x0[:, :2], rng.normal(0, 1.0, (n, 2))
+    prop = ClosedLoopPropagator(PARAMS, zero_disturbance, 0.05, (0.0, 20.0, 0.0, 10.0),
+                                "numba")
+    xs, sat = prop.rollout(x0, start, vel, steps, rng)
+    for b in range(n):
+        one, one_sat = prop.rollout(x0[b:b + 1], start[b:b + 1], vel[b:b + 1], steps[b:b + 1],
+                                    rng)
+        np.testing.assert_array_equal(xs[: steps[b] + 1, b], one[:, 0])
+        np.testing.assert_array_equal(xs[steps[b]:, b], np.broadcast_to(one[-1, 0],
+                                                                        xs[steps[b]:, b].shape))
+        np.testing.assert_array_equal(sat[: steps[b], b], one_sat[:, 0])
+        assert not sat[steps[b]:, b].any()
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
