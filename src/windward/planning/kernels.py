@@ -6,10 +6,10 @@ the methods of :class:`windward.planning.backend.NumpyBackend` and of
 :class:`windward.planning.validity.ValidityChecker`); ``tests/test_kernels.py`` checks
 every one against its reference to ~1e-12 on random batches. :func:`rk4_inplace` and
 :func:`collides_point` are the one-state forms the simulator's flying kernel
-(:mod:`windward.sim.kernels`) reuses. Randomness stays with the caller's
-``numpy.random.Generator``: kernels take the standard normals ``e`` as an array and apply
-``mean + chol(cov) e`` themselves, so the draws are the very numbers the reference draws.
-The array conventions shared by all kernels are stated beside ``_jit`` below.
+(:mod:`windward.sim.kernels`) reuses. The rollout of CL-RRT's branches is
+:mod:`windward.planning.rollout_kernel` (vectorised, drawing its normals from the caller's
+``numpy.random.Generator``); the kernels here draw nothing. The array conventions
+shared by all kernels are stated beside ``_jit`` below.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ import numpy as np
 __all__ = [
     "rk4_batch",
     "rk4_inplace",
-    "rollout_branches",
     "nearest_nodes",
     "steer_branches",
     "append_branches",
@@ -149,99 +148,7 @@ def rk4_batch(params, x, ref_t0, ref_mid, ref_t1, disturbance, dt):
     return out, sat
 
 
-# --------------------------------------------------------------------------- CL-RRT rollouts
-
-
-@_jit
-def _belief_draw(p0, p1, lo, hi, origin, cell_size, mean, cov, e0, e1):
-    """belief.sample at np.clip(p, lo, hi): mean + chol(cov) e of the point's cell."""
-    if not (math.isfinite(p0) and math.isfinite(p1)):
-        raise ValueError("rollout: a sample point is not finite (the state diverged)")
-    q0 = min(max(p0, lo[0]), hi[0])
-    q1 = min(max(p1, lo[1]), hi[1])
-    f0 = math.floor((q0 - origin[0]) / cell_size)
-    f1 = math.floor((q1 - origin[1]) / cell_size)
-    ny = mean.shape[0]
-    nz = mean.shape[1]
-    i = min(int(f0), ny - 1)
-    j = min(int(f1), nz - 1)
-    if i < 0 or j < 0:
-        raise ValueError("rollout: a sample point lies outside the belief grid")
-    # belief._chol2, closed form
-    l11 = math.sqrt(cov[i, j, 0, 0])
-    l21 = cov[i, j, 1, 0] / l11
-    v = cov[i, j, 1, 1] - l21 * l21
-    if v < 0.0:
-        v = 0.0
-    l22 = math.sqrt(v)
-    return mean[i, j, 0] + (l11 * e0 + 0.0 * e1), mean[i, j, 1] + (l21 * e0 + l22 * e1)
-
-
-@_jit
-def rollout_branches(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, e, mean, cov, origin,
-                     cell_size, aware):
-    """Roll out B branches along straight references (``NumpyBackend.rollout``).
-
-    Branch b follows ``p_d = ref_start[b] + ref_vel[b] tau`` for ``n_steps[b]`` steps; at
-    each step D is drawn from the belief cell (``mean`` (ny, nz, 2), ``cov`` (ny, nz, 2, 2))
-    holding the state's position clipped to [lo, hi], with the standard normals
-    ``e[k, b]`` (S, B, 2); ``aware`` False means D = 0. Steps after ``n_steps[b]`` repeat
-    the end state (``saturated`` False).
-
-    Returns states (S + 1, B, 6) and saturated (S, B).
-    """
-    n = x0s.shape[0]
-    s_max = 0
-    for b in range(n):
-        s_max = max(s_max, n_steps[b])
-    states = np.empty((s_max + 1, n, 6))
-    saturated = np.zeros((s_max, n), dtype=np.bool_)
-    hdt = 0.5 * dt
-    for b in range(n):
-        x0, x1, x2, x3, x4, x5 = x0s[b, 0], x0s[b, 1], x0s[b, 2], x0s[b, 3], x0s[b, 4], x0s[b, 5]
-        for c in range(6):
-            states[0, b, c] = x0s[b, c]
-        k_end = n_steps[b]
-        seg_t = k_end * dt
-        sy = ref_start[b, 0]
-        sz = ref_start[b, 1]
-        vy = ref_vel[b, 0]
-        vz = ref_vel[b, 1]
-        for k in range(k_end):
-            # reference at tau = (2k + r) dt / 2, r = 0, 1, 2: p_d = start + vel min(tau, T)
-            t0 = (2 * k) * hdt
-            tm = (2 * k + 1) * hdt
-            t1 = (2 * k + 2) * hdt
-            u0 = min(t0, seg_t)
-            um = min(tm, seg_t)
-            u1 = min(t1, seg_t)
-            # v_d = vel while tau <= T (+1e-12), else 0
-            v0y, v0z = (vy, vz) if t0 <= seg_t + 1e-12 else (0.0, 0.0)
-            vmy, vmz = (vy, vz) if tm <= seg_t + 1e-12 else (0.0, 0.0)
-            v1y, v1z = (vy, vz) if t1 <= seg_t + 1e-12 else (0.0, 0.0)
-            dy = 0.0
-            dz = 0.0
-            if aware:
-                dy, dz = _belief_draw(x0, x1, lo, hi, origin, cell_size, mean, cov,
-                                      e[k, b, 0], e[k, b, 1])
-            x0, x1, x2, x3, x4, x5, sat = _rk4_scalar(
-                params, x0, x1, x2, x3, x4, x5,
-                sy + vy * u0, sz + vz * u0, v0y, v0z, 0.0, 0.0,
-                sy + vy * um, sz + vz * um, vmy, vmz, 0.0, 0.0,
-                sy + vy * u1, sz + vz * u1, v1y, v1z, 0.0, 0.0,
-                dy, dz, dt,
-            )
-            saturated[k, b] = sat
-            states[k + 1, b, 0] = x0
-            states[k + 1, b, 1] = x1
-            states[k + 1, b, 2] = x2
-            states[k + 1, b, 3] = x3
-            states[k + 1, b, 4] = x4
-            states[k + 1, b, 5] = x5
-        for k in range(k_end, s_max):
-            for c in range(6):
-                states[k + 1, b, c] = states[k_end, b, c]
-    return states, saturated
+# --------------------------------------------------------------------------- CL-RRT tree steps
 
 
 @_jit

@@ -71,9 +71,9 @@ def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
 @_jit
 def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov, chol):
     """D of the first ``n_act`` branches (``dd[2 i + r]``): ``belief.sample`` at the
-    clipped point of each with the normals ``e[e_off + i]`` (``kernels._belief_draw``'s
-    arithmetic). ``chol`` (ny nz, 3): the cells' Cholesky factors l11, l21, l22, computed
-    at a cell's first use in the call (l11 NaN until then; the same operations, so the
+    clipped point of each with the normals ``e[e_off + i]`` (``DisturbanceBelief.sample``'s
+    arithmetic, the closed-form 2x2 Cholesky factor). ``chol`` (ny nz, 3): the cells'
+    Cholesky factors l11, l21, l22, computed at a cell's first use in the call (l11 NaN until then; the same operations, so the
     same bits, as at every draw). Returns the count of points not finite or off the grid
     (their D is made at ``lo`` or at the grid's edge and must not be used). Not
     vectorised: LLVM cannot bound the cells' addresses to check them against the stores."""
