@@ -256,3 +256,60 @@ def test_others_boxes_windows_hold_every_step_of_the_branch_and_of_the_tail():
                      for b in _boxes_and_plane(others, n_others))
         _assert_same([got], [want])
         np.testing.assert_array_equal(got > 0, j_star >= np.minimum(t0, t_len - 1))
+
+
+@pytest.mark.parametrize("n_guides", [1, 3, 300])
+def test_draw_samples_draws_the_numpy_numbers_from_the_generator(n_guides):
+    """The kernel's integers / standard_normal / random from the generator itself equal the
+    numpy calls bit for bit (picks in [0, G)), and leave the generator in the same state."""
+    rng = np.random.default_rng(8)
+    guides = rng.normal(0, 5, (4, n_guides, 2))
+    goals = rng.normal(0, 5, (4, 2))
+    r_ref, r_fast = np.random.default_rng(21), np.random.default_rng(21)
+    for n_b in (1, 8, 33):
+        want = REF.draw_samples(guides, r_ref, n_b, 0.7, 0.2, goals)
+        got = FAST.draw_samples(guides, r_fast, n_b, 0.7, 0.2, goals)
+        _assert_same([got], [want])
+    assert r_fast.random() == r_ref.random()  # same state after
+    assert r_fast.integers(0, 2**40) == r_ref.integers(0, 2**40)
+
+
+def _settle_props(bounds):
+    from windward.belief import DisturbanceBelief
+    from windward.geometry import Grid
+    from windward.planning.propagator import ClosedLoopPropagator
+    from windward.quadrotor import QuadrotorParams
+
+    rng = np.random.default_rng(5)
+    grid = Grid((0.0, 0.0), (40, 20), 0.5)
+    belief = DisturbanceBelief(grid, rng.normal(0, 3.0, (*grid.shape, 2)),
+                               np.tile(0.1 * np.eye(2), (*grid.shape, 1, 1)), 0.01, 0.09)
+    params = QuadrotorParams(0.5, 0.0025, 3.7, 3.0, 0.5, 0.06, 9.0, 0.5)  # 1 / kp inexact
+    return [ClosedLoopPropagator(params, belief.sample, 0.05, bounds, b)
+            for b in ("numpy", "numba")]
+
+
+@pytest.mark.parametrize("bounds", [(0.0, 20.0, 0.0, 10.0), (2.3, 17.1, 1.6, 8.2)])
+def test_settled_and_steady_reference_kernels_equal_the_numpy_fixed_point(bounds):
+    """tree_kernels.settle / steady (the numba propagator) against the numpy iteration of
+    mean_force, bit for bit, for points inside, on the edge of and beyond the bounds."""
+    ref, fast = _settle_props(bounds)
+    assert ref._compiled_mean is None and fast._compiled_mean is not None
+    rng = np.random.default_rng(6)
+    pts = rng.uniform(-2.0, 22.0, (300, 2))
+    pts[:10] = [[bounds[0], bounds[2]], [bounds[1], bounds[3]], [0.5, 0.5], [19.5, 9.5],
+                [10.0, 5.0], [bounds[1], 0.0], [-0.0, 3.0], [7.25, 4.75], [0.0, 0.0],
+                [20.0, 10.0]]
+    for shape in [(300, 2), (3, 100, 2), (0, 2)]:
+        p = pts[: int(np.prod(shape[:-1]))].reshape(shape)
+        for it in (1, 2, 3):
+            np.testing.assert_array_equal(fast.settled(p, it), ref.settled(p, it))
+            np.testing.assert_array_equal(fast.steady_reference(p, it),
+                                          ref.steady_reference(p, it))
+    np.testing.assert_array_equal(fast.settled(pts[3]), ref.settled(pts[3]))  # one point
+    moved = fast.settled(pts) - pts
+    assert (np.abs(moved) > 0.5).any()  # the offsets cross cells: the iteration matters
+    # the belief's mean is read at every call (it changes as the belief learns)
+    fast.disturbance.__self__.mean[...] *= -1.0
+    np.testing.assert_array_equal(fast.settled(pts), ref.settled(pts))
+    np.testing.assert_array_equal(fast.steady_reference(pts), ref.steady_reference(pts))

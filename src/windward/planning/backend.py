@@ -13,7 +13,7 @@ same object, so the switch is made in one place. Both meet one small interface:
 * ``feasible(...)`` and ``tail_shortfall(...)``: the safety tests of a branch (with
   ``others_index``, what they precompute once per replan from the others' plans, and
   ``clearance``, the roots' clearance);
-* ``place_samples``, ``branch_roots``, ``stop_candidates``, ``plan_chains``: the glue of
+* ``place_samples`` (and ``draw_samples``, its draws from the generator), ``branch_roots``, ``stop_candidates``, ``plan_chains``: the glue of
   the tree steps around them (samples, the parents' states, node scores and the best
   nodes to try a safe stop from, the chosen chains).
 
@@ -184,6 +184,15 @@ class NumpyBackend:
         out = guides[np.arange(len(pick))[:, None], pick] + std * noise
         return np.where((u < goal_bias)[..., None], goals[:, None, :], out)
 
+    def draw_samples(self, guides, rng, n_b, std, goal_bias, goals):
+        """:meth:`place_samples` of ``n_b`` samples per request drawn from ``rng``: the picks
+        ``rng.integers(0, G, (P, n_b))``, then the normals, then the uniforms ``u``."""
+        n_req = len(guides)
+        pick = rng.integers(0, guides.shape[1], (n_req, n_b))
+        noise = rng.standard_normal((n_req, n_b, 2))
+        u = rng.random((n_req, n_b))
+        return self.place_samples(guides, pick, noise, std, u, goal_bias, goals)
+
     def branch_roots(self, state, node_t, sat_run, par, dt):
         """Start state (P B, 6), step ``rint(node_t / dt)`` (P B,) and saturation run (P B,)
         of the branches from the nodes ``par`` (P, B) of the padded trees."""
@@ -323,6 +332,10 @@ class NumbaBackend(NumpyBackend):
     def place_samples(self, guides, pick, noise, std, u, goal_bias, goals):
         return tree_kernels.place_samples(guides, pick, noise, float(std), u, float(goal_bias),
                                           goals)
+
+    def draw_samples(self, guides, rng, n_b, std, goal_bias, goals):
+        return tree_kernels.draw_samples(guides, rng, int(n_b), float(std), float(goal_bias),
+                                         goals)
 
     def branch_roots(self, state, node_t, sat_run, par, dt):
         return tree_kernels.branch_roots(state, node_t, sat_run, par, float(dt))

@@ -696,11 +696,8 @@ class CLRRT:
         list of (G_p, 2) arrays; ``goals`` (P, 2) the goal references."""
         n_req = len(guides)
         if isinstance(guides, np.ndarray):  # the usual case: all at once
-            pick = rng.integers(0, guides.shape[1], (n_req, b))
-            noise = rng.standard_normal((n_req, b, 2))
-            u = rng.random((n_req, b))
-            return self.ops.place_samples(guides, pick, noise, self.sample_std_m, u,
-                                          self.goal_bias, goals)
+            return self.ops.draw_samples(guides, rng, b, self.sample_std_m, self.goal_bias,
+                                         goals)
         out = np.empty((n_req, b, 2))
         for i, g in enumerate(guides):
             pick = rng.integers(0, len(g), b)

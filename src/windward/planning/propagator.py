@@ -21,6 +21,7 @@ from functools import cached_property
 import numpy as np
 
 from windward.belief import DisturbanceBelief
+from windward.planning import tree_kernels
 from windward.planning.backend import NumpyBackend, make_backend
 from windward.quadrotor import QuadrotorParams
 
@@ -132,6 +133,22 @@ class ClosedLoopPropagator:
         return (np.array([y0, z0]), np.array([y1, z1]), np.asarray(g.origin, dtype=float),
                 float(g.cell_size), np.array(g.shape, dtype=np.intp) - 1, on_grid)
 
+    @cached_property
+    def _compiled_mean(self):
+        """(belief, lo, hi, origin, cell, last) for the compiled :meth:`settled` and
+        :meth:`steady_reference` (:func:`windward.planning.tree_kernels.settle`, ``steady``),
+        or None: the numpy backend, a sampler whose mean is not the belief's, bounds off the
+        belief's grid, or a mean that is not a C-contiguous float (ny, nz, 2) array."""
+        if self.backend != "numba" or not self.aware:
+            return None
+        lo, hi, origin, cell, last, on_grid = self._mean_lookup
+        belief = self.disturbance.__self__
+        m = belief.mean
+        if not (on_grid and isinstance(m, np.ndarray) and m.dtype == np.float64
+                and m.ndim == 3 and m.shape[2] == 2 and m.flags.c_contiguous):
+            return None
+        return belief, lo, hi, origin, cell, last
+
     def settled(self, ref_points, iterations: int = 2) -> np.ndarray:
         """Where the closed loop comes to rest holding the reference points (..., 2), m.
 
@@ -154,6 +171,11 @@ class ClosedLoopPropagator:
         [10.5, 5.0]
         """
         p_d = np.asarray(ref_points, dtype=float)
+        fast = self._compiled_mean
+        if fast is not None and p_d.shape[-1:] == (2,) and np.isfinite(p_d).all():
+            belief, lo, hi, origin, cell, last = fast
+            return tree_kernels.settle(belief.mean, p_d.reshape(-1, 2), lo, hi, origin, cell,
+                                       last, self.params.kp, iterations).reshape(p_d.shape)
         p = p_d
         for _ in range(iterations):
             p = p_d + self.mean_force(p) / self.params.kp
@@ -167,6 +189,11 @@ class ClosedLoopPropagator:
         With the zero sampler it is the goal itself.
         """
         goal = np.asarray(goals, dtype=float)
+        fast = self._compiled_mean
+        if fast is not None and goal.shape[-1:] == (2,) and np.isfinite(goal).all():
+            belief, lo, hi, origin, cell, last = fast
+            return tree_kernels.steady(belief.mean, goal.reshape(-1, 2), lo, hi, origin, cell,
+                                       last, self.params.kp, iterations).reshape(goal.shape)
         p_d = goal - self.mean_force(goal) / self.params.kp
         for _ in range(iterations):
             p_d = p_d - (self.settled(p_d) - goal)

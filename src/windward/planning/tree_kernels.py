@@ -8,9 +8,11 @@ from (:func:`stop_candidates`), and laying out the chosen chains' references and
 predictions (:func:`plan_chains`). Each kernel here does one of them in one call and is
 an exact transcription, in the same order of floating-point operations, of the
 :class:`windward.planning.backend.NumpyBackend` method of the same name (the numpy
-reference); ``tests/test_tree_kernels.py`` checks them bit for bit. Randomness stays with the
-caller: the kernels take the generator's draws as arrays. The array conventions are
-those of :mod:`windward.planning.kernels`.
+reference); ``tests/test_tree_kernels.py`` checks them bit for bit. :func:`draw_samples`
+draws from the caller's generator itself (numpy's very numbers, in the reference's order).
+:func:`settle` and :func:`steady` are ``ClosedLoopPropagator.settled`` and
+``steady_reference`` on the belief's grid. The array conventions are those of
+:mod:`windward.planning.kernels`.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ import numpy as np
 
 from windward.planning.kernels import held_shortfall
 
-__all__ = ["place_samples", "branch_roots", "stop_candidates", "plan_chains"]
+__all__ = ["place_samples", "draw_samples", "branch_roots", "stop_candidates", "plan_chains",
+           "settle", "steady"]
 
 # as in windward.planning.kernels: one signature, cached, fastmath off
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -43,6 +46,80 @@ def place_samples(guides, pick, noise, std, u, goal_bias, goals):
                 g = pick[p, b]
                 out[p, b, 0] = guides[p, g, 0] + std * noise[p, b, 0]
                 out[p, b, 1] = guides[p, g, 1] + std * noise[p, b, 1]
+    return out
+
+
+@_jit
+def draw_samples(guides, rng, n_b, std, goal_bias, goals):
+    """:func:`place_samples` with its draws taken from the generator ``rng`` itself, in
+    ``CLRRT._samples``' order: ``rng.integers(0, G, (P, B))``, then
+    ``rng.standard_normal((P, B, 2))``, then ``rng.random((P, B))`` (numba's Generator
+    methods draw numpy's very numbers and advance the same state)."""
+    n_req = guides.shape[0]
+    pick = rng.integers(0, guides.shape[1], (n_req, n_b))
+    noise = rng.standard_normal((n_req, n_b, 2))
+    u = rng.random((n_req, n_b))
+    return place_samples(guides, pick, noise, std, u, goal_bias, goals)
+
+
+@_jit
+def _cell(q, lo, hi, origin, cell, last):
+    """Cell index along one axis of the coordinate q (m) clipped into [lo, hi]
+    (``ClosedLoopPropagator.mean_force`` on the grid: np.minimum(np.maximum(.)) for finite
+    q, the truncating index, at most ``last``)."""
+    q = q if q > lo else lo
+    q = q if q < hi else hi
+    return min(np.intp((q - origin) / cell), last)
+
+
+@_jit
+def settle(mean, points, lo, hi, origin, cell, last, kp, iterations):
+    """``ClosedLoopPropagator.settled`` of the (N, 2) finite ``points`` (m) on a belief
+    whose grid holds the bounds [lo, hi]: ``p = p_d + D(p) / kp``, ``iterations`` times
+    from ``p = p_d``, D the belief ``mean`` (ny, nz, 2) N of the cell (``origin`` (2,) m,
+    ``cell`` m, ``last`` (2,) the last cell index), ``kp`` N/m. Same operations, same order."""
+    out = np.empty((points.shape[0], 2))
+    for i in range(points.shape[0]):
+        py = points[i, 0]
+        pz = points[i, 1]
+        y = py
+        z = pz
+        for _ in range(iterations):
+            iy = _cell(y, lo[0], hi[0], origin[0], cell, last[0])
+            iz = _cell(z, lo[1], hi[1], origin[1], cell, last[1])
+            y = py + mean[iy, iz, 0] / kp
+            z = pz + mean[iy, iz, 1] / kp
+        out[i, 0] = y
+        out[i, 1] = z
+    return out
+
+
+@_jit
+def steady(mean, goals, lo, hi, origin, cell, last, kp, iterations):
+    """``ClosedLoopPropagator.steady_reference`` of the (N, 2) finite ``goals`` (m):
+    ``p_d = goal - D(goal) / kp``, then ``iterations`` corrections
+    ``p_d - (settled(p_d) - goal)`` (``settled`` of two iterations); arguments as
+    :func:`settle`."""
+    out = np.empty((goals.shape[0], 2))
+    for i in range(goals.shape[0]):
+        gy = goals[i, 0]
+        gz = goals[i, 1]
+        iy = _cell(gy, lo[0], hi[0], origin[0], cell, last[0])
+        iz = _cell(gz, lo[1], hi[1], origin[1], cell, last[1])
+        y = gy - mean[iy, iz, 0] / kp
+        z = gz - mean[iy, iz, 1] / kp
+        for _ in range(iterations):
+            sy = y
+            sz = z
+            for _ in range(2):  # settled(p_d)
+                iy = _cell(sy, lo[0], hi[0], origin[0], cell, last[0])
+                iz = _cell(sz, lo[1], hi[1], origin[1], cell, last[1])
+                sy = y + mean[iy, iz, 0] / kp
+                sz = z + mean[iy, iz, 1] / kp
+            y = y - (sy - gy)
+            z = z - (sz - gz)
+        out[i, 0] = y
+        out[i, 1] = z
     return out
 
 
