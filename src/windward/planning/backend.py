@@ -13,9 +13,10 @@ same object, so the switch is made in one place. Both meet one small interface:
 * ``feasible(...)`` and ``tail_shortfall(...)``: the safety tests of a branch (with
   ``others_index``, what they precompute once per replan from the others' plans, and
   ``clearance``, the roots' clearance);
-* ``place_samples`` (and ``draw_samples``, its draws from the generator), ``branch_roots``, ``stop_candidates``, ``plan_chains``: the glue of
-  the tree steps around them (samples, the parents' states, node scores and the best
-  nodes to try a safe stop from, the chosen chains).
+* ``place_samples`` (and ``draw_samples``, with its draws from the generator),
+  ``branch_roots``, ``stop_candidates``, ``plan_chains``: the glue of the tree steps
+  around them (samples, the parents' states, node scores and the best nodes to try a safe
+  stop from, the chosen chains).
 
 :class:`NumpyBackend` is the vectorized reference; :class:`NumbaBackend` runs the kernels
 of :mod:`windward.planning.kernels` and :mod:`windward.planning.tree_kernels`, each an
