@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from windward.planning import kernels
+from windward.planning import kernels, tree_kernels
 from windward.planning.backend import BACKENDS, MAX_CELLS, obstacle_index
 from windward.planning.clrrt import PiecewiseLinearReference
 from windward.planning.validity import ValidityChecker
@@ -270,7 +270,8 @@ def test_draw_samples_draws_the_numpy_numbers_from_the_generator(n_guides):
         want = REF.draw_samples(guides, r_ref, n_b, 0.7, 0.2, goals)
         got = FAST.draw_samples(guides, r_fast, n_b, 0.7, 0.2, goals)
         _assert_same([got], [want])
-    assert r_fast.random() == r_ref.random()  # same state after
+        assert r_fast.random() == r_ref.random()  # the handle shares the generator's state
+    assert tree_kernels.rng_handle(r_fast) is tree_kernels.rng_handle(r_fast)  # built once
     assert r_fast.integers(0, 2**40) == r_ref.integers(0, 2**40)
 
 

@@ -335,8 +335,8 @@ class NumbaBackend(NumpyBackend):
                                           goals)
 
     def draw_samples(self, guides, rng, n_b, std, goal_bias, goals):
-        return tree_kernels.draw_samples(guides, rng, int(n_b), float(std), float(goal_bias),
-                                         goals)
+        return tree_kernels.draw_samples(guides, tree_kernels.rng_handle(rng), int(n_b),
+                                         float(std), float(goal_bias), goals)
 
     def branch_roots(self, state, node_t, sat_run, par, dt):
         return tree_kernels.branch_roots(state, node_t, sat_run, par, float(dt))

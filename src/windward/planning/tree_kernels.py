@@ -24,8 +24,8 @@ import numpy as np
 
 from windward.planning.kernels import held_shortfall
 
-__all__ = ["place_samples", "draw_samples", "branch_roots", "stop_candidates", "plan_chains",
-           "settle", "steady"]
+__all__ = ["place_samples", "draw_samples", "rng_handle", "branch_roots", "stop_candidates",
+           "plan_chains", "settle", "steady"]
 
 # as in windward.planning.kernels: one signature, cached, fastmath off
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -50,16 +50,36 @@ def place_samples(guides, pick, noise, std, u, goal_bias, goals):
 
 
 @_jit
-def draw_samples(guides, rng, n_b, std, goal_bias, goals):
-    """:func:`place_samples` with its draws taken from the generator ``rng`` itself, in
+def draw_samples(guides, rngs, n_b, std, goal_bias, goals):
+    """:func:`place_samples` with its draws taken from the generator ``rngs[0]`` itself, in
     ``CLRRT._samples``' order: ``rng.integers(0, G, (P, B))``, then
     ``rng.standard_normal((P, B, 2))``, then ``rng.random((P, B))`` (numba's Generator
-    methods draw numpy's very numbers and advance the same state)."""
+    methods draw numpy's very numbers and advance the same state). ``rngs`` is a
+    ``numba.typed.List`` holding the generator (:func:`rng_handle`): a typed list passes
+    into a kernel in ~1 us, a Generator itself in ~10 us (numba rebuilds its ctypes
+    interface at every call)."""
+    rng = rngs[0]
     n_req = guides.shape[0]
     pick = rng.integers(0, guides.shape[1], (n_req, n_b))
     noise = rng.standard_normal((n_req, n_b, 2))
     u = rng.random((n_req, n_b))
     return place_samples(guides, pick, noise, std, u, goal_bias, goals)
+
+
+def rng_handle(rng: np.random.Generator):
+    """A ``numba.typed.List`` holding ``rng`` (the very generator: draws through it advance
+    ``rng``'s state), built once per generator (it costs ~20 us) and kept with a reference
+    to ``rng`` while in the small cache."""
+    hit = _HANDLES.get(id(rng))
+    if hit is None or hit[0] is not rng:
+        if len(_HANDLES) > 16:
+            _HANDLES.clear()
+        hit = _HANDLES[id(rng)] = (rng, numba.typed.List([rng]))
+    return hit[1]
+
+
+#: The typed-list handles of :func:`rng_handle` (id -> (generator, handle)).
+_HANDLES: dict = {}
 
 
 @_jit
