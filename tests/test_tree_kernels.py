@@ -314,3 +314,22 @@ def test_settled_and_steady_reference_kernels_equal_the_numpy_fixed_point(bounds
     fast.disturbance.__self__.mean[...] *= -1.0
     np.testing.assert_array_equal(fast.settled(pts), ref.settled(pts))
     np.testing.assert_array_equal(fast.steady_reference(pts), ref.steady_reference(pts))
+
+
+def test_first_stops_keep_the_first_safe_candidate_of_each_request():
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        n_req, k = 5, 4
+        req = np.sort(rng.integers(0, n_req, 17)).astype(np.int64)
+        node = rng.integers(1, 40, 17).astype(np.int64)
+        ok = rng.random(17) < 0.4
+        xs = rng.normal(0, 1, (k + 1, 17, 6))
+        out = []
+        for backend in (REF, FAST):
+            best = np.full(n_req, -1, dtype=np.int64)
+            best[4] = 7  # already chosen: kept
+            stops = np.zeros((n_req, k, 6))
+            backend.first_stops(req, node, ok, xs, best, stops)
+            out.append((best, stops))
+        _assert_same(out[1], out[0])
+        assert out[0][0][4] == 7

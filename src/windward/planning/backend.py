@@ -14,9 +14,9 @@ same object, so the switch is made in one place. Both meet one small interface:
   ``others_index``, what they precompute once per replan from the others' plans, and
   ``clearance``, the roots' clearance);
 * ``place_samples`` (and ``draw_samples``, with its draws from the generator),
-  ``branch_roots``, ``stop_candidates``, ``plan_chains``: the glue of the tree steps
-  around them (samples, the parents' states, node scores and the best nodes to try a safe
-  stop from, the chosen chains).
+  ``branch_roots``, ``stop_candidates``, ``first_stops``, ``plan_chains``: the glue of the
+  tree steps around them (samples, the parents' states, node scores and the best nodes to
+  try a safe stop from, the first safe stop of each, the chosen chains).
 
 :class:`NumpyBackend` is the vectorized reference; :class:`NumbaBackend` runs the kernels
 of :mod:`windward.planning.kernels` and :mod:`windward.planning.tree_kernels`, each an
@@ -234,6 +234,16 @@ class NumpyBackend:
         return (score, req, node, state[req, node], ref[req, node],
                 np.rint(node_t[req, node] / dt).astype(np.int64), sat_run[req, node])
 
+    def first_stops(self, req, node, ok, xs, best, stops) -> None:
+        """Into ``best`` (P,) (-1: none yet) and ``stops`` (P, K, 6), in place: the first
+        candidate ``j`` of each request ``req[j]`` (request-major, score order) whose stop
+        is safe (``ok[j]``): its node ``node[j]`` and braking states ``xs[1:, j]``."""
+        for j in range(len(req)):
+            i = int(req[j])
+            if ok[j] and best[i] < 0:
+                best[i] = node[j]
+                stops[i] = xs[1:, j]
+
     def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
         """Chains root to ``best[p]`` (skipped where < 0) concatenated with offsets (P + 1,),
         and the predicted times and states along them (edges' own steps, then the braking
@@ -350,6 +360,11 @@ class NumbaBackend(NumpyBackend):
             np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, sat_run,
             float(dt), float(speed), float(accel), bool(has_accel), int(k_max), others,
             n_others, np.ascontiguousarray(sep_floor, dtype=float), index)
+
+    def first_stops(self, req, node, ok, xs, best, stops) -> None:
+        tree_kernels.first_stops(np.ascontiguousarray(req, dtype=np.int64),
+                                 np.ascontiguousarray(node, dtype=np.int64),
+                                 np.ascontiguousarray(ok, dtype=np.bool_), xs, best, stops)
 
     def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
         return tree_kernels.plan_chains(parent, node_t, steps, paths, state,

@@ -493,14 +493,12 @@ class CLRRT:
         states (P, K, 6) of the chosen ones and the (P, N) node scores (inf: not a
         candidate).
         """
-        n_req, cap = tree.ref.shape[:2]
+        n_req = tree.ref.shape[0]
         dt = self.propagator.dt
-        grown = np.arange(cap)[None, :] < tree.count[:, None]
-        grown[:, 0] = False  # the root is no plan
         # score by where the closed loop comes to rest after the safe stop (the held
-        # reference's settled point), not by where the reference ends
-        rest = np.zeros((n_req, cap, 2))
-        rest[grown] = self.propagator.settled(tree.ref[grown])
+        # reference's settled point), not by where the reference ends; of every slot (each
+        # point on its own): only the grown nodes' are read
+        rest = self.propagator.settled(tree.ref)
         accel = self.accel_mps2
         score, req_idx, node_idx, x_end, ref_end, t0, run0 = self.ops.stop_candidates(
             rest, bias, goals, tree.node_t, tree.count, tree.state, tree.ref, tree.sat_run, dt,
@@ -511,11 +509,7 @@ class CLRRT:
         if len(req_idx):
             xs_b, ok, _, _ = self._brake(x_end, ref_end, t0, req_idx, run0, limits, rng,
                                          limits.sep_floor)
-            for j in range(len(req_idx)):  # candidates of a request in score order
-                i = int(req_idx[j])
-                if ok[j] and best[i] < 0:
-                    best[i] = node_idx[j]
-                    stops[i] = xs_b[1:, j]
+            self.ops.first_stops(req_idx, node_idx, ok, xs_b, best, stops)
         return best, stops, score
 
     def _local_plan(self, tree: _Tree, i: int, chains, score, fallback,

@@ -25,7 +25,7 @@ import numpy as np
 from windward.planning.kernels import held_shortfall
 
 __all__ = ["place_samples", "draw_samples", "rng_handle", "branch_roots", "stop_candidates",
-           "plan_chains", "settle", "steady"]
+           "first_stops", "plan_chains", "settle", "steady"]
 
 # as in windward.planning.kernels: one signature, cached, fastmath off
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -236,6 +236,21 @@ def stop_candidates(rest, bias, goals, node_t, count, state, ref, sat_run, dt, s
         t0[j] = np.int64(np.rint(node_t[p, n] / dt))
         run0[j] = sat_run[p, n]
     return score, req[:n_cand].copy(), node[:n_cand].copy(), x_end, ref_end, t0, run0
+
+
+@_jit
+def first_stops(req, node, ok, xs, best, stops):
+    """Into ``best`` (P,) (-1: none yet) and ``stops`` (P, K, 6), in place: the first
+    candidate j of each request ``req[j]`` whose stop is safe (``ok[j]``), its node
+    ``node[j]`` and braking states ``xs[1:, j]`` (S + 1, J, 6)
+    (``NumpyBackend.first_stops``)."""
+    for j in range(req.shape[0]):
+        i = req[j]
+        if ok[j] and best[i] < 0:
+            best[i] = node[j]
+            for k in range(stops.shape[1]):
+                for c in range(6):
+                    stops[i, k, c] = xs[1 + k, j, c]
 
 
 @_jit
