@@ -411,7 +411,7 @@ class CLRRT:
             return []
         started = time.perf_counter()
         limits = self._limits(requests)  # the floors of step 3
-        goals = np.stack([np.asarray(r.goal, float) for r in requests])
+        goals = np.array([r.goal for r in requests], dtype=float)
         # goal-directed samples aim at the reference that settles the closed loop on the goal,
         # corrected by the rest error a vehicle at rest near its goal shows
         bias = self.rest_bias(requests)  # (P, 2)
@@ -551,11 +551,11 @@ class CLRRT:
         assumes D = 0 everywhere).
         """
         out = np.zeros((len(requests), 2))
-        if not self.propagator.aware:
+        if not self.propagator.aware or len(requests) == 0:
             return out
-        x = np.stack([np.asarray(r.root_state, dtype=float) for r in requests])
-        root_ref = np.stack([np.asarray(r.root_ref, dtype=float) for r in requests])
-        goals = np.stack([np.asarray(r.goal, dtype=float) for r in requests])
+        x = np.array([r.root_state for r in requests], dtype=float)
+        root_ref = np.array([r.root_ref for r in requests], dtype=float)
+        goals = np.array([r.goal for r in requests], dtype=float)
         at_rest = ((np.linalg.norm(x[:, 3:5], axis=1) < REST_SPEED_MPS)
                    & (np.linalg.norm(x[:, :2] - goals, axis=1) < REST_NEAR_GOAL_M))
         if at_rest.any():
@@ -622,7 +622,7 @@ class CLRRT:
     def _limits(self, requests) -> _Limits:
         """The clearance floor of every request and the other vehicles it keeps apart from."""
         n_req = len(requests)
-        roots = np.stack([np.asarray(r.root_state, dtype=float) for r in requests])
+        roots = np.array([r.root_state for r in requests], dtype=float)
         if roots.shape != (n_req, 6) or not np.all(np.isfinite(roots)):
             raise ValueError("root_state must be finite (6,) states")
         eps = ESCAPE_EPS_M
@@ -636,7 +636,7 @@ class CLRRT:
             given.append(o)
         shapes = {o.shape for o in given}
         if len(shapes) == 1 and len(given[0]):  # the fleet's case: stack at once
-            others = np.stack(given)
+            others = np.array(given)  # np.stack's result, built faster
             if not np.all(np.isfinite(others)):
                 raise ValueError("others must be finite")
             d0 = np.linalg.norm(roots[:, None, :2] - others[:, :, 0], axis=-1)
