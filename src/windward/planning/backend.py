@@ -13,9 +13,10 @@ same object, so the switch is made in one place. Both meet one small interface:
 * ``feasible(...)`` and ``tail_shortfall(...)``: the safety tests of a branch (with
   ``others_index``, what they precompute once per replan from the others' plans, and
   ``clearance``, the roots' clearance);
-* ``place_samples``, ``branch_roots``, ``stop_candidates``, ``plan_chains``: the glue of
-  the tree steps around them (samples, the parents' states, node scores and the best
-  nodes to try a safe stop from, the chosen chains).
+* ``place_samples`` (and ``draw_samples``, with its draws from the generator),
+  ``branch_roots``, ``stop_candidates``, ``first_stops``, ``plan_chains``: the glue of the
+  tree steps around them (samples, the parents' states, node scores and the best nodes to
+  try a safe stop from, the first safe stop of each, the chosen chains).
 
 :class:`NumpyBackend` is the vectorized reference; :class:`NumbaBackend` runs the kernels
 of :mod:`windward.planning.kernels` and :mod:`windward.planning.tree_kernels`, each an
@@ -184,6 +185,15 @@ class NumpyBackend:
         out = guides[np.arange(len(pick))[:, None], pick] + std * noise
         return np.where((u < goal_bias)[..., None], goals[:, None, :], out)
 
+    def draw_samples(self, guides, rng, n_b, std, goal_bias, goals):
+        """:meth:`place_samples` of ``n_b`` samples per request drawn from ``rng``: the picks
+        ``rng.integers(0, G, (P, n_b))``, then the normals, then the uniforms ``u``."""
+        n_req = len(guides)
+        pick = rng.integers(0, guides.shape[1], (n_req, n_b))
+        noise = rng.standard_normal((n_req, n_b, 2))
+        u = rng.random((n_req, n_b))
+        return self.place_samples(guides, pick, noise, std, u, goal_bias, goals)
+
     def branch_roots(self, state, node_t, sat_run, par, dt):
         """Start state (P B, 6), step ``rint(node_t / dt)`` (P B,) and saturation run (P B,)
         of the branches from the nodes ``par`` (P, B) of the padded trees."""
@@ -223,6 +233,16 @@ class NumpyBackend:
         node = best_k[req, slot]
         return (score, req, node, state[req, node], ref[req, node],
                 np.rint(node_t[req, node] / dt).astype(np.int64), sat_run[req, node])
+
+    def first_stops(self, req, node, ok, xs, best, stops) -> None:
+        """Into ``best`` (P,) (-1: none yet) and ``stops`` (P, K, 6), in place: the first
+        candidate ``j`` of each request ``req[j]`` (request-major, score order) whose stop
+        is safe (``ok[j]``): its node ``node[j]`` and braking states ``xs[1:, j]``."""
+        for j in range(len(req)):
+            i = int(req[j])
+            if ok[j] and best[i] < 0:
+                best[i] = node[j]
+                stops[i] = xs[1:, j]
 
     def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
         """Chains root to ``best[p]`` (skipped where < 0) concatenated with offsets (P + 1,),
@@ -324,6 +344,10 @@ class NumbaBackend(NumpyBackend):
         return tree_kernels.place_samples(guides, pick, noise, float(std), u, float(goal_bias),
                                           goals)
 
+    def draw_samples(self, guides, rng, n_b, std, goal_bias, goals):
+        return tree_kernels.draw_samples(guides, tree_kernels.rng_handle(rng), int(n_b),
+                                         float(std), float(goal_bias), goals)
+
     def branch_roots(self, state, node_t, sat_run, par, dt):
         return tree_kernels.branch_roots(state, node_t, sat_run, par, float(dt))
 
@@ -336,6 +360,11 @@ class NumbaBackend(NumpyBackend):
             np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, sat_run,
             float(dt), float(speed), float(accel), bool(has_accel), int(k_max), others,
             n_others, np.ascontiguousarray(sep_floor, dtype=float), index)
+
+    def first_stops(self, req, node, ok, xs, best, stops) -> None:
+        tree_kernels.first_stops(np.ascontiguousarray(req, dtype=np.int64),
+                                 np.ascontiguousarray(node, dtype=np.int64),
+                                 np.ascontiguousarray(ok, dtype=np.bool_), xs, best, stops)
 
     def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
         return tree_kernels.plan_chains(parent, node_t, steps, paths, state,

@@ -411,7 +411,7 @@ class CLRRT:
             return []
         started = time.perf_counter()
         limits = self._limits(requests)  # the floors of step 3
-        goals = np.stack([np.asarray(r.goal, float) for r in requests])
+        goals = np.array([r.goal for r in requests], dtype=float)
         # goal-directed samples aim at the reference that settles the closed loop on the goal,
         # corrected by the rest error a vehicle at rest near its goal shows
         bias = self.rest_bias(requests)  # (P, 2)
@@ -493,14 +493,12 @@ class CLRRT:
         states (P, K, 6) of the chosen ones and the (P, N) node scores (inf: not a
         candidate).
         """
-        n_req, cap = tree.ref.shape[:2]
+        n_req = tree.ref.shape[0]
         dt = self.propagator.dt
-        grown = np.arange(cap)[None, :] < tree.count[:, None]
-        grown[:, 0] = False  # the root is no plan
         # score by where the closed loop comes to rest after the safe stop (the held
-        # reference's settled point), not by where the reference ends
-        rest = np.zeros((n_req, cap, 2))
-        rest[grown] = self.propagator.settled(tree.ref[grown])
+        # reference's settled point), not by where the reference ends; of every slot (each
+        # point on its own): only the grown nodes' are read
+        rest = self.propagator.settled(tree.ref)
         accel = self.accel_mps2
         score, req_idx, node_idx, x_end, ref_end, t0, run0 = self.ops.stop_candidates(
             rest, bias, goals, tree.node_t, tree.count, tree.state, tree.ref, tree.sat_run, dt,
@@ -511,11 +509,7 @@ class CLRRT:
         if len(req_idx):
             xs_b, ok, _, _ = self._brake(x_end, ref_end, t0, req_idx, run0, limits, rng,
                                          limits.sep_floor)
-            for j in range(len(req_idx)):  # candidates of a request in score order
-                i = int(req_idx[j])
-                if ok[j] and best[i] < 0:
-                    best[i] = node_idx[j]
-                    stops[i] = xs_b[1:, j]
+            self.ops.first_stops(req_idx, node_idx, ok, xs_b, best, stops)
         return best, stops, score
 
     def _local_plan(self, tree: _Tree, i: int, chains, score, fallback,
@@ -557,11 +551,11 @@ class CLRRT:
         assumes D = 0 everywhere).
         """
         out = np.zeros((len(requests), 2))
-        if not self.propagator.aware:
+        if not self.propagator.aware or len(requests) == 0:
             return out
-        x = np.stack([np.asarray(r.root_state, dtype=float) for r in requests])
-        root_ref = np.stack([np.asarray(r.root_ref, dtype=float) for r in requests])
-        goals = np.stack([np.asarray(r.goal, dtype=float) for r in requests])
+        x = np.array([r.root_state for r in requests], dtype=float)
+        root_ref = np.array([r.root_ref for r in requests], dtype=float)
+        goals = np.array([r.goal for r in requests], dtype=float)
         at_rest = ((np.linalg.norm(x[:, 3:5], axis=1) < REST_SPEED_MPS)
                    & (np.linalg.norm(x[:, :2] - goals, axis=1) < REST_NEAR_GOAL_M))
         if at_rest.any():
@@ -628,7 +622,7 @@ class CLRRT:
     def _limits(self, requests) -> _Limits:
         """The clearance floor of every request and the other vehicles it keeps apart from."""
         n_req = len(requests)
-        roots = np.stack([np.asarray(r.root_state, dtype=float) for r in requests])
+        roots = np.array([r.root_state for r in requests], dtype=float)
         if roots.shape != (n_req, 6) or not np.all(np.isfinite(roots)):
             raise ValueError("root_state must be finite (6,) states")
         eps = ESCAPE_EPS_M
@@ -642,7 +636,7 @@ class CLRRT:
             given.append(o)
         shapes = {o.shape for o in given}
         if len(shapes) == 1 and len(given[0]):  # the fleet's case: stack at once
-            others = np.stack(given)
+            others = np.array(given)  # np.stack's result, built faster
             if not np.all(np.isfinite(others)):
                 raise ValueError("others must be finite")
             d0 = np.linalg.norm(roots[:, None, :2] - others[:, :, 0], axis=-1)
@@ -696,11 +690,8 @@ class CLRRT:
         list of (G_p, 2) arrays; ``goals`` (P, 2) the goal references."""
         n_req = len(guides)
         if isinstance(guides, np.ndarray):  # the usual case: all at once
-            pick = rng.integers(0, guides.shape[1], (n_req, b))
-            noise = rng.standard_normal((n_req, b, 2))
-            u = rng.random((n_req, b))
-            return self.ops.place_samples(guides, pick, noise, self.sample_std_m, u,
-                                          self.goal_bias, goals)
+            return self.ops.draw_samples(guides, rng, b, self.sample_std_m, self.goal_bias,
+                                         goals)
         out = np.empty((n_req, b, 2))
         for i, g in enumerate(guides):
             pick = rng.integers(0, len(g), b)
