@@ -42,6 +42,7 @@ import numpy as np
 
 from windward.planning import kernels
 from windward.planning.rollout_kernel import rollout_soa
+from windward.planning.tree_kernels import rng_handle
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -221,7 +222,7 @@ def solve_ompl(problem: Problem, planner_name: str, seed: int, goal_radius: floa
     cov = np.ascontiguousarray(problem.belief.cov)
     origin = np.asarray(problem.belief.grid.origin, float)
     cell = float(problem.belief.grid.cell_size)
-    rng = np.random.default_rng(seed)
+    rngs = rng_handle(np.random.default_rng(seed))
     counter = {"steps": 0}
 
     def propagate(start, control, duration, result):
@@ -230,8 +231,8 @@ def solve_ompl(problem: Problem, planner_name: str, seed: int, goal_radius: floa
         heading = control[0]
         vel = np.array([[v * math.cos(heading), v * math.sin(heading)]])
         ref0 = np.array([[start[6], start[7]]])
-        xs, _ = rollout_soa(params, x0, ref0, vel, np.array([n]), dt, blo, bhi, rng, mean, cov,
-                            origin, cell, True)
+        xs, _ = rollout_soa(params, x0, ref0, vel, np.array([n]), dt, blo, bhi, rngs, mean,
+                            cov, origin, cell, True)
         counter["steps"] += n
         for i in range(6):
             result[i] = float(xs[n, 0, i])

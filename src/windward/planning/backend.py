@@ -300,8 +300,8 @@ class NumbaBackend(NumpyBackend):
             prop.params_array, np.ascontiguousarray(x0, dtype=float),
             np.ascontiguousarray(ref_start, dtype=float),
             np.ascontiguousarray(ref_vel, dtype=float),
-            np.ascontiguousarray(n_steps, dtype=np.int64), float(prop.dt), lo, hi, rng, mean,
-            cov, origin, float(cell), aware,
+            np.ascontiguousarray(n_steps, dtype=np.int64), float(prop.dt), lo, hi,
+            tree_kernels.rng_handle(rng), mean, cov, origin, float(cell), aware,
         )
 
     def steer(self, ref, count, samples, max_len, step_len, dt, max_steps):

@@ -73,10 +73,11 @@ def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov, chol):
     """D of the first ``n_act`` branches (``dd[2 i + r]``): ``belief.sample`` at the
     clipped point of each with the normals ``e[e_off + i]`` (``DisturbanceBelief.sample``'s
     arithmetic, the closed-form 2x2 Cholesky factor). ``chol`` (ny nz, 3): the cells'
-    Cholesky factors l11, l21, l22, computed at a cell's first use in the call (l11 NaN until then; the same operations, so the
-    same bits, as at every draw). Returns the count of points not finite or off the grid
-    (their D is made at ``lo`` or at the grid's edge and must not be used). Not
-    vectorised: LLVM cannot bound the cells' addresses to check them against the stores."""
+    Cholesky factors l11, l21, l22, computed at a cell's first use in the call (l11 NaN
+    until then; the same operations, so the same bits, as at every draw). Returns the
+    count of points not finite or off the grid (their D is made at ``lo`` or at the grid's
+    edge and must not be used). Not vectorised: LLVM cannot bound the cells' addresses to
+    check them against the stores."""
     n_bad = 0
     lo0, lo1, hi0, hi1, org0, org1 = lo[0], lo[1], hi[0], hi[1], org[0], org[1]
     ny1 = mean.shape[0] - 1
@@ -221,17 +222,19 @@ def _draw_order(n_steps):
 
 
 @_jit
-def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rng, mean, cov, origin,
+def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rngs, mean, cov, origin,
                 cell_size, aware):
     """Roll out B branches along straight references (``NumpyBackend.rollout``).
 
     Branch b follows ``p_d = ref_start[b] + ref_vel[b] tau`` for ``n_steps[b]`` steps; at
     each step D is drawn from the belief cell (``mean`` (ny, nz, 2), ``cov`` (ny, nz, 2,
     2)) holding the state's position clipped to [lo, hi] with the next pair of standard
-    normals of the generator ``rng`` in the module's draw order (when ``aware``: drawn at
-    once, sum(n_steps) pairs, the numbers numpy would draw); ``aware`` False means D = 0
-    (no draw). Steps after ``n_steps[b]`` repeat the
-    end state (``saturated`` False).
+    normals of the generator ``rngs[0]`` in the module's draw order (when ``aware``: drawn
+    at once, sum(n_steps) pairs, the numbers numpy would draw); ``aware`` False means D = 0
+    (no draw). ``rngs`` is a ``numba.typed.List`` holding the caller's Generator
+    (:func:`windward.planning.tree_kernels.rng_handle`: ~1 us into the kernel where a
+    Generator argument costs numba 10-16 us per call). Steps after ``n_steps[b]`` repeat
+    the end state (``saturated`` False).
 
     Returns states (S + 1, B, 6) and saturated (S, B); raises ValueError if a sample point
     is not finite or off the belief grid, or if there is no branch or the arrays disagree
@@ -241,7 +244,7 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rng, mean,
     if n == 0 or n_steps.shape[0] != n or ref_start.shape[0] != n or ref_vel.shape[0] != n:
         raise ValueError("rollout: x0s, ref_start, ref_vel and n_steps need the same B >= 1")
     perm, n_active = _draw_order(n_steps)
-    e_flat = rng.standard_normal(2 * n_active.sum()) if aware else np.zeros(2)
+    e_flat = rngs[0].standard_normal(2 * n_active.sum()) if aware else np.zeros(2)
     s_max = n_active.shape[0]
     states = np.empty((s_max + 1, n, 6))
     saturated = np.zeros((s_max, n), dtype=np.bool_)
