@@ -30,6 +30,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 
+#: The real-time factor asked of each bundled scenario (paper: an earlier issue's >= 50x on
+#: one core; warehouse: issue 14's >= 20x).
+TARGETS = {"paper": 50, "warehouse": 20}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper")
@@ -65,7 +70,7 @@ def main() -> None:
     s = result.summary
     print(f"{args.scenario}/{args.strategy} seed {args.seed}: {s['sim_time_s']:.0f} s simulated "
           f"in {wall:.2f} s wall on one core -> {s['sim_time_s'] / wall:.1f}x real time "
-          f"(target >= 50x)")
+          + (f"(target >= {TARGETS[args.scenario]}x)" if args.scenario in TARGETS else ""))
     levels = {k: v for k, v in s.items() if k.startswith("time_")}
     for k, v in sorted(levels.items(), key=lambda kv: -kv[1]):
         print(f"  {k[5:]:<22} {v:8.2f} s  {100 * v / wall:5.1f} %")
