@@ -32,8 +32,18 @@ from windward.planning import kernels, tree_kernels
 from windward.planning.rollout_kernel import draw_order, rollout_soa
 from windward.quadrotor import rk4_step
 
-__all__ = ["NumpyBackend", "NumbaBackend", "make_backend", "obstacle_index", "BACKENDS",
-           "MAX_CELLS"]
+__all__ = ["NumpyBackend", "NumbaBackend", "make_backend", "obstacle_index", "time_to_go",
+           "BACKENDS", "MAX_CELLS"]
+
+
+def time_to_go(d, speed: float, accel: float | None) -> np.ndarray:
+    """Time (s) to fly the distances ``d`` (...,) m from rest to rest at the nominal
+    ``speed`` m/s (``CLRRT.time_to_go``): with the acceleration limit ``accel`` m/s^2,
+    ``d / v + v / a`` for ``d >= v^2 / a``, else ``2 sqrt(d / a)``; without it ``d / v``."""
+    if accel is None:
+        return d / speed
+    return np.where(d >= speed * speed / accel, d / speed + speed / accel,
+                    2.0 * np.sqrt(np.maximum(d, 0.0) / accel))
 
 
 class NumpyBackend:
@@ -219,12 +229,7 @@ class NumpyBackend:
                                         np.rint(node_t[owners, nodes] / dt), owners, others,
                                         n_others, sep_floor, index)
         d = np.linalg.norm(rest[owners, nodes] + bias[owners] - goals[owners], axis=1)
-        if has_accel:
-            a = accel
-            ttg = np.where(d >= speed * speed / a, d / speed + speed / a,
-                           2.0 * np.sqrt(np.maximum(d, 0.0) / a))
-        else:
-            ttg = d / speed
+        ttg = time_to_go(d, speed, accel if has_accel else None)
         score = np.full((n_req, cap), np.inf)
         score[owners, nodes] = np.where(tails > 0, np.inf, node_t[owners, nodes] + ttg)
         best_k = np.argsort(score, axis=1, kind="stable")[:, :k_max]  # (P, K)

@@ -29,6 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from windward.planning.backend import time_to_go
 from windward.planning.propagator import (
     ClosedLoopPropagator,
     DisturbanceSampler,
@@ -379,12 +380,8 @@ class CLRRT:
         >>> planner.time_to_go(np.array([0.25, 1.0, 3.0])).tolist()
         [1.0, 2.0, 4.0]
         """
-        d = np.asarray(distance, dtype=float)
-        v = self.nominal_speed
-        if self.accel_mps2 is None:
-            return d / v
-        a = self.accel_mps2
-        return np.where(d >= v * v / a, d / v + v / a, 2.0 * np.sqrt(np.maximum(d, 0.0) / a))
+        return time_to_go(np.asarray(distance, dtype=float), self.nominal_speed,
+                          self.accel_mps2)
 
     @property
     def max_edge_steps(self) -> int:
