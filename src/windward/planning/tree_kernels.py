@@ -100,18 +100,22 @@ def settle(mean, points, lo, hi, origin, cell, last, kp, iterations):
     ``cell`` m, ``last`` (2,) the last cell index), ``kp`` N/m. Same operations, same order."""
     out = np.empty((points.shape[0], 2))
     for i in range(points.shape[0]):
-        py = points[i, 0]
-        pz = points[i, 1]
-        y = py
-        z = pz
-        for _ in range(iterations):
-            iy = _cell(y, lo[0], hi[0], origin[0], cell, last[0])
-            iz = _cell(z, lo[1], hi[1], origin[1], cell, last[1])
-            y = py + mean[iy, iz, 0] / kp
-            z = pz + mean[iy, iz, 1] / kp
-        out[i, 0] = y
-        out[i, 1] = z
+        out[i, 0], out[i, 1] = _settle_point(mean, points[i, 0], points[i, 1], lo, hi, origin,
+                                             cell, last, kp, iterations)
     return out
+
+
+@_jit
+def _settle_point(mean, py, pz, lo, hi, origin, cell, last, kp, iterations):
+    """:func:`settle` of the one point (py, pz): its settled (y, z)."""
+    y = py
+    z = pz
+    for _ in range(iterations):
+        iy = _cell(y, lo[0], hi[0], origin[0], cell, last[0])
+        iz = _cell(z, lo[1], hi[1], origin[1], cell, last[1])
+        y = py + mean[iy, iz, 0] / kp
+        z = pz + mean[iy, iz, 1] / kp
+    return y, z
 
 
 @_jit
@@ -129,13 +133,7 @@ def steady(mean, goals, lo, hi, origin, cell, last, kp, iterations):
         y = gy - mean[iy, iz, 0] / kp
         z = gz - mean[iy, iz, 1] / kp
         for _ in range(iterations):
-            sy = y
-            sz = z
-            for _ in range(2):  # settled(p_d)
-                iy = _cell(sy, lo[0], hi[0], origin[0], cell, last[0])
-                iz = _cell(sz, lo[1], hi[1], origin[1], cell, last[1])
-                sy = y + mean[iy, iz, 0] / kp
-                sz = z + mean[iy, iz, 1] / kp
+            sy, sz = _settle_point(mean, y, z, lo, hi, origin, cell, last, kp, 2)  # settled
             y = y - (sy - gy)
             z = z - (sz - gz)
         out[i, 0] = y
