@@ -43,17 +43,9 @@ _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
 
 @_jit
-def _octile(a, b, nz, step, diag):
-    """Length (m) of the shortest 8-connected path between flat cells a and b, no obstacle."""
-    dy = abs(a // nz - b // nz)
-    dz = abs(a % nz - b % nz)
-    lo = min(dy, dz)
-    return step * (max(dy, dz) - lo) + diag * lo
-
-
-@_jit
 def _octile_yz(a, yq, zq, cy, cz, step, diag):
-    """:func:`_octile` from cell a to the cell (yq, zq), a's row and column looked up."""
+    """Length (m) of the shortest 8-connected path, no obstacle, from flat cell a (its row
+    and column looked up in ``cy``, ``cz``) to the cell (yq, zq)."""
     dy = abs(cy[a] - yq)
     dz = abs(cz[a] - zq)
     lo = min(dy, dz)
