@@ -639,21 +639,18 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
 
 
 def _boxes_far_apart(box: np.ndarray, others: np.ndarray, distance: float) -> np.ndarray:
-    """(Q,) bool: the (4,) box is more than ``distance`` from each of the (Q, 4) boxes
-    (y_min, z_min, y_max, z_max, :func:`windward.sim.kernels.plan_box`), so no two of their
-    points can be closer."""
-    gap = np.maximum(box[:2] - others[:, 2:], others[:, :2] - box[2:])
+    """(...) bool: the boxes ``box`` (..., 4) are more than ``distance`` from the boxes
+    ``others`` (..., 4), broadcast against each other (y_min, z_min, y_max, z_max,
+    :func:`windward.sim.kernels.plan_box`), so no two of their points can be closer."""
+    gap = np.maximum(box[..., :2] - others[..., 2:], others[..., :2] - box[..., 2:])
     gap = np.maximum(gap, 0.0)
-    return np.hypot(gap[:, 0], gap[:, 1]) > distance
+    return np.hypot(gap[..., 0], gap[..., 1]) > distance
 
 
 def _far_apart_pairs(boxes: np.ndarray, distance: float) -> np.ndarray:
     """(P, P) bool: entry (a, b) is :func:`_boxes_far_apart` of box a against box b of the
-    (P, 4) boxes, for all pairs in one vectorized test (the same arithmetic)."""
-    gap = np.maximum(boxes[:, None, :2] - boxes[None, :, 2:],
-                     boxes[None, :, :2] - boxes[:, None, 2:])
-    gap = np.maximum(gap, 0.0)
-    return np.hypot(gap[..., 0], gap[..., 1]) > distance
+    (P, 4) boxes, all pairs in one broadcast test."""
+    return _boxes_far_apart(boxes[:, None], boxes[None], distance)
 
 
 def _conflicts(mine: np.ndarray, theirs: np.ndarray, separation_m: float) -> bool:
