@@ -26,6 +26,7 @@ __all__ = [
     "traversal_graph",
     "grid_path_costs",
     "grid_edges",
+    "grid_structure",
     "weighted_graph",
     "check_maps",
     "shortest_costs",
@@ -125,10 +126,14 @@ _STRUCTURES: dict[tuple, tuple] = {}  # grid structure per (free mask, cell size
 _STRUCTURES_KEPT = 8
 
 
-def _structure(f: np.ndarray, cell_size: float) -> tuple:
+def grid_structure(f: np.ndarray, cell_size: float) -> tuple:
     """:func:`grid_edges` of a free mask and the canonical CSR layout of its symmetric
     graph (row pointers, sorted column indices, and the position in the concatenated
-    ``[w, w]`` data of each stored entry), computed once per mask."""
+    ``[w, w]`` data of each stored entry), computed once per mask.
+
+    Shared by :func:`traversal_graph` and the edge-cost searches
+    (:class:`windward.routing.incremental.EdgeCostCache`); the arrays are kept, so callers
+    must not write into them."""
     key = (f.shape, float(cell_size), f.tobytes())
     hit = _STRUCTURES.get(key)
     if hit is not None:
@@ -185,7 +190,7 @@ def traversal_graph(cost_map, free, cell_size: float, beta: float) -> sp.csr_mat
     m, f = check_maps(cost_map, free, cell_size, beta)
     # the matrix weighted_graph builds, laid out directly (the structure depends on the
     # obstacles only, the weights are weighted_graph's arithmetic)
-    (a, b, length), indptr, indices, order = _structure(f, float(cell_size))
+    (a, b, length), indptr, indices, order = grid_structure(f, float(cell_size))
     flat = m.ravel()
     w = length * (1.0 + float(beta) * 0.5 * (flat[a] + flat[b]))
     data = np.concatenate([w, w])[order]

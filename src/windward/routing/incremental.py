@@ -32,7 +32,7 @@ from collections import OrderedDict
 import numba
 import numpy as np
 
-from windward.routing.costs import grid_edges
+from windward.routing.costs import grid_structure
 from windward.routing.heap import heap_pop, heap_push
 
 __all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed", "full_field",
@@ -355,15 +355,11 @@ class EdgeCostCache:
         f = np.asarray(free, dtype=bool)
         self.shape = f.shape
         n = f.size
-        a, b, length = grid_edges(f, float(cell_size))
-        rows = np.concatenate([a, b]).astype(np.int64)
-        cols = np.concatenate([b, a]).astype(np.int64)
-        lens = np.concatenate([length, length])
-        order = np.argsort(rows, kind="stable")
-        self._nbr = np.ascontiguousarray(cols[order])
-        self._len = np.ascontiguousarray(lens[order])
-        self._indptr = np.zeros(n + 1, np.int64)
-        np.cumsum(np.bincount(rows, minlength=n), out=self._indptr[1:])
+        # traversal_graph's CSR layout (int64 for the kernels), the step lengths in its order
+        (_, _, length), indptr, nbr, order = grid_structure(f, float(cell_size))
+        self._indptr = indptr.astype(np.int64)
+        self._nbr = nbr.astype(np.int64)
+        self._len = np.concatenate([length, length])[order]
         self.step = float(cell_size)
         self.beta = float(beta)
         self.many = int(many)
