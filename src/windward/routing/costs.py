@@ -194,7 +194,8 @@ def traversal_graph(cost_map, free, cell_size: float, beta: float) -> sp.csr_mat
     flat = m.ravel()
     w = length * (1.0 + float(beta) * 0.5 * (flat[a] + flat[b]))
     data = np.concatenate([w, w])[order]
-    return sp.csr_matrix((data, indices, indptr), shape=(m.size, m.size))
+    # copies: the kept structure must not be shared with a matrix the caller may alter
+    return sp.csr_matrix((data, indices.copy(), indptr.copy()), shape=(m.size, m.size))
 
 
 def _as_cells(cells, shape: tuple[int, int], name: str) -> np.ndarray:
