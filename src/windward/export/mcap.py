@@ -110,13 +110,12 @@ def _line(xy, rgba, thickness: float = 0.05, alpha: float | None = None) -> fm.L
                             thickness=thickness, points=_points(xy), color=_color(rgba, alpha))
 
 
+def _entity_at(stamp: fm.Timestamp, name: str, **primitives) -> fm.SceneEntity:
+    return fm.SceneEntity(timestamp=stamp, frame_id=FRAME, id=name, **primitives)
+
+
 def _entity(t: float, name: str, **primitives) -> fm.SceneEntity:
-    return fm.SceneEntity(timestamp=_stamp(t), frame_id=FRAME, id=name, **primitives)
-
-
-def _label(x, y, text: str, rgba=(1, 1, 1, 1)) -> fm.TextPrimitive:
-    return fm.TextPrimitive(pose=_pose(x, y, 0.3), billboard=True, font_size=14.0,
-                            scale_invariant=True, color=_color(rgba), text=text)
+    return _entity_at(_stamp(t), name, **primitives)
 
 
 def grid_message(t: float, grid, values: np.ndarray, field: str) -> fm.Grid:
@@ -164,10 +163,6 @@ class _Cache:
     def label(self, pose: fm.Pose, text: str) -> fm.TextPrimitive:
         return fm.TextPrimitive(pose=pose, billboard=True, font_size=14.0,
                                 scale_invariant=True, color=self.white, text=text)
-
-
-def _entity_at(stamp: fm.Timestamp, name: str, **primitives) -> fm.SceneEntity:
-    return fm.SceneEntity(timestamp=stamp, frame_id=FRAME, id=name, **primitives)
 
 
 def _vehicles(c: _Cache, stamp, pos) -> fm.SceneUpdate:
