@@ -24,16 +24,13 @@ mission does not get worse.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import subprocess
-import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
-from compare_commits import export
+from compare_commits import export, run
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -73,10 +70,7 @@ print(json.dumps({"summary": r.summary, "cpu": time.process_time() - c0}))
 def fly_commit(job):
     """One mission of an exported commit: (arm, seed, summary, CPU seconds)."""
     src, scenario_name, strategy, seed, duration, arm = job
-    env = dict(os.environ, PYTHONPATH=str(src), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-    proc = subprocess.run([sys.executable, "-c", FLY_COMMIT, scenario_name, strategy, str(seed),
-                           str(duration)], env=env, check=True, capture_output=True, text=True)
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out = run(src, FLY_COMMIT, scenario_name, strategy, str(seed), str(duration), pin=False)
     return arm, seed, out["summary"], out["cpu"]
 
 

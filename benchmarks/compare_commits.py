@@ -98,10 +98,12 @@ def export(commit: str, into: Path) -> Path:
     return into / "src"
 
 
-def run(src: Path, code: str, *args: str) -> dict:
+def run(src: Path, code: str, *args: str, pin: bool = True) -> dict:
+    """``code`` run with ``args`` in a fresh interpreter on ``src`` (one BLAS thread, pinned
+    to this process's last core unless ``pin`` is False); the JSON of its last line."""
     env = dict(os.environ, PYTHONPATH=str(src), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-    core = sorted(os.sched_getaffinity(0))[-1]
-    proc = subprocess.run(["taskset", "-c", str(core), sys.executable, "-c", code, *args],
+    pinned = ["taskset", "-c", str(sorted(os.sched_getaffinity(0))[-1])] if pin else []
+    proc = subprocess.run([*pinned, sys.executable, "-c", code, *args],
                           env=env, check=True, capture_output=True, text=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
