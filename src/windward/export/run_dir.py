@@ -137,6 +137,11 @@ def _outputs(figures: bool, replay: bool, log: bool) -> list[tuple[str, Callable
     return sorted(tasks.items(), key=lambda kv: rank.get(kv[0], -1))
 
 
+def _task(name: str) -> Callable:
+    """The writer of the output ``name`` (in a worker, which is handed names only)."""
+    return dict(_outputs(True, True, True))[name]
+
+
 def output_names(figures: bool = True, replay: bool = True, log: bool = True) -> list[str]:
     """The files :func:`write_run_dir` writes, records first (paths in the directory)."""
     return [n for n, _ in _records(None) + _outputs(figures, replay, log)]
@@ -150,22 +155,15 @@ def _timed(name: str, write: Callable, result, d: Path) -> tuple[str, float, flo
 
 def _run_forked(name: str) -> tuple[str, float, float]:
     """In a forked worker: the task ``name`` on the result of :data:`_JOB`."""
-    return _timed(name, _JOB["tasks"][name], _JOB["result"], _JOB["dir"])
+    return _timed(name, _task(name), _JOB["result"], _JOB["dir"])
 
 
 def _parallel(result, d: Path, tasks, workers: int) -> list[tuple[str, float, float]]:
     from concurrent.futures import ProcessPoolExecutor
 
-    # import the drawing libraries once here, so that every worker inherits them
-    import matplotlib.backends.backend_agg  # noqa: F401
-    import matplotlib.figure  # noqa: F401
-
-    import windward.export.html  # noqa: F401
-    import windward.export.mcap  # noqa: F401
-    import windward.figures.mission  # noqa: F401
-
+    _import_writers()  # once here, so that every worker inherits them
     (d / "figures").mkdir(exist_ok=True)
-    _JOB.update(result=result, dir=d, tasks=dict(tasks))
+    _JOB.update(result=result, dir=d)
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
                                initializer=_ignore_interrupt)
     try:
@@ -178,6 +176,16 @@ def _parallel(result, d: Path, tasks, workers: int) -> list[tuple[str, float, fl
 
 _EARLY = ("figures/fig6_environment.png",)  # drawn from what a mission knows before it runs
 _CACHED: dict = {}  # in a worker: the last result unpickled, by its payload's identity
+
+
+def _import_writers() -> None:
+    """Import the drawing libraries and the exporters the outputs are written with."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+
+    import windward.export.html  # noqa: F401
+    import windward.export.mcap  # noqa: F401
+    import windward.figures.mission  # noqa: F401
 
 
 def _ignore_interrupt() -> None:
@@ -198,8 +206,7 @@ def _init_worker(cores) -> None:
     _ignore_interrupt()
     if cores and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, cores)
-    import windward.export.html  # noqa: F401
-    import windward.export.mcap  # noqa: F401
+    _import_writers()
     from windward.figures.base import subplots
     from windward.planning.trajectory import Trajectory
 
@@ -215,7 +222,7 @@ def _draw_early(name: str, early) -> tuple[bytes, float, float]:
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        _, wall, cpu = _timed(name, dict(_outputs(True, False, False))[name], early, Path(tmp))
+        _, wall, cpu = _timed(name, _task(name), early, Path(tmp))
         return (Path(tmp) / name).read_bytes(), wall, cpu
 
 
@@ -225,7 +232,7 @@ def _run_pickled(name: str, token: str, payload: bytes, d: Path) -> tuple[str, f
 
     if _CACHED.get("token") != token:
         _CACHED.update(token=token, result=pickle.loads(payload))
-    return _timed(name, dict(_outputs(True, True, True))[name], _CACHED["result"], d)
+    return _timed(name, _task(name), _CACHED["result"], d)
 
 
 class OutputWorkers:
