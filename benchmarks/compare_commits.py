@@ -98,6 +98,12 @@ def export(commit: str, into: Path) -> Path:
     return into / "src"
 
 
+def pin_to_one_core() -> None:
+    """Pin this process to the first core it may run on (where the OS can)."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
 def run(src: Path, code: str, *args: str, pin: bool = True) -> dict:
     """``code`` run with ``args`` in a fresh interpreter on ``src`` (one BLAS thread, pinned
     to this process's last core unless ``pin`` is False); the JSON of its last line."""

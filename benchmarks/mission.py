@@ -25,6 +25,8 @@ import os
 import pstats
 import time
 
+from compare_commits import pin_to_one_core
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
@@ -51,8 +53,7 @@ def main() -> None:
     ap.add_argument("--profile-duration", type=float, default=60.0,
                     help="simulated seconds of the profiled run (profiling slows it)")
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    pin_to_one_core()
 
     from windward import load_scenario
     from windward.sim.mission import Mission, run_mission

@@ -40,6 +40,7 @@ import time
 import numba
 import numpy as np
 
+from compare_commits import pin_to_one_core
 from windward.planning import kernels
 from windward.planning.rollout_kernel import rollout_soa
 from windward.planning.tree_kernels import rng_handle
@@ -317,8 +318,7 @@ def main() -> None:
     ap.add_argument("--goal-radius", type=float, default=0.5, help="m")
     ap.add_argument("--capture-duration", type=float, default=60.0, help="mission s")
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    pin_to_one_core()
     try:
         import ompl  # noqa: F401
     except ImportError:

@@ -27,6 +27,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
+from compare_commits import pin_to_one_core
 from windward.routing import NoRouteError, plan_routes
 from windward.routing.ortools import build_model, search_parameters
 from windward.routing.problem import validate_problem
@@ -197,14 +198,12 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
     ones (direct start -> goal edges), pairs searched and reused, cells of kept fields
     searched again; every ``check_every``-th call checked bit for bit against
     :meth:`NavigationGraph.vertex_costs` (one full scipy Dijkstra from the targets)."""
-    import os
 
     from windward import load_scenario
     from windward.routing import NavigationGraph
     from windward.sim.mission import run_mission
 
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    pin_to_one_core()
     sc = load_scenario(scenario)
     calls, plain = [], NavigationGraph.edge_costs
 

@@ -30,6 +30,8 @@ import sys
 import time
 from pathlib import Path
 
+from compare_commits import pin_to_one_core
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
@@ -42,8 +44,7 @@ def run_point(n: int, m: int, duration: float, seed: int) -> dict:
     """One mission in this process (called in the subprocess); its timings as a dict."""
     import resource
 
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    pin_to_one_core()
     from windward.generate import generate_scenario
     from windward.sim.mission import Mission
 
