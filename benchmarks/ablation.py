@@ -77,10 +77,8 @@ def fly_commit(job):
 def run_jobs(args, seeds, tmp):
     """The missions of both arms: the ``--set`` overrides or the two ``--commits``."""
     if args.commits:
-        srcs = {}
-        for arm, commit in zip(("default", "variant"), args.commits, strict=True):
-            (Path(tmp) / arm).mkdir()
-            srcs[arm] = export(commit, Path(tmp) / arm)
+        srcs = {arm: export(commit, Path(tmp) / arm)
+                for arm, commit in zip(("default", "variant"), args.commits, strict=True)}
         jobs = [(srcs[arm], args.scenario, args.strategy, s, args.duration, arm)
                 for s in seeds for arm in ("default", "variant")]
         return ThreadPoolExecutor(max_workers=max(1, args.workers)), fly_commit, jobs

@@ -88,7 +88,8 @@ def instance_source() -> str:
 
 
 def export(commit: str, into: Path) -> Path:
-    """``git archive`` of ``commit`` unpacked into ``into``; returns its ``src``."""
+    """``git archive`` of ``commit`` unpacked into ``into`` (created); returns its ``src``."""
+    into.mkdir(parents=True, exist_ok=True)
     archive = subprocess.run(["git", "-C", str(REPO), "archive", commit],
                              check=True, capture_output=True).stdout
     tar_path = into / "tree.tar"
@@ -124,10 +125,8 @@ def main() -> None:
     ap.add_argument("--scenario", default="paper", help="the mission's scenario")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        trees = {}
-        for label in ("before", "after"):
-            (Path(tmp) / label).mkdir()
-            trees[label] = export(getattr(args, label), Path(tmp) / label)
+        trees = {label: export(getattr(args, label), Path(tmp) / label)
+                 for label in ("before", "after")}
         for what in args.what.split(","):
             code, extra = ((MISSION, [str(args.duration), args.scenario]) if what == "mission" else
                            (ROUTING.replace("INSTANCE_SOURCE", instance_source()), []))

@@ -66,10 +66,8 @@ def compare_commits(before: str, after: str, scenario: str, duration: float,
         tmp = Path(tmp)
         with open(tmp / "result.pkl", "wb") as fh:
             pickle.dump(result, fh)
-        srcs = {}
-        for label, commit in (("before", before), ("after", after)):
-            (tmp / label).mkdir()
-            srcs[label] = export(commit, tmp / label)
+        srcs = {label: export(commit, tmp / label)
+                for label, commit in (("before", before), ("after", after))}
         for k in range(rounds):
             for label in ("before", "after") if k % 2 == 0 else ("after", "before"):
                 res = run(srcs[label], SAVE, str(tmp / "result.pkl"), str(tmp / f"run-{label}-{k}"))
