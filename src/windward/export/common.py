@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from windward.figures.base import target_color_scale  # the GIF's, shared
+
 __all__ = [
     "frame_indices",
     "path_index",
@@ -82,12 +84,6 @@ def snapshot_maps(result) -> list[tuple[float, np.ndarray, np.ndarray | None]]:
     """Per snapshot: (t s, belief cost map (ny, nz) N, uncertainty map (ny, nz) N^2 or None)."""
     return [(float(s.t), np.asarray(s.cost_map), getattr(s, "uncertainty_map", None))
             for s in result.snapshots]
-
-
-def target_color_scale(result) -> float:
-    """Upper end (N^2) of the target colour scale: the 99th percentile of trace(Sigma_D)
-    over targets and time (as in the replay GIF); 1 when that is zero."""
-    return float(np.percentile(result.timeseries["target_uncertainty"], 99)) or 1.0
 
 
 def json_list(a) -> list:

@@ -14,7 +14,8 @@ from typing import Any
 
 from windward.io import replacing
 
-__all__ = ["new_figure", "subplots", "save", "colormap", "vehicle_colors"]
+__all__ = ["new_figure", "subplots", "save", "colormap", "vehicle_colors",
+           "target_color_scale"]
 
 
 def new_figure(figsize: tuple[float, float], *, constrained: bool = True):
@@ -94,6 +95,15 @@ def colormap(name: str):
     import matplotlib
 
     return matplotlib.colormaps[name]
+
+
+def target_color_scale(result) -> float:
+    """Upper end (N^2) of the target colour scale of the replays (``replay.gif``,
+    ``replay.html``, ``log.mcap``): the 99th percentile of trace(Sigma_D) over targets and
+    time; 1 when that is zero."""
+    import numpy as np
+
+    return float(np.percentile(result.timeseries["target_uncertainty"], 99)) or 1.0
 
 
 def vehicle_colors(n: int) -> list:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from windward.figures.base import subplots, vehicle_colors
+from windward.figures.base import subplots, target_color_scale, vehicle_colors
 from windward.figures.world import LABELLED_TARGETS, draw_cost_map, draw_obstacles, marker_area
 from windward.io import replacing
 
@@ -83,7 +83,7 @@ def _canvas(result, dpi: int):
     draw_obstacles(ax, scenario.world.obstacles)
     tp = np.array([tg.position for tg in scenario.targets])
     unc = ts["target_uncertainty"]
-    vmax = float(np.percentile(unc, 99)) or 1.0
+    vmax = target_color_scale(result)
     art = {"targets": tp}
     art["sc"] = ax.scatter(tp[:, 0], tp[:, 1], c=unc[0], cmap="cool", vmin=0, vmax=vmax,
                            marker="s", s=marker_area(len(tp), 50), edgecolors="k",
