@@ -241,7 +241,7 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
           "searched again | checked calls (bit for bit) |")
     print("|---|---|---|---|---|---|")
     print(f"| {cpu[False]:.3f} | {cpu[True]:.3f} | {c.searched} | {c.reused} | "
-          f"{getattr(c, 'repaired', 0)} | {checked} |")
+          f"{c.repaired} | {checked} |")
 
 
 def main(argv=None):
