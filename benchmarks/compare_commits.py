@@ -88,7 +88,8 @@ def instance_source() -> str:
 
 
 def export(commit: str, into: Path) -> Path:
-    """``git archive`` of ``commit`` unpacked into ``into``; returns its ``src``."""
+    """``git archive`` of ``commit`` unpacked into ``into`` (created); returns its ``src``."""
+    into.mkdir(parents=True, exist_ok=True)
     archive = subprocess.run(["git", "-C", str(REPO), "archive", commit],
                              check=True, capture_output=True).stdout
     tar_path = into / "tree.tar"
@@ -98,10 +99,18 @@ def export(commit: str, into: Path) -> Path:
     return into / "src"
 
 
-def run(src: Path, code: str, *args: str) -> dict:
+def pin_to_one_core() -> None:
+    """Pin this process to the first core it may run on (where the OS can)."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
+def run(src: Path, code: str, *args: str, pin: bool = True) -> dict:
+    """``code`` run with ``args`` in a fresh interpreter on ``src`` (one BLAS thread, pinned
+    to this process's last core unless ``pin`` is False); the JSON of its last line."""
     env = dict(os.environ, PYTHONPATH=str(src), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-    core = sorted(os.sched_getaffinity(0))[-1]
-    proc = subprocess.run(["taskset", "-c", str(core), sys.executable, "-c", code, *args],
+    pinned = ["taskset", "-c", str(sorted(os.sched_getaffinity(0))[-1])] if pin else []
+    proc = subprocess.run([*pinned, sys.executable, "-c", code, *args],
                           env=env, check=True, capture_output=True, text=True)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -116,10 +125,8 @@ def main() -> None:
     ap.add_argument("--scenario", default="paper", help="the mission's scenario")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        trees = {}
-        for label in ("before", "after"):
-            (Path(tmp) / label).mkdir()
-            trees[label] = export(getattr(args, label), Path(tmp) / label)
+        trees = {label: export(getattr(args, label), Path(tmp) / label)
+                 for label in ("before", "after")}
         for what in args.what.split(","):
             code, extra = ((MISSION, [str(args.duration), args.scenario]) if what == "mission" else
                            (ROUTING.replace("INSTANCE_SOURCE", instance_source()), []))
