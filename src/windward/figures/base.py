@@ -14,8 +14,8 @@ from typing import Any
 
 from windward.io import replacing
 
-__all__ = ["new_figure", "subplots", "save", "colormap", "vehicle_colors",
-           "target_color_scale"]
+__all__ = ["new_figure", "subplots", "save", "rehearse", "colormap", "vehicle_colors",
+           "target_color_scale", "DPI"]
 
 
 def new_figure(figsize: tuple[float, float], *, constrained: bool = True):
@@ -35,10 +35,11 @@ def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float],
     return fig, fig.subplots(nrows, ncols, **kwargs)
 
 
+DPI = 120  # of a saved figure
 PNG_COMPRESS_LEVEL = 3  # zlib level of a PNG: 6 (Pillow's default) took 1.5x the time
 
 
-def save(fig, path: str | Path, dpi: int = 120, *, tight: bool = True) -> Path:
+def save(fig, path: str | Path, dpi: int = DPI, *, tight: bool = True) -> Path:
     """Write ``fig`` to ``path`` atomically (parents created); the format is the suffix.
 
     ``tight`` crops the white margin (``bbox_inches="tight"``). Without it, a PNG whose
@@ -58,6 +59,33 @@ def save(fig, path: str | Path, dpi: int = 120, *, tight: bool = True) -> Path:
 
         plt.close(fig)
     return path
+
+
+def rehearse(fig, dpi: int = DPI):
+    """Draw ``fig`` once, ahead of its data; returns the function that undoes its layout.
+
+    The draw loads the fonts, creates the ticks and fills the text metrics cache of the
+    figure's renderer, which the final draw (by :func:`save`, at the same ``dpi``) reuses.
+    The returned function puts every Axes back where it was before that draw, so that the
+    final draw lays the figure out from where a new figure starts: constrained layout run
+    again from its own result can land a pixel off, from the same start it gives the
+    same pixels."""
+    placed = [(ax, ax.get_position(original=True).frozen(), ax.get_position().frozen(),
+               ax.get_in_layout()) for ax in fig.axes]
+    old_dpi = fig.dpi
+    fig.set_dpi(dpi)
+    try:
+        fig.canvas.draw()
+    finally:
+        fig.set_dpi(old_dpi)
+
+    def undo_layout() -> None:
+        for ax, original, active, in_layout in placed:
+            ax.set_position(original, which="original")
+            ax.set_position(active, which="active")
+            ax.set_in_layout(in_layout)  # set_position takes an Axes out of the layout
+
+    return undo_layout
 
 
 def _write_png(fig, path: Path, dpi: int) -> bool:

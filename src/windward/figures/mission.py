@@ -21,10 +21,10 @@ import numpy as np
 from matplotlib.collections import LineCollection
 
 from windward.figures import MISSION_FIGURE_FILES
-from windward.figures.base import colormap, save, subplots, vehicle_colors
+from windward.figures.base import colormap, rehearse, save, subplots, vehicle_colors
 from windward.figures.planning import draw_planning_step
 from windward.figures.replay import replay_gif
-from windward.figures.routing import draw_edge_costs, environment_figure
+from windward.figures.routing import adjacency_image, draw_edge_costs, environment_figure
 from windward.figures.world import (
     LABELLED_TARGETS,
     draw_cost_map,
@@ -41,9 +41,12 @@ __all__ = [
     "uncertainty_figure",
     "separation_figure",
     "snapshots_figure",
+    "SnapshotsCanvas",
     "final_plan_figure",
     "mission_figures",
     "write_mission_figure",
+    "draw_ahead",
+    "AHEAD",
     "MISSION_FIGURES",
     "replay_gif",
 ]
@@ -130,23 +133,122 @@ def separation_figure(result):
     return fig
 
 
-def _draw_paths(ax, paths: np.ndarray, upto: int | None = None, lw: float = 1.0) -> None:
-    """The executed paths (one line collection) and each vehicle's last position."""
-    colors = vehicle_colors(paths.shape[1])
-    p = paths[: upto if upto is not None else len(paths)]
-    ax.add_collection(LineCollection(list(p.transpose(1, 0, 2)), colors=colors, linewidths=lw,
-                                     alpha=0.9), autolim=False)
-    ax.scatter(p[-1, :, 0], p[-1, :, 1], s=36, color=colors, edgecolors="k", zorder=7)
-
-
-def _draw_goals(ax, scenario, goals) -> None:
-    pts = np.array([scenario.targets[g].position for g in goals if g >= 0])
-    if len(pts):
-        ax.scatter(pts[:, 0], pts[:, 1], s=marker_area(len(scenario.targets), 160),
-                   facecolors="none", edgecolors="c", lw=2, zorder=6)
-
-
 MATRIX_TARGETS = 60  # beyond this many targets the adjacency images show no structure
+
+
+class SnapshotsCanvas:
+    """The paper's Fig. 7 before its data: built from the scenario and the grid alone.
+
+    Every artist :meth:`figure` fills is made here, empty (the belief's cost maps, the
+    executed paths, the vehicles, the goals, the routes, the adjacency images), beside
+    what never changes (obstacles, targets, axes, the colour bar), so that the figure can
+    be built and drawn once (:func:`~windward.figures.base.rehearse`: the fonts, ticks
+    and text metrics) while the mission still runs, and only filled and drawn after it.
+    :func:`snapshots_figure` is this canvas filled at once; the pixels are the same.
+
+    Parameters
+    ----------
+    scenario, grid
+        The mission's scenario and grid.
+    panels : int
+        Snapshots shown (a mission records 3: start, middle, end).
+    rehearsed : bool
+        Draw it once now (see above).
+    """
+
+    def __init__(self, scenario, grid, panels: int = 3, rehearsed: bool = False):
+        self.scenario, self.panels = scenario, panels
+        m, n = len(scenario.targets), scenario.n_vehicles
+        self.dense = m > MATRIX_TARGETS
+        if self.dense:
+            fig, col = subplots(panels, 1, figsize=(12, 5.6 * panels), squeeze=False)
+            map_axes, matrix_axes = col[:, 0], None
+        else:
+            fig, axes = subplots(2, panels, figsize=(5.2 * panels, 6.4), squeeze=False,
+                                 gridspec_kw={"height_ratios": [1, 1.1]})
+            map_axes, matrix_axes = axes[0], axes[1]
+        colors = vehicle_colors(n)
+        self.fig, self.panel = fig, []
+        for k in range(panels):
+            ax = map_axes[k]
+            art = {"ax": ax, "map": draw_cost_map(ax, grid, np.zeros(grid.shape), vmax=1.0)}
+            draw_obstacles(ax, scenario.world.obstacles)
+            draw_targets(ax, scenario.targets, labels=False)
+            # the executed paths (one line collection) and each vehicle's last position
+            art["paths"] = ax.add_collection(LineCollection([], colors=colors, linewidths=1.0,
+                                                            alpha=0.9), autolim=False)
+            art["last"] = ax.scatter(np.zeros(n), np.zeros(n), s=36, color=colors,
+                                     edgecolors="k", zorder=7)
+            art["goals"] = ax.scatter([], [], s=marker_area(m, 160), facecolors="none",
+                                      edgecolors="c", lw=2, zorder=6)
+            art["routes"] = ax.add_collection(LineCollection([], linestyles=":",
+                                                             linewidths=1.5), autolim=False)
+            y0, y1, z0, z1 = grid.extent
+            ax.set_xlim(y0, y1)
+            ax.set_ylim(z0, z1)
+            if matrix_axes is not None:
+                art["matrix"] = draw_edge_costs(matrix_axes[k], np.full((m, m), np.inf),
+                                                vmax=1.0)
+            self.panel.append(art)
+        if matrix_axes is not None:
+            self.scaled = [a["matrix"] for a in self.panel]
+            fig.colorbar(self.scaled[-1], ax=matrix_axes.tolist(),
+                         label="edge cost on the belief", shrink=0.8)
+        else:
+            self.scaled = [a["map"] for a in self.panel]
+            fig.colorbar(self.scaled[-1], ax=map_axes.tolist(),
+                         label="cost map of the belief (N)", shrink=0.6)
+        self.undo_layout = rehearse(fig) if rehearsed else None
+
+    def fits(self, result) -> bool:
+        """Whether ``result`` is a mission of this canvas (its scenario, its panels)."""
+        return result.scenario is self.scenario or (
+            len(result.snapshots) == self.panels and result.scenario == self.scenario)
+
+    def figure(self, result):
+        """The canvas filled with ``result`` (start, middle and end), ready to be saved."""
+        if not self.fits(result):
+            raise ValueError("the result is not of this canvas's scenario and panels")
+        snaps, scenario = result.snapshots, self.scenario
+        vmax = float(max(result.truth_cost_map.max(), max(s.cost_map.max() for s in snaps)))
+        finite = np.concatenate([s.target_edges[np.isfinite(s.target_edges)] for s in snaps])
+        amax = float(finite.max()) if finite.size else None
+        pts = np.array([t.position for t in scenario.targets])
+        path_t = np.arange(len(result.paths)) * result.path_period_s
+        colors = vehicle_colors(scenario.n_vehicles)
+        for art, snap in zip(self.panel, snaps, strict=True):
+            art["map"].set_data(snap.cost_map.T)
+            art["map"].set_clim(0.0, vmax)
+            art["ax"].set_title(f"t = {snap.t:.0f} s")
+            upto = max(int(np.searchsorted(path_t, snap.t, side="right")), 1)
+            p = result.paths[:upto]
+            art["paths"].set_segments(list(p.transpose(1, 0, 2)))
+            art["last"].set_offsets(p[-1])
+            goals = [g for g in snap.goals if g >= 0]
+            art["goals"].set_offsets(pts[goals] if goals else np.empty((0, 2)))
+            routes = [(np.vstack([snap.positions[i][None], pts[r]]), colors[i])
+                      for i, r in enumerate(snap.routes) if r]
+            art["routes"].set_segments([q for q, _ in routes])
+            if routes:
+                art["routes"].set_color([c for _, c in routes])
+            if "matrix" in art:
+                _set_scale(art["matrix"], adjacency_image(snap.target_edges, diagonal=False),
+                           amax)
+        self.fig.suptitle(f"Fig. 7: {scenario.name} / {result.strategy}, seed {result.seed} "
+                          "(cyan rings: current goals; dotted: routes)", fontsize=10)
+        if self.undo_layout is not None:
+            self.undo_layout()
+        return self.fig
+
+
+def _set_scale(im, data, vmax) -> None:
+    """``im`` showing ``data`` from 0 to ``vmax`` (None: the data's maximum, as imshow)."""
+    im.set_data(data)
+    if vmax is not None:
+        im.set_clim(0.0, vmax)
+    else:
+        im.norm.vmax = None
+        im.autoscale_None()
 
 
 def snapshots_figure(result):
@@ -154,50 +256,9 @@ def snapshots_figure(result):
     cost map (top) and the adjacency on the belief (bottom), at the start, middle and end.
 
     With more than :data:`MATRIX_TARGETS` targets the snapshots are stacked full width
-    and the adjacency images left out (a k-NN matrix of hundreds of targets is noise)."""
-    snaps = result.snapshots
-    scenario, grid = result.scenario, result.grid
-    dense = len(scenario.targets) > MATRIX_TARGETS
-    if dense:
-        fig, col = subplots(len(snaps), 1, figsize=(12, 5.6 * len(snaps)), squeeze=False)
-        map_axes, matrix_axes = col[:, 0], None
-    else:
-        fig, axes = subplots(2, len(snaps), figsize=(5.2 * len(snaps), 6.4), squeeze=False,
-                             gridspec_kw={"height_ratios": [1, 1.1]})
-        map_axes, matrix_axes = axes[0], axes[1]
-    vmax = float(max(result.truth_cost_map.max(), max(s.cost_map.max() for s in snaps)))
-    finite = np.concatenate([s.target_edges[np.isfinite(s.target_edges)] for s in snaps])
-    amax = float(finite.max()) if finite.size else None
-    pts = np.array([t.position for t in scenario.targets])
-    path_t = np.arange(len(result.paths)) * result.path_period_s
-    colors = vehicle_colors(scenario.n_vehicles)
-    for k, snap in enumerate(snaps):
-        ax = map_axes[k]
-        im_map = draw_cost_map(ax, grid, snap.cost_map, vmax=vmax, title=f"t = {snap.t:.0f} s")
-        draw_obstacles(ax, scenario.world.obstacles)
-        draw_targets(ax, scenario.targets, labels=False)
-        upto = int(np.searchsorted(path_t, snap.t, side="right"))
-        _draw_paths(ax, result.paths, upto=max(upto, 1))
-        _draw_goals(ax, scenario, snap.goals)
-        routes = [(np.vstack([snap.positions[i][None], pts[r]]), colors[i])
-                  for i, r in enumerate(snap.routes) if r]
-        if routes:
-            ax.add_collection(LineCollection([q for q, _ in routes], linestyles=":",
-                                             colors=[c for _, c in routes], linewidths=1.5),
-                              autolim=False)
-        y0, y1, z0, z1 = grid.extent
-        ax.set_xlim(y0, y1)
-        ax.set_ylim(z0, z1)
-        if matrix_axes is not None:
-            im = draw_edge_costs(matrix_axes[k], snap.target_edges, vmax=amax)
-    if matrix_axes is not None:
-        fig.colorbar(im, ax=matrix_axes.tolist(), label="edge cost on the belief", shrink=0.8)
-    else:
-        fig.colorbar(im_map, ax=map_axes.tolist(), label="cost map of the belief (N)",
-                     shrink=0.6)
-    fig.suptitle(f"Fig. 7: {scenario.name} / {result.strategy}, seed {result.seed} "
-                 "(cyan rings: current goals; dotted: routes)", fontsize=10)
-    return fig
+    and the adjacency images left out (a k-NN matrix of hundreds of targets is noise).
+    :class:`SnapshotsCanvas` filled with ``result``."""
+    return SnapshotsCanvas(result.scenario, result.grid, len(result.snapshots)).figure(result)
 
 
 def final_plan_figure(result, vehicle: int = 0):
@@ -259,14 +320,29 @@ MISSION_FIGURES = tuple(zip(MISSION_FIGURE_FILES, (
 # (file name in figures/, the function drawing it from a result)
 
 
-def write_mission_figure(result, name: str, directory) -> Path:
+#: The figures that can be drawn ahead, while the mission runs: file name -> the canvas,
+#: built from (scenario, grid) and rehearsed, whose ``figure(result)`` fills it.
+AHEAD = {"fig7_snapshots.png": SnapshotsCanvas}
+
+
+def draw_ahead(name: str, scenario, grid):
+    """The canvas of the figure ``name`` of :data:`AHEAD`, built and drawn once, for
+    :func:`write_mission_figure`'s ``canvas``."""
+    return AHEAD[name](scenario, grid, rehearsed=True)
+
+
+def write_mission_figure(result, name: str, directory, canvas=None) -> Path:
     """Draw the figure ``name`` of :data:`MISSION_FIGURES` and write it into ``directory``.
 
-    The figures are laid out by constrained layout, which already trims the margins, so
-    each is drawn once, on its own canvas (:func:`windward.figures.base.save` without
-    ``bbox_inches="tight"`` nor savefig's layout pass, each of which draws it again)."""
-    make = dict(MISSION_FIGURES)[name]
-    fig = make(result)
+    ``canvas``: that figure drawn ahead (:func:`draw_ahead`), filled with ``result`` if it
+    fits it (same pixels), else the figure is drawn anew. The figures are laid out by
+    constrained layout, which already trims the margins, so each is drawn once, on its own
+    canvas (:func:`windward.figures.base.save` without ``bbox_inches="tight"`` nor
+    savefig's layout pass, each of which draws it again)."""
+    if canvas is not None and canvas.fits(result):
+        fig = canvas.figure(result)
+    else:
+        fig = dict(MISSION_FIGURES)[name](result)
     return save(fig, Path(directory) / name, tight=fig.get_layout_engine() is None)
 
 

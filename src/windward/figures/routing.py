@@ -26,6 +26,7 @@ __all__ = [
     "routing_demo_figure",
     "draw_navigation_graph",
     "draw_adjacency",
+    "adjacency_image",
     "draw_edge_costs",
     "navigation_graph_figure",
     "draw_graph",
@@ -202,18 +203,24 @@ def draw_navigation_graph(ax, graph: NavigationGraph, cost_map, A=None, *, vehic
     return im
 
 
+def adjacency_image(A, diagonal: bool = True) -> np.ma.MaskedArray:
+    """The image :func:`draw_adjacency` shows of ``A``: missing edges (inf) masked and,
+    with ``diagonal=False``, the diagonal too (vertex weights are not edges)."""
+    a = np.asarray(A, dtype=float)
+    if not diagonal:
+        a = np.where(np.eye(len(a), dtype=bool), np.nan, a)
+    return np.ma.masked_invalid(np.where(np.isfinite(a), a, np.nan))
+
+
 def draw_adjacency(ax, A, *, title="adjacency matrix (black: no edge)", vmax=None,
                    diagonal: bool = True):
     """Fig. 6(d): the adjacency matrix as an image; missing edges (inf) in black.
 
     ``vmax`` fixes the colour scale (to compare matrices); ``diagonal=False`` blacks out
     the diagonal (vertex weights are not edges)."""
-    a = np.asarray(A, dtype=float)
-    if not diagonal:
-        a = np.where(np.eye(len(a), dtype=bool), np.nan, a)
-    masked = np.ma.masked_invalid(np.where(np.isfinite(a), a, np.nan))
+    a = adjacency_image(A, diagonal)
     cmap = colormap("viridis").with_extremes(bad="black")
-    im = ax.imshow(masked, cmap=cmap, interpolation="nearest", vmin=0, vmax=vmax)
+    im = ax.imshow(a, cmap=cmap, interpolation="nearest", vmin=0, vmax=vmax)
     if len(a) <= 20:
         ax.set_xticks(range(len(a)))
         ax.set_yticks(range(len(a)))
