@@ -11,7 +11,8 @@ worker processes (each inherits the result and the imported modules, nothing is
 pickled but the file names); on one core, in a pinned benchmark or where ``fork`` is
 missing, they are written one after the other in this process. The files are the same
 either way. :class:`OutputWorkers` starts the workers with the mission instead
-(``windward run`` does): they import the libraries and draw Fig. 6 while it runs.
+(``windward run`` does): they import the libraries, draw Fig. 6 and draw Fig. 7 once
+without its data while it runs, and fill Fig. 7 after it (the same pixels).
 ``timings`` collects the wall and CPU seconds of each file (``benchmarks/mission.py
 --outputs`` prints them). A *result* is duck-typed (``windward.sim.mission.MissionResult``).
 """
@@ -70,11 +71,12 @@ def available_cores() -> int:
     return os.cpu_count() or 1
 
 
-def _write_figure(name: str) -> Callable:
+def _write_figure(name: str, canvas=None) -> Callable:
+    """The writer of the figure ``name`` (``canvas``: drawn ahead, filled here)."""
     def write(result, d: Path) -> None:
         from windward.figures import mission as mission_figures
 
-        mission_figures.write_mission_figure(result, name, d / "figures")
+        mission_figures.write_mission_figure(result, name, d / "figures", canvas)
 
     return write
 
@@ -175,7 +177,11 @@ def _parallel(result, d: Path, tasks, workers: int) -> list[tuple[str, float, fl
 
 
 _EARLY = ("figures/fig6_environment.png",)  # drawn from what a mission knows before it runs
+# drawn ahead from the scenario and grid, filled with the result after the mission, by
+# the same worker (windward.figures.mission.AHEAD)
+_AHEAD = ("figures/fig7_snapshots.png",)
 _CACHED: dict = {}  # in a worker: the last result unpickled, by its payload's identity
+_CANVASES: dict = {}  # in a worker: the figures drawn ahead, by file name
 
 
 def _import_writers() -> None:
@@ -226,28 +232,47 @@ def _draw_early(name: str, early) -> tuple[bytes, float, float]:
         return (Path(tmp) / name).read_bytes(), wall, cpu
 
 
+def _draw_ahead(name: str, early) -> None:
+    """In a worker: the figure ``name`` of :data:`_AHEAD` built and drawn once from
+    ``early`` (scenario, grid), kept for :func:`_run_pickled` to fill."""
+    from windward.figures import mission as mission_figures
+
+    _CANVASES[name] = mission_figures.draw_ahead(Path(name).name, early.scenario, early.grid)
+
+
+def _ready() -> None:
+    """A task that only makes a worker start (and run its initializer) now."""
+
+
 def _run_pickled(name: str, token: str, payload: bytes, d: Path) -> tuple[str, float, float]:
-    """In a worker: the task ``name`` on the pickled result (unpickled once per worker)."""
+    """In a worker: the task ``name`` on the pickled result (unpickled once per worker),
+    from the figure this worker drew ahead if it did (:func:`_draw_ahead`)."""
     import pickle
 
     if _CACHED.get("token") != token:
         _CACHED.update(token=token, result=pickle.loads(payload))
-    return _timed(name, _task(name), _CACHED["result"], d)
+    canvas = _CANVASES.pop(name, None)
+    write = _task(name) if canvas is None else _write_figure(Path(name).name, canvas)
+    return _timed(name, write, _CACHED["result"], d)
 
 
 class OutputWorkers:
     """Processes that write a run directory's outputs, started before its mission runs.
 
-    :meth:`start` forks them when more than one core is available; while the mission
-    runs they import the drawing libraries, load the fonts and draw Fig. 6 (the truth,
-    its cost map and navigation graph: all known before the first step) on the cores
-    the mission leaves idle. :func:`write_run_dir` then hands them the result (pickled:
-    about 1 MB and 10 ms for the paper mission) and they write the other outputs. Close
-    them (or use ``with``) when done.
+    :meth:`start` forks them when more than one core is available, one single-process
+    pool each (so that a task can go to the worker holding what it needs); while the
+    mission runs they import the drawing libraries, load the fonts, draw Fig. 6 (the
+    truth, its cost map and navigation graph: all known before the first step) and build
+    and draw Fig. 7 once without its data (:data:`_AHEAD`), on the cores the mission
+    leaves idle. :meth:`write` then hands them the result (pickled: about 1 MB and 10 ms
+    for the paper mission): the worker holding Fig. 7 fills it first, and the other
+    outputs go to the workers as they get free, longest first. Close them (or use
+    ``with``) when done.
     """
 
-    def __init__(self, pool, early: dict, n: int):
-        self.pool, self.early, self.n = pool, early, n  # n: the number of processes
+    def __init__(self, pools: list, early: dict, ahead: dict):
+        self.pools, self.early, self.ahead = pools, early, ahead
+        self.n = len(pools)  # the number of processes
 
     @classmethod
     def start(cls, mission, workers: int | None = None, cores=None) -> OutputWorkers | None:
@@ -260,44 +285,68 @@ class OutputWorkers:
         n = min(available_cores() if workers is None else workers, MAX_WORKERS)
         if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
             return None
-        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"),
-                                   initializer=_init_worker, initargs=(cores,))
+        pools = [ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"),
+                                     initializer=_init_worker, initargs=(cores,))
+                 for _ in range(n)]
         early = SimpleNamespace(scenario=mission.scenario, grid=mission.grid,
                                 truth_cost_map=mission.truth_cost_map,
                                 truth_target_edges=mission.truth_target_edges)
-        return cls(pool, {name: pool.submit(_draw_early, name, early) for name in _EARLY}, n)
+        # one job each, the figures drawn ahead first (their workers fill them after the
+        # mission, before anything else), then the early ones; every worker starts now
+        jobs = [(_draw_ahead, name) for name in _AHEAD] + [(_draw_early, name)
+                                                             for name in _EARLY]
+        futures = [pools[k % n].submit(job, name, early) for k, (job, name) in enumerate(jobs)]
+        for pool in pools[len(jobs):]:
+            pool.submit(_ready)
+        return cls(pools, {name: f for (job, name), f in zip(jobs, futures, strict=True)
+                           if job is _draw_early},
+                   {name: k % n for k, (job, name) in enumerate(jobs) if job is _draw_ahead})
 
     def write(self, result, d: Path, outputs) -> list[tuple[str, float, float]]:
         """Write ``outputs`` of ``result`` into ``d``; (name, wall s, CPU s) of each."""
         import pickle
         import uuid
+        from concurrent.futures import FIRST_COMPLETED, wait
 
         (d / "figures").mkdir(exist_ok=True)
         payload, token = pickle.dumps(result, protocol=5), uuid.uuid4().hex
-        futures = {name: self.pool.submit(_run_pickled, name, token, payload, d)
-                   for name, _ in outputs if name not in self.early}
+        todo = [name for name, _ in outputs if name not in self.early]
+        own = {k: [name for name in todo if self.ahead.get(name) == k] for k in range(self.n)}
+        shared = [name for name in todo if name not in self.ahead]
+        running: dict = {}  # future -> (output, worker)
+
+        def submit(k: int) -> None:  # worker k's next task: its own first, then longest
+            queue = own[k] or shared
+            if queue:
+                name = queue.pop(0)
+                running[self.pools[k].submit(_run_pickled, name, token, payload, d)] = (name, k)
+
         done = {}
         try:
+            for k in range(self.n):
+                submit(k)
             for name, _ in outputs:
                 if name in self.early:
                     data, wall, cpu = self.early[name].result()
                     io.write_atomic(d / name, data)
                     done[name] = (name, wall, cpu)
-            done.update({name: f.result() for name, f in futures.items()})
+            while running:
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for f in finished:
+                    name, k = running.pop(f)
+                    done[name] = f.result()
+                    submit(k)
         except BaseException:
-            # a failure or Ctrl-C: the pending outputs are cancelled and the running ones
+            # a failure or Ctrl-C: nothing more is handed out and the running outputs
             # (each under a second) finish before the caller goes on
-            from concurrent.futures import wait
-
-            for f in futures.values():
-                f.cancel()
-            wait(futures.values())
+            wait(running)
             raise
         return [done[name] for name, _ in outputs]
 
     def close(self) -> None:
         """Stop the workers (pending tasks cancelled)."""
-        self.pool.shutdown(wait=True, cancel_futures=True)
+        for pool in self.pools:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     def __enter__(self) -> OutputWorkers:
         return self
