@@ -11,8 +11,9 @@ worker processes (each inherits the result and the imported modules, nothing is
 pickled but the file names); on one core, in a pinned benchmark or where ``fork`` is
 missing, they are written one after the other in this process. The files are the same
 either way. :class:`OutputWorkers` starts the workers with the mission instead
-(``windward run`` does): they import the libraries, draw Fig. 6 and draw Fig. 7 once
-without its data while it runs, and fill Fig. 7 after it (the same pixels).
+(``windward run`` does): they import the libraries, draw Fig. 6, and build and draw Fig. 7
+and the GIF's canvas once without their data while it runs; the same workers fill them
+after it (the same pixels).
 ``timings`` collects the wall and CPU seconds of each file (``benchmarks/mission.py
 --outputs`` prints them). A *result* is duck-typed (``windward.sim.mission.MissionResult``).
 """
@@ -81,10 +82,10 @@ def _write_figure(name: str, canvas=None) -> Callable:
     return write
 
 
-def _write_gif(result, d: Path) -> None:
+def _write_gif(result, d: Path, canvas=None) -> None:
     from windward.figures import mission as mission_figures
 
-    mission_figures.replay_gif(result, d / "replay.gif")
+    mission_figures.replay_gif(result, d / "replay.gif", canvas=canvas)
 
 
 def _write_mcap(result, d: Path) -> None:
@@ -177,11 +178,28 @@ def _parallel(result, d: Path, tasks, workers: int) -> list[tuple[str, float, fl
 
 
 _EARLY = ("figures/fig6_environment.png",)  # drawn from what a mission knows before it runs
-# drawn ahead from the scenario and grid, filled with the result after the mission, by
-# the same worker (windward.figures.mission.AHEAD)
-_AHEAD = ("figures/fig7_snapshots.png",)
 _CACHED: dict = {}  # in a worker: the last result unpickled, by its payload's identity
-_CANVASES: dict = {}  # in a worker: the figures drawn ahead, by file name
+_AHEAD_WRITERS: dict = {}  # in a worker: the writers of the outputs it drew ahead, by name
+
+
+def _snapshots_ahead(early) -> Callable:
+    from windward.figures.mission import SnapshotsCanvas
+
+    canvas = SnapshotsCanvas(early.scenario, early.grid, rehearsed=True)
+    return _write_figure("fig7_snapshots.png", canvas)
+
+
+def _gif_ahead(early) -> Callable:
+    from windward.figures.replay import DPI, ReplayCanvas
+
+    canvas = ReplayCanvas(early.scenario, early.grid, early.truth_cost_map, DPI, rehearsed=True)
+    return lambda result, d: _write_gif(result, d, canvas)
+
+
+# the outputs whose figure is built and drawn once from what a mission knows before it
+# runs, then filled with the result after it by the same worker (the same pixels): the
+# writer of each, made from the mission's early parts
+_AHEAD = {"figures/fig7_snapshots.png": _snapshots_ahead, "replay.gif": _gif_ahead}
 
 
 def _import_writers() -> None:
@@ -233,11 +251,9 @@ def _draw_early(name: str, early) -> tuple[bytes, float, float]:
 
 
 def _draw_ahead(name: str, early) -> None:
-    """In a worker: the figure ``name`` of :data:`_AHEAD` built and drawn once from
-    ``early`` (scenario, grid), kept for :func:`_run_pickled` to fill."""
-    from windward.figures import mission as mission_figures
-
-    _CANVASES[name] = mission_figures.draw_ahead(Path(name).name, early.scenario, early.grid)
+    """In a worker: the output ``name`` of :data:`_AHEAD` built and drawn once from
+    ``early``, its writer kept for :func:`_run_pickled`."""
+    _AHEAD_WRITERS[name] = _AHEAD[name](early)
 
 
 def _ready() -> None:
@@ -246,13 +262,12 @@ def _ready() -> None:
 
 def _run_pickled(name: str, token: str, payload: bytes, d: Path) -> tuple[str, float, float]:
     """In a worker: the task ``name`` on the pickled result (unpickled once per worker),
-    from the figure this worker drew ahead if it did (:func:`_draw_ahead`)."""
+    from what this worker drew ahead for it, if anything (:func:`_draw_ahead`)."""
     import pickle
 
     if _CACHED.get("token") != token:
         _CACHED.update(token=token, result=pickle.loads(payload))
-    canvas = _CANVASES.pop(name, None)
-    write = _task(name) if canvas is None else _write_figure(Path(name).name, canvas)
+    write = _AHEAD_WRITERS.pop(name, None) or _task(name)
     return _timed(name, write, _CACHED["result"], d)
 
 
@@ -263,11 +278,11 @@ class OutputWorkers:
     pool each (so that a task can go to the worker holding what it needs); while the
     mission runs they import the drawing libraries, load the fonts, draw Fig. 6 (the
     truth, its cost map and navigation graph: all known before the first step) and build
-    and draw Fig. 7 once without its data (:data:`_AHEAD`), on the cores the mission
-    leaves idle. :meth:`write` then hands them the result (pickled: about 1 MB and 10 ms
-    for the paper mission): the worker holding Fig. 7 fills it first, and the other
-    outputs go to the workers as they get free, longest first. Close them (or use
-    ``with``) when done.
+    and draw Fig. 7 and the GIF's canvas once without their data (:data:`_AHEAD`), on
+    the cores the mission leaves idle. :meth:`write` then hands them the result (pickled:
+    about 1 MB and 10 ms for the paper mission): a worker holding a canvas fills it
+    first, and the other outputs go to the workers as they get free, longest first.
+    Close them (or use ``with``) when done.
     """
 
     def __init__(self, pools: list, early: dict, ahead: dict):

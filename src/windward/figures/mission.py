@@ -45,8 +45,6 @@ __all__ = [
     "final_plan_figure",
     "mission_figures",
     "write_mission_figure",
-    "draw_ahead",
-    "AHEAD",
     "MISSION_FIGURES",
     "replay_gif",
 ]
@@ -320,25 +318,14 @@ MISSION_FIGURES = tuple(zip(MISSION_FIGURE_FILES, (
 # (file name in figures/, the function drawing it from a result)
 
 
-#: The figures that can be drawn ahead, while the mission runs: file name -> the canvas,
-#: built from (scenario, grid) and rehearsed, whose ``figure(result)`` fills it.
-AHEAD = {"fig7_snapshots.png": SnapshotsCanvas}
-
-
-def draw_ahead(name: str, scenario, grid):
-    """The canvas of the figure ``name`` of :data:`AHEAD`, built and drawn once, for
-    :func:`write_mission_figure`'s ``canvas``."""
-    return AHEAD[name](scenario, grid, rehearsed=True)
-
-
 def write_mission_figure(result, name: str, directory, canvas=None) -> Path:
     """Draw the figure ``name`` of :data:`MISSION_FIGURES` and write it into ``directory``.
 
-    ``canvas``: that figure drawn ahead (:func:`draw_ahead`), filled with ``result`` if it
-    fits it (same pixels), else the figure is drawn anew. The figures are laid out by
-    constrained layout, which already trims the margins, so each is drawn once, on its own
-    canvas (:func:`windward.figures.base.save` without ``bbox_inches="tight"`` nor
-    savefig's layout pass, each of which draws it again)."""
+    ``canvas``: that figure built (and drawn once) ahead, such as a :class:`SnapshotsCanvas`,
+    filled with ``result`` if it fits it (the same pixels), else the figure is drawn anew.
+    The figures are laid out by constrained layout, which already trims the margins, so
+    each is drawn once, on its own canvas (:func:`windward.figures.base.save` without
+    ``bbox_inches="tight"`` nor savefig's layout pass, each of which draws it again)."""
     if canvas is not None and canvas.fits(result):
         fig = canvas.figure(result)
     else:

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from windward.figures.base import subplots, target_color_scale, vehicle_colors
+from windward.figures.base import rehearse, subplots, target_color_scale, vehicle_colors
 from windward.figures.world import LABELLED_TARGETS, draw_cost_map, draw_obstacles, marker_area
 from windward.io import replacing
 
-__all__ = ["replay_gif", "TitleStamp"]
+__all__ = ["replay_gif", "ReplayCanvas", "TitleStamp", "DPI"]
 
 
 class TitleStamp:
@@ -69,49 +69,78 @@ class TitleStamp:
         return im
 
 
-def _canvas(result, dpi: int):
-    """The laid-out figure, its moving artists and the saved static background."""
-    from matplotlib.collections import LineCollection
+class ReplayCanvas:
+    """The GIF's figure before the mission's data: built from the scenario, the grid and
+    the truth's cost map alone, the moving artists empty and the colour scale not yet set,
+    so that it can be built and drawn once (:func:`~windward.figures.base.rehearse`)
+    while the mission still runs; :meth:`laid_out` then sets the colour scale and lays it
+    out (the same pixels as a canvas built with the result).
 
-    ts = result.timeseries
-    scenario, grid = result.scenario, result.grid
-    y0, y1, z0, z1 = grid.extent
-    wide = (y1 - y0) > 40  # a large floor gets a larger frame (11 in: 770 px at 70 dpi)
-    fig, ax = subplots(figsize=(11, 6.0) if wide else (7, 3.9))
-    fig.set_dpi(dpi)
-    draw_cost_map(ax, grid, result.truth_cost_map)
-    draw_obstacles(ax, scenario.world.obstacles)
-    tp = np.array([tg.position for tg in scenario.targets])
-    unc = ts["target_uncertainty"]
-    vmax = target_color_scale(result)
-    art = {"targets": tp}
-    art["sc"] = ax.scatter(tp[:, 0], tp[:, 1], c=unc[0], cmap="cool", vmin=0, vmax=vmax,
-                           marker="s", s=marker_area(len(tp), 50), edgecolors="k",
-                           linewidths=0.5 if len(tp) > LABELLED_TARGETS else 1.0, zorder=5)
-    fig.colorbar(art["sc"], ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
-    colors = vehicle_colors(ts["positions"].shape[1])
-    art["colors"] = colors
-    art["trails"] = ax.add_collection(LineCollection([], colors=colors, linewidths=1.5),
-                                      autolim=False)
-    p0 = ts["positions"][0]
-    art["dots"] = ax.scatter(p0[:, 0], p0[:, 1], s=49, color=colors, edgecolors="k",
-                             linewidths=1.0, zorder=7)
-    art["rings"] = ax.scatter([], [], s=marker_area(len(tp), 180), facecolors="none",
-                              edgecolors="c", lw=2 if len(tp) <= LABELLED_TARGETS else 1.5,
-                              zorder=6)
-    title = ax.set_title(" ")
-    ax.set_xlim(y0, y1)
-    ax.set_ylim(z0, z1)
-    moving = sorted([art[k] for k in ("trails", "dots", "sc", "rings")],
-                    key=lambda a: a.get_zorder())
-    for a in moving:
-        a.set_animated(True)
-    fig.canvas.draw()  # the layout and the static part, once
-    fig.set_layout_engine("none")
-    art["moving"] = moving
-    art["title"] = TitleStamp(title)
-    art["background"] = fig.canvas.copy_from_bbox(fig.bbox)
-    return fig, art
+    Parameters
+    ----------
+    scenario, grid, truth_cost_map
+        The mission's.
+    dpi : int
+        Pixels per inch of the frames.
+    rehearsed : bool
+        Draw it once now.
+    """
+
+    def __init__(self, scenario, grid, truth_cost_map, dpi: int, rehearsed: bool = False):
+        from matplotlib.collections import LineCollection
+
+        self.scenario, self.dpi = scenario, dpi
+        y0, y1, z0, z1 = grid.extent
+        wide = (y1 - y0) > 40  # a large floor gets a larger frame (11 in: 770 px at 70 dpi)
+        fig, ax = subplots(figsize=(11, 6.0) if wide else (7, 3.9))
+        fig.set_dpi(dpi)
+        draw_cost_map(ax, grid, truth_cost_map)
+        draw_obstacles(ax, scenario.world.obstacles)
+        tp = np.array([tg.position for tg in scenario.targets])
+        art = {"targets": tp}
+        art["sc"] = ax.scatter(tp[:, 0], tp[:, 1], c=np.zeros(len(tp)), cmap="cool", vmin=0,
+                               vmax=1.0, marker="s", s=marker_area(len(tp), 50),
+                               edgecolors="k",
+                               linewidths=0.5 if len(tp) > LABELLED_TARGETS else 1.0, zorder=5)
+        fig.colorbar(art["sc"], ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
+        n = scenario.n_vehicles
+        colors = vehicle_colors(n)
+        art["colors"] = colors
+        art["trails"] = ax.add_collection(LineCollection([], colors=colors, linewidths=1.5),
+                                          autolim=False)
+        art["dots"] = ax.scatter(np.zeros(n), np.zeros(n), s=49, color=colors,
+                                 edgecolors="k", linewidths=1.0, zorder=7)
+        art["rings"] = ax.scatter([], [], s=marker_area(len(tp), 180), facecolors="none",
+                                  edgecolors="c", lw=2 if len(tp) <= LABELLED_TARGETS else 1.5,
+                                  zorder=6)
+        self.title = ax.set_title(" ")
+        ax.set_xlim(y0, y1)
+        ax.set_ylim(z0, z1)
+        moving = sorted([art[k] for k in ("trails", "dots", "sc", "rings")],
+                        key=lambda a: a.get_zorder())
+        for a in moving:
+            a.set_animated(True)
+        art["moving"] = moving
+        self.fig, self.art = fig, art
+        self.undo_layout = rehearse(fig, dpi) if rehearsed else None
+
+    def fits(self, result) -> bool:
+        """Whether ``result`` is a mission of this canvas's scenario."""
+        return result.scenario is self.scenario or result.scenario == self.scenario
+
+    def laid_out(self, result):
+        """The figure with the colour scale of ``result``, laid out and its static part
+        drawn (saved as ``art["background"]``); its moving artists and their title stamp."""
+        fig, art = self.fig, self.art
+        art["sc"].set_clim(0, target_color_scale(result))
+        if self.undo_layout is not None:
+            self.undo_layout()
+        fig.set_dpi(self.dpi)
+        fig.canvas.draw()  # the layout and the static part, once
+        fig.set_layout_engine("none")
+        art["title"] = TitleStamp(self.title)
+        art["background"] = fig.canvas.copy_from_bbox(fig.bbox)
+        return fig, art
 
 
 def _palette(first, art):
@@ -128,7 +157,11 @@ def _palette(first, art):
     return Image.fromarray(atlas).quantize(colors=255, method=Image.Quantize.MEDIANCUT)
 
 
-def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) -> Path:
+DPI = 70  # of the replay's frames
+
+
+def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = DPI,
+               canvas: ReplayCanvas | None = None) -> Path:
     """Write the replay animation of ``result`` to ``path`` (a GIF, replaced atomically).
 
     Parameters
@@ -141,6 +174,9 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) 
         Frames per second of the animation.
     dpi : int
         Pixels per inch of the frame (7 x 3.9 in, 11 x 6 in on a floor wider than 40 m).
+    canvas : ReplayCanvas, optional
+        Built (and drawn once) ahead at this ``dpi``; used if it fits ``result`` (the
+        same pixels), else a new one is built.
     """
     from PIL import Image
 
@@ -148,7 +184,9 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = 70) 
     t, pos, unc, goals = ts["t"], ts["positions"], ts["target_uncertainty"], ts["goals"]
     frames = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
     trail = max(1, int(round(10.0 / max(result.scenario.mission.record_period_s, 1e-9))))
-    fig, art = _canvas(result, dpi)
+    if canvas is None or canvas.dpi != dpi or not canvas.fits(result):
+        canvas = ReplayCanvas(result.scenario, result.grid, result.truth_cost_map, dpi)
+    fig, art = canvas.laid_out(result)
     canvas, tp = fig.canvas, art["targets"]
     name = f"{result.scenario.name} / {result.strategy}"
 
