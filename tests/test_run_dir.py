@@ -174,3 +174,78 @@ def test_the_worker_split_writes_every_file_exactly_once(result, tmp_path, monke
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert proc.stdout.strip() == "False", proc.stderr
+
+
+def _paper_mission():
+    from windward import load_scenario
+    from windward.sim.mission import Mission
+
+    return Mission(load_scenario("paper", ["mission.record_period_s=0.5"]), "adaptive", 0)
+
+
+def test_the_worker_that_drew_ahead_fills_it(result, serial, tmp_path, monkeypatch):
+    """Fig. 7 and the GIF are filled by the writers made ahead (in flight), in the worker
+    that made them, and the files are those one process writes."""
+    import os
+
+    from windward.export import run_dir
+
+    log = tmp_path / "ahead.log"
+
+    def logged(make):
+        def ahead(early):
+            write = make(early)
+            made = os.getpid()
+
+            def filled(res, d):
+                with open(log, "a") as fh:
+                    fh.write(f"{made} {os.getpid()}\n")
+                write(res, d)
+
+            return filled
+
+        return ahead
+
+    monkeypatch.setattr(run_dir, "_AHEAD", {k: logged(f) for k, f in run_dir._AHEAD.items()})
+    with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+        files = _files(run_dir.write_run_dir(result, tmp_path / "run", workers=workers))
+    pids = [line.split() for line in log.read_text().splitlines()]
+    assert len(pids) == len(run_dir._AHEAD) and all(made == filled for made, filled in pids)
+    assert files == serial[0]
+
+
+def test_a_failure_drawing_ahead_leaves_the_output_to_be_drawn_after(result, serial, tmp_path,
+                                                                    monkeypatch):
+    from windward.export import run_dir
+
+    def broken(early):
+        raise RuntimeError("planted failure ahead")
+
+    monkeypatch.setattr(run_dir, "_AHEAD", dict.fromkeys(run_dir._AHEAD, broken))
+    with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+        files = _files(run_dir.write_run_dir(result, tmp_path / "run", workers=workers))
+    assert files == serial[0]
+
+
+def test_a_failing_output_with_started_workers_keeps_the_records(result, tmp_path,
+                                                                 monkeypatch):
+    """A failing output among started workers: OutputsError, the records complete, the list
+    of what is missing; the workers are left usable for closing (no output hangs)."""
+    from windward.export import run_dir
+    from windward.figures import mission as mission_figures
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("planted figure failure")
+
+    monkeypatch.setattr(mission_figures, "MISSION_FIGURES", tuple(
+        (n, broken if n == "fig10_separation.png" else f)
+        for n, f in mission_figures.MISSION_FIGURES))
+    out = tmp_path / "run"
+    with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+        with pytest.raises(run_dir.OutputsError, match="planted figure failure"):
+            run_dir.write_run_dir(result, out, workers=workers)
+    for name in ("scenario.yaml", "summary.json", "timeseries.parquet", "events.json"):
+        assert (out / name).is_file()
+    assert not (out / "figures" / "fig10_separation.png").exists()
+    assert not [p for p in out.rglob("*") if p.name.startswith(".")]  # no partial file
+    assert "  figures/fig10_separation.png\n" in (out / run_dir.INCOMPLETE).read_text()
