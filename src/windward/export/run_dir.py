@@ -306,16 +306,17 @@ class OutputWorkers:
         early = SimpleNamespace(scenario=mission.scenario, grid=mission.grid,
                                 truth_cost_map=mission.truth_cost_map,
                                 truth_target_edges=mission.truth_target_edges)
-        # one job each, the figures drawn ahead first (their workers fill them after the
-        # mission, before anything else), then the early ones; every worker starts now
+        # the jobs of the flight round robin, the outputs drawn ahead first (each on its
+        # own worker while there are workers: they fill them first after the mission);
+        # every worker starts now
         jobs = [(_draw_ahead, name) for name in _AHEAD] + [(_draw_early, name)
                                                              for name in _EARLY]
-        futures = [pools[k % n].submit(job, name, early) for k, (job, name) in enumerate(jobs)]
+        worker = {name: k % n for k, (_, name) in enumerate(jobs)}
+        futures = {name: pools[worker[name]].submit(job, name, early) for job, name in jobs}
         for pool in pools[len(jobs):]:
             pool.submit(_ready)
-        return cls(pools, {name: f for (job, name), f in zip(jobs, futures, strict=True)
-                           if job is _draw_early},
-                   {name: k % n for k, (job, name) in enumerate(jobs) if job is _draw_ahead})
+        return cls(pools, {name: futures[name] for name in _EARLY},
+                   {name: worker[name] for name in _AHEAD})
 
     def write(self, result, d: Path, outputs) -> list[tuple[str, float, float]]:
         """Write ``outputs`` of ``result`` into ``d``; (name, wall s, CPU s) of each."""
