@@ -64,6 +64,9 @@ def test_the_gif_drawn_ahead_is_the_gif_drawn_after(which, request, tmp_path):
                           rehearsed=True)
     ahead = replay_gif(result, tmp_path / "ahead.gif", max_frames=6, canvas=canvas)
     assert ahead.read_bytes() == after
+    assert not canvas.fits(result)  # laid out once: a second GIF gets a canvas of its own
+    again = replay_gif(result, tmp_path / "again.gif", max_frames=6, canvas=canvas)
+    assert again.read_bytes() == after
 
 
 def test_a_canvas_of_another_mission_is_not_filled(sparse, dense, tmp_path):

@@ -121,17 +121,20 @@ class ReplayCanvas:
         for a in moving:
             a.set_animated(True)
         art["moving"] = moving
-        self.fig, self.art = fig, art
+        self.fig, self.art, self.used = fig, art, False
         self.undo_layout = rehearse(fig, dpi) if rehearsed else None
 
     def fits(self, result) -> bool:
-        """Whether ``result`` is a mission of this canvas's scenario."""
-        return result.scenario is self.scenario or result.scenario == self.scenario
+        """Whether ``result`` is a mission of this canvas's scenario, and the canvas is
+        not laid out yet (it is laid out once, for one GIF)."""
+        return not self.used and (result.scenario is self.scenario
+                                  or result.scenario == self.scenario)
 
     def laid_out(self, result):
         """The figure with the colour scale of ``result``, laid out and its static part
         drawn (saved as ``art["background"]``); its moving artists and their title stamp."""
         fig, art = self.fig, self.art
+        self.used = True
         art["sc"].set_clim(0, target_color_scale(result))
         if self.undo_layout is not None:
             self.undo_layout()
