@@ -26,6 +26,8 @@ same trees.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from windward.planning import kernels, tree_kernels
@@ -127,6 +129,49 @@ class NumpyBackend:
         steps[pi, slot] = ns
         count += valid.sum(axis=1)
 
+    def grow(self, prop, checker, trees, guides, goals, limits, rng, expansions, batch_size,
+             std, goal_bias, max_len, step_len, max_steps, max_saturation_s,
+             deadline=None) -> int:
+        """Expand the padded ``trees`` (those of :meth:`append`, in place) in rounds of
+        ``batch_size`` samples per request until ``expansions`` are tried or, after the
+        round that passes it, the ``time.perf_counter()`` ``deadline``; returns the count
+        tried (CL-RRT's step 2 and 3, ``CLRRT._grow``).
+
+        A round: :meth:`draw_samples` around the ``guides`` (a fraction on ``goals``),
+        :meth:`steer` toward them (``max_len``, ``step_len``, ``max_steps``), the branches'
+        :meth:`branch_roots`, one :meth:`rollout` of ``prop``, :meth:`feasible` against
+        the request floors of ``limits`` (``clear_floor``, ``others``, ``n_others``,
+        ``sep_floor``, ``index``: ``CLRRT._limits``) of ``checker``, and :meth:`append`.
+        """
+        ref, state, node_t, _, sat_run, _, _, count = trees
+        n_req = len(goals)
+        dt = prop.dt
+        tried = 0
+        owner = floor = None
+        while tried < expansions:
+            b = min(batch_size, expansions - tried)
+            samples = self.draw_samples(guides, rng, b, std, goal_bias, goals)  # (P, B, 2)
+            # nearest node (by reference point), straight segment toward the sample
+            par, start, vel, n_steps = self.steer(ref, count, samples, max_len, step_len, dt,
+                                                  max_steps)
+            x0, t0, run0 = self.branch_roots(state, node_t, sat_run, par, dt)
+            xs, sat = self.rollout(prop, x0, start.reshape(-1, 2), vel.reshape(-1, 2),
+                                   n_steps.ravel(), rng)
+            # feasibility along each edge's own steps (time-aligned with the others)
+            if owner is None or len(owner) != n_req * b:
+                owner = np.repeat(np.arange(n_req, dtype=np.int64), b)
+                floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
+            valid, run, _ = self.feasible(xs, sat, n_steps.ravel(), run0, dt, checker,
+                                          max_saturation_s, floor, t0, owner, limits.others,
+                                          limits.n_others, limits.sep_floor, 0.0,
+                                          limits.index)
+            self.append(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
+                        n_steps, xs, dt, trees)
+            tried += b
+            if deadline is not None and time.perf_counter() > deadline:
+                break
+        return tried
+
     def feasible(self, xs, sat, n_steps, run0, dt, checker, max_saturation_s, floor, t0_step,
                  owner, others, n_others, sep_floor, unsafe_penalty, index=None):
         """Per branch (B,): feasible, saturation run at its end (s), violation (m); see
@@ -197,8 +242,18 @@ class NumpyBackend:
 
     def draw_samples(self, guides, rng, n_b, std, goal_bias, goals):
         """:meth:`place_samples` of ``n_b`` samples per request drawn from ``rng``: the picks
-        ``rng.integers(0, G, (P, n_b))``, then the normals, then the uniforms ``u``."""
+        ``rng.integers(0, G, (P, n_b))``, then the normals, then the uniforms ``u``.
+
+        ``guides``: one (P, G, 2) array when every request has G guide points, else a list
+        of (G_p, 2) arrays, whose picks and normals are drawn request by request."""
         n_req = len(guides)
+        if not isinstance(guides, np.ndarray):
+            out = np.empty((n_req, n_b, 2))
+            for i, g in enumerate(guides):
+                pick = rng.integers(0, len(g), n_b)
+                out[i] = g[pick] + std * rng.standard_normal((n_b, 2))
+            on_goal = rng.random((n_req, n_b)) < goal_bias
+            return np.where(on_goal[..., None], goals[:, None, :], out)
         pick = rng.integers(0, guides.shape[1], (n_req, n_b))
         noise = rng.standard_normal((n_req, n_b, 2))
         u = rng.random((n_req, n_b))
@@ -286,28 +341,56 @@ class NumbaBackend(NumpyBackend):
 
     name = "numba"
 
-    def rollout(self, prop, x0, ref_start, ref_vel, n_steps, rng):
-        compiled = prop.compiled_belief
-        if compiled is None:
-            return super().rollout(prop, x0, ref_start, ref_vel, n_steps, rng)
-        aware, belief = compiled
+    @staticmethod
+    def _sampler_args(prop):
+        """(lo, hi, mean, cov, origin, cell, aware) of ``prop``'s compiled sampler (its
+        ``compiled_belief`` not None) for :func:`rollout_soa`: the clip box and the
+        belief's arrays as they are now."""
+        aware, belief = prop.compiled_belief
         lo = np.array([prop.bounds[0], prop.bounds[2]])
         hi = np.array([prop.bounds[1], prop.bounds[3]])
-        if aware:
-            mean = np.ascontiguousarray(belief.mean, dtype=float)
-            cov = np.ascontiguousarray(belief.cov, dtype=float)
-            origin = np.asarray(belief.grid.origin, dtype=float)
-            cell = belief.grid.cell_size
-        else:
-            mean, cov, origin, cell = np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2)), lo, 1.0
+        if not aware:
+            return lo, hi, np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2)), lo, 1.0, False
+        return (lo, hi, np.ascontiguousarray(belief.mean, dtype=float),
+                np.ascontiguousarray(belief.cov, dtype=float),
+                np.asarray(belief.grid.origin, dtype=float), float(belief.grid.cell_size),
+                True)
+
+    def rollout(self, prop, x0, ref_start, ref_vel, n_steps, rng):
+        if prop.compiled_belief is None:
+            return super().rollout(prop, x0, ref_start, ref_vel, n_steps, rng)
+        lo, hi, mean, cov, origin, cell, aware = self._sampler_args(prop)
         # the kernel draws the normals from rng itself, in the reference's order
         return rollout_soa(
             prop.params_array, np.ascontiguousarray(x0, dtype=float),
             np.ascontiguousarray(ref_start, dtype=float),
             np.ascontiguousarray(ref_vel, dtype=float),
             np.ascontiguousarray(n_steps, dtype=np.int64), float(prop.dt), lo, hi,
-            tree_kernels.rng_handle(rng), mean, cov, origin, float(cell), aware,
+            tree_kernels.rng_handle(rng), mean, cov, origin, cell, aware,
         )
+
+    def grow(self, prop, checker, trees, guides, goals, limits, rng, expansions, batch_size,
+             std, goal_bias, max_len, step_len, max_steps, max_saturation_s,
+             deadline=None) -> int:
+        if (deadline is not None or prop.compiled_belief is None
+                or not isinstance(guides, np.ndarray)):
+            return super().grow(prop, checker, trees, guides, goals, limits, rng, expansions,
+                                batch_size, std, goal_bias, max_len, step_len, max_steps,
+                                max_saturation_s, deadline)
+        lo, hi, mean, cov, origin, cell_size, aware = self._sampler_args(prop)
+        bounds, obstacles = checker.packed
+        index = limits.index
+        if index is None:
+            index = self.others_index(limits.others, limits.n_others)
+        cells, counts, cell = obstacle_index(checker)
+        return tree_kernels.grow(
+            guides, np.ascontiguousarray(goals, dtype=float), tree_kernels.rng_handle(rng),
+            int(expansions), int(batch_size), float(std), float(goal_bias), float(max_len),
+            float(step_len), int(max_steps), prop.params_array, float(prop.dt), lo, hi, mean,
+            cov, origin, cell_size, aware, bounds, obstacles, float(checker.radius_m),
+            float(checker.max_pitch_rad), float(max_saturation_s),
+            np.ascontiguousarray(limits.clear_floor, dtype=float), limits.others,
+            limits.n_others, limits.sep_floor, index, cells, counts, cell, *trees)
 
     def steer(self, ref, count, samples, max_len, step_len, dt, max_steps):
         return kernels.steer_branches(ref, count, samples, max_len, step_len, float(dt),
@@ -350,6 +433,8 @@ class NumbaBackend(NumpyBackend):
                                           goals)
 
     def draw_samples(self, guides, rng, n_b, std, goal_bias, goals):
+        if not isinstance(guides, np.ndarray):
+            return super().draw_samples(guides, rng, n_b, std, goal_bias, goals)
         return tree_kernels.draw_samples(guides, tree_kernels.rng_handle(rng), int(n_b),
                                          float(std), float(goal_bias), goals)
 

@@ -451,34 +451,15 @@ class CLRRT:
         guides = [np.asarray(r.guide, float) for r in requests]
         if len({len(g) for g in guides}) == 1:  # the usual case: all at once
             guides = np.ascontiguousarray(np.stack(guides))
-        goal_refs = np.ascontiguousarray(goal_refs, dtype=float)
-        tried = 0
-        owner = floor = None
-        # ---- 2. expansions in rounds
-        while tried < self.expansions:
-            b = min(self.batch_size, self.expansions - tried)
-            samples = self._samples(guides, goal_refs, b, rng)  # (P, B, 2)
-            # nearest node (by reference point), straight segment toward the sample
-            par, start, vel, n_steps = self._steer(tree.ref, tree.count, samples)  # (P, B, ...)
-            x0, t0, run0 = self.ops.branch_roots(tree.state, tree.node_t, tree.sat_run, par, dt)
-            xs, sat = self.propagator.rollout(x0, start.reshape(-1, 2), vel.reshape(-1, 2),
-                                              n_steps.ravel(), rng)
-            # ---- 3. feasibility along each edge's own steps (time-aligned with the others)
-            if owner is None or len(owner) != n_req * b:
-                owner = np.repeat(np.arange(n_req, dtype=np.int64), b)
-                floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
-            valid, run, _ = self._feasible(xs, sat, n_steps.ravel(), run0, owner, t0, limits,
-                                           floor)
-            # ---- append feasible children
-            self._append(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
-                         n_steps, xs, tree[:8])
-            tried += b
-            if (
-                self.wall_clock_budget_s is not None
-                and time.perf_counter() - started > self.wall_clock_budget_s
-            ):
-                break
-        tree.tried[0] = tried
+        # ---- 2. and 3. expansions in rounds, the feasible branches appended
+        budget = self.wall_clock_budget_s
+        v = self.nominal_speed
+        tree.tried[0] = self.ops.grow(
+            self.propagator, self.checker, tree[:8], guides,
+            np.ascontiguousarray(goal_refs, dtype=float), limits, rng, self.expansions,
+            self.batch_size, self.sample_std_m, self.goal_bias, v * self.segment_s, v * dt,
+            self.max_edge_steps, self.max_saturation_s,
+            None if budget is None else started + budget)
         return tree
 
     def _choose(self, tree: _Tree, goals, bias, limits: _Limits, rng):
@@ -608,14 +589,6 @@ class CLRRT:
         return self.ops.steer(ref, count, samples, v * self.segment_s, v * dt, dt,
                               self.max_edge_steps)
 
-    def _append(self, valid, run, par, start, vel, n_steps, xs, trees) -> None:
-        """Append the feasible branches (``valid`` (P, B)) to the trees, in sample order.
-
-        ``trees`` = (ref, state, node_t, parent, sat_run, paths, steps, count), the padded
-        (P, N, ...) tree arrays, updated in place; ``xs`` (S + 1, P B, 6) the rollout.
-        """
-        self.ops.append(valid, run, par, start, vel, n_steps, xs, self.propagator.dt, trees)
-
     def _limits(self, requests) -> _Limits:
         """The clearance floor of every request and the other vehicles it keeps apart from."""
         n_req = len(requests)
@@ -679,22 +652,6 @@ class CLRRT:
                                  self.max_saturation_s, floor, t0_step, owner, limits.others,
                                  limits.n_others, limits.sep_floor, UNSAFE_PENALTY_M,
                                  limits.index)
-
-    def _samples(self, guides, goals, b: int, rng: np.random.Generator) -> np.ndarray:
-        """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal.
-
-        ``guides``: the requests' guide points, one (P, G, 2) array when all have G, else a
-        list of (G_p, 2) arrays; ``goals`` (P, 2) the goal references."""
-        n_req = len(guides)
-        if isinstance(guides, np.ndarray):  # the usual case: all at once
-            return self.ops.draw_samples(guides, rng, b, self.sample_std_m, self.goal_bias,
-                                         goals)
-        out = np.empty((n_req, b, 2))
-        for i, g in enumerate(guides):
-            pick = rng.integers(0, len(g), b)
-            out[i] = g[pick] + self.sample_std_m * rng.standard_normal((b, 2))
-        on_goal = rng.random((n_req, b)) < self.goal_bias
-        return np.where(on_goal[..., None], goals[:, None, :], out)
 
     def _fallback(self, requests, ids, limits: _Limits, rng):
         """Fallback plans for the requests ``ids``: {i: (reference, t, x, violation)}.

@@ -22,10 +22,16 @@ import math
 import numba
 import numpy as np
 
-from windward.planning.kernels import held_shortfall
+from windward.planning.kernels import (
+    append_branches,
+    branch_feasibility,
+    held_shortfall,
+    steer_branches,
+)
+from windward.planning.rollout_kernel import rollout_soa
 
-__all__ = ["place_samples", "draw_samples", "rng_handle", "branch_roots", "stop_candidates",
-           "first_stops", "plan_chains", "settle", "steady"]
+__all__ = ["place_samples", "draw_samples", "rng_handle", "branch_roots", "grow",
+           "stop_candidates", "first_stops", "plan_chains", "settle", "steady"]
 
 # as in windward.planning.kernels: one signature, cached, fastmath off
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -159,6 +165,52 @@ def branch_roots(state, node_t, sat_run, par, dt):
             t0[f] = np.int64(np.rint(node_t[p, node] / dt))
             run0[f] = sat_run[p, node]
     return x0, t0, run0
+
+
+@_jit
+def grow(guides, goals, rngs, expansions, batch_size, std, goal_bias, max_len, step_len,
+         max_steps, params, dt, lo, hi, mean, cov, origin, cell_size, aware, bounds,
+         obstacles, radius, max_pitch, max_saturation, clear_floor, others, n_others,
+         sep_floor, boxes, cells, cell_counts, cell, ref, state, node_t, parent, sat_run,
+         paths, steps, count):
+    """Every expansion round of CL-RRT's trees in one call (``NumpyBackend.grow`` without a
+    deadline): per round of ``min(batch_size, left)`` samples, :func:`draw_samples`, the
+    kernels' steering, :func:`branch_roots`, the rollout (drawing from ``rngs[0]`` after
+    the samples, as the reference does), the feasibility test and the append into the
+    padded trees (``ref`` .. ``count``, updated in place). The arguments are those of the
+    kernels it calls: ``params`` .. ``aware`` the rollout's, ``bounds`` .. ``cell`` the
+    feasibility test's (``clear_floor`` (P,) per request). Returns the samples tried."""
+    n_req = guides.shape[0]
+    tried = 0
+    n_b = -1
+    owner = np.empty(0, dtype=np.int64)
+    floor = np.empty(0)
+    while tried < expansions:
+        b = min(batch_size, expansions - tried)
+        samples = draw_samples(guides, rngs, b, std, goal_bias, goals)
+        par, start, vel, n_steps = steer_branches(ref, count, samples, max_len, step_len, dt,
+                                                  max_steps)
+        x0, t0, run0 = branch_roots(state, node_t, sat_run, par, dt)
+        flat_steps = n_steps.reshape(n_req * b)
+        xs, sat = rollout_soa(params, x0, start.reshape(n_req * b, 2),
+                              vel.reshape(n_req * b, 2), flat_steps, dt, lo, hi, rngs, mean,
+                              cov, origin, cell_size, aware)
+        if b != n_b:  # the owner request and clearance floor of every branch
+            n_b = b
+            owner = np.empty(n_req * b, dtype=np.int64)
+            floor = np.empty(n_req * b)
+            for f in range(n_req * b):
+                owner[f] = f // b
+                floor[f] = clear_floor[f // b]
+        valid, run, _ = branch_feasibility(xs, sat, flat_steps, run0, dt, bounds, obstacles,
+                                           radius, max_pitch, max_saturation, floor, t0, owner,
+                                           others, n_others, sep_floor, 0.0, boxes, cells,
+                                           cell_counts, cell)  # violation unused: no penalty
+        append_branches(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
+                        n_steps, xs, dt, ref, state, node_t, parent, sat_run, paths, steps,
+                        count)
+        tried += b
+    return tried
 
 
 @_jit
