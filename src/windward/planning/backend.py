@@ -304,6 +304,55 @@ class NumpyBackend:
                 best[i] = node[j]
                 stops[i] = xs[1:, j]
 
+    def brake(self, prop, checker, x_end, ref_end, t0, owner, run0, limits, rng, n_brake,
+              max_saturation_s, unsafe_penalty):
+        """Brake to hover at ``ref_end`` (B, 2) from the states ``x_end`` (B, 6) reached at
+        rollout step ``t0`` (B,) of the requests ``owner`` (B,) (``CLRRT._brake``): the
+        rollout (``n_brake`` + 1, B, 6), safe (B,), the violation of :meth:`feasible` and
+        the :meth:`tail_shortfall` of the held end (both (B,)).
+
+        Safe: out of collision, the clearance and separation floors of ``limits`` kept and,
+        held at the end, apart from the others by ``limits.sep_floor``; the pitch and
+        saturation limits are a planning comfort, not safety, and do not apply."""
+        n = np.full(len(x_end), n_brake, dtype=np.int64)
+        xs, sat = self.rollout(prop, x_end, ref_end, np.zeros_like(ref_end), n, rng)
+        floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
+        _, _, violation = self.feasible(xs, sat, n, run0, prop.dt, checker, max_saturation_s,
+                                        floor, t0, owner, limits.others, limits.n_others,
+                                        limits.sep_floor, unsafe_penalty, limits.index)
+        tail = np.zeros(len(x_end))
+        if limits.others.shape[1]:
+            tail = self.tail_shortfall(xs[-1, :, :2], t0 + n, owner, limits.others,
+                                       limits.n_others, limits.sep_floor, limits.index)
+        safe = (violation <= 0) & (tail <= 0)
+        # clearance >= a floor > 0 already keeps out of collision; check the others
+        check = safe & (floor <= 0)
+        if check.any():
+            safe[check] = ~checker.collides(xs[1:, check, :2]).any(axis=0)
+        return xs, safe, violation, tail
+
+    def choose(self, prop, checker, rest, bias, goals, trees, limits, rng, speed, accel,
+               k_max, n_brake, max_saturation_s, unsafe_penalty):
+        """CL-RRT's step 4 (``CLRRT._choose``): the :meth:`stop_candidates` of the padded
+        ``trees`` (those of :meth:`append`; ``rest`` (P, N, 2) their nodes' settled
+        points, ``accel`` None: no acceleration limit), their :meth:`brake` in one rollout
+        and the :meth:`first_stops`. Returns the chosen node of every request (P,) (-1:
+        none), the braking states (P, ``n_brake``, 6) of the chosen ones and the (P, N)
+        node scores (inf: not a candidate)."""
+        ref, state, node_t, _, sat_run, _, _, count = trees
+        dt = prop.dt
+        score, req, node, x_end, ref_end, t0, run0 = self.stop_candidates(
+            rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed,
+            0.0 if accel is None else accel, accel is not None, k_max, limits.others,
+            limits.n_others, limits.sep_floor, limits.index)
+        best = np.full(len(node_t), -1, dtype=np.int64)
+        stops = np.zeros((len(node_t), n_brake, 6))
+        if len(req):
+            xs, ok, _, _ = self.brake(prop, checker, x_end, ref_end, t0, req, run0, limits,
+                                      rng, n_brake, max_saturation_s, unsafe_penalty)
+            self.first_stops(req, node, ok, xs, best, stops)
+        return best, stops, score
+
     def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
         """Chains root to ``best[p]`` (skipped where < 0) concatenated with offsets (P + 1,),
         and the predicted times and states along them (edges' own steps, then the braking
@@ -377,20 +426,57 @@ class NumbaBackend(NumpyBackend):
             return super().grow(prop, checker, trees, guides, goals, limits, rng, expansions,
                                 batch_size, std, goal_bias, max_len, step_len, max_steps,
                                 max_saturation_s, deadline)
+        return tree_kernels.grow(
+            guides, np.ascontiguousarray(goals, dtype=float), int(expansions), int(batch_size),
+            float(std), float(goal_bias), float(max_len), float(step_len), int(max_steps),
+            *self._rollout_args(prop, rng),
+            *self._check_args(checker, limits, max_saturation_s), *trees)
+
+    def _rollout_args(self, prop, rng):
+        """The arguments ``params`` .. ``aware`` of the compiled rounds, brakes and choice
+        (:func:`windward.planning.tree_kernels.grow`)."""
         lo, hi, mean, cov, origin, cell_size, aware = self._sampler_args(prop)
+        return (prop.params_array, float(prop.dt), lo, hi, tree_kernels.rng_handle(rng), mean,
+                cov, origin, cell_size, aware)
+
+    def _check_args(self, checker, limits, max_saturation_s):
+        """The arguments ``bounds`` .. ``cell`` of the compiled rounds, brakes and choice:
+        the feasibility test's (``checker``, the request floors of ``limits``)."""
         bounds, obstacles = checker.packed
         index = limits.index
         if index is None:
             index = self.others_index(limits.others, limits.n_others)
         cells, counts, cell = obstacle_index(checker)
-        return tree_kernels.grow(
-            guides, np.ascontiguousarray(goals, dtype=float), tree_kernels.rng_handle(rng),
-            int(expansions), int(batch_size), float(std), float(goal_bias), float(max_len),
-            float(step_len), int(max_steps), prop.params_array, float(prop.dt), lo, hi, mean,
-            cov, origin, cell_size, aware, bounds, obstacles, float(checker.radius_m),
-            float(checker.max_pitch_rad), float(max_saturation_s),
-            np.ascontiguousarray(limits.clear_floor, dtype=float), limits.others,
-            limits.n_others, limits.sep_floor, index, cells, counts, cell, *trees)
+        return (bounds, obstacles, float(checker.radius_m), float(checker.max_pitch_rad),
+                float(max_saturation_s), np.ascontiguousarray(limits.clear_floor, dtype=float),
+                limits.others, limits.n_others,
+                np.ascontiguousarray(limits.sep_floor, dtype=float), index, cells, counts,
+                cell)
+
+    def brake(self, prop, checker, x_end, ref_end, t0, owner, run0, limits, rng, n_brake,
+              max_saturation_s, unsafe_penalty):
+        if prop.compiled_belief is None:
+            return super().brake(prop, checker, x_end, ref_end, t0, owner, run0, limits, rng,
+                                 n_brake, max_saturation_s, unsafe_penalty)
+        return tree_kernels.brake(
+            np.ascontiguousarray(x_end, dtype=float), np.ascontiguousarray(ref_end, dtype=float),
+            np.ascontiguousarray(t0, dtype=np.int64), np.ascontiguousarray(owner, dtype=np.int64),
+            np.ascontiguousarray(run0, dtype=float), int(n_brake),
+            *self._rollout_args(prop, rng), *self._check_args(checker, limits, max_saturation_s),
+            float(unsafe_penalty))
+
+    def choose(self, prop, checker, rest, bias, goals, trees, limits, rng, speed, accel,
+               k_max, n_brake, max_saturation_s, unsafe_penalty):
+        if prop.compiled_belief is None:
+            return super().choose(prop, checker, rest, bias, goals, trees, limits, rng, speed,
+                                  accel, k_max, n_brake, max_saturation_s, unsafe_penalty)
+        ref, state, node_t, _, sat_run, _, _, count = trees
+        return tree_kernels.choose(
+            np.ascontiguousarray(rest, dtype=float), np.ascontiguousarray(bias, dtype=float),
+            np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, sat_run,
+            float(speed), 0.0 if accel is None else float(accel), accel is not None,
+            int(k_max), int(n_brake), *self._rollout_args(prop, rng),
+            *self._check_args(checker, limits, max_saturation_s), float(unsafe_penalty))
 
     def steer(self, ref, count, samples, max_len, step_len, dt, max_steps):
         return kernels.steer_branches(ref, count, samples, max_len, step_len, float(dt),

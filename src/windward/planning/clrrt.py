@@ -471,24 +471,14 @@ class CLRRT:
         states (P, K, 6) of the chosen ones and the (P, N) node scores (inf: not a
         candidate).
         """
-        n_req = tree.ref.shape[0]
-        dt = self.propagator.dt
         # score by where the closed loop comes to rest after the safe stop (the held
         # reference's settled point), not by where the reference ends; of every slot (each
         # point on its own): only the grown nodes' are read
         rest = self.propagator.settled(tree.ref)
-        accel = self.accel_mps2
-        score, req_idx, node_idx, x_end, ref_end, t0, run0 = self.ops.stop_candidates(
-            rest, bias, goals, tree.node_t, tree.count, tree.state, tree.ref, tree.sat_run, dt,
-            self.nominal_speed, 0.0 if accel is None else accel, accel is not None,
-            STOP_CANDIDATES, limits.others, limits.n_others, limits.sep_floor, limits.index)
-        best = np.full(n_req, -1, dtype=np.int64)
-        stops = np.zeros((n_req, self.brake_steps, 6))
-        if len(req_idx):
-            xs_b, ok, _, _ = self._brake(x_end, ref_end, t0, req_idx, run0, limits, rng,
-                                         limits.sep_floor)
-            self.ops.first_stops(req_idx, node_idx, ok, xs_b, best, stops)
-        return best, stops, score
+        return self.ops.choose(self.propagator, self.checker, rest, bias, goals, tree[:8],
+                               limits, rng, self.nominal_speed, self.accel_mps2,
+                               STOP_CANDIDATES, self.brake_steps, self.max_saturation_s,
+                               UNSAFE_PENALTY_M)
 
     def _local_plan(self, tree: _Tree, i: int, chains, score, fallback,
                     request: PlanRequest) -> LocalPlan:
@@ -546,23 +536,16 @@ class CLRRT:
         """Rollout steps of the braking tail of every plan (``fallback_horizon_s``)."""
         return max(1, math.ceil(self.fallback_horizon_s / self.propagator.dt - 1e-9))
 
-    def _brake(self, x_end, ref_end, t0_step, owner, run0, limits: _Limits, rng, sep_floor):
+    def _brake(self, x_end, ref_end, t0_step, owner, run0, limits: _Limits, rng):
         """Brake to hover at ``ref_end`` (B, 2) from the states ``x_end`` (B, 6) reached at
-        rollout step ``t0_step`` (B,): the rollout (S + 1, B, 6), safe (out of collision,
-        the clearance and separation floors kept and, held at its end, apart from the
-        others by ``sep_floor``; the pitch and saturation limits are a planning comfort,
-        not safety, and do not apply to the stop), violation and the held end's separation
-        shortfall against ``sep_floor``."""
-        n = np.full(len(x_end), self.brake_steps, dtype=np.int64)
-        xs, sat = self.propagator.rollout(x_end, ref_end, np.zeros_like(ref_end), n, rng)
-        _, _, violation = self._feasible(xs, sat, n, run0, owner, t0_step, limits)
-        tail = self._tail_shortfall(xs[-1, :, :2], t0_step + n, owner, limits, sep_floor)
-        safe = (violation <= 0) & (tail <= 0)
-        # clearance >= a floor > 0 already keeps out of collision; check the others
-        check = safe & (limits.clear_floor[owner] <= 0)
-        if check.any():
-            safe[check] = ~self.checker.collides(xs[1:, check, :2]).any(axis=0)
-        return xs, safe, violation, tail
+        rollout step ``t0_step`` (B,) of the requests ``owner`` (B,): the rollout
+        (S + 1, B, 6), safe, violation and the held end's separation shortfall
+        (``ops.brake``: safe is out of collision, the clearance and separation floors kept
+        and, held at its end, apart from the others; the pitch and saturation limits are a
+        planning comfort, not safety, and do not apply to the stop)."""
+        return self.ops.brake(self.propagator, self.checker, x_end, ref_end, t0_step, owner,
+                              run0, limits, rng, self.brake_steps, self.max_saturation_s,
+                              UNSAFE_PENALTY_M)
 
     def _tail_shortfall(self, pos, step, owner, limits: _Limits, sep_floor) -> np.ndarray:
         """(B,) largest shortfall (m) below ``sep_floor`` (P, Q) of vehicles holding ``pos``
@@ -687,8 +670,7 @@ class CLRRT:
         lanes = np.arange(len(steps))
         end_ref = start + vel * (steps * dt)[:, None]
         xs_b, _, violation_b, tail = self._brake(xs[steps, lanes], end_ref, steps, owner,
-                                                 np.zeros(len(steps)), limits, rng,
-                                                 limits.sep_floor)
+                                                 np.zeros(len(steps)), limits, rng)
         violation = np.maximum(np.maximum(violation, violation_b), tail)
         end = xs_b[-1, :, :2]
         full = np.full(limits.sep_floor.shape, self.checker.separation_m)

@@ -25,13 +25,16 @@ import numpy as np
 from windward.planning.kernels import (
     append_branches,
     branch_feasibility,
+    collides_point,
     held_shortfall,
     steer_branches,
+    tail_shortfall,
 )
 from windward.planning.rollout_kernel import rollout_soa
 
 __all__ = ["place_samples", "draw_samples", "rng_handle", "branch_roots", "grow",
-           "stop_candidates", "first_stops", "plan_chains", "settle", "steady"]
+           "stop_candidates", "brake", "first_stops", "choose", "plan_chains", "settle",
+           "steady"]
 
 # as in windward.planning.kernels: one signature, cached, fastmath off
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -168,8 +171,8 @@ def branch_roots(state, node_t, sat_run, par, dt):
 
 
 @_jit
-def grow(guides, goals, rngs, expansions, batch_size, std, goal_bias, max_len, step_len,
-         max_steps, params, dt, lo, hi, mean, cov, origin, cell_size, aware, bounds,
+def grow(guides, goals, expansions, batch_size, std, goal_bias, max_len, step_len,
+         max_steps, params, dt, lo, hi, rngs, mean, cov, origin, cell_size, aware, bounds,
          obstacles, radius, max_pitch, max_saturation, clear_floor, others, n_others,
          sep_floor, boxes, cells, cell_counts, cell, ref, state, node_t, parent, sat_run,
          paths, steps, count):
@@ -289,6 +292,47 @@ def stop_candidates(rest, bias, goals, node_t, count, state, ref, sat_run, dt, s
 
 
 @_jit
+def brake(x_end, ref_end, t0, owner, run0, n_brake, params, dt, lo, hi, rngs, mean, cov,
+          origin, cell_size, aware, bounds, obstacles, radius, max_pitch, max_saturation,
+          clear_floor, others, n_others, sep_floor, boxes, cells, cell_counts, cell,
+          unsafe_penalty):
+    """Brake to hover at ``ref_end`` (B, 2) from ``x_end`` (B, 6) reached at rollout step
+    ``t0`` (B,) for ``n_brake`` steps, B >= 1 (``NumpyBackend.brake``): the rollout
+    (S + 1, B, 6), safe (B,) (violation <= 0, the held end's separation shortfall <= 0 and,
+    where the request's floor ``clear_floor[owner]`` is <= 0, no step in collision), the
+    violation of the feasibility test (B,) and the held end's shortfall (B,). The other
+    arguments are those of :func:`grow`."""
+    n_b = x_end.shape[0]
+    n = np.full(n_b, n_brake, dtype=np.int64)
+    xs, sat = rollout_soa(params, x_end, ref_end, np.zeros((n_b, 2)), n, dt, lo, hi, rngs,
+                          mean, cov, origin, cell_size, aware)
+    floor = np.empty(n_b)
+    for j in range(n_b):
+        floor[j] = clear_floor[owner[j]]
+    _, _, violation = branch_feasibility(xs, sat, n, run0, dt, bounds, obstacles, radius,
+                                         max_pitch, max_saturation, floor, t0, owner, others,
+                                         n_others, sep_floor, unsafe_penalty, boxes, cells,
+                                         cell_counts, cell)
+    tail = np.zeros(n_b)
+    if others.shape[1] > 0:
+        pos = np.empty((n_b, 2))
+        for j in range(n_b):
+            pos[j, 0] = xs[n_brake, j, 0]
+            pos[j, 1] = xs[n_brake, j, 1]
+        tail = tail_shortfall(pos, t0 + n, owner, others, n_others, sep_floor, boxes)
+    safe = np.empty(n_b, dtype=np.bool_)
+    for j in range(n_b):
+        safe[j] = violation[j] <= 0 and tail[j] <= 0
+        # clearance >= a floor > 0 already keeps out of collision; check the others
+        if safe[j] and floor[j] <= 0:
+            for k in range(1, n_brake + 1):
+                if collides_point(bounds, obstacles, radius, xs[k, j, 0], xs[k, j, 1]):
+                    safe[j] = False
+                    break
+    return xs, safe, violation, tail
+
+
+@_jit
 def first_stops(req, node, ok, xs, best, stops):
     """Into ``best`` (P,) (-1: none yet) and ``stops`` (P, K, 6), in place: the first
     candidate j of each request ``req[j]`` whose stop is safe (``ok[j]``), its node
@@ -301,6 +345,30 @@ def first_stops(req, node, ok, xs, best, stops):
             for k in range(stops.shape[1]):
                 for c in range(6):
                     stops[i, k, c] = xs[1 + k, j, c]
+
+
+@_jit
+def choose(rest, bias, goals, node_t, count, state, ref, sat_run, speed, accel, has_accel,
+           k_max, n_brake, params, dt, lo, hi, rngs, mean, cov, origin, cell_size, aware,
+           bounds, obstacles, radius, max_pitch, max_saturation, clear_floor, others, n_others,
+           sep_floor, boxes, cells, cell_counts, cell, unsafe_penalty):
+    """CL-RRT's step 4 in one call (``NumpyBackend.choose``): the :func:`stop_candidates`
+    of the trees, their :func:`brake` in one rollout, the :func:`first_stops`. Returns the
+    chosen node of every tree (P,) (-1: none), the braking states (P, n_brake, 6) of the
+    chosen ones and the node scores (P, N)."""
+    score, req, node, x_end, ref_end, t0, run0 = stop_candidates(
+        rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed, accel, has_accel,
+        k_max, others, n_others, sep_floor, boxes)
+    n_req = node_t.shape[0]
+    best = np.full(n_req, -1, dtype=np.int64)
+    stops = np.zeros((n_req, n_brake, 6))
+    if req.shape[0] > 0:
+        xs, ok, _, _ = brake(x_end, ref_end, t0, req, run0, n_brake, params, dt, lo, hi, rngs,
+                             mean, cov, origin, cell_size, aware, bounds, obstacles, radius,
+                             max_pitch, max_saturation, clear_floor, others, n_others,
+                             sep_floor, boxes, cells, cell_counts, cell, unsafe_penalty)
+        first_stops(req, node, ok, xs, best, stops)
+    return best, stops, score
 
 
 @_jit
