@@ -240,6 +240,12 @@ class _Tree(NamedTuple):
     tried: np.ndarray  # (1,) int64: samples tried
 
 
+def _length(dy, dz):
+    """Lengths of the 2-vectors (dy, dz) (equal-shaped arrays): ``np.linalg.norm``'s numbers
+    over their components (the square root of the sum of squares) without its dispatch."""
+    return np.sqrt(dy * dy + dz * dz)
+
+
 # --------------------------------------------------------------------------- planner
 
 
@@ -524,8 +530,9 @@ class CLRRT:
         x = np.array([r.root_state for r in requests], dtype=float)
         root_ref = np.array([r.root_ref for r in requests], dtype=float)
         goals = np.array([r.goal for r in requests], dtype=float)
-        at_rest = ((np.linalg.norm(x[:, 3:5], axis=1) < REST_SPEED_MPS)
-                   & (np.linalg.norm(x[:, :2] - goals, axis=1) < REST_NEAR_GOAL_M))
+        off = x[:, :2] - goals
+        at_rest = ((_length(x[:, 3], x[:, 4]) < REST_SPEED_MPS)
+                   & (_length(off[:, 0], off[:, 1]) < REST_NEAR_GOAL_M))
         if at_rest.any():
             err = x[at_rest, :2] - self.propagator.settled(root_ref[at_rest])
             out[at_rest] = err
@@ -576,7 +583,7 @@ class CLRRT:
         """The clearance floor of every request and the other vehicles it keeps apart from."""
         n_req = len(requests)
         roots = np.array([r.root_state for r in requests], dtype=float)
-        if roots.shape != (n_req, 6) or not np.all(np.isfinite(roots)):
+        if roots.shape != (n_req, 6) or not np.isfinite(roots).all():
             raise ValueError("root_state must be finite (6,) states")
         eps = ESCAPE_EPS_M
         clear_floor = np.minimum(self.checker.clearance_m,
@@ -590,9 +597,10 @@ class CLRRT:
         shapes = {o.shape for o in given}
         if len(shapes) == 1 and len(given[0]):  # the fleet's case: stack at once
             others = np.array(given)  # np.stack's result, built faster
-            if not np.all(np.isfinite(others)):
+            if not np.isfinite(others).all():
                 raise ValueError("others must be finite")
-            d0 = np.linalg.norm(roots[:, None, :2] - others[:, :, 0], axis=-1)
+            d0 = _length(roots[:, None, 0] - others[:, :, 0, 0],
+                         roots[:, None, 1] - others[:, :, 0, 1])
             n_others = np.full(n_req, others.shape[1], dtype=np.int64)
             return _Limits(clear_floor, others, n_others,
                            np.minimum(self.checker.separation_m, d0 - eps),
