@@ -333,3 +333,120 @@ def test_first_stops_keep_the_first_safe_candidate_of_each_request():
             out.append((best, stops))
         _assert_same(out[1], out[0])
         assert out[0][0][4] == 7
+
+
+class _Stepwise(type(FAST)):
+    """The compiled steps one call each, composed by the numpy reference's loops: the
+    oracle of the fused kernels ``tree_kernels.grow``, ``choose`` and ``brake``."""
+
+    grow = type(REF).grow
+    choose = type(REF).choose
+    brake = type(REF).brake
+
+
+def _planners_and_requests():
+    """Compiled planners on the paper's belief and obstacles, with margins, and requests
+    near the pillar and other vehicles: one boxed in (a fallback), one inside the margin
+    (its own lower floor), one whose goal is next to a vehicle holding its place (braking
+    carries some candidates too close)."""
+    from windward import load_scenario
+    from windward.planning.clrrt import CLRRT, PlanRequest
+    from windward.planning.propagator import ClosedLoopPropagator
+    from windward.quadrotor import QuadrotorParams, hover_state
+    from windward.sim.build import build_belief
+
+    s = load_scenario("paper")
+    belief = build_belief(s)
+    checker = ValidityChecker(Rect(y_min=0.0, y_max=20.0, z_min=0.0, z_max=10.0),
+                              tuple(s.world.obstacles), 0.2, 0.6, 0.25, 0.7)
+    prop = ClosedLoopPropagator(QuadrotorParams.from_config(s.vehicle), belief.sample, 0.05,
+                                (0.0, 20.0, 0.0, 10.0), "numba")
+    tau = 0.05 * np.arange(60)[:, None]
+    cases = [((1.0, 5.0), (4.0, 5.5), np.array([4.0, 5.3]) + tau * [-1.0, 0.0]),  # head-on
+             ((4.5, 1.5), (7.0, 1.2), np.array([4.6, 4.0]) + 0 * tau),  # past the pillar
+             ((4.6, 1.0), (4.6, 3.0), np.array([4.0, 1.0]) + 0 * tau),  # boxed in
+             ((4.7, 2.0), (2.5, 2.0), np.array([9.0, 9.0]) + 0 * tau),  # inside the margin
+             ((10.0, 5.0), (12.0, 5.0), np.array([12.6, 5.0]) + 0 * tau)]  # stops short
+    reqs = []
+    for a, g, other in cases:
+        a, g = np.array(a), np.array(g)
+        root = hover_state(a)
+        if len(reqs) == 2:
+            root[3] = 1.0  # flying at the pillar
+        guide = a + np.linspace(0, 1, 12)[:, None] * (g - a)
+        reqs.append(PlanRequest(root, a, g, guide, other[None]))
+    return [CLRRT(prop, checker, 1.0, expansions=170, batch_size=40, accel_mps2=a)
+            for a in (None, 1.5)], reqs
+
+
+def test_fused_grow_choose_and_brake_equal_the_stepwise_kernels_bit_for_bit():
+    """Every expansion round, the choice and the fallback's brakes in one kernel call each
+    give the trees, plans and generator state of the compiled steps one call at a time
+    (rounds of 40 and a last of 10; a fallback among the plans)."""
+    planners, reqs = _planners_and_requests()
+    for planner in planners:
+        out = []
+        for ops in (FAST, _Stepwise()):
+            planner.ops = ops
+            rng = np.random.default_rng(11)
+            out.append((planner.plan(reqs, rng), rng.random()))
+        (fused, u_fused), (stepwise, u_step) = out
+        assert u_fused == u_step  # the same draws, in the same order
+        for a, b in zip(fused, stepwise, strict=True):
+            _assert_same([a.tree_parent, a.tree_paths, a.tree_steps, a.chosen, a.predicted_t,
+                          a.predicted_x, a.reference.times, a.reference.points],
+                         [b.tree_parent, b.tree_paths, b.tree_steps, b.chosen, b.predicted_t,
+                          b.predicted_x, b.reference.times, b.reference.points])
+            assert (a.score, a.fallback, a.violation, a.expansions) == (
+                b.score, b.fallback, b.violation, b.expansions)
+        assert [p.fallback for p in fused] == [False, False, True, False, False]
+        assert fused[0].expansions == 170 and len(fused[0].tree_parent) > 20
+
+
+def test_a_wall_clock_budget_stops_after_the_round_that_exceeds_it():
+    """The deadline is checked after each round (the reference loop): a budget of 0 s
+    tries one round of ``batch_size`` samples per request."""
+    planners, reqs = _planners_and_requests()
+    planner = planners[0]
+    planner.wall_clock_budget_s = 0.0
+    plans = planner.plan(reqs, np.random.default_rng(3))
+    assert [p.expansions for p in plans] == [40, 40, 40]
+
+
+def test_fused_brake_equals_the_stepwise_kernels_bit_for_bit():
+    """``tree_kernels.brake`` against the compiled rollout, feasibility and tail kernels
+    composed by ``NumpyBackend.brake``: random ends near moving other vehicles (held-end
+    shortfalls > 0 where the brake itself keeps apart), floors <= 0 (the collision check)
+    and the obstacles; the same rollout, flags, violations, shortfalls and draws."""
+    from windward.planning.clrrt import _Limits
+
+    planners, _ = _planners_and_requests()
+    planner = planners[0]
+    rng = np.random.default_rng(12)
+    n_req, n = 4, 300
+    others, n_others, sep = _others(rng, n_req, 3, 50)
+    others += 10.0
+    n_others[0] = 3
+    clear_floor = rng.choice([0.25, 0.0, -0.05], n_req)
+    limits = _Limits(clear_floor, others, n_others, sep, FAST.others_index(others, n_others))
+    owner = rng.integers(0, n_req, n).astype(np.int64)
+    x_end = np.zeros((n, 6))
+    x_end[:, :2] = rng.uniform(5.0, 15.0, (n, 2))
+    x_end[:, 3:5] = rng.normal(0.0, 1.0, (n, 2))
+    ref_end = x_end[:, :2] + rng.normal(0.0, 0.3, (n, 2))
+    clear_floor[1] = -0.05  # hovering 0.03 m inside the pillar's inflated edge
+    owner[:20] = 1
+    x_end[:20] = 0.0
+    x_end[:20, 0], x_end[:20, 1] = 4.83, rng.uniform(0.5, 3.0, 20)
+    ref_end[:20] = x_end[:20, :2]
+    t0 = rng.integers(0, 25, n).astype(np.int64)  # the others move on after the brake
+    run0 = np.zeros(n)
+    out = []
+    for ops in (FAST, _Stepwise()):
+        r = np.random.default_rng(13)
+        out.append((*ops.brake(planner.propagator, planner.checker, x_end, ref_end, t0, owner,
+                               run0, limits, r, 20, 0.5, 1e3), r.random()))
+    _assert_same(out[0], out[1])
+    _, safe, violation, tail = out[1][:4]
+    assert ((tail > 0) & (violation <= 0)).any() and safe.any() and (violation > 1e3).any()
+    assert (~safe & (violation <= 0) & (tail <= 0)).any()  # in collision above its floor
