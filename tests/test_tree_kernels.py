@@ -410,7 +410,7 @@ def test_a_wall_clock_budget_stops_after_the_round_that_exceeds_it():
     planner = planners[0]
     planner.wall_clock_budget_s = 0.0
     plans = planner.plan(reqs, np.random.default_rng(3))
-    assert [p.expansions for p in plans] == [40, 40, 40]
+    assert [p.expansions for p in plans] == [40] * len(reqs)
 
 
 def test_fused_brake_equals_the_stepwise_kernels_bit_for_bit():
