@@ -16,7 +16,10 @@ same object, so the switch is made in one place. Both meet one small interface:
 * ``place_samples`` (and ``draw_samples``, with its draws from the generator),
   ``branch_roots``, ``stop_candidates``, ``first_stops``, ``plan_chains``: the glue of the
   tree steps around them (samples, the parents' states, node scores and the best nodes to
-  try a safe stop from, the first safe stop of each, the chosen chains).
+  try a safe stop from, the first safe stop of each, the chosen chains);
+* ``grow`` (every expansion round of a replan), ``brake`` (safe stops) and ``choose`` (the
+  best node with a safe stop): the loops of CL-RRT's steps 2 to 4 over the methods above,
+  one compiled call each in the compiled backend.
 
 :class:`NumpyBackend` is the vectorized reference; :class:`NumbaBackend` runs the kernels
 of :mod:`windward.planning.kernels` and :mod:`windward.planning.tree_kernels`, each an

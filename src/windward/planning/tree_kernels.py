@@ -5,8 +5,11 @@ numpy it is many small array operations per round and per request: placing the s
 (:func:`place_samples`), gathering the parents' states of a round's branches
 (:func:`branch_roots`), scoring every node and picking the best ones to try a safe stop
 from (:func:`stop_candidates`), and laying out the chosen chains' references and
-predictions (:func:`plan_chains`). Each kernel here does one of them in one call and is
-an exact transcription, in the same order of floating-point operations, of the
+predictions (:func:`plan_chains`); and the loops around them and the compiled rollout and
+feasibility test, one call per replan each: every expansion round (:func:`grow`), the
+safe stops (:func:`brake`) and the choice (:func:`choose`), so that a replan crosses from
+Python into compiled code a few times, not ~30. Each kernel here does one of them in one
+call and is an exact transcription, in the same order of floating-point operations, of the
 :class:`windward.planning.backend.NumpyBackend` method of the same name (the numpy
 reference); ``tests/test_tree_kernels.py`` checks them bit for bit. :func:`draw_samples`
 draws from the caller's generator itself (numpy's very numbers, in the reference's order).
