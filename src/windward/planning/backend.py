@@ -16,7 +16,10 @@ same object, so the switch is made in one place. Both meet one small interface:
 * ``place_samples`` (and ``draw_samples``, with its draws from the generator),
   ``branch_roots``, ``stop_candidates``, ``first_stops``, ``plan_chains``: the glue of the
   tree steps around them (samples, the parents' states, node scores and the best nodes to
-  try a safe stop from, the first safe stop of each, the chosen chains).
+  try a safe stop from, the first safe stop of each, the chosen chains);
+* ``grow`` (every expansion round of a replan), ``brake`` (safe stops) and ``choose`` (the
+  best node with a safe stop): the loops of CL-RRT's steps 2 to 4 over the methods above,
+  one compiled call each in the compiled backend.
 
 :class:`NumpyBackend` is the vectorized reference; :class:`NumbaBackend` runs the kernels
 of :mod:`windward.planning.kernels` and :mod:`windward.planning.tree_kernels`, each an
@@ -25,6 +28,8 @@ same trees.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 
@@ -127,6 +132,49 @@ class NumpyBackend:
         steps[pi, slot] = ns
         count += valid.sum(axis=1)
 
+    def grow(self, prop, checker, trees, guides, goals, limits, rng, expansions, batch_size,
+             std, goal_bias, max_len, step_len, max_steps, max_saturation_s,
+             deadline=None) -> int:
+        """Expand the padded ``trees`` (those of :meth:`append`, in place) in rounds of
+        ``batch_size`` samples per request until ``expansions`` are tried or, after the
+        round that passes it, the ``time.perf_counter()`` ``deadline``; returns the count
+        tried (CL-RRT's step 2 and 3, ``CLRRT._grow``).
+
+        A round: :meth:`draw_samples` around the ``guides`` (a fraction on ``goals``),
+        :meth:`steer` toward them (``max_len``, ``step_len``, ``max_steps``), the branches'
+        :meth:`branch_roots`, one :meth:`rollout` of ``prop``, :meth:`feasible` against
+        the request floors of ``limits`` (``clear_floor``, ``others``, ``n_others``,
+        ``sep_floor``, ``index``: ``CLRRT._limits``) of ``checker``, and :meth:`append`.
+        """
+        ref, state, node_t, _, sat_run, _, _, count = trees
+        n_req = len(goals)
+        dt = prop.dt
+        tried = 0
+        owner = floor = None
+        while tried < expansions:
+            b = min(batch_size, expansions - tried)
+            samples = self.draw_samples(guides, rng, b, std, goal_bias, goals)  # (P, B, 2)
+            # nearest node (by reference point), straight segment toward the sample
+            par, start, vel, n_steps = self.steer(ref, count, samples, max_len, step_len, dt,
+                                                  max_steps)
+            x0, t0, run0 = self.branch_roots(state, node_t, sat_run, par, dt)
+            xs, sat = self.rollout(prop, x0, start.reshape(-1, 2), vel.reshape(-1, 2),
+                                   n_steps.ravel(), rng)
+            # feasibility along each edge's own steps (time-aligned with the others)
+            if owner is None or len(owner) != n_req * b:
+                owner = np.repeat(np.arange(n_req, dtype=np.int64), b)
+                floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
+            valid, run, _ = self.feasible(xs, sat, n_steps.ravel(), run0, dt, checker,
+                                          max_saturation_s, floor, t0, owner, limits.others,
+                                          limits.n_others, limits.sep_floor, 0.0,
+                                          limits.index)
+            self.append(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
+                        n_steps, xs, dt, trees)
+            tried += b
+            if deadline is not None and time.perf_counter() > deadline:
+                break
+        return tried
+
     def feasible(self, xs, sat, n_steps, run0, dt, checker, max_saturation_s, floor, t0_step,
                  owner, others, n_others, sep_floor, unsafe_penalty, index=None):
         """Per branch (B,): feasible, saturation run at its end (s), violation (m); see
@@ -197,8 +245,18 @@ class NumpyBackend:
 
     def draw_samples(self, guides, rng, n_b, std, goal_bias, goals):
         """:meth:`place_samples` of ``n_b`` samples per request drawn from ``rng``: the picks
-        ``rng.integers(0, G, (P, n_b))``, then the normals, then the uniforms ``u``."""
+        ``rng.integers(0, G, (P, n_b))``, then the normals, then the uniforms ``u``.
+
+        ``guides``: one (P, G, 2) array when every request has G guide points, else a list
+        of (G_p, 2) arrays, whose picks and normals are drawn request by request."""
         n_req = len(guides)
+        if not isinstance(guides, np.ndarray):
+            out = np.empty((n_req, n_b, 2))
+            for i, g in enumerate(guides):
+                pick = rng.integers(0, len(g), n_b)
+                out[i] = g[pick] + std * rng.standard_normal((n_b, 2))
+            on_goal = rng.random((n_req, n_b)) < goal_bias
+            return np.where(on_goal[..., None], goals[:, None, :], out)
         pick = rng.integers(0, guides.shape[1], (n_req, n_b))
         noise = rng.standard_normal((n_req, n_b, 2))
         u = rng.random((n_req, n_b))
@@ -249,6 +307,55 @@ class NumpyBackend:
                 best[i] = node[j]
                 stops[i] = xs[1:, j]
 
+    def brake(self, prop, checker, x_end, ref_end, t0, owner, run0, limits, rng, n_brake,
+              max_saturation_s, unsafe_penalty):
+        """Brake to hover at ``ref_end`` (B, 2) from the states ``x_end`` (B, 6) reached at
+        rollout step ``t0`` (B,) of the requests ``owner`` (B,) (``CLRRT._brake``): the
+        rollout (``n_brake`` + 1, B, 6), safe (B,), the violation of :meth:`feasible` and
+        the :meth:`tail_shortfall` of the held end (both (B,)).
+
+        Safe: out of collision, the clearance and separation floors of ``limits`` kept and,
+        held at the end, apart from the others by ``limits.sep_floor``; the pitch and
+        saturation limits are a planning comfort, not safety, and do not apply."""
+        n = np.full(len(x_end), n_brake, dtype=np.int64)
+        xs, sat = self.rollout(prop, x_end, ref_end, np.zeros_like(ref_end), n, rng)
+        floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
+        _, _, violation = self.feasible(xs, sat, n, run0, prop.dt, checker, max_saturation_s,
+                                        floor, t0, owner, limits.others, limits.n_others,
+                                        limits.sep_floor, unsafe_penalty, limits.index)
+        tail = np.zeros(len(x_end))
+        if limits.others.shape[1]:
+            tail = self.tail_shortfall(xs[-1, :, :2], t0 + n, owner, limits.others,
+                                       limits.n_others, limits.sep_floor, limits.index)
+        safe = (violation <= 0) & (tail <= 0)
+        # clearance >= a floor > 0 already keeps out of collision; check the others
+        check = safe & (floor <= 0)
+        if check.any():
+            safe[check] = ~checker.collides(xs[1:, check, :2]).any(axis=0)
+        return xs, safe, violation, tail
+
+    def choose(self, prop, checker, rest, bias, goals, trees, limits, rng, speed, accel,
+               k_max, n_brake, max_saturation_s, unsafe_penalty):
+        """CL-RRT's step 4 (``CLRRT._choose``): the :meth:`stop_candidates` of the padded
+        ``trees`` (those of :meth:`append`; ``rest`` (P, N, 2) their nodes' settled
+        points, ``accel`` None: no acceleration limit), their :meth:`brake` in one rollout
+        and the :meth:`first_stops`. Returns the chosen node of every request (P,) (-1:
+        none), the braking states (P, ``n_brake``, 6) of the chosen ones and the (P, N)
+        node scores (inf: not a candidate)."""
+        ref, state, node_t, _, sat_run, _, _, count = trees
+        dt = prop.dt
+        score, req, node, x_end, ref_end, t0, run0 = self.stop_candidates(
+            rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed,
+            0.0 if accel is None else accel, accel is not None, k_max, limits.others,
+            limits.n_others, limits.sep_floor, limits.index)
+        best = np.full(len(node_t), -1, dtype=np.int64)
+        stops = np.zeros((len(node_t), n_brake, 6))
+        if len(req):
+            xs, ok, _, _ = self.brake(prop, checker, x_end, ref_end, t0, req, run0, limits,
+                                      rng, n_brake, max_saturation_s, unsafe_penalty)
+            self.first_stops(req, node, ok, xs, best, stops)
+        return best, stops, score
+
     def plan_chains(self, parent, node_t, steps, paths, state, best, stops, dt):
         """Chains root to ``best[p]`` (skipped where < 0) concatenated with offsets (P + 1,),
         and the predicted times and states along them (edges' own steps, then the braking
@@ -286,28 +393,93 @@ class NumbaBackend(NumpyBackend):
 
     name = "numba"
 
-    def rollout(self, prop, x0, ref_start, ref_vel, n_steps, rng):
-        compiled = prop.compiled_belief
-        if compiled is None:
-            return super().rollout(prop, x0, ref_start, ref_vel, n_steps, rng)
-        aware, belief = compiled
+    @staticmethod
+    def _sampler_args(prop):
+        """(lo, hi, mean, cov, origin, cell, aware) of ``prop``'s compiled sampler (its
+        ``compiled_belief`` not None) for :func:`rollout_soa`: the clip box and the
+        belief's arrays as they are now."""
+        aware, belief = prop.compiled_belief
         lo = np.array([prop.bounds[0], prop.bounds[2]])
         hi = np.array([prop.bounds[1], prop.bounds[3]])
-        if aware:
-            mean = np.ascontiguousarray(belief.mean, dtype=float)
-            cov = np.ascontiguousarray(belief.cov, dtype=float)
-            origin = np.asarray(belief.grid.origin, dtype=float)
-            cell = belief.grid.cell_size
-        else:
-            mean, cov, origin, cell = np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2)), lo, 1.0
+        if not aware:
+            return lo, hi, np.zeros((1, 1, 2)), np.zeros((1, 1, 2, 2)), lo, 1.0, False
+        return (lo, hi, np.ascontiguousarray(belief.mean, dtype=float),
+                np.ascontiguousarray(belief.cov, dtype=float),
+                np.asarray(belief.grid.origin, dtype=float), float(belief.grid.cell_size),
+                True)
+
+    def rollout(self, prop, x0, ref_start, ref_vel, n_steps, rng):
+        if prop.compiled_belief is None:
+            return super().rollout(prop, x0, ref_start, ref_vel, n_steps, rng)
+        lo, hi, mean, cov, origin, cell, aware = self._sampler_args(prop)
         # the kernel draws the normals from rng itself, in the reference's order
         return rollout_soa(
             prop.params_array, np.ascontiguousarray(x0, dtype=float),
             np.ascontiguousarray(ref_start, dtype=float),
             np.ascontiguousarray(ref_vel, dtype=float),
             np.ascontiguousarray(n_steps, dtype=np.int64), float(prop.dt), lo, hi,
-            tree_kernels.rng_handle(rng), mean, cov, origin, float(cell), aware,
+            tree_kernels.rng_handle(rng), mean, cov, origin, cell, aware,
         )
+
+    def grow(self, prop, checker, trees, guides, goals, limits, rng, expansions, batch_size,
+             std, goal_bias, max_len, step_len, max_steps, max_saturation_s,
+             deadline=None) -> int:
+        if (deadline is not None or prop.compiled_belief is None
+                or not isinstance(guides, np.ndarray)):
+            return super().grow(prop, checker, trees, guides, goals, limits, rng, expansions,
+                                batch_size, std, goal_bias, max_len, step_len, max_steps,
+                                max_saturation_s, deadline)
+        return tree_kernels.grow(
+            guides, np.ascontiguousarray(goals, dtype=float), int(expansions), int(batch_size),
+            float(std), float(goal_bias), float(max_len), float(step_len), int(max_steps),
+            *self._rollout_args(prop, rng),
+            *self._check_args(checker, limits, max_saturation_s), *trees)
+
+    def _rollout_args(self, prop, rng):
+        """The arguments ``params`` .. ``aware`` of the compiled rounds, brakes and choice
+        (:func:`windward.planning.tree_kernels.grow`)."""
+        lo, hi, mean, cov, origin, cell_size, aware = self._sampler_args(prop)
+        return (prop.params_array, float(prop.dt), lo, hi, tree_kernels.rng_handle(rng), mean,
+                cov, origin, cell_size, aware)
+
+    def _check_args(self, checker, limits, max_saturation_s):
+        """The arguments ``bounds`` .. ``cell`` of the compiled rounds, brakes and choice:
+        the feasibility test's (``checker``, the request floors of ``limits``)."""
+        bounds, obstacles = checker.packed
+        index = limits.index
+        if index is None:
+            index = self.others_index(limits.others, limits.n_others)
+        cells, counts, cell = obstacle_index(checker)
+        return (bounds, obstacles, float(checker.radius_m), float(checker.max_pitch_rad),
+                float(max_saturation_s), np.ascontiguousarray(limits.clear_floor, dtype=float),
+                limits.others, limits.n_others,
+                np.ascontiguousarray(limits.sep_floor, dtype=float), index, cells, counts,
+                cell)
+
+    def brake(self, prop, checker, x_end, ref_end, t0, owner, run0, limits, rng, n_brake,
+              max_saturation_s, unsafe_penalty):
+        if prop.compiled_belief is None:
+            return super().brake(prop, checker, x_end, ref_end, t0, owner, run0, limits, rng,
+                                 n_brake, max_saturation_s, unsafe_penalty)
+        return tree_kernels.brake(
+            np.ascontiguousarray(x_end, dtype=float), np.ascontiguousarray(ref_end, dtype=float),
+            np.ascontiguousarray(t0, dtype=np.int64), np.ascontiguousarray(owner, dtype=np.int64),
+            np.ascontiguousarray(run0, dtype=float), int(n_brake),
+            *self._rollout_args(prop, rng), *self._check_args(checker, limits, max_saturation_s),
+            float(unsafe_penalty))
+
+    def choose(self, prop, checker, rest, bias, goals, trees, limits, rng, speed, accel,
+               k_max, n_brake, max_saturation_s, unsafe_penalty):
+        if prop.compiled_belief is None:
+            return super().choose(prop, checker, rest, bias, goals, trees, limits, rng, speed,
+                                  accel, k_max, n_brake, max_saturation_s, unsafe_penalty)
+        ref, state, node_t, _, sat_run, _, _, count = trees
+        return tree_kernels.choose(
+            np.ascontiguousarray(rest, dtype=float), np.ascontiguousarray(bias, dtype=float),
+            np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, sat_run,
+            float(speed), 0.0 if accel is None else float(accel), accel is not None,
+            int(k_max), int(n_brake), *self._rollout_args(prop, rng),
+            *self._check_args(checker, limits, max_saturation_s), float(unsafe_penalty))
 
     def steer(self, ref, count, samples, max_len, step_len, dt, max_steps):
         return kernels.steer_branches(ref, count, samples, max_len, step_len, float(dt),
@@ -350,6 +522,8 @@ class NumbaBackend(NumpyBackend):
                                           goals)
 
     def draw_samples(self, guides, rng, n_b, std, goal_bias, goals):
+        if not isinstance(guides, np.ndarray):
+            return super().draw_samples(guides, rng, n_b, std, goal_bias, goals)
         return tree_kernels.draw_samples(guides, tree_kernels.rng_handle(rng), int(n_b),
                                          float(std), float(goal_bias), goals)
 

@@ -240,6 +240,12 @@ class _Tree(NamedTuple):
     tried: np.ndarray  # (1,) int64: samples tried
 
 
+def _length(dy, dz):
+    """Lengths of the 2-vectors (dy, dz) (equal-shaped arrays): ``np.linalg.norm``'s numbers
+    over their components (the square root of the sum of squares) without its dispatch."""
+    return np.sqrt(dy * dy + dz * dz)
+
+
 # --------------------------------------------------------------------------- planner
 
 
@@ -451,34 +457,15 @@ class CLRRT:
         guides = [np.asarray(r.guide, float) for r in requests]
         if len({len(g) for g in guides}) == 1:  # the usual case: all at once
             guides = np.ascontiguousarray(np.stack(guides))
-        goal_refs = np.ascontiguousarray(goal_refs, dtype=float)
-        tried = 0
-        owner = floor = None
-        # ---- 2. expansions in rounds
-        while tried < self.expansions:
-            b = min(self.batch_size, self.expansions - tried)
-            samples = self._samples(guides, goal_refs, b, rng)  # (P, B, 2)
-            # nearest node (by reference point), straight segment toward the sample
-            par, start, vel, n_steps = self._steer(tree.ref, tree.count, samples)  # (P, B, ...)
-            x0, t0, run0 = self.ops.branch_roots(tree.state, tree.node_t, tree.sat_run, par, dt)
-            xs, sat = self.propagator.rollout(x0, start.reshape(-1, 2), vel.reshape(-1, 2),
-                                              n_steps.ravel(), rng)
-            # ---- 3. feasibility along each edge's own steps (time-aligned with the others)
-            if owner is None or len(owner) != n_req * b:
-                owner = np.repeat(np.arange(n_req, dtype=np.int64), b)
-                floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
-            valid, run, _ = self._feasible(xs, sat, n_steps.ravel(), run0, owner, t0, limits,
-                                           floor)
-            # ---- append feasible children
-            self._append(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
-                         n_steps, xs, tree[:8])
-            tried += b
-            if (
-                self.wall_clock_budget_s is not None
-                and time.perf_counter() - started > self.wall_clock_budget_s
-            ):
-                break
-        tree.tried[0] = tried
+        # ---- 2. and 3. expansions in rounds, the feasible branches appended
+        budget = self.wall_clock_budget_s
+        v = self.nominal_speed
+        tree.tried[0] = self.ops.grow(
+            self.propagator, self.checker, tree[:8], guides,
+            np.ascontiguousarray(goal_refs, dtype=float), limits, rng, self.expansions,
+            self.batch_size, self.sample_std_m, self.goal_bias, v * self.segment_s, v * dt,
+            self.max_edge_steps, self.max_saturation_s,
+            None if budget is None else started + budget)
         return tree
 
     def _choose(self, tree: _Tree, goals, bias, limits: _Limits, rng):
@@ -490,24 +477,14 @@ class CLRRT:
         states (P, K, 6) of the chosen ones and the (P, N) node scores (inf: not a
         candidate).
         """
-        n_req = tree.ref.shape[0]
-        dt = self.propagator.dt
         # score by where the closed loop comes to rest after the safe stop (the held
         # reference's settled point), not by where the reference ends; of every slot (each
         # point on its own): only the grown nodes' are read
         rest = self.propagator.settled(tree.ref)
-        accel = self.accel_mps2
-        score, req_idx, node_idx, x_end, ref_end, t0, run0 = self.ops.stop_candidates(
-            rest, bias, goals, tree.node_t, tree.count, tree.state, tree.ref, tree.sat_run, dt,
-            self.nominal_speed, 0.0 if accel is None else accel, accel is not None,
-            STOP_CANDIDATES, limits.others, limits.n_others, limits.sep_floor, limits.index)
-        best = np.full(n_req, -1, dtype=np.int64)
-        stops = np.zeros((n_req, self.brake_steps, 6))
-        if len(req_idx):
-            xs_b, ok, _, _ = self._brake(x_end, ref_end, t0, req_idx, run0, limits, rng,
-                                         limits.sep_floor)
-            self.ops.first_stops(req_idx, node_idx, ok, xs_b, best, stops)
-        return best, stops, score
+        return self.ops.choose(self.propagator, self.checker, rest, bias, goals, tree[:8],
+                               limits, rng, self.nominal_speed, self.accel_mps2,
+                               STOP_CANDIDATES, self.brake_steps, self.max_saturation_s,
+                               UNSAFE_PENALTY_M)
 
     def _local_plan(self, tree: _Tree, i: int, chains, score, fallback,
                     request: PlanRequest) -> LocalPlan:
@@ -553,8 +530,9 @@ class CLRRT:
         x = np.array([r.root_state for r in requests], dtype=float)
         root_ref = np.array([r.root_ref for r in requests], dtype=float)
         goals = np.array([r.goal for r in requests], dtype=float)
-        at_rest = ((np.linalg.norm(x[:, 3:5], axis=1) < REST_SPEED_MPS)
-                   & (np.linalg.norm(x[:, :2] - goals, axis=1) < REST_NEAR_GOAL_M))
+        off = x[:, :2] - goals
+        at_rest = ((_length(x[:, 3], x[:, 4]) < REST_SPEED_MPS)
+                   & (_length(off[:, 0], off[:, 1]) < REST_NEAR_GOAL_M))
         if at_rest.any():
             err = x[at_rest, :2] - self.propagator.settled(root_ref[at_rest])
             out[at_rest] = err
@@ -565,23 +543,16 @@ class CLRRT:
         """Rollout steps of the braking tail of every plan (``fallback_horizon_s``)."""
         return max(1, math.ceil(self.fallback_horizon_s / self.propagator.dt - 1e-9))
 
-    def _brake(self, x_end, ref_end, t0_step, owner, run0, limits: _Limits, rng, sep_floor):
+    def _brake(self, x_end, ref_end, t0_step, owner, run0, limits: _Limits, rng):
         """Brake to hover at ``ref_end`` (B, 2) from the states ``x_end`` (B, 6) reached at
-        rollout step ``t0_step`` (B,): the rollout (S + 1, B, 6), safe (out of collision,
-        the clearance and separation floors kept and, held at its end, apart from the
-        others by ``sep_floor``; the pitch and saturation limits are a planning comfort,
-        not safety, and do not apply to the stop), violation and the held end's separation
-        shortfall against ``sep_floor``."""
-        n = np.full(len(x_end), self.brake_steps, dtype=np.int64)
-        xs, sat = self.propagator.rollout(x_end, ref_end, np.zeros_like(ref_end), n, rng)
-        _, _, violation = self._feasible(xs, sat, n, run0, owner, t0_step, limits)
-        tail = self._tail_shortfall(xs[-1, :, :2], t0_step + n, owner, limits, sep_floor)
-        safe = (violation <= 0) & (tail <= 0)
-        # clearance >= a floor > 0 already keeps out of collision; check the others
-        check = safe & (limits.clear_floor[owner] <= 0)
-        if check.any():
-            safe[check] = ~self.checker.collides(xs[1:, check, :2]).any(axis=0)
-        return xs, safe, violation, tail
+        rollout step ``t0_step`` (B,) of the requests ``owner`` (B,): the rollout
+        (S + 1, B, 6), safe, violation and the held end's separation shortfall
+        (``ops.brake``: safe is out of collision, the clearance and separation floors kept
+        and, held at its end, apart from the others; the pitch and saturation limits are a
+        planning comfort, not safety, and do not apply to the stop)."""
+        return self.ops.brake(self.propagator, self.checker, x_end, ref_end, t0_step, owner,
+                              run0, limits, rng, self.brake_steps, self.max_saturation_s,
+                              UNSAFE_PENALTY_M)
 
     def _tail_shortfall(self, pos, step, owner, limits: _Limits, sep_floor) -> np.ndarray:
         """(B,) largest shortfall (m) below ``sep_floor`` (P, Q) of vehicles holding ``pos``
@@ -608,19 +579,11 @@ class CLRRT:
         return self.ops.steer(ref, count, samples, v * self.segment_s, v * dt, dt,
                               self.max_edge_steps)
 
-    def _append(self, valid, run, par, start, vel, n_steps, xs, trees) -> None:
-        """Append the feasible branches (``valid`` (P, B)) to the trees, in sample order.
-
-        ``trees`` = (ref, state, node_t, parent, sat_run, paths, steps, count), the padded
-        (P, N, ...) tree arrays, updated in place; ``xs`` (S + 1, P B, 6) the rollout.
-        """
-        self.ops.append(valid, run, par, start, vel, n_steps, xs, self.propagator.dt, trees)
-
     def _limits(self, requests) -> _Limits:
         """The clearance floor of every request and the other vehicles it keeps apart from."""
         n_req = len(requests)
         roots = np.array([r.root_state for r in requests], dtype=float)
-        if roots.shape != (n_req, 6) or not np.all(np.isfinite(roots)):
+        if roots.shape != (n_req, 6) or not np.isfinite(roots).all():
             raise ValueError("root_state must be finite (6,) states")
         eps = ESCAPE_EPS_M
         clear_floor = np.minimum(self.checker.clearance_m,
@@ -634,9 +597,10 @@ class CLRRT:
         shapes = {o.shape for o in given}
         if len(shapes) == 1 and len(given[0]):  # the fleet's case: stack at once
             others = np.array(given)  # np.stack's result, built faster
-            if not np.all(np.isfinite(others)):
+            if not np.isfinite(others).all():
                 raise ValueError("others must be finite")
-            d0 = np.linalg.norm(roots[:, None, :2] - others[:, :, 0], axis=-1)
+            d0 = _length(roots[:, None, 0] - others[:, :, 0, 0],
+                         roots[:, None, 1] - others[:, :, 0, 1])
             n_others = np.full(n_req, others.shape[1], dtype=np.int64)
             return _Limits(clear_floor, others, n_others,
                            np.minimum(self.checker.separation_m, d0 - eps),
@@ -680,22 +644,6 @@ class CLRRT:
                                  limits.n_others, limits.sep_floor, UNSAFE_PENALTY_M,
                                  limits.index)
 
-    def _samples(self, guides, goals, b: int, rng: np.random.Generator) -> np.ndarray:
-        """(P, B, 2) sample points: guide points plus N(0, std^2); a fraction on the goal.
-
-        ``guides``: the requests' guide points, one (P, G, 2) array when all have G, else a
-        list of (G_p, 2) arrays; ``goals`` (P, 2) the goal references."""
-        n_req = len(guides)
-        if isinstance(guides, np.ndarray):  # the usual case: all at once
-            return self.ops.draw_samples(guides, rng, b, self.sample_std_m, self.goal_bias,
-                                         goals)
-        out = np.empty((n_req, b, 2))
-        for i, g in enumerate(guides):
-            pick = rng.integers(0, len(g), b)
-            out[i] = g[pick] + self.sample_std_m * rng.standard_normal((b, 2))
-        on_goal = rng.random((n_req, b)) < self.goal_bias
-        return np.where(on_goal[..., None], goals[:, None, :], out)
-
     def _fallback(self, requests, ids, limits: _Limits, rng):
         """Fallback plans for the requests ``ids``: {i: (reference, t, x, violation)}.
 
@@ -730,8 +678,7 @@ class CLRRT:
         lanes = np.arange(len(steps))
         end_ref = start + vel * (steps * dt)[:, None]
         xs_b, _, violation_b, tail = self._brake(xs[steps, lanes], end_ref, steps, owner,
-                                                 np.zeros(len(steps)), limits, rng,
-                                                 limits.sep_floor)
+                                                 np.zeros(len(steps)), limits, rng)
         violation = np.maximum(np.maximum(violation, violation_b), tail)
         end = xs_b[-1, :, :2]
         full = np.full(limits.sep_floor.shape, self.checker.separation_m)

@@ -5,8 +5,11 @@ numpy it is many small array operations per round and per request: placing the s
 (:func:`place_samples`), gathering the parents' states of a round's branches
 (:func:`branch_roots`), scoring every node and picking the best ones to try a safe stop
 from (:func:`stop_candidates`), and laying out the chosen chains' references and
-predictions (:func:`plan_chains`). Each kernel here does one of them in one call and is
-an exact transcription, in the same order of floating-point operations, of the
+predictions (:func:`plan_chains`); and the loops around them and the compiled rollout and
+feasibility test, one call per replan each: every expansion round (:func:`grow`), the
+safe stops (:func:`brake`) and the choice (:func:`choose`), so that a replan crosses from
+Python into compiled code a few times, not ~30. Each kernel here does one of them in one
+call and is an exact transcription, in the same order of floating-point operations, of the
 :class:`windward.planning.backend.NumpyBackend` method of the same name (the numpy
 reference); ``tests/test_tree_kernels.py`` checks them bit for bit. :func:`draw_samples`
 draws from the caller's generator itself (numpy's very numbers, in the reference's order).
@@ -22,10 +25,19 @@ import math
 import numba
 import numpy as np
 
-from windward.planning.kernels import held_shortfall
+from windward.planning.kernels import (
+    append_branches,
+    branch_feasibility,
+    collides_point,
+    held_shortfall,
+    steer_branches,
+    tail_shortfall,
+)
+from windward.planning.rollout_kernel import rollout_soa
 
-__all__ = ["place_samples", "draw_samples", "rng_handle", "branch_roots", "stop_candidates",
-           "first_stops", "plan_chains", "settle", "steady"]
+__all__ = ["place_samples", "draw_samples", "rng_handle", "branch_roots", "grow",
+           "stop_candidates", "brake", "first_stops", "choose", "plan_chains", "settle",
+           "steady"]
 
 # as in windward.planning.kernels: one signature, cached, fastmath off
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -162,6 +174,52 @@ def branch_roots(state, node_t, sat_run, par, dt):
 
 
 @_jit
+def grow(guides, goals, expansions, batch_size, std, goal_bias, max_len, step_len,
+         max_steps, params, dt, lo, hi, rngs, mean, cov, origin, cell_size, aware, bounds,
+         obstacles, radius, max_pitch, max_saturation, clear_floor, others, n_others,
+         sep_floor, boxes, cells, cell_counts, cell, ref, state, node_t, parent, sat_run,
+         paths, steps, count):
+    """Every expansion round of CL-RRT's trees in one call (``NumpyBackend.grow`` without a
+    deadline): per round of ``min(batch_size, left)`` samples, :func:`draw_samples`, the
+    kernels' steering, :func:`branch_roots`, the rollout (drawing from ``rngs[0]`` after
+    the samples, as the reference does), the feasibility test and the append into the
+    padded trees (``ref`` .. ``count``, updated in place). The arguments are those of the
+    kernels it calls: ``params`` .. ``aware`` the rollout's, ``bounds`` .. ``cell`` the
+    feasibility test's (``clear_floor`` (P,) per request). Returns the samples tried."""
+    n_req = guides.shape[0]
+    tried = 0
+    n_b = -1
+    owner = np.empty(0, dtype=np.int64)
+    floor = np.empty(0)
+    while tried < expansions:
+        b = min(batch_size, expansions - tried)
+        samples = draw_samples(guides, rngs, b, std, goal_bias, goals)
+        par, start, vel, n_steps = steer_branches(ref, count, samples, max_len, step_len, dt,
+                                                  max_steps)
+        x0, t0, run0 = branch_roots(state, node_t, sat_run, par, dt)
+        flat_steps = n_steps.reshape(n_req * b)
+        xs, sat = rollout_soa(params, x0, start.reshape(n_req * b, 2),
+                              vel.reshape(n_req * b, 2), flat_steps, dt, lo, hi, rngs, mean,
+                              cov, origin, cell_size, aware)
+        if b != n_b:  # the owner request and clearance floor of every branch
+            n_b = b
+            owner = np.empty(n_req * b, dtype=np.int64)
+            floor = np.empty(n_req * b)
+            for f in range(n_req * b):
+                owner[f] = f // b
+                floor[f] = clear_floor[f // b]
+        valid, run, _ = branch_feasibility(xs, sat, flat_steps, run0, dt, bounds, obstacles,
+                                           radius, max_pitch, max_saturation, floor, t0, owner,
+                                           others, n_others, sep_floor, 0.0, boxes, cells,
+                                           cell_counts, cell)  # violation unused: no penalty
+        append_branches(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
+                        n_steps, xs, dt, ref, state, node_t, parent, sat_run, paths, steps,
+                        count)
+        tried += b
+    return tried
+
+
+@_jit
 def _time_to_go(d, speed, accel, has_accel):
     """``CLRRT.time_to_go`` of one distance d (m)."""
     if not has_accel:
@@ -237,6 +295,47 @@ def stop_candidates(rest, bias, goals, node_t, count, state, ref, sat_run, dt, s
 
 
 @_jit
+def brake(x_end, ref_end, t0, owner, run0, n_brake, params, dt, lo, hi, rngs, mean, cov,
+          origin, cell_size, aware, bounds, obstacles, radius, max_pitch, max_saturation,
+          clear_floor, others, n_others, sep_floor, boxes, cells, cell_counts, cell,
+          unsafe_penalty):
+    """Brake to hover at ``ref_end`` (B, 2) from ``x_end`` (B, 6) reached at rollout step
+    ``t0`` (B,) for ``n_brake`` steps, B >= 1 (``NumpyBackend.brake``): the rollout
+    (S + 1, B, 6), safe (B,) (violation <= 0, the held end's separation shortfall <= 0 and,
+    where the request's floor ``clear_floor[owner]`` is <= 0, no step in collision), the
+    violation of the feasibility test (B,) and the held end's shortfall (B,). The other
+    arguments are those of :func:`grow`."""
+    n_b = x_end.shape[0]
+    n = np.full(n_b, n_brake, dtype=np.int64)
+    xs, sat = rollout_soa(params, x_end, ref_end, np.zeros((n_b, 2)), n, dt, lo, hi, rngs,
+                          mean, cov, origin, cell_size, aware)
+    floor = np.empty(n_b)
+    for j in range(n_b):
+        floor[j] = clear_floor[owner[j]]
+    _, _, violation = branch_feasibility(xs, sat, n, run0, dt, bounds, obstacles, radius,
+                                         max_pitch, max_saturation, floor, t0, owner, others,
+                                         n_others, sep_floor, unsafe_penalty, boxes, cells,
+                                         cell_counts, cell)
+    tail = np.zeros(n_b)
+    if others.shape[1] > 0:
+        pos = np.empty((n_b, 2))
+        for j in range(n_b):
+            pos[j, 0] = xs[n_brake, j, 0]
+            pos[j, 1] = xs[n_brake, j, 1]
+        tail = tail_shortfall(pos, t0 + n, owner, others, n_others, sep_floor, boxes)
+    safe = np.empty(n_b, dtype=np.bool_)
+    for j in range(n_b):
+        safe[j] = violation[j] <= 0 and tail[j] <= 0
+        # clearance >= a floor > 0 already keeps out of collision; check the others
+        if safe[j] and floor[j] <= 0:
+            for k in range(1, n_brake + 1):
+                if collides_point(bounds, obstacles, radius, xs[k, j, 0], xs[k, j, 1]):
+                    safe[j] = False
+                    break
+    return xs, safe, violation, tail
+
+
+@_jit
 def first_stops(req, node, ok, xs, best, stops):
     """Into ``best`` (P,) (-1: none yet) and ``stops`` (P, K, 6), in place: the first
     candidate j of each request ``req[j]`` whose stop is safe (``ok[j]``), its node
@@ -249,6 +348,30 @@ def first_stops(req, node, ok, xs, best, stops):
             for k in range(stops.shape[1]):
                 for c in range(6):
                     stops[i, k, c] = xs[1 + k, j, c]
+
+
+@_jit
+def choose(rest, bias, goals, node_t, count, state, ref, sat_run, speed, accel, has_accel,
+           k_max, n_brake, params, dt, lo, hi, rngs, mean, cov, origin, cell_size, aware,
+           bounds, obstacles, radius, max_pitch, max_saturation, clear_floor, others, n_others,
+           sep_floor, boxes, cells, cell_counts, cell, unsafe_penalty):
+    """CL-RRT's step 4 in one call (``NumpyBackend.choose``): the :func:`stop_candidates`
+    of the trees, their :func:`brake` in one rollout, the :func:`first_stops`. Returns the
+    chosen node of every tree (P,) (-1: none), the braking states (P, n_brake, 6) of the
+    chosen ones and the node scores (P, N)."""
+    score, req, node, x_end, ref_end, t0, run0 = stop_candidates(
+        rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed, accel, has_accel,
+        k_max, others, n_others, sep_floor, boxes)
+    n_req = node_t.shape[0]
+    best = np.full(n_req, -1, dtype=np.int64)
+    stops = np.zeros((n_req, n_brake, 6))
+    if req.shape[0] > 0:
+        xs, ok, _, _ = brake(x_end, ref_end, t0, req, run0, n_brake, params, dt, lo, hi, rngs,
+                             mean, cov, origin, cell_size, aware, bounds, obstacles, radius,
+                             max_pitch, max_saturation, clear_floor, others, n_others,
+                             sep_floor, boxes, cells, cell_counts, cell, unsafe_penalty)
+        first_stops(req, node, ok, xs, best, stops)
+    return best, stops, score
 
 
 @_jit
