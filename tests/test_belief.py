@@ -274,7 +274,7 @@ def test_cost_map_is_the_magnitude_of_the_mean():
 
 
 def test_cost_map_is_numpys_norm_bit_for_bit_and_follows_every_change_of_the_mean():
-    # oracle: np.linalg.norm(mean, axis=-1), the code the cached map replaced, compared
+    # oracle: np.linalg.norm(mean, axis=-1), the code the map replaced, compared
     # exactly after each way the mean changes (update, fused steps, in place, assigned)
     rng = np.random.default_rng(3)
     b = random_belief(11)
@@ -318,7 +318,7 @@ def test_applied_predictions_are_the_pending_sum_bit_for_bit_and_pickle_without_
         assert_array_equal(b.cov, want, strict=True)
     b.cost_map()
     c = pickle.loads(pickle.dumps(b))
-    assert "_scratch" not in c.__dict__ and c._cost_cache is None
+    assert "_scratch" not in c.__dict__
     b.predict(0.5)
     c.predict(0.5)
     b.apply_predictions()

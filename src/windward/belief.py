@@ -301,7 +301,6 @@ class DisturbanceBelief:
             raise ValueError(f"measurement_noise must be a scalar or (2, 2), got {r.shape}")
         one_cell = Grid((0, 0), (1, 1), 1.0)
         self.measurement_noise = _as_cell_matrices(r, one_cell, "measurement_noise")[0, 0]
-        self._cost_cache: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ filter
 
@@ -337,10 +336,9 @@ class DisturbanceBelief:
             self._pending_dt = 0.0
 
     def __getstate__(self) -> dict:
-        """Pickled without the kept buffers (``cost_map``'s and ``apply_predictions``')."""
+        """Pickled without ``apply_predictions``' kept buffer."""
         state = dict(self.__dict__)
         state.pop("_scratch", None)
-        state["_cost_cache"] = None
         return state
 
     @cov.setter
@@ -486,19 +484,13 @@ class DisturbanceBelief:
     def cost_map(self) -> np.ndarray:
         """Cost map (ny, nz): the magnitude of the mean force in each cell (N), Sect. 2.2.
 
-        A new array per call (the caller may write into it). The magnitudes are kept with a
-        copy of the mean they were computed from and recomputed only when the mean differs
-        from it (a mission asks once per vehicle whose goal changes at the same instant; NaNs
-        compare equal, so a mean holding one is not recomputed at every call);
+        A new array per call (the caller may write into it), computed afresh: comparing the
+        mean with a kept copy to reuse an earlier map cost more than this computation.
         ``sqrt(f_y * f_y + f_z * f_z)`` is ``np.linalg.norm(mean, axis=-1)`` bit for bit
         (its sum over an axis of two is that one addition), without its generic reduction.
         """
         m = self.mean
-        cached = getattr(self, "_cost_cache", None)
-        if cached is None or not np.array_equal(cached[0], m, equal_nan=True):
-            cached = self._cost_cache = (m.copy(), np.sqrt(m[..., 0] * m[..., 0]
-                                                           + m[..., 1] * m[..., 1]))
-        return cached[1].copy()
+        return np.sqrt(m[..., 0] * m[..., 0] + m[..., 1] * m[..., 1])
 
     def uncertainty(self, points) -> np.ndarray:
         """trace(Sigma_D) (...,) N^2 of the cells holding the (..., 2) points (Sect. 2.2)."""
@@ -535,7 +527,6 @@ class DisturbanceBelief:
         new.cov = self.cov.copy()  # the pending predictions included; the original unchanged
         new.process_noise = self.process_noise
         new.measurement_noise = self.measurement_noise
-        new._cost_cache = None
         return new
 
 

@@ -480,14 +480,24 @@ def plan_global(
     >>> round(plan.cost, 3), len(plan.waypoints)
     (4.5, 2)
     """
+    m, free = _checked(grid, free, cost_map, beta)
+    return _plan(grid, free, m, float(beta), start, goal, speed, max_accel)
+
+
+def _checked(grid: Grid, free, cost_map, beta) -> tuple[np.ndarray, np.ndarray]:
+    """The validated C-contiguous (cost map, free mask) of :func:`plan_global`."""
     m, free = check_maps(cost_map, np.asarray(free, dtype=bool), grid.cell_size, beta)
-    m, free = np.ascontiguousarray(m), np.ascontiguousarray(free)
+    return np.ascontiguousarray(m), np.ascontiguousarray(free)
+
+
+def _plan(grid: Grid, free, m, beta: float, start, goal, speed, max_accel) -> GlobalPlan:
+    """:func:`plan_global` on maps validated by :func:`_checked`."""
     start = np.asarray(start, dtype=float)
     goal = np.asarray(goal, dtype=float)
     s_cell, start_cell_free = _end_cell(grid, free, start)
     g_cell, _ = _end_cell(grid, free, goal)
-    cells, cum = _search(m, free, grid.cell_size, float(beta), s_cell, g_cell)
-    waypoints = _waypoints(np.asarray(grid.origin), grid.cell_size, free, m, float(beta),
+    cells, cum = _search(m, free, grid.cell_size, beta, s_cell, g_cell)
+    waypoints = _waypoints(np.asarray(grid.origin), grid.cell_size, free, m, beta,
                            cells, cum, start, goal, start_cell_free, _LOOKAHEAD)
     traj = Trajectory.through_waypoints(waypoints, speed, max_accel)
     return GlobalPlan(cells, float(cum[-1]), waypoints, traj)
@@ -519,3 +529,18 @@ class GlobalPlanner:
         :func:`plan_global`; raises :class:`NoPathError`)."""
         return plan_global(self.grid, self.free, cost_map, self.beta, start, goal, self.speed,
                            self.max_accel)
+
+    def plan_many(self, cost_map, starts, goals) -> list[GlobalPlan | NoPathError]:
+        """:meth:`plan` from each of ``starts`` (P, 2) m to the goal beside it in ``goals``
+        (P, 2) m over one ``cost_map``, validated once; where no path exists the entry is
+        the :class:`NoPathError` :meth:`plan` would raise (``asyncio.gather``'s
+        ``return_exceptions``), so one unreachable goal does not stop the others."""
+        m, free = _checked(self.grid, self.free, cost_map, self.beta)
+        out: list[GlobalPlan | NoPathError] = []
+        for start, goal in zip(starts, goals, strict=True):
+            try:
+                out.append(_plan(self.grid, free, m, float(self.beta), start, goal,
+                                 self.speed, self.max_accel))
+            except NoPathError as exc:
+                out.append(exc)
+        return out

@@ -264,17 +264,25 @@ class Fleet:
 
         Unreachable goals are logged and leave the vehicle hovering (no goal).
         """
-        goal = np.asarray(goal_point, dtype=float).reshape(2)
-        try:
-            plan = self.global_planner.plan(self.cost_map(belief), fs.x[i, :2], goal)
-        except NoPathError as exc:
-            log.warning("vehicle %d: no global path to %s (%s); hovering", i, goal.tolist(), exc)
-            self._clear_goal(fs, i)
-            return fs
-        fs.goal[i] = goal
-        fs.global_trajectories[i] = plan.trajectory
-        fs.progress_s[i] = 0.0
-        fs.replan_due[i] = True
+        return self.set_goals(fs, [i], [goal_point], belief)
+
+    def set_goals(self, fs: FleetState, ids, goal_points, belief: DisturbanceBelief) -> FleetState:
+        """:meth:`set_goal` for the vehicles ``ids`` (P,) towards ``goal_points`` (P, 2) m,
+        in that order, on one cost map (what a routing event or the visits of one instant
+        hand out: the belief does not change between them)."""
+        ids = [int(i) for i in ids]
+        goals = np.asarray(goal_points, dtype=float).reshape(len(ids), 2)
+        plans = self.global_planner.plan_many(self.cost_map(belief), fs.x[ids, :2], goals)
+        for i, goal, plan in zip(ids, goals, plans, strict=True):
+            if isinstance(plan, NoPathError):
+                log.warning("vehicle %d: no global path to %s (%s); hovering", i,
+                            goal.tolist(), plan)
+                self._clear_goal(fs, i)
+                continue
+            fs.goal[i] = goal
+            fs.global_trajectories[i] = plan.trajectory
+            fs.progress_s[i] = 0.0
+            fs.replan_due[i] = True
         return fs
 
     def _clear_goal(self, fs: FleetState, i: int) -> None:

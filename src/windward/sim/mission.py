@@ -196,9 +196,8 @@ class Mission:
         state.routes = [list(r) for r in decision.routes]
         state.goals = list(decision.goals)
         wall = time.perf_counter() - t0
-        for i, route in enumerate(state.routes):
-            if route[0] != old_next[i]:
-                self._set_goal(state, i, route[0])
+        self._set_goals(state, [i for i, route in enumerate(state.routes)
+                                if route[0] != old_next[i]])
         state.routing_wall_s += wall
         plan = getattr(decision, "plan", None)
         state.events.append(
@@ -232,6 +231,7 @@ class Mission:
         if not near.any():  # the common case: one vectorized test per call
             return arrived
         inside = inside()
+        moved_on = []
         for i in np.flatnonzero(near):
             route = state.routes[i]
             moved = False
@@ -244,13 +244,18 @@ class Mission:
             if not route:
                 arrived[i] = True
             elif moved:
-                self._set_goal(state, i, route[0])
+                moved_on.append(i)
+        self._set_goals(state, moved_on)
         return arrived
 
-    def _set_goal(self, state: MissionState, i: int, target: int) -> None:
-        """Global planning (Sect. 3.2) for vehicle ``i`` towards ``target``."""
+    def _set_goals(self, state: MissionState, ids: list[int]) -> None:
+        """Global planning (Sect. 3.2) for the vehicles ``ids`` towards their routes' next
+        targets (one cost map for all)."""
+        if not ids:
+            return
         t0 = time.perf_counter()
-        state.fleet = self.fleet.set_goal(state.fleet, i, self.targets[target], state.belief)
+        goals = self.targets[[state.routes[i][0] for i in ids]]
+        state.fleet = self.fleet.set_goals(state.fleet, ids, goals, state.belief)
         state.global_wall_s += time.perf_counter() - t0
 
     # ------------------------------------------------------------------ records
