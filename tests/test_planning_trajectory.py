@@ -164,3 +164,41 @@ def test_through_waypoints_is_the_scipy_reference_to_the_bit(seed):
         tr = Trajectory.through_waypoints(w, speed, accel, spacing)
         np.testing.assert_array_equal(tr.knot_times, times)
         np.testing.assert_array_equal(tr.knot_points, pts)
+
+
+def test_compiled_arange_and_clip_are_numpys_to_the_bit():
+    # oracles: np.arange and np.clip themselves (the kernels transcribe them for the fleet)
+    from windward.planning.trajectory import _arange, _clip
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        start = rng.uniform(-5, 50) * rng.choice([1.0, 1e-3, 1e3])
+        stop = start + rng.uniform(-1.0, 8.0)
+        step = rng.choice([0.05, 0.1, 1 / 3, rng.uniform(1e-3, 2.0)])
+        np.testing.assert_array_equal(_arange(start, stop, step), np.arange(start, stop, step),
+                                      strict=True)
+    t = np.array([-1.0, -0.0, 0.0, 0.3, 2.0, 2.5, np.nan, np.inf, -np.inf, 1e-300])
+    for duration in (0.0, 2.0, 1e-9):
+        np.testing.assert_array_equal(_clip(t, duration), np.clip(t, 0.0, duration),
+                                      strict=True)
+        assert np.array_equal(np.signbit(_clip(t, duration)), np.signbit(np.clip(t, 0.0,
+                                                                                duration)))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_nearest_time_is_the_window_and_its_argmin(seed):
+    # oracle: the numpy code it replaced in the fleet (np.arange, argmin of the norm)
+    rng = np.random.default_rng(seed)
+    w = np.cumsum(rng.normal(0, 2.0, (int(rng.integers(2, 9)), 2)), axis=0)
+    for traj in (Trajectory.through_waypoints(w, 1.0, 1.0), Trajectory.stationary(w[0])):
+        d = traj.duration
+        for _ in range(30):
+            start = rng.uniform(-0.5, d + 0.5)
+            stop = min(start + rng.uniform(-0.2, 4.0), d) + 1e-9
+            p = traj.position(rng.uniform(0, d)) + rng.normal(0, 0.5, 2)
+            times = np.arange(start, stop, 0.05)
+            want = (None if len(times) == 0 else
+                    float(times[np.argmin(np.linalg.norm(traj.position(times) - p, axis=-1))]))
+            assert traj.nearest_time(start, stop, 0.05, p) == want
+    with pytest.raises(ValueError, match="arange"):
+        traj.nearest_time(np.nan, 1.0, 0.05, [0.0, 0.0])

@@ -217,20 +217,33 @@ def evaluate_piecewise(c, x, xp, nu):
 
 
 @_jit
-def _nearest_index(c, x, duration, times, p0, p1):
-    """Index of the first of ``times`` (r,) >= 1 whose position (the spline ``c`` on the
-    breakpoints ``x``, times clipped to ``[0, duration]``) is nearest ``(p0, p1)``: the
-    numpy ``argmin(norm(position(times) - p, axis=-1))`` (the first NaN distance wins, as
-    argmin's), with the same arithmetic (``sqrt(dy * dy + dz * dz)``)."""
-    clipped = np.empty(times.shape[0])
+def _clip(times, duration):
+    """``np.clip(times, 0.0, duration)`` (r,): a value is replaced only when strictly
+    beyond a bound (so -0.0 stays -0.0, as numpy's); a NaN stays NaN."""
+    out = np.empty(times.shape[0])
     for r in range(times.shape[0]):
         v = times[r]
         if v < 0.0:
             v = 0.0
         if v > duration:
             v = duration
-        clipped[r] = v
-    pos = evaluate_piecewise(c, x, clipped, 0)
+        out[r] = v
+    return out
+
+
+@_jit
+def _evaluate_clipped(c, x, duration, times, nu):
+    """``evaluate_piecewise(c, x, np.clip(times, 0, duration), nu)`` in one call."""
+    return evaluate_piecewise(c, x, _clip(times, duration), nu)
+
+
+@_jit
+def _nearest_index(c, x, duration, times, p0, p1):
+    """Index of the first of ``times`` (r,) >= 1 whose position (the spline ``c`` on the
+    breakpoints ``x``, times clipped to ``[0, duration]``) is nearest ``(p0, p1)``: the
+    numpy ``argmin(norm(position(times) - p, axis=-1))`` (the first NaN distance wins, as
+    argmin's), with the same arithmetic (``sqrt(dy * dy + dz * dz)``)."""
+    pos = _evaluate_clipped(c, x, duration, times, 0)
     best_r = 0
     best = np.inf
     for r in range(times.shape[0]):
@@ -243,6 +256,33 @@ def _nearest_index(c, x, duration, times, p0, p1):
             best = d
             best_r = r
     return best_r
+
+
+@_jit
+def _arange(start, stop, step):
+    """``np.arange(start, stop, step)`` of floats: ``ceil((stop - start) / step)`` values
+    (none if that is <= 0), ``start``, ``start + step``, then ``start + i * delta`` with
+    ``delta`` the difference of the first two (numpy's ``DOUBLE_fill``)."""
+    n = max(int(math.ceil((stop - start) / step)), 0)
+    out = np.empty(n)
+    if n > 0:
+        out[0] = start
+    if n > 1:
+        out[1] = start + step
+    delta = (start + step) - start
+    for i in range(2, n):
+        out[i] = start + i * delta
+    return out
+
+
+@_jit
+def _nearest_time(c, x, duration, start, stop, step, p0, p1):
+    """``times[_nearest_index(c, x, duration, times, p0, p1)]`` of ``times = _arange(start,
+    stop, step)``; NaN when that range is empty."""
+    times = _arange(start, stop, step)
+    if times.shape[0] == 0:
+        return math.nan
+    return times[_nearest_index(c, x, duration, times, p0, p1)]
 
 
 @_jit
@@ -433,8 +473,9 @@ class Trajectory:
 
     def _eval(self, c, t) -> np.ndarray:
         t = np.asarray(t, dtype=float)
-        flat = np.ascontiguousarray(np.clip(t, 0.0, self.duration).reshape(-1))
-        return evaluate_piecewise(c, self.knot_times, flat, 0).reshape(*t.shape, 2)
+        flat = np.ascontiguousarray(t.reshape(-1))
+        return _evaluate_clipped(c, self.knot_times, self.duration, flat, 0).reshape(
+            *t.shape, 2)
 
     def position(self, t) -> np.ndarray:
         """Position (..., 2) m at times ``t`` (...,) s."""
@@ -455,6 +496,21 @@ class Trajectory:
             return 0
         return int(_nearest_index(self._c, self.knot_times, self.duration, t, float(p[0]),
                                   float(p[1])))
+
+    def nearest_time(self, start: float, stop: float, step: float, point) -> float | None:
+        """The time of ``times = np.arange(start, stop, step)`` s whose :meth:`position` is
+        nearest ``point`` (2,) m, ``times[nearest_index(times, point)]`` bit for bit, in one
+        compiled call (the range built there); None when the range is empty."""
+        p = np.asarray(point, dtype=float).reshape(2)
+        if not (math.isfinite(start) and math.isfinite(stop) and math.isfinite(step)
+                and step != 0):
+            raise ValueError(f"arange: cannot compute the length of ({start}, {stop}, {step})")
+        if self._c is None:  # standing still: the first time, if any
+            n = math.ceil((stop - start) / step)
+            return float(start) if n > 0 else None
+        t = _nearest_time(self._c, self.knot_times, self.duration, float(start), float(stop),
+                          float(step), float(p[0]), float(p[1]))
+        return None if math.isnan(t) else float(t)
 
     def velocity(self, t) -> np.ndarray:
         """Velocity (..., 2) m/s at times ``t`` (...,) s; zero outside ``[0, duration]``."""

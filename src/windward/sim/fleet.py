@@ -381,8 +381,7 @@ class Fleet:
         # the others' plans committed before this replan, time-aligned on the rollout step
         rdt = self.rollout_dt
         future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt)
-        every = np.arange(fs.n)
-        requests = [self._request(fs, i, future[every != i]) for i in ids]
+        requests = [self._request(fs, i, _without(future, i)) for i in ids]
         if self.aware:
             belief.apply_predictions()  # the rollouts read the covariance
         planner = self.planner
@@ -415,7 +414,7 @@ class Fleet:
             if not _conflicts(mine, theirs, sep):
                 continue
             future = future_positions(new_plans, new_t0, fs.hold, fs.t, rdt)
-            retry = replace(requests[a], others=future[every != i])
+            retry = replace(requests[a], others=_without(future, i))
             new_plans[i] = planner.plan([retry], rng_plan)[0]
             kernels.plan_box(new_plans[i].predicted_x, boxes, a)
             far = _far_apart_pairs(boxes, sep)
@@ -462,11 +461,9 @@ class Fleet:
     def _progress(traj: Trajectory, position, previous: float, horizon: float) -> float:
         """Time along ``traj`` of the point nearest ``position``, searched forward of
         ``previous`` within two horizons (monotone, so loops do not jump back)."""
-        window = np.arange(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
-                           _PROGRESS_STEP_S)
-        if len(window) == 0:
-            return float(min(previous, traj.duration))
-        return float(window[traj.nearest_index(window, position)])
+        t = traj.nearest_time(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
+                              _PROGRESS_STEP_S, position)
+        return float(min(previous, traj.duration)) if t is None else t
 
     def _references(self, fs: FleetState, times: np.ndarray):
         """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times
@@ -640,6 +637,11 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
         else:
             out[i] = plan.predicted_position(t - t0[i] + tau)
     return out
+
+
+def _without(rows: np.ndarray, i: int) -> np.ndarray:
+    """A copy of ``rows`` without row ``i`` (two slices: cheaper than a boolean mask)."""
+    return np.concatenate((rows[:i], rows[i + 1:]))
 
 
 def _boxes_far_apart(box: np.ndarray, others: np.ndarray, distance: float) -> np.ndarray:
