@@ -303,7 +303,7 @@ def test_cost_map_is_numpys_norm_bit_for_bit_and_follows_every_change_of_the_mea
     assert not same().any()
     assert not b.copy().cost_map().any()
 
-def test_applied_predictions_are_the_pending_sum_bit_for_bit_and_pickle_without_buffers():
+def test_applied_predictions_are_the_pending_sum_bit_for_bit_and_pickle():
     # oracle: the read-out cov + Sigma_w dt (the expression apply_predictions once ran)
     import pickle
 
@@ -318,7 +318,6 @@ def test_applied_predictions_are_the_pending_sum_bit_for_bit_and_pickle_without_
         assert_array_equal(b.cov, want, strict=True)
     b.cost_map()
     c = pickle.loads(pickle.dumps(b))
-    assert "_scratch" not in c.__dict__
     b.predict(0.5)
     c.predict(0.5)
     b.apply_predictions()

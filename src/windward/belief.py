@@ -146,6 +146,16 @@ def _mat2_t(a, b, fused):
 
 
 @_jit
+def _add_predictions(cov, Q, pending):
+    """``cov += Q * pending`` on flat (C, 2, 2) arrays: the product rounded, then the sum,
+    the two roundings of numpy's ``cov + Sigma_w dt`` (no fused multiply-add)."""
+    for c in range(cov.shape[0]):
+        for a in range(2):
+            for b in range(2):
+                cov[c, a, b] += Q[c, a, b] * pending
+
+
+@_jit
 def _update_cell(mean, cov, c, z0, z1, R, fused):
     """One measurement of flat cell ``c``: the Joseph-form update of :meth:`update`."""
     P = cov[c].copy()
@@ -200,10 +210,7 @@ def _fuse_steps(mean, cov, Q, R, pending, dt, n_steps, steps, points, z, origin0
         if m == 0:
             continue
         if pending:
-            for c in range(cov.shape[0]):
-                for a in range(2):
-                    for b in range(2):
-                        cov[c, a, b] += Q[c, a, b] * pending
+            _add_predictions(cov, Q, pending)
             pending = 0.0
         for i in range(n):
             p0 = points[o, i, 0]
@@ -326,20 +333,14 @@ class DisturbanceBelief:
         so does the simulator wherever it reads the covariance in bulk (before a replan,
         before recording the targets' uncertainty), so those reads allocate nothing."""
         if self._pending_dt:
-            # cov += Sigma_w dt through a kept buffer: the same two roundings, without
-            # allocating (and faulting in) a covariance-sized temporary per call
-            q = getattr(self, "_scratch", None)
-            if q is None or q.shape != self.process_noise.shape:
-                q = self._scratch = np.empty(self.process_noise.shape)
-            np.multiply(self.process_noise, self._pending_dt, out=q)
-            self._cov += q
+            # in place, one pass, no covariance-sized temporary: the same two roundings
+            c = self.grid.n_cells
+            if not self._cov.flags.c_contiguous:
+                self._cov = np.ascontiguousarray(self._cov)
+            _add_predictions(self._cov.reshape(c, 2, 2),
+                             np.ascontiguousarray(self.process_noise).reshape(c, 2, 2),
+                             float(self._pending_dt))
             self._pending_dt = 0.0
-
-    def __getstate__(self) -> dict:
-        """Pickled without ``apply_predictions``' kept buffer."""
-        state = dict(self.__dict__)
-        state.pop("_scratch", None)
-        return state
 
     @cov.setter
     def cov(self, value) -> None:
