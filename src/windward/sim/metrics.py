@@ -74,8 +74,10 @@ def time_mean_after(t: np.ndarray, values: np.ndarray, t0: float) -> np.ndarray 
 
 def inside_radius(positions: np.ndarray, targets: np.ndarray, radius: float) -> np.ndarray:
     """(n, m) bool: vehicle i is within ``radius`` (m) of target j (boundary included)."""
-    d = positions[:, None, :] - targets[None, :, :]
-    return d[..., 0] ** 2 + d[..., 1] ** 2 <= radius**2
+    # one coordinate at a time: no (n, m, 2) temporary to slice strided
+    dy = positions[:, 0, None] - targets[None, :, 0]
+    dz = positions[:, 1, None] - targets[None, :, 1]
+    return dy * dy + dz * dz <= radius**2
 
 
 def longest_gaps(visit_times: Sequence[Sequence[float]], t_end: float,
