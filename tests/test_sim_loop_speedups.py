@@ -161,6 +161,21 @@ def test_reference_cache_and_predictions_equal_the_numpy_plan_methods(scenario, 
 
 
 
+def test_reference_point_is_the_references_own_position():
+    # oracle: PiecewiseLinearReference.position at one instant (the request's root reference)
+    rng = np.random.default_rng(6)
+    for _ in range(60):
+        k = int(rng.integers(1, 7))
+        times = np.cumsum(rng.uniform(0.0, 1.0, k))
+        times[0] = 0.0
+        if k > 2 and rng.random() < 0.3:
+            times[2] = times[1]  # a repeated knot
+        r = PiecewiseLinearReference(times, rng.normal(0, 3, (k, 2)))
+        for t in [*rng.uniform(-0.5, times[-1] + 0.5, 10), *times, np.nan, np.inf, -0.0]:
+            assert_array_equal(kernels.reference_point(float(t), r.times, r.points),
+                               r.position(float(t)), strict=True)
+
+
 def test_plan_boxes_and_all_pairs_far_apart_equal_the_per_plan_numpy_code():
     # oracles: the (4,) box by numpy's min / max over the predicted positions, and the
     # broad phase one box against the earlier ones (_boxes_far_apart, row by row)

@@ -445,14 +445,17 @@ class Fleet:
     def _request(self, fs: FleetState, i: int, others: np.ndarray) -> PlanRequest:
         """Vehicle ``i``'s CL-RRT request (its progress along its global trajectory updated):
         the guide points ``horizon_s`` ahead, the local goal the last of them, the root
-        reference its committed reference now (``PiecewiseLinearReference.position`` has
-        its own one-instant path)."""
+        reference its committed reference now (a piecewise-linear one by
+        :func:`windward.sim.kernels.reference_point`, its ``position`` compiled)."""
         traj: Trajectory = fs.global_trajectories[i]
         fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], self.horizon_s)
         guide = traj.position(fs.progress_s[i] + self._ahead)
         plan = fs.plans[i]
         if plan is None:
             root_ref = fs.x[i, :2].copy()
+        elif type(plan.reference) is PiecewiseLinearReference:
+            r = plan.reference
+            root_ref = kernels.reference_point(float(fs.t - fs.plan_t0[i]), r.times, r.points)
         else:
             root_ref = plan.reference.position(fs.t - fs.plan_t0[i])
         return PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide, others)
@@ -623,7 +626,8 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
         predicted position after its end (:meth:`LocalPlan.predicted_position`).
     """
     n = len(plans)
-    t0 = np.broadcast_to(np.asarray(plan_t0, dtype=float), (n,))
+    t0 = np.asarray(plan_t0, dtype=float)
+    t0 = [float(t0)] * n if t0.ndim == 0 else t0.reshape(n).tolist()  # floats: no numpy scalars
     hold = np.asarray(hold, dtype=float).reshape(n, 2)
     remaining = [p.predicted_t[-1] - (t - t0[i]) for i, p in enumerate(plans) if p is not None]
     steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1

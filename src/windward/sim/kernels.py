@@ -24,7 +24,7 @@ import numpy as np
 from windward.planning.kernels import collides_point, rk4_inplace
 
 __all__ = ["field_sample", "fly_steps", "interp", "min_pair_d2", "pack_field", "plan_box",
-           "plan_rows", "predicted_rows"]
+           "plan_rows", "predicted_rows", "reference_point"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -192,6 +192,17 @@ def interp(x, xp, fp, col):
         out = slope * (x - xp[j + 1]) + fp[j + 1, col]
         if math.isnan(out) and fp[j, col] == fp[j + 1, col]:
             out = fp[j, col]
+    return out
+
+
+@_jit
+def reference_point(t, knot_t, knot_p):
+    """(2,) position at ``t`` s of a piecewise-linear reference with knots ``knot_t`` (K,)
+    and ``knot_p`` (K, 2): ``PiecewiseLinearReference.position(t)`` of
+    :mod:`windward.planning.clrrt`, ``np.interp`` per coordinate (:func:`interp`)."""
+    out = np.empty(2)
+    out[0] = interp(t, knot_t, knot_p, 0)
+    out[1] = interp(t, knot_t, knot_p, 1)
     return out
 
 
