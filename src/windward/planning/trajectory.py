@@ -18,6 +18,7 @@ against SciPy itself); a SciPy spline costs ~0.1 ms of Python per construction.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -458,9 +459,16 @@ class Trajectory:
         self.duration = float(t[-1])
         self._end = p[-1].copy()
         self._c = c  # clamped spline coefficients (PPoly.c), None when standing still
-        if c is not None:  # PPoly.derivative(1) and (2): the rising factorials
-            self._dc = c[:3] * _D1[:, None, None]
-            self._ddc = c[:2] * _D2[:, None, None]
+
+    # PPoly.derivative(1) and (2): the rising factorials, made on first use (a mission reads
+    # only the positions of its global trajectories)
+    @cached_property
+    def _dc(self) -> np.ndarray:
+        return self._c[:3] * _D1[:, None, None]
+
+    @cached_property
+    def _ddc(self) -> np.ndarray:
+        return self._c[:2] * _D2[:, None, None]
 
     @classmethod
     def _from_coefficients(cls, t: np.ndarray, p: np.ndarray, c: np.ndarray) -> Trajectory:
@@ -581,7 +589,7 @@ class Trajectory:
            stretched if they overshoot (``|v| <= 1.05 speed``, ``|a| <= max_accel``).
         """
         w = np.asarray(waypoints, dtype=float)
-        if w.ndim != 2 or w.shape[1] != 2 or len(w) == 0 or not np.all(np.isfinite(w)):
+        if w.ndim != 2 or w.shape[1] != 2 or len(w) == 0 or not np.isfinite(w).all():
             raise ValueError(f"waypoints must be a finite (W, 2) array, got shape {w.shape}")
         if not (speed > 0 and max_accel > 0):
             raise ValueError(f"speed and max_accel must be > 0, got {speed}, {max_accel}")
