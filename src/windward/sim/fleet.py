@@ -475,7 +475,6 @@ class Fleet:
         n = fs.n
         ref = np.zeros((len(times), n, 3, 2))
         pred = np.empty((len(times), n, 2))
-        compiled = []  # the vehicles whose rows one kernel call fills
         for i in range(n):
             plan: LocalPlan | None = fs.plans[i]
             if plan is None:
@@ -483,19 +482,13 @@ class Fleet:
                 pred[:, i] = fs.hold[i]
             elif (self._compiled and type(plan) is LocalPlan
                   and type(plan.reference) is PiecewiseLinearReference):
-                compiled.append(i)
+                r = plan.reference
+                kernels.plan_rows(times, float(fs.plan_t0[i]), r.times, r.points,
+                                  plan.predicted_t, plan.predicted_x, i, ref, pred)
             else:
                 rel = times - fs.plan_t0[i]
                 ref[:, i] = plan.reference.reference(rel)
                 pred[:, i] = plan.predicted_position(rel)
-        if compiled:
-            plans = [fs.plans[i] for i in compiled]
-            knot_t, knot_at = _end_to_end([p.reference.times for p in plans])
-            knot_p, _ = _end_to_end([p.reference.points for p in plans])
-            pred_t, pred_at = _end_to_end([p.predicted_t for p in plans])
-            pred_x, _ = _end_to_end([p.predicted_x[:, :2] for p in plans])
-            kernels.plans_rows(times, fs.plan_t0[compiled], np.array(compiled), knot_at, knot_t,
-                               knot_p, pred_at, pred_t, pred_x, ref, pred)
         return ref, pred
 
     def _cached_references(self, fs: FleetState, chunk: int) -> tuple[ReferenceCache, int]:
@@ -640,29 +633,14 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
     steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1
     tau = dt * np.arange(steps)
     out = np.empty((n, steps, 2))
-    compiled = []  # LocalPlans: their predicted_position, all in one compiled call
     for i, plan in enumerate(plans):
         if plan is None:
             out[i] = hold[i]
-        elif type(plan) is LocalPlan:
-            compiled.append(i)
+        elif type(plan) is LocalPlan:  # its predicted_position, compiled
+            kernels.predicted_rows(t - t0[i], tau, plan.predicted_t, plan.predicted_x, i, out)
         else:
             out[i] = plan.predicted_position(t - t0[i] + tau)
-    if compiled:
-        pred_t, pred_at = _end_to_end([plans[i].predicted_t for i in compiled])
-        pred_x, _ = _end_to_end([plans[i].predicted_x[:, :2] for i in compiled])
-        rel0 = np.array([t - t0[i] for i in compiled])
-        kernels.plans_predicted_rows(rel0, tau, np.array(compiled), pred_at, pred_t, pred_x,
-                                     out)
     return out
-
-
-def _end_to_end(arrays: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The P arrays concatenated along their first axis and the (P + 1,) offsets of each
-    (the packing of :func:`windward.sim.kernels.plans_rows`)."""
-    at = np.zeros(len(arrays) + 1, np.int64)
-    np.cumsum([len(a) for a in arrays], out=at[1:])
-    return np.concatenate(arrays), at
 
 
 def _without(rows: np.ndarray, i: int) -> np.ndarray:

@@ -24,8 +24,7 @@ import numpy as np
 from windward.planning.kernels import collides_point, rk4_inplace
 
 __all__ = ["field_sample", "fly_steps", "interp", "min_pair_d2", "pack_field", "plan_box",
-           "plan_rows", "plans_predicted_rows", "plans_rows", "predicted_rows",
-           "reference_point"]
+           "plan_rows", "predicted_rows", "reference_point"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -249,29 +248,6 @@ def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
         t = rel0 + tau[k]
         out[i, k, 0] = interp(t, pred_t, pred_x, 0)
         out[i, k, 1] = interp(t, pred_t, pred_x, 1)
-
-
-@_jit
-def plans_rows(times, t0, vehicles, knot_at, knot_t, knot_p, pred_at, pred_t, pred_x, ref,
-               pred):
-    """:func:`plan_rows` of P plans in one call: plan p, committed at ``t0[p]``, fills the
-    rows of vehicle ``vehicles[p]``; its knots are rows ``knot_at[p] .. knot_at[p + 1] - 1``
-    of ``knot_t`` / ``knot_p`` and its predictions rows ``pred_at[p] .. pred_at[p + 1] - 1``
-    of ``pred_t`` / ``pred_x`` (the plans' arrays end to end, P + 1 offsets each)."""
-    for p in range(vehicles.shape[0]):
-        a, b = knot_at[p], knot_at[p + 1]
-        c, d = pred_at[p], pred_at[p + 1]
-        plan_rows(times, t0[p], knot_t[a:b], knot_p[a:b], pred_t[c:d], pred_x[c:d],
-                  vehicles[p], ref, pred)
-
-
-@_jit
-def plans_predicted_rows(rel0, tau, vehicles, pred_at, pred_t, pred_x, out):
-    """:func:`predicted_rows` of P plans in one call (packed as in :func:`plans_rows`):
-    ``out[vehicles[p], k]`` = plan p's predicted position at ``rel0[p] + tau[k]``."""
-    for p in range(vehicles.shape[0]):
-        c, d = pred_at[p], pred_at[p + 1]
-        predicted_rows(rel0[p], tau, pred_t[c:d], pred_x[c:d], vehicles[p], out)
 
 
 @_jit
