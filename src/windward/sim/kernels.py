@@ -23,8 +23,8 @@ import numpy as np
 
 from windward.planning.kernels import collides_point, rk4_inplace
 
-__all__ = ["field_sample", "fly_steps", "interp", "min_pair_d2", "pack_field", "plan_box",
-           "plan_rows", "predicted_rows", "reference_point"]
+__all__ = ["field_sample", "fly_steps", "interp", "interp_at", "knot_below", "min_pair_d2",
+           "pack_field", "plan_box", "plan_rows", "predicted_rows", "reference_point"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -162,10 +162,24 @@ def field_sample(table, values, points, e):
 
 
 @_jit
-def interp(x, xp, fp, col):
-    """``np.interp(x, xp, fp[:, col])`` at one point, as numpy's C loop computes it (sorted
-    ``xp``; the ends held; an interior knot returns its value; the slope times the offset
-    from the knot below, retried from the knot above on a NaN)."""
+def knot_below(x, xp):
+    """The last index j with ``xp[j] <= x`` of the sorted ``xp`` (``searchsorted(xp, x,
+    'right') - 1``; -1 below the first or for NaN): the interval :func:`interp` reads."""
+    lo = 0
+    hi = xp.shape[0]
+    while lo < hi:
+        mid = lo + ((hi - lo) >> 1)
+        if x >= xp[mid]:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo - 1
+
+
+@_jit
+def interp_at(x, xp, fp, col, j):
+    """:func:`interp` with the knot ``j = knot_below(x, xp)`` already found (one search for
+    both coordinates of a point)."""
     n = xp.shape[0]
     if n == 1:
         return fp[0, col]
@@ -175,15 +189,6 @@ def interp(x, xp, fp, col):
         return fp[0, col]
     if x > xp[n - 1]:
         return fp[n - 1, col]
-    lo = 0
-    hi = n
-    while lo < hi:  # j = the last knot <= x (searchsorted right - 1)
-        mid = lo + ((hi - lo) >> 1)
-        if x >= xp[mid]:
-            lo = mid + 1
-        else:
-            hi = mid
-    j = lo - 1
     if j == n - 1 or xp[j] == x:
         return fp[j, col]
     slope = (fp[j + 1, col] - fp[j, col]) / (xp[j + 1] - xp[j])
@@ -196,13 +201,22 @@ def interp(x, xp, fp, col):
 
 
 @_jit
+def interp(x, xp, fp, col):
+    """``np.interp(x, xp, fp[:, col])`` at one point, as numpy's C loop computes it (sorted
+    ``xp``; the ends held; an interior knot returns its value; the slope times the offset
+    from the knot below, retried from the knot above on a NaN)."""
+    return interp_at(x, xp, fp, col, knot_below(x, xp))
+
+
+@_jit
 def reference_point(t, knot_t, knot_p):
     """(2,) position at ``t`` s of a piecewise-linear reference with knots ``knot_t`` (K,)
     and ``knot_p`` (K, 2): ``PiecewiseLinearReference.position(t)`` of
     :mod:`windward.planning.clrrt`, ``np.interp`` per coordinate (:func:`interp`)."""
+    j = knot_below(t, knot_t)
     out = np.empty(2)
-    out[0] = interp(t, knot_t, knot_p, 0)
-    out[1] = interp(t, knot_t, knot_p, 1)
+    out[0] = interp_at(t, knot_t, knot_p, 0, j)
+    out[1] = interp_at(t, knot_t, knot_p, 1, j)
     return out
 
 
@@ -213,28 +227,23 @@ def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
     piecewise-linear reference (knots ``knot_t`` (K,) s relative, ``knot_p`` (K, 2) m),
     ``pred[:, i]`` (T, n, 2) its predicted positions (``pred_t`` (M,), ``pred_x``
     (M, 6+)): ``PiecewiseLinearReference.reference`` and ``LocalPlan.predicted_position``
-    of :mod:`windward.planning.clrrt` at ``times - t0``."""
+    of :mod:`windward.planning.clrrt` at ``times - t0``. One search per row and array: the
+    knot below serves both coordinates and the piece of the slope."""
     k = knot_t.shape[0]
     for r in range(times.shape[0]):
         t = times[r] - t0
+        jk = knot_below(t, knot_t)
+        jp = knot_below(t, pred_t)
         for c in range(2):
             ref[r, i, 1, c] = 0.0
             ref[r, i, 2, c] = 0.0
             if k == 1:
                 ref[r, i, 0, c] = knot_p[0, c]
             else:
-                ref[r, i, 0, c] = interp(t, knot_t, knot_p, c)
-            pred[r, i, c] = interp(t, pred_t, pred_x, c)
+                ref[r, i, 0, c] = interp_at(t, knot_t, knot_p, c, jk)
+            pred[r, i, c] = interp_at(t, pred_t, pred_x, c, jp)
         if k > 1 and t >= knot_t[0] and t < knot_t[k - 1]:
-            lo = 0
-            hi = k
-            while lo < hi:
-                mid = lo + ((hi - lo) >> 1)
-                if t >= knot_t[mid]:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            piece = min(max(lo - 1, 0), k - 2)
+            piece = min(max(jk, 0), k - 2)
             for c in range(2):
                 ref[r, i, 1, c] = ((knot_p[piece + 1, c] - knot_p[piece, c])
                                    / (knot_t[piece + 1] - knot_t[piece]))
@@ -246,8 +255,9 @@ def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
     with predicted states ``pred_x`` (M, 6+) at relative times ``pred_t`` (M,)."""
     for k in range(tau.shape[0]):
         t = rel0 + tau[k]
-        out[i, k, 0] = interp(t, pred_t, pred_x, 0)
-        out[i, k, 1] = interp(t, pred_t, pred_x, 1)
+        j = knot_below(t, pred_t)
+        out[i, k, 0] = interp_at(t, pred_t, pred_x, 0, j)
+        out[i, k, 1] = interp_at(t, pred_t, pred_x, 1, j)
 
 
 @_jit
