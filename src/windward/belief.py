@@ -146,6 +146,16 @@ def _mat2_t(a, b, fused):
 
 
 @_jit
+def _add_predictions(cov, Q, pending):
+    """``cov += Q * pending`` on flat (C, 2, 2) arrays: the product rounded, then the sum,
+    the two roundings of numpy's ``cov + Sigma_w dt`` (no fused multiply-add)."""
+    for c in range(cov.shape[0]):
+        for a in range(2):
+            for b in range(2):
+                cov[c, a, b] += Q[c, a, b] * pending
+
+
+@_jit
 def _update_cell(mean, cov, c, z0, z1, R, fused):
     """One measurement of flat cell ``c``: the Joseph-form update of :meth:`update`."""
     P = cov[c].copy()
@@ -200,10 +210,7 @@ def _fuse_steps(mean, cov, Q, R, pending, dt, n_steps, steps, points, z, origin0
         if m == 0:
             continue
         if pending:
-            for c in range(cov.shape[0]):
-                for a in range(2):
-                    for b in range(2):
-                        cov[c, a, b] += Q[c, a, b] * pending
+            _add_predictions(cov, Q, pending)
             pending = 0.0
         for i in range(n):
             p0 = points[o, i, 0]
@@ -301,7 +308,6 @@ class DisturbanceBelief:
             raise ValueError(f"measurement_noise must be a scalar or (2, 2), got {r.shape}")
         one_cell = Grid((0, 0), (1, 1), 1.0)
         self.measurement_noise = _as_cell_matrices(r, one_cell, "measurement_noise")[0, 0]
-        self._cost_cache: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ filter
 
@@ -327,21 +333,14 @@ class DisturbanceBelief:
         so does the simulator wherever it reads the covariance in bulk (before a replan,
         before recording the targets' uncertainty), so those reads allocate nothing."""
         if self._pending_dt:
-            # cov += Sigma_w dt through a kept buffer: the same two roundings, without
-            # allocating (and faulting in) a covariance-sized temporary per call
-            q = getattr(self, "_scratch", None)
-            if q is None or q.shape != self.process_noise.shape:
-                q = self._scratch = np.empty(self.process_noise.shape)
-            np.multiply(self.process_noise, self._pending_dt, out=q)
-            self._cov += q
+            # in place, one pass, no covariance-sized temporary: the same two roundings
+            c = self.grid.n_cells
+            if not self._cov.flags.c_contiguous:
+                self._cov = np.ascontiguousarray(self._cov)
+            _add_predictions(self._cov.reshape(c, 2, 2),
+                             np.ascontiguousarray(self.process_noise).reshape(c, 2, 2),
+                             float(self._pending_dt))
             self._pending_dt = 0.0
-
-    def __getstate__(self) -> dict:
-        """Pickled without the kept buffers (``cost_map``'s and ``apply_predictions``')."""
-        state = dict(self.__dict__)
-        state.pop("_scratch", None)
-        state["_cost_cache"] = None
-        return state
 
     @cov.setter
     def cov(self, value) -> None:
@@ -486,19 +485,13 @@ class DisturbanceBelief:
     def cost_map(self) -> np.ndarray:
         """Cost map (ny, nz): the magnitude of the mean force in each cell (N), Sect. 2.2.
 
-        A new array per call (the caller may write into it). The magnitudes are kept with a
-        copy of the mean they were computed from and recomputed only when the mean differs
-        from it (a mission asks once per vehicle whose goal changes at the same instant; NaNs
-        compare equal, so a mean holding one is not recomputed at every call);
+        A new array per call (the caller may write into it), computed afresh: comparing the
+        mean with a kept copy to reuse an earlier map cost more than this computation.
         ``sqrt(f_y * f_y + f_z * f_z)`` is ``np.linalg.norm(mean, axis=-1)`` bit for bit
         (its sum over an axis of two is that one addition), without its generic reduction.
         """
         m = self.mean
-        cached = getattr(self, "_cost_cache", None)
-        if cached is None or not np.array_equal(cached[0], m, equal_nan=True):
-            cached = self._cost_cache = (m.copy(), np.sqrt(m[..., 0] * m[..., 0]
-                                                           + m[..., 1] * m[..., 1]))
-        return cached[1].copy()
+        return np.sqrt(m[..., 0] * m[..., 0] + m[..., 1] * m[..., 1])
 
     def uncertainty(self, points) -> np.ndarray:
         """trace(Sigma_D) (...,) N^2 of the cells holding the (..., 2) points (Sect. 2.2)."""
@@ -535,7 +528,6 @@ class DisturbanceBelief:
         new.cov = self.cov.copy()  # the pending predictions included; the original unchanged
         new.process_noise = self.process_noise
         new.measurement_noise = self.measurement_noise
-        new._cost_cache = None
         return new
 
 

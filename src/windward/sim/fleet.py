@@ -264,17 +264,25 @@ class Fleet:
 
         Unreachable goals are logged and leave the vehicle hovering (no goal).
         """
-        goal = np.asarray(goal_point, dtype=float).reshape(2)
-        try:
-            plan = self.global_planner.plan(self.cost_map(belief), fs.x[i, :2], goal)
-        except NoPathError as exc:
-            log.warning("vehicle %d: no global path to %s (%s); hovering", i, goal.tolist(), exc)
-            self._clear_goal(fs, i)
-            return fs
-        fs.goal[i] = goal
-        fs.global_trajectories[i] = plan.trajectory
-        fs.progress_s[i] = 0.0
-        fs.replan_due[i] = True
+        return self.set_goals(fs, [i], [goal_point], belief)
+
+    def set_goals(self, fs: FleetState, ids, goal_points, belief: DisturbanceBelief) -> FleetState:
+        """:meth:`set_goal` for the vehicles ``ids`` (P,) towards ``goal_points`` (P, 2) m,
+        in that order, on one cost map (what a routing event or the visits of one instant
+        hand out: the belief does not change between them)."""
+        ids = [int(i) for i in ids]
+        goals = np.asarray(goal_points, dtype=float).reshape(len(ids), 2)
+        plans = self.global_planner.plan_many(self.cost_map(belief), fs.x[ids, :2], goals)
+        for i, goal, plan in zip(ids, goals, plans, strict=True):
+            if isinstance(plan, NoPathError):
+                log.warning("vehicle %d: no global path to %s (%s); hovering", i,
+                            goal.tolist(), plan)
+                self._clear_goal(fs, i)
+                continue
+            fs.goal[i] = goal
+            fs.global_trajectories[i] = plan.trajectory
+            fs.progress_s[i] = 0.0
+            fs.replan_due[i] = True
         return fs
 
     def _clear_goal(self, fs: FleetState, i: int) -> None:
@@ -373,8 +381,7 @@ class Fleet:
         # the others' plans committed before this replan, time-aligned on the rollout step
         rdt = self.rollout_dt
         future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt)
-        every = np.arange(fs.n)
-        requests = [self._request(fs, i, future[every != i]) for i in ids]
+        requests = [self._request(fs, i, _without(future, i)) for i in ids]
         if self.aware:
             belief.apply_predictions()  # the rollouts read the covariance
         planner = self.planner
@@ -407,7 +414,7 @@ class Fleet:
             if not _conflicts(mine, theirs, sep):
                 continue
             future = future_positions(new_plans, new_t0, fs.hold, fs.t, rdt)
-            retry = replace(requests[a], others=future[every != i])
+            retry = replace(requests[a], others=_without(future, i))
             new_plans[i] = planner.plan([retry], rng_plan)[0]
             kernels.plan_box(new_plans[i].predicted_x, boxes, a)
             far = _far_apart_pairs(boxes, sep)
@@ -438,14 +445,17 @@ class Fleet:
     def _request(self, fs: FleetState, i: int, others: np.ndarray) -> PlanRequest:
         """Vehicle ``i``'s CL-RRT request (its progress along its global trajectory updated):
         the guide points ``horizon_s`` ahead, the local goal the last of them, the root
-        reference its committed reference now (``PiecewiseLinearReference.position`` has
-        its own one-instant path)."""
+        reference its committed reference now (a piecewise-linear one by
+        :func:`windward.sim.kernels.reference_point`, its ``position`` compiled)."""
         traj: Trajectory = fs.global_trajectories[i]
         fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], self.horizon_s)
         guide = traj.position(fs.progress_s[i] + self._ahead)
         plan = fs.plans[i]
         if plan is None:
             root_ref = fs.x[i, :2].copy()
+        elif type(plan.reference) is PiecewiseLinearReference:
+            r = plan.reference
+            root_ref = kernels.reference_point(float(fs.t - fs.plan_t0[i]), r.times, r.points)
         else:
             root_ref = plan.reference.position(fs.t - fs.plan_t0[i])
         return PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide, others)
@@ -454,11 +464,9 @@ class Fleet:
     def _progress(traj: Trajectory, position, previous: float, horizon: float) -> float:
         """Time along ``traj`` of the point nearest ``position``, searched forward of
         ``previous`` within two horizons (monotone, so loops do not jump back)."""
-        window = np.arange(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
-                           _PROGRESS_STEP_S)
-        if len(window) == 0:
-            return float(min(previous, traj.duration))
-        return float(window[traj.nearest_index(window, position)])
+        t = traj.nearest_time(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
+                              _PROGRESS_STEP_S, position)
+        return float(min(previous, traj.duration)) if t is None else t
 
     def _references(self, fs: FleetState, times: np.ndarray):
         """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times
@@ -618,7 +626,8 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
         predicted position after its end (:meth:`LocalPlan.predicted_position`).
     """
     n = len(plans)
-    t0 = np.broadcast_to(np.asarray(plan_t0, dtype=float), (n,))
+    t0 = np.asarray(plan_t0, dtype=float)
+    t0 = [float(t0)] * n if t0.ndim == 0 else t0.reshape(n).tolist()  # floats: no numpy scalars
     hold = np.asarray(hold, dtype=float).reshape(n, 2)
     remaining = [p.predicted_t[-1] - (t - t0[i]) for i, p in enumerate(plans) if p is not None]
     steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1
@@ -632,6 +641,11 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
         else:
             out[i] = plan.predicted_position(t - t0[i] + tau)
     return out
+
+
+def _without(rows: np.ndarray, i: int) -> np.ndarray:
+    """A copy of ``rows`` without row ``i`` (two slices: cheaper than a boolean mask)."""
+    return np.concatenate((rows[:i], rows[i + 1:]))
 
 
 def _boxes_far_apart(box: np.ndarray, others: np.ndarray, distance: float) -> np.ndarray:
