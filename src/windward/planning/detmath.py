@@ -20,11 +20,29 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
+from numba.core import types
+from numba.extending import intrinsic
 
-__all__ = ["sincos", "atan2"]
+__all__ = ["sincos", "atan2", "select"]
 
 _inline = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy",
                      inline="always")
+
+
+@intrinsic
+def select(typingctx, cond, a, b):
+    """``a if cond else b`` as one LLVM ``select`` (both operands evaluated).
+
+    numba lowers a conditional expression to branches; in a loop LLVM then if-converts
+    them into a web of predicate masks (ands and ors of every path's conditions), which
+    on AVX2 costs more than the arithmetic it guards. A ``select`` is the same value with
+    no control flow (``a`` and ``b`` are plain values here, free of side effects)."""
+    if not isinstance(cond, types.Boolean) or a != b:
+        return None
+    def codegen(context, builder, signature, args):
+        return builder.select(args[0], args[1], args[2])
+    return a(cond, a, b), codegen
 
 # __ieee754_rem_pio2: 2/pi and pi/2 in three 33-bit parts with their tails
 _INVPIO2 = 6.36619772367581382433e-01
@@ -44,10 +62,22 @@ _C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, \
     -1.13596475577881948265e-11
 
 
+_TWO63 = 9.223372036854775808e18
+
+
+@_inline
+def _int64_round_trip(f):
+    """``float(int(f))`` of an integral float f as x86 computes it (the value of the
+    first version, which took ``math.floor``'s int64): f itself within int64's range, -2**63
+    outside it and for NaN (cvttsd2si's "integer indefinite"); without the scalar
+    conversions LLVM cannot vectorise on AVX2."""
+    return select(f >= -_TWO63, select(f < _TWO63, f, -_TWO63), -_TWO63)
+
+
 @_inline
 def sincos(x):
     """(sin x, cos x) of a float (rad), see the module docstring for the accuracy."""
-    fn = math.floor(x * _INVPIO2 + 0.5)  # nearest multiple of pi/2 (ties up)
+    fn = _int64_round_trip(np.floor(x * _INVPIO2 + 0.5))  # nearest multiple of pi/2 (ties up)
     # three-part reduction: r = x - fn pi/2 as y0 + y1
     r = x - fn * _PIO2_1  # exact: fn * _PIO2_1 has at most 53 bits for |fn| < 2**20
     t = r
@@ -70,9 +100,9 @@ def sincos(x):
     hz = 0.5 * z
     wc = 1.0 - hz
     kc = wc + (((1.0 - wc) - hz) + (z * rc - y0 * y1))
-    q = fn - 4.0 * math.floor(fn * 0.25)  # fn mod 4, exact
-    s = ks if q == 0.0 else (kc if q == 1.0 else (-ks if q == 2.0 else -kc))
-    c = kc if q == 0.0 else (-ks if q == 1.0 else (-kc if q == 2.0 else ks))
+    q = fn - 4.0 * np.floor(fn * 0.25)  # fn mod 4, exact
+    s = select(q == 0.0, ks, select(q == 1.0, kc, select(q == 2.0, -ks, -kc)))
+    c = select(q == 0.0, kc, select(q == 1.0, -ks, select(q == 2.0, -kc, ks)))
     return s, c
 
 
@@ -97,19 +127,20 @@ def _atan_pos(t):
     b = t < 1.1875
     c = t < 2.4375
     small = t < 0.4375
-    num = t if small else (2.0 * t - 1.0 if a else (
-        t - 1.0 if b else (t - 1.5 if c else -1.0)))
-    den = 1.0 if small else (2.0 + t if a else (t + 1.0 if b else (1.0 + 1.5 * t if c else t)))
+    num = select(small, t, select(a, 2.0 * t - 1.0, select(b, t - 1.0, select(c, t - 1.5,
+                                                                             -1.0))))
+    den = select(small, 1.0, select(a, 2.0 + t, select(b, t + 1.0, select(c, 1.0 + 1.5 * t,
+                                                                             t))))
     x = num / den
     z = x * x
     w = z * z
     s1 = z * (_AT0 + w * (_AT2 + w * (_AT4 + w * (_AT6 + w * (_AT8 + w * _AT10)))))
     s2 = w * (_AT1 + w * (_AT3 + w * (_AT5 + w * (_AT7 + w * _AT9))))
-    hi = 4.63647609000806093515e-01 if a else (7.85398163397448278999e-01 if b else (
-        9.82793723247329054082e-01 if c else 1.57079632679489655800e+00))
-    lo = 2.26987774529616870924e-17 if a else (3.06161699786838301793e-17 if b else (
-        1.39033110312309984516e-17 if c else 6.12323399573676603587e-17))
-    return x - x * (s1 + s2) if small else hi - ((x * (s1 + s2) - lo) - x)
+    hi = select(a, 4.63647609000806093515e-01, select(b, 7.85398163397448278999e-01, select(
+        c, 9.82793723247329054082e-01, 1.57079632679489655800e+00)))
+    lo = select(a, 2.26987774529616870924e-17, select(b, 3.06161699786838301793e-17, select(
+        c, 1.39033110312309984516e-17, 6.12323399573676603587e-17)))
+    return select(small, x - x * (s1 + s2), hi - ((x * (s1 + s2) - lo) - x))
 
 
 @_inline
@@ -118,18 +149,18 @@ def atan2(y, x):
     ay = abs(y)
     ax = abs(x)
     neg_x = math.copysign(1.0, x) < 0.0
+    pi_or_0 = select(neg_x, _PI, 0.0)
     # |y / x| > 2**60: pi/2 whatever the sign of x; < 2**-60 with x < 0: pi
     huge = ay > ax * 1.152921504606846976e18
-    z = _PIO2 if huge else (0.0 if (neg_x and ay < ax * 8.673617379884035e-19) else
-                            _atan_pos(ay / ax))
-    r = z if (huge or not neg_x) else _PI - (z - _PI_LO)
+    tiny = ay < ax * 8.673617379884035e-19
+    z = select(huge, _PIO2, select(neg_x & tiny, 0.0, _atan_pos(ay / ax)))
+    r = select(huge | (not neg_x), z, _PI - (z - _PI_LO))
     # x infinite (y finite: 0 or pi; y infinite: pi/4 or 3 pi/4), y infinite, y zero, x zero
     x_inf = ax == math.inf
     y_inf = ay == math.inf
-    r = ((3.0 * _PIO4 if neg_x else _PIO4) if y_inf else (_PI if neg_x else 0.0)) if x_inf \
-        else r
-    r = _PIO2 if (y_inf and not x_inf) else r
-    r = (_PI if neg_x else 0.0) if y == 0.0 else r
-    r = _PIO2 if (x == 0.0 and y != 0.0) else r
+    r = select(x_inf, select(y_inf, select(neg_x, 3.0 * _PIO4, _PIO4), pi_or_0), r)
+    r = select(y_inf & (not x_inf), _PIO2, r)
+    r = select(y == 0.0, pi_or_0, r)
+    r = select((x == 0.0) & (y != 0.0), _PIO2, r)
     r = math.copysign(r, y)
-    return x + y if (x != x or y != y) else r
+    return select((x != x) | (y != y), x + y, r)

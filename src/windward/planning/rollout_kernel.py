@@ -23,7 +23,7 @@ import numpy as np
 from llvmlite import binding as llvm_binding
 from numba.core.compiler_lock import global_compiler_lock
 
-from windward.planning.detmath import atan2, sincos
+from windward.planning.detmath import atan2, select, sincos
 
 __all__ = ["rollout_soa", "draw_order"]
 
@@ -59,10 +59,10 @@ def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
     fz = m * (0.0 + g) - pr[2] * (x1 - pz) - pr[3] * (x4 - vz)
     s, c = sincos(x2)
     raw = c * fz - s * fy
-    thrust = 0.0 if raw < 0.0 else (pr[6] if raw > pr[6] else raw)  # NaN passes
+    thrust = select(raw < 0.0, 0.0, select(raw > pr[6], pr[6], raw))  # NaN passes
     theta_d = atan2(-fy, fz)
     moment = pr[4] * (theta_d - x2) - pr[5] * x5
-    moment = -pr[7] if moment < -pr[7] else (pr[7] if moment > pr[7] else moment)
+    moment = select(moment < -pr[7], -pr[7], select(moment > pr[7], pr[7], moment))
     inv_m = 1.0 / m
     return (x3, x4, x5, (dy - thrust * s) * inv_m, (dz + thrust * c) * inv_m - g,
             moment * (1.0 / pr[1]), raw != thrust)
@@ -126,19 +126,19 @@ def _step_impl(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
         seg = ref[5 * i + 4]
         dy = dd[2 * i]
         dz = dd[2 * i + 1]
-        u0 = t0 if t0 < seg else seg
-        um = tm if tm < seg else seg
-        u1 = t1 if t1 < seg else seg
+        u0 = select(t0 < seg, t0, seg)
+        um = select(tm < seg, tm, seg)
+        u1 = select(t1 < seg, t1, seg)
         on0 = t0 <= seg + 1e-12
         onm = tm <= seg + 1e-12
         on1 = t1 <= seg + 1e-12
         a0, a1, a2, a3, a4, a5, sat = _deriv(
             pr, x0, x1, x2, x3, x4, x5, sy + vy * u0, sz + vz * u0,
-            vy if on0 else 0.0, vz if on0 else 0.0, dy, dz)
+            select(on0, vy, 0.0), select(on0, vz, 0.0), dy, dz)
         pmy = sy + vy * um
         pmz = sz + vz * um
-        vmy = vy if onm else 0.0
-        vmz = vz if onm else 0.0
+        vmy = select(onm, vy, 0.0)
+        vmz = select(onm, vz, 0.0)
         b0, b1, b2, b3, b4, b5, _ = _deriv(
             pr, x0 + h * a0, x1 + h * a1, x2 + h * a2, x3 + h * a3, x4 + h * a4, x5 + h * a5,
             pmy, pmz, vmy, vmz, dy, dz)
@@ -147,7 +147,7 @@ def _step_impl(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
             pmy, pmz, vmy, vmz, dy, dz)
         d0, d1, d2, d3, d4, d5, _ = _deriv(
             pr, x0 + dt * c0, x1 + dt * c1, x2 + dt * c2, x3 + dt * c3, x4 + dt * c4,
-            x5 + dt * c5, sy + vy * u1, sz + vz * u1, vy if on1 else 0.0, vz if on1 else 0.0,
+            x5 + dt * c5, sy + vy * u1, sz + vz * u1, select(on1, vy, 0.0), select(on1, vz, 0.0),
             dy, dz)
         nxt[7 * i + 0] = x0 + w * (a0 + 2.0 * (b0 + c0) + d0)
         nxt[7 * i + 1] = x1 + w * (a1 + 2.0 * (b1 + c1) + d1)
@@ -155,25 +155,29 @@ def _step_impl(pr, xs, nxt, ref, dd, n_act, t0, tm, t1, dt):
         nxt[7 * i + 3] = x3 + w * (a3 + 2.0 * (b3 + c3) + d3)
         nxt[7 * i + 4] = x4 + w * (a4 + 2.0 * (b4 + c4) + d4)
         nxt[7 * i + 5] = x5 + w * (a5 + 2.0 * (b5 + c5) + d5)
-        nxt[7 * i + 6] = 1.0 if sat else 0.0
+        nxt[7 * i + 6] = select(sat, 1.0, 0.0)
 
 
 # _step is compiled when imported, with two LLVM options set for it alone: its loop's flat
 # arrays need a few more runtime no-wrap checks than LLVM's default budget (16) before it
-# is vectorised, and 8 lanes (AVX-512; two 4-lane halves on AVX2) run it ~1.5x faster
-# than the 4 LLVM picks. Neither changes a result (vectorised IEEE arithmetic is the scalar
-# arithmetic lane by lane, fastmath off); both are reset to LLVM's defaults at once.
-# The step's vector width: a tail of r >= 3 branches past the last whole vector runs as one
-# more vector (a vector costs ~2.3 scalar iterations); its lanes past n_act compute states
-# that are not used (each lane's arithmetic is its own: the used lanes' bits are the same)
-_LANES = 8
+# is vectorised, and the vector width is forced to _LANES, which the padding below assumes.
+# Neither changes a result (vectorised IEEE arithmetic is the scalar arithmetic lane by
+# lane, fastmath off); both are reset to LLVM's defaults at once. 4 lanes: one AVX2
+# register of doubles; on an AVX2 machine (Zen 3) 8 lanes (two registers a lane group) run
+# no faster and waste more lanes in the tail, 2 lanes take twice the time.
+# The step's tail: r >= _PAD_FROM branches past the last whole vector run as one more
+# vector (a vector costs about one scalar iteration: the scalar loop does not overlap its
+# long dependency chains); its lanes past n_act compute states that are not used (each
+# lane's arithmetic is its own: the used lanes' bits are the same)
+_LANES = 4
+_PAD_FROM = 2
 _STEP_SIG = (numba.types.UniTuple(numba.float64, 9), *(numba.float64[::1],) * 4, numba.int64,
              *(numba.float64,) * 4)
 # The options are process-wide: numba's compiler lock, held from set to reset, keeps
 # another thread (a threaded Dask worker) from compiling its own functions with them.
 with global_compiler_lock:
     llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
-    llvm_binding.set_option("", "-force-vector-width=8")
+    llvm_binding.set_option("", f"-force-vector-width={_LANES}")
     try:
         _step = numba.njit(numba.void(*_STEP_SIG), cache=True, fastmath=False, nogil=True,
                            error_model="numpy")(_step_impl)
@@ -274,7 +278,7 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rngs, mean
                             chol) > 0:
             raise ValueError("rollout: a sample point is not finite or off the belief grid")
         r = m % _LANES
-        _step(pr, xs, nxt, ref, dd, m + (_LANES - r if r >= 3 else 0), (2 * k) * hdt,
+        _step(pr, xs, nxt, ref, dd, m + (_LANES - r if r >= _PAD_FROM else 0), (2 * k) * hdt,
               (2 * k + 1) * hdt, (2 * k + 2) * hdt, dt)
         e_off += m
         for i in range(m):
