@@ -458,17 +458,23 @@ def _cell_of(bounds, inv_cell, ny, nz, y, z):
 
 
 @_jit
-def _branch_box(states, b, n):
-    """Bounding box (y_min, y_max, z_min, z_max) of branch ``b``'s positions at steps
-    1..n of ``states`` (S + 1, B, 6)."""
-    y0 = y1 = states[1, b, 0]
-    z0 = z1 = states[1, b, 1]
-    for k in range(2, n + 1):
-        y0 = min(y0, states[k, b, 0])
-        y1 = max(y1, states[k, b, 0])
-        z0 = min(z0, states[k, b, 1])
-        z1 = max(z1, states[k, b, 1])
-    return y0, y1, z0, z1
+def _near_others(y0, y1, z0, z1, boxes, p, n_others, sep_floor, j0, j1, near):
+    """Writes into ``near`` the other vehicles q of request p whose predicted positions at
+    steps j0..j1 may come within ``sep_floor[p, q]`` of the box [y0, y1] x [z0, z1] and
+    returns their count (a farther one passes every step of a branch in the box and adds
+    no deficit). First the box of q's steps from window ``j0 // BOX_STEPS`` to T - 1 (one
+    box, holding those of j0..j1: most others are far from it), then the boxes of j0..j1
+    united (:func:`window_gap`)."""
+    c0 = j0 // BOX_STEPS
+    n_near = 0
+    for q in range(n_others[p]):
+        if _gap(y0, y1, z0, z1, boxes[p, q, 1, c0, 0], boxes[p, q, 1, c0, 1],
+                boxes[p, q, 1, c0, 2], boxes[p, q, 1, c0, 3]) >= sep_floor[p, q]:
+            continue
+        if not window_gap(y0, y1, z0, z1, boxes, p, q, j0, j1, BOX_STEPS) >= sep_floor[p, q]:
+            near[n_near] = q
+            n_near += 1
+    return n_near
 
 
 @_jit
@@ -495,6 +501,7 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     """
     n = states.shape[1]
     t_len = others.shape[2]
+    first = min(1, states.shape[0] - 1)
     ny, nz = cell_counts.shape[0], cell_counts.shape[1]
     valid = np.empty(n, dtype=np.bool_)
     run_end = np.empty(n)
@@ -505,25 +512,25 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     for b in range(n):
         p = owner[b]
         floor = clear_floor[b]
+        ns = n_steps[b]
         ok = True
+        # worst: a max from +0.0 that only strictly greater values replace, the same
+        # in any order of the steps and the tests (NaN never replaces it)
         worst = 0.0
         unsafe = False
-        # broad phase: the others whose predicted positions over the branch's steps come
-        # within the floor of its box (a farther one passes every step, adds no deficit)
-        n_near = 0
-        if n_others[p] > 0:
-            y0, y1, z0, z1 = _branch_box(states, b, n_steps[b])
-            j0 = min(t0_step[b] + 1, t_len - 1)
-            j1 = min(t0_step[b] + n_steps[b], t_len - 1)
-            for q in range(n_others[p]):
-                if not window_gap(y0, y1, z0, z1, boxes, p, q, j0, j1,
-                                   BOX_STEPS) >= sep_floor[p, q]:
-                    near[n_near] = q
-                    n_near += 1
-        for k in range(1, n_steps[b] + 1):
+        run = run0[b]
+        worst_run = run
+        # one pass over the steps (each a strided load): the walls, obstacles, pitch, the
+        # saturation run and the branch's bounding box
+        y0 = y1 = states[first, b, 0]
+        z0 = z1 = states[first, b, 1]
+        for k in range(1, ns + 1):
             y = states[k, b, 0]
             z = states[k, b, 1]
-            # collides_point and _clearance over the cell's obstacles (the same results)
+            y0, y1 = min(y0, y), max(y1, y)
+            z0, z1 = min(z0, z), max(z1, z)
+            # collides_point and _clearance over the cell's obstacles (the same results; as
+            # a helper function this runs 1.5-2x slower)
             hit = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
             c = _walls(bounds, radius, y, z)
             ci, cj = _cell_of(bounds, inv_cell, ny, nz, y, z)
@@ -541,20 +548,24 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
             if hit and c < floor:
                 unsafe = True
             worst = max(worst, floor - c)
-            j = min(t0_step[b] + k, t_len - 1)
-            for r in range(n_near):
-                q = near[r]
-                dy = y - others[p, q, j, 0]
-                dz = z - others[p, q, j, 1]
+            run = run + dt if saturated[k - 1, b] else 0.0
+            worst_run = max(worst_run, run)
+        # the other vehicles near the box: a second pass over the steps (rare)
+        n_near = 0
+        if n_others[p] > 0:
+            j0 = min(t0_step[b] + 1, t_len - 1)
+            j1 = min(t0_step[b] + ns, t_len - 1)
+            n_near = _near_others(y0, y1, z0, z1, boxes, p, n_others, sep_floor, j0, j1, near)
+        for r in range(n_near):
+            q = near[r]
+            for k in range(1, ns + 1):
+                j = min(t0_step[b] + k, t_len - 1)
+                dy = states[k, b, 0] - others[p, q, j, 0]
+                dz = states[k, b, 1] - others[p, q, j, 1]
                 s = math.sqrt(dy * dy + dz * dz)
                 if not (s >= sep_floor[p, q]):
                     ok = False
                 worst = max(worst, sep_floor[p, q] - s)
-        run = run0[b]
-        worst_run = run
-        for k in range(n_steps[b]):
-            run = run + dt if saturated[k, b] else 0.0
-            worst_run = max(worst_run, run)
         valid[b] = ok and worst_run <= max_saturation + 1e-12
         run_end[b] = run
         violation[b] = worst + (unsafe_penalty if unsafe else 0.0)
