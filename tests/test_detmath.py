@@ -14,7 +14,7 @@ import numba
 import numpy as np
 import pytest
 
-from windward.planning.detmath import atan2, sincos
+from windward.planning.detmath import _int64_round_trip, atan2, select, sincos
 
 
 @numba.njit(error_model="numpy")
@@ -81,3 +81,49 @@ def test_special_values_are_libm_s_exactly():
         same = (got.view(np.int64) == want.view(np.int64)) | (np.isnan(got) & np.isnan(want))
         assert same.all(), (got[~same], want[~same])
     assert _ulp(a, a0).max() <= 2
+
+
+@numba.njit(error_model="numpy")
+def _selects(cond, a, b, out):
+    for i in range(a.shape[0]):
+        out[i] = select(cond[i], a[i], b[i])
+
+
+def test_select_is_the_conditional_expression_bit_for_bit():
+    """``select`` against Python's ``a if c else b``, signed zeros and NaN payloads too."""
+    rng = np.random.default_rng(1)
+    a = rng.choice([0.0, -0.0, np.nan, -np.inf, 1.5], 1000) * rng.choice([1.0, -1.0], 1000)
+    a[::7] = np.frombuffer(rng.bytes(8 * len(a[::7])), dtype=np.float64)  # any bits
+    b = a[::-1].copy()
+    cond = rng.random(1000) < 0.5
+    out = np.empty_like(a)
+    _selects(cond, a, b, out)
+    want = np.array([x if c else y for c, x, y in zip(cond, a, b, strict=True)])
+    np.testing.assert_array_equal(out.view(np.int64), want.view(np.int64))
+
+
+@numba.njit
+def _truncated(f, out):
+    for i in range(f.shape[0]):
+        out[i] = float(int(f[i]))  # the int64 conversion sincos's reduction first used
+
+
+@numba.njit(error_model="numpy")
+def _emulated(f, out):
+    for i in range(f.shape[0]):
+        out[i] = _int64_round_trip(f[i])
+
+
+def test_int64_round_trip_is_the_conversion_out_of_range_and_for_nan():
+    """sincos's multiple of pi/2 as ``float(int(floor(.)))`` gave it (x86: -2**63 out of
+    int64's range and for NaN), computed without the conversion."""
+    edge = 2.0**63
+    f = np.array([0.0, -0.0, 1.0, -1.0, 2.0**52 + 1, 2.0**53, -(2.0**62), edge, -edge,
+                  np.nextafter(edge, 0), np.nextafter(-edge, 0), np.nextafter(-edge, -np.inf),
+                  1e300, -1e300, np.inf, -np.inf, np.nan])
+    f = np.concatenate([f, np.floor(np.random.default_rng(2).normal(0, 1, 1000) * 10.0
+                                    ** np.random.default_rng(3).uniform(0, 25, 1000))])
+    got, want = np.empty_like(f), np.empty_like(f)
+    _emulated(f, got)
+    _truncated(f, want)
+    np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))

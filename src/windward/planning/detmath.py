@@ -67,11 +67,11 @@ _TWO63 = 9.223372036854775808e18
 
 @_inline
 def _int64_round_trip(f):
-    """``float(int(f))`` of an integral float f as x86 computes it (the value of the
-    first version, which took ``math.floor``'s int64): f itself within int64's range, -2**63
-    outside it and for NaN (cvttsd2si's "integer indefinite"); without the scalar
-    conversions LLVM cannot vectorise on AVX2."""
-    return select(f >= -_TWO63, select(f < _TWO63, f, -_TWO63), -_TWO63)
+    """``float(int(f))`` of an integral float f as x86 computes it, without the scalar
+    conversions LLVM cannot vectorise on AVX2 (the first sincos took ``math.floor``'s int64
+    for its multiple of pi/2): f within int64's range (-0.0 as +0.0: ``+ 0.0``), -2**63
+    outside it and for NaN (cvttsd2si's "integer indefinite")."""
+    return select(f >= -_TWO63, select(f < _TWO63, f + 0.0, -_TWO63), -_TWO63)
 
 
 @_inline

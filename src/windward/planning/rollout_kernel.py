@@ -69,15 +69,15 @@ def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
 
 
 @_jit
-def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov, chol):
+def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov, chol, made):
     """D of the first ``n_act`` branches (``dd[2 i + r]``): ``belief.sample`` at the
     clipped point of each with the normals ``e[e_off + i]`` (``DisturbanceBelief.sample``'s
     arithmetic, the closed-form 2x2 Cholesky factor). ``chol`` (ny nz, 3): the cells'
-    Cholesky factors l11, l21, l22, computed at a cell's first use in the call (l11 NaN
-    until then; the same operations, so the same bits, as at every draw). Returns the
-    count of points not finite or off the grid (their D is made at ``lo`` or at the grid's
-    edge and must not be used). Not vectorised: LLVM cannot bound the cells' addresses to
-    check them against the stores."""
+    Cholesky factors l11, l21, l22, computed at a cell's first use in the call (``made``
+    (ny nz,) False until then; the same operations, so the same bits, as at every draw).
+    Returns the count of points not finite or off the grid (their D is made at ``lo`` or
+    at the grid's edge and must not be used). Not vectorised: LLVM cannot bound the cells'
+    addresses to check them against the stores."""
     n_bad = 0
     lo0, lo1, hi0, hi1, org0, org1 = lo[0], lo[1], hi[0], hi[1], org[0], org[1]
     ny1 = mean.shape[0] - 1
@@ -96,13 +96,14 @@ def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov, chol):
         e0 = e[2 * (e_off + i)]
         e1 = e[2 * (e_off + i) + 1]
         cc = ci * (nz1 + 1) + cj
-        if chol[cc, 0] != chol[cc, 0]:  # first use (a NaN factor is made again: the same)
+        if not made[cc]:
             l11 = math.sqrt(cov[ci, cj, 0, 0])
             l21 = cov[ci, cj, 1, 0] / l11
             v = cov[ci, cj, 1, 1] - l21 * l21
             chol[cc, 0] = l11
             chol[cc, 1] = l21
             chol[cc, 2] = math.sqrt(0.0 if v < 0.0 else v)
+            made[cc] = True
         l11 = chol[cc, 0]
         l21 = chol[cc, 1]
         l22 = chol[cc, 2]
@@ -257,7 +258,10 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rngs, mean
     nxt = np.empty(7 * (n + _LANES - 1))
     ref = np.zeros(5 * (n + _LANES - 1))
     dd = np.zeros(2 * (n + _LANES - 1))
-    chol = np.full((mean.shape[0] * mean.shape[1] if aware else 1, 3), np.nan)
+    # the factors made at a cell's first use: flags of one byte to clear, not the factors
+    n_cells = mean.shape[0] * mean.shape[1] if aware else 1
+    chol = np.empty((n_cells, 3))
+    made = np.zeros(n_cells, dtype=np.bool_)
     pr = (params[0], params[1], params[2], params[3], params[4], params[5], params[6],
           params[7], params[8])
     for i in range(n):
@@ -275,7 +279,7 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rngs, mean
     for k in range(s_max):
         m = n_active[k]
         if aware and _draws(xs, dd, e_flat, e_off, m, lo, hi, origin, cell_size, mean, cov,
-                            chol) > 0:
+                            chol, made) > 0:
             raise ValueError("rollout: a sample point is not finite or off the belief grid")
         r = m % _LANES
         _step(pr, xs, nxt, ref, dd, m + (_LANES - r if r >= _PAD_FROM else 0), (2 * k) * hdt,
