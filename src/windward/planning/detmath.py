@@ -2,10 +2,12 @@
 
 ``math.sin``/``math.atan2`` in a numba loop are calls into libm, which LLVM cannot
 vectorise (without SVML, whose results differ between machines). These are the FreeBSD
-msun (fdlibm) algorithms written with selects instead of branches, so a loop calling them
-(inlined) is one straight-line body LLVM can run 4 or 8 lanes wide; every operation is an
-IEEE add, multiply, divide or compare (fastmath off: no FMA contraction), so the results
-are the same on every x86 machine and in scalar or vector code.
+msun (fdlibm) algorithms written with :func:`select` (one LLVM ``select``, not numba's
+branches of a conditional expression, which LLVM if-converts into costly predicate masks)
+instead of branches, and a float floor (no int64 conversion, scalar on AVX2), so a loop
+calling them (inlined) is one straight-line body LLVM can run 4 or 8 lanes wide; every
+operation is an IEEE add, multiply, divide or compare (fastmath off: no FMA contraction),
+so the results are the same on every x86 machine and in scalar or vector code.
 
 * :func:`sincos`: Cody-Waite reduction by pi/2 in three parts (``__ieee754_rem_pio2``'s
   medium case, all three parts always) and the ``__kernel_sin``/``__kernel_cos``
