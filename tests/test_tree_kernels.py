@@ -450,3 +450,23 @@ def test_fused_brake_equals_the_stepwise_kernels_bit_for_bit():
     _, safe, violation, tail = out[1][:4]
     assert ((tail > 0) & (violation <= 0)).any() and safe.any() and (violation > 1e3).any()
     assert (~safe & (violation <= 0) & (tail <= 0)).any()  # in collision above its floor
+
+
+@pytest.mark.parametrize("bad", ["empty", "one coordinate", "flat"])
+@pytest.mark.parametrize("every", [True, False])
+def test_a_guide_without_points_or_of_another_shape_raises(bad, every):
+    """The compiled sampling reads the guide points unchecked (an empty guide crashed the
+    process): the planner refuses them first, in both backends, for every request (one
+    stacked array) or for one (a ragged list)."""
+    from dataclasses import replace
+
+    planners, reqs = _planners_and_requests()
+    planner = planners[0]
+    make = {"empty": lambda g: g[:0], "one coordinate": lambda g: g[:, :1],
+            "flat": lambda g: g[:, 0]}[bad]
+    reqs = [replace(r, guide=make(r.guide)) if every or i == 1 else r
+            for i, r in enumerate(reqs)]
+    for ops in (FAST, REF):
+        planner.ops = ops
+        with pytest.raises(ValueError, match="guide must have shape"):
+            planner.plan(reqs, np.random.default_rng(0))

@@ -455,6 +455,9 @@ class CLRRT:
             tree.state[i, 0] = r.root_state
             tree.paths[i, 0, 0] = r.root_state
         guides = [np.asarray(r.guide, float) for r in requests]
+        for g in guides:  # the compiled sampling reads guide points unchecked
+            if g.ndim != 2 or g.shape[1] != 2 or len(g) == 0:
+                raise ValueError(f"guide must have shape (G >= 1, 2), got {g.shape}")
         if len({len(g) for g in guides}) == 1:  # the usual case: all at once
             guides = np.ascontiguousarray(np.stack(guides))
         # ---- 2. and 3. expansions in rounds, the feasible branches appended
