@@ -145,8 +145,12 @@ def test_steer_kernel_equals_numpy_steering():
     count = np.array([5, 30])
     samples = rng.uniform(-5, 15, (2, 40, 2))
     samples[0, :3] = ref[0, :3]
-    out = [_planner(b, [], zero_disturbance)._steer(ref, count, samples)
-           for b in ("numba", "numpy")]
+    out = []
+    for b in ("numba", "numpy"):
+        planner = _planner(b, [], zero_disturbance)
+        max_len, step_len, max_steps = planner._steering
+        out.append(planner.ops.steer(ref, count, samples, max_len, step_len,
+                                     planner.propagator.dt, max_steps))
     for got, want in zip(*out, strict=True):
         np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
     par, _, vel, n_steps = out[1]

@@ -439,7 +439,6 @@ class CLRRT:
     def _grow(self, requests, goal_refs, limits: _Limits, rng, started: float) -> _Tree:
         """Steps 1 to 3: the trees rooted at the committed states, expanded in rounds."""
         n_req = len(requests)
-        dt = self.propagator.dt
         cap = 1 + self.expansions
         # ---- 1. the trees, padded arrays over (request, node)
         tree = _Tree(
@@ -462,13 +461,11 @@ class CLRRT:
             guides = np.ascontiguousarray(np.stack(guides))
         # ---- 2. and 3. expansions in rounds, the feasible branches appended
         budget = self.wall_clock_budget_s
-        v = self.nominal_speed
         tree.tried[0] = self.ops.grow(
             self.propagator, self.checker, tree[:8], guides,
             np.ascontiguousarray(goal_refs, dtype=float), limits, rng, self.expansions,
-            self.batch_size, self.sample_std_m, self.goal_bias, v * self.segment_s, v * dt,
-            self.max_edge_steps, self.max_saturation_s,
-            None if budget is None else started + budget)
+            self.batch_size, self.sample_std_m, self.goal_bias, *self._steering,
+            self.max_saturation_s, None if budget is None else started + budget)
         return tree
 
     def _choose(self, tree: _Tree, goals, bias, limits: _Limits, rng):
@@ -568,19 +565,13 @@ class CLRRT:
         return self.ops.tail_shortfall(pos, step, owner, limits.others, limits.n_others,
                                        sep_floor, limits.index)
 
-    def _steer(self, ref, count, samples):
-        """Parent, segment start, reference velocity and step count of every new branch.
-
-        The parent is the node (among the ``count[p]`` of tree p) whose reference point is
-        nearest the sample; the segment runs from that point toward the sample at the
-        nominal speed for at most ``segment_s``, in whole rollout steps.
-
-        Returns par (P, B) int, start (P, B, 2) m, vel (P, B, 2) m/s, n_steps (P, B) int.
-        """
-        dt = self.propagator.dt
+    @property
+    def _steering(self) -> tuple[float, float, int]:
+        """(max_len m, step_len m, max_steps) of the steering (``ops.steer``): a branch
+        runs from its parent's reference point toward its sample at the nominal speed for
+        at most ``segment_s``, in whole rollout steps of ``step_len``."""
         v = self.nominal_speed
-        return self.ops.steer(ref, count, samples, v * self.segment_s, v * dt, dt,
-                              self.max_edge_steps)
+        return v * self.segment_s, v * self.propagator.dt, self.max_edge_steps
 
     def _limits(self, requests) -> _Limits:
         """The clearance floor of every request and the other vehicles it keeps apart from."""

@@ -64,7 +64,7 @@ def place_samples(guides, pick, noise, std, u, goal_bias, goals):
 @_jit
 def draw_samples(guides, rngs, n_b, std, goal_bias, goals):
     """:func:`place_samples` with its draws taken from the generator ``rngs[0]`` itself, in
-    ``CLRRT._samples``' order: ``rng.integers(0, G, (P, B))``, then
+    ``NumpyBackend.draw_samples``' order: ``rng.integers(0, G, (P, B))``, then
     ``rng.standard_normal((P, B, 2))``, then ``rng.random((P, B))`` (numba's Generator
     methods draw numpy's very numbers and advance the same state). ``rngs`` is a
     ``numba.typed.List`` holding the generator (:func:`rng_handle`): a typed list passes
