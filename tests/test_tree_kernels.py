@@ -470,3 +470,41 @@ def test_a_guide_without_points_or_of_another_shape_raises(bad, every):
         planner.ops = ops
         with pytest.raises(ValueError, match="guide must have shape"):
             planner.plan(reqs, np.random.default_rng(0))
+
+
+def test_the_fused_rounds_refuse_trees_too_small_for_them():
+    """``tree_kernels.grow`` writes into the padded trees unchecked: trees without room for
+    every expansion, paths shorter than the longest edge, or rounds of no samples (no
+    end) raise before a round; trees of just the size the rounds need grow."""
+    planners, reqs = _planners_and_requests()
+    planner = planners[0]
+    limits = planner._limits(reqs)
+    n, steps = len(reqs), planner.max_edge_steps
+    guides = np.stack([r.guide for r in reqs])
+    goals = np.stack([r.goal for r in reqs])
+
+    def trees(cap, width):
+        out = (np.zeros((n, cap, 2)), np.zeros((n, cap, 6)), np.zeros((n, cap)),
+               np.full((n, cap), -1, dtype=np.int64), np.zeros((n, cap)),
+               np.zeros((n, cap, width, 6)), np.zeros((n, cap), dtype=np.int64),
+               np.ones(n, dtype=np.int64))
+        out[0][:, 0] = [r.root_ref for r in reqs]
+        out[1][:, 0] = [r.root_state for r in reqs]
+        return out
+
+    def grow(cap, width, batch):
+        return FAST.grow(planner.propagator, planner.checker, trees(cap, width), guides,
+                         goals, limits, np.random.default_rng(0), 60, batch, 0.5, 0.1,
+                         *planner._steering, 0.5)
+
+    for cap, width, batch in ((60, steps + 1, 40), (61, steps, 40), (61, steps + 1, 0)):
+        with pytest.raises(ValueError, match="grow: "):
+            grow(cap, width, batch)
+    assert grow(61, steps + 1, 40) == 60
+
+
+def test_compiled_sampling_refuses_guides_of_no_points():
+    rngs = tree_kernels.rng_handle(np.random.default_rng(0))
+    for guides in (np.zeros((2, 0, 2)), np.zeros((2, 3, 1))):
+        with pytest.raises(ValueError, match="draw_samples: "):
+            tree_kernels.draw_samples(guides, rngs, 4, 0.5, 0.1, np.zeros((2, 2)))

@@ -72,6 +72,8 @@ def draw_samples(guides, rngs, n_b, std, goal_bias, goals):
     interface at every call)."""
     rng = rngs[0]
     n_req = guides.shape[0]
+    if guides.shape[1] < 1 or guides.shape[2] < 2:  # the picks index guide points unchecked
+        raise ValueError("draw_samples: guides must be (P, G >= 1, 2)")
     pick = rng.integers(0, guides.shape[1], (n_req, n_b))
     noise = rng.standard_normal((n_req, n_b, 2))
     u = rng.random((n_req, n_b))
@@ -187,6 +189,13 @@ def grow(guides, goals, expansions, batch_size, std, goal_bias, max_len, step_le
     kernels it calls: ``params`` .. ``aware`` the rollout's, ``bounds`` .. ``cell`` the
     feasibility test's (``clear_floor`` (P,) per request). Returns the samples tried."""
     n_req = guides.shape[0]
+    # no bounds checks in compiled code: refuse what would write past the trees' arrays
+    # (count[p] + expansions nodes, max_steps + 1 path states) or never end (batch_size)
+    if batch_size < 1 or max_steps + 1 > paths.shape[2]:
+        raise ValueError("grow: batch_size < 1 or edges longer than the trees' paths")
+    for p in range(n_req):
+        if count[p] + expansions > ref.shape[1]:
+            raise ValueError("grow: the trees cannot hold the expansions")
     tried = 0
     n_b = -1
     owner = np.empty(0, dtype=np.int64)
