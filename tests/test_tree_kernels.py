@@ -439,6 +439,13 @@ def test_fused_brake_equals_the_stepwise_kernels_bit_for_bit():
     x_end[:20] = 0.0
     x_end[:20, 0], x_end[:20, 1] = 4.83, rng.uniform(0.5, 3.0, 20)
     ref_end[:20] = x_end[:20, :2]
+    # leaving the pillar's inflated edge fast: in collision at the first step alone
+    owner[20:40] = 1
+    x_end[20:40] = 0.0
+    x_end[20:40, 0] = rng.uniform(4.82, 4.845, 20)
+    x_end[20:40, 1] = rng.uniform(0.5, 3.0, 20)
+    x_end[20:40, 3] = rng.uniform(-0.9, -0.4, 20)
+    ref_end[20:40] = x_end[20:40, :2] - [0.8, 0.0]
     t0 = rng.integers(0, 25, n).astype(np.int64)  # the others move on after the brake
     run0 = np.zeros(n)
     out = []
@@ -450,6 +457,9 @@ def test_fused_brake_equals_the_stepwise_kernels_bit_for_bit():
     _, safe, violation, tail = out[1][:4]
     assert ((tail > 0) & (violation <= 0)).any() and safe.any() and (violation > 1e3).any()
     assert (~safe & (violation <= 0) & (tail <= 0)).any()  # in collision above its floor
+    hit = planner.checker.collides(out[1][0][1:, :, :2])  # (S, B)
+    first_only = hit[0] & ~hit[1:].any(axis=0)
+    assert (first_only & ~safe & (violation <= 0) & (tail <= 0)).any()
 
 
 @pytest.mark.parametrize("bad", ["empty", "one coordinate", "flat"])
