@@ -424,6 +424,8 @@ class NumbaBackend(NumpyBackend):
     def grow(self, prop, checker, trees, guides, goals, limits, rng, expansions, batch_size,
              std, goal_bias, max_len, step_len, max_steps, max_saturation_s,
              deadline=None) -> int:
+        # a deadline read between rounds (no clock in compiled code), a sampler of its own
+        # or ragged guides: the reference's rounds over the compiled steps
         if (deadline is not None or prop.compiled_belief is None
                 or not isinstance(guides, np.ndarray)):
             return super().grow(prop, checker, trees, guides, goals, limits, rng, expansions,

@@ -391,7 +391,9 @@ class CLRRT:
 
     @property
     def max_edge_steps(self) -> int:
+        """Rollout steps of the longest edge (``segment_s``)."""
         return max(1, math.ceil(self.segment_s / self.propagator.dt - 1e-9))
+
     def plan(self, requests: Sequence[PlanRequest], rng: np.random.Generator,
              disturbance: DisturbanceSampler | None = None) -> list[LocalPlan]:
         """Replan every request; returns one :class:`LocalPlan` each (same order).
