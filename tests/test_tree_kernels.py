@@ -439,6 +439,13 @@ def test_fused_brake_equals_the_stepwise_kernels_bit_for_bit():
     x_end[:20] = 0.0
     x_end[:20, 0], x_end[:20, 1] = 4.83, rng.uniform(0.5, 3.0, 20)
     ref_end[:20] = x_end[:20, :2]
+    # leaving the pillar's inflated edge fast: in collision at the first step alone
+    owner[20:40] = 1
+    x_end[20:40] = 0.0
+    x_end[20:40, 0] = rng.uniform(4.82, 4.845, 20)
+    x_end[20:40, 1] = rng.uniform(0.5, 3.0, 20)
+    x_end[20:40, 3] = rng.uniform(-0.9, -0.4, 20)
+    ref_end[20:40] = x_end[20:40, :2] - [0.8, 0.0]
     t0 = rng.integers(0, 25, n).astype(np.int64)  # the others move on after the brake
     run0 = np.zeros(n)
     out = []
@@ -450,3 +457,64 @@ def test_fused_brake_equals_the_stepwise_kernels_bit_for_bit():
     _, safe, violation, tail = out[1][:4]
     assert ((tail > 0) & (violation <= 0)).any() and safe.any() and (violation > 1e3).any()
     assert (~safe & (violation <= 0) & (tail <= 0)).any()  # in collision above its floor
+    hit = planner.checker.collides(out[1][0][1:, :, :2])  # (S, B)
+    first_only = hit[0] & ~hit[1:].any(axis=0)
+    assert (first_only & ~safe & (violation <= 0) & (tail <= 0)).any()
+
+
+@pytest.mark.parametrize("bad", ["empty", "one coordinate", "flat"])
+@pytest.mark.parametrize("every", [True, False])
+def test_a_guide_without_points_or_of_another_shape_raises(bad, every):
+    """The compiled sampling reads the guide points unchecked (an empty guide crashed the
+    process): the planner refuses them first, in both backends, for every request (one
+    stacked array) or for one (a ragged list)."""
+    from dataclasses import replace
+
+    planners, reqs = _planners_and_requests()
+    planner = planners[0]
+    make = {"empty": lambda g: g[:0], "one coordinate": lambda g: g[:, :1],
+            "flat": lambda g: g[:, 0]}[bad]
+    reqs = [replace(r, guide=make(r.guide)) if every or i == 1 else r
+            for i, r in enumerate(reqs)]
+    for ops in (FAST, REF):
+        planner.ops = ops
+        with pytest.raises(ValueError, match="guide must have shape"):
+            planner.plan(reqs, np.random.default_rng(0))
+
+
+def test_the_fused_rounds_refuse_trees_too_small_for_them():
+    """``tree_kernels.grow`` writes into the padded trees unchecked: trees without room for
+    every expansion, paths shorter than the longest edge, or rounds of no samples (no
+    end) raise before a round; trees of just the size the rounds need grow."""
+    planners, reqs = _planners_and_requests()
+    planner = planners[0]
+    limits = planner._limits(reqs)
+    n, steps = len(reqs), planner.max_edge_steps
+    guides = np.stack([r.guide for r in reqs])
+    goals = np.stack([r.goal for r in reqs])
+
+    def trees(cap, width):
+        out = (np.zeros((n, cap, 2)), np.zeros((n, cap, 6)), np.zeros((n, cap)),
+               np.full((n, cap), -1, dtype=np.int64), np.zeros((n, cap)),
+               np.zeros((n, cap, width, 6)), np.zeros((n, cap), dtype=np.int64),
+               np.ones(n, dtype=np.int64))
+        out[0][:, 0] = [r.root_ref for r in reqs]
+        out[1][:, 0] = [r.root_state for r in reqs]
+        return out
+
+    def grow(cap, width, batch):
+        return FAST.grow(planner.propagator, planner.checker, trees(cap, width), guides,
+                         goals, limits, np.random.default_rng(0), 60, batch, 0.5, 0.1,
+                         *planner._steering, 0.5)
+
+    for cap, width, batch in ((60, steps + 1, 40), (61, steps, 40), (61, steps + 1, 0)):
+        with pytest.raises(ValueError, match="grow: "):
+            grow(cap, width, batch)
+    assert grow(61, steps + 1, 40) == 60
+
+
+def test_compiled_sampling_refuses_guides_of_no_points():
+    rngs = tree_kernels.rng_handle(np.random.default_rng(0))
+    for guides in (np.zeros((2, 0, 2)), np.zeros((2, 3, 1))):
+        with pytest.raises(ValueError, match="draw_samples: "):
+            tree_kernels.draw_samples(guides, rngs, 4, 0.5, 0.1, np.zeros((2, 2)))

@@ -391,7 +391,9 @@ class CLRRT:
 
     @property
     def max_edge_steps(self) -> int:
+        """Rollout steps of the longest edge (``segment_s``)."""
         return max(1, math.ceil(self.segment_s / self.propagator.dt - 1e-9))
+
     def plan(self, requests: Sequence[PlanRequest], rng: np.random.Generator,
              disturbance: DisturbanceSampler | None = None) -> list[LocalPlan]:
         """Replan every request; returns one :class:`LocalPlan` each (same order).
@@ -439,7 +441,6 @@ class CLRRT:
     def _grow(self, requests, goal_refs, limits: _Limits, rng, started: float) -> _Tree:
         """Steps 1 to 3: the trees rooted at the committed states, expanded in rounds."""
         n_req = len(requests)
-        dt = self.propagator.dt
         cap = 1 + self.expansions
         # ---- 1. the trees, padded arrays over (request, node)
         tree = _Tree(
@@ -455,17 +456,18 @@ class CLRRT:
             tree.state[i, 0] = r.root_state
             tree.paths[i, 0, 0] = r.root_state
         guides = [np.asarray(r.guide, float) for r in requests]
+        for g in guides:  # the compiled sampling reads guide points unchecked
+            if g.ndim != 2 or g.shape[1] != 2 or len(g) == 0:
+                raise ValueError(f"guide must have shape (G >= 1, 2), got {g.shape}")
         if len({len(g) for g in guides}) == 1:  # the usual case: all at once
             guides = np.ascontiguousarray(np.stack(guides))
         # ---- 2. and 3. expansions in rounds, the feasible branches appended
         budget = self.wall_clock_budget_s
-        v = self.nominal_speed
         tree.tried[0] = self.ops.grow(
             self.propagator, self.checker, tree[:8], guides,
             np.ascontiguousarray(goal_refs, dtype=float), limits, rng, self.expansions,
-            self.batch_size, self.sample_std_m, self.goal_bias, v * self.segment_s, v * dt,
-            self.max_edge_steps, self.max_saturation_s,
-            None if budget is None else started + budget)
+            self.batch_size, self.sample_std_m, self.goal_bias, *self._steering,
+            self.max_saturation_s, None if budget is None else started + budget)
         return tree
 
     def _choose(self, tree: _Tree, goals, bias, limits: _Limits, rng):
@@ -565,19 +567,13 @@ class CLRRT:
         return self.ops.tail_shortfall(pos, step, owner, limits.others, limits.n_others,
                                        sep_floor, limits.index)
 
-    def _steer(self, ref, count, samples):
-        """Parent, segment start, reference velocity and step count of every new branch.
-
-        The parent is the node (among the ``count[p]`` of tree p) whose reference point is
-        nearest the sample; the segment runs from that point toward the sample at the
-        nominal speed for at most ``segment_s``, in whole rollout steps.
-
-        Returns par (P, B) int, start (P, B, 2) m, vel (P, B, 2) m/s, n_steps (P, B) int.
-        """
-        dt = self.propagator.dt
+    @property
+    def _steering(self) -> tuple[float, float, int]:
+        """(max_len m, step_len m, max_steps) of the steering (``ops.steer``): a branch
+        runs from its parent's reference point toward its sample at the nominal speed for
+        at most ``segment_s``, in whole rollout steps of ``step_len``."""
         v = self.nominal_speed
-        return self.ops.steer(ref, count, samples, v * self.segment_s, v * dt, dt,
-                              self.max_edge_steps)
+        return v * self.segment_s, v * self.propagator.dt, self.max_edge_steps
 
     def _limits(self, requests) -> _Limits:
         """The clearance floor of every request and the other vehicles it keeps apart from."""
