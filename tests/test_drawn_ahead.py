@@ -82,3 +82,12 @@ def test_a_canvas_of_another_mission_is_not_filled(sparse, dense, tmp_path):
     assert not gif.fits(sparse)
     assert (replay_gif(sparse, tmp_path / "other.gif", max_frames=4, canvas=gif).read_bytes()
             == replay_gif(sparse, tmp_path / "after.gif", max_frames=4).read_bytes())
+
+
+def test_a_canvas_of_other_panels_is_not_filled(sparse, tmp_path):
+    """The same scenario with another number of snapshots (a mission shorter than one step
+    records two): the canvas is passed over, the figure drawn anew."""
+    canvas = SnapshotsCanvas(sparse.scenario, sparse.grid, len(sparse.snapshots) - 1)
+    assert not canvas.fits(sparse)
+    after = write_mission_figure(sparse, FIG7, tmp_path / "after").read_bytes()
+    assert write_mission_figure(sparse, FIG7, tmp_path / "other", canvas).read_bytes() == after

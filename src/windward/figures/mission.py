@@ -200,8 +200,8 @@ class SnapshotsCanvas:
 
     def fits(self, result) -> bool:
         """Whether ``result`` is a mission of this canvas (its scenario, its panels)."""
-        return result.scenario is self.scenario or (
-            len(result.snapshots) == self.panels and result.scenario == self.scenario)
+        return len(result.snapshots) == self.panels and (
+            result.scenario is self.scenario or result.scenario == self.scenario)
 
     def figure(self, result):
         """The canvas filled with ``result`` (start, middle and end), ready to be saved."""
