@@ -161,8 +161,11 @@ def test_reference_cache_and_predictions_equal_the_numpy_plan_methods(scenario, 
 
 
 
-def test_reference_point_is_the_references_own_position():
-    # oracle: PiecewiseLinearReference.position at one instant (the request's root reference)
+@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning",
+                            "ignore:invalid value:RuntimeWarning")  # repeated knots
+def test_reference_point_is_numpys_interp_of_the_reference():
+    # oracle: PiecewiseLinearReference.reference at that instant (np.interp per coordinate;
+    # position's one-instant path is reference_point itself)
     rng = np.random.default_rng(6)
     for _ in range(60):
         k = int(rng.integers(1, 7))
@@ -173,7 +176,42 @@ def test_reference_point_is_the_references_own_position():
         r = PiecewiseLinearReference(times, rng.normal(0, 3, (k, 2)))
         for t in [*rng.uniform(-0.5, times[-1] + 0.5, 10), *times, np.nan, np.inf, -0.0]:
             assert_array_equal(kernels.reference_point(float(t), r.times, r.points),
-                               r.position(float(t)), strict=True)
+                               r.reference(np.array([t]))[0, 0], strict=True)
+
+
+@pytest.mark.parametrize("times, points", [(np.empty(0), np.empty((0, 2))),
+                                           (np.zeros(2), np.zeros((1, 2))),
+                                           (np.zeros(1), np.zeros((1, 1)))])
+def test_the_reference_kernels_refuse_empty_or_mismatched_knots(times, points):
+    """What np.interp refuses raises ValueError in the kernels reading knots unchecked
+    (no out-of-bounds read)."""
+    with pytest.raises(ValueError):
+        kernels.reference_point(0.5, times, points)
+    with pytest.raises(ValueError):
+        kernels.interp(0.5, times, points, 1)
+    ref, pred = np.zeros((3, 2, 3, 2)), np.zeros((3, 2, 2))
+    with pytest.raises(ValueError):
+        kernels.plan_rows(np.zeros(3), 0.0, times, points, np.zeros(2), np.zeros((2, 6)), 1,
+                          ref, pred)
+    with pytest.raises(ValueError):
+        kernels.plan_rows(np.zeros(3), 0.0, np.zeros(2), np.zeros((2, 2)), times, points, 1,
+                          ref, pred)
+    with pytest.raises(ValueError):
+        kernels.predicted_rows(0.0, np.zeros(3), times, points, 1, pred.transpose(1, 0, 2))
+
+
+def test_the_row_kernels_refuse_rows_too_small():
+    knots, values = np.zeros(2), np.zeros((2, 6))
+    with pytest.raises(ValueError):  # vehicle 2 of 2
+        kernels.plan_rows(np.zeros(3), 0.0, knots, values, knots, values, 2,
+                          np.zeros((3, 2, 3, 2)), np.zeros((3, 2, 2)))
+    with pytest.raises(ValueError):  # 3 times, 2 rows
+        kernels.plan_rows(np.zeros(3), 0.0, knots, values, knots, values, 1,
+                          np.zeros((2, 2, 3, 2)), np.zeros((2, 2, 2)))
+    with pytest.raises(ValueError):
+        kernels.predicted_rows(0.0, np.zeros(3), knots, values, 1, np.zeros((2, 2, 2)))
+    out = np.zeros((2, 3, 2))
+    kernels.predicted_rows(0.0, np.zeros(3), knots, values, 1, out)  # the right size runs
 
 
 def test_plan_boxes_and_all_pairs_far_apart_equal_the_per_plan_numpy_code():

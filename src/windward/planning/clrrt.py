@@ -18,7 +18,6 @@ to :meth:`CLRRT.plan`.
 
 from __future__ import annotations
 
-import bisect
 import logging
 import math
 import time
@@ -30,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from windward.planning.backend import time_to_go
+from windward.planning.kernels import reference_point
 from windward.planning.propagator import (
     ClosedLoopPropagator,
     DisturbanceSampler,
@@ -127,40 +127,16 @@ class PiecewiseLinearReference:
     def position(self, t) -> np.ndarray:
         """Reference position (..., 2) at absolute times ``t``."""
         if np.ndim(t) == 0:  # one instant (the fleet's replans): no arrays around it
-            return self._position_at(float(t))
+            return reference_point(float(t), *self._knots)
         return self.reference(t)[..., 0, :]
 
     @cached_property
-    def _knots(self) -> tuple[list, list, list]:
-        """The knot times and the two coordinates of the points, as Python floats."""
-        return (self.times.astype(float).tolist(), self.points[:, 0].astype(float).tolist(),
-                self.points[:, 1].astype(float).tolist())
-
-    def _position_at(self, x: float) -> np.ndarray:
-        """``position(x)`` at one time, as ``np.interp``'s C loop computes it: the ends
-        held, a knot its value, else the slope times the offset from the knot below
-        (retried from the knot above on a NaN)."""
-        kt, ky, kz = self._knots
-        n = len(kt)
-        if n == 1 or x != x:
-            return np.array([ky[0], kz[0]]) if n == 1 else np.array([x, x])
-        if x < kt[0]:
-            return np.array([ky[0], kz[0]])
-        if x > kt[-1]:
-            return np.array([ky[-1], kz[-1]])
-        j = bisect.bisect_right(kt, x) - 1  # the last knot <= x
-        if j == n - 1 or kt[j] == x:
-            return np.array([ky[j], kz[j]])
-        out = []
-        for f in (ky, kz):
-            slope = (f[j + 1] - f[j]) / (kt[j + 1] - kt[j])
-            v = slope * (x - kt[j]) + f[j]
-            if v != v:
-                v = slope * (x - kt[j + 1]) + f[j + 1]
-                if v != v and f[j] == f[j + 1]:
-                    v = f[j]
-            out.append(v)
-        return np.array(out)
+    def _knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """The knot times and points as the C-contiguous float arrays
+        :func:`~windward.planning.kernels.reference_point` (``np.interp``'s C loop at one
+        time, per coordinate) is compiled for."""
+        return (np.ascontiguousarray(self.times, dtype=float),
+                np.ascontiguousarray(self.points, dtype=float))
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,11 @@ __all__ = [
     "collides",
     "collides_point",
     "pack_rects",
+    "check_knots",
+    "knot_below",
+    "interp_at",
+    "interp",
+    "reference_point",
 ]
 
 # Every kernel takes float64 C-contiguous arrays (int64 counts, bool flags), has one
@@ -146,6 +151,85 @@ def rk4_batch(params, x, ref_t0, ref_mid, ref_t1, disturbance, dt):
         sat[b] = rk4_inplace(params, out[b], ref_t0[b], ref_mid[b], ref_t1[b],
                       disturbance[b, 0], disturbance[b, 1], dt)
     return out, sat
+
+
+# --------------------------------------------------------------------------- references
+
+
+@_jit
+def check_knots(xp, fp, columns):
+    """Raise ValueError unless ``xp`` (K >= 1,) and ``fp`` (K, ``columns``+) are knots and
+    their values (what :func:`interp_at` reads unchecked; numpy's ``interp`` raises too)."""
+    if xp.shape[0] == 0:
+        raise ValueError("interp: the knots are empty")
+    if fp.shape[0] != xp.shape[0] or fp.shape[1] < columns:
+        raise ValueError("interp: the values do not match the knots")
+
+
+@_jit
+def knot_below(x, xp):
+    """The last index j with ``xp[j] <= x`` of the sorted ``xp`` (``searchsorted(xp, x,
+    'right') - 1``; -1 below the first or for NaN): the interval :func:`interp` reads."""
+    lo = 0
+    hi = xp.shape[0]
+    while lo < hi:
+        mid = lo + ((hi - lo) >> 1)
+        if x >= xp[mid]:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo - 1
+
+
+@_jit
+def interp_at(x, xp, fp, col, j):
+    """:func:`interp` with the knot ``j = knot_below(x, xp)`` already found (one search for
+    both coordinates of a point). Unchecked (its callers check once per call, by
+    :func:`check_knots`): ``xp`` must not be empty, nor ``fp`` shorter."""
+    n = xp.shape[0]
+    if n == 1:
+        return fp[0, col]
+    if math.isnan(x):
+        return x
+    if x < xp[0]:
+        return fp[0, col]
+    if x > xp[n - 1]:
+        return fp[n - 1, col]
+    if j == n - 1 or xp[j] == x:
+        return fp[j, col]
+    slope = (fp[j + 1, col] - fp[j, col]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j, col]
+    if math.isnan(out):
+        out = slope * (x - xp[j + 1]) + fp[j + 1, col]
+        if math.isnan(out) and fp[j, col] == fp[j + 1, col]:
+            out = fp[j, col]
+    return out
+
+
+@_jit
+def interp(x, xp, fp, col):
+    """``np.interp(x, xp, fp[:, col])`` at one point, as numpy's C loop computes it (sorted
+    ``xp``; the ends held; an interior knot returns its value; the slope times the offset
+    from the knot below, retried from the knot above on a NaN); empty or mismatched knots,
+    or a column ``fp`` lacks, raise ValueError as numpy's does."""
+    check_knots(xp, fp, 0)
+    if not -fp.shape[1] <= col < fp.shape[1]:
+        raise ValueError("interp: no such column of fp")
+    return interp_at(x, xp, fp, col, knot_below(x, xp))
+
+
+@_jit
+def reference_point(t, knot_t, knot_p):
+    """(2,) position at ``t`` s of a piecewise-linear reference with knots ``knot_t`` (K,)
+    and ``knot_p`` (K, 2): ``PiecewiseLinearReference.position(t)`` of
+    :mod:`windward.planning.clrrt`, ``np.interp`` per coordinate (:func:`interp`); empty
+    or mismatched knots raise ValueError (:func:`check_knots`)."""
+    check_knots(knot_t, knot_p, 2)
+    j = knot_below(t, knot_t)
+    out = np.empty(2)
+    out[0] = interp_at(t, knot_t, knot_p, 0, j)
+    out[1] = interp_at(t, knot_t, knot_p, 1, j)
+    return out
 
 
 # --------------------------------------------------------------------------- CL-RRT tree steps

@@ -4,7 +4,10 @@ Exact transcriptions of numpy references, checked by ``tests/test_kernels.py`` t
 :func:`field_sample` of :meth:`windward.world.DisturbanceField.sample`, :func:`fly_steps`
 of the numpy loop ``Fleet._fly_numpy`` in :mod:`windward.sim.fleet` (one RK4 step per
 vehicle and tick, :func:`windward.planning.kernels.rk4_inplace`, collisions by
-:func:`windward.planning.kernels.collides_point`). Randomness stays with the caller: the
+:func:`windward.planning.kernels.collides_point`); the rows of the committed plans'
+references and predictions (:func:`plan_rows`, :func:`predicted_rows`) read them through
+``np.interp``'s loop, :func:`windward.planning.kernels.interp_at` (which ``clrrt``'s
+one-instant reference position shares, as :func:`reference_point`). Randomness stays with the
 kernels take the standard normals and apply ``mean + sqrt(var) e`` themselves.
 
 ``field`` (T, 12) rows, one per component of a :class:`~windward.world.DisturbanceField`
@@ -21,7 +24,15 @@ import math
 import numba
 import numpy as np
 
-from windward.planning.kernels import collides_point, rk4_inplace
+from windward.planning.kernels import (
+    check_knots,
+    collides_point,
+    interp,
+    interp_at,
+    knot_below,
+    reference_point,
+    rk4_inplace,
+)
 
 __all__ = ["field_sample", "fly_steps", "interp", "interp_at", "knot_below", "min_pair_d2",
            "pack_field", "plan_box", "plan_rows", "predicted_rows", "reference_point"]
@@ -162,65 +173,6 @@ def field_sample(table, values, points, e):
 
 
 @_jit
-def knot_below(x, xp):
-    """The last index j with ``xp[j] <= x`` of the sorted ``xp`` (``searchsorted(xp, x,
-    'right') - 1``; -1 below the first or for NaN): the interval :func:`interp` reads."""
-    lo = 0
-    hi = xp.shape[0]
-    while lo < hi:
-        mid = lo + ((hi - lo) >> 1)
-        if x >= xp[mid]:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo - 1
-
-
-@_jit
-def interp_at(x, xp, fp, col, j):
-    """:func:`interp` with the knot ``j = knot_below(x, xp)`` already found (one search for
-    both coordinates of a point)."""
-    n = xp.shape[0]
-    if n == 1:
-        return fp[0, col]
-    if math.isnan(x):
-        return x
-    if x < xp[0]:
-        return fp[0, col]
-    if x > xp[n - 1]:
-        return fp[n - 1, col]
-    if j == n - 1 or xp[j] == x:
-        return fp[j, col]
-    slope = (fp[j + 1, col] - fp[j, col]) / (xp[j + 1] - xp[j])
-    out = slope * (x - xp[j]) + fp[j, col]
-    if math.isnan(out):
-        out = slope * (x - xp[j + 1]) + fp[j + 1, col]
-        if math.isnan(out) and fp[j, col] == fp[j + 1, col]:
-            out = fp[j, col]
-    return out
-
-
-@_jit
-def interp(x, xp, fp, col):
-    """``np.interp(x, xp, fp[:, col])`` at one point, as numpy's C loop computes it (sorted
-    ``xp``; the ends held; an interior knot returns its value; the slope times the offset
-    from the knot below, retried from the knot above on a NaN)."""
-    return interp_at(x, xp, fp, col, knot_below(x, xp))
-
-
-@_jit
-def reference_point(t, knot_t, knot_p):
-    """(2,) position at ``t`` s of a piecewise-linear reference with knots ``knot_t`` (K,)
-    and ``knot_p`` (K, 2): ``PiecewiseLinearReference.position(t)`` of
-    :mod:`windward.planning.clrrt`, ``np.interp`` per coordinate (:func:`interp`)."""
-    j = knot_below(t, knot_t)
-    out = np.empty(2)
-    out[0] = interp_at(t, knot_t, knot_p, 0, j)
-    out[1] = interp_at(t, knot_t, knot_p, 1, j)
-    return out
-
-
-@_jit
 def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
     """Vehicle ``i``'s rows of a reference cache at absolute ``times`` (T,) s, for a plan
     committed at ``t0``: ``ref[:, i]`` (T, n, 3, 2) the rows (p_d, v_d, a_d) of its
@@ -228,7 +180,13 @@ def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
     ``pred[:, i]`` (T, n, 2) its predicted positions (``pred_t`` (M,), ``pred_x``
     (M, 6+)): ``PiecewiseLinearReference.reference`` and ``LocalPlan.predicted_position``
     of :mod:`windward.planning.clrrt` at ``times - t0``. One search per row and array: the
-    knot below serves both coordinates and the piece of the slope."""
+    knot below serves both coordinates and the piece of the slope. Knots that are empty or
+    do not match their points, or rows too few for ``times``, raise ValueError."""
+    check_knots(knot_t, knot_p, 2)
+    check_knots(pred_t, pred_x, 2)
+    if ref.shape[0] < times.shape[0] or pred.shape[0] < times.shape[0] or not (
+            -ref.shape[1] <= i < ref.shape[1] and -pred.shape[1] <= i < pred.shape[1]):
+        raise ValueError("plan_rows: the rows do not hold vehicle i at every time")
     k = knot_t.shape[0]
     for r in range(times.shape[0]):
         t = times[r] - t0
@@ -252,7 +210,11 @@ def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
 @_jit
 def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
     """``out[i, k]`` (n, T, 2) = ``LocalPlan.predicted_position(rel0 + tau[k])`` of a plan
-    with predicted states ``pred_x`` (M, 6+) at relative times ``pred_t`` (M,)."""
+    with predicted states ``pred_x`` (M, 6+) at relative times ``pred_t`` (M,) (empty or
+    mismatched ones, or ``out`` too small, raise ValueError)."""
+    check_knots(pred_t, pred_x, 2)
+    if out.shape[1] < tau.shape[0] or not -out.shape[0] <= i < out.shape[0]:
+        raise ValueError("predicted_rows: out does not hold vehicle i at every time")
     for k in range(tau.shape[0]):
         t = rel0 + tau[k]
         j = knot_below(t, pred_t)
