@@ -7,8 +7,8 @@ vehicle and tick, :func:`windward.planning.kernels.rk4_inplace`, collisions by
 :func:`windward.planning.kernels.collides_point`); the rows of the committed plans'
 references and predictions (:func:`plan_rows`, :func:`predicted_rows`) read them through
 ``np.interp``'s loop, :func:`windward.planning.kernels.interp_at` (which ``clrrt``'s
-one-instant reference position shares, as :func:`reference_point`). Randomness stays with the
-kernels take the standard normals and apply ``mean + sqrt(var) e`` themselves.
+one-instant reference position shares, as :func:`reference_point`). Randomness stays with
+the caller: the kernels take the standard normals and apply ``mean + sqrt(var) e`` themselves.
 
 ``field`` (T, 12) rows, one per component of a :class:`~windward.world.DisturbanceField`
 (:func:`pack_field`): ``[kind, gust_var_y, gust_var_z, a0 .. a8]`` with kind 0 uniform
