@@ -202,3 +202,7 @@ def test_nearest_time_is_the_window_and_its_argmin(seed):
             assert traj.nearest_time(start, stop, 0.05, p) == want
     with pytest.raises(ValueError, match="arange"):
         traj.nearest_time(np.nan, 1.0, 0.05, [0.0, 0.0])
+    moving = Trajectory.through_waypoints(w, 1.0, 1.0)
+    for start, stop, step in [(-1e308, 1e308, 1.0), (0.0, 1e300, 1e-300), (0.0, 1.0, 0.0)]:
+        with pytest.raises(ValueError, match="arange"):  # as np.arange: no finite length
+            moving.nearest_time(start, stop, step, [0.0, 0.0])

@@ -510,8 +510,10 @@ class Trajectory:
         nearest ``point`` (2,) m, ``times[nearest_index(times, point)]`` bit for bit, in one
         compiled call (the range built there); None when the range is empty."""
         p = np.asarray(point, dtype=float).reshape(2)
+        # as np.arange, a length that is not a finite int64 raises (the kernel would read
+        # an undefined int of it)
         if not (math.isfinite(start) and math.isfinite(stop) and math.isfinite(step)
-                and step != 0):
+                and step != 0 and abs((stop - start) / step) < 2.0**63):
             raise ValueError(f"arange: cannot compute the length of ({start}, {stop}, {step})")
         if self._c is None:  # standing still: the first time, if any
             n = math.ceil((stop - start) / step)
