@@ -9,7 +9,8 @@ Usage::
 Every point (n vehicles, m targets) is a generated scenario
 (:func:`windward.generate.generate_scenario`, default floor size, seed 0) flown for
 ``--duration`` simulated seconds in its own subprocess, pinned to one core (BLAS threads
-1), under a per-point timeout. From the mission's own timers (``summary['time_*']``) it
+1), under a per-point timeout, after one short mission has filled numba's cache (so
+that no point measures the compilation). From the mission's own timers (``summary['time_*']``) it
 records the wall time per simulated second of routing, the global planner, the local
 planner, the true dynamics and belief, and bookkeeping (the rest of the mission's wall
 time); the set-up (scenario, navigation graph, true edge costs) apart; and the peak
@@ -70,6 +71,16 @@ def run_point(n: int, m: int, duration: float, seed: int) -> dict:
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "rss_after_imports_mb": rss0 / 1024.0,
     }
+
+
+def warm_up(seed: int) -> None:
+    """Fill numba's on-disk cache with one short mission, outside every point's timeout, so
+    that no point (the first above all) measures the compilation: on a fresh tree that is
+    tens of seconds, more than a smoke point's whole budget."""
+    print("warming numba's cache (a 1 s mission) ...", file=sys.stderr, flush=True)
+    subprocess.run([sys.executable, __file__, "--point", "1", "3", "--duration", "1",
+                    "--seed", str(seed)], capture_output=True, check=True,
+                   env={**os.environ, "PYTHONHASHSEED": "0"})
 
 
 def measure(n: int, m: int, duration: float, seed: int, timeout: float,
@@ -235,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     meta = {"date": time.strftime("%Y-%m-%d"), "commit": _git_commit(), "duration": duration,
             "timeout": timeout, "retry_duration": args.retry_duration, "seed": args.seed}
+    warm_up(args.seed)
     rows = []
     for m in targets:
         for n in vehicles:

@@ -211,7 +211,7 @@ def test_scaling_benchmark_smoke(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "scaling.py"), "--smoke",
                            "--out", str(tmp_path)], capture_output=True, text=True, env=env,
-                          timeout=120)
+                          timeout=600)  # a hang guard: the warm-up compiles on a fresh tree
     assert proc.returncode == 0, proc.stderr
     import json
 
