@@ -445,17 +445,14 @@ class Fleet:
     def _request(self, fs: FleetState, i: int, others: np.ndarray) -> PlanRequest:
         """Vehicle ``i``'s CL-RRT request (its progress along its global trajectory updated):
         the guide points ``horizon_s`` ahead, the local goal the last of them, the root
-        reference its committed reference now (a piecewise-linear one by
-        :func:`windward.sim.kernels.reference_point`, its ``position`` compiled)."""
+        reference its committed reference now (``PiecewiseLinearReference.position`` has
+        its own compiled one-instant path)."""
         traj: Trajectory = fs.global_trajectories[i]
         fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], self.horizon_s)
         guide = traj.position(fs.progress_s[i] + self._ahead)
         plan = fs.plans[i]
         if plan is None:
             root_ref = fs.x[i, :2].copy()
-        elif type(plan.reference) is PiecewiseLinearReference:
-            r = plan.reference
-            root_ref = kernels.reference_point(float(fs.t - fs.plan_t0[i]), r.times, r.points)
         else:
             root_ref = plan.reference.position(fs.t - fs.plan_t0[i])
         return PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide, others)
