@@ -26,19 +26,19 @@ from __future__ import annotations
 import logging
 import math
 
-import numba
 import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
 from windward._deprecated import moved
 from windward.geometry import Grid
+from windward.jit import jit
 
 __all__ = ["DisturbanceBelief", "process_noise_map"]
 
 log = logging.getLogger(__name__)
 
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = jit()
 
 
 def _as_cell_vectors(value, grid: Grid, name: str) -> np.ndarray:

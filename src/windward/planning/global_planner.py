@@ -21,10 +21,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from windward.geometry import Grid
+from windward.jit import jit
 from windward.planning.trajectory import Trajectory
 from windward.routing.costs import check_maps
 
@@ -85,7 +85,7 @@ def _end_cell(grid: Grid, free: np.ndarray, point: np.ndarray) -> tuple[tuple[in
 
 # Kernels: float64 / bool C-contiguous arrays, one signature each, cached on disk, fastmath
 # off. Each is checked against the reference it transcribes (tests/test_planning_global.py).
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = jit()
 
 
 @_jit

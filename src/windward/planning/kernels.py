@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from windward.jit import jit
 
 __all__ = [
     "rk4_batch",
@@ -49,7 +50,7 @@ __all__ = [
 # reference's. ``params`` (9,): mass, inertia, kp, kv, kR, kOmega, max_thrust, max_moment,
 # gravity (:meth:`windward.quadrotor.QuadrotorParams.as_array`); obstacles (K, 4) and
 # bounds (4,) rows ``(y_min, y_max, z_min, z_max)``.
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = jit()
 
 # --------------------------------------------------------------------------- eq. (1)
 

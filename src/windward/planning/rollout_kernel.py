@@ -23,13 +23,14 @@ import numpy as np
 from llvmlite import binding as llvm_binding
 from numba.core.compiler_lock import global_compiler_lock
 
+from windward.jit import jit
 from windward.planning.detmath import atan2, select, sincos
 
 __all__ = ["rollout_soa", "draw_order"]
 
 # fastmath off (IEEE arithmetic, no contraction into FMA); error_model "numpy": a float
 # division by zero gives inf / nan as in numpy instead of raising (no branch in the loop).
-_jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+_jit = jit(error_model="numpy")
 _inline = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy",
                      inline="always")
 

@@ -20,14 +20,15 @@ from __future__ import annotations
 import math
 from functools import cached_property
 
-import numba
 import numpy as np
+
+from windward.jit import jit
 
 __all__ = ["Trajectory", "cubic_spline_coefficients", "evaluate_piecewise"]
 
 # float64 C-contiguous arrays, one signature each, cached on disk, fastmath off (the
 # arithmetic is SciPy's); coefficients c (4, K - 1, 2), highest power first (``PPoly.c``)
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = jit()
 _CLAMPED, _NATURAL = 1, 2
 # rising factorials of PPoly.derivative(1) and (2) for a cubic: poch(k, nu), k = 3, 2, 1
 _D1 = np.array([3.0, 2.0, 1.0])

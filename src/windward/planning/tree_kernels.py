@@ -25,6 +25,7 @@ import math
 import numba
 import numpy as np
 
+from windward.jit import jit
 from windward.planning.kernels import (
     append_branches,
     branch_feasibility,
@@ -40,7 +41,7 @@ __all__ = ["place_samples", "draw_samples", "rng_handle", "branch_roots", "grow"
            "steady"]
 
 # as in windward.planning.kernels: one signature, cached, fastmath off
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = jit()
 
 
 @_jit

@@ -11,11 +11,11 @@ planner's Dijkstra keeps its own heap, whose tie rule copies SciPy's pop order
 
 from __future__ import annotations
 
-import numba
+from windward.jit import jit
 
 __all__ = ["heap_push", "heap_pop"]
 
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = jit()
 
 
 @_jit

@@ -29,9 +29,9 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 
-import numba
 import numpy as np
 
+from windward.jit import jit
 from windward.routing.costs import grid_structure
 from windward.routing.heap import heap_pop, heap_push
 
@@ -39,7 +39,7 @@ __all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed
            "repair_field"]
 
 # float64 C-contiguous arrays, int64 indices; fastmath off so the arithmetic is numpy's
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = jit()
 
 
 @_jit

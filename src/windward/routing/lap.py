@@ -17,14 +17,14 @@ instances, feasible and infeasible.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from windward.jit import jit
 from windward.routing.heap import heap_pop, heap_push
 
 __all__ = ["sparse_assignment"]
 
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = jit()
 
 
 @_jit

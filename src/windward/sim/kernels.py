@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from windward.jit import jit
 from windward.planning.kernels import (
     check_knots,
     collides_point,
@@ -37,7 +37,7 @@ from windward.planning.kernels import (
 __all__ = ["field_sample", "fly_steps", "interp", "interp_at", "knot_below", "min_pair_d2",
            "pack_field", "plan_box", "plan_rows", "predicted_rows", "reference_point"]
 
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = jit()
 
 KIND_UNIFORM, KIND_JET, KIND_VORTEX, KIND_GRID = 0, 1, 2, 3
 FIELD_WIDTH = 12

@@ -1,0 +1,219 @@
+"""The one jit decorator of windward's kernels, with an on-disk cache that cannot run stale code.
+
+numba's cache (``cache=True``) keys a function's compiled code on its own source file, yet
+that code also holds what it reached in other files: the kernels it calls are compiled into
+it and the module constants it reads are frozen into it. An upgraded install (pip leaves the
+``.nbi`` / ``.nbc`` files in ``__pycache__``) or an edited tree would run the old callee.
+:func:`jit` stamps each kernel's cache with the sources of its module and of every windward
+module that module imports, transitively (and this file: it holds the options), so a change
+in any of them recompiles the kernel. numba chooses where the cache lives as before
+(``NUMBA_CACHE_DIR``, ``__pycache__`` beside the source, or the user's cache directory when
+the package directory is read-only).
+
+Not seen: an ``@overload`` registered by a module that the kernel's module does not import
+(windward has none).
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import hashlib
+import warnings
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numba
+
+__all__ = ["jit"]
+
+# Every kernel: IEEE arithmetic (no fastmath: no reassociation or contraction into FMA, so the
+# kernels equal their numpy references to the bit), the GIL released (threaded Dask workers).
+_OPTIONS = {"fastmath": False, "nogil": True}
+
+_ROOT = Path(__file__).resolve().parent
+_PACKAGE = __name__.partition(".")[0]
+
+
+def jit(**extra) -> Callable[[Callable], Callable]:
+    """numba's ``njit`` with windward's options and a cache stamped with its dependencies.
+
+    Parameters
+    ----------
+    **extra
+        Further ``numba.njit`` options (``error_model="numpy"``, ``inline="always"``);
+        ``cache`` is not one: the cache is always on, when numba allows it safely.
+
+    Returns
+    -------
+    decorator
+        Turns a function into a numba dispatcher, compiled on its first call.
+
+    Examples
+    --------
+    >>> from windward.jit import jit
+    >>> _jit = jit()
+    >>> @_jit
+    ... def twice(x):
+    ...     return 2.0 * x
+    >>> twice(1.5)
+    3.0
+    """
+    if "cache" in extra:
+        raise TypeError("jit() always caches (stamped with the dependencies); no cache option")
+    options = {**_OPTIONS, **extra}
+
+    def decorate(func: Callable) -> Callable:
+        dispatcher = numba.njit(**options)(func)
+        if not numba.config.DISABLE_JIT:
+            _enable_cache(dispatcher)
+        return dispatcher
+
+    return decorate
+
+
+def _enable_cache(dispatcher) -> None:
+    """Give ``dispatcher`` the dependency-stamped cache (numba's ``enable_caching`` with our
+    class), or leave it uncached with a one-time warning if this numba lacks the interface."""
+    cache_class = _dependency_cache_class()
+    if cache_class is None or not hasattr(dispatcher, "_cache"):
+        _warn_uncached("numba.core.caching or its Dispatcher changed")
+        return
+    cache = cache_class(dispatcher.py_func)
+    # Fail safe: a numba whose cache no longer keeps the locator's stamp would key the cache on
+    # something else (its own file, perhaps); then no cache at all: slow, never stale.
+    kept = getattr(getattr(cache, "_cache_file", None), "_source_stamp", None)
+    if kept is None or kept != cache._impl.locator.get_source_stamp():
+        _warn_uncached("numba's cache no longer keeps the locator's source stamp")
+        return
+    dispatcher._cache = cache
+
+
+@functools.cache
+def _warn_uncached(reason: str) -> None:
+    warnings.warn(f"windward's kernels compile without an on-disk cache ({reason}); "
+                  "numba's own cache could run stale code after an upgrade", RuntimeWarning,
+                  stacklevel=4)
+
+
+@functools.cache
+def _dependency_cache_class():
+    """numba's ``FunctionCache`` whose locator's stamp covers the dependencies, or None.
+
+    numba's caching classes are private (``numba.core.caching``; between 0.60 and 0.68 the
+    locators lost their leading underscore and the stamp went from the file's mtime and size
+    to its SHA-256). Rely only on what both have: ``FunctionCache._impl_class``,
+    ``CompileResultCacheImpl.__init__(py_func)`` choosing ``self._locator`` (from numba's own
+    list, or ``NUMBA_CACHE_LOCATOR_CLASSES`` in 0.68) and its ``locator`` property; wrap the
+    locator it chose rather than replace it.
+    """
+    try:
+        from numba.core.caching import CompileResultCacheImpl, FunctionCache
+    except ImportError:
+        return None
+    if not isinstance(getattr(CompileResultCacheImpl, "locator", None), property):
+        return None
+
+    class DependencyCacheImpl(CompileResultCacheImpl):
+        def __init__(self, py_func):
+            super().__init__(py_func)
+            self._locator = _DependencyStampedLocator(self._locator)
+
+    class DependencyFunctionCache(FunctionCache):
+        _impl_class = DependencyCacheImpl
+
+    return DependencyFunctionCache
+
+
+class _DependencyStampedLocator:
+    """numba's chosen cache locator (where the cache lives, how entries are named) with its
+    source stamp extended by :func:`dependency_digest` of the function's file."""
+
+    def __init__(self, locator):
+        self._locator = locator
+
+    def get_source_stamp(self):
+        return self._locator.get_source_stamp(), dependency_digest(self._locator._py_file)
+
+    def __getattr__(self, name: str):
+        # everything else (get_cache_path, ensure_cache_path, get_disambiguator, _py_file)
+        return getattr(self._locator, name)
+
+
+def dependency_digest(path: str | Path) -> str:
+    """SHA-256 over the source of ``path`` and of every windward module it imports, transitively.
+
+    Parameters
+    ----------
+    path
+        A Python source file (a kernel's module).
+
+    Returns
+    -------
+    str
+        Hex digest; it changes when any of those files' bytes change (and only then).
+    """
+    digests = {}
+    todo = [Path(path).resolve()]
+    while todo:
+        file = todo.pop()
+        if file in digests:
+            continue
+        stat = file.stat()
+        digests[file], imported = _source_facts(file, stat.st_mtime_ns, stat.st_size)
+        todo.extend(dep for name in imported if (dep := _module_file(name)) is not None)
+    total = hashlib.sha256()
+    for file in sorted(digests):
+        total.update(_display_name(file).encode() + b"\0" + digests[file])
+    return total.hexdigest()
+
+
+@functools.cache
+def _source_facts(file: Path, mtime_ns: int, size: int) -> tuple[bytes, frozenset[str]]:
+    """A source file's SHA-256 and the modules it imports. Memoized on the file's stat (as
+    numba's own stamp is), so a file edited while the process runs is read again."""
+    source = file.read_bytes()
+    return hashlib.sha256(source).digest(), frozenset(_imported_modules(source, file))
+
+
+def _imported_modules(source: bytes, file: Path) -> Iterator[str]:
+    """Every module an ``import`` anywhere in the file may load (a ``from m import x``: ``m``
+    and ``m.x``, which may be a submodule); relative imports resolved against ``file``."""
+    for node in ast.walk(ast.parse(source, filename=str(file))):
+        if isinstance(node, ast.Import):
+            yield from (alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            module = _absolute(node.module, node.level, file)
+            if module is not None:
+                yield module
+                yield from (f"{module}.{alias.name}" for alias in node.names)
+
+
+def _absolute(module: str | None, level: int, file: Path) -> str | None:
+    """The absolute name of ``from <level dots><module> import`` in ``file`` (None: a relative
+    import in a file outside the package)."""
+    if level == 0:
+        return module
+    if not file.is_relative_to(_ROOT):
+        return None
+    package = [_PACKAGE, *file.relative_to(_ROOT).parent.parts]
+    base = package[:len(package) - (level - 1)]
+    return ".".join([*base, module] if module else base)
+
+
+def _module_file(name: str) -> Path | None:
+    """The source file of windward module ``name`` (a package: its ``__init__.py``); None for
+    other packages' modules and for names that are not modules."""
+    parts = name.split(".")
+    if parts[0] != _PACKAGE:
+        return None
+    base = _ROOT.joinpath(*parts[1:])
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _display_name(file: Path) -> str:
+    """``file`` relative to the package (so a moved install keeps its digests)."""
+    return file.relative_to(_ROOT).as_posix() if file.is_relative_to(_ROOT) else file.name
