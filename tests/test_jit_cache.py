@@ -1,0 +1,245 @@
+"""windward.jit's on-disk cache, in real processes: after an edit of a file that a kernel's
+code reached (a callee's module, a constant two imports away) a fresh process runs the edited
+code, where numba's own ``cache=True`` (the control) runs the cached old code; with nothing
+edited, or only a file the kernel does not import, it loads from the cache; and it works
+from a read-only package directory (numba's user-wide cache directory).
+
+The package is a copy of ``windward/jit.py`` beside a few tiny kernels (the mechanism is the
+same as the real kernels', compiling them would take minutes)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import pytest
+
+import windward.jit
+
+CONSTANTS = "OFFSET = {offset!r}\n"
+
+# a relative import here, absolute ones elsewhere: the digest follows both
+CALLEE = '''
+from windward.jit import jit
+
+from .constants import OFFSET
+
+SCALE = {scale!r}
+
+
+@jit()
+def value(x):
+    return SCALE * x + OFFSET
+'''
+
+CALLER = '''
+from windward.callee import value
+from windward.jit import jit
+
+
+@jit()
+def run(x):
+    return 10.0 * value(x)
+'''
+
+# the control: numba's own cache, keyed on this file only
+PLAIN_CALLER = '''
+import numba
+
+from windward.callee import value
+
+
+@numba.njit(cache=True)
+def run(x):
+    return 10.0 * value(x)
+'''
+
+UNRELATED = '''
+from windward.jit import jit
+
+FACTOR = {factor!r}
+
+
+@jit()
+def other(x):
+    return FACTOR * x
+'''
+
+PROBE = '''
+import json
+import os
+import tempfile
+
+import windward
+from windward import callee, caller, plain_caller, unrelated
+
+
+def writable(directory):
+    try:
+        tempfile.TemporaryFile(dir=directory).close()
+    except OSError:
+        return False
+    return True
+
+
+out = {"package": windward.__file__, "writable": writable(os.path.dirname(windward.__file__))}
+for name, kernel in [("caller", caller.run), ("plain", plain_caller.run),
+                     ("callee", callee.value), ("unrelated", unrelated.other)]:
+    out[name] = {"result": kernel(1.0), "hits": sum(kernel.stats.cache_hits.values()),
+                 "misses": sum(kernel.stats.cache_misses.values())}
+print(json.dumps(out))
+'''
+
+
+def _write(package: Path, *, scale=1.0, offset=1.0, factor=1.0) -> None:
+    files = {
+        "__init__.py": "",
+        "jit.py": Path(windward.jit.__file__).read_text(encoding="utf-8"),
+        "constants.py": CONSTANTS.format(offset=offset),
+        "callee.py": CALLEE.format(scale=scale),
+        "caller.py": CALLER,
+        "plain_caller.py": PLAIN_CALLER,
+        "unrelated.py": UNRELATED.format(factor=factor),
+    }
+    package.mkdir(exist_ok=True)
+    for name, text in files.items():
+        path = package / name
+        if not path.exists() or path.read_text(encoding="utf-8") != text:
+            path.write_text(text, encoding="utf-8")
+
+
+def _probe(root: Path, prefix: Sequence[str] = ()) -> dict:
+    """One fresh process importing the copy (not the installed windward) and calling each
+    kernel once: its result and its cache hits and misses."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT", "NUMBA_CACHE_LOCATOR_CLASSES")}
+    env["PYTHONPATH"] = str(root)
+    env["XDG_CACHE_HOME"] = str(root / "user-cache")  # numba's user-wide cache directory
+    done = subprocess.run([*prefix, sys.executable, "-c", PROBE], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert Path(out["package"]).parent == root / "windward"
+    return out
+
+
+def _expected(scale, offset):
+    return 10.0 * (scale * 1.0 + offset)
+
+
+def _loaded(out, *names):
+    return all(out[n]["hits"] > 0 and out[n]["misses"] == 0 for n in names)
+
+
+def _compiled(out, *names):
+    return all(out[n]["misses"] > 0 for n in names)
+
+
+def test_an_edit_reaches_a_fresh_process_and_nothing_else_recompiles(tmp_path):
+    package = tmp_path / "windward"
+    _write(package)
+    cold = _probe(tmp_path)
+    assert cold["caller"]["result"] == cold["plain"]["result"] == _expected(1.0, 1.0)
+    assert _compiled(cold, "caller", "plain", "callee", "unrelated")
+
+    warm = _probe(tmp_path)  # nothing edited: everything from the cache
+    assert warm["caller"]["result"] == _expected(1.0, 1.0)
+    assert _loaded(warm, "caller", "plain", "callee", "unrelated")
+
+    _write(package, factor=2.0)  # a file none of the others imports
+    other = _probe(tmp_path)
+    assert other["unrelated"]["result"] == 2.0 and _compiled(other, "unrelated")
+    assert _loaded(other, "caller", "plain", "callee")
+
+    _write(package, factor=2.0, scale=3.0)  # the callee's own constant
+    edited = _probe(tmp_path)
+    assert edited["callee"]["result"] == 4.0
+    assert edited["caller"]["result"] == _expected(3.0, 1.0)
+    assert _compiled(edited, "caller")
+    # the control: numba's stamp (the caller's file only) runs the old callee
+    assert edited["plain"]["result"] == _expected(1.0, 1.0)
+
+    _write(package, factor=2.0, scale=3.0, offset=5.0)  # two imports away, no kernel there
+    deep = _probe(tmp_path)
+    assert deep["callee"]["result"] == 8.0
+    assert deep["caller"]["result"] == _expected(3.0, 5.0)
+    assert _loaded(deep, "unrelated")
+
+
+def _read_only_prefix(package: Path) -> list[str]:
+    """A command prefix under which ``package`` is read-only: the tree's write bits cleared, or,
+    for root (who writes anyway), a private mount namespace with the directory bound read-only."""
+    if os.geteuid() != 0:
+        for path in [package, *package.rglob("*")]:
+            path.chmod(path.stat().st_mode & ~(stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH))
+        return []
+    if shutil.which("unshare") is None:
+        pytest.skip("root without unshare: cannot make a read-only directory")
+    prefix = ["unshare", "-m", "sh", "-c",
+              'mount --bind "$1" "$1" && mount -o remount,bind,ro "$1" && shift && exec "$@"',
+              "sh", str(package)]
+    if subprocess.run([*prefix, "true"], capture_output=True).returncode != 0:
+        pytest.skip("root without mount namespaces: cannot make a read-only directory")
+    return prefix
+
+
+def _make_writable(package: Path) -> None:
+    for path in [package, *package.rglob("*")]:
+        path.chmod(path.stat().st_mode | stat.S_IWUSR)
+
+
+def test_a_read_only_package_caches_in_the_user_directory(tmp_path):
+    package = tmp_path / "windward"
+    _write(package)
+    try:
+        prefix = _read_only_prefix(package)
+        cold = _probe(tmp_path, prefix)
+        assert not cold["writable"]
+        assert cold["caller"]["result"] == _expected(1.0, 1.0)
+        warm = _probe(tmp_path, prefix)
+        assert _loaded(warm, "caller", "callee")
+        assert not list(package.rglob("*.nbi"))
+        assert list((tmp_path / "user-cache").rglob("caller.run-*.nbi"))
+
+        _make_writable(package)
+        _write(package, scale=3.0)
+        prefix = _read_only_prefix(package)
+        edited = _probe(tmp_path, prefix)
+        assert edited["caller"]["result"] == _expected(3.0, 1.0)
+    finally:
+        _make_writable(package)
+
+
+def test_the_cache_option_is_not_the_callers():
+    with pytest.raises(TypeError, match="always caches"):
+        windward.jit.jit(cache=False)
+
+
+@pytest.fixture
+def numba_without_cache_classes(monkeypatch):
+    """numba as a release might be that lacks the private caching class jit() builds on."""
+    import numba.core.caching
+
+    monkeypatch.delattr(numba.core.caching, "CompileResultCacheImpl")
+    windward.jit._dependency_cache_class.cache_clear()
+    windward.jit._warn_uncached.cache_clear()
+    yield
+    monkeypatch.undo()
+    windward.jit._dependency_cache_class.cache_clear()
+    windward.jit._warn_uncached.cache_clear()
+
+
+def test_without_numba_s_interface_no_cache_and_one_warning(numba_without_cache_classes):
+    from numba.core.caching import NullCache
+
+    with pytest.warns(RuntimeWarning, match="without an on-disk cache") as caught:
+        kernels = [windward.jit.jit()(lambda x: x + 1.0) for _ in range(3)]
+    assert len(caught) == 1
+    assert all(isinstance(kernel._cache, NullCache) for kernel in kernels)
+    assert kernels[0](1.0) == 2.0
