@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import ast
 import functools
+import gc
 import hashlib
+import os
 import warnings
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import numba
 
@@ -31,7 +32,7 @@ __all__ = ["jit"]
 # kernels equal their numpy references to the bit), the GIL released (threaded Dask workers).
 _OPTIONS = {"fastmath": False, "nogil": True}
 
-_ROOT = Path(__file__).resolve().parent
+_ROOT = os.path.dirname(os.path.realpath(__file__))
 _PACKAGE = __name__.partition(".")[0]
 
 
@@ -132,15 +133,19 @@ class _DependencyStampedLocator:
     def __init__(self, locator):
         self._locator = locator
 
-    def get_source_stamp(self):
+    @functools.cached_property
+    def _stamp(self):
         return self._locator.get_source_stamp(), dependency_digest(self._locator._py_file)
+
+    def get_source_stamp(self):
+        return self._stamp
 
     def __getattr__(self, name: str):
         # everything else (get_cache_path, ensure_cache_path, get_disambiguator, _py_file)
         return getattr(self._locator, name)
 
 
-def dependency_digest(path: str | Path) -> str:
+def dependency_digest(path: str | os.PathLike) -> str:
     """SHA-256 over the source of ``path`` and of every windward module it imports, transitively.
 
     Parameters
@@ -154,14 +159,14 @@ def dependency_digest(path: str | Path) -> str:
         Hex digest; it changes when any of those files' bytes change (and only then).
     """
     digests = {}
-    todo = [Path(path).resolve()]
+    todo = [os.path.realpath(path)]
     while todo:
         file = todo.pop()
         if file in digests:
             continue
-        stat = file.stat()
-        digests[file], imported = _source_facts(file, stat.st_mtime_ns, stat.st_size)
-        todo.extend(dep for name in imported if (dep := _module_file(name)) is not None)
+        stat = os.stat(file)
+        digests[file], dependencies = _source_facts(file, stat.st_mtime_ns, stat.st_size)
+        todo.extend(dependencies)
     total = hashlib.sha256()
     for file in sorted(digests):
         total.update(_display_name(file).encode() + b"\0" + digests[file])
@@ -169,17 +174,21 @@ def dependency_digest(path: str | Path) -> str:
 
 
 @functools.cache
-def _source_facts(file: Path, mtime_ns: int, size: int) -> tuple[bytes, frozenset[str]]:
-    """A source file's SHA-256 and the modules it imports. Memoized on the file's stat (as
-    numba's own stamp is), so a file edited while the process runs is read again."""
-    source = file.read_bytes()
-    return hashlib.sha256(source).digest(), frozenset(_imported_modules(source, file))
+def _source_facts(file: str, mtime_ns: int, size: int) -> tuple[bytes, tuple[str, ...]]:
+    """A source file's SHA-256 and the windward source files of the modules it imports.
+    Memoized on the file's stat (as numba's own stamp is): a file edited while the process
+    runs is read again."""
+    with open(file, "rb") as source_file:
+        source = source_file.read()
+    modules = set(_imported_modules(source, file))
+    files = {dep for name in modules if (dep := _module_file(name)) is not None}
+    return hashlib.sha256(source).digest(), tuple(sorted(files))
 
 
-def _imported_modules(source: bytes, file: Path) -> Iterator[str]:
+def _imported_modules(source: bytes, file: str) -> Iterator[str]:
     """Every module an ``import`` anywhere in the file may load (a ``from m import x``: ``m``
     and ``m.x``, which may be a submodule); relative imports resolved against ``file``."""
-    for node in ast.walk(ast.parse(source, filename=str(file))):
+    for node in _statements(_parse(source, file).body):
         if isinstance(node, ast.Import):
             yield from (alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -189,31 +198,63 @@ def _imported_modules(source: bytes, file: Path) -> Iterator[str]:
                 yield from (f"{module}.{alias.name}" for alias in node.names)
 
 
-def _absolute(module: str | None, level: int, file: Path) -> str | None:
+def _parse(source: bytes, file: str) -> ast.Module:
+    """``ast.parse`` with the cyclic garbage collector paused: the tree's many new objects would
+    trigger collections that walk all of numba's objects (half the time), and an AST holds no
+    cycles (it is freed by reference counting)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return ast.parse(source, filename=file)
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _statements(body: list[ast.stmt]) -> Iterator[ast.stmt]:
+    """The statements of ``body`` and of the blocks nested in them (an import is a statement:
+    the expressions, most of a module's nodes, need no visit)."""
+    for node in body:
+        yield node
+        for block in ("body", "orelse", "finalbody", "handlers", "cases"):
+            nested = getattr(node, block, None)
+            if isinstance(nested, list):
+                yield from _statements(nested)
+
+
+def _absolute(module: str | None, level: int, file: str) -> str | None:
     """The absolute name of ``from <level dots><module> import`` in ``file`` (None: a relative
     import in a file outside the package)."""
     if level == 0:
         return module
-    if not file.is_relative_to(_ROOT):
+    if not file.startswith(_ROOT + os.sep):
         return None
-    package = [_PACKAGE, *file.relative_to(_ROOT).parent.parts]
+    package = [_PACKAGE, *_package_parts(file)]
     base = package[:len(package) - (level - 1)]
     return ".".join([*base, module] if module else base)
 
 
-def _module_file(name: str) -> Path | None:
+def _package_parts(file: str) -> list[str]:
+    """The subpackages from the package root to ``file``'s directory."""
+    relative = os.path.relpath(os.path.dirname(file), _ROOT)
+    return [] if relative == os.curdir else relative.split(os.sep)
+
+
+def _module_file(name: str) -> str | None:
     """The source file of windward module ``name`` (a package: its ``__init__.py``); None for
     other packages' modules and for names that are not modules."""
     parts = name.split(".")
     if parts[0] != _PACKAGE:
         return None
-    base = _ROOT.joinpath(*parts[1:])
-    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
-        if candidate.is_file():
+    base = os.path.join(_ROOT, *parts[1:])
+    for candidate in (base + ".py", os.path.join(base, "__init__.py")):
+        if os.path.isfile(candidate):
             return candidate
     return None
 
 
-def _display_name(file: Path) -> str:
-    """``file`` relative to the package (so a moved install keeps its digests)."""
-    return file.relative_to(_ROOT).as_posix() if file.is_relative_to(_ROOT) else file.name
+def _display_name(file: str) -> str:
+    """``file`` relative to the package root (so a moved install keeps its digests)."""
+    if file.startswith(_ROOT + os.sep):
+        return "/".join(os.path.relpath(file, _ROOT).split(os.sep))
+    return os.path.basename(file)
