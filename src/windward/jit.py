@@ -75,16 +75,23 @@ def jit(**extra) -> Callable[[Callable], Callable]:
 
 def _enable_cache(dispatcher) -> None:
     """Give ``dispatcher`` the dependency-stamped cache (numba's ``enable_caching`` with our
-    class), or leave it uncached with a one-time warning if this numba lacks the interface."""
+    class), or leave it uncached with a one-time warning where that cannot be done safely."""
+    if not os.path.isfile(dispatcher.py_func.__code__.co_filename):
+        return  # no source file (a doctest, an interpreter session): nothing to cache against
     cache_class = _dependency_cache_class()
     if cache_class is None or not hasattr(dispatcher, "_cache"):
         _warn_uncached("numba.core.caching or its Dispatcher changed")
         return
-    cache = cache_class(dispatcher.py_func)
+    try:
+        cache = cache_class(dispatcher.py_func)
+    except OSError:  # an imported module's source is unreadable
+        _warn_uncached("the kernels' sources cannot be read")
+        return
     # Fail safe: a numba whose cache no longer keeps the locator's stamp would key the cache on
     # something else (its own file, perhaps); then no cache at all: slow, never stale.
+    locator = getattr(getattr(cache, "_impl", None), "locator", None)
     kept = getattr(getattr(cache, "_cache_file", None), "_source_stamp", None)
-    if kept is None or kept != cache._impl.locator.get_source_stamp():
+    if not isinstance(locator, _DependencyStampedLocator) or kept != locator.get_source_stamp():
         _warn_uncached("numba's cache no longer keeps the locator's source stamp")
         return
     dispatcher._cache = cache
