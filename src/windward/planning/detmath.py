@@ -21,15 +21,15 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba.core import types
 from numba.extending import intrinsic
 
+from windward.jit import jit
+
 __all__ = ["sincos", "atan2", "select"]
 
-_inline = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy",
-                     inline="always")
+_inline = jit(error_model="numpy", inline="always")
 
 
 @intrinsic

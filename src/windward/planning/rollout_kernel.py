@@ -31,8 +31,7 @@ __all__ = ["rollout_soa", "draw_order"]
 # fastmath off (IEEE arithmetic, no contraction into FMA); error_model "numpy": a float
 # division by zero gives inf / nan as in numpy instead of raising (no branch in the loop).
 _jit = jit(error_model="numpy")
-_inline = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy",
-                     inline="always")
+_inline = jit(error_model="numpy", inline="always")
 
 
 def draw_order(n_steps) -> tuple[np.ndarray, np.ndarray]:
@@ -181,8 +180,11 @@ with global_compiler_lock:
     llvm_binding.set_option("", "-vectorize-scev-check-threshold=32")
     llvm_binding.set_option("", f"-force-vector-width={_LANES}")
     try:
-        _step = numba.njit(numba.void(*_STEP_SIG), cache=True, fastmath=False, nogil=True,
-                           error_model="numpy")(_step_impl)
+        # compiled (or loaded from windward.jit's stamped cache) for its one signature
+        # now, inside the options' window, and never again (as numba.njit(sig) does)
+        _step = _jit(_step_impl)
+        _step.compile(numba.void(*_STEP_SIG))
+        _step.disable_compile()
     finally:
         llvm_binding.set_option("", "-vectorize-scev-check-threshold=16")
         llvm_binding.set_option("", "-force-vector-width=0")
