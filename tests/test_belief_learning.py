@@ -98,12 +98,15 @@ MISSION_S = 150.0
 
 @pytest.fixture(scope="module")
 def mission_run():
-    """A 150 s adaptive mission on ``paper`` (seed 0), stepped by hand to keep the belief."""
+    """A 150 s adaptive mission on ``paper`` (seed 0), advanced by hand to keep the belief:
+    from record tick to record tick (``Mission.advance`` is that many ``step`` calls in one
+    compiled loop, and stops early at a visit), as ``Mission.run`` flies it."""
     scenario = load_scenario("paper")
     mission = Mission(scenario, "adaptive", seed=0)
     state = mission.initial_state()
-    for _ in range(round(MISSION_S / mission.dt)):
-        mission.step(state)
+    n_ticks, every = round(MISSION_S / mission.dt), mission.record_every
+    while state.tick < n_ticks:
+        mission.advance(state, min(n_ticks, (state.tick // every + 1) * every) - state.tick)
     return scenario, mission, state
 
 

@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.distance import cdist, pdist
 
+import windward
 from windward.cli import main
 from windward.generate import (
     GenerateError,
@@ -208,7 +209,10 @@ def test_warehouse_runs_20_s():
 
 
 def test_scaling_benchmark_smoke(tmp_path):
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    # the windward this process imported (in CI the installed copy, not the clone's src/):
+    # the subprocesses then load the kernels this session compiled from numba's cache
+    # beside that copy instead of compiling every kernel again (minutes on a fresh tree)
+    env = {**os.environ, "PYTHONPATH": str(Path(windward.__file__).resolve().parents[1])}
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "scaling.py"), "--smoke",
                            "--out", str(tmp_path)], capture_output=True, text=True, env=env,
                           timeout=600)  # a hang guard: the warm-up compiles on a fresh tree
