@@ -108,11 +108,17 @@ def test_schema_is_json_schema(capsys):
     assert {"world", "field", "belief", "vehicle", "team", "targets"} <= set(schema["properties"])
 
 
-def test_help_for_every_command():
-    for cmd in ("run", "compare", "paper", "validate", "schema", "show"):
-        proc = run_cli(cmd, "--help")
-        assert proc.returncode == 0
-        assert "usage: windward" in proc.stdout
+def test_help_for_every_command(capsys):
+    # one through ``python -m windward.cli`` (the exit status of the process), the rest
+    # in this process: argparse's --help is the same SystemExit(0) and stdout here
+    proc = run_cli("run", "--help")
+    assert proc.returncode == 0
+    assert "usage: windward" in proc.stdout
+    for cmd in ("compare", "paper", "validate", "schema", "show"):
+        with pytest.raises(SystemExit) as exit_:
+            main([cmd, "--help"])
+        assert exit_.value.code == 0
+        assert "usage: windward" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
