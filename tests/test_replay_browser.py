@@ -100,7 +100,10 @@ def test_page_loads_its_own_data_and_fetches_nothing_else(page, page_file, resul
 
 
 def test_play_advances_the_time_and_pause_stops_it(page):
-    page.select_option("#speed", "20")
+    # 5x: the 20 s replay takes 4 s of wall time, so one late animation frame on a loaded
+    # machine cannot carry it to its end (at 20x, 1 s: the pause click then found it
+    # stopped at the last frame and restarted it, and the time ran on)
+    page.select_option("#speed", "5")
     page.click("#play")
     page.wait_for_function("Number(document.getElementById('time').textContent) >= 2",
                            timeout=10_000)
