@@ -90,6 +90,15 @@ def wait_for(predicate, proc: subprocess.Popen | None, timeout_s: float, what: s
         time.sleep(0.01)
 
 
+def written_address(sched_file: Path) -> str | None:
+    """The scheduler's address once its file is complete: the scheduler creates the file
+    before it writes the JSON, so a file that exists may still be empty."""
+    try:
+        return json.loads(sched_file.read_text())["address"]
+    except (FileNotFoundError, json.JSONDecodeError, KeyError):
+        return None
+
+
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory) -> Path:
     """The oracle: the same comparison run in this process, one task after another."""
@@ -148,14 +157,15 @@ def test_compare_on_a_real_scheduler_equals_a_local_run(tmp_path, clean):
         stderr=subprocess.DEVNULL)
     worker = None
     try:
-        wait_for(sched_file.is_file, scheduler, 60, "scheduler file")
+        wait_for(lambda: written_address(sched_file) is not None, scheduler, 60,
+                 "scheduler file")
         worker = subprocess.Popen(
             [PYTHON, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(sched_file),
              "--nthreads", "1", "--nworkers", "1", "--no-dashboard", "--host", "127.0.0.1",
              "--local-directory", str(tmp_path / "dask")],
             env=ENV, cwd=tmp_path, start_new_session=True, stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL)
-        address = json.loads(sched_file.read_text())["address"]
+        address = written_address(sched_file)
         assert address == f"tcp://127.0.0.1:{port}"
         out = tmp_path / "cmp"
         done = cli(*COMPARE, "--scheduler", address, "--out", str(out))
