@@ -78,10 +78,11 @@ def test_forked_workers_write_the_same_files_as_one_process(result, serial, tmp_
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_a_failing_output_keeps_the_records(result, tmp_path, monkeypatch, workers):
+def test_a_failing_output_keeps_the_records(result, serial, tmp_path, monkeypatch, workers):
     """An output that raises (in this process or a forked worker) raises OutputsError
     naming it, and the records are in the directory, complete: the summary equals the
-    result's, the time series has its rows; the other outputs are whole or absent."""
+    result's, the time series has its rows; every other output is written, the same
+    bytes as without the failure."""
     import json
 
     import pyarrow.parquet as pq
@@ -97,7 +98,8 @@ def test_a_failing_output_keeps_the_records(result, tmp_path, monkeypatch, worke
         (n, broken if n == "fig10_separation.png" else f)
         for n, f in mission_figures.MISSION_FIGURES))
     out = tmp_path / "run"
-    with pytest.raises(run_dir.OutputsError, match="planted figure failure"):
+    with pytest.raises(run_dir.OutputsError, match="fig10_separation.png failed "
+                       r"\(RuntimeError: planted figure failure\)"):
         run_dir.write_run_dir(result, out, workers=workers)
     from windward.io import to_jsonable
 
@@ -109,6 +111,12 @@ def test_a_failing_output_keeps_the_records(result, tmp_path, monkeypatch, worke
     assert not [p for p in out.rglob("*") if p.name.startswith(".")]  # no partial file
     note = (out / run_dir.INCOMPLETE).read_text()
     assert "planted figure failure" in note and "  figures/fig10_separation.png\n" in note
+    assert _files(out) == _without(serial[0], "figures/fig10_separation.png") | {
+        run_dir.INCOMPLETE: note.encode()}
+
+
+def _without(files: dict, *names: str) -> dict:
+    return {k: v for k, v in files.items() if k not in names}
 
 
 def test_workers_started_with_the_mission_write_the_same_files(result, serial, tmp_path):
@@ -227,10 +235,11 @@ def test_a_failure_drawing_ahead_leaves_the_output_to_be_drawn_after(result, ser
     assert files == serial[0]
 
 
-def test_a_failing_output_with_started_workers_keeps_the_records(result, tmp_path,
+def test_a_failing_output_with_started_workers_keeps_the_records(result, serial, tmp_path,
                                                                  monkeypatch):
-    """A failing output among started workers: OutputsError, the records complete, the list
-    of what is missing; the workers are left usable for closing (no output hangs)."""
+    """Two failing outputs among started workers (one drawn ahead, one not): OutputsError
+    naming both, the records and every other output written (the same bytes), the list of
+    what is missing; the workers are left usable for closing (no output hangs)."""
     from windward.export import run_dir
     from windward.figures import mission as mission_figures
 
@@ -240,12 +249,162 @@ def test_a_failing_output_with_started_workers_keeps_the_records(result, tmp_pat
     monkeypatch.setattr(mission_figures, "MISSION_FIGURES", tuple(
         (n, broken if n == "fig10_separation.png" else f)
         for n, f in mission_figures.MISSION_FIGURES))
+    monkeypatch.setattr(mission_figures, "replay_gif", broken)
     out = tmp_path / "run"
     with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
-        with pytest.raises(run_dir.OutputsError, match="planted figure failure"):
+        with pytest.raises(run_dir.OutputsError) as caught:
             run_dir.write_run_dir(result, out, workers=workers)
-    for name in ("scenario.yaml", "summary.json", "timeseries.parquet", "events.json"):
-        assert (out / name).is_file()
-    assert not (out / "figures" / "fig10_separation.png").exists()
+    assert sorted(caught.value.failed) == ["figures/fig10_separation.png", "replay.gif"]
+    assert str(caught.value).count("failed (RuntimeError: planted figure failure)") == 2
     assert not [p for p in out.rglob("*") if p.name.startswith(".")]  # no partial file
-    assert "  figures/fig10_separation.png\n" in (out / run_dir.INCOMPLETE).read_text()
+    note = (out / run_dir.INCOMPLETE).read_text()
+    assert "  figures/fig10_separation.png\n" in note and "  replay.gif\n" in note
+    assert _files(out) == _without(serial[0], "figures/fig10_separation.png", "replay.gif") | {
+        run_dir.INCOMPLETE: note.encode()}
+
+
+def _die_in_workers(monkeypatch, run_dir, name: str, how: str, flag=None) -> None:
+    """Test-only: a worker process that writes ``name`` really dies there (``how``:
+    ``"kill"`` SIGKILLs itself, as the OOM killer does; ``"exit"`` leaves by
+    ``os._exit(3)``, as a crash does), the first time only when a ``flag`` file is given
+    (it is created then), this process never. Forked workers inherit the patched
+    ``_timed``, through which every output is written."""
+    import os
+    import signal
+
+    main, timed = os.getpid(), run_dir._timed
+
+    def first_time() -> bool:
+        try:
+            os.close(os.open(flag, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            return False
+        return True
+
+    def dying(n, write, res, d):
+        if n == name and os.getpid() != main and (flag is None or first_time()):
+            if how == "kill":
+                os.kill(os.getpid(), signal.SIGKILL)
+            os._exit(3)
+        return timed(n, write, res, d)
+
+    monkeypatch.setattr(run_dir, "_timed", dying)
+
+
+@pytest.mark.parametrize(("name", "how", "why"), [
+    ("figures/fig6_environment.png", "kill", "was killed by SIGKILL"),  # drawn in flight
+    ("figures/fig7_snapshots.png", "kill", "was killed by SIGKILL"),  # its canvas ahead
+    ("log.mcap", "exit", "exited with code 3"),  # from the shared queue
+])
+def test_an_output_whose_worker_dies_is_written_again(result, serial, tmp_path, monkeypatch,
+                                                      caplog, name, how, why):
+    """A worker that really dies writing an output (in flight, filling its canvas drawn
+    ahead, or after): the run directory is whole all the same, every file the same bytes
+    as one process writes; one warning line names the output and how its worker ended,
+    and what it had drawn ahead is drawn again (one line each)."""
+    import logging
+
+    from windward.export import run_dir
+
+    _die_in_workers(monkeypatch, run_dir, name, how, flag=tmp_path / "died")
+    with caplog.at_level(logging.WARNING, logger="windward.export.run_dir"):
+        with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+            held = [n for n, k in workers.ahead.items() if k == workers.early[name][1]] \
+                if name in workers.early else []
+            files = _files(run_dir.write_run_dir(result, tmp_path / "run", workers=workers))
+    assert (tmp_path / "died").exists()  # it really died
+    assert files == serial[0]
+    lines = [r.getMessage() for r in caplog.records]
+    assert [line for line in lines if line.startswith(f"{name} is written again: ")] == [
+        line for line in lines if f" {why} " in line and line.startswith(name)]
+    assert len([line for line in lines if line.startswith(name)]) == 1
+    for ahead in held:  # the dead worker's canvas
+        assert [line for line in lines if line.startswith(f"{ahead} is drawn again: ")]
+    assert len(lines) == 1 + len(held)
+
+
+def test_an_output_that_kills_every_worker_fails_alone(result, serial, tmp_path, monkeypatch):
+    """An output whose worker dies each time: tried in a second (fresh) worker, then given
+    up (never in this process, the next to die) with OutputsError naming it; every other
+    output written, the same bytes."""
+    from windward.export import run_dir
+
+    _die_in_workers(monkeypatch, run_dir, "log.mcap", "kill")
+    out = tmp_path / "run"
+    with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+        with pytest.raises(run_dir.OutputsError, match=r"log.mcap failed \(BrokenProcessPool: "
+                           "its output worker .* was killed by SIGKILL.*second to die"):
+            run_dir.write_run_dir(result, out, workers=workers)
+    note = (out / run_dir.INCOMPLETE).read_text()
+    assert "  log.mcap\n" in note
+    assert _files(out) == _without(serial[0], "log.mcap") | {run_dir.INCOMPLETE: note.encode()}
+
+
+def test_with_every_worker_dead_this_process_writes_the_outputs(result, serial, tmp_path,
+                                                                monkeypatch, caplog):
+    """Both workers killed (idle, after drawing in flight) and their fresh replacements
+    dying at their start: this process writes every output, the same bytes."""
+    import logging
+    import os
+    import signal
+
+    from windward.export import run_dir
+
+    with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+        for future, _ in workers.early.values():
+            future.result()
+        for pool in workers.pools:
+            for p in run_dir._processes(pool):
+                os.kill(p.pid, signal.SIGKILL)
+        monkeypatch.setattr(run_dir, "_init_worker", lambda cores: os._exit(4))
+        with caplog.at_level(logging.WARNING, logger="windward.export.run_dir"):
+            files = _files(run_dir.write_run_dir(result, tmp_path / "run", workers=workers))
+        assert workers.retired  # fresh workers were forked, and died
+    assert files == serial[0]
+    assert any(r.getMessage().startswith("no output worker is left: ") for r in caplog.records)
+
+
+def test_a_stalled_worker_is_stopped_and_its_output_written_again(result, serial, tmp_path,
+                                                                  monkeypatch, caplog):
+    """An output that hangs in its worker (a sleep for an hour) past the hang guard: the
+    worker is killed, the output written again, the same bytes; the line says so."""
+    import logging
+    import os
+    import time
+
+    from windward.export import run_dir
+
+    main, timed, flag = os.getpid(), run_dir._timed, tmp_path / "stalled"
+
+    def hanging(n, write, res, d):
+        if n == "log.mcap" and os.getpid() != main and not flag.exists():
+            flag.touch()
+            time.sleep(3600)
+        return timed(n, write, res, d)
+
+    monkeypatch.setattr(run_dir, "_timed", hanging)
+    with caplog.at_level(logging.WARNING, logger="windward.export.run_dir"):
+        with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+            workers.stall_s = 15.0  # the other outputs take about a second each
+            files = _files(run_dir.write_run_dir(result, tmp_path / "run", workers=workers))
+    assert flag.exists() and files == serial[0]
+    assert [r.getMessage() for r in caplog.records if r.getMessage().startswith("log.mcap")]
+    assert all(" was stopped after " in r.getMessage() for r in caplog.records)
+
+
+def test_closing_workers_never_waits_for_ever(monkeypatch):
+    """A worker stuck drawing ahead (a sleep for an hour) when the workers close: it is
+    killed after the hang guard, and closing returns."""
+    import time
+
+    from windward.export import run_dir
+
+    def stuck(early):
+        time.sleep(3600)
+
+    monkeypatch.setattr(run_dir, "_AHEAD", dict.fromkeys(run_dir._AHEAD, stuck))
+    workers = run_dir.OutputWorkers.start(_paper_mission(), workers=2)
+    workers.stall_s = 2.0
+    procs = [p for pool in workers.pools for p in run_dir._processes(pool)]
+    workers.close()
+    assert procs and not any(p.is_alive() for p in procs)

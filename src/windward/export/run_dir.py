@@ -13,18 +13,22 @@ missing, they are written one after the other in this process. The files are the
 either way. :class:`OutputWorkers` starts the workers with the mission instead
 (``windward run`` does): they import the libraries, draw Fig. 6, and build and draw Fig. 7
 and the GIF's canvas once without their data while it runs; the same workers fill them
-after it (the same pixels).
+after it (the same pixels). An output that raises is reported and the others are written
+all the same; a worker that dies (killed, out of memory, a crash) or stalls is replaced
+by a fresh one, which writes what it had not (:meth:`OutputWorkers.write`).
 ``timings`` collects the wall and CPU seconds of each file (``benchmarks/mission.py
 --outputs`` prints them). A *result* is duck-typed (``windward.sim.mission.MissionResult``).
 """
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from windward import io
@@ -33,22 +37,32 @@ __all__ = ["write_run_dir", "OutputWorkers", "OutputsError", "INCOMPLETE", "outp
            "available_cores", "MAX_WORKERS"]
 
 MAX_WORKERS = 4  # more processes than this only pay their start-up (9 outputs, 3 heavy)
-_JOB: dict = {}  # the result and directory a forked worker writes from (set before forking)
+_INHERITED: dict = {}  # what workers forked now inherit: the mission's early parts
+
+log = logging.getLogger(__name__)
 
 
 #: Present in a run directory while (or because) some of its outputs are missing.
 INCOMPLETE = "OUTPUTS_INCOMPLETE.txt"
 
 
-def _mark_incomplete(d: Path, outputs, exc: BaseException | None) -> None:
-    """Write :data:`INCOMPLETE` in ``d``: the outputs not there yet and, after ``exc``,
-    why (best effort: a directory that cannot take it keeps its records anyway)."""
+def _describe(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}".rstrip(": ")
+
+
+def _mark_incomplete(d: Path, outputs, exc: BaseException | None = None,
+                     failed: dict | None = None) -> None:
+    """Write :data:`INCOMPLETE` in ``d``: the outputs not there yet and why, after ``exc``
+    (an interrupt) or the outputs that ``failed`` (best effort: a directory that cannot
+    take it keeps its records anyway)."""
     missing = [name for name, _ in outputs if not (d / name).is_file()]
-    why = ("being written" if exc is None else
-           f"not written: {type(exc).__name__}: {exc}".rstrip(": "))
+    why = ("being written" if exc is None and not failed else
+           "not all written" if exc is None else f"not written: {_describe(exc)}")
     text = (f"The outputs of this run are {why}.\nThe records (scenario.yaml, summary.json, "
-            "timeseries.parquet, events.json) are complete.\nMissing:\n"
-            + "".join(f"  {name}\n" for name in missing))
+            "timeseries.parquet, events.json) are complete.\n"
+            + ("Failed:\n" + "".join(f"  {name}: {_describe(e)}\n"
+                                     for name, e in failed.items()) if failed else "")
+            + "Missing:\n" + "".join(f"  {name}\n" for name in missing))
     try:
         io.write_atomic(d / INCOMPLETE, text.encode("utf-8"))
     except OSError:
@@ -56,13 +70,15 @@ def _mark_incomplete(d: Path, outputs, exc: BaseException | None) -> None:
 
 
 class OutputsError(Exception):
-    """An output of a run directory failed after its records were written (they are kept
-    in ``path``; ``cause`` is the output's own exception)."""
+    """Outputs of a run directory failed after its records were written (they are kept in
+    ``path``, with every output that did not fail). ``failed``: each failed output's own
+    exception by its name; ``cause``: the first of them."""
 
-    def __init__(self, path: Path, cause: BaseException):
-        super().__init__(f"the records are in {path}, but an output failed: "
-                         f"{type(cause).__name__}: {cause}")
-        self.path, self.cause = path, cause
+    def __init__(self, path: Path, failed: dict[str, BaseException]):
+        listed = "; ".join(f"{name} failed ({_describe(exc)})" for name, exc in failed.items())
+        super().__init__(f"the records are in {path}, but {listed}")
+        self.path, self.failed = path, dict(failed)
+        self.cause = next(iter(failed.values()))
 
 
 def available_cores() -> int:
@@ -156,25 +172,16 @@ def _timed(name: str, write: Callable, result, d: Path) -> tuple[str, float, flo
     return name, time.perf_counter() - w0, time.process_time() - c0
 
 
-def _run_forked(name: str) -> tuple[str, float, float]:
-    """In a forked worker: the task ``name`` on the result of :data:`_JOB`."""
-    return _timed(name, _task(name), _JOB["result"], _JOB["dir"])
-
-
-def _parallel(result, d: Path, tasks, workers: int) -> list[tuple[str, float, float]]:
-    from concurrent.futures import ProcessPoolExecutor
-
-    _import_writers()  # once here, so that every worker inherits them
-    (d / "figures").mkdir(exist_ok=True)
-    _JOB.update(result=result, dir=d)
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
-                               initializer=_ignore_interrupt)
-    try:
-        futures = [pool.submit(_run_forked, name) for name, _ in tasks]
-        return [f.result() for f in futures]
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-        _JOB.clear()
+def _in_process(result, d: Path, tasks) -> tuple[list, dict]:
+    """The ``tasks`` written here one after the other: (name, wall s, CPU s) of each
+    written, and the exception of each that raised (the others are written all the same)."""
+    done, failed = [], {}
+    for name, write in tasks:
+        try:
+            done.append(_timed(name, write, result, d))
+        except Exception as exc:  # noqa: BLE001 - reported in OutputsError, the rest go on
+            failed[name] = exc
+    return done, failed
 
 
 _EARLY = ("figures/fig6_environment.png",)  # drawn from what a mission knows before it runs
@@ -241,34 +248,81 @@ def _init_worker(cores) -> None:
     fig.savefig(_io.BytesIO(), format="png")
 
 
-def _draw_early(name: str, early) -> tuple[bytes, float, float]:
-    """In a worker: the figure ``name`` drawn from ``early`` (no result yet), as bytes."""
+def _draw_early(name: str) -> tuple[bytes, float, float]:
+    """In a worker: the figure ``name`` drawn from the mission's early parts (inherited:
+    :data:`_INHERITED`; no result yet), as bytes."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        _, wall, cpu = _timed(name, _task(name), early, Path(tmp))
+        _, wall, cpu = _timed(name, _task(name), _INHERITED["early"], Path(tmp))
         return (Path(tmp) / name).read_bytes(), wall, cpu
 
 
-def _draw_ahead(name: str, early) -> None:
-    """In a worker: the output ``name`` of :data:`_AHEAD` built and drawn once from
-    ``early``, its writer kept for :func:`_run_pickled`."""
-    _AHEAD_WRITERS[name] = _AHEAD[name](early)
+def _draw_ahead(name: str) -> None:
+    """In a worker: the output ``name`` of :data:`_AHEAD` built and drawn once from the
+    mission's early parts (inherited), its writer kept for :func:`_run_pickled`."""
+    _AHEAD_WRITERS[name] = _AHEAD[name](_INHERITED["early"])
 
 
 def _ready() -> None:
     """A task that only makes a worker start (and run its initializer) now."""
 
 
-def _run_pickled(name: str, token: str, payload: bytes, d: Path) -> tuple[str, float, float]:
-    """In a worker: the task ``name`` on the pickled result (unpickled once per worker),
-    from what this worker drew ahead for it, if anything (:func:`_draw_ahead`)."""
+def _run_pickled(name: str, token: str, payload: str, d: Path) -> tuple[str, float, float]:
+    """In a worker: the task ``name`` on the result pickled in the file ``payload``
+    (loaded once per worker and ``token``), from what this worker drew ahead for it, if
+    anything (:func:`_draw_ahead`)."""
     import pickle
 
     if _CACHED.get("token") != token:
-        _CACHED.update(token=token, result=pickle.loads(payload))
+        with open(payload, "rb") as fh:
+            _CACHED.update(token=token, result=pickle.load(fh))
     write = _AHEAD_WRITERS.pop(name, None) or _task(name)
     return _timed(name, write, _CACHED["result"], d)
+
+
+def _fork_pool(cores) -> object:
+    """A pool of one worker process (forked at its first task), on ``cores``."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"),
+                               initializer=_init_worker, initargs=(cores,))
+
+
+def _processes(pool) -> list:
+    """The worker processes of ``pool``: CPython's ``ProcessPoolExecutor`` keeps them by pid
+    in ``_processes`` from the fork to its shutdown; there is no public accessor."""
+    return list((getattr(pool, "_processes", None) or {}).values())
+
+
+def _exit_status(code: int | None) -> str:
+    """A worker's end, for the user, from its exit code (negative: the signal)."""
+    import signal
+
+    if code is None:
+        return "died"
+    if code >= 0:
+        return f"exited with code {code}"
+    try:
+        name = signal.Signals(-code).name
+    except ValueError:
+        name = f"signal {-code}"
+    return f"was killed by {name}" + (" (out of memory?)" if name == "SIGKILL" else "")
+
+
+def _gone(pool, stalled_s: float | None) -> str:
+    """How the worker of ``pool`` ended: its pid, and its exit status or its stall."""
+    procs = _processes(pool)
+    if not procs:
+        return "died"
+    p = procs[0]
+    if stalled_s is not None:
+        return f"(pid {p.pid}) was stopped after {stalled_s:.0f} s without finishing"
+    # the pool's own thread may be reaping it right now: its exit code comes just after
+    deadline = time.monotonic() + 1.0
+    while p.exitcode is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return f"(pid {p.pid}) {_exit_status(p.exitcode)}"
 
 
 class OutputWorkers:
@@ -279,89 +333,111 @@ class OutputWorkers:
     mission runs they import the drawing libraries, load the fonts, draw Fig. 6 (the
     truth, its cost map and navigation graph: all known before the first step) and build
     and draw Fig. 7 and the GIF's canvas once without their data (:data:`_AHEAD`), on
-    the cores the mission leaves idle. :meth:`write` then hands them the result (pickled:
-    about 1 MB and 10 ms for the paper mission): a worker holding a canvas fills it
-    first, and the other outputs go to the workers as they get free, longest first.
-    Close them (or use ``with``) when done.
+    the cores the mission leaves idle. :meth:`write` then hands them the result (pickled
+    once into a temporary file: about 1 MB and 10 ms for the paper mission): a worker
+    holding a canvas fills it first, and the other outputs go to the workers as they get
+    free, longest first. Close them (or use ``with``) when done.
+
+    Only names and paths go through a worker's pipe, never the result or the mission's
+    parts (inherited at the fork or read from the file): a pipe another worker inherited
+    stays open when its reader dies, and a large message on it would block for ever.
+    Every wait is bounded by :attr:`stall_s`.
     """
 
-    def __init__(self, pools: list, early: dict, ahead: dict):
-        self.pools, self.early, self.ahead = pools, early, ahead
+    #: the hang guard (s): an output running longer than this in a worker is taken from
+    #: it (the worker killed, then replaced); the heaviest output takes seconds
+    stall_s = 600.0
+
+    def __init__(self, pools: list, early: dict, ahead: dict, cores=None):
+        self.pools, self.early, self.ahead, self.cores = pools, early, ahead, cores
         self.n = len(pools)  # the number of processes
+        self.retired: list = []  # pools whose worker died, shut down by close()
+        self.futures: list = []  # every task handed out, for close()'s bounded wait
+
+    @classmethod
+    def fork(cls, n: int, cores=None) -> OutputWorkers:
+        """``n`` workers forked now (they inherit this process's modules and
+        :data:`_INHERITED`), on ``cores`` (default: inherited)."""
+        workers = cls([_fork_pool(cores) for _ in range(n)], {}, {}, cores)
+        for k in range(n):
+            workers.submit(k, _ready)
+        return workers
 
     @classmethod
     def start(cls, mission, workers: int | None = None, cores=None) -> OutputWorkers | None:
         """Workers for the run directory of ``mission`` (scenario, grid, truth_cost_map,
         truth_target_edges); None on one core or without ``fork``. ``cores``: the cores
         they run on (default: inherited)."""
-        from concurrent.futures import ProcessPoolExecutor
         from types import SimpleNamespace
 
         n = min(available_cores() if workers is None else workers, MAX_WORKERS)
         if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
             return None
-        pools = [ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"),
-                                     initializer=_init_worker, initargs=(cores,))
-                 for _ in range(n)]
-        early = SimpleNamespace(scenario=mission.scenario, grid=mission.grid,
-                                truth_cost_map=mission.truth_cost_map,
-                                truth_target_edges=mission.truth_target_edges)
         # the jobs of the flight round robin, the outputs drawn ahead first (each on its
-        # own worker while there are workers: they fill them first after the mission);
-        # every worker starts now
+        # own worker while there are workers: they fill them first after the mission)
         jobs = [(_draw_ahead, name) for name in _AHEAD] + [(_draw_early, name)
                                                              for name in _EARLY]
-        worker = {name: k % n for k, (_, name) in enumerate(jobs)}
-        futures = {name: pools[worker[name]].submit(job, name, early) for job, name in jobs}
-        for pool in pools[len(jobs):]:
-            pool.submit(_ready)
-        return cls(pools, {name: futures[name] for name in _EARLY},
-                   {name: worker[name] for name in _AHEAD})
+        slot = {name: k % n for k, (_, name) in enumerate(jobs)}
+        _INHERITED["early"] = SimpleNamespace(
+            scenario=mission.scenario, grid=mission.grid, truth_cost_map=mission.truth_cost_map,
+            truth_target_edges=mission.truth_target_edges)
+        try:
+            self = cls.fork(n, cores)  # every worker starts now, the early parts inherited
+        finally:
+            _INHERITED.clear()
+        futures = {name: self.submit(slot[name], job, name) for job, name in jobs}
+        self.early = {name: (futures[name], slot[name]) for name in _EARLY}
+        self.ahead = {name: slot[name] for name in _AHEAD}
+        return self
 
-    def write(self, result, d: Path, outputs) -> list[tuple[str, float, float]]:
-        """Write ``outputs`` of ``result`` into ``d``; (name, wall s, CPU s) of each."""
+    def submit(self, k: int, fn: Callable, *args):
+        """Hand ``fn(*args)`` to worker ``k``; its future."""
+        future = self.pools[k].submit(fn, *args)
+        self.futures.append(future)
+        return future
+
+    def write(self, result, d: Path, outputs) -> tuple[list, dict]:
+        """Write ``outputs`` of ``result`` into ``d``.
+
+        An output that raises fails alone: the others are written. A worker that dies
+        (killed, out of memory, a crash) or stalls past :attr:`stall_s` is replaced by a
+        fresh one (once per worker), which writes what the dead one had not: the output
+        it was writing, and what it drew ahead, drawn from scratch (the same bytes); with
+        no worker left, this process writes them. Each output written again is one
+        warning line saying why. An output whose worker died twice while writing it is
+        not tried again (it fails: this process would be the next to die).
+
+        Returns
+        -------
+        list of (str, float, float), dict
+            (name, wall s, CPU s) of each output written, in the order of ``outputs``;
+            the exception of each that failed, by its name.
+        """
         import pickle
+        import tempfile
         import uuid
-        from concurrent.futures import FIRST_COMPLETED, wait
 
         (d / "figures").mkdir(exist_ok=True)
-        payload, token = pickle.dumps(result, protocol=5), uuid.uuid4().hex
-        todo = [name for name, _ in outputs if name not in self.early]
-        own = {k: [name for name in todo if self.ahead.get(name) == k] for k in range(self.n)}
-        shared = [name for name in todo if name not in self.ahead]
-        running: dict = {}  # future -> (output, worker)
-
-        def submit(k: int) -> None:  # worker k's next task: its own first, then longest
-            queue = own[k] or shared
-            if queue:
-                name = queue.pop(0)
-                running[self.pools[k].submit(_run_pickled, name, token, payload, d)] = (name, k)
-
-        done = {}
+        fd, payload = tempfile.mkstemp(prefix="windward-result-", suffix=".pickle")
         try:
-            for k in range(self.n):
-                submit(k)
-            for name, _ in outputs:
-                if name in self.early:
-                    data, wall, cpu = self.early[name].result()
-                    io.write_atomic(d / name, data)
-                    done[name] = (name, wall, cpu)
-            while running:
-                finished, _ = wait(running, return_when=FIRST_COMPLETED)
-                for f in finished:
-                    name, k = running.pop(f)
-                    done[name] = f.result()
-                    submit(k)
-        except BaseException:
-            # a failure or Ctrl-C: nothing more is handed out and the running outputs
-            # (each under a second) finish before the caller goes on
-            wait(running)
-            raise
-        return [done[name] for name, _ in outputs]
+            with os.fdopen(fd, "wb") as fh:
+                pickle.dump(result, fh, protocol=5)
+            return _Handout(self, result, d, outputs, (uuid.uuid4().hex, payload)).run()
+        finally:
+            os.unlink(payload)
 
     def close(self) -> None:
-        """Stop the workers (pending tasks cancelled)."""
-        for pool in self.pools:
+        """Stop the workers: what is pending is cancelled, what runs gets :attr:`stall_s`
+        to finish (then its worker is killed), so that closing never waits for ever."""
+        from concurrent.futures import wait
+
+        pending = [f for f in self.futures if not f.cancel() and not f.done()]
+        _, stuck = wait(pending, timeout=self.stall_s)
+        if stuck:
+            for pool in self.pools:
+                for p in _processes(pool):
+                    p.kill()
+        for pool in self.pools + self.retired:
             pool.shutdown(wait=True, cancel_futures=True)
 
     def __enter__(self) -> OutputWorkers:
@@ -369,6 +445,149 @@ class OutputWorkers:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@dataclass
+class _Task:
+    """An output handed to worker ``slot`` (its ``pool`` then), since ``started``; ``early``:
+    drawn before the result, its bytes written here."""
+
+    name: str
+    slot: int
+    pool: object
+    started: float
+    early: bool = False
+
+
+class _Handout:
+    """One :meth:`OutputWorkers.write`: which worker writes what, and what is done when an
+    output fails or a worker dies."""
+
+    def __init__(self, workers: OutputWorkers, result, d: Path, outputs, payload: tuple):
+        self.workers, self.result, self.d, self.payload = workers, result, d, payload
+        self.order = [name for name, _ in outputs]  # the longest first
+        todo = [name for name in self.order if name not in workers.early]
+        self.own = {k: [name for name in todo if workers.ahead.get(name) == k]
+                    for k in range(workers.n)}
+        self.shared = [name for name in todo if name not in workers.ahead]
+        self.live, self.fresh = set(range(workers.n)), set()  # fresh: replaced once
+        self.deaths = dict.fromkeys(self.order, 0)  # workers that died writing each
+        self.why: dict = {}  # how each dead pool's worker ended
+        self.stalled: dict = {}  # the pools killed by the hang guard: after how long
+        self.done: dict = {}
+        self.failed: dict = {}
+        now = time.monotonic()
+        self.running = {f: _Task(name, k, workers.pools[k], now, early=True)
+                        for name, (f, k) in workers.early.items() if name in self.deaths}
+
+    def run(self) -> tuple[list, dict]:
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        try:
+            self.dispatch()
+            while self.running:
+                finished, _ = wait(self.running, timeout=self.until_stall(),
+                                   return_when=FIRST_COMPLETED)
+                for f in finished:
+                    self.collect(f)
+                self.stop_stalled()
+                self.dispatch()
+        except BaseException:
+            # Ctrl-C: nothing more is handed out and the running outputs (each a few
+            # seconds) finish, within the hang guard, before the caller goes on
+            wait(self.running, timeout=self.workers.stall_s)
+            raise
+        self.in_this_process()
+        return [self.done[name] for name in self.order if name in self.done], self.failed
+
+    def dispatch(self) -> None:
+        """Each idle worker's next output: its own first, then the longest left; a dead
+        worker's place taken by a fresh worker while outputs wait (once per place)."""
+        for k in range(self.workers.n):
+            if self.shared and k not in self.live and k not in self.fresh:
+                self.workers.retired.append(self.workers.pools[k])
+                self.workers.pools[k] = _fork_pool(self.workers.cores)
+                self.live.add(k)
+                self.fresh.add(k)
+        busy = {task.slot for task in self.running.values()}
+        for k in sorted(self.live - busy):
+            queue = self.own.get(k) or self.shared
+            if not queue:
+                continue
+            name, pool = queue.pop(0), self.workers.pools[k]
+            try:
+                f = self.workers.submit(k, _run_pickled, name, *self.payload, self.d)
+            except BrokenProcessPool:  # it died idle: its outputs to the others
+                queue.insert(0, name)
+                self.lost(k, pool, None)
+                return self.dispatch()
+            self.running[f] = _Task(name, k, pool, time.monotonic())
+
+    def collect(self, f) -> None:
+        """The end of a handed-out output: written, failed, or its worker dead."""
+        task = self.running.pop(f)
+        try:
+            value = f.result()
+            if task.early:  # drawn before the result: its bytes written here
+                data, wall, cpu = value
+                io.write_atomic(self.d / task.name, data)
+                value = (task.name, wall, cpu)
+            self.done[task.name] = value
+        except BrokenProcessPool:
+            self.lost(task.slot, task.pool, task.name)
+        except Exception as exc:  # noqa: BLE001 - reported in OutputsError, the rest go on
+            if task.early:  # drawn again from the result, as a failure drawing ahead is
+                self.requeue(task.name)
+            else:
+                self.failed[task.name] = exc
+
+    def lost(self, k: int, pool, name: str | None) -> None:
+        """Worker ``k`` (``pool``) died, ``name`` unwritten: the outputs it held to others."""
+        if pool is self.workers.pools[k] and k in self.live:
+            self.live.discard(k)
+            self.why[pool] = _gone(pool, self.stalled.get(pool))
+            for ahead in self.own.pop(k, []):
+                log.warning("%s is drawn again: its output worker %s before filling it",
+                            ahead, self.why[pool])
+                self.requeue(ahead)
+        if name is None:
+            return
+        self.deaths[name] += 1
+        if self.deaths[name] > 1:
+            self.failed[name] = BrokenProcessPool(
+                f"its output worker {self.why[pool]}, the second to die writing it")
+        else:
+            log.warning("%s is written again: its output worker %s while writing it", name,
+                        self.why[pool])
+            self.requeue(name)
+
+    def requeue(self, name: str) -> None:
+        self.shared.append(name)
+        self.shared.sort(key=self.order.index)  # the longest first, as before
+
+    def until_stall(self) -> float:
+        """Seconds until the first running output reaches the hang guard."""
+        first = min(task.started for task in self.running.values())
+        return max(0.0, first + self.workers.stall_s - time.monotonic())
+
+    def stop_stalled(self) -> None:
+        """Kill the workers whose output ran past the hang guard (then seen as dead)."""
+        now = time.monotonic()
+        for task in self.running.values():
+            if now - task.started > self.workers.stall_s and task.pool not in self.stalled:
+                self.stalled[task.pool] = now - task.started
+                for p in _processes(task.pool):
+                    p.kill()
+
+    def in_this_process(self) -> None:
+        """The outputs no worker is left to write, written here."""
+        if self.shared:
+            log.warning("no output worker is left: %s written in this process",
+                        ", ".join(self.shared))
+        done, failed = _in_process(self.result, self.d, [(name, _task(name))
+                                                         for name in self.shared])
+        self.done.update((value[0], value) for value in done)
+        self.failed.update(failed)
 
 
 def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay: bool = True,
@@ -403,7 +622,8 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
     windward.io.RunDirError
         If ``directory`` exists and is not empty, or cannot be created (nothing written).
     OutputsError
-        If an output failed after the records were written (they are kept).
+        If outputs failed after the records were written (they are kept, with the other
+        outputs); it names each failed output with its exception.
     """
     outputs = _outputs(figures, replay, log)
     started = workers if isinstance(workers, OutputWorkers) else None
@@ -418,17 +638,22 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
     path = Path(directory)
     try:
         if started is not None:
-            done += started.write(result, path, outputs)
+            written, failed = started.write(result, path, outputs)
         elif forked:
-            done += _parallel(result, path, outputs, n)
+            with OutputWorkers.fork(n) as forked_now:
+                written, failed = forked_now.write(result, path, outputs)
         else:
-            done += [_timed(name, write, result, path) for name, write in outputs]
+            written, failed = _in_process(result, path, outputs)
     except BaseException as exc:
         _mark_incomplete(path, outputs, exc)
         if isinstance(exc, Exception):
-            raise OutputsError(path, exc) from exc
+            raise OutputsError(path, {"writing the outputs": exc}) from exc
         raise
-    (path / INCOMPLETE).unlink(missing_ok=True)
+    done += written
     if timings is not None:
         timings.update({name: (wall, cpu) for name, wall, cpu in done})
+    if failed:
+        _mark_incomplete(path, outputs, failed=failed)
+        raise OutputsError(path, failed) from next(iter(failed.values()))
+    (path / INCOMPLETE).unlink(missing_ok=True)
     return path
