@@ -327,9 +327,13 @@ def test_an_output_that_kills_every_worker_fails_alone(result, serial, tmp_path,
     """An output whose worker dies each time: tried in a second (fresh) worker, then given
     up (never in this process, the next to die) with OutputsError naming it; every other
     output written, the same bytes."""
+    import tempfile
+
     from windward.export import run_dir
 
     _die_in_workers(monkeypatch, run_dir, "log.mcap", "kill")
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))  # the staging's
     out = tmp_path / "run"
     with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
         with pytest.raises(run_dir.OutputsError, match=r"log.mcap failed \(BrokenProcessPool: "
@@ -338,6 +342,29 @@ def test_an_output_that_kills_every_worker_fails_alone(result, serial, tmp_path,
     note = (out / run_dir.INCOMPLETE).read_text()
     assert "  log.mcap\n" in note
     assert _files(out) == _without(serial[0], "log.mcap") | {run_dir.INCOMPLETE: note.encode()}
+    assert not list((tmp_path / "tmp").iterdir())  # nothing staged is left
+
+
+def test_outputs_that_cannot_be_handed_out_are_written_here(result, serial, tmp_path,
+                                                            monkeypatch, caplog):
+    """A result the workers cannot be given (pickling it fails): one warning, the records
+    first all the same, and this process writes the outputs, the same bytes."""
+    import logging
+    import pickle
+
+    from windward.export import run_dir
+
+    def unpicklable(*args, **kwargs):
+        raise pickle.PicklingError("planted")
+
+    with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+        monkeypatch.setattr(pickle, "dump", unpicklable)
+        with caplog.at_level(logging.WARNING, logger="windward.export.run_dir"):
+            files = _files(run_dir.write_run_dir(result, tmp_path / "run", workers=workers))
+    assert files == serial[0]
+    assert [r.getMessage() for r in caplog.records] == [
+        "the outputs are written in this process: handing them to the workers failed "
+        "(PicklingError: planted)"]
 
 
 def test_with_every_worker_dead_this_process_writes_the_outputs(result, serial, tmp_path,

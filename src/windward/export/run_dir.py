@@ -268,17 +268,43 @@ def _ready() -> None:
     """A task that only makes a worker start (and run its initializer) now."""
 
 
-def _run_pickled(name: str, token: str, payload: str, d: Path) -> tuple[str, float, float]:
+def _run_pickled(name: str, token: str, payload: str,
+                 out: str) -> tuple[str, float, float, str]:
     """In a worker: the task ``name`` on the result pickled in the file ``payload``
     (loaded once per worker and ``token``), from what this worker drew ahead for it, if
-    anything (:func:`_draw_ahead`)."""
+    anything (:func:`_draw_ahead`), written into the new directory ``out`` (staged: the
+    run directory may not be there yet, :func:`_place` moves it in; made first, it also
+    tells that the task started); with the path."""
     import pickle
 
+    os.mkdir(out)
     if _CACHED.get("token") != token:
         with open(payload, "rb") as fh:
             _CACHED.update(token=token, result=pickle.load(fh))
     write = _AHEAD_WRITERS.pop(name, None) or _task(name)
-    return _timed(name, write, _CACHED["result"], d)
+    return (*_timed(name, write, _CACHED["result"], Path(out)), str(Path(out) / name))
+
+
+def _place(staged: Path, target: Path) -> None:
+    """Move an output a worker wrote under its staging directory into the run directory,
+    whole (renamed; copied, then renamed, from another file system)."""
+    import errno
+    import shutil
+
+    target.parent.mkdir(exist_ok=True)
+    try:
+        os.replace(staged, target)
+    except OSError as exc:
+        if exc.errno != errno.EXDEV:
+            raise
+        with io.replacing(target) as part:
+            shutil.copyfile(staged, part)
+
+
+def _remove(stage: Path) -> None:
+    import shutil
+
+    shutil.rmtree(stage, ignore_errors=True)
 
 
 def _fork_pool(cores) -> object:
@@ -397,7 +423,8 @@ class OutputWorkers:
         return future
 
     def write(self, result, d: Path, outputs) -> tuple[list, dict]:
-        """Write ``outputs`` of ``result`` into ``d``.
+        """Write ``outputs`` of ``result`` into ``d`` (:meth:`hand_out`, then its
+        ``finish``).
 
         An output that raises fails alone: the others are written. A worker that dies
         (killed, out of memory, a crash) or stalls past :attr:`stall_s` is replaced by a
@@ -413,18 +440,26 @@ class OutputWorkers:
             (name, wall s, CPU s) of each output written, in the order of ``outputs``;
             the exception of each that failed, by its name.
         """
+        return self.hand_out(result, d, outputs).finish()
+
+    def hand_out(self, result, d: Path, outputs) -> _Handout:
+        """Start the workers on ``outputs`` of ``result`` (``d`` need not exist yet: they
+        write under a staging directory); the handout's ``finish()`` moves each output
+        into ``d`` as it comes and returns what :meth:`write` does, ``abandon()`` drops
+        them."""
         import pickle
         import tempfile
-        import uuid
 
-        (d / "figures").mkdir(exist_ok=True)
-        fd, payload = tempfile.mkstemp(prefix="windward-result-", suffix=".pickle")
+        stage = Path(tempfile.mkdtemp(prefix="windward-outputs-"))
         try:
-            with os.fdopen(fd, "wb") as fh:
+            with open(stage / "result.pickle", "wb") as fh:
                 pickle.dump(result, fh, protocol=5)
-            return _Handout(self, result, d, outputs, (uuid.uuid4().hex, payload)).run()
-        finally:
-            os.unlink(payload)
+            handout = _Handout(self, result, d, outputs, stage)
+            handout.dispatch()
+        except BaseException:
+            _remove(stage)
+            raise
+        return handout
 
     def close(self) -> None:
         """Stop the workers: what is pending is cancelled, what runs gets :attr:`stall_s`
@@ -449,22 +484,31 @@ class OutputWorkers:
 
 @dataclass
 class _Task:
-    """An output handed to worker ``slot`` (its ``pool`` then), since ``started``; ``early``:
-    drawn before the result, its bytes written here."""
+    """An output handed to worker ``slot`` (its ``pool`` then), since ``started``, to be
+    written under ``out`` (None: drawn before the result, its bytes written here)."""
 
     name: str
     slot: int
     pool: object
     started: float
-    early: bool = False
+    out: Path | None = None
+
+    def begun(self) -> bool | None:
+        """Whether the worker started writing it (a death before is not its own); None
+        when drawn before the result (unknown)."""
+        return None if self.out is None else self.out.exists()
 
 
 class _Handout:
     """One :meth:`OutputWorkers.write`: which worker writes what, and what is done when an
     output fails or a worker dies."""
 
-    def __init__(self, workers: OutputWorkers, result, d: Path, outputs, payload: tuple):
-        self.workers, self.result, self.d, self.payload = workers, result, d, payload
+    def __init__(self, workers: OutputWorkers, result, d: Path, outputs, stage: Path):
+        import uuid
+
+        self.workers, self.result, self.d, self.stage = workers, result, d, stage
+        self.payload = (uuid.uuid4().hex, str(stage / "result.pickle"))
+        self.handed = 0  # the outputs handed out so far (each its own staging directory)
         self.order = [name for name, _ in outputs]  # the longest first
         todo = [name for name in self.order if name not in workers.early]
         self.own = {k: [name for name in todo if workers.ahead.get(name) == k]
@@ -477,14 +521,15 @@ class _Handout:
         self.done: dict = {}
         self.failed: dict = {}
         now = time.monotonic()
-        self.running = {f: _Task(name, k, workers.pools[k], now, early=True)
+        self.running = {f: _Task(name, k, workers.pools[k], now)
                         for name, (f, k) in workers.early.items() if name in self.deaths}
 
-    def run(self) -> tuple[list, dict]:
+    def finish(self) -> tuple[list, dict]:
+        """Collect the outputs (into the run directory, which is there now) as the
+        workers finish them; what :meth:`OutputWorkers.write` returns."""
         from concurrent.futures import FIRST_COMPLETED, wait
 
         try:
-            self.dispatch()
             while self.running:
                 finished, _ = wait(self.running, timeout=self.until_stall(),
                                    return_when=FIRST_COMPLETED)
@@ -497,8 +542,20 @@ class _Handout:
             # seconds) finish, within the hang guard, before the caller goes on
             wait(self.running, timeout=self.workers.stall_s)
             raise
+        finally:
+            _remove(self.stage)
         self.in_this_process()
         return [self.done[name] for name in self.order if name in self.done], self.failed
+
+    def abandon(self) -> None:
+        """Drop the outputs (the records could not be written): nothing more handed out,
+        what is staged removed."""
+        for f in self.running:
+            f.cancel()
+        self.running.clear()
+        self.shared.clear()
+        self.own.clear()
+        _remove(self.stage)
 
     def dispatch(self) -> None:
         """Each idle worker's next output: its own first, then the longest left; a dead
@@ -515,34 +572,39 @@ class _Handout:
             if not queue:
                 continue
             name, pool = queue.pop(0), self.workers.pools[k]
+            self.handed += 1
+            out = self.stage / str(self.handed)
             try:
-                f = self.workers.submit(k, _run_pickled, name, *self.payload, self.d)
+                f = self.workers.submit(k, _run_pickled, name, *self.payload, str(out))
             except BrokenProcessPool:  # it died idle: its outputs to the others
                 queue.insert(0, name)
                 self.lost(k, pool, None)
                 return self.dispatch()
-            self.running[f] = _Task(name, k, pool, time.monotonic())
+            self.running[f] = _Task(name, k, pool, time.monotonic(), out)
 
     def collect(self, f) -> None:
         """The end of a handed-out output: written, failed, or its worker dead."""
         task = self.running.pop(f)
         try:
             value = f.result()
-            if task.early:  # drawn before the result: its bytes written here
+            if task.out is None:  # drawn before the result: its bytes written here
                 data, wall, cpu = value
                 io.write_atomic(self.d / task.name, data)
-                value = (task.name, wall, cpu)
-            self.done[task.name] = value
+            else:  # written under the staging directory: moved in
+                name, wall, cpu, staged = value
+                _place(Path(staged), self.d / name)
+            self.done[task.name] = (task.name, wall, cpu)
         except BrokenProcessPool:
-            self.lost(task.slot, task.pool, task.name)
+            self.lost(task.slot, task.pool, task.name, task.begun())
         except Exception as exc:  # noqa: BLE001 - reported in OutputsError, the rest go on
-            if task.early:  # drawn again from the result, as a failure drawing ahead is
+            if task.out is None:  # drawn again from the result, as a failure drawing ahead is
                 self.requeue(task.name)
             else:
                 self.failed[task.name] = exc
 
-    def lost(self, k: int, pool, name: str | None) -> None:
-        """Worker ``k`` (``pool``) died, ``name`` unwritten: the outputs it held to others."""
+    def lost(self, k: int, pool, name: str | None, begun: bool | None = False) -> None:
+        """Worker ``k`` (``pool``) died, ``name`` unwritten (``begun``: while writing it):
+        the outputs it held to others."""
         if pool is self.workers.pools[k] and k in self.live:
             self.live.discard(k)
             self.why[pool] = _gone(pool, self.stalled.get(pool))
@@ -552,13 +614,14 @@ class _Handout:
                 self.requeue(ahead)
         if name is None:
             return
-        self.deaths[name] += 1
+        self.deaths[name] += bool(begun)
         if self.deaths[name] > 1:
             self.failed[name] = BrokenProcessPool(
                 f"its output worker {self.why[pool]}, the second to die writing it")
         else:
-            log.warning("%s is written again: its output worker %s while writing it", name,
-                        self.why[pool])
+            when = {True: "while writing", False: "before writing", None: "holding"}[begun]
+            log.warning("%s is written again: its output worker %s %s it", name,
+                        self.why[pool], when)
             self.requeue(name)
 
     def requeue(self, name: str) -> None:
@@ -626,22 +689,36 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
         outputs); it names each failed output with its exception.
     """
     outputs = _outputs(figures, replay, log)
-    started = workers if isinstance(workers, OutputWorkers) else None
-    n = 1 if started else min(1 if workers is None else workers, MAX_WORKERS, len(outputs))
-    forked = n > 1 and "fork" in multiprocessing.get_all_start_methods()
+    if isinstance(workers, OutputWorkers):
+        return _write(result, directory, outputs, workers, timings)
+    n = min(1 if workers is None else workers, MAX_WORKERS, len(outputs))
+    if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return _write(result, directory, outputs, None, timings)
+    with OutputWorkers.fork(n) as forked:
+        return _write(result, directory, outputs, forked, timings)
+
+
+def _write(result, directory, outputs, workers: OutputWorkers | None,
+           timings: dict | None) -> Path:
+    """:func:`write_run_dir` with ``workers`` (or in this process)."""
     with io.atomic_run_dir(directory) as tmp:
-        done = [_timed(name, write, result, tmp) for name, write in _records(result)]
-        if outputs:  # the directory appears with its records and says what is to come
-            _mark_incomplete(tmp, outputs, None)
+        # the workers start on the outputs (under a staging directory) while the records
+        # are written here; each output is moved in after them
+        handout = _hand_out(workers, result, Path(directory), outputs)
+        try:
+            done = [_timed(name, write, result, tmp) for name, write in _records(result)]
+            if outputs:  # the directory appears with its records and says what is to come
+                _mark_incomplete(tmp, outputs, None)
+        except BaseException:
+            if handout is not None:
+                handout.abandon()
+            raise
     # the records are in place: whatever happens to the outputs from here on (a failure,
     # Ctrl-C) leaves them, and every output file is written atomically (whole or absent)
     path = Path(directory)
     try:
-        if started is not None:
-            written, failed = started.write(result, path, outputs)
-        elif forked:
-            with OutputWorkers.fork(n) as forked_now:
-                written, failed = forked_now.write(result, path, outputs)
+        if handout is not None:
+            written, failed = handout.finish()
         else:
             written, failed = _in_process(result, path, outputs)
     except BaseException as exc:
@@ -657,3 +734,16 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
         raise OutputsError(path, failed) from next(iter(failed.values()))
     (path / INCOMPLETE).unlink(missing_ok=True)
     return path
+
+
+def _hand_out(workers: OutputWorkers | None, result, d: Path, outputs):
+    """The outputs handed to ``workers`` (None: to be written in this process, also when
+    handing them out fails: the records come first)."""
+    if workers is None or not outputs:
+        return None
+    try:
+        return workers.hand_out(result, d, outputs)
+    except Exception as exc:  # noqa: BLE001 - e.g. a result that cannot be pickled
+        log.warning("the outputs are written in this process: handing them to the workers "
+                    "failed (%s)", _describe(exc))
+        return None
