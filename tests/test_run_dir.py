@@ -140,7 +140,7 @@ def test_the_worker_split_writes_every_file_exactly_once(result, tmp_path, monke
                                                          started):
     """Every file output_names lists is written by exactly one task (the records by this
     process, Fig. 6 by the early task when the workers started with the mission, the rest
-    by the pool), and no task writes a file that is not listed; the outputs are handed out
+    by the workers), and no task writes a file that is not listed; the outputs are handed out
     longest first (Fig. 7 before the GIF before the log, replay.html last), and naming
     them imports no matplotlib into this process."""
     import os
@@ -165,6 +165,8 @@ def test_the_worker_split_writes_every_file_exactly_once(result, tmp_path, monke
         mission = Mission(load_scenario("paper", ["mission.record_period_s=0.5"]),
                           "adaptive", 0)
         with run_dir.OutputWorkers.start(mission, workers=2) as workers:
+            for future, _ in workers.early.values():  # drawn in flight, before the result
+                future.result()
             run_dir.write_run_dir(result, out, workers=workers)
     else:
         run_dir.write_run_dir(result, out, workers=2)
@@ -175,8 +177,10 @@ def test_the_worker_split_writes_every_file_exactly_once(result, tmp_path, monke
     outputs = names[4:]
     assert outputs[:4] == ["figures/fig7_snapshots.png", "figures/fig6_environment.png",
                            "replay.gif", "log.mcap"] and outputs[-1] == "replay.html"
-    main = {line.split()[1] for line in log.read_text().splitlines()[:4]}
-    assert main == {str(os.getpid())}  # the records: this process, first
+    records = {pid for name, pid in map(str.split, log.read_text().splitlines())
+               if name in names[:4]}
+    assert records == {str(os.getpid())}  # the records: this process (the outputs are
+    # drawn meanwhile, and moved in after them)
     code = ("import sys; from windward.export.run_dir import output_names; output_names(); "
             "print('matplotlib' in sys.modules)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

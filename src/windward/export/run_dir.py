@@ -566,7 +566,7 @@ class _Handout:
                 self.workers.pools[k] = _fork_pool(self.workers.cores)
                 self.live.add(k)
                 self.fresh.add(k)
-        busy = {task.slot for task in self.running.values()}
+        busy = {task.slot for f, task in self.running.items() if not f.done()}
         for k in sorted(self.live - busy):
             queue = self.own.get(k) or self.shared
             if not queue:
@@ -587,20 +587,29 @@ class _Handout:
         task = self.running.pop(f)
         try:
             value = f.result()
-            if task.out is None:  # drawn before the result: its bytes written here
-                data, wall, cpu = value
-                io.write_atomic(self.d / task.name, data)
-            else:  # written under the staging directory: moved in
-                name, wall, cpu, staged = value
-                _place(Path(staged), self.d / name)
-            self.done[task.name] = (task.name, wall, cpu)
         except BrokenProcessPool:
             self.lost(task.slot, task.pool, task.name, task.begun())
+            return
         except Exception as exc:  # noqa: BLE001 - reported in OutputsError, the rest go on
             if task.out is None:  # drawn again from the result, as a failure drawing ahead is
+                log.warning("%s is drawn again from the result: drawing it in flight failed "
+                            "(%s)", task.name, _describe(exc))
                 self.requeue(task.name)
             else:
                 self.failed[task.name] = exc
+            return
+        try:
+            if task.out is None:  # drawn before the result: its bytes written here
+                data, wall, cpu = value
+                (self.d / task.name).parent.mkdir(exist_ok=True)
+                io.write_atomic(self.d / task.name, data)
+            else:  # written under the staging directory: moved in
+                _, wall, cpu, staged = value
+                _place(Path(staged), self.d / task.name)
+        except Exception as exc:  # noqa: BLE001 - the run directory refused it
+            self.failed[task.name] = exc
+            return
+        self.done[task.name] = (task.name, wall, cpu)
 
     def lost(self, k: int, pool, name: str | None, begun: bool | None = False) -> None:
         """Worker ``k`` (``pool``) died, ``name`` unwritten (``begun``: while writing it):
