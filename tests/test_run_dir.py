@@ -331,13 +331,9 @@ def test_an_output_that_kills_every_worker_fails_alone(result, serial, tmp_path,
     """An output whose worker dies each time: tried in a second (fresh) worker, then given
     up (never in this process, the next to die) with OutputsError naming it; every other
     output written, the same bytes."""
-    import tempfile
-
     from windward.export import run_dir
 
     _die_in_workers(monkeypatch, run_dir, "log.mcap", "kill")
-    (tmp_path / "tmp").mkdir()
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))  # the staging's
     out = tmp_path / "run"
     with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
         with pytest.raises(run_dir.OutputsError, match=r"log.mcap failed \(BrokenProcessPool: "
@@ -346,7 +342,7 @@ def test_an_output_that_kills_every_worker_fails_alone(result, serial, tmp_path,
     note = (out / run_dir.INCOMPLETE).read_text()
     assert "  log.mcap\n" in note
     assert _files(out) == _without(serial[0], "log.mcap") | {run_dir.INCOMPLETE: note.encode()}
-    assert not list((tmp_path / "tmp").iterdir())  # nothing staged is left
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]  # nothing staged is left beside it
 
 
 def test_outputs_that_cannot_be_handed_out_are_written_here(result, serial, tmp_path,

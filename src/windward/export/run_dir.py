@@ -444,13 +444,16 @@ class OutputWorkers:
 
     def hand_out(self, result, d: Path, outputs) -> _Handout:
         """Start the workers on ``outputs`` of ``result`` (``d`` need not exist yet: they
-        write under a staging directory); the handout's ``finish()`` moves each output
+        write under a staging directory beside it); the handout's ``finish()`` moves each output
         into ``d`` as it comes and returns what :meth:`write` does, ``abandon()`` drops
         them."""
         import pickle
         import tempfile
 
-        stage = Path(tempfile.mkdtemp(prefix="windward-outputs-"))
+        # beside the run directory: on its file system (each output renamed in, not copied;
+        # no reliance on /tmp's free space) and removed with the handout
+        d.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{d.name}.outputs-", dir=d.parent))
         try:
             with open(stage / "result.pickle", "wb") as fh:
                 pickle.dump(result, fh, protocol=5)
