@@ -17,6 +17,9 @@ Run:  /work/venv/bin/python benchmarks/routing.py            (about 1-2 minutes)
       /work/venv/bin/python benchmarks/routing.py --speed    (the speed cases only)
       /work/venv/bin/python benchmarks/routing.py --edge-costs 120   (a routing event's
           edge costs: a warehouse mission's calls recorded, then replayed pinned, CPU time)
+      /work/venv/bin/python benchmarks/routing.py --events 600 [--profile]   (whole routing
+          events, strategy.decide, recorded and replayed pinned: CPU time and a digest of
+          the decisions, equal between commits iff their routing is bit-identical)
 """
 
 from __future__ import annotations
@@ -244,6 +247,61 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
           f"{c.repaired} | {checked} |")
 
 
+def events(duration, scenario="warehouse", profile=False):
+    """Whole routing events (``strategy.decide``: edge costs, the router, the fallback) of a
+    mission of ``duration`` s (adaptive, seed 0), recorded with their inputs and replayed on
+    a fresh strategy pinned to one core: CPU seconds, fallbacks, and a digest of every
+    decision's routes, adjacency and plan cost (equal across commits iff bit-identical);
+    ``profile``: the top functions of a cProfile run of the replay."""
+    import cProfile
+    import hashlib
+    import pstats
+
+    from windward import load_scenario
+    from windward.routing import NavigationGraph
+    from windward.routing.strategies import AdaptiveStrategy, make_strategy
+    from windward.sim.mission import run_mission
+
+    pin_to_one_core()
+    sc = load_scenario(scenario)
+    calls, plain = [], AdaptiveStrategy.decide
+
+    def recording(self, state, positions, arrived, trace, cost_map):
+        calls.append((state, np.array(positions, float), np.array(arrived),
+                      np.array(trace, float), np.array(cost_map, float)))
+        return plain(self, state, positions, arrived, trace, cost_map)
+
+    AdaptiveStrategy.decide = recording
+    try:
+        run_mission(sc, "adaptive", 0, duration=duration)
+    finally:
+        AdaptiveStrategy.decide = plain
+
+    def fresh():
+        return make_strategy("adaptive", sc, NavigationGraph.from_scenario(sc),
+                             np.random.default_rng(0))
+
+    warm = fresh()  # compile once, off the clock
+    for call in calls[:5]:
+        warm.decide(*call)
+    strategy, digest = fresh(), hashlib.sha256()
+    prof = cProfile.Profile() if profile else None
+    t = time.process_time()
+    if prof:
+        prof.enable()
+    for call in calls:
+        d, _ = strategy.decide(*call)
+        digest.update(repr((d.routes, d.plan.cost, d.plan.lower_bound)).encode())
+        digest.update(d.adjacency.tobytes())
+    if prof:
+        prof.disable()
+    cpu = time.process_time() - t
+    print(f"\n## routing events: {scenario}, {duration:g} s adaptive seed 0, {len(calls)} "
+          f"events replayed pinned: CPU {cpu:.3f} s, digest {digest.hexdigest()[:16]}")
+    if prof:
+        pstats.Stats(prof).sort_stats("tottime").print_stats(20)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer instances, shorter OR-Tools runs")
@@ -252,7 +310,13 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--edge-costs", type=float, metavar="DURATION",
                     help="only the edge costs of a warehouse mission of DURATION s, replayed")
+    ap.add_argument("--events", type=float, metavar="DURATION",
+                    help="only the routing events of a warehouse mission of DURATION s, replayed")
+    ap.add_argument("--profile", action="store_true", help="with --events: cProfile the replay")
     args = ap.parse_args(argv)
+    if args.events:
+        events(args.events, profile=args.profile)
+        return
     if args.edge_costs:
         edge_costs(args.edge_costs)
         return
