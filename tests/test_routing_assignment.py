@@ -408,3 +408,81 @@ def test_large_problems_reach_the_optimum_of_scipys_sparse_solver(monkeypatch):
         mine, ref = solve_assignment(C), scipy_sparse_assignment(C)
         np.testing.assert_allclose(C[np.arange(len(C)), mine].sum(),
                                    C[np.arange(len(C)), ref].sum(), rtol=1e-12)
+
+
+def _hostile_matrix(rng, size, n):
+    """A bipartite matrix (rows interior + n starts) of a hostile kind: very sparse or
+    dense, zero, tiny and huge weights, empty start rows, empty or shared goal columns."""
+    density = rng.choice([0.03, 0.1, 0.25, 0.5, 0.9])
+    scale = rng.choice([0.0, 1e-300, 1.0, 1e290])
+    C = np.where(rng.random((size, size)) < density, rng.random((size, size)) * scale, inf)
+    interior = size - n
+    C[np.arange(interior), np.arange(interior)] = rng.random(interior) * scale
+    kind = rng.integers(4)
+    if kind == 1 and n:  # a start without any edge
+        C[interior + rng.integers(n)] = inf
+    elif kind == 2 and n:  # a goal column no row can enter
+        C[:, interior + rng.integers(n)] = inf
+    elif kind == 3 and n > 1:  # every start into one goal column only
+        C[interior:] = inf
+        C[interior:, interior] = 1.0
+    return C
+
+
+def test_route_matching_decides_as_the_assignment_on_hostile_instances():
+    """route_matching's verdict (no row left at -1) against the assignment's own (a solve or
+    None), dense and sparse solver; the matching is valid, covers every interior row, and
+    is as large as networkx's maximum bipartite matching of the finite pattern."""
+    from windward.routing.problem import route_matching, solve_assignment
+
+    rng = np.random.default_rng(14)
+    verdicts = set()
+    for trial in range(600):
+        size = int(rng.integers(1, 14)) if trial % 50 else int(rng.integers(257, 300))
+        n = int(rng.integers(1, size + 1))
+        C = _hostile_matrix(rng, size, n)
+        col = route_matching(C, n)
+        perfect = bool((col >= 0).all())
+        assert perfect == (solve_assignment(C) is not None)
+        verdicts.add(perfect)
+        matched = np.flatnonzero(col >= 0)
+        assert np.all(np.isfinite(C[matched, col[matched]]))
+        assert len(set(col[matched].tolist())) == len(matched)
+        assert np.all(col[: size - n] >= 0)
+        if size < 50:
+            G = nx.Graph()
+            G.add_nodes_from(("r", i) for i in range(size))
+            G.add_edges_from((("r", i), ("c", j)) for i, j in np.argwhere(np.isfinite(C)))
+            top = [("r", i) for i in range(size)]
+            best = nx.bipartite.maximum_matching(G, top_nodes=top)
+            assert len(matched) == sum(1 for v in best if v[0] == "r")
+    assert verdicts == {True, False}
+
+
+def test_cover_interior_keeps_the_size_and_matches_every_interior_row():
+    """cover_interior on maximum matchings that leave interior rows unmatched (found with
+    the rows reversed, so the starts are matched first): valid, as large, every interior
+    row matched."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    from windward.routing.problem import cover_interior
+
+    rng = np.random.default_rng(3)
+    exercised = 0
+    for _ in range(400):
+        size = int(rng.integers(2, 12))
+        n = int(rng.integers(1, size + 1))
+        C = _hostile_matrix(rng, size, n)
+        flipped = maximum_bipartite_matching(csr_matrix(np.isfinite(C[::-1])),
+                                             perm_type="column")
+        col = flipped[::-1].copy()
+        before = int((col >= 0).sum())
+        exercised += bool((col[: size - n] < 0).any())
+        cover_interior(col, size - n)
+        matched = np.flatnonzero(col >= 0)
+        assert len(matched) == before
+        assert np.all(np.isfinite(C[matched, col[matched]]))
+        assert len(set(col[matched].tolist())) == len(matched)
+        assert np.all(col[: size - n] >= 0)
+    assert exercised >= 20

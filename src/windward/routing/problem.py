@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+from scipy.sparse.csgraph import maximum_bipartite_matching, min_weight_full_bipartite_matching
 
 from windward.routing.lap import sparse_assignment
 
@@ -37,6 +37,8 @@ __all__ = [
     "validate_problem",
     "bipartite_matrix",
     "solve_assignment",
+    "route_matching",
+    "cover_interior",
     "no_route_error",
 ]
 
@@ -200,25 +202,57 @@ def _columns(rows: np.ndarray, cols: np.ndarray, n: int) -> np.ndarray:
     return col
 
 
-def unserved_starts(C: np.ndarray, n: int, starts: list[int]) -> list[int]:
-    """Starts dropped by a route system serving as many starts as possible.
+def route_matching(C: np.ndarray, n: int) -> np.ndarray:
+    """Column of each row (-1: none) in a maximum matching of C's finite entries that
+    matches every interior row (the first ``len(C) - n``; the last n are the starts).
 
-    A start may take one of n dummy columns at cost 1 (all real edges cost 0);
-    the minimum number of dummies used is n minus the largest number of
-    vertex-disjoint start-goal paths.
+    C has a perfect matching, so the assignment a solution, exactly when no row is left
+    at -1 (Hopcroft-Karp on the pattern, far cheaper than a failing assignment). The
+    matched starts' successor chains are vertex-disjoint routes to goals, as many as
+    exist: the unmatched starts are those a maximum route system leaves unserved.
     """
+    col = maximum_bipartite_matching(sp.csr_matrix(np.isfinite(C)), perm_type="column")
+    return cover_interior(col, len(C) - n)
+
+
+def cover_interior(col: np.ndarray, interior: int) -> np.ndarray:
+    """A maximum matching (``col``: column of each row, -1: none; the first ``interior``
+    rows and columns are the interior vertices) turned into one of the same size that
+    matches every interior row; ``col`` is changed in place and returned.
+
+    An unmatched interior row takes its own column (its vertex weight is finite); the row
+    displaced from it does the same, and so on: each row of the chain keeps its own
+    column, so the chain ends, at a start that loses its column (the size stays) or at
+    a free column (never, for a maximum matching).
+    """
+    row_of = np.full(len(col), -1, dtype=np.intp)
+    row_of[col[col >= 0]] = np.flatnonzero(col >= 0)
+    for i in np.flatnonzero(col[:interior] < 0):
+        r = int(i)
+        while r >= 0:
+            displaced = int(row_of[r])
+            col[r], row_of[r] = r, r
+            if displaced >= 0:
+                col[displaced] = -1
+            r = displaced if 0 <= displaced < interior else -1
+    return col
+
+
+def unserved_starts(C: np.ndarray, n: int, starts: list[int],
+                    matching: np.ndarray | None = None) -> list[int]:
+    """Starts a maximum route system leaves unserved: the unmatched starts of
+    :func:`route_matching` (``matching``, computed when not given)."""
+    col = route_matching(C, n) if matching is None else matching
     size = len(C)
-    ext = np.full((size, size + n), np.inf)
-    ext[:, :size] = np.where(np.isfinite(C), 0.0, np.inf)
-    ext[size - n :, size:] = 1.0
-    r, c = linear_sum_assignment(ext)
-    return sorted(starts[ri - (size - n)] for ri, ci in zip(r, c, strict=True) if ci >= size)
+    return sorted(starts[r - (size - n)] for r in range(size - n, size) if col[r] < 0)
 
 
-def no_route_error(C: np.ndarray, starts: list[int]) -> NoRouteError:
+def no_route_error(C: np.ndarray, starts: list[int],
+                   matching: np.ndarray | None = None) -> NoRouteError:
     """The :class:`NoRouteError` for a bipartite matrix C without a perfect matching,
-    naming the starts a maximum route system leaves unserved."""
-    unserved = unserved_starts(C, len(starts), starts)
+    naming the starts a maximum route system leaves unserved (from ``matching``,
+    :func:`route_matching`'s, when given)."""
+    unserved = unserved_starts(C, len(starts), starts, matching)
     return NoRouteError(
         f"no vertex-disjoint routes join every start to a distinct goal: starts {unserved} "
         f"cannot be served (at most {len(starts) - len(unserved)} of {len(starts)} routes exist)",
