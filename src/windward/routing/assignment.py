@@ -27,7 +27,6 @@ from windward.routing.problem import (
     no_route_error,
     plan_routes,
     route_cost,
-    route_matching,
     solve_assignment,
 )
 from windward.routing.search import (
@@ -91,12 +90,12 @@ def assignment_plan(
     """The paper's router on a validated problem: assignment, subtour splicing and (with
     ``improve``) the local search and branch and bound of :mod:`windward.routing.search`."""
     C, rows, cols = bipartite_matrix(a, starts, goals, interior)
-    matching = route_matching(C, len(starts))
-    if (matching < 0).any():  # no route system: no solve that must fail
-        raise no_route_error(C, starts, matching)
+    # solved first: a matching test before it (route_matching, 0.3 ms at 200 targets, most
+    # of it building the sparse pattern) costs more on the events that succeed than it
+    # saves on those that fail (a failing dense solve is about as cheap)
     col = solve_assignment(C)
-    if col is None:  # finite weights whose sums overflow
-        raise no_route_error(C, starts, matching)
+    if col is None:
+        raise no_route_error(C, starts)
     lower_bound = float(C[np.arange(len(C)), col].sum())
     succ = {rows[r]: cols[c] for r, c in enumerate(col)}
 
