@@ -211,7 +211,7 @@ class NavigationGraph:
             vn = self.vehicle_neighbors(p)
             rows.append(np.repeat(np.arange(m, m + n), vn.shape[1]))
             cols.append(vn.ravel())
-        extra = np.asarray(list(extra_edges), dtype=np.intp).reshape(-1, 2)
+        extra = np.asarray(extra_edges, dtype=np.intp).reshape(-1, 2)
         if len(extra) and (np.any(extra < 0) or np.any(extra[:, 0] >= m + n)
                            or np.any(extra[:, 1] >= m)):
             raise ValueError("extra edges must go from a vertex to a target")
@@ -244,7 +244,7 @@ class NavigationGraph:
             Vehicle positions (m), for their k nearest targets.
         vertex_weights : (m,)
             delta_i, the diagonal of A for the targets (Sect. 3.1, eq. 5).
-        extra_edges : iterable of (i, j)
+        extra_edges : (P, 2) array_like of int
             Further edges i -> j (vertex indices, j < m) weighted by ``costs[i, j]``;
             used to add direct start -> goal edges when the k-NN graph has no
             vertex-disjoint route system.
@@ -271,10 +271,13 @@ class NavigationGraph:
             vn = self.vehicle_neighbors(p)
             rows = np.repeat(np.arange(m, m + n), vn.shape[1])
             A[rows, vn.ravel()] = c[rows, vn.ravel()]
-        for i, j in extra_edges:
-            if not (0 <= j < m and 0 <= i < m + n and i != j):
-                raise ValueError(f"extra edge ({i}, {j}) must go from a vertex to another target")
-            A[i, j] = c[i, j]
+        extra = np.asarray(extra_edges, dtype=np.intp).reshape(-1, 2)
+        i, j = extra[:, 0], extra[:, 1]
+        bad = ~((0 <= j) & (j < m) & (0 <= i) & (i < m + n) & (i != j))
+        if bad.any():
+            i0, j0 = extra[np.argmax(bad)]
+            raise ValueError(f"extra edge ({i0}, {j0}) must go from a vertex to another target")
+        A[i, j] = c[i, j]
         A[np.arange(m), np.arange(m)] = w
         A[np.arange(m, m + n), np.arange(m, m + n)] = 0.0
         return A

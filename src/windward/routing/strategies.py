@@ -374,9 +374,9 @@ class _RoutedStrategy(_Strategy):
             # the k-NN graph has no vertex-disjoint system to these goals (a goal with
             # few in-edges, vehicles sharing their nearest targets): add direct edges
             # from every start to every goal, which always admit one
-            pairs = [(s, goal) for s in starts for goal in goals]
+            pairs = np.array([(s, goal) for s in starts for goal in goals], dtype=np.intp)
             costs = g.edge_costs(cost_map, positions, extra_edges=pairs)
-            extra = [(s, goal) for s, goal in pairs if np.isfinite(costs[s, goal])]
+            extra = pairs[np.isfinite(costs[pairs[:, 0], pairs[:, 1]])]
             log.info("routing: %s; adding direct start -> goal edges", exc)
             A = g.adjacency_from_costs(costs, positions, weights, extra_edges=extra)
             return self._solve(A, starts, goals), A
