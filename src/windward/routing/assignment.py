@@ -90,6 +90,9 @@ def assignment_plan(
     """The paper's router on a validated problem: assignment, subtour splicing and (with
     ``improve``) the local search and branch and bound of :mod:`windward.routing.search`."""
     C, rows, cols = bipartite_matrix(a, starts, goals, interior)
+    # solved first: a matching test before it (route_matching, 0.3 ms at 200 targets, most
+    # of it building the sparse pattern) costs more on the events that succeed than it
+    # saves on those that fail (a failing dense solve is about as cheap)
     col = solve_assignment(C)
     if col is None:
         raise no_route_error(C, starts)
