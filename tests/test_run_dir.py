@@ -435,3 +435,28 @@ def test_closing_workers_never_waits_for_ever(monkeypatch):
     procs = [p for pool in workers.pools for p in run_dir._processes(pool)]
     workers.close()
     assert procs and not any(p.is_alive() for p in procs)
+
+
+def test_a_run_directory_that_fails_to_appear_leaves_nothing_staged(result, tmp_path,
+                                                                     monkeypatch):
+    """The run directory refused at its very end (another process put a file into it while
+    the records were written, so it cannot be renamed into place): the error raises, and
+    the outputs' staging directory goes with the partial one (the workers were writing
+    into it)."""
+    from windward.export import run_dir
+
+    out, records = tmp_path / "run", run_dir._records
+
+    def intruded(res):
+        def intrude(r, d):
+            out.mkdir()
+            (out / "intruder").write_text("not windward's")
+
+        return records(res) + [("intruder", intrude)]
+
+    monkeypatch.setattr(run_dir, "_records", intruded)
+    with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+        with pytest.raises(OSError):
+            run_dir.write_run_dir(result, out, workers=workers)
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]
+    assert [p.name for p in out.iterdir()] == ["intruder"]

@@ -552,9 +552,11 @@ class _Handout:
 
     def abandon(self) -> None:
         """Drop the outputs (the records could not be written): nothing more handed out,
-        what is staged removed."""
-        for f in self.running:
-            f.cancel()
+        what is staged removed once the running outputs are done with it (within the hang
+        guard: a worker writing into it as it is removed would leave part of it)."""
+        from concurrent.futures import wait
+
+        wait([f for f in self.running if not f.cancel()], timeout=self.workers.stall_s)
         self.running.clear()
         self.shared.clear()
         self.own.clear()
@@ -713,18 +715,19 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
 def _write(result, directory, outputs, workers: OutputWorkers | None,
            timings: dict | None) -> Path:
     """:func:`write_run_dir` with ``workers`` (or in this process)."""
-    with io.atomic_run_dir(directory) as tmp:
-        # the workers start on the outputs (under a staging directory) while the records
-        # are written here; each output is moved in after them
-        handout = _hand_out(workers, result, Path(directory), outputs)
-        try:
+    handout = None
+    try:
+        with io.atomic_run_dir(directory) as tmp:
+            # the workers start on the outputs (under a staging directory) while the
+            # records are written here; each output is moved in after them
+            handout = _hand_out(workers, result, Path(directory), outputs)
             done = [_timed(name, write, result, tmp) for name, write in _records(result)]
             if outputs:  # the directory appears with its records and says what is to come
                 _mark_incomplete(tmp, outputs, None)
-        except BaseException:
-            if handout is not None:
-                handout.abandon()
-            raise
+    except BaseException:  # also when the directory itself fails to appear at the end
+        if handout is not None:
+            handout.abandon()
+        raise
     # the records are in place: whatever happens to the outputs from here on (a failure,
     # Ctrl-C) leaves them, and every output file is written atomically (whole or absent)
     path = Path(directory)
