@@ -460,3 +460,27 @@ def test_a_run_directory_that_fails_to_appear_leaves_nothing_staged(result, tmp_
             run_dir.write_run_dir(result, out, workers=workers)
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
     assert [p.name for p in out.iterdir()] == ["intruder"]
+
+
+def test_an_interrupt_keeps_the_outputs_its_workers_were_writing(result, serial, tmp_path,
+                                                                 monkeypatch):
+    """Ctrl-C while the workers write (planted as the first wait begins): the outputs they
+    were writing are waited for and kept, the same bytes; the list names the rest as
+    missing, and nothing staged is left beside the run directory."""
+    from windward.export import run_dir
+
+    def interrupted(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(run_dir._Handout, "until_stall", interrupted)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        run_dir.write_run_dir(result, out, workers=2)
+    files = _files(out)
+    kept = set(files) - set(run_dir.output_names()[:4]) - {run_dir.INCOMPLETE}
+    assert len(kept) == 2  # the two handed out first, one per worker
+    assert all(files[name] == serial[0][name] for name in kept)
+    note = files[run_dir.INCOMPLETE].decode()
+    assert "not written: KeyboardInterrupt" in note
+    assert not any(f"  {name}\n" in note for name in kept)
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]

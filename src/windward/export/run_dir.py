@@ -542,8 +542,11 @@ class _Handout:
                 self.dispatch()
         except BaseException:
             # Ctrl-C: nothing more is handed out and the running outputs (each a few
-            # seconds) finish, within the hang guard, before the caller goes on
-            wait(self.running, timeout=self.workers.stall_s)
+            # seconds) finish, within the hang guard, and are moved in before the caller
+            # goes on (the staging directory is removed after)
+            finished, _ = wait(self.running, timeout=self.workers.stall_s)
+            for f in finished:
+                self.collect(f)
             raise
         finally:
             _remove(self.stage)
