@@ -7,8 +7,9 @@ one atomically written file each (a failure or Ctrl-C leaves the records): the p
 Figs. 5-10 (:data:`windward.figures.mission.MISSION_FIGURES`), ``replay.gif``,
 ``log.mcap`` and ``replay.html``. The outputs are independent of each other, so with
 ``workers`` > 1 (``windward run``: the cores available) they are written by forked
-worker processes (each inherits the result and the imported modules, nothing is
-pickled but the file names); on one core, in a pinned benchmark or where ``fork`` is
+worker processes (each inherits the imported modules and reads the result from one file
+it is pickled into, beside the run directory; nothing goes through their pipes but names
+and paths); on one core, in a pinned benchmark or where ``fork`` is
 missing, they are written one after the other in this process. The files are the same
 either way. :class:`OutputWorkers` starts the workers with the mission instead
 (``windward run`` does): they import the libraries, draw Fig. 6, and build and draw Fig. 7
