@@ -59,7 +59,7 @@ def serial(result, tmp_path_factory):
 
 def test_forked_workers_write_the_same_files_as_one_process(result, serial, tmp_path):
     """Byte for byte: the records, every figure, the GIF, the log and the page (the workers
-    draw from the inherited result exactly what this process draws); the files are those
+    draw from the pickled result exactly what this process draws); the files are those
     output_names lists, records first, and the timings name each of them."""
     from windward.export.run_dir import output_names, write_run_dir
 
