@@ -59,7 +59,7 @@ def serial(result, tmp_path_factory):
 
 def test_forked_workers_write_the_same_files_as_one_process(result, serial, tmp_path):
     """Byte for byte: the records, every figure, the GIF, the log and the page (the workers
-    draw from the inherited result exactly what this process draws); the files are those
+    draw from the pickled result exactly what this process draws); the files are those
     output_names lists, records first, and the timings name each of them."""
     from windward.export.run_dir import output_names, write_run_dir
 
@@ -435,3 +435,52 @@ def test_closing_workers_never_waits_for_ever(monkeypatch):
     procs = [p for pool in workers.pools for p in run_dir._processes(pool)]
     workers.close()
     assert procs and not any(p.is_alive() for p in procs)
+
+
+def test_a_run_directory_that_fails_to_appear_leaves_nothing_staged(result, tmp_path,
+                                                                     monkeypatch):
+    """The run directory refused at its very end (another process put a file into it while
+    the records were written, so it cannot be renamed into place): the error raises, and
+    the outputs' staging directory goes with the partial one (the workers were writing
+    into it)."""
+    from windward.export import run_dir
+
+    out, records = tmp_path / "run", run_dir._records
+
+    def intruded(res):
+        def intrude(r, d):
+            out.mkdir()
+            (out / "intruder").write_text("not windward's")
+
+        return records(res) + [("intruder", intrude)]
+
+    monkeypatch.setattr(run_dir, "_records", intruded)
+    with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+        with pytest.raises(OSError):
+            run_dir.write_run_dir(result, out, workers=workers)
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]
+    assert [p.name for p in out.iterdir()] == ["intruder"]
+
+
+def test_an_interrupt_keeps_the_outputs_its_workers_were_writing(result, serial, tmp_path,
+                                                                 monkeypatch):
+    """Ctrl-C while the workers write (planted as the first wait begins): the outputs they
+    were writing are waited for and kept, the same bytes; the list names the rest as
+    missing, and nothing staged is left beside the run directory."""
+    from windward.export import run_dir
+
+    def interrupted(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(run_dir._Handout, "until_stall", interrupted)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        run_dir.write_run_dir(result, out, workers=2)
+    files = _files(out)
+    kept = set(files) - set(run_dir.output_names()[:4]) - {run_dir.INCOMPLETE}
+    assert len(kept) == 2  # the two handed out first, one per worker
+    assert all(files[name] == serial[0][name] for name in kept)
+    note = files[run_dir.INCOMPLETE].decode()
+    assert "not written: KeyboardInterrupt" in note
+    assert not any(f"  {name}\n" in note for name in kept)
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]

@@ -7,8 +7,9 @@ one atomically written file each (a failure or Ctrl-C leaves the records): the p
 Figs. 5-10 (:data:`windward.figures.mission.MISSION_FIGURES`), ``replay.gif``,
 ``log.mcap`` and ``replay.html``. The outputs are independent of each other, so with
 ``workers`` > 1 (``windward run``: the cores available) they are written by forked
-worker processes (each inherits the result and the imported modules, nothing is
-pickled but the file names); on one core, in a pinned benchmark or where ``fork`` is
+worker processes (each inherits the imported modules and reads the result from one file
+it is pickled into, beside the run directory; nothing goes through their pipes but names
+and paths); on one core, in a pinned benchmark or where ``fork`` is
 missing, they are written one after the other in this process. The files are the same
 either way. :class:`OutputWorkers` starts the workers with the mission instead
 (``windward run`` does): they import the libraries, draw Fig. 6, and build and draw Fig. 7
@@ -542,8 +543,11 @@ class _Handout:
                 self.dispatch()
         except BaseException:
             # Ctrl-C: nothing more is handed out and the running outputs (each a few
-            # seconds) finish, within the hang guard, before the caller goes on
-            wait(self.running, timeout=self.workers.stall_s)
+            # seconds) finish, within the hang guard, and are moved in before the caller
+            # goes on (the staging directory is removed after)
+            finished, _ = wait(self.running, timeout=self.workers.stall_s)
+            for f in finished:
+                self.collect(f)
             raise
         finally:
             _remove(self.stage)
@@ -552,9 +556,11 @@ class _Handout:
 
     def abandon(self) -> None:
         """Drop the outputs (the records could not be written): nothing more handed out,
-        what is staged removed."""
-        for f in self.running:
-            f.cancel()
+        what is staged removed once the running outputs are done with it (within the hang
+        guard: a worker writing into it as it is removed would leave part of it)."""
+        from concurrent.futures import wait
+
+        wait([f for f in self.running if not f.cancel()], timeout=self.workers.stall_s)
         self.running.clear()
         self.shared.clear()
         self.own.clear()
@@ -713,18 +719,19 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
 def _write(result, directory, outputs, workers: OutputWorkers | None,
            timings: dict | None) -> Path:
     """:func:`write_run_dir` with ``workers`` (or in this process)."""
-    with io.atomic_run_dir(directory) as tmp:
-        # the workers start on the outputs (under a staging directory) while the records
-        # are written here; each output is moved in after them
-        handout = _hand_out(workers, result, Path(directory), outputs)
-        try:
+    handout = None
+    try:
+        with io.atomic_run_dir(directory) as tmp:
+            # the workers start on the outputs (under a staging directory) while the
+            # records are written here; each output is moved in after them
+            handout = _hand_out(workers, result, Path(directory), outputs)
             done = [_timed(name, write, result, tmp) for name, write in _records(result)]
             if outputs:  # the directory appears with its records and says what is to come
                 _mark_incomplete(tmp, outputs, None)
-        except BaseException:
-            if handout is not None:
-                handout.abandon()
-            raise
+    except BaseException:  # also when the directory itself fails to appear at the end
+        if handout is not None:
+            handout.abandon()
+        raise
     # the records are in place: whatever happens to the outputs from here on (a failure,
     # Ctrl-C) leaves them, and every output file is written atomically (whole or absent)
     path = Path(directory)
