@@ -484,3 +484,31 @@ def test_an_interrupt_keeps_the_outputs_its_workers_were_writing(result, serial,
     assert "not written: KeyboardInterrupt" in note
     assert not any(f"  {name}\n" in note for name in kept)
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
+
+
+def test_no_workers_where_the_pool_hides_its_processes(result, serial, tmp_path, monkeypatch):
+    """A Python whose ProcessPoolExecutor keeps no ``_processes`` (the hang guard's handle on
+    its workers) gets no output workers: the run directory is written in this process,
+    the same bytes, instead of workers whose stall could be waited on for ever."""
+    import concurrent.futures
+
+    from windward.export import run_dir
+
+    plain_init = concurrent.futures.ProcessPoolExecutor.__init__
+
+    def hiding(self, *args, **kwargs):
+        plain_init(self, *args, **kwargs)
+        del self._processes
+
+    monkeypatch.setattr(concurrent.futures.ProcessPoolExecutor, "__init__", hiding)
+    run_dir.can_fork_workers.cache_clear()
+    try:
+        assert not run_dir.can_fork_workers()
+        assert run_dir.OutputWorkers.start(_paper_mission(), workers=2) is None
+        out = tmp_path / "run"
+        run_dir.write_run_dir(result, out, workers=2)
+    finally:
+        monkeypatch.undo()
+        run_dir.can_fork_workers.cache_clear()
+    assert _files(out) == serial[0]
+    assert run_dir.can_fork_workers()  # this CPython keeps them

@@ -23,6 +23,7 @@ by a fresh one, which writes what it had not (:meth:`OutputWorkers.write`).
 
 from __future__ import annotations
 
+import functools
 import logging
 import multiprocessing
 import os
@@ -316,6 +317,23 @@ def _fork_pool(cores) -> object:
                                initializer=_init_worker, initargs=(cores,))
 
 
+@functools.cache
+def can_fork_workers() -> bool:
+    """Output workers are possible here: ``fork`` exists, and CPython's pool keeps its worker
+    processes in ``_processes`` (the hang guard kills a stalled worker and names a dead one
+    through it; without it a stalled output would be waited on for ever, so the outputs are
+    written in this process instead)."""
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return False
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
+    try:  # nothing is forked before a first task
+        return isinstance(getattr(pool, "_processes", None), dict)
+    finally:
+        pool.shutdown()
+
+
 def _processes(pool) -> list:
     """The worker processes of ``pool``: CPython's ``ProcessPoolExecutor`` keeps them by pid
     in ``_processes`` from the fork to its shutdown; there is no public accessor."""
@@ -393,12 +411,12 @@ class OutputWorkers:
     @classmethod
     def start(cls, mission, workers: int | None = None, cores=None) -> OutputWorkers | None:
         """Workers for the run directory of ``mission`` (scenario, grid, truth_cost_map,
-        truth_target_edges); None on one core or without ``fork``. ``cores``: the cores
-        they run on (default: inherited)."""
+        truth_target_edges); None on one core or where :func:`can_fork_workers` is False.
+        ``cores``: the cores they run on (default: inherited)."""
         from types import SimpleNamespace
 
         n = min(available_cores() if workers is None else workers, MAX_WORKERS)
-        if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        if n < 2 or not can_fork_workers():
             return None
         # the jobs of the flight round robin, the outputs drawn ahead first (each on its
         # own worker while there are workers: they fill them first after the mission)
@@ -710,7 +728,7 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
     if isinstance(workers, OutputWorkers):
         return _write(result, directory, outputs, workers, timings)
     n = min(1 if workers is None else workers, MAX_WORKERS, len(outputs))
-    if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+    if n < 2 or not can_fork_workers():
         return _write(result, directory, outputs, None, timings)
     with OutputWorkers.fork(n) as forked:
         return _write(result, directory, outputs, forked, timings)
