@@ -160,7 +160,7 @@ def add_commands(sub) -> None:
         "run", help="run one mission and write its run directory",
         description="Run a persistent-surveillance mission and write a run directory: the "
         "resolved scenario, summary.json, timeseries.parquet, events.json, figures/ (the "
-        "paper's Figs. 6-10), replay.gif, log.mcap (Foxglove) and replay.html. With no "
+        "paper's Figs. 5-10), replay.gif, log.mcap (Foxglove) and replay.html. With no "
         "arguments: the bundled 'paper' scenario, adaptive routing, into a new directory "
         "under ./runs/.",
     )
