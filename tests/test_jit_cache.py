@@ -243,3 +243,71 @@ def test_without_numba_s_interface_no_cache_and_one_warning(numba_without_cache_
     assert len(caught) == 1
     assert all(isinstance(kernel._cache, NullCache) for kernel in kernels)
     assert kernels[0](1.0) == 2.0
+
+
+def _kernel_module(tmp_path: Path):
+    """A module with one plain function, imported from a file in ``tmp_path`` (its cache there)."""
+    import importlib.util
+
+    path = tmp_path / "race_kernel.py"
+    path.write_text("def plus_one(x):\n    return x + 1\n", encoding="utf-8")
+    spec = importlib.util.spec_from_file_location("race_kernel", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_two_processes_saving_two_signatures_at_once_keep_each_its_own_code(tmp_path, monkeypatch):
+    """Two pytest-xdist workers (or Dask processes) compiling one kernel for two signatures on a
+    cold cache: numba's save reads the index, picks the first free data file, writes the index,
+    then the data. Interleaved (A reads, B reads and writes its index, A writes its index and
+    data, B its data), A's signature would name B's machine code. Played here by two threads on
+    two dispatchers of one function (two caches of one index, as two processes have); a fresh
+    cache must then load, for each signature, the code compiled for it."""
+    import threading
+
+    import numba.core.caching
+    from numba import types
+
+    module = _kernel_module(tmp_path)
+    a, b, fresh = (windward.jit.jit()(module.plus_one) for _ in range(3))
+    assert all(isinstance(k._cache._impl.locator, windward.jit._DependencyStampedLocator)
+               for k in (a, b, fresh))
+    sig_a, sig_b = (types.float64,), (types.int64,)
+    for kernel, sig in ((a, sig_a), (b, sig_b)):
+        kernel._cache.disable()  # compiled here, saved below in the interleaving
+        kernel.compile(sig)
+        kernel._cache.enable()
+
+    b_wrote_its_index, a_done = threading.Event(), threading.Event()
+    file_class = numba.core.caching.IndexDataCacheFile
+    load_index, save_data = file_class._load_index, file_class._save_data
+
+    def run_b():
+        b._cache.save_overload(sig_b, b.overloads[sig_b])
+
+    def a_loads_then_b_saves(self):
+        overloads = load_index(self)
+        if threading.current_thread() is threading.main_thread() and not a_done.is_set():
+            threading.Thread(target=run_b).start()
+            b_wrote_its_index.wait(timeout=1.0)  # B, if nothing holds it back
+        return overloads
+
+    def b_saves_data_after_a(self, name, data):
+        if threading.current_thread() is not threading.main_thread():
+            b_wrote_its_index.set()
+            a_done.wait(timeout=30.0)
+        save_data(self, name, data)
+
+    monkeypatch.setattr(file_class, "_load_index", a_loads_then_b_saves)
+    monkeypatch.setattr(file_class, "_save_data", b_saves_data_after_a)
+    a._cache.save_overload(sig_a, a.overloads[sig_a])
+    a_done.set()
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and thread.name.startswith("Thread-"):
+            thread.join(timeout=30.0)
+    monkeypatch.undo()
+
+    for sig in (sig_a, sig_b):
+        loaded = fresh._cache.load_overload(sig, fresh.targetctx)
+        assert loaded is not None and loaded.signature.args == sig

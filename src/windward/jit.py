@@ -17,6 +17,7 @@ Not seen: an ``@overload`` registered by a module that the kernel's module does 
 from __future__ import annotations
 
 import ast
+import contextlib
 import functools
 import gc
 import hashlib
@@ -26,6 +27,11 @@ from collections.abc import Callable, Iterator
 
 import numba
 
+try:
+    import fcntl
+except ImportError:  # not POSIX: numba's unlocked cache files, as with its own cache=True
+    fcntl = None
+
 __all__ = ["jit"]
 
 # Every kernel: IEEE arithmetic (no fastmath: no reassociation or contraction into FMA, so the
@@ -34,6 +40,8 @@ _OPTIONS = {"fastmath": False, "nogil": True}
 
 _ROOT = os.path.dirname(os.path.realpath(__file__))
 _PACKAGE = __name__.partition(".")[0]
+# beside the index and data files in each cache directory (one per directory, kept)
+_LOCK_NAME = "windward-jit.lock"
 
 
 def jit(**extra) -> Callable[[Callable], Callable]:
@@ -130,7 +138,57 @@ def _dependency_cache_class():
     class DependencyFunctionCache(FunctionCache):
         _impl_class = DependencyCacheImpl
 
+        def __init__(self, py_func):
+            super().__init__(py_func)
+            self._cache_file = _LockedCacheFile(self._cache_file, self.cache_path)
+
     return DependencyFunctionCache
+
+
+class _LockedCacheFile:
+    """numba's index-and-data cache file with each save and load under a lock on the cache
+    directory (exclusive to save, shared to load), so that processes compiling kernels at once
+    (pytest-xdist's workers, Dask's) cannot mix their entries.
+
+    numba's save reads the index, takes the first data file name it does not list, writes the
+    index, then the data: two processes saving two signatures of one kernel at once could both
+    take ``.1.nbc``, the index then naming one signature's code for the other; and a load between
+    a save's index and its data could read a previous source's data file under the new index.
+    """
+
+    def __init__(self, cache_file, directory: str):
+        self._file = cache_file
+        self._directory = directory
+
+    def save(self, key, data):
+        with _directory_lock(self._directory, exclusive=True):
+            self._file.save(key, data)
+
+    def load(self, key):
+        with _directory_lock(self._directory, exclusive=False):
+            return self._file.load(key)
+
+    def __getattr__(self, name: str):
+        # everything else (flush, _source_stamp, _index_path)
+        return getattr(self._file, name)
+
+
+@contextlib.contextmanager
+def _directory_lock(directory: str, *, exclusive: bool) -> Iterator[None]:
+    """An advisory ``flock`` on the cache directory's lock file, released on leaving (or by the
+    kernel when the process dies). No lock where none can be had: no cache directory yet
+    (nothing to load; a save creates it first), a read-only one, or no ``fcntl``."""
+    try:
+        fd = os.open(os.path.join(directory, _LOCK_NAME), os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        fd = None
+    try:
+        if fd is not None and fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        yield
+    finally:
+        if fd is not None:
+            os.close(fd)
 
 
 class _DependencyStampedLocator:
