@@ -311,3 +311,24 @@ def test_two_processes_saving_two_signatures_at_once_keep_each_its_own_code(tmp_
     for sig in (sig_a, sig_b):
         loaded = fresh._cache.load_overload(sig, fresh.targetctx)
         assert loaded is not None and loaded.signature.args == sig
+
+
+def test_every_kernel_module_imports_and_runs_as_python_with_numba_s_jit_off():
+    """``NUMBA_DISABLE_JIT=1`` (kernels stepped through as Python, in a debugger or coverage):
+    jit() hands the function back, and every module with kernels must import with it; the
+    rollout's step, compiled at import, is then its Python function."""
+    modules = ["windward.belief", "windward.planning.detmath",
+               "windward.planning.global_planner", "windward.planning.kernels",
+               "windward.planning.rollout_kernel", "windward.planning.trajectory",
+               "windward.planning.tree_kernels", "windward.routing.heap",
+               "windward.routing.incremental", "windward.routing.lap", "windward.sim.kernels"]
+    code = ("import importlib, sys\n"
+            f"for name in {modules!r}:\n"
+            "    importlib.import_module(name)\n"
+            "from windward.planning import rollout_kernel\n"
+            "print(rollout_kernel._step is rollout_kernel._step_impl)\n")
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True"]

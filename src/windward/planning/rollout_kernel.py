@@ -181,10 +181,12 @@ with global_compiler_lock:
     llvm_binding.set_option("", f"-force-vector-width={_LANES}")
     try:
         # compiled (or loaded from windward.jit's stamped cache) for its one signature
-        # now, inside the options' window, and never again (as numba.njit(sig) does)
+        # now, inside the options' window, and never again (as numba.njit(sig) does);
+        # under NUMBA_DISABLE_JIT the Python function itself (nothing to compile)
         _step = _jit(_step_impl)
-        _step.compile(numba.void(*_STEP_SIG))
-        _step.disable_compile()
+        if not numba.config.DISABLE_JIT:
+            _step.compile(numba.void(*_STEP_SIG))
+            _step.disable_compile()
     finally:
         llvm_binding.set_option("", "-vectorize-scev-check-threshold=16")
         llvm_binding.set_option("", "-force-vector-width=0")
