@@ -332,3 +332,40 @@ def test_every_kernel_module_imports_and_runs_as_python_with_numba_s_jit_off():
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["True"]
+
+
+def test_a_save_nested_in_a_load_of_the_same_cache_directory_does_not_wait_on_itself(
+        tmp_path, monkeypatch):
+    """A load's unpickling may import a module whose import compiles and saves a kernel into
+    the same cache directory: the save, in the thread that holds the load's shared lock, must
+    not wait for that lock (it would wait forever)."""
+    import threading
+
+    import numba.core.caching
+    from numba import types
+
+    module = _kernel_module(tmp_path)
+    a, b, fresh = (windward.jit.jit()(module.plus_one) for _ in range(3))
+    sig_a, sig_b = (types.float64,), (types.int64,)
+    a.compile(sig_a)  # compiled and saved
+    b._cache.disable()
+    b.compile(sig_b)
+    b._cache.enable()
+
+    file_class = numba.core.caching.IndexDataCacheFile
+    load_data = file_class._load_data
+
+    def load_data_saving_another(self, name):
+        b._cache.save_overload(sig_b, b.overloads[sig_b])
+        return load_data(self, name)
+
+    monkeypatch.setattr(file_class, "_load_data", load_data_saving_another)
+    loaded = []
+    thread = threading.Thread(target=lambda: loaded.append(
+        fresh._cache.load_overload(sig_a, fresh.targetctx)), daemon=True)
+    thread.start()
+    thread.join(timeout=60.0)
+    assert not thread.is_alive(), "the nested save waited on its own thread's lock"
+    monkeypatch.undo()
+    assert loaded[0].signature.args == sig_a
+    assert fresh._cache.load_overload(sig_b, fresh.targetctx).signature.args == sig_b

@@ -22,6 +22,7 @@ import functools
 import gc
 import hashlib
 import os
+import threading
 import warnings
 from collections.abc import Callable, Iterator
 
@@ -42,6 +43,9 @@ _ROOT = os.path.dirname(os.path.realpath(__file__))
 _PACKAGE = __name__.partition(".")[0]
 # beside the index and data files in each cache directory (one per directory, kept)
 _LOCK_NAME = "windward-jit.lock"
+# the cache directories this thread holds locked: a load's unpickling may import a module whose
+# import compiles, and saves, a kernel (rollout_kernel's _step) into the same directory
+_HELD = threading.local()
 
 
 def jit(**extra) -> Callable[[Callable], Callable]:
@@ -176,8 +180,13 @@ class _LockedCacheFile:
 @contextlib.contextmanager
 def _directory_lock(directory: str, *, exclusive: bool) -> Iterator[None]:
     """An advisory ``flock`` on the cache directory's lock file, released on leaving (or by the
-    kernel when the process dies). No lock where none can be had: no cache directory yet
-    (nothing to load; a save creates it first), a read-only one, or no ``fcntl``."""
+    kernel when the process dies). No second lock where this thread holds one (its own shared
+    lock would block its exclusive one forever), and none where none can be had: no cache
+    directory yet (nothing to load; a save creates it first), a read-only one, or no ``fcntl``."""
+    held = _HELD.__dict__.setdefault("directories", set())
+    if directory in held:
+        yield
+        return
     try:
         fd = os.open(os.path.join(directory, _LOCK_NAME), os.O_RDWR | os.O_CREAT, 0o666)
     except OSError:
@@ -185,8 +194,10 @@ def _directory_lock(directory: str, *, exclusive: bool) -> Iterator[None]:
     try:
         if fd is not None and fcntl is not None:
             fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        held.add(directory)
         yield
     finally:
+        held.discard(directory)
         if fd is not None:
             os.close(fd)
 
