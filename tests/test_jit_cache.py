@@ -243,3 +243,129 @@ def test_without_numba_s_interface_no_cache_and_one_warning(numba_without_cache_
     assert len(caught) == 1
     assert all(isinstance(kernel._cache, NullCache) for kernel in kernels)
     assert kernels[0](1.0) == 2.0
+
+
+def _kernel_module(tmp_path: Path):
+    """A module with one plain function, imported from a file in ``tmp_path`` (its cache there)."""
+    import importlib.util
+
+    path = tmp_path / "race_kernel.py"
+    path.write_text("def plus_one(x):\n    return x + 1\n", encoding="utf-8")
+    spec = importlib.util.spec_from_file_location("race_kernel", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_two_processes_saving_two_signatures_at_once_keep_each_its_own_code(tmp_path, monkeypatch):
+    """Two pytest-xdist workers (or Dask processes) compiling one kernel for two signatures on a
+    cold cache: numba's save reads the index, picks the first free data file, writes the index,
+    then the data. Interleaved (A reads, B reads and writes its index, A writes its index and
+    data, B its data), A's signature would name B's machine code. Played here by two threads on
+    two dispatchers of one function (two caches of one index, as two processes have); a fresh
+    cache must then load, for each signature, the code compiled for it."""
+    import threading
+
+    import numba.core.caching
+    from numba import types
+
+    module = _kernel_module(tmp_path)
+    a, b, fresh = (windward.jit.jit()(module.plus_one) for _ in range(3))
+    assert all(isinstance(k._cache._impl.locator, windward.jit._DependencyStampedLocator)
+               for k in (a, b, fresh))
+    sig_a, sig_b = (types.float64,), (types.int64,)
+    for kernel, sig in ((a, sig_a), (b, sig_b)):
+        kernel._cache.disable()  # compiled here, saved below in the interleaving
+        kernel.compile(sig)
+        kernel._cache.enable()
+
+    b_wrote_its_index, a_done = threading.Event(), threading.Event()
+    file_class = numba.core.caching.IndexDataCacheFile
+    load_index, save_data = file_class._load_index, file_class._save_data
+
+    def run_b():
+        b._cache.save_overload(sig_b, b.overloads[sig_b])
+
+    def a_loads_then_b_saves(self):
+        overloads = load_index(self)
+        if threading.current_thread() is threading.main_thread() and not a_done.is_set():
+            threading.Thread(target=run_b).start()
+            b_wrote_its_index.wait(timeout=1.0)  # B, if nothing holds it back
+        return overloads
+
+    def b_saves_data_after_a(self, name, data):
+        if threading.current_thread() is not threading.main_thread():
+            b_wrote_its_index.set()
+            a_done.wait(timeout=30.0)
+        save_data(self, name, data)
+
+    monkeypatch.setattr(file_class, "_load_index", a_loads_then_b_saves)
+    monkeypatch.setattr(file_class, "_save_data", b_saves_data_after_a)
+    a._cache.save_overload(sig_a, a.overloads[sig_a])
+    a_done.set()
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and thread.name.startswith("Thread-"):
+            thread.join(timeout=30.0)
+    monkeypatch.undo()
+
+    for sig in (sig_a, sig_b):
+        loaded = fresh._cache.load_overload(sig, fresh.targetctx)
+        assert loaded is not None and loaded.signature.args == sig
+
+
+def test_every_kernel_module_imports_and_runs_as_python_with_numba_s_jit_off():
+    """``NUMBA_DISABLE_JIT=1`` (kernels stepped through as Python, in a debugger or coverage):
+    jit() hands the function back, and every module with kernels must import with it; the
+    rollout's step, compiled at import, is then its Python function."""
+    modules = ["windward.belief", "windward.planning.detmath",
+               "windward.planning.global_planner", "windward.planning.kernels",
+               "windward.planning.rollout_kernel", "windward.planning.trajectory",
+               "windward.planning.tree_kernels", "windward.routing.heap",
+               "windward.routing.incremental", "windward.routing.lap", "windward.sim.kernels"]
+    code = ("import importlib, sys\n"
+            f"for name in {modules!r}:\n"
+            "    importlib.import_module(name)\n"
+            "from windward.planning import rollout_kernel\n"
+            "print(rollout_kernel._step is rollout_kernel._step_impl)\n")
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True"]
+
+
+def test_a_save_nested_in_a_load_of_the_same_cache_directory_does_not_wait_on_itself(
+        tmp_path, monkeypatch):
+    """A load's unpickling may import a module whose import compiles and saves a kernel into
+    the same cache directory: the save, in the thread that holds the load's shared lock, must
+    not wait for that lock (it would wait forever)."""
+    import threading
+
+    import numba.core.caching
+    from numba import types
+
+    module = _kernel_module(tmp_path)
+    a, b, fresh = (windward.jit.jit()(module.plus_one) for _ in range(3))
+    sig_a, sig_b = (types.float64,), (types.int64,)
+    a.compile(sig_a)  # compiled and saved
+    b._cache.disable()
+    b.compile(sig_b)
+    b._cache.enable()
+
+    file_class = numba.core.caching.IndexDataCacheFile
+    load_data = file_class._load_data
+
+    def load_data_saving_another(self, name):
+        b._cache.save_overload(sig_b, b.overloads[sig_b])
+        return load_data(self, name)
+
+    monkeypatch.setattr(file_class, "_load_data", load_data_saving_another)
+    loaded = []
+    thread = threading.Thread(target=lambda: loaded.append(
+        fresh._cache.load_overload(sig_a, fresh.targetctx)), daemon=True)
+    thread.start()
+    thread.join(timeout=60.0)
+    assert not thread.is_alive(), "the nested save waited on its own thread's lock"
+    monkeypatch.undo()
+    assert loaded[0].signature.args == sig_a
+    assert fresh._cache.load_overload(sig_b, fresh.targetctx).signature.args == sig_b
