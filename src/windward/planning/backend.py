@@ -129,7 +129,6 @@ class NumpyBackend:
         sat_run[pi, slot] = run[pi, bi]
         edge = np.swapaxes(xs[:, flat], 0, 1)  # (F, S+1, 6)
         paths[pi, slot, : edge.shape[1]] = edge
-        paths[pi, slot, edge.shape[1] :] = 0.0  # the slot's whole path: zeros past the round's
         steps[pi, slot] = ns
         count += valid.sum(axis=1)
 

@@ -423,13 +423,10 @@ class CLRRT:
             ref=np.zeros((n_req, cap, 2)), state=np.zeros((n_req, cap, 6)),
             node_t=np.zeros((n_req, cap)), parent=np.full((n_req, cap), -1, dtype=np.int64),
             sat_run=np.zeros((n_req, cap)),
-            # a slot's path is written whole when its node is appended (past the round's
-            # longest edge: zeros), so no zero fill of the (P, N, S + 1, 6) block first
-            paths=np.empty((n_req, cap, self.max_edge_steps + 1, 6)),
+            paths=np.zeros((n_req, cap, self.max_edge_steps + 1, 6)),
             steps=np.zeros((n_req, cap), dtype=np.int64), count=np.ones(n_req, dtype=np.int64),
             tried=np.zeros(1, dtype=np.int64),
         )
-        tree.paths[:, 0] = 0.0
         for i, r in enumerate(requests):
             tree.ref[i, 0] = r.root_ref
             tree.state[i, 0] = r.root_state
