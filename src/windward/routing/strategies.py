@@ -372,31 +372,14 @@ class _RoutedStrategy(_Strategy):
             return self._solve(A, starts, goals), A
         except NoRouteError as exc:
             # the k-NN graph has no vertex-disjoint system to these goals (a goal with
-            # few in-edges, vehicles sharing their nearest targets): direct edges from the
-            # unserved starts to every goal admit one (the others keep a maximum system;
-            # a direct edge uses no interior vertex), searched from those few starts
-            log.info("routing: %s; adding direct edges from the unserved starts", exc)
-            try:
-                return self._direct(exc.unserved, goals, positions, weights, cost_map, A,
-                                    starts, from_starts=True)
-            except NoRouteError:
-                # an unserved start walled off from a free goal: every start to every goal
-                return self._direct(starts, goals, positions, weights, cost_map, A, starts,
-                                    from_starts=False)
-
-    def _direct(self, sources, goals, positions, weights, cost_map, A, starts, *,
-                from_starts) -> tuple[RoutePlan, np.ndarray]:
-        """The plan with direct edges from ``sources`` to every goal where the k-NN graph
-        has none; their costs searched from the sources' cells (``from_starts``) or, as
-        the k-NN edges, from the goals'."""
-        g = self.graph
-        pairs = np.array([(s, goal) for s in sources for goal in goals
-                          if not np.isfinite(A[s, goal])], dtype=np.intp).reshape(-1, 2)
-        edges = {"direct_edges" if from_starts else "extra_edges": pairs}
-        costs = g.edge_costs(cost_map, positions, **edges)
-        extra = pairs[np.isfinite(costs[pairs[:, 0], pairs[:, 1]])]
-        A = g.adjacency_from_costs(costs, positions, weights, extra_edges=extra)
-        return self._solve(A, starts, goals), A
+            # few in-edges, vehicles sharing their nearest targets): add direct edges
+            # from every start to every goal, which always admit one
+            pairs = np.array([(s, goal) for s in starts for goal in goals], dtype=np.intp)
+            costs = g.edge_costs(cost_map, positions, extra_edges=pairs)
+            extra = pairs[np.isfinite(costs[pairs[:, 0], pairs[:, 1]])]
+            log.info("routing: %s; adding direct start -> goal edges", exc)
+            A = g.adjacency_from_costs(costs, positions, weights, extra_edges=extra)
+            return self._solve(A, starts, goals), A
 
     def _solve(self, A, starts, goals) -> RoutePlan:
         return plan_routes(A, starts, goals, backend=self.backend, time_limit_s=self.time_limit_s)
