@@ -289,18 +289,10 @@ def _run_pickled(name: str, token: str, payload: str,
 
 def _place(staged: Path, target: Path) -> None:
     """Move an output a worker wrote under its staging directory into the run directory,
-    whole (renamed; copied, then renamed, from another file system)."""
-    import errno
-    import shutil
-
+    whole: one rename (the staging directory is made beside the run directory, on its file
+    system)."""
     target.parent.mkdir(exist_ok=True)
-    try:
-        os.replace(staged, target)
-    except OSError as exc:
-        if exc.errno != errno.EXDEV:
-            raise
-        with io.replacing(target) as part:
-            shutil.copyfile(staged, part)
+    os.replace(staged, target)
 
 
 def _remove(stage: Path) -> None:
