@@ -6,6 +6,7 @@ import json
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -412,3 +413,18 @@ def test_negative_seed_is_bad_input(args, tmp_path):
     proc = run_cli(*args, "--out", str(tmp_path / "out.png" if args[0] == "show"
                                       else tmp_path / "run"), cwd=tmp_path)
     assert_one_line_error(proc, "--seed")
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+@pytest.mark.parametrize("args", [
+    ("generate", "--vehicles", "3", "--targets", "10", "--out", "/proc/windward.yaml"),
+    ("show", "paper", "--out", "/proc/windward.png"),
+    ("show", "routing-demo", "--out", "/proc/windward.png"),
+])
+def test_out_file_that_cannot_be_written_is_bad_input(args):
+    """/proc is a real folder that holds no new files: the write fails in the OS, and
+    that is the user's --out, one line naming the file they gave (not its temporary
+    name), exit 2."""
+    proc = run_cli(*args)
+    assert_one_line_error(proc, "--out: cannot write", args[-1])
+    assert ".tmp" not in proc.stderr

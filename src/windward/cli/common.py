@@ -24,7 +24,8 @@ __all__ = ["EXIT_BAD_INPUT", "MAX_TASKS", "UsageError", "Progress", "TaskBar",
            "configure_logging", "load", "add_set", "add_engine_options", "engine_errors",
            "check_duration", "check_seed", "check_workers", "check_experiment_budget",
            "add_budget", "budget_arg", "check_scheduler", "check_out_dir",
-           "check_no_silent_override", "out_file", "parse_strategies", "seeds_arg"]
+           "check_no_silent_override", "out_file", "writing_out", "parse_strategies",
+           "seeds_arg"]
 
 EXIT_BAD_INPUT = 2
 
@@ -318,3 +319,14 @@ def out_file(path: str | None, default: str) -> Path:
     if parent.exists() and not parent.is_dir():
         raise UsageError(f"--out: {parent} is not a directory")
     return out
+
+
+@contextmanager
+def writing_out(out: Path) -> Iterator[None]:
+    """Writing the ``--out`` file ``out``: an OS error (a folder that cannot hold files,
+    no permission, a full disk) is bad input, one line naming the file the user gave
+    (not the temporary name it is written under), exit 2."""
+    try:
+        yield
+    except OSError as exc:
+        raise UsageError(f"--out: cannot write {out}: {exc.strerror or exc}") from None

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import shlex
 
-from windward.cli.common import UsageError, check_duration, check_seed, out_file
+from windward.cli.common import UsageError, check_duration, check_seed, out_file, writing_out
 
 __all__ = ["add_commands", "parse_size"]
 
@@ -69,7 +69,8 @@ def cmd_generate(args) -> int:
               f"same file):\n  {command_line(args)}")
     if out.parent and not out.parent.exists():
         raise UsageError(f"--out: the folder {out.parent} does not exist")
-    write_atomic(out, scenario_yaml(scenario, header))
+    with writing_out(out):
+        write_atomic(out, scenario_yaml(scenario, header))
     print(f"wrote {out}: {scenario.n_vehicles} vehicles, {len(scenario.targets)} targets, "
           f"{scenario.world.bounds.y_max:g} x {scenario.world.bounds.z_max:g} m")
     return 0

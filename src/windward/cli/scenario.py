@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 
-from windward.cli.common import add_budget, add_set, check_seed, load, out_file
+from windward.cli.common import add_budget, add_set, check_seed, load, out_file, writing_out
 
 __all__ = ["add_commands"]
 
@@ -48,7 +48,8 @@ def cmd_show(args) -> int:
         from windward.figures.routing import routing_demo_figure
 
         out = out_file(args.out, "routing-demo.png")
-        routing_demo_figure(out)
+        with writing_out(out):
+            routing_demo_figure(out)
         print(f"wrote {out}")
         return 0
     s = load(args)
@@ -57,17 +58,19 @@ def cmd_show(args) -> int:
     if what == "scenario":
         from windward.figures.world import scenario_figure
 
-        save(scenario_figure(s), out)
+        fig, kw = scenario_figure(s), {}
     elif what == "graph":
         from windward.figures.routing import environment_figure_for
 
-        save(environment_figure_for(s), out)
+        fig, kw = environment_figure_for(s), {}
     elif what == "plan":
         from windward.figures.planning import planning_step_figure
         from windward.sim.mission import fly_route
 
         flight = fly_route(s, seed=args.seed, record=True)
-        save(planning_step_figure(s, flight), out, dpi=110, tight=False)
+        fig, kw = planning_step_figure(s, flight), {"dpi": 110, "tight": False}
+    with writing_out(out):
+        save(fig, out, **kw)
     print(f"wrote {out}")
     return 0
 
