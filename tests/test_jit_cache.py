@@ -369,3 +369,50 @@ def test_a_save_nested_in_a_load_of_the_same_cache_directory_does_not_wait_on_it
     monkeypatch.undo()
     assert loaded[0].signature.args == sig_a
     assert fresh._cache.load_overload(sig_b, fresh.targetctx).signature.args == sig_b
+
+
+def test_a_cache_directory_locked_by_a_stopped_process_is_skipped_not_waited_for(
+        tmp_path, monkeypatch):
+    """Another process holding the directory's lock past ``LOCK_WAIT_S`` (stopped by Ctrl-Z or
+    a debugger in a save): a load is a miss (the kernel compiles) and a save writes nothing,
+    each after the wait and one warning, instead of waiting for ever; once it lets go the
+    cache loads again. The holder is a real process taking a real ``flock``."""
+    import fcntl
+    import threading
+
+    from numba import types
+
+    module = _kernel_module(tmp_path)
+    a, fresh, late = (windward.jit.jit()(module.plus_one) for _ in range(3))
+    sig = (types.float64,)
+    a.compile(sig)  # compiled and saved
+    directory = Path(a._cache._cache_path)
+    lock = directory / windward.jit._LOCK_NAME
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import fcntl, os, sys\n"
+         f"fd = os.open({str(lock)!r}, os.O_RDWR | os.O_CREAT)\n"
+         "fcntl.flock(fd, fcntl.LOCK_EX)\nprint('locked', flush=True)\nsys.stdin.read()\n"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        monkeypatch.setattr(windward.jit, "LOCK_WAIT_S", 0.3)
+        windward.jit._warn_locked.cache_clear()
+        index = {p.name: p.read_bytes() for p in directory.iterdir()}
+        loaded = []
+        with pytest.warns(RuntimeWarning, match="stayed locked by another process"):
+            waiter = threading.Thread(target=lambda: loaded.append(
+                fresh._cache.load_overload(sig, fresh.targetctx)), daemon=True)
+            waiter.start()
+            waiter.join(timeout=30.0)
+        assert not waiter.is_alive(), "the load waited for the stopped process's lock"
+        assert loaded == [None]
+        late.compile((types.int64,))  # its save finds the lock held: nothing written
+        assert {p.name: p.read_bytes() for p in directory.iterdir()} == index
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=30)
+        holder.stdout.close()
+    fd = os.open(lock, os.O_RDWR)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # let go: free again
+    os.close(fd)
+    assert fresh._cache.load_overload(sig, fresh.targetctx).signature.args == sig

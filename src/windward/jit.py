@@ -23,6 +23,7 @@ import gc
 import hashlib
 import os
 import threading
+import time
 import warnings
 from collections.abc import Callable, Iterator
 
@@ -43,6 +44,10 @@ _ROOT = os.path.dirname(os.path.realpath(__file__))
 _PACKAGE = __name__.partition(".")[0]
 # beside the index and data files in each cache directory (one per directory, kept)
 _LOCK_NAME = "windward-jit.lock"
+# how long a load or save waits for another process's lock on the cache directory (a save
+# holds it for milliseconds): past it, the holder is stopped (Ctrl-Z, a debugger), so the
+# kernel compiles without the cache rather than wait for it for ever
+LOCK_WAIT_S = 60.0
 # the cache directories this thread holds locked: a load's unpickling may import a module whose
 # import compiles, and saves, a kernel (rollout_kernel's _step) into the same directory
 _HELD = threading.local()
@@ -117,6 +122,13 @@ def _warn_uncached(reason: str) -> None:
 
 
 @functools.cache
+def _warn_locked(directory: str) -> None:
+    warnings.warn(f"numba's cache in {directory} stayed locked by another process for "
+                  f"{LOCK_WAIT_S:g} s (stopped?): its kernels compile without the cache",
+                  RuntimeWarning, stacklevel=2)
+
+
+@functools.cache
 def _dependency_cache_class():
     """numba's ``FunctionCache`` whose locator's stamp covers the dependencies, or None.
 
@@ -165,12 +177,13 @@ class _LockedCacheFile:
         self._directory = directory
 
     def save(self, key, data):
-        with _directory_lock(self._directory, exclusive=True):
-            self._file.save(key, data)
+        with _directory_lock(self._directory, exclusive=True) as locked:
+            if locked:
+                self._file.save(key, data)
 
     def load(self, key):
-        with _directory_lock(self._directory, exclusive=False):
-            return self._file.load(key)
+        with _directory_lock(self._directory, exclusive=False) as locked:
+            return self._file.load(key) if locked else None  # None: compile it
 
     def __getattr__(self, name: str):
         # everything else (flush, _source_stamp, _index_path)
@@ -180,26 +193,45 @@ class _LockedCacheFile:
 @contextlib.contextmanager
 def _directory_lock(directory: str, *, exclusive: bool) -> Iterator[None]:
     """An advisory ``flock`` on the cache directory's lock file, released on leaving (or by the
-    kernel when the process dies). No second lock where this thread holds one (its own shared
-    lock would block its exclusive one forever), and none where none can be had: no cache
-    directory yet (nothing to load; a save creates it first), a read-only one, or no ``fcntl``."""
+    kernel when the process dies); yields whether the cache may be used. No second lock where
+    this thread holds one (its own shared lock would block its exclusive one forever), and none
+    where none can be had: no cache directory yet (nothing to load; a save creates it first), a
+    read-only one, or no ``fcntl``. False (and one warning) when another process held it for
+    :data:`LOCK_WAIT_S`: the caller then neither loads nor saves."""
     held = _HELD.__dict__.setdefault("directories", set())
     if directory in held:
-        yield
+        yield True
         return
     try:
         fd = os.open(os.path.join(directory, _LOCK_NAME), os.O_RDWR | os.O_CREAT, 0o666)
     except OSError:
         fd = None
     try:
-        if fd is not None and fcntl is not None:
-            fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        if fd is not None and fcntl is not None and not _flock(fd, exclusive, LOCK_WAIT_S):
+            _warn_locked(directory)
+            yield False
+            return
         held.add(directory)
-        yield
+        yield True
     finally:
         held.discard(directory)
         if fd is not None:
             os.close(fd)
+
+
+def _flock(fd: int, exclusive: bool, wait_s: float) -> bool:
+    """Take the ``flock`` on ``fd`` within ``wait_s`` (polled: ``flock`` has no timeout)."""
+    op = (fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH) | fcntl.LOCK_NB
+    deadline, pause = time.monotonic() + wait_s, 0.001
+    while True:
+        try:
+            fcntl.flock(fd, op)
+            return True
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(pause)
+            pause = min(2 * pause, 0.05)
 
 
 class _DependencyStampedLocator:
