@@ -416,3 +416,19 @@ def test_a_cache_directory_locked_by_a_stopped_process_is_skipped_not_waited_for
     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # let go: free again
     os.close(fd)
     assert fresh._cache.load_overload(sig, fresh.targetctx).signature.args == sig
+
+
+def test_a_dependency_that_does_not_parse_is_stamped_by_its_bytes(tmp_path):
+    """A kernel's module importing, lazily, a windward module with a syntax error (a file being
+    edited): the kernel still compiles and caches (that module's code cannot be in it), and
+    the broken file's bytes are still in its stamp, so editing it recompiles the kernel."""
+    package = tmp_path / "windward"
+    _write(package)
+    lazy = UNRELATED.format(factor=1.0) + "\n\ndef later():\n    from windward import broken\n"
+    (package / "unrelated.py").write_text(lazy, encoding="utf-8")
+    (package / "broken.py").write_text("def half(:\n", encoding="utf-8")
+    cold = _probe(tmp_path)
+    assert cold["unrelated"]["result"] == 1.0 and _compiled(cold, "unrelated")
+    assert _loaded(_probe(tmp_path), "unrelated")
+    (package / "broken.py").write_text("def half(:\n    pass\n", encoding="utf-8")
+    assert _compiled(_probe(tmp_path), "unrelated")

@@ -295,8 +295,14 @@ def _source_facts(file: str, mtime_ns: int, size: int) -> tuple[bytes, tuple[str
 
 def _imported_modules(source: bytes, file: str) -> Iterator[str]:
     """Every module an ``import`` anywhere in the file may load (a ``from m import x``: ``m``
-    and ``m.x``, which may be a submodule); relative imports resolved against ``file``."""
-    for node in _statements(_parse(source, file).body):
+    and ``m.x``, which may be a submodule); relative imports resolved against ``file``. None
+    from a file that does not parse (being edited): importing it would fail, so no kernel
+    holds its code, and its own bytes are in the stamp."""
+    try:
+        tree = _parse(source, file)
+    except (SyntaxError, ValueError):  # ValueError: a null byte
+        return
+    for node in _statements(tree.body):
         if isinstance(node, ast.Import):
             yield from (alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
