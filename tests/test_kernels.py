@@ -261,6 +261,71 @@ def test_feasibility_in_a_crowd_equals_the_all_pairs_test():
                             box[2][:, None] - o[..., 1].max(-1), np.zeros((n, q))])
     skipped = np.hypot(gy, gz) >= 0.8
     assert skipped.any() and (~skipped).any()
+    # and so does the request-level phase before it: the union of a request's branch
+    # boxes against each other's whole path (the earliest window is 0 here)
+    union = [np.array([box[0][owner == p].min(), box[1][owner == p].max(),
+                       box[2][owner == p].min(), box[3][owner == p].max()])
+             for p in range(n_req)]
+    whole = [np.array([r.others[..., 0].min(1), r.others[..., 0].max(1),
+                       r.others[..., 1].min(1), r.others[..., 1].max(1)]) for r in requests]
+    far = np.array([np.hypot(np.maximum.reduce([w[0] - u[1], u[0] - w[1], np.zeros(q)]),
+                             np.maximum.reduce([w[2] - u[3], u[2] - w[3], np.zeros(q)]))
+                    >= 0.8 for u, w in zip(union, whole, strict=True)])
+    assert all(t0[owner == p].min() + 1 < planning_kernels.BOX_STEPS for p in range(n_req))
+    assert far.any() and (~far).any()
+
+
+def test_request_phase_keeps_every_other_some_branch_comes_near():
+    """The feasibility kernel's first broad phase (per request: the union of its branches'
+    boxes against each other's box from the earliest window on) drops no other that a
+    branch comes near: still others beyond each extreme point of a request's branches
+    (the union's edges) at 0.45, 0.75 and 1 m, and others that cross the branches in the
+    first steps only, then leave; the verdicts and violations equal the numpy all-pairs
+    test, and the near others of both kinds do fall short of the 0.8 m floor."""
+    rng = np.random.default_rng(8)
+    n_req, per, sep = 3, 80, 0.8
+    n = n_req * per
+    centres = np.array([[4.0, 5.0], [10.0, 3.0], [16.0, 6.0]])
+    owner = np.repeat(np.arange(n_req), per)
+    x0 = _random_states(rng, n, spread=0.3)
+    x0[:, :2] = centres[owner] + rng.normal(0, 0.3, (n, 2))
+    steps = rng.integers(1, 21, n)
+    prop = ClosedLoopPropagator(PARAMS, zero_disturbance, 0.05, (0.0, 20.0, 0.0, 10.0))
+    xs, sat = prop.rollout(x0, x0[:, :2], rng.normal(0, 0.5, (n, 2)), steps, rng)
+    t_len, n_cross = 40, 6
+    k = np.arange(t_len)[None, :, None]
+    inside = (np.arange(xs.shape[0])[:, None] >= 1) & (np.arange(xs.shape[0])[:, None]
+                                                        <= steps[None, :])
+    outward = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    requests = []
+    for p, c in enumerate(centres):
+        points = xs[:, owner == p, :2][inside[:, owner == p]]  # every step 1..n_steps
+        extreme = points[[points[:, 0].argmin(), points[:, 0].argmax(), points[:, 1].argmin(),
+                          points[:, 1].argmax()]]
+        still = np.stack([e + r * u for e, u in zip(extreme, outward, strict=True)
+                          for r in (0.45, 0.75, 1.0)])[:, None, :] + 0 * k
+        angle = rng.uniform(0, 2 * np.pi, (n_cross, 1))
+        heading = np.concatenate([np.cos(angle), np.sin(angle)], axis=1)[:, None, :]
+        cross = c + (k - 3.0) * heading  # through the branches at steps 0-6, then away
+        requests.append(PlanRequest(np.r_[c, 0.0, 0.0, 0.0, 0.0], c, c, c[None],
+                                    np.concatenate([still, cross])))
+    t0 = np.zeros(n, dtype=np.int64)  # the earliest window: 0, whose box holds the crossing
+    out = []
+    for backend in ("numba", "numpy"):
+        planner = _planner(backend, [], zero_disturbance, clearance_m=0.0, separation_m=sep)
+        limits = planner._limits(requests)
+        out.append(planner._feasible(xs, sat, steps, np.zeros(n), owner, t0, limits))
+    for got, want in zip(*out, strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=ATOL)
+    # which others fall short of the floor at some step of some branch (all pairs)
+    j = np.minimum(np.arange(1, xs.shape[0]), t_len - 1)
+    for p, r in enumerate(requests):
+        mine = owner == p
+        aligned = np.swapaxes(r.others[:, j], 0, 1)[:, None]  # (S, 1, Q, 2)
+        d = np.linalg.norm(xs[1:, mine][:, :, None, :2] - aligned, axis=-1)  # (S, B_p, Q)
+        short = ((d < sep) & inside[1:, mine][..., None]).any(axis=(0, 1))  # (Q,)
+        np.testing.assert_array_equal(short[:12], np.tile([True, True, False], 4))
+        assert short[12:].any()
 
 
 def test_near_obstacles_keeps_every_obstacle_that_decides_a_point():

@@ -543,16 +543,18 @@ def _cell_of(bounds, inv_cell, ny, nz, y, z):
 
 
 @_jit
-def _near_others(y0, y1, z0, z1, boxes, p, n_others, sep_floor, j0, j1, near):
-    """Writes into ``near`` the other vehicles q of request p whose predicted positions at
-    steps j0..j1 may come within ``sep_floor[p, q]`` of the box [y0, y1] x [z0, z1] and
-    returns their count (a farther one passes every step of a branch in the box and adds
-    no deficit). First the box of q's steps from window ``j0 // BOX_STEPS`` to T - 1 (one
+def _near_others(y0, y1, z0, z1, boxes, p, cand, n_cand, sep_floor, j0, j1, near):
+    """Writes into ``near`` the other vehicles q of request p, among its ``n_cand``
+    candidates ``cand[p]`` (:func:`_request_others`), whose predicted positions at steps
+    j0..j1 may come within ``sep_floor[p, q]`` of the box [y0, y1] x [z0, z1] and returns
+    their count (a farther one passes every step of a branch in the box and adds no
+    deficit). First the box of q's steps from window ``j0 // BOX_STEPS`` to T - 1 (one
     box, holding those of j0..j1: most others are far from it), then the boxes of j0..j1
     united (:func:`window_gap`)."""
     c0 = j0 // BOX_STEPS
     n_near = 0
-    for q in range(n_others[p]):
+    for r in range(n_cand):
+        q = cand[p, r]
         if _gap(y0, y1, z0, z1, boxes[p, q, 1, c0, 0], boxes[p, q, 1, c0, 1],
                 boxes[p, q, 1, c0, 2], boxes[p, q, 1, c0, 3]) >= sep_floor[p, q]:
             continue
@@ -560,6 +562,52 @@ def _near_others(y0, y1, z0, z1, boxes, p, n_others, sep_floor, j0, j1, near):
             near[n_near] = q
             n_near += 1
     return n_near
+
+
+@_jit
+def _request_others(box, first, owner, boxes, n_others, sep_floor):
+    """The others each request's branches may come near: per request p, the q <
+    ``n_others[p]`` (in index order, ``cand`` (P, Q), their count (P,)) whose box from
+    window ``c`` on (``boxes[p, q, 1, c]``) comes within ``sep_floor[p, q]`` of the union U
+    of the boxes ``box`` (B, 4) of p's branches, c the least ``first[b] // BOX_STEPS`` of
+    them; every q when a branch's box is not finite.
+
+    Exact: a branch's box lies in U and its own box of q (from its window ``first[b] //
+    BOX_STEPS`` on) in that of window c, and the gap of boxes only shrinks as they grow
+    (also in floating point: rounding is monotone), so an other dropped here is one
+    :func:`_near_others` would drop for every branch of p at its first test."""
+    n_req, q_max = boxes.shape[0], boxes.shape[1]
+    union = np.empty((n_req, 4))
+    union[:, 0] = np.inf
+    union[:, 1] = -np.inf
+    union[:, 2] = np.inf
+    union[:, 3] = -np.inf
+    c_min = np.full(n_req, boxes.shape[3], dtype=np.int64)
+    every = np.zeros(n_req, dtype=np.bool_)
+    for b in range(box.shape[0]):
+        p = owner[b]
+        if not (math.isfinite(box[b, 0]) and math.isfinite(box[b, 1])
+                and math.isfinite(box[b, 2]) and math.isfinite(box[b, 3])):
+            every[p] = True
+        union[p, 0] = min(union[p, 0], box[b, 0])
+        union[p, 1] = max(union[p, 1], box[b, 1])
+        union[p, 2] = min(union[p, 2], box[b, 2])
+        union[p, 3] = max(union[p, 3], box[b, 3])
+        c_min[p] = min(c_min[p], first[b] // BOX_STEPS)
+    cand = np.empty((n_req, max(q_max, 1)), dtype=np.int64)
+    n_cand = np.zeros(n_req, dtype=np.int64)
+    for p in range(n_req):
+        if c_min[p] >= boxes.shape[3]:  # no branch of p
+            continue
+        c = c_min[p]
+        for q in range(n_others[p]):
+            if every[p] or not _gap(union[p, 0], union[p, 1], union[p, 2], union[p, 3],
+                                    boxes[p, q, 1, c, 0], boxes[p, q, 1, c, 1],
+                                    boxes[p, q, 1, c, 2], boxes[p, q, 1, c, 3]
+                                    ) >= sep_floor[p, q]:
+                cand[p, n_cand[p]] = q
+                n_cand[p] += 1
+    return cand, n_cand
 
 
 @_jit
@@ -580,9 +628,11 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     sep_floor - distance), plus ``unsafe_penalty`` if a step is in real collision and
     closer than ``clear_floor`` (the fallback's ranking; pitch and saturation ignored).
     Mirrors ``NumpyBackend.feasible``. Broad phases (the same numbers): ``boxes`` of
-    :func:`others_boxes` (window ``BOX_STEPS``) skip the others far from the branch over
-    its steps; a point's obstacles are its cell's of :func:`obstacle_cells` (``cells``,
-    ``cell_counts``, ``cell`` m), all of them outside ``bounds``.
+    :func:`others_boxes` (window ``BOX_STEPS``) skip the others far from all of a
+    request's branches (:func:`_request_others`, once per request), then those far from
+    the branch over its steps (:func:`_near_others`); a point's obstacles are its cell's of
+    :func:`obstacle_cells` (``cells``, ``cell_counts``, ``cell`` m), all of them outside
+    ``bounds``.
     """
     n = states.shape[1]
     t_len = others.shape[2]
@@ -594,15 +644,20 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     near = np.empty(others.shape[1], dtype=np.int64)
     r2 = radius * radius
     inv_cell = 1.0 / cell
+    # the first pass's verdicts and each branch's box (y0, y1, z0, z1) and first step
+    ok_own = np.empty(n, dtype=np.bool_)
+    unsafe = np.empty(n, dtype=np.bool_)
+    worst_own = np.empty(n)
+    box = np.empty((n, 4))
+    j_first = np.empty(n, dtype=np.int64)
     for b in range(n):
-        p = owner[b]
         floor = clear_floor[b]
         ns = n_steps[b]
         ok = True
         # worst: a max from +0.0 that only strictly greater values replace, the same
         # in any order of the steps and the tests (NaN never replaces it)
         worst = 0.0
-        unsafe = False
+        hit_deep = False
         run = run0[b]
         worst_run = run
         # one pass over the steps (each a strided load): the walls, obstacles, pitch, the
@@ -631,16 +686,29 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
             if hit or not (abs(states[k, b, 2]) <= max_pitch) or not (c >= floor):
                 ok = False
             if hit and c < floor:
-                unsafe = True
+                hit_deep = True
             worst = max(worst, floor - c)
             run = run + dt if saturated[k - 1, b] else 0.0
             worst_run = max(worst_run, run)
-        # the other vehicles near the box: a second pass over the steps (rare)
+        ok_own[b] = ok and worst_run <= max_saturation + 1e-12
+        unsafe[b] = hit_deep
+        worst_own[b] = worst
+        run_end[b] = run
+        box[b, 0], box[b, 1], box[b, 2], box[b, 3] = y0, y1, z0, z1
+        j_first[b] = min(t0_step[b] + 1, t_len - 1)
+    # the others near each request's branches at all (most are far from all of them),
+    # then, per branch, those near its box: a second pass over its steps (rare)
+    cand, n_cand = _request_others(box, j_first, owner, boxes, n_others, sep_floor)
+    for b in range(n):
+        p = owner[b]
+        ns = n_steps[b]
+        ok = ok_own[b]
+        worst = worst_own[b]
         n_near = 0
-        if n_others[p] > 0:
-            j0 = min(t0_step[b] + 1, t_len - 1)
+        if n_cand[p] > 0:
             j1 = min(t0_step[b] + ns, t_len - 1)
-            n_near = _near_others(y0, y1, z0, z1, boxes, p, n_others, sep_floor, j0, j1, near)
+            n_near = _near_others(box[b, 0], box[b, 1], box[b, 2], box[b, 3], boxes, p, cand,
+                                  n_cand[p], sep_floor, j_first[b], j1, near)
         for r in range(n_near):
             q = near[r]
             for k in range(1, ns + 1):
@@ -651,9 +719,8 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
                 if not (s >= sep_floor[p, q]):
                     ok = False
                 worst = max(worst, sep_floor[p, q] - s)
-        valid[b] = ok and worst_run <= max_saturation + 1e-12
-        run_end[b] = run
-        violation[b] = worst + (unsafe_penalty if unsafe else 0.0)
+        valid[b] = ok
+        violation[b] = worst + (unsafe_penalty if unsafe[b] else 0.0)
     return valid, run_end, violation
 
 
