@@ -245,16 +245,23 @@ def nearest_nodes(ref, count, samples):
     n_req = samples.shape[0]
     n_b = samples.shape[1]
     out = np.zeros((n_req, n_b), dtype=np.int64)
+    d2 = np.empty(ref.shape[1])
     for p in range(n_req):
+        n = count[p]
+        # the nodes' coordinates contiguous: the distances in one loop LLVM vectorises,
+        # then the first least of them in a second (the same numbers, the same index)
+        ry = np.ascontiguousarray(ref[p, :n, 0])
+        rz = np.ascontiguousarray(ref[p, :n, 1])
         for b in range(n_b):
             s0 = samples[p, b, 0]
             s1 = samples[p, b, 1]
+            for node in range(n):
+                d2[node] = (ry[node] - s0) ** 2 + (rz[node] - s1) ** 2
             best = np.inf
             arg = 0
-            for node in range(count[p]):
-                d2 = (ref[p, node, 0] - s0) ** 2 + (ref[p, node, 1] - s1) ** 2
-                if d2 < best:
-                    best = d2
+            for node in range(n):
+                if d2[node] < best:
+                    best = d2[node]
                     arg = node
             out[p, b] = arg
     return out
