@@ -194,7 +194,7 @@ _AHEAD_WRITERS: dict = {}  # in a worker: the writers of the outputs it drew ahe
 def _snapshots_ahead(early) -> Callable:
     from windward.figures.mission import SnapshotsCanvas
 
-    canvas = SnapshotsCanvas(early.scenario, early.grid, rehearsed=True)
+    canvas = SnapshotsCanvas(early.scenario, early.grid, rehearsed=True, expected=early)
     return _write_figure("fig7_snapshots.png", canvas)
 
 
@@ -402,8 +402,9 @@ class OutputWorkers:
 
     @classmethod
     def start(cls, mission, workers: int | None = None, cores=None) -> OutputWorkers | None:
-        """Workers for the run directory of ``mission`` (scenario, grid, truth_cost_map,
-        truth_target_edges); None on one core or where :func:`can_fork_workers` is False.
+        """Workers for the run directory of ``mission`` (scenario, strategy_name, seed, grid,
+        truth_cost_map, truth_target_edges); None on one core or where
+        :func:`can_fork_workers` is False.
         ``cores``: the cores they run on (default: inherited)."""
         from types import SimpleNamespace
 
@@ -416,7 +417,8 @@ class OutputWorkers:
                                                              for name in _EARLY]
         slot = {name: k % n for k, (_, name) in enumerate(jobs)}
         _INHERITED["early"] = SimpleNamespace(
-            scenario=mission.scenario, grid=mission.grid, truth_cost_map=mission.truth_cost_map,
+            scenario=mission.scenario, strategy=mission.strategy_name, seed=mission.seed,
+            grid=mission.grid, truth_cost_map=mission.truth_cost_map,
             truth_target_edges=mission.truth_target_edges)
         try:
             self = cls.fork(n, cores)  # every worker starts now, the early parts inherited

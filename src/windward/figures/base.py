@@ -9,13 +9,14 @@ figure reaches the disk: a temporary sibling, then ``os.replace``, so a reader
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
 from windward.io import replacing
 
-__all__ = ["new_figure", "subplots", "save", "rehearse", "colormap", "vehicle_colors",
-           "target_color_scale", "DPI"]
+__all__ = ["new_figure", "subplots", "save", "rehearse", "Rehearsal", "colormap", "vehicle_colors",
+           "target_color_scale", "expected_color_scale", "DPI"]
 
 
 def new_figure(figsize: tuple[float, float], *, constrained: bool = True):
@@ -61,31 +62,142 @@ def save(fig, path: str | Path, dpi: int = DPI, *, tight: bool = True) -> Path:
     return path
 
 
-def rehearse(fig, dpi: int = DPI):
-    """Draw ``fig`` once, ahead of its data; returns the function that undoes its layout.
+def rehearse(fig, dpi: int = DPI, watch=()) -> Rehearsal:
+    """Draw ``fig`` once, ahead of its data (:class:`Rehearsal`); ``watch``: its colour bars
+    whose scale comes with the data."""
+    return Rehearsal(fig, dpi, watch)
+
+
+class Rehearsal:
+    """A figure drawn once ahead of its data, and what its final draw needs of that draw.
 
     The draw loads the fonts, creates the ticks and fills the text metrics cache of the
     figure's renderer, which the final draw (by :func:`save`, at the same ``dpi``) reuses.
-    The returned function puts every Axes back where it was before that draw, so that the
-    final draw lays the figure out from where a new figure starts: constrained layout run
-    again from its own result can land a pixel off, from the same start it gives the
-    same pixels."""
-    placed = [(ax, ax.get_position(original=True).frozen(), ax.get_position().frozen(),
-               ax.get_in_layout()) for ax in fig.axes]
-    old_dpi = fig.dpi
-    fig.set_dpi(dpi)
-    try:
-        fig.canvas.draw()
-    finally:
-        fig.set_dpi(old_dpi)
+    :meth:`restore` then either keeps the rehearsal's layout (:meth:`replay`) or puts every
+    Axes back where it was before that draw (:meth:`undo_layout`), so that the final draw
+    lays the figure out from where a new figure starts: constrained layout run again from
+    its own result can land a pixel off, from the same start it gives the same pixels.
 
-    def undo_layout() -> None:
-        for ax, original, active, in_layout in placed:
-            ax.set_position(original, which="original")
-            ax.set_position(active, which="active")
-            ax.set_in_layout(in_layout)  # set_position takes an Axes out of the layout
+    The rehearsal's layout is the layout of the filled figure when nothing it was computed
+    from has changed. A fill changes the artists inside the Axes (clipped to them: no room
+    taken), the titles (compared as text), and the scale of a colour bar, whose tick labels
+    take room: each colour bar in ``watch`` has its tight box recomputed after the fill at
+    every position the layout asked for it, and compared with the rehearsal's, to the bit,
+    across the bar (all constrained layout reads of it: a vertical bar's left and right
+    edges, a horizontal bar's bottom and top; a tick label beyond its end takes no room).
+    A fill must not change anything else that takes room (limits, axis labels, legends).
 
-    return undo_layout
+    Parameters
+    ----------
+    fig : Figure
+        On an Agg canvas, with constrained layout (or none).
+    dpi : int
+        The dpi of its final draw.
+    watch : sequence of matplotlib.colorbar.Colorbar
+        The colour bars of ``fig`` whose scale may change with the fill.
+    """
+
+    def __init__(self, fig, dpi: int = DPI, watch=()):
+        self.fig, self.dpi = fig, dpi
+        self.before = _placement(fig)
+        # (Axes, its original and active position, the edges across it) per layout call
+        self.asked: list = []
+        for bar in watch:
+            bar.ax.get_tightbbox = functools.partial(_recorded_tightbbox, bar.ax,
+                                                     _across(bar), self.asked)
+        old_dpi = fig.dpi
+        fig.set_dpi(dpi)
+        try:
+            fig.canvas.draw()
+        finally:
+            fig.set_dpi(old_dpi)
+            for bar in watch:
+                del bar.ax.get_tightbbox  # the class's method again
+        self.after = _placement(fig)
+        # where the layout put the suptitle (matplotlib keeps it in a private attribute;
+        # suptitle() puts it back at its default, and the layout moves it from there)
+        self.suptitle = None if fig._suptitle is None else fig._suptitle.get_position()
+        self.titles = _titles(fig)
+
+    def undo_layout(self) -> None:
+        """Every Axes back where it was before the rehearsal (the final draw lays it out)."""
+        _place(self.before)
+
+    def replay(self) -> bool:
+        """Lay the filled figure out as rehearsed, its layout engine turned off, if that is
+        its layout (True, see above); else leave it (False)."""
+        fig = self.fig
+        if _titles(fig) != self.titles or (fig._suptitle is None) != (self.suptitle is None):
+            return False
+        old_dpi = fig.dpi
+        fig.set_dpi(self.dpi)
+        try:
+            renderer = fig.canvas.get_renderer()
+            same = all(_edges_at(ax, across, original, active, renderer) == edges
+                       for ax, across, original, active, edges in self.asked)
+        finally:
+            fig.set_dpi(old_dpi)
+        _place(self.after)
+        if not same:
+            return False
+        if self.suptitle is not None:
+            fig._suptitle.set_position(self.suptitle)
+        fig.set_layout_engine("none")
+        return True
+
+    def restore(self) -> bool:
+        """:meth:`replay`, else :meth:`undo_layout`; whether the layout was replayed."""
+        if self.replay():
+            return True
+        self.undo_layout()
+        return False
+
+
+def _placement(fig) -> list:
+    return [(ax, ax.get_position(original=True).frozen(), ax.get_position().frozen(),
+             ax.get_in_layout()) for ax in fig.axes]
+
+
+def _place(placement) -> None:
+    for ax, original, active, in_layout in placement:
+        ax.set_position(original, which="original")
+        ax.set_position(active, which="active")
+        ax.set_in_layout(in_layout)  # set_position takes an Axes out of the layout
+
+
+def _titles(fig) -> tuple:
+    """Every title of ``fig`` (its Axes', left, centre and right, and the suptitle)."""
+    return (fig.get_suptitle(), *(ax.get_title(loc) for ax in fig.axes
+                                  for loc in ("left", "center", "right")))
+
+
+def _across(bar) -> tuple[int, int]:
+    """The edges across colour bar ``bar`` in a box's (x0, y0, x1, y1)."""
+    return (0, 2) if bar.orientation == "vertical" else (1, 3)
+
+
+def _recorded_tightbbox(ax, across, asked: list, renderer=None, *args, **kwargs):
+    """``ax``'s tight box, its edges ``across`` recorded with its positions when the layout
+    asks for it."""
+    original, active = ax.get_position(original=True).frozen(), ax.get_position().frozen()
+    bbox = type(ax).get_tightbbox(ax, renderer, *args, **kwargs)
+    if kwargs.get("for_layout_only"):
+        asked.append((ax, across, original, active, _edges(bbox, across)))
+    return bbox
+
+
+def _edges_at(ax, across, original, active, renderer) -> tuple | None:
+    """The edges ``across`` ``ax``'s tight box for the layout, at the given positions."""
+    ax.set_position(original, which="original")
+    ax.set_position(active, which="active")
+    return _edges(ax.get_tightbbox(renderer, for_layout_only=True), across)
+
+
+def _edges(bbox, across) -> tuple | None:
+    if bbox is None:
+        return None
+    points = bbox.get_points().ravel()
+    return tuple(float(points[k]) for k in across)
 
 
 def _write_png(fig, path: Path, dpi: int) -> bool:
@@ -132,6 +244,12 @@ def target_color_scale(result) -> float:
     import numpy as np
 
     return float(np.percentile(result.timeseries["target_uncertainty"], 99)) or 1.0
+
+
+def expected_color_scale(scenario) -> float:
+    """The target colour scale (:func:`target_color_scale`) a mission of ``scenario`` likely
+    has, known before it runs: the prior's trace(Sigma_D), where every target starts."""
+    return 2.0 * scenario.belief.prior_std_N ** 2
 
 
 def vehicle_colors(n: int) -> list:

@@ -142,7 +142,10 @@ class SnapshotsCanvas:
     what never changes (obstacles, targets, axes, the colour bar), so that the figure can
     be built and drawn once (:func:`~windward.figures.base.rehearse`: the fonts, ticks
     and text metrics) while the mission still runs, and only filled and drawn after it.
-    :func:`snapshots_figure` is this canvas filled at once; the pixels are the same.
+    Drawn with the titles and the colour scale the result will likely have (``expected``),
+    its layout is kept for the final draw when the result's titles are those and its colour
+    bar takes the same room (:class:`~windward.figures.base.Rehearsal`; else laid out
+    again). :func:`snapshots_figure` is this canvas filled at once; the pixels are the same.
 
     Parameters
     ----------
@@ -152,9 +155,14 @@ class SnapshotsCanvas:
         Snapshots shown (a mission records 3: start, middle, end).
     rehearsed : bool
         Draw it once now (see above).
+    expected : object, optional
+        What the mission knows before it runs: ``strategy``, ``seed``, ``truth_cost_map``
+        and ``truth_target_edges`` (its snapshots are guessed at the start, middle and end
+        of ``scenario.mission.duration_s``, its colour scale is guessed as the truth's).
     """
 
-    def __init__(self, scenario, grid, panels: int = 3, rehearsed: bool = False):
+    def __init__(self, scenario, grid, panels: int = 3, rehearsed: bool = False,
+                 expected=None):
         self.scenario, self.panels = scenario, panels
         m, n = len(scenario.targets), scenario.n_vehicles
         self.dense = m > MATRIX_TARGETS
@@ -190,13 +198,21 @@ class SnapshotsCanvas:
             self.panel.append(art)
         if matrix_axes is not None:
             self.scaled = [a["matrix"] for a in self.panel]
-            fig.colorbar(self.scaled[-1], ax=matrix_axes.tolist(),
-                         label="edge cost on the belief", shrink=0.8)
+            bar = fig.colorbar(self.scaled[-1], ax=matrix_axes.tolist(),
+                               label="edge cost on the belief", shrink=0.8)
         else:
             self.scaled = [a["map"] for a in self.panel]
-            fig.colorbar(self.scaled[-1], ax=map_axes.tolist(),
-                         label="cost map of the belief (N)", shrink=0.6)
-        self.undo_layout = rehearse(fig) if rehearsed else None
+            bar = fig.colorbar(self.scaled[-1], ax=map_axes.tolist(),
+                               label="cost map of the belief (N)", shrink=0.6)
+        if expected is not None:
+            d = scenario.mission.duration_s
+            self._label(expected.strategy, expected.seed, np.linspace(0.0, d, panels))
+            edges = expected.truth_target_edges
+            finite = edges[np.isfinite(edges)]
+            self._scale(float(expected.truth_cost_map.max()),
+                        float(finite.max()) if finite.size else 1.0)
+        self.rehearsal = rehearse(fig, watch=[bar]) if rehearsed else None
+        self.replayed = None  # after figure(): whether the rehearsal's layout was kept
 
     def fits(self, result) -> bool:
         """Whether ``result`` is a mission of this canvas (its scenario, its panels)."""
@@ -210,14 +226,11 @@ class SnapshotsCanvas:
         snaps, scenario = result.snapshots, self.scenario
         vmax = float(max(result.truth_cost_map.max(), max(s.cost_map.max() for s in snaps)))
         finite = np.concatenate([s.target_edges[np.isfinite(s.target_edges)] for s in snaps])
-        amax = float(finite.max()) if finite.size else None
         pts = np.array([t.position for t in scenario.targets])
         path_t = np.arange(len(result.paths)) * result.path_period_s
         colors = vehicle_colors(scenario.n_vehicles)
         for art, snap in zip(self.panel, snaps, strict=True):
             art["map"].set_data(snap.cost_map.T)
-            art["map"].set_clim(0.0, vmax)
-            art["ax"].set_title(f"t = {snap.t:.0f} s")
             upto = max(int(np.searchsorted(path_t, snap.t, side="right")), 1)
             p = result.paths[:upto]
             art["paths"].set_segments(list(p.transpose(1, 0, 2)))
@@ -230,18 +243,31 @@ class SnapshotsCanvas:
             if routes:
                 art["routes"].set_color([c for _, c in routes])
             if "matrix" in art:
-                _set_scale(art["matrix"], adjacency_image(snap.target_edges, diagonal=False),
-                           amax)
-        self.fig.suptitle(f"Fig. 7: {scenario.name} / {result.strategy}, seed {result.seed} "
-                          "(cyan rings: current goals; dotted: routes)", fontsize=10)
-        if self.undo_layout is not None:
-            self.undo_layout()
+                art["matrix"].set_data(adjacency_image(snap.target_edges, diagonal=False))
+        self._scale(vmax, float(finite.max()) if finite.size else None)
+        self._label(result.strategy, result.seed, [s.t for s in snaps])
+        if self.rehearsal is not None:
+            self.replayed = self.rehearsal.restore()
         return self.fig
 
+    def _scale(self, vmax: float, amax: float | None) -> None:
+        """The cost maps from 0 to ``vmax``, the adjacency images to ``amax`` (None: each
+        image's maximum, as imshow)."""
+        for art in self.panel:
+            art["map"].set_clim(0.0, vmax)
+            if "matrix" in art:
+                _set_scale(art["matrix"], amax)
 
-def _set_scale(im, data, vmax) -> None:
-    """``im`` showing ``data`` from 0 to ``vmax`` (None: the data's maximum, as imshow)."""
-    im.set_data(data)
+    def _label(self, strategy: str, seed: int, times) -> None:
+        """The panels' titles (their times, s) and the suptitle."""
+        for art, t in zip(self.panel, times, strict=True):
+            art["ax"].set_title(f"t = {t:.0f} s")
+        self.fig.suptitle(f"Fig. 7: {self.scenario.name} / {strategy}, seed {seed} "
+                          "(cyan rings: current goals; dotted: routes)", fontsize=10)
+
+
+def _set_scale(im, vmax) -> None:
+    """``im`` from 0 to ``vmax`` (None: its data's maximum, as imshow)."""
     if vmax is not None:
         im.set_clim(0.0, vmax)
     else:

@@ -21,7 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from windward.figures.base import rehearse, subplots, target_color_scale, vehicle_colors
+from windward.figures.base import (
+    expected_color_scale,
+    rehearse,
+    subplots,
+    target_color_scale,
+    vehicle_colors,
+)
 from windward.figures.world import LABELLED_TARGETS, draw_cost_map, draw_obstacles, marker_area
 from windward.io import replacing
 
@@ -73,8 +79,11 @@ class ReplayCanvas:
     """The GIF's figure before the mission's data: built from the scenario, the grid and
     the truth's cost map alone, the moving artists empty and the colour scale not yet set,
     so that it can be built and drawn once (:func:`~windward.figures.base.rehearse`)
-    while the mission still runs; :meth:`laid_out` then sets the colour scale and lays it
-    out (the same pixels as a canvas built with the result).
+    while the mission still runs, with the colour scale a mission likely ends with
+    (:func:`~windward.figures.base.expected_color_scale`); :meth:`laid_out` then sets the
+    colour scale and keeps the rehearsal's layout if the colour bar takes the same room
+    (:class:`~windward.figures.base.Rehearsal`), else lays it out again (the same pixels as
+    a canvas built with the result).
 
     Parameters
     ----------
@@ -102,7 +111,7 @@ class ReplayCanvas:
                                vmax=1.0, marker="s", s=marker_area(len(tp), 50),
                                edgecolors="k",
                                linewidths=0.5 if len(tp) > LABELLED_TARGETS else 1.0, zorder=5)
-        fig.colorbar(art["sc"], ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
+        bar = fig.colorbar(art["sc"], ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
         n = scenario.n_vehicles
         colors = vehicle_colors(n)
         art["colors"] = colors
@@ -122,7 +131,11 @@ class ReplayCanvas:
             a.set_animated(True)
         art["moving"] = moving
         self.fig, self.art, self.used = fig, art, False
-        self.undo_layout = rehearse(fig, dpi) if rehearsed else None
+        self.rehearsal = None
+        if rehearsed:
+            art["sc"].set_clim(0, expected_color_scale(scenario))
+            self.rehearsal = rehearse(fig, dpi, watch=[bar])
+        self.replayed = None  # after laid_out(): whether the rehearsal's layout was kept
 
     def fits(self, result) -> bool:
         """Whether ``result`` is a mission of this canvas's scenario, and the canvas is
@@ -136,8 +149,8 @@ class ReplayCanvas:
         fig, art = self.fig, self.art
         self.used = True
         art["sc"].set_clim(0, target_color_scale(result))
-        if self.undo_layout is not None:
-            self.undo_layout()
+        if self.rehearsal is not None:
+            self.replayed = self.rehearsal.restore()
         fig.set_dpi(self.dpi)
         fig.canvas.draw()  # the layout and the static part, once
         fig.set_layout_engine("none")
