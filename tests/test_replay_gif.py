@@ -68,3 +68,66 @@ def test_stamped_title_sits_where_matplotlib_draws_it():
         top = slice(0, int(0.15 * rgb.shape[0]))
         boxes.append(_ink(rgb[top], blank[top]))
     np.testing.assert_allclose(boxes[1], boxes[0], atol=2)
+
+
+def _decoded(path):
+    """Every frame of the GIF at ``path`` as RGB, and each frame's duration."""
+    im = Image.open(path)
+    frames, durations = [], []
+    for k in range(im.n_frames):
+        im.seek(k)
+        frames.append(np.asarray(im.convert("RGB")))
+        durations.append(im.info.get("duration"))
+    return np.stack(frames), durations
+
+
+def _synthetic_frames(rng, count=7, shape=(30, 40)):
+    """P frames of one 255-colour palette: a background, a moving block (two frames the
+    same, a frame with only index 0 changed), as the replay's are."""
+    from windward.figures.replay import UNCHANGED
+
+    palette = rng.integers(0, 256, size=(UNCHANGED, 3), dtype=np.uint8)
+    base = rng.integers(0, UNCHANGED, size=shape).astype(np.uint8)
+    frames = []
+    for k in range(count):
+        idx = base.copy()
+        j = min(k, 3)  # frames 3.. the same block place: identical frames
+        idx[5 + j: 12 + j, 4 * j: 4 * j + 9] = (17 * k) % UNCHANGED if k < 4 else 0
+        im = Image.fromarray(idx, "P")
+        im.putpalette(palette.ravel().tolist())
+        frames.append(im)
+    return frames
+
+
+def test_the_gif_writer_decodes_as_pillows_optimized_gif(tmp_path):
+    """The oracle: Pillow's own GIF writer with its frame optimisation; the same frames
+    decoded (pixels and durations; identical frames merged into one longer frame)."""
+    from windward.figures.replay import _write_gif
+
+    frames = _synthetic_frames(np.random.default_rng(4))
+    frames[0].save(tmp_path / "pillow.gif", format="GIF", save_all=True,
+                   append_images=frames[1:], duration=125, loop=0)
+    _write_gif(frames, tmp_path / "ours.gif", 125)
+    ours, pillow = _decoded(tmp_path / "ours.gif"), _decoded(tmp_path / "pillow.gif")
+    assert ours[1] == pillow[1] and len(ours[1]) < len(frames)
+    assert np.array_equal(ours[0], pillow[0])
+    # and what they decode to: the frames themselves
+    shown = [np.asarray(f.convert("RGB")) for f in frames]
+    assert np.array_equal(ours[0][-1], shown[-1]) and np.array_equal(ours[0][1], shown[1])
+
+
+def test_the_gif_writer_comparison_sees_a_wrong_delta(tmp_path, monkeypatch):
+    """Planted: changed pixels marked unchanged too (the frame before shows through where
+    the frame is new): the decoded frames differ, the test above can fail."""
+    from windward.figures import replay
+
+    frames = _synthetic_frames(np.random.default_rng(4))
+    frames[0].save(tmp_path / "pillow.gif", format="GIF", save_all=True,
+                   append_images=frames[1:], duration=125, loop=0)
+    real_where = np.where
+    monkeypatch.setattr(replay.np, "where",
+                        lambda c, a, b: real_where(np.ones_like(c), a, b))
+    replay._write_gif(frames, tmp_path / "wrong.gif", 125)
+    monkeypatch.undo()
+    assert not np.array_equal(_decoded(tmp_path / "wrong.gif")[0],
+                              _decoded(tmp_path / "pillow.gif")[0])

@@ -228,6 +228,36 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = DPI,
                for k in frames[1:]]
     path = Path(path)
     with replacing(path) as tmp:  # a killed run leaves no truncated GIF
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                       duration=int(round(1000 / fps)), loop=0)
+        _write_gif(images, tmp, int(round(1000 / fps)))
     return path
+
+
+UNCHANGED = 255  # the palette index a frame's unchanged pixels take (the palette has 255)
+
+
+def _write_gif(images, path, duration_ms: int) -> None:
+    """The frames (P images of one 255-colour palette) as a looping GIF at ``path``.
+
+    A frame the same as the one before lengthens it; every later frame keeps only the
+    pixels that changed, the others :data:`UNCHANGED` (transparent: the frame before shows
+    through), which the encoder then crops to the box around what differs. This is what
+    Pillow's ``optimize`` does, computed here with NumPy on the palette indices (a third of
+    the time: Pillow also re-derives a palette per frame); the frames decoded are the
+    same."""
+    from PIL import Image
+
+    kept, durations = [np.asarray(images[0])], [duration_ms]
+    out = [images[0]]
+    for im in images[1:]:
+        idx = np.asarray(im)
+        if np.array_equal(idx, kept[-1]):
+            durations[-1] += duration_ms
+            continue
+        delta = Image.fromarray(np.where(idx == kept[-1], UNCHANGED, idx).astype(np.uint8), "P")
+        delta.putpalette(im.getpalette())
+        kept.append(idx)
+        out.append(delta)
+        durations.append(duration_ms)
+    out[0].save(path, format="GIF", save_all=True, append_images=out[1:], optimize=False,
+                transparency=UNCHANGED, duration=durations if len(out) > 1 else duration_ms,
+                loop=0)
