@@ -512,3 +512,33 @@ def test_no_workers_where_the_pool_hides_its_processes(result, serial, tmp_path,
         run_dir.can_fork_workers.cache_clear()
     assert _files(out) == serial[0]
     assert run_dir.can_fork_workers()  # this CPython keeps them
+
+
+def test_a_worker_settles_its_flight_work_out_of_later_collections():
+    """After its work in flight a worker's garbage is gone (not frozen with the rest: a
+    cycle such as a figure's is collected first) and what stays is frozen, out of every
+    later collection. Planted: freezing without collecting keeps the garbage."""
+    import gc
+    import weakref
+
+    class Node:
+        pass
+
+    def cycle():
+        a, b = Node(), Node()
+        a.other, b.other = b, a
+        return weakref.ref(a)
+
+    from windward.export import run_dir
+
+    try:
+        dead = cycle()
+        run_dir._settle()
+        assert dead() is None and gc.get_freeze_count() > 0
+        gc.unfreeze()
+        kept = cycle()
+        gc.freeze()  # planted: what _settle does without its collection
+        gc.collect()
+        assert kept() is not None  # frozen garbage is never collected
+    finally:
+        gc.unfreeze()

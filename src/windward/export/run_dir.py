@@ -248,6 +248,19 @@ def _init_worker(cores) -> None:
     fig, ax = subplots(figsize=(1, 1))
     ax.set_title(r"$\Sigma_D$ 0.5")
     fig.savefig(_io.BytesIO(), format="png")
+    _settle()
+
+
+def _settle() -> None:
+    """In a worker, after its work in flight: the garbage of that work collected, and what
+    stays (the libraries, the canvases drawn ahead) moved out of every later collection
+    (``gc.freeze``), so that the collections while the outputs are written after the
+    mission scan only their own objects (a full collection scanned ~230,000 objects: 5 %
+    of the outputs' CPU)."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
 
 
 def _draw_early(name: str) -> tuple[bytes, float, float]:
@@ -257,13 +270,16 @@ def _draw_early(name: str) -> tuple[bytes, float, float]:
 
     with tempfile.TemporaryDirectory() as tmp:
         _, wall, cpu = _timed(name, _task(name), _INHERITED["early"], Path(tmp))
-        return (Path(tmp) / name).read_bytes(), wall, cpu
+        data = (Path(tmp) / name).read_bytes()
+    _settle()
+    return data, wall, cpu
 
 
 def _draw_ahead(name: str) -> None:
     """In a worker: the output ``name`` of :data:`_AHEAD` built and drawn once from the
     mission's early parts (inherited), its writer kept for :func:`_run_pickled`."""
     _AHEAD_WRITERS[name] = _AHEAD[name](_INHERITED["early"])
+    _settle()
 
 
 def _ready() -> None:
