@@ -129,12 +129,18 @@ class Rehearsal:
         fig = self.fig
         if _titles(fig) != self.titles or (fig._suptitle is None) != (self.suptitle is None):
             return False
+        # the layout asks at a few positions, several times each (once per parent of a
+        # bar): each position computed once (two answers at one position: laid out again)
+        asked: dict = {}
+        for ax, across, original, active, edges in self.asked:
+            key = (ax, across, _corners(original), _corners(active))
+            asked.setdefault(key, (ax, across, original, active, set()))[-1].add(edges)
         old_dpi = fig.dpi
         fig.set_dpi(self.dpi)
         try:
             renderer = fig.canvas.get_renderer()
-            same = all(_edges_at(ax, across, original, active, renderer) == edges
-                       for ax, across, original, active, edges in self.asked)
+            same = all({_edges_at(ax, across, original, active, renderer)} == edges
+                       for ax, across, original, active, edges in asked.values())
         finally:
             fig.set_dpi(old_dpi)
         _place(self.after)
@@ -191,6 +197,10 @@ def _edges_at(ax, across, original, active, renderer) -> tuple | None:
     ax.set_position(original, which="original")
     ax.set_position(active, which="active")
     return _edges(ax.get_tightbbox(renderer, for_layout_only=True), across)
+
+
+def _corners(bbox) -> tuple:
+    return tuple(bbox.get_points().ravel().tolist())
 
 
 def _edges(bbox, across) -> tuple | None:
