@@ -19,7 +19,7 @@ import pytest
 
 from windward.figures import base, replay
 from windward.figures.base import new_figure, rehearse, target_color_scale
-from windward.figures.mission import SnapshotsCanvas, write_mission_figure
+from windward.figures.mission import FRAMES, PlotFrame, SnapshotsCanvas, write_mission_figure
 from windward.figures.replay import DPI, ReplayCanvas, replay_gif
 
 FIG7 = "fig7_snapshots.png"
@@ -202,3 +202,27 @@ def test_a_rehearsal_with_another_title_is_laid_out_again():
     fig.axes[0].set_title("t = 300 s")
     assert not rehearsal.restore()
     assert np.array_equal(_pixels(fig), _pixels(fresh))
+
+
+@pytest.mark.parametrize("name", list(FRAMES))
+@pytest.mark.parametrize("which", ["sparse", "dense"])
+def test_a_time_series_drawn_in_its_frame_ahead_is_the_figure_drawn_after(name, which,
+                                                                          request, tmp_path):
+    result = request.getfixturevalue(which)
+    after = write_mission_figure(result, name, tmp_path / "after").read_bytes()
+    frame = PlotFrame(name, rehearsed=True)
+    assert write_mission_figure(result, name, tmp_path / "ahead", frame).read_bytes() == after
+    assert not frame.fits(result)  # used once: a second figure gets a frame of its own
+    with pytest.raises(ValueError, match="filled already"):
+        frame.take()
+    assert write_mission_figure(result, name, tmp_path / "again", frame).read_bytes() == after
+
+
+def test_the_comparison_sees_a_frame_drawn_ahead_that_changes_the_figure(sparse, tmp_path):
+    """Planted: a frame whose empty draw fixed its limits (autoscaling off, as a draw
+    ahead must not leave it): the PNG differs, the test above can fail."""
+    name = "fig9_uncertainty.png"
+    after = write_mission_figure(sparse, name, tmp_path / "after").read_bytes()
+    frame = PlotFrame(name, rehearsed=True)
+    frame.ax.set_autoscale_on(False)
+    assert write_mission_figure(sparse, name, tmp_path / "kept", frame).read_bytes() != after

@@ -13,10 +13,11 @@ and paths); on one core, in a pinned benchmark or where ``fork`` is
 missing, they are written one after the other in this process. The files are the same
 either way. :class:`OutputWorkers` starts the workers with the mission instead
 (``windward run`` does): they import the libraries, draw Fig. 6, and build and draw Fig. 7
-and the GIF's canvas once without their data while it runs; the same workers fill them
-after it (the same pixels). An output that raises is reported and the others are written
-all the same; a worker that dies (killed, out of memory, a crash) or stalls is replaced
-by a fresh one, which writes what it had not (:meth:`OutputWorkers.write`).
+and the GIF's canvas once without their data while it runs (and each worker the frames of
+Figs. 8-10); the same workers fill them after it (the same pixels). An output that raises
+is reported and the others are written all the same; a worker that dies (killed, out of
+memory, a crash) or stalls is replaced by a fresh one, which writes what it had not
+(:meth:`OutputWorkers.write`).
 ``timings`` collects the wall and CPU seconds of each file (``benchmarks/mission.py
 --outputs`` prints them). A *result* is duck-typed (``windward.sim.mission.MissionResult``).
 """
@@ -130,10 +131,11 @@ def _records(result) -> list[tuple[str, Callable]]:
     ]
 
 
-# the outputs by their CPU time on the 600 s paper mission (warm: fig7 0.50 s, fig6 0.41,
-# replay.gif 0.39, log.mcap 0.27, fig5 0.17, fig9 0.13, fig10 0.11, fig8 0.08, replay.html
-# 0.01), so that workers taking the next task as they get free (longest first) finish
-# together
+# the outputs by their CPU time on the 600 s paper mission, so that workers taking the next
+# task as they get free (longest first) finish together (warm, after the mission, on a
+# loaded machine: log.mcap 0.4 s, replay.gif 0.4, fig7 0.35, fig5 0.3, fig9 0.2, fig10 0.17,
+# fig8 0.12, replay.html 0.02; fig6 is drawn in flight, fig7 and the GIF go first to the
+# worker holding their canvas: the order of the shared ones is what counts)
 _BY_COST = ("figures/fig7_snapshots.png", "figures/fig6_environment.png", "replay.gif",
             "log.mcap", "figures/fig5_planning_step.png", "figures/fig9_uncertainty.png",
             "figures/fig10_separation.png", "figures/fig8_edge_cost_error.png",
@@ -282,6 +284,16 @@ def _draw_ahead(name: str) -> None:
     _settle()
 
 
+def _draw_frames() -> None:
+    """In a worker: the frames of the time-series figures (Figs. 8-10, which any worker
+    may be handed) built and drawn once, their writers kept for :func:`_run_pickled`."""
+    from windward.figures.mission import FRAMES, PlotFrame
+
+    for name in FRAMES:
+        _AHEAD_WRITERS[f"figures/{name}"] = _write_figure(name, PlotFrame(name, rehearsed=True))
+    _settle()
+
+
 def _ready() -> None:
     """A task that only makes a worker start (and run its initializer) now."""
 
@@ -385,8 +397,9 @@ class OutputWorkers:
     pool each (so that a task can go to the worker holding what it needs); while the
     mission runs they import the drawing libraries, load the fonts, draw Fig. 6 (the
     truth, its cost map and navigation graph: all known before the first step) and build
-    and draw Fig. 7 and the GIF's canvas once without their data (:data:`_AHEAD`), on
-    the cores the mission leaves idle. :meth:`write` then hands them the result (pickled
+    and draw Fig. 7 and the GIF's canvas once without their data (:data:`_AHEAD`), and
+    each worker the frames of Figs. 8-10 (:func:`_draw_frames`), on the cores the mission
+    leaves idle. :meth:`write` then hands them the result (pickled
     once into a temporary file: about 1 MB and 10 ms for the paper mission): a worker
     holding a canvas fills it first, and the other outputs go to the workers as they get
     free, longest first. Close them (or use ``with``) when done.
@@ -443,6 +456,8 @@ class OutputWorkers:
         futures = {name: self.submit(slot[name], job, name) for job, name in jobs}
         self.early = {name: (futures[name], slot[name]) for name in _EARLY}
         self.ahead = {name: slot[name] for name in _AHEAD}
+        for k in range(n):  # last: every worker, since either may be handed these
+            self.submit(k, _draw_frames)
         return self
 
     def submit(self, k: int, fn: Callable, *args):

@@ -42,6 +42,8 @@ __all__ = [
     "separation_figure",
     "snapshots_figure",
     "SnapshotsCanvas",
+    "PlotFrame",
+    "FRAMES",
     "final_plan_figure",
     "mission_figures",
     "write_mission_figure",
@@ -50,21 +52,75 @@ __all__ = [
 ]
 
 
-def edge_cost_error_figure(result):
-    """The paper's Fig. 8: mean edge cost error at each run of the routing algorithm."""
+class PlotFrame:
+    """A one-Axes time-series figure before its data (Figs. 8-10): the figure, its axis
+    labels and grid, built and drawn once (:func:`~windward.figures.base.rehearse`: the
+    ticks, the fonts, the text metrics) while the mission still runs, then filled by its
+    figure function after it and laid out from scratch (the same pixels as a figure drawn
+    in one go, which builds its frame the same way). Used once.
+
+    Parameters
+    ----------
+    name : str
+        The figure's file (:data:`FRAMES`).
+    rehearsed : bool
+        Draw it once now.
+    """
+
+    def __init__(self, name: str, rehearsed: bool = False):
+        self.name = name
+        figsize, xlabel, ylabel = FRAMES[name]
+        self.fig, self.ax = subplots(figsize=figsize)
+        self.ax.set_xlabel(xlabel)
+        self.ax.set_ylabel(ylabel)
+        self.ax.grid(alpha=0.3)
+        self.rehearsal = rehearse(self.fig) if rehearsed else None
+        self.used = False
+
+    def fits(self, result) -> bool:  # noqa: ARG002 - any result: the frame holds no data
+        """Whether the frame can still be filled (once)."""
+        return not self.used
+
+    def take(self):
+        """``(fig, ax)`` to be filled, laid out from where a new figure starts."""
+        if self.used:
+            raise ValueError(f"the frame of {self.name} is filled already")
+        self.used = True
+        if self.rehearsal is not None:
+            self.rehearsal.undo_layout()
+        return self.fig, self.ax
+
+    def figure(self, result):
+        """The frame filled with ``result`` by its figure function."""
+        return dict(MISSION_FIGURES)[self.name](result, frame=self)
+
+
+#: The frame of each time-series figure: (figsize in, x label, y label).
+FRAMES = {
+    "fig8_edge_cost_error.png": ((6, 3.2), "routing iteration", "mean edge cost error"),
+    "fig9_uncertainty.png": ((7, 3.6), "time (s)", r"trace($\Sigma_D$) at target (N$^2$)"),
+    "fig10_separation.png": ((7, 3.2), "time (s)", "distance (m)"),
+}
+
+
+def _frame(name: str, frame: PlotFrame | None):
+    return (frame or PlotFrame(name)).take()
+
+
+def edge_cost_error_figure(result, frame: PlotFrame | None = None):
+    """The paper's Fig. 8: mean edge cost error at each run of the routing algorithm
+    (``frame``: its :class:`PlotFrame`, drawn ahead)."""
     err = [e.edge_cost_error for e in result.events]
-    fig, ax = subplots(figsize=(6, 3.2))
+    fig, ax = _frame("fig8_edge_cost_error.png", frame)
     ax.plot(np.arange(1, len(err) + 1), err, "o-", ms=3)
-    ax.set_xlabel("routing iteration")
-    ax.set_ylabel("mean edge cost error")
     ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
     ax.set_title(f"Fig. 8: edge cost error ({result.strategy}, seed {result.seed})")
     return fig
 
 
-def uncertainty_figure(result):
-    """The paper's Fig. 9 for one run: trace(Sigma_D) at each target over time, and the mean.
+def uncertainty_figure(result, frame: PlotFrame | None = None):
+    """The paper's Fig. 9 for one run: trace(Sigma_D) at each target over time, and the mean
+    (``frame``: its :class:`PlotFrame`, drawn ahead).
 
     Up to :data:`LABELLED_TARGETS` targets each line has a legend entry; beyond, the
     targets are thin grey lines under the 10-90 % band and the mean (a legend of
@@ -72,7 +128,7 @@ def uncertainty_figure(result):
     ts = result.timeseries
     t, unc = ts["t"], ts["target_uncertainty"]
     names = [tg.name or str(j) for j, tg in enumerate(result.scenario.targets)]
-    fig, ax = subplots(figsize=(7, 3.6))
+    fig, ax = _frame("fig9_uncertainty.png", frame)
     m = unc.shape[1]
     if m <= LABELLED_TARGETS:
         cmap = colormap("tab20")
@@ -86,10 +142,7 @@ def uncertainty_figure(result):
         lo, hi = np.percentile(unc, [10, 90], axis=1)
         ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.3, label="10-90 % of targets")
     ax.plot(t, unc.mean(axis=1), "k", lw=2, label="mean")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(r"trace($\Sigma_D$) at target (N$^2$)")
     ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=6 if m <= LABELLED_TARGETS else 7, ncol=2, loc="upper right")
     ax.set_title(f"Fig. 9: uncertainty per target ({result.strategy}, seed {result.seed})")
     return fig
@@ -98,14 +151,15 @@ def uncertainty_figure(result):
 PAIRS_DRAWN = 15  # up to 6 vehicles every pair is a line; beyond, nearest neighbours
 
 
-def separation_figure(result):
-    """The paper's Fig. 10: distance between each pair of vehicles over time.
+def separation_figure(result, frame: PlotFrame | None = None):
+    """The paper's Fig. 10: distance between each pair of vehicles over time (``frame``:
+    its :class:`PlotFrame`, drawn ahead).
 
     Beyond :data:`PAIRS_DRAWN` pairs (7 or more vehicles): each vehicle's distance to its
     nearest other vehicle (one thin line per vehicle) and the minimum over all pairs."""
     ts = result.timeseries
     n = ts["positions"].shape[1]
-    fig, ax = subplots(figsize=(7, 3.2))
+    fig, ax = _frame("fig10_separation.png", frame)
     ii, jj = np.triu_indices(n, k=1)
     d = ts["pair_distance"]
     if len(ii) <= PAIRS_DRAWN:
@@ -122,10 +176,7 @@ def separation_figure(result):
         ax.plot(ts["t"], d.min(axis=1), "k", lw=1.5, label="minimum over all pairs")
     r = result.scenario.vehicle.radius_m
     ax.axhline(2 * r, color="r", ls="--", lw=1, label="2 radii (contact)")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("distance (m)")
     ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=7)  # "best": placed off the lines (Line2D, which it sees)
     ax.set_title(f"Fig. 10: vehicle separation ({result.strategy}, seed {result.seed})")
     return fig
