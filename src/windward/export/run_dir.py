@@ -13,10 +13,11 @@ and paths); on one core, in a pinned benchmark or where ``fork`` is
 missing, they are written one after the other in this process. The files are the same
 either way. :class:`OutputWorkers` starts the workers with the mission instead
 (``windward run`` does): they import the libraries, draw Fig. 6, and build and draw Fig. 7
-and the GIF's canvas once without their data while it runs; the same workers fill them
-after it (the same pixels). An output that raises is reported and the others are written
-all the same; a worker that dies (killed, out of memory, a crash) or stalls is replaced
-by a fresh one, which writes what it had not (:meth:`OutputWorkers.write`).
+and the GIF's canvas once without their data while it runs (and each worker the frames of
+Figs. 8-10); the same workers fill them after it (the same pixels). An output that raises
+is reported and the others are written all the same; a worker that dies (killed, out of
+memory, a crash) or stalls is replaced by a fresh one, which writes what it had not
+(:meth:`OutputWorkers.write`).
 ``timings`` collects the wall and CPU seconds of each file (``benchmarks/mission.py
 --outputs`` prints them). A *result* is duck-typed (``windward.sim.mission.MissionResult``).
 """
@@ -130,10 +131,11 @@ def _records(result) -> list[tuple[str, Callable]]:
     ]
 
 
-# the outputs by their CPU time on the 600 s paper mission (warm: fig7 0.50 s, fig6 0.41,
-# replay.gif 0.39, log.mcap 0.27, fig5 0.17, fig9 0.13, fig10 0.11, fig8 0.08, replay.html
-# 0.01), so that workers taking the next task as they get free (longest first) finish
-# together
+# the outputs by their CPU time on the 600 s paper mission, so that workers taking the next
+# task as they get free (longest first) finish together (warm, after the mission, on a
+# loaded machine: log.mcap 0.4 s, replay.gif 0.4, fig7 0.35, fig5 0.3, fig9 0.2, fig10 0.17,
+# fig8 0.12, replay.html 0.02; fig6 is drawn in flight, fig7 and the GIF go first to the
+# worker holding their canvas: the order of the shared ones is what counts)
 _BY_COST = ("figures/fig7_snapshots.png", "figures/fig6_environment.png", "replay.gif",
             "log.mcap", "figures/fig5_planning_step.png", "figures/fig9_uncertainty.png",
             "figures/fig10_separation.png", "figures/fig8_edge_cost_error.png",
@@ -194,7 +196,7 @@ _AHEAD_WRITERS: dict = {}  # in a worker: the writers of the outputs it drew ahe
 def _snapshots_ahead(early) -> Callable:
     from windward.figures.mission import SnapshotsCanvas
 
-    canvas = SnapshotsCanvas(early.scenario, early.grid, rehearsed=True)
+    canvas = SnapshotsCanvas(early.scenario, early.grid, rehearsed=True, expected=early)
     return _write_figure("fig7_snapshots.png", canvas)
 
 
@@ -248,6 +250,19 @@ def _init_worker(cores) -> None:
     fig, ax = subplots(figsize=(1, 1))
     ax.set_title(r"$\Sigma_D$ 0.5")
     fig.savefig(_io.BytesIO(), format="png")
+    _settle()
+
+
+def _settle() -> None:
+    """In a worker, after its work in flight: the garbage of that work collected, and what
+    stays (the libraries, the canvases drawn ahead) moved out of every later collection
+    (``gc.freeze``), so that the collections while the outputs are written after the
+    mission scan only their own objects (a full collection scanned ~230,000 objects: 5 %
+    of the outputs' CPU)."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
 
 
 def _draw_early(name: str) -> tuple[bytes, float, float]:
@@ -257,13 +272,26 @@ def _draw_early(name: str) -> tuple[bytes, float, float]:
 
     with tempfile.TemporaryDirectory() as tmp:
         _, wall, cpu = _timed(name, _task(name), _INHERITED["early"], Path(tmp))
-        return (Path(tmp) / name).read_bytes(), wall, cpu
+        data = (Path(tmp) / name).read_bytes()
+    _settle()
+    return data, wall, cpu
 
 
 def _draw_ahead(name: str) -> None:
     """In a worker: the output ``name`` of :data:`_AHEAD` built and drawn once from the
     mission's early parts (inherited), its writer kept for :func:`_run_pickled`."""
     _AHEAD_WRITERS[name] = _AHEAD[name](_INHERITED["early"])
+    _settle()
+
+
+def _draw_frames() -> None:
+    """In a worker: the frames of the time-series figures (Figs. 8-10, which any worker
+    may be handed) built and drawn once, their writers kept for :func:`_run_pickled`."""
+    from windward.figures.mission import FRAMES, PlotFrame
+
+    for name in FRAMES:
+        _AHEAD_WRITERS[f"figures/{name}"] = _write_figure(name, PlotFrame(name, rehearsed=True))
+    _settle()
 
 
 def _ready() -> None:
@@ -369,8 +397,9 @@ class OutputWorkers:
     pool each (so that a task can go to the worker holding what it needs); while the
     mission runs they import the drawing libraries, load the fonts, draw Fig. 6 (the
     truth, its cost map and navigation graph: all known before the first step) and build
-    and draw Fig. 7 and the GIF's canvas once without their data (:data:`_AHEAD`), on
-    the cores the mission leaves idle. :meth:`write` then hands them the result (pickled
+    and draw Fig. 7 and the GIF's canvas once without their data (:data:`_AHEAD`), and
+    each worker the frames of Figs. 8-10 (:func:`_draw_frames`), on the cores the mission
+    leaves idle. :meth:`write` then hands them the result (pickled
     once into a temporary file: about 1 MB and 10 ms for the paper mission): a worker
     holding a canvas fills it first, and the other outputs go to the workers as they get
     free, longest first. Close them (or use ``with``) when done.
@@ -402,8 +431,9 @@ class OutputWorkers:
 
     @classmethod
     def start(cls, mission, workers: int | None = None, cores=None) -> OutputWorkers | None:
-        """Workers for the run directory of ``mission`` (scenario, grid, truth_cost_map,
-        truth_target_edges); None on one core or where :func:`can_fork_workers` is False.
+        """Workers for the run directory of ``mission`` (scenario, strategy_name, seed, grid,
+        truth_cost_map, truth_target_edges); None on one core or where
+        :func:`can_fork_workers` is False.
         ``cores``: the cores they run on (default: inherited)."""
         from types import SimpleNamespace
 
@@ -416,7 +446,8 @@ class OutputWorkers:
                                                              for name in _EARLY]
         slot = {name: k % n for k, (_, name) in enumerate(jobs)}
         _INHERITED["early"] = SimpleNamespace(
-            scenario=mission.scenario, grid=mission.grid, truth_cost_map=mission.truth_cost_map,
+            scenario=mission.scenario, strategy=mission.strategy_name, seed=mission.seed,
+            grid=mission.grid, truth_cost_map=mission.truth_cost_map,
             truth_target_edges=mission.truth_target_edges)
         try:
             self = cls.fork(n, cores)  # every worker starts now, the early parts inherited
@@ -425,6 +456,8 @@ class OutputWorkers:
         futures = {name: self.submit(slot[name], job, name) for job, name in jobs}
         self.early = {name: (futures[name], slot[name]) for name in _EARLY}
         self.ahead = {name: slot[name] for name in _AHEAD}
+        for k in range(n):  # last: every worker, since either may be handed these
+            self.submit(k, _draw_frames)
         return self
 
     def submit(self, k: int, fn: Callable, *args):

@@ -42,6 +42,8 @@ __all__ = [
     "separation_figure",
     "snapshots_figure",
     "SnapshotsCanvas",
+    "PlotFrame",
+    "FRAMES",
     "final_plan_figure",
     "mission_figures",
     "write_mission_figure",
@@ -50,21 +52,75 @@ __all__ = [
 ]
 
 
-def edge_cost_error_figure(result):
-    """The paper's Fig. 8: mean edge cost error at each run of the routing algorithm."""
+class PlotFrame:
+    """A one-Axes time-series figure before its data (Figs. 8-10): the figure, its axis
+    labels and grid, built and drawn once (:func:`~windward.figures.base.rehearse`: the
+    ticks, the fonts, the text metrics) while the mission still runs, then filled by its
+    figure function after it and laid out from scratch (the same pixels as a figure drawn
+    in one go, which builds its frame the same way). Used once.
+
+    Parameters
+    ----------
+    name : str
+        The figure's file (:data:`FRAMES`).
+    rehearsed : bool
+        Draw it once now.
+    """
+
+    def __init__(self, name: str, rehearsed: bool = False):
+        self.name = name
+        figsize, xlabel, ylabel = FRAMES[name]
+        self.fig, self.ax = subplots(figsize=figsize)
+        self.ax.set_xlabel(xlabel)
+        self.ax.set_ylabel(ylabel)
+        self.ax.grid(alpha=0.3)
+        self.rehearsal = rehearse(self.fig) if rehearsed else None
+        self.used = False
+
+    def fits(self, result) -> bool:  # noqa: ARG002 - any result: the frame holds no data
+        """Whether the frame can still be filled (once)."""
+        return not self.used
+
+    def take(self):
+        """``(fig, ax)`` to be filled, laid out from where a new figure starts."""
+        if self.used:
+            raise ValueError(f"the frame of {self.name} is filled already")
+        self.used = True
+        if self.rehearsal is not None:
+            self.rehearsal.undo_layout()
+        return self.fig, self.ax
+
+    def figure(self, result):
+        """The frame filled with ``result`` by its figure function."""
+        return dict(MISSION_FIGURES)[self.name](result, frame=self)
+
+
+#: The frame of each time-series figure: (figsize in, x label, y label).
+FRAMES = {
+    "fig8_edge_cost_error.png": ((6, 3.2), "routing iteration", "mean edge cost error"),
+    "fig9_uncertainty.png": ((7, 3.6), "time (s)", r"trace($\Sigma_D$) at target (N$^2$)"),
+    "fig10_separation.png": ((7, 3.2), "time (s)", "distance (m)"),
+}
+
+
+def _frame(name: str, frame: PlotFrame | None):
+    return (frame or PlotFrame(name)).take()
+
+
+def edge_cost_error_figure(result, frame: PlotFrame | None = None):
+    """The paper's Fig. 8: mean edge cost error at each run of the routing algorithm
+    (``frame``: its :class:`PlotFrame`, drawn ahead)."""
     err = [e.edge_cost_error for e in result.events]
-    fig, ax = subplots(figsize=(6, 3.2))
+    fig, ax = _frame("fig8_edge_cost_error.png", frame)
     ax.plot(np.arange(1, len(err) + 1), err, "o-", ms=3)
-    ax.set_xlabel("routing iteration")
-    ax.set_ylabel("mean edge cost error")
     ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
     ax.set_title(f"Fig. 8: edge cost error ({result.strategy}, seed {result.seed})")
     return fig
 
 
-def uncertainty_figure(result):
-    """The paper's Fig. 9 for one run: trace(Sigma_D) at each target over time, and the mean.
+def uncertainty_figure(result, frame: PlotFrame | None = None):
+    """The paper's Fig. 9 for one run: trace(Sigma_D) at each target over time, and the mean
+    (``frame``: its :class:`PlotFrame`, drawn ahead).
 
     Up to :data:`LABELLED_TARGETS` targets each line has a legend entry; beyond, the
     targets are thin grey lines under the 10-90 % band and the mean (a legend of
@@ -72,7 +128,7 @@ def uncertainty_figure(result):
     ts = result.timeseries
     t, unc = ts["t"], ts["target_uncertainty"]
     names = [tg.name or str(j) for j, tg in enumerate(result.scenario.targets)]
-    fig, ax = subplots(figsize=(7, 3.6))
+    fig, ax = _frame("fig9_uncertainty.png", frame)
     m = unc.shape[1]
     if m <= LABELLED_TARGETS:
         cmap = colormap("tab20")
@@ -86,10 +142,7 @@ def uncertainty_figure(result):
         lo, hi = np.percentile(unc, [10, 90], axis=1)
         ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.3, label="10-90 % of targets")
     ax.plot(t, unc.mean(axis=1), "k", lw=2, label="mean")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(r"trace($\Sigma_D$) at target (N$^2$)")
     ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=6 if m <= LABELLED_TARGETS else 7, ncol=2, loc="upper right")
     ax.set_title(f"Fig. 9: uncertainty per target ({result.strategy}, seed {result.seed})")
     return fig
@@ -98,14 +151,15 @@ def uncertainty_figure(result):
 PAIRS_DRAWN = 15  # up to 6 vehicles every pair is a line; beyond, nearest neighbours
 
 
-def separation_figure(result):
-    """The paper's Fig. 10: distance between each pair of vehicles over time.
+def separation_figure(result, frame: PlotFrame | None = None):
+    """The paper's Fig. 10: distance between each pair of vehicles over time (``frame``:
+    its :class:`PlotFrame`, drawn ahead).
 
     Beyond :data:`PAIRS_DRAWN` pairs (7 or more vehicles): each vehicle's distance to its
     nearest other vehicle (one thin line per vehicle) and the minimum over all pairs."""
     ts = result.timeseries
     n = ts["positions"].shape[1]
-    fig, ax = subplots(figsize=(7, 3.2))
+    fig, ax = _frame("fig10_separation.png", frame)
     ii, jj = np.triu_indices(n, k=1)
     d = ts["pair_distance"]
     if len(ii) <= PAIRS_DRAWN:
@@ -122,10 +176,7 @@ def separation_figure(result):
         ax.plot(ts["t"], d.min(axis=1), "k", lw=1.5, label="minimum over all pairs")
     r = result.scenario.vehicle.radius_m
     ax.axhline(2 * r, color="r", ls="--", lw=1, label="2 radii (contact)")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("distance (m)")
     ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=7)  # "best": placed off the lines (Line2D, which it sees)
     ax.set_title(f"Fig. 10: vehicle separation ({result.strategy}, seed {result.seed})")
     return fig
@@ -142,7 +193,10 @@ class SnapshotsCanvas:
     what never changes (obstacles, targets, axes, the colour bar), so that the figure can
     be built and drawn once (:func:`~windward.figures.base.rehearse`: the fonts, ticks
     and text metrics) while the mission still runs, and only filled and drawn after it.
-    :func:`snapshots_figure` is this canvas filled at once; the pixels are the same.
+    Drawn with the titles and the colour scale the result will likely have (``expected``),
+    its layout is kept for the final draw when the result's titles are those and its colour
+    bar takes the same room (:class:`~windward.figures.base.Rehearsal`; else laid out
+    again). :func:`snapshots_figure` is this canvas filled at once; the pixels are the same.
 
     Parameters
     ----------
@@ -152,9 +206,14 @@ class SnapshotsCanvas:
         Snapshots shown (a mission records 3: start, middle, end).
     rehearsed : bool
         Draw it once now (see above).
+    expected : object, optional
+        What the mission knows before it runs: ``strategy``, ``seed``, ``truth_cost_map``
+        and ``truth_target_edges`` (its snapshots are guessed at the start, middle and end
+        of ``scenario.mission.duration_s``, its colour scale is guessed as the truth's).
     """
 
-    def __init__(self, scenario, grid, panels: int = 3, rehearsed: bool = False):
+    def __init__(self, scenario, grid, panels: int = 3, rehearsed: bool = False,
+                 expected=None):
         self.scenario, self.panels = scenario, panels
         m, n = len(scenario.targets), scenario.n_vehicles
         self.dense = m > MATRIX_TARGETS
@@ -190,13 +249,21 @@ class SnapshotsCanvas:
             self.panel.append(art)
         if matrix_axes is not None:
             self.scaled = [a["matrix"] for a in self.panel]
-            fig.colorbar(self.scaled[-1], ax=matrix_axes.tolist(),
-                         label="edge cost on the belief", shrink=0.8)
+            bar = fig.colorbar(self.scaled[-1], ax=matrix_axes.tolist(),
+                               label="edge cost on the belief", shrink=0.8)
         else:
             self.scaled = [a["map"] for a in self.panel]
-            fig.colorbar(self.scaled[-1], ax=map_axes.tolist(),
-                         label="cost map of the belief (N)", shrink=0.6)
-        self.undo_layout = rehearse(fig) if rehearsed else None
+            bar = fig.colorbar(self.scaled[-1], ax=map_axes.tolist(),
+                               label="cost map of the belief (N)", shrink=0.6)
+        if expected is not None:
+            d = scenario.mission.duration_s
+            self._label(expected.strategy, expected.seed, np.linspace(0.0, d, panels))
+            edges = expected.truth_target_edges
+            finite = edges[np.isfinite(edges)]
+            self._scale(float(expected.truth_cost_map.max()),
+                        float(finite.max()) if finite.size else 1.0)
+        self.rehearsal = rehearse(fig, watch=[bar]) if rehearsed else None
+        self.replayed = None  # after figure(): whether the rehearsal's layout was kept
 
     def fits(self, result) -> bool:
         """Whether ``result`` is a mission of this canvas (its scenario, its panels)."""
@@ -210,14 +277,11 @@ class SnapshotsCanvas:
         snaps, scenario = result.snapshots, self.scenario
         vmax = float(max(result.truth_cost_map.max(), max(s.cost_map.max() for s in snaps)))
         finite = np.concatenate([s.target_edges[np.isfinite(s.target_edges)] for s in snaps])
-        amax = float(finite.max()) if finite.size else None
         pts = np.array([t.position for t in scenario.targets])
         path_t = np.arange(len(result.paths)) * result.path_period_s
         colors = vehicle_colors(scenario.n_vehicles)
         for art, snap in zip(self.panel, snaps, strict=True):
             art["map"].set_data(snap.cost_map.T)
-            art["map"].set_clim(0.0, vmax)
-            art["ax"].set_title(f"t = {snap.t:.0f} s")
             upto = max(int(np.searchsorted(path_t, snap.t, side="right")), 1)
             p = result.paths[:upto]
             art["paths"].set_segments(list(p.transpose(1, 0, 2)))
@@ -230,18 +294,31 @@ class SnapshotsCanvas:
             if routes:
                 art["routes"].set_color([c for _, c in routes])
             if "matrix" in art:
-                _set_scale(art["matrix"], adjacency_image(snap.target_edges, diagonal=False),
-                           amax)
-        self.fig.suptitle(f"Fig. 7: {scenario.name} / {result.strategy}, seed {result.seed} "
-                          "(cyan rings: current goals; dotted: routes)", fontsize=10)
-        if self.undo_layout is not None:
-            self.undo_layout()
+                art["matrix"].set_data(adjacency_image(snap.target_edges, diagonal=False))
+        self._scale(vmax, float(finite.max()) if finite.size else None)
+        self._label(result.strategy, result.seed, [s.t for s in snaps])
+        if self.rehearsal is not None:
+            self.replayed = self.rehearsal.restore()
         return self.fig
 
+    def _scale(self, vmax: float, amax: float | None) -> None:
+        """The cost maps from 0 to ``vmax``, the adjacency images to ``amax`` (None: each
+        image's maximum, as imshow)."""
+        for art in self.panel:
+            art["map"].set_clim(0.0, vmax)
+            if "matrix" in art:
+                _set_scale(art["matrix"], amax)
 
-def _set_scale(im, data, vmax) -> None:
-    """``im`` showing ``data`` from 0 to ``vmax`` (None: the data's maximum, as imshow)."""
-    im.set_data(data)
+    def _label(self, strategy: str, seed: int, times) -> None:
+        """The panels' titles (their times, s) and the suptitle."""
+        for art, t in zip(self.panel, times, strict=True):
+            art["ax"].set_title(f"t = {t:.0f} s")
+        self.fig.suptitle(f"Fig. 7: {self.scenario.name} / {strategy}, seed {seed} "
+                          "(cyan rings: current goals; dotted: routes)", fontsize=10)
+
+
+def _set_scale(im, vmax) -> None:
+    """``im`` from 0 to ``vmax`` (None: its data's maximum, as imshow)."""
     if vmax is not None:
         im.set_clim(0.0, vmax)
     else:

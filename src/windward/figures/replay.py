@@ -21,7 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from windward.figures.base import rehearse, subplots, target_color_scale, vehicle_colors
+from windward.figures.base import (
+    expected_color_scale,
+    rehearse,
+    subplots,
+    target_color_scale,
+    vehicle_colors,
+)
 from windward.figures.world import LABELLED_TARGETS, draw_cost_map, draw_obstacles, marker_area
 from windward.io import replacing
 
@@ -73,8 +79,11 @@ class ReplayCanvas:
     """The GIF's figure before the mission's data: built from the scenario, the grid and
     the truth's cost map alone, the moving artists empty and the colour scale not yet set,
     so that it can be built and drawn once (:func:`~windward.figures.base.rehearse`)
-    while the mission still runs; :meth:`laid_out` then sets the colour scale and lays it
-    out (the same pixels as a canvas built with the result).
+    while the mission still runs, with the colour scale a mission likely ends with
+    (:func:`~windward.figures.base.expected_color_scale`); :meth:`laid_out` then sets the
+    colour scale and keeps the rehearsal's layout if the colour bar takes the same room
+    (:class:`~windward.figures.base.Rehearsal`), else lays it out again (the same pixels as
+    a canvas built with the result).
 
     Parameters
     ----------
@@ -102,7 +111,7 @@ class ReplayCanvas:
                                vmax=1.0, marker="s", s=marker_area(len(tp), 50),
                                edgecolors="k",
                                linewidths=0.5 if len(tp) > LABELLED_TARGETS else 1.0, zorder=5)
-        fig.colorbar(art["sc"], ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
+        bar = fig.colorbar(art["sc"], ax=ax, label=r"trace($\Sigma_D$) (N$^2$)", shrink=0.8)
         n = scenario.n_vehicles
         colors = vehicle_colors(n)
         art["colors"] = colors
@@ -122,7 +131,11 @@ class ReplayCanvas:
             a.set_animated(True)
         art["moving"] = moving
         self.fig, self.art, self.used = fig, art, False
-        self.undo_layout = rehearse(fig, dpi) if rehearsed else None
+        self.rehearsal = None
+        if rehearsed:
+            art["sc"].set_clim(0, expected_color_scale(scenario))
+            self.rehearsal = rehearse(fig, dpi, watch=[bar])
+        self.replayed = None  # after laid_out(): whether the rehearsal's layout was kept
 
     def fits(self, result) -> bool:
         """Whether ``result`` is a mission of this canvas's scenario, and the canvas is
@@ -136,8 +149,8 @@ class ReplayCanvas:
         fig, art = self.fig, self.art
         self.used = True
         art["sc"].set_clim(0, target_color_scale(result))
-        if self.undo_layout is not None:
-            self.undo_layout()
+        if self.rehearsal is not None:
+            self.replayed = self.rehearsal.restore()
         fig.set_dpi(self.dpi)
         fig.canvas.draw()  # the layout and the static part, once
         fig.set_layout_engine("none")
@@ -215,6 +228,36 @@ def replay_gif(result, path, max_frames: int = 80, fps: int = 8, dpi: int = DPI,
                for k in frames[1:]]
     path = Path(path)
     with replacing(path) as tmp:  # a killed run leaves no truncated GIF
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                       duration=int(round(1000 / fps)), loop=0)
+        _write_gif(images, tmp, int(round(1000 / fps)))
     return path
+
+
+UNCHANGED = 255  # the palette index a frame's unchanged pixels take (the palette has 255)
+
+
+def _write_gif(images, path, duration_ms: int) -> None:
+    """The frames (P images of one 255-colour palette) as a looping GIF at ``path``.
+
+    A frame the same as the one before lengthens it; every later frame keeps only the
+    pixels that changed, the others :data:`UNCHANGED` (transparent: the frame before shows
+    through), which the encoder then crops to the box around what differs. This is what
+    Pillow's ``optimize`` does, computed here with NumPy on the palette indices (a third of
+    the time: Pillow also re-derives a palette per frame); the frames decoded are the
+    same."""
+    from PIL import Image
+
+    kept, durations = [np.asarray(images[0])], [duration_ms]
+    out = [images[0]]
+    for im in images[1:]:
+        idx = np.asarray(im)
+        if np.array_equal(idx, kept[-1]):
+            durations[-1] += duration_ms
+            continue
+        delta = Image.fromarray(np.where(idx == kept[-1], UNCHANGED, idx).astype(np.uint8), "P")
+        delta.putpalette(im.getpalette())
+        kept.append(idx)
+        out.append(delta)
+        durations.append(duration_ms)
+    out[0].save(path, format="GIF", save_all=True, append_images=out[1:], optimize=False,
+                transparency=UNCHANGED, duration=durations if len(out) > 1 else duration_ms,
+                loop=0)
