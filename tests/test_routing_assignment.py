@@ -486,3 +486,32 @@ def test_cover_interior_keeps_the_size_and_matches_every_interior_row():
         assert len(set(col[matched].tolist())) == len(matched)
         assert np.all(col[: size - n] >= 0)
     assert exercised >= 20
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_direct_edges_from_the_unserved_starts_admit_a_full_system(seed):
+    """The routing fallback's premise (strategies._plan): a NoRouteError's unserved starts,
+    given direct edges to every goal, always admit a full route system (the other starts
+    keep a maximum one; direct edges use no interior vertex): brute force and the
+    router agree on it, over random instances without a system."""
+    rng = np.random.default_rng(100 + seed)
+    found = 0
+    for _ in range(400):
+        A, starts, goals = random_instance(rng, 8, 3, 0.2, 5.0)
+        try:
+            plan_routes(A, starts, goals)
+            continue
+        except NoRouteError as exc:
+            unserved = exc.unserved
+        assert unserved
+        B = A.copy()
+        for s in unserved:
+            for g in goals:
+                if not np.isfinite(B[s, g]):
+                    B[s, g] = 50.0 + rng.random()
+        assert brute_force(B, starts, goals) < inf
+        check_plan(plan_routes(B, starts, goals), B, starts, goals)
+        found += 1
+        if found == 8:
+            break
+    assert found == 8

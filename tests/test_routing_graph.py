@@ -65,6 +65,28 @@ def test_adjacency_weights_are_grid_path_costs(seed):
     assert np.all(np.isinf(np.diag(T)))
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_direct_edges_are_searched_from_the_vertex(seed):
+    """edge_costs' direct_edges (searched from vertex i's cell) against grid_path_costs,
+    to float rounding; the other entries keep the bits of the plain call."""
+    g, rng = make_graph(seed)
+    cost_map = rng.random(g.grid.shape) * 2
+    vehicles = g.grid.centers()[g.free][rng.choice(int(g.free.sum()), 3, replace=False)]
+    m = g.m
+    direct = [(m + v, j) for v in (0, 2) for j in range(m)]
+    plain = g.edge_costs(cost_map, vehicles)
+    got = g.edge_costs(cost_map, vehicles, direct_edges=direct)
+    cells = np.concatenate([g.target_cells, g.grid.cell_of(vehicles)])
+    ref = grid_path_costs(cost_map, g.free, g.grid.cell_size, g.beta, cells, g.target_cells)
+    i, j = np.array(direct).T
+    np.testing.assert_allclose(got[i, j], ref[i, j], rtol=1e-12)
+    kept = ~np.isnan(plain)
+    kept[i, j] = False
+    np.testing.assert_array_equal(got[kept], plain[kept])
+    with pytest.raises(ValueError, match="extra edges"):
+        g.edge_costs(cost_map, vehicles, direct_edges=[(0, m)])
+
+
 def test_vehicle_in_blocked_cell_starts_from_nearest_free_cell():
     grid = Grid((0.0, 0.0), (6, 6), 1.0)
     free = np.ones(grid.shape, bool)

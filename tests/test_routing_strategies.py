@@ -325,6 +325,45 @@ def test_sparse_graph_falls_back_to_direct_goal_edges():
     assert sorted(d.goals) == [7, 8, 9]
 
 
+def test_unserved_fallback_adds_direct_edges_from_the_unserved_starts_only():
+    """routing.fallback=unserved: where the k-NN graph has no system, direct edges only
+    from the starts its NoRouteError names unserved (each to every goal it has no edge
+    to), the plan a full system on them; fallback=all: from every start to every goal."""
+    from windward.routing.problem import NoRouteError, plan_routes
+
+    cases = 0
+    for seed in range(6):
+        s = load_scenario("paper", ["routing.k_nearest=1"])
+        g = NavigationGraph.from_scenario(s)
+        rng = np.random.default_rng(seed)
+        trace = rng.random(g.m) + 0.1
+        pos = np.array(s.team.starts, float)
+        zero = np.zeros(g.grid.shape)
+        one = np.ones(3, bool)
+        starts = list(range(g.m, g.m + 3))
+        d_all = make_strategy("adaptive", s, g, rng).route(pos, one, trace, zero)
+        goals = d_all.goals
+        knn = g.adjacency(zero, pos, vertex_weights(trace, s.routing.delta))
+        try:
+            plan_routes(knn, starts, goals)
+            continue
+        except NoRouteError as exc:
+            unserved = set(exc.unserved)
+        cases += 1
+        assert np.all(np.isfinite(d_all.adjacency[np.ix_(starts, goals)]))
+        s_u = load_scenario("paper", ["routing.k_nearest=1", "routing.fallback=unserved"])
+        d = make_strategy("adaptive", s_u, g, rng).route(pos, one, trace, zero)
+        check_decision(d, 3, g.m)
+        assert sorted(d.goals) == sorted(goals)
+        added = np.isfinite(d.adjacency) & ~np.isfinite(knn)
+        assert added.any()
+        rows, cols = np.nonzero(added)
+        assert set(rows.tolist()) <= unserved and set(cols.tolist()) <= set(goals)
+        for v in unserved:
+            assert np.all(np.isfinite(d.adjacency[v, goals]))
+    assert cases >= 2
+
+
 def test_ortools_backend_through_the_strategy(monkeypatch):
     """The scenario's backend and time limit reach plan_routes; the plan is a valid route
     system on the decision's adjacency, to the most uncertain targets."""

@@ -166,6 +166,7 @@ def test_overrides_apply_in_order_and_reach_nested_lists():
             "team.starts.-1=[12, 1]",  # negative index: the last vehicle
             "planning.clrrt.expansions=17",
             "routing.backend=ortools",
+            "routing.fallback=unserved",
             "description=a=b",  # only the first '=' splits
         ],
     )
@@ -175,6 +176,7 @@ def test_overrides_apply_in_order_and_reach_nested_lists():
     assert s.team.starts[-1] == (12.0, 1.0)
     assert s.planning.clrrt.expansions == 17
     assert s.routing.backend == "ortools"
+    assert s.routing.fallback == "unserved" and base.routing.fallback == "all"
     assert s.description == "a=b"
 
 
@@ -274,6 +276,7 @@ def test_duration_accepted_iff_finite_and_at_least_dt(value):
         ("field.components.0.type=tornado", "field.components.0"),
         ("field.components.0.gust_std_N=abc", "field.components.0.gust_std_N"),
         ("routing.backend=magic", "routing.backend"),
+        ("routing.fallback=some", "routing.fallback"),
         # NaN and infinite numbers
         ("vehicle.kp=.nan", "vehicle.kp"),
         ("vehicle.kp=.inf", "vehicle.kp"),

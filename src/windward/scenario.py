@@ -342,6 +342,13 @@ class RoutingConfig(_Model):
         20.0, 0.0, 1e6, "cost units", "vertex weight delta of Sect. 3.1, scaled by lambda_i"
     )
     backend: Literal["assignment", "ortools"] = "assignment"
+    fallback: Literal["all", "unserved"] = Field(
+        "all", description="when the k-NN graph has no vertex-disjoint route system to the "
+        "goals, add direct start -> goal edges from every start ('all', the paper's "
+        "behaviour) or only from the starts a maximum system leaves unserved ('unserved': "
+        "far fewer edges to cost on a big team, other routes; every start again if those "
+        "still admit none)",
+    )
     ortools_time_limit_s: float = num(1.0, 0.01, 3600.0, "s", "OR-Tools search time per event")
     visit_radius_m: float = num(
         0.25, 1e-3, 50.0, "m", "a target is visited within this distance of its cell centre; "

@@ -191,7 +191,8 @@ class NavigationGraph:
         src = np.concatenate([self._target_flat, veh])
         return shortest_costs(graph, self._target_flat, src, from_smaller=False).T
 
-    def edge_costs(self, cost_map, vehicle_positions, extra_edges=()) -> np.ndarray:
+    def edge_costs(self, cost_map, vehicle_positions, extra_edges=(),
+                   direct_edges=()) -> np.ndarray:
         """:meth:`vertex_costs` on the entries the adjacency reads, NaN elsewhere, (m + n, m).
 
         The entries: target i -> its k nearest targets, vehicle v -> its k nearest targets
@@ -199,7 +200,10 @@ class NavigationGraph:
         Each is the cost from target j's cell by a search that stops once its entries are
         settled, redone only where the cost map changed since the last call
         (:class:`~windward.routing.incremental.EdgeCostCache`): the very bits of
-        :meth:`vertex_costs`.
+        :meth:`vertex_costs`. The ``direct_edges`` (i, j) are searched the other way, from
+        vertex i's cell (one field for a vertex with many: the routing fallback's few
+        starts to every goal); the same costs up to float rounding (the step cost is
+        symmetric, the sums run in the other order).
         """
         mp = self._checked_map(cost_map)
         p = self._positions(vehicle_positions) if len(vehicle_positions) else np.zeros((0, 2))
@@ -211,17 +215,27 @@ class NavigationGraph:
             vn = self.vehicle_neighbors(p)
             rows.append(np.repeat(np.arange(m, m + n), vn.shape[1]))
             cols.append(vn.ravel())
-        extra = np.asarray(extra_edges, dtype=np.intp).reshape(-1, 2)
-        if len(extra) and (np.any(extra < 0) or np.any(extra[:, 0] >= m + n)
-                           or np.any(extra[:, 1] >= m)):
-            raise ValueError("extra edges must go from a vertex to a target")
+        extra = self._edge_array(extra_edges, m + n)
+        direct = self._edge_array(direct_edges, m + n)
         rows.append(extra[:, 0])
         cols.append(extra[:, 1])
         r, c = np.concatenate(rows), np.concatenate(cols)
         cells = np.concatenate([self._target_flat, veh])
+        src = np.concatenate([self._target_flat[c], cells[direct[:, 0]]])
+        dst = np.concatenate([cells[r], self._target_flat[direct[:, 1]]])
+        found = self._cache.costs(mp.ravel(), src, dst)
         costs = np.full((m + n, m), np.nan)
-        costs[r, c] = self._cache.costs(mp.ravel(), self._target_flat[c], cells[r])
+        costs[r, c] = found[: len(r)]
+        costs[direct[:, 0], direct[:, 1]] = found[len(r):]
         return costs
+
+    def _edge_array(self, edges, n_vertices: int) -> np.ndarray:
+        """(P, 2) int array of edges (vertex i -> target j), checked."""
+        e = np.asarray(edges, dtype=np.intp).reshape(-1, 2)
+        if len(e) and (np.any(e < 0) or np.any(e[:, 0] >= n_vertices)
+                       or np.any(e[:, 1] >= self.m)):
+            raise ValueError("extra edges must go from a vertex to a target")
+        return e
 
     def target_adjacency(self, cost_map) -> np.ndarray:
         """Target-only edge weights (m, m): traversal cost on the k-NN edges, inf elsewhere

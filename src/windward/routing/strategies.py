@@ -254,6 +254,7 @@ class _Strategy:
         self.backend = routing.backend
         self.time_limit_s = float(routing.ortools_time_limit_s)
         self.visit_radius_m = float(routing.visit_radius_m)
+        self.fallback = routing.fallback
         self._state = StrategyState()  # only for route(), the stateful convenience
 
     def initial_state(self) -> StrategyState:
@@ -341,8 +342,11 @@ class _RoutedStrategy(_Strategy):
         ValueError
             On inputs of the wrong shape or value.
         NoRouteError
-            If even with direct start -> goal edges no route system exists
-            (a goal walled off from the vehicles).
+            If even with direct edges from every start to every goal no route system
+            exists (a goal walled off from the vehicles). Where the k-NN graph has
+            none, ``routing.fallback`` chooses the direct edges: from every start
+            (``all``) or from the starts a maximum system leaves unserved
+            (``unserved``; every start again if those admit none).
         """
         p, a, trace, cost_map = self._check(state, positions, arrived, target_uncertainty,
                                             cost_map)
@@ -372,14 +376,37 @@ class _RoutedStrategy(_Strategy):
             return self._solve(A, starts, goals), A
         except NoRouteError as exc:
             # the k-NN graph has no vertex-disjoint system to these goals (a goal with
-            # few in-edges, vehicles sharing their nearest targets): add direct edges
-            # from every start to every goal, which always admit one
-            pairs = np.array([(s, goal) for s in starts for goal in goals], dtype=np.intp)
-            costs = g.edge_costs(cost_map, positions, extra_edges=pairs)
-            extra = pairs[np.isfinite(costs[pairs[:, 0], pairs[:, 1]])]
+            # few in-edges, vehicles sharing their nearest targets)
+            if self.fallback == "unserved":
+                # direct edges from the unserved starts to every goal admit one (the
+                # others keep a maximum system; a direct edge uses no interior vertex),
+                # searched from those few starts
+                log.info("routing: %s; adding direct edges from the unserved starts", exc)
+                pairs = np.array([(s, goal) for s in exc.unserved for goal in goals
+                                  if not np.isfinite(A[s, goal])], dtype=np.intp)
+                try:
+                    return self._direct(pairs, positions, weights, cost_map, starts, goals,
+                                        from_starts=True)
+                except NoRouteError:
+                    pass  # an unserved start walled off from a free goal
+            # direct edges from every start to every goal, which always admit one
             log.info("routing: %s; adding direct start -> goal edges", exc)
-            A = g.adjacency_from_costs(costs, positions, weights, extra_edges=extra)
-            return self._solve(A, starts, goals), A
+            pairs = np.array([(s, goal) for s in starts for goal in goals], dtype=np.intp)
+            return self._direct(pairs, positions, weights, cost_map, starts, goals,
+                                from_starts=False)
+
+    def _direct(self, pairs, positions, weights, cost_map, starts, goals, *,
+                from_starts) -> tuple[RoutePlan, np.ndarray]:
+        """The plan with the direct edges ``pairs`` (start, goal) added to the k-NN graph;
+        their costs searched from the starts' cells (``from_starts``: few starts, many
+        goals) or, as the k-NN edges, from the goals'."""
+        g = self.graph
+        pairs = pairs.reshape(-1, 2)
+        edges = {"direct_edges" if from_starts else "extra_edges": pairs}
+        costs = g.edge_costs(cost_map, positions, **edges)
+        extra = pairs[np.isfinite(costs[pairs[:, 0], pairs[:, 1]])]
+        A = g.adjacency_from_costs(costs, positions, weights, extra_edges=extra)
+        return self._solve(A, starts, goals), A
 
     def _solve(self, A, starts, goals) -> RoutePlan:
         return plan_routes(A, starts, goals, backend=self.backend, time_limit_s=self.time_limit_s)
@@ -481,8 +508,9 @@ def make_strategy(name: str, routing, graph: NavigationGraph, rng: np.random.Gen
     name : {"adaptive", "tour", "random"}
     routing : RoutingConfig
         The routing section (``scenario.routing``): delta, backend,
-        ortools_time_limit_s, visit_radius_m. A whole scenario still works (its routing
-        section, team size and tour are read; its targets checked against the graph).
+        ortools_time_limit_s, visit_radius_m, fallback. A whole scenario still works
+        (its routing section, team size and tour are read; its targets checked against
+        the graph).
     graph : NavigationGraph
         The navigation graph (its targets, k and beta).
     rng : numpy.random.Generator
