@@ -247,12 +247,14 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
           f"{c.repaired} | {checked} |")
 
 
-def events(duration, scenario="warehouse", profile=False):
+def events(duration, scenario="warehouse", profile=False, overrides=()):
     """Whole routing events (``strategy.decide``: edge costs, the router, the fallback) of a
     mission of ``duration`` s (adaptive, seed 0), recorded with their inputs and replayed on
     a fresh strategy pinned to one core: CPU seconds, fallbacks, and a digest of every
     decision's routes, adjacency and plan cost (equal across commits iff bit-identical);
-    ``profile``: the top functions of a cProfile run of the replay."""
+    ``profile``: the top functions of a cProfile run of the replay; ``overrides``: the
+    scenario's ``--set`` overrides (a routing setting: the mission recorded and the
+    replay under it)."""
     import cProfile
     import hashlib
     import pstats
@@ -263,7 +265,7 @@ def events(duration, scenario="warehouse", profile=False):
     from windward.sim.mission import run_mission
 
     pin_to_one_core()
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, list(overrides))
     calls, plain = [], AdaptiveStrategy.decide
 
     def recording(self, state, positions, arrived, trace, cost_map):
@@ -289,15 +291,20 @@ def events(duration, scenario="warehouse", profile=False):
     t = time.process_time()
     if prof:
         prof.enable()
+    fallbacks, n = 0, sc.n_vehicles
+    knn_entries = n * (min(sc.routing.k_nearest, len(sc.targets)) + 1)  # + the diagonal
     for call in calls:
         d, _ = strategy.decide(*call)
+        # a fallback's adjacency holds direct start -> goal edges besides the k-NN ones
+        fallbacks += int(np.isfinite(d.adjacency[-n:]).sum() > knn_entries)
         digest.update(repr((d.routes, d.plan.cost, d.plan.lower_bound)).encode())
         digest.update(d.adjacency.tobytes())
     if prof:
         prof.disable()
     cpu = time.process_time() - t
-    print(f"\n## routing events: {scenario}, {duration:g} s adaptive seed 0, {len(calls)} "
-          f"events replayed pinned: CPU {cpu:.3f} s, digest {digest.hexdigest()[:16]}")
+    print(f"\n## routing events: {scenario} {' '.join(overrides)}, {duration:g} s adaptive "
+          f"seed 0, {len(calls)} events replayed pinned: CPU {cpu:.3f} s, "
+          f"fallbacks {fallbacks}, digest {digest.hexdigest()[:16]}")
     if prof:
         pstats.Stats(prof).sort_stats("tottime").print_stats(20)
 
@@ -313,9 +320,11 @@ def main(argv=None):
     ap.add_argument("--events", type=float, metavar="DURATION",
                     help="only the routing events of a warehouse mission of DURATION s, replayed")
     ap.add_argument("--profile", action="store_true", help="with --events: cProfile the replay")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="with --events: a scenario override (repeatable)")
     args = ap.parse_args(argv)
     if args.events:
-        events(args.events, profile=args.profile)
+        events(args.events, profile=args.profile, overrides=args.overrides)
         return
     if args.edge_costs:
         edge_costs(args.edge_costs)
