@@ -100,20 +100,27 @@ def test_reuse_is_local():
     assert g._cache.searched == before
 
 
-@pytest.mark.parametrize("many", [1, 3, 1000])
-def test_pair_costs_equal_scipy_dijkstra(many):
-    """A* per pair and Dijkstra per source give scipy's bits, unreachable pairs inf."""
+@pytest.mark.parametrize(("many", "anchored"), [(1, False), (3, False), (1000, False),
+                                               (1000, True), (3, True)])
+def test_pair_costs_equal_scipy_dijkstra(many, anchored):
+    """A* per pair and Dijkstra per source give scipy's bits, unreachable pairs inf; also
+    with the anchors' path-length bound for the A* towards half the queries (racks: rows
+    of walls with gaps, where the octile bound is far too low)."""
     rng = np.random.default_rng(many)
     free = rng.random((30, 30)) > 0.25
     free[:, 15] = False
+    if anchored:
+        free[::4, 2:28] = False
+        free[::4, rng.integers(2, 28, 3)] = True
     cost = rng.gamma(1.5, 0.5, free.shape) * (rng.random(free.shape) > 0.3)
-    cache = EdgeCostCache(free, 0.4, 2.0, many=many)
-    graph = weighted_graph(cost.ravel(), grid_edges(free, 0.4), 2.0, free.size)
     cells = np.flatnonzero(free.ravel())
     src = rng.choice(cells, 60)
     dst = np.where(rng.random(60) < 0.5, rng.choice(cells, 60), src + rng.integers(-40, 40, 60))
     dst = np.clip(dst, 0, free.size - 1)
     dst = np.where(free.ravel()[dst], dst, src)
+    anchors = dst[::2] if anchored else ()
+    cache = EdgeCostCache(free, 0.4, 2.0, many=many, anchors=anchors)
+    graph = weighted_graph(cost.ravel(), grid_edges(free, 0.4), 2.0, free.size)
     got = cache.costs(cost.ravel(), src, dst)
     want = dijkstra(graph, directed=True, indices=np.unique(src))
     row = np.searchsorted(np.unique(src), src)

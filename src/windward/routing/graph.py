@@ -121,7 +121,9 @@ class NavigationGraph:
         self.edge_mask[rows, self.neighbors.ravel()] = True
         self._free_centres = grid.centers()[self.free]
         self._free_flat = np.flatnonzero(self.free.ravel())
-        self._cache = EdgeCostCache(self.free, grid.cell_size, self.beta)
+        # the targets are the queries of the k-NN edges' searches
+        self._cache = EdgeCostCache(self.free, grid.cell_size, self.beta,
+                                    anchors=self._target_flat)
 
     @classmethod
     def from_scenario(cls, scenario) -> NavigationGraph:

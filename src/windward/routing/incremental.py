@@ -3,8 +3,9 @@
 The navigation graph needs the traversal cost (:mod:`windward.routing.costs`) of its k-NN
 edges only, and a vehicle's edges only to its k nearest targets: short searches, not m
 full Dijkstras over the floor. :class:`EdgeCostCache` answers a list of (source cell,
-query cell) pairs with one A* per pair (an octile lower bound), or one Dijkstra for a
-source with many nearby pairs, and keeps the answers. At the next call it keeps an answer
+query cell) pairs with one A* per pair (an octile lower bound, or towards a target the
+length of its shortest free path, which sees the racks), or one Dijkstra for a source with
+many nearby pairs, and keeps the answers. At the next call it keeps an answer
 d when no changed cell c can touch it: every path through c costs at least
 ``(octile(s, c) + octile(c, q)) (1 + beta min(cost))`` (a step costs at least its length
 times that factor), on the old map as on the new one, so when that bound exceeds d the
@@ -109,16 +110,28 @@ def dijkstra_to(indptr, nbr, length, cost, beta, source, queries, out,
 
 
 @_jit
+def _lower_bound(u, yq, zq, cy, cz, step, diag, lo, geo, gi):
+    """Least cost (N) from flat cell u to the A* target (row ``yq``, column ``zq``): ``lo``
+    times the target's obstacle-aware path length ``geo[gi, u]`` when it has one (``gi``
+    >= 0), else times the octile distance."""
+    if gi >= 0:
+        return geo[gi, u] * lo
+    return _octile_yz(u, yq, zq, cy, cz, step, diag) * lo
+
+
+@_jit
 def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
-          dist, done, touched, heap_k, heap_c, cy, cz):
+          dist, done, touched, heap_k, heap_c, cy, cz, geo, gi):
     """Cost from ``source`` to ``target`` (inf: unreachable): A* with the lower bound
     ``octile * lo`` (``lo = 1 + beta min(cost)``, every step costs at least its length
-    times lo), exact to the bit.
+    times lo), or ``geo[gi] * lo`` (the length of the shortest free path to the target,
+    a far tighter bound where a rack stands between) when ``gi`` >= 0; exact to the bit.
 
     A cell improved after its expansion is opened again, and the search ends only when no
     open key is within a relative 1e-9 of the target's cost, which float rounding of the
     keys cannot bridge: the result is the least path-order float sum over all paths, the
-    value a Dijkstra computes. Scratch as :func:`dijkstra_to`.
+    value a Dijkstra computes, whichever lower bound ordered the search. Scratch as
+    :func:`dijkstra_to`.
     """
     diag = step * math.sqrt(2.0)
     half = beta * 0.5
@@ -126,8 +139,8 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
     touched[0] = source
     n_touched = 1
     yq, zq = target // nz, target % nz
-    size = heap_push(heap_k, heap_c, 0, _octile_yz(source, yq, zq, cy, cz, step, diag) * lo,
-                     source)
+    size = heap_push(heap_k, heap_c, 0,
+                     _lower_bound(source, yq, zq, cy, cz, step, diag, lo, geo, gi), source)
     stop = np.inf
     while size > 0:
         key = heap_k[0]
@@ -136,7 +149,7 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
             break
         size = heap_pop(heap_k, heap_c, size)
         d = dist[u]
-        if done[u] or key > d + _octile_yz(u, yq, zq, cy, cz, step, diag) * lo:
+        if done[u] or key > d + _lower_bound(u, yq, zq, cy, cz, step, diag, lo, geo, gi):
             continue  # stale entry
         done[u] = True
         if u == target:
@@ -155,7 +168,8 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
                 dist[v] = nd
                 done[v] = False
                 size = heap_push(heap_k, heap_c, size,
-                                 nd + _octile_yz(v, yq, zq, cy, cz, step, diag) * lo, v)
+                                 nd + _lower_bound(v, yq, zq, cy, cz, step, diag, lo, geo, gi),
+                                 v)
     out = dist[target]
     _reset(touched, n_touched, dist, done)
     return out
@@ -163,10 +177,11 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
 
 @_jit
 def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz, step,
-                out, dist, done, isq, touched, heap_k, heap_c, cy, cz):
+                out, dist, done, isq, touched, heap_k, heap_c, cy, cz, geo, rows):
     """Costs of the pairs ``(src[k], dst[k])``, grouped by source (group g =
     ``starts[g]:starts[g + 1]``): one :func:`dijkstra_to` for a group of at least ``many``
-    pairs, one :func:`astar` per pair otherwise."""
+    pairs, one :func:`astar` per pair otherwise (bounded by ``geo[rows[k]]`` where
+    ``rows[k]`` >= 0)."""
     for g in range(len(starts) - 1):
         a, b = starts[g], starts[g + 1]
         if b - a >= many:
@@ -175,7 +190,7 @@ def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz,
         else:
             for k in range(a, b):
                 out[k] = astar(indptr, nbr, length, cost, beta, lo, src[k], dst[k], nz, step,
-                               dist, done, touched, heap_k, heap_c, cy, cz)
+                               dist, done, touched, heap_k, heap_c, cy, cz, geo, rows[k])
                 if np.isnan(out[k]):
                     dijkstra_to(indptr, nbr, length, cost, beta, src[k], dst[k:k + 1],
                                 out[k:k + 1], dist, done, isq, touched, heap_k, heap_c)
@@ -343,6 +358,12 @@ class EdgeCostCache:
     fields : int
         Fields kept (the ones used last): 0.12 MB each per 10^4 cells, and the map each
         is exact on (shared by the fields of one call).
+    anchors : (A,) int, optional
+        Flat cells often asked for as a pair's query (the navigation graph's targets): an
+        A* towards one is bounded by its shortest free path length to every cell (found
+        once, at its first use, on the static obstacles), not by the octile distance,
+        which does not see a rack between; kept only if they take at most
+        ``anchor_bytes`` (8 bytes per anchor and cell), else the octile bound throughout.
 
     Notes
     -----
@@ -351,7 +372,7 @@ class EdgeCostCache:
     """
 
     def __init__(self, free, cell_size: float, beta: float, many: int = 8,
-                 fields: int = 64):
+                 fields: int = 64, anchors=(), anchor_bytes: int = 2**25):
         f = np.asarray(free, dtype=bool)
         self.shape = f.shape
         n = f.size
@@ -380,6 +401,15 @@ class EdgeCostCache:
         self._vals = np.zeros(0)
         self.searched = 0  # pairs searched (for benchmarks and tests)
         self.reused = 0  # pairs answered from the store
+        anchors = np.unique(np.asarray(anchors, np.int64))
+        if len(anchors) * n * 8 > anchor_bytes:
+            anchors = anchors[:0]
+        # anchor cell -> its row of self._geo (-1: none); a row is searched at first use
+        self._anchors = anchors
+        self._anchor_row = np.full(n, -1, np.int64)
+        self._anchor_row[anchors] = np.arange(len(anchors))
+        self._geo = np.empty((len(anchors), n))
+        self._geo_ready = np.zeros(len(anchors), bool)
 
     def _forget_changed(self, cost: np.ndarray) -> None:
         """Drop the stored costs that the change from the previous map may have altered."""
@@ -450,12 +480,29 @@ class EdgeCostCache:
             st = np.flatnonzero(np.r_[True, ss[1:] != ss[:-1], True]).astype(np.int64)
             res = np.empty(len(ss))
             lo = 1.0 + self.beta * float(cost.min())
+            rows = self._anchor_row[qs]
+            self._path_lengths(rows)
             solve_pairs(self._indptr, self._nbr, self._len, cost, self.beta, lo, ss, qs, st,
                         self.many, self.shape[1], self.step, res, self._dist, self._done,
                         self._isq, self._touched, self._heap_k, self._heap_c, self._cy,
-                        self._cz)
+                        self._cz, self._geo, rows)
             out[small] = res
         return out
+
+    def _path_lengths(self, rows: np.ndarray) -> None:
+        """Search the anchors' rows of shortest free path lengths not yet found: a
+        :func:`full_field` on a zero cost map, whose steps cost their lengths exactly."""
+        todo = np.unique(rows[rows >= 0])
+        todo = todo[~self._geo_ready[todo]]
+        if len(todo) == 0:
+            return
+        zero = np.zeros(self.shape[0] * self.shape[1])
+        parent = np.empty(len(zero), np.int32)  # the fields' type: one compiled full_field
+        for r in todo:
+            full_field(self._indptr, self._nbr, self._len, zero, self.beta,
+                       int(self._anchors[r]), self._geo[r], parent, self._heap_k,
+                       self._heap_c)
+        self._geo_ready[todo] = True
 
     def _far(self, source: int, queries: np.ndarray) -> bool:
         """Whether a search from ``source`` to ``queries`` reaches over a quarter of the
