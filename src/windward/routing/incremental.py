@@ -8,7 +8,8 @@ length of its shortest free path, which sees the racks), or one Dijkstra for a s
 many nearby pairs, and keeps the answers. At the next call it keeps an answer
 d when no changed cell c can touch it: every path through c costs at least
 ``(octile(s, c) + octile(c, q)) (1 + beta min(cost))`` (a step costs at least its length
-times that factor), on the old map as on the new one, so when that bound exceeds d the
+times that factor; a target's shortest free path lengths in place of octile where
+longer), on the old map as on the new one, so when that bound exceeds d the
 old shortest path avoided c and no path through c undercuts it. The belief's mean moves
 only where a vehicle observed, so most edges are kept; the ones the vehicles fly along
 are searched again (exactly: "an edge keeps its cost only if no path got cheaper").
@@ -197,11 +198,14 @@ def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz,
 
 
 @_jit
-def mark_changed(src, dst, d, changed, lo, nz, step, fresh):
+def mark_changed(src, dst, d, changed, lo, nz, step, fresh, geo, src_rows, dst_rows):
     """Clear ``fresh[k]`` for each stored cost ``d[k]`` (src -> dst) that a change of the
     ``changed`` cells may have altered: a path through c costs at least
     ``(octile(src, c) + octile(c, dst)) lo``, and a stored path through c costs no more
-    than d (``lo`` valid for the maps before and after). An unreachable pair stays so."""
+    than d (``lo`` valid for the maps before and after). An unreachable pair stays so.
+    An end with a row of shortest free path lengths (``src_rows[k]``, ``dst_rows[k]`` >=
+    0: an anchor's ``geo`` row) uses that length where it exceeds the octile distance
+    (checked only where the octile bound admits c, so the rows are seldom read)."""
     diag = step * math.sqrt(2.0)
     yc, zc = changed // nz, changed % nz
     for k in range(len(src)):
@@ -209,10 +213,18 @@ def mark_changed(src, dst, d, changed, lo, nz, step, fresh):
             continue
         s, q = src[k], dst[k]
         ys, zs, yq, zq = s // nz, s % nz, q // nz, q % nz
+        rs, rq = src_rows[k], dst_rows[k]
         bound = d[k] * (1.0 + 1e-9) / lo
         for i in range(len(changed)):
-            if (_octile_yz(i, ys, zs, yc, zc, step, diag)
-                    + _octile_yz(i, yq, zq, yc, zc, step, diag) <= bound):
+            to_s = _octile_yz(i, ys, zs, yc, zc, step, diag)
+            to_q = _octile_yz(i, yq, zq, yc, zc, step, diag)
+            if to_s + to_q > bound:
+                continue
+            if rs >= 0:
+                to_s = max(to_s, geo[rs, changed[i]])
+            if rq >= 0:
+                to_q = max(to_q, geo[rq, changed[i]])
+            if to_s + to_q <= bound:
                 fresh[k] = False
                 break
 
@@ -426,8 +438,11 @@ class EdgeCostCache:
         lo = 1.0 + self.beta * min(float(prev.min()), float(cost.min()))
         n = cost.size
         fresh = np.ones(len(self._keys), bool)
-        mark_changed(self._keys // n, self._keys % n, self._vals, changed, lo, self.shape[1],
-                     self.step, fresh)
+        src, dst = self._keys // n, self._keys % n
+        src_rows, dst_rows = self._anchor_row[src], self._anchor_row[dst]
+        self._path_lengths(np.concatenate([src_rows, dst_rows]))
+        mark_changed(src, dst, self._vals, changed, lo, self.shape[1], self.step, fresh,
+                     self._geo, src_rows, dst_rows)
         self._keys, self._vals = self._keys[fresh], self._vals[fresh]
 
     def costs(self, cost_flat, src, dst) -> np.ndarray:
