@@ -210,10 +210,10 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
     sc = load_scenario(scenario)
     calls, plain = [], NavigationGraph.edge_costs
 
-    def recording(self, cost_map, vehicle_positions, extra_edges=()):
+    def recording(self, cost_map, vehicle_positions, extra_edges=(), direct_edges=()):
         calls.append((np.array(cost_map, float), np.array(vehicle_positions, float),
-                      list(extra_edges)))
-        return plain(self, cost_map, vehicle_positions, extra_edges)
+                      list(extra_edges), list(direct_edges)))
+        return plain(self, cost_map, vehicle_positions, extra_edges, direct_edges)
 
     NavigationGraph.edge_costs = recording
     try:
@@ -221,23 +221,25 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
     finally:
         NavigationGraph.edge_costs = plain
     warm = NavigationGraph.from_scenario(sc)  # compile once, off the clock
-    for cm, p, ex in calls[:3] + [c for c in calls if c[2]][:2]:
-        warm.edge_costs(cm, p, ex)
+    for cm, p, ex, dx in calls[:3] + [c for c in calls if c[2] or c[3]][:2]:
+        warm.edge_costs(cm, p, ex, dx)
     g = NavigationGraph.from_scenario(sc)
     cpu = {False: 0.0, True: 0.0}
     checked = 0
-    for i, (cm, p, ex) in enumerate(calls):
+    for i, (cm, p, ex, dx) in enumerate(calls):
         t = time.process_time()
-        got = g.edge_costs(cm, p, ex)
-        cpu[bool(ex)] += time.process_time() - t
+        got = g.edge_costs(cm, p, ex, dx)
+        cpu[bool(ex or dx)] += time.process_time() - t
         if i % check_every == 0:
             asked = ~np.isnan(got)
+            if dx:  # searched from the start's cell: equal to float rounding only
+                asked[tuple(np.array(dx).T)] = False
             want = g.vertex_costs(cm, p)
             if not np.array_equal(got[asked], want[asked]):
                 raise AssertionError(f"call {i}: edge costs differ from the full search")
             checked += 1
     c = g._cache
-    n_fb = sum(bool(x[2]) for x in calls)
+    n_fb = sum(bool(x[2] or x[3]) for x in calls)
     print(f"\n## edge costs: {scenario}, {duration:g} s adaptive seed 0, {len(calls)} calls "
           f"({n_fb} with the fallback's direct edges), replayed pinned, CPU time")
     print("| plain calls s | fallback calls s | pairs searched | reused | field cells "

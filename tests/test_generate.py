@@ -193,6 +193,7 @@ def test_bundled_warehouse_is_what_its_header_command_makes(tmp_path, monkeypatc
     b = s.world.bounds
     assert (b.y_max - b.y_min, b.z_max - b.z_min) == (80.0, 40.0)
     assert s.mission.duration_s == 600.0
+    assert s.routing.fallback == "unserved"
 
 
 def test_warehouse_runs_20_s():

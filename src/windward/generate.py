@@ -328,8 +328,10 @@ def _scenario_data(n_vehicles: int, n_targets: int, size_m, seed: int) -> dict:
                    "measurement_rate_hz": 10.0},
         "team": {"starts": [[float(y), float(z)] for y, z in plan.starts]},
         "targets": [{"position": [float(y), float(z)]} for y, z in plan.targets],
+        # fallback unserved: a big team's fallback costs direct edges from its few
+        # unserved starts, not from all n to all n goals (the paper's scenarios keep all)
         "routing": {"k_nearest": min(4, n_targets - 1), "beta": 1.0, "delta": 20.0,
-                    "visit_radius_m": 0.25},
+                    "visit_radius_m": 0.25, "fallback": "unserved"},
         "mission": {"duration_s": 600.0, "dt_s": 0.01, "replan_period_s": 0.5,
                     "record_period_s": 0.5, "seed": int(seed)},
     }

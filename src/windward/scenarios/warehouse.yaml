@@ -380,7 +380,7 @@ targets:
 - position: [59.75, 38.75]
 - position: [42.75, 18.75]
 - position: [43.25, 31.75]
-routing: {k_nearest: 4, beta: 1.0, delta: 20.0, backend: assignment, ortools_time_limit_s: 1.0, visit_radius_m: 0.25}
+routing: {k_nearest: 4, beta: 1.0, delta: 20.0, backend: assignment, fallback: unserved, ortools_time_limit_s: 1.0, visit_radius_m: 0.25}
 planning:
   disturbance_aware: true
   nominal_speed_mps: 1.0
