@@ -210,10 +210,10 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
     sc = load_scenario(scenario)
     calls, plain = [], NavigationGraph.edge_costs
 
-    def recording(self, cost_map, vehicle_positions, extra_edges=()):
+    def recording(self, cost_map, vehicle_positions, extra_edges=(), direct_edges=()):
         calls.append((np.array(cost_map, float), np.array(vehicle_positions, float),
-                      list(extra_edges)))
-        return plain(self, cost_map, vehicle_positions, extra_edges)
+                      list(extra_edges), list(direct_edges)))
+        return plain(self, cost_map, vehicle_positions, extra_edges, direct_edges)
 
     NavigationGraph.edge_costs = recording
     try:
@@ -221,23 +221,25 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
     finally:
         NavigationGraph.edge_costs = plain
     warm = NavigationGraph.from_scenario(sc)  # compile once, off the clock
-    for cm, p, ex in calls[:3] + [c for c in calls if c[2]][:2]:
-        warm.edge_costs(cm, p, ex)
+    for cm, p, ex, dx in calls[:3] + [c for c in calls if c[2] or c[3]][:2]:
+        warm.edge_costs(cm, p, ex, dx)
     g = NavigationGraph.from_scenario(sc)
     cpu = {False: 0.0, True: 0.0}
     checked = 0
-    for i, (cm, p, ex) in enumerate(calls):
+    for i, (cm, p, ex, dx) in enumerate(calls):
         t = time.process_time()
-        got = g.edge_costs(cm, p, ex)
-        cpu[bool(ex)] += time.process_time() - t
+        got = g.edge_costs(cm, p, ex, dx)
+        cpu[bool(ex or dx)] += time.process_time() - t
         if i % check_every == 0:
             asked = ~np.isnan(got)
+            if dx:  # searched from the start's cell: equal to float rounding only
+                asked[tuple(np.array(dx).T)] = False
             want = g.vertex_costs(cm, p)
             if not np.array_equal(got[asked], want[asked]):
                 raise AssertionError(f"call {i}: edge costs differ from the full search")
             checked += 1
     c = g._cache
-    n_fb = sum(bool(x[2]) for x in calls)
+    n_fb = sum(bool(x[2] or x[3]) for x in calls)
     print(f"\n## edge costs: {scenario}, {duration:g} s adaptive seed 0, {len(calls)} calls "
           f"({n_fb} with the fallback's direct edges), replayed pinned, CPU time")
     print("| plain calls s | fallback calls s | pairs searched | reused | field cells "
@@ -247,12 +249,14 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
           f"{c.repaired} | {checked} |")
 
 
-def events(duration, scenario="warehouse", profile=False):
+def events(duration, scenario="warehouse", profile=False, overrides=()):
     """Whole routing events (``strategy.decide``: edge costs, the router, the fallback) of a
     mission of ``duration`` s (adaptive, seed 0), recorded with their inputs and replayed on
     a fresh strategy pinned to one core: CPU seconds, fallbacks, and a digest of every
     decision's routes, adjacency and plan cost (equal across commits iff bit-identical);
-    ``profile``: the top functions of a cProfile run of the replay."""
+    ``profile``: the top functions of a cProfile run of the replay; ``overrides``: the
+    scenario's ``--set`` overrides (a routing setting: the mission recorded and the
+    replay under it)."""
     import cProfile
     import hashlib
     import pstats
@@ -263,7 +267,7 @@ def events(duration, scenario="warehouse", profile=False):
     from windward.sim.mission import run_mission
 
     pin_to_one_core()
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, list(overrides))
     calls, plain = [], AdaptiveStrategy.decide
 
     def recording(self, state, positions, arrived, trace, cost_map):
@@ -289,15 +293,20 @@ def events(duration, scenario="warehouse", profile=False):
     t = time.process_time()
     if prof:
         prof.enable()
+    fallbacks, n = 0, sc.n_vehicles
+    knn_entries = n * (min(sc.routing.k_nearest, len(sc.targets)) + 1)  # + the diagonal
     for call in calls:
         d, _ = strategy.decide(*call)
+        # a fallback's adjacency holds direct start -> goal edges besides the k-NN ones
+        fallbacks += int(np.isfinite(d.adjacency[-n:]).sum() > knn_entries)
         digest.update(repr((d.routes, d.plan.cost, d.plan.lower_bound)).encode())
         digest.update(d.adjacency.tobytes())
     if prof:
         prof.disable()
     cpu = time.process_time() - t
-    print(f"\n## routing events: {scenario}, {duration:g} s adaptive seed 0, {len(calls)} "
-          f"events replayed pinned: CPU {cpu:.3f} s, digest {digest.hexdigest()[:16]}")
+    print(f"\n## routing events: {scenario} {' '.join(overrides)}, {duration:g} s adaptive "
+          f"seed 0, {len(calls)} events replayed pinned: CPU {cpu:.3f} s, "
+          f"fallbacks {fallbacks}, digest {digest.hexdigest()[:16]}")
     if prof:
         pstats.Stats(prof).sort_stats("tottime").print_stats(20)
 
@@ -313,9 +322,11 @@ def main(argv=None):
     ap.add_argument("--events", type=float, metavar="DURATION",
                     help="only the routing events of a warehouse mission of DURATION s, replayed")
     ap.add_argument("--profile", action="store_true", help="with --events: cProfile the replay")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="with --events: a scenario override (repeatable)")
     args = ap.parse_args(argv)
     if args.events:
-        events(args.events, profile=args.profile)
+        events(args.events, profile=args.profile, overrides=args.overrides)
         return
     if args.edge_costs:
         edge_costs(args.edge_costs)
