@@ -344,8 +344,8 @@ class RoutingConfig(_Model):
     backend: Literal["assignment", "ortools"] = "assignment"
     fallback: Literal["all", "unserved"] = Field(
         "all", description="when the k-NN graph has no vertex-disjoint route system to the "
-        "goals, add direct start -> goal edges from every start ('all', the paper's "
-        "behaviour) or only from the starts a maximum system leaves unserved ('unserved': "
+        "goals, add direct start -> goal edges from every start ('all'; the paper's "
+        "scenarios) or only from the starts a maximum system leaves unserved ('unserved': "
         "far fewer edges to cost on a big team, other routes; every start again if those "
         "still admit none)",
     )
