@@ -131,3 +131,17 @@ def test_the_gif_writer_comparison_sees_a_wrong_delta(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert not np.array_equal(_decoded(tmp_path / "wrong.gif")[0],
                               _decoded(tmp_path / "pillow.gif")[0])
+
+
+def test_a_gif_of_identical_frames_lasts_as_long_as_pillows(tmp_path):
+    """Every frame the same (a replay where nothing moves): one frame, as long as all of
+    them together, as Pillow's own writer merges them (not one frame's duration)."""
+    from windward.figures.replay import _write_gif
+
+    frames = _synthetic_frames(np.random.default_rng(4), count=1) * 3
+    frames[0].save(tmp_path / "pillow.gif", format="GIF", save_all=True,
+                   append_images=frames[1:], duration=125, loop=0)
+    _write_gif(frames, tmp_path / "ours.gif", 125)
+    ours, pillow = _decoded(tmp_path / "ours.gif"), _decoded(tmp_path / "pillow.gif")
+    assert ours[1] == pillow[1] and len(ours[1]) == 1
+    assert np.array_equal(ours[0], pillow[0])

@@ -259,5 +259,5 @@ def _write_gif(images, path, duration_ms: int) -> None:
         out.append(delta)
         durations.append(duration_ms)
     out[0].save(path, format="GIF", save_all=True, append_images=out[1:], optimize=False,
-                transparency=UNCHANGED, duration=durations if len(out) > 1 else duration_ms,
+                transparency=UNCHANGED, duration=durations if len(out) > 1 else durations[0],
                 loop=0)
