@@ -246,16 +246,16 @@ def _write_gif(images, path, duration_ms: int) -> None:
     same."""
     from PIL import Image
 
-    kept, durations = [np.asarray(images[0])], [duration_ms]
+    shown, durations = np.asarray(images[0]), [duration_ms]  # shown: the last frame kept
     out = [images[0]]
     for im in images[1:]:
         idx = np.asarray(im)
-        if np.array_equal(idx, kept[-1]):
+        if np.array_equal(idx, shown):
             durations[-1] += duration_ms
             continue
-        delta = Image.fromarray(np.where(idx == kept[-1], UNCHANGED, idx).astype(np.uint8), "P")
+        delta = Image.fromarray(np.where(idx == shown, UNCHANGED, idx).astype(np.uint8), "P")
         delta.putpalette(im.getpalette())
-        kept.append(idx)
+        shown = idx
         out.append(delta)
         durations.append(duration_ms)
     out[0].save(path, format="GIF", save_all=True, append_images=out[1:], optimize=False,
