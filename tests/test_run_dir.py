@@ -6,6 +6,9 @@
 
 from __future__ import annotations
 
+import os
+import sys
+
 import numpy as np
 import pyarrow as pa
 import pytest
@@ -542,3 +545,36 @@ def test_a_worker_settles_its_flight_work_out_of_later_collections():
         assert kept() is not None  # frozen garbage is never collected
     finally:
         gc.unfreeze()
+
+
+def _private_dirty_kb() -> int:
+    """This process's private dirty memory (kB): the pages it wrote since its fork."""
+    with open("/proc/self/smaps_rollup", encoding="ascii") as fh:
+        return sum(int(line.split()[1]) for line in fh if line.startswith("Private_Dirty:"))
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/smaps_rollup"), reason="Linux smaps")
+def test_a_worker_does_not_copy_the_heap_it_inherits():
+    """A forked output worker shares its parent's heap until it writes into it; its
+    start must not (a garbage collection over the inherited objects would write into
+    each). A parent holding 1.5 M more objects (~90 MB): the worker's private memory after
+    its start grows by far less than that heap, against a worker forked without it.
+    Planted: the initializer's collection without freezing the inherited heap first
+    copies most of it."""
+    from windward.export import run_dir
+
+    def worker_dirty_kb() -> int:
+        workers = run_dir.OutputWorkers.fork(1)
+        try:
+            return workers.submit(0, _private_dirty_kb).result(timeout=300)
+        finally:
+            workers.close()
+
+    alone = worker_dirty_kb()
+    heap = [(k, [k]) for k in range(750_000)]  # 1.5 M tracked objects
+    heap_kb = sum(sys.getsizeof(t) + sys.getsizeof(t[1]) for t in heap) // 1024
+    try:
+        beside = worker_dirty_kb()
+    finally:
+        del heap
+    assert beside - alone < heap_kb / 2, (alone, beside, heap_kb)

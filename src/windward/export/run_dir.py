@@ -236,8 +236,13 @@ def _init_worker(cores) -> None:
     compiled spline evaluation loaded (the plans' lines in log.mcap, replay.html and Fig. 5:
     0.17 s from numba's cache on first use, which a worker forked before the mission's
     first plan would otherwise pay after it)."""
+    import gc
     import io as _io
 
+    # the heap inherited from the mission's process out of this worker's collections first:
+    # a collection writes into every object it scans, which would copy each page of that
+    # heap into this worker (a parent of 1.5 M objects: 292 MB per worker instead of 99)
+    gc.freeze()
     _ignore_interrupt()
     if cores and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, cores)
