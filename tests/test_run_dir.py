@@ -440,6 +440,36 @@ def test_closing_workers_never_waits_for_ever(monkeypatch):
     assert procs and not any(p.is_alive() for p in procs)
 
 
+def test_an_interrupt_while_closing_kills_the_workers_at_once(monkeypatch):
+    """Ctrl-C again while closing waits for a stuck worker (the hang guard an hour away):
+    the workers are killed at once and the interrupt rises, instead of waiting out the
+    guard. A real SIGINT, sent to the main thread (where Ctrl-C's interrupts the wait)."""
+    import signal
+    import threading
+    import time
+
+    from windward.export import run_dir
+
+    def stuck(early):
+        time.sleep(3600)
+
+    monkeypatch.setattr(run_dir, "_AHEAD", dict.fromkeys(run_dir._AHEAD, stuck))
+    workers = run_dir.OutputWorkers.start(_paper_mission(), workers=2)
+    workers.stall_s = 3600.0
+    procs = [p for pool in workers.pools for p in run_dir._processes(pool)]
+    main = threading.main_thread().ident
+    timer = threading.Timer(1.0, signal.pthread_kill, (main, signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            workers.close()
+    finally:
+        timer.cancel()
+        for p in procs:  # a failed run must not leave the stuck workers behind
+            p.kill()
+    assert procs and not any(p.is_alive() for p in procs)
+
+
 def test_a_run_directory_that_fails_to_appear_leaves_nothing_staged(result, tmp_path,
                                                                      monkeypatch):
     """The run directory refused at its very end (another process put a file into it while

@@ -515,17 +515,21 @@ class OutputWorkers:
 
     def close(self) -> None:
         """Stop the workers: what is pending is cancelled, what runs gets :attr:`stall_s`
-        to finish (then its worker is killed), so that closing never waits for ever."""
+        to finish (then its worker is killed), so that closing never waits for ever. An
+        interrupt while it waits (a second Ctrl-C) kills the workers at once, then rises."""
         from concurrent.futures import wait
 
         pending = [f for f in self.futures if not f.cancel() and not f.done()]
-        _, stuck = wait(pending, timeout=self.stall_s)
-        if stuck:
-            for pool in self.pools:
-                for p in _processes(pool):
-                    p.kill()
-        for pool in self.pools + self.retired:
-            pool.shutdown(wait=True, cancel_futures=True)
+        stuck = pending
+        try:
+            _, stuck = wait(pending, timeout=self.stall_s)
+        finally:
+            if stuck:
+                for pool in self.pools:
+                    for p in _processes(pool):
+                        p.kill()
+            for pool in self.pools + self.retired:
+                pool.shutdown(wait=True, cancel_futures=True)
 
     def __enter__(self) -> OutputWorkers:
         return self
