@@ -422,20 +422,27 @@ def test_a_stalled_worker_is_stopped_and_its_output_written_again(result, serial
     assert all(" was stopped after " in r.getMessage() for r in caplog.records)
 
 
+def _sleep_an_hour(early):
+    import time
+
+    time.sleep(3600)
+
+
+def _stuck_workers(monkeypatch, stall_s: float):
+    """Two workers started with the paper mission, each stuck drawing ahead (a sleep for
+    an hour), their hang guard ``stall_s``; the workers and their processes."""
+    from windward.export import run_dir
+
+    monkeypatch.setattr(run_dir, "_AHEAD", dict.fromkeys(run_dir._AHEAD, _sleep_an_hour))
+    workers = run_dir.OutputWorkers.start(_paper_mission(), workers=2)
+    workers.stall_s = stall_s
+    return workers, [p for pool in workers.pools for p in run_dir._processes(pool)]
+
+
 def test_closing_workers_never_waits_for_ever(monkeypatch):
     """A worker stuck drawing ahead (a sleep for an hour) when the workers close: it is
     killed after the hang guard, and closing returns."""
-    import time
-
-    from windward.export import run_dir
-
-    def stuck(early):
-        time.sleep(3600)
-
-    monkeypatch.setattr(run_dir, "_AHEAD", dict.fromkeys(run_dir._AHEAD, stuck))
-    workers = run_dir.OutputWorkers.start(_paper_mission(), workers=2)
-    workers.stall_s = 2.0
-    procs = [p for pool in workers.pools for p in run_dir._processes(pool)]
+    workers, procs = _stuck_workers(monkeypatch, stall_s=2.0)
     workers.close()
     assert procs and not any(p.is_alive() for p in procs)
 
@@ -446,17 +453,8 @@ def test_an_interrupt_while_closing_kills_the_workers_at_once(monkeypatch):
     guard. A real SIGINT, sent to the main thread (where Ctrl-C's interrupts the wait)."""
     import signal
     import threading
-    import time
 
-    from windward.export import run_dir
-
-    def stuck(early):
-        time.sleep(3600)
-
-    monkeypatch.setattr(run_dir, "_AHEAD", dict.fromkeys(run_dir._AHEAD, stuck))
-    workers = run_dir.OutputWorkers.start(_paper_mission(), workers=2)
-    workers.stall_s = 3600.0
-    procs = [p for pool in workers.pools for p in run_dir._processes(pool)]
+    workers, procs = _stuck_workers(monkeypatch, stall_s=3600.0)
     main = threading.main_thread().ident
     timer = threading.Timer(1.0, signal.pthread_kill, (main, signal.SIGINT))
     timer.start()
