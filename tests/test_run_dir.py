@@ -606,3 +606,35 @@ def test_a_worker_does_not_copy_the_heap_it_inherits():
     finally:
         del heap
     assert beside - alone < heap_kb / 2, (alone, beside, heap_kb)
+
+
+def test_the_working_directory_itself_can_be_the_run_directory(result, serial, tmp_path,
+                                                               monkeypatch):
+    """``--out .`` in an empty directory: the same files as any other run directory, in the
+    working directory itself (which stays the directory this process and its shell are
+    in), and nothing staged beside it."""
+    from windward.export.run_dir import write_run_dir
+
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    before = os.stat(".").st_ino
+    write_run_dir(result, ".", workers=2)
+    assert os.stat(".").st_ino == before and os.path.samefile(os.getcwd(), here)
+    assert _files(here) == serial[0]
+    assert [p.name for p in tmp_path.iterdir()] == ["here"]
+
+
+def test_a_failed_run_in_the_working_directory_leaves_it_empty(tmp_path, monkeypatch):
+    """The partial directory is staged beside the working directory (not inside it, where
+    the renames would move it into itself) and goes on failure."""
+    from windward.io import atomic_run_dir
+
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    with pytest.raises(RuntimeError), atomic_run_dir(".") as tmp:
+        assert tmp.parent == tmp_path
+        (tmp / "summary.json").write_text("{}")
+        raise RuntimeError("the mission failed")
+    assert list(here.iterdir()) == [] and [p.name for p in tmp_path.iterdir()] == ["here"]

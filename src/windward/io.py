@@ -179,8 +179,11 @@ def atomic_run_dir(path: str | Path) -> Iterator[Path]:
     """Yield a temporary directory that becomes ``path`` when the block completes.
 
     On any exception the temporary directory is removed and ``path`` is untouched.
+    ``path`` may be the working directory itself (``"."``, empty): its entries are then
+    moved into it one rename each, since removing it would leave this process and the
+    user's shell in a deleted directory.
     """
-    path = check_target_dir(path)
+    path = Path(os.path.abspath(check_target_dir(path)))  # "." has no name to hide beside
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.partial-{os.getpid()}"
     if tmp.exists():
@@ -188,12 +191,23 @@ def atomic_run_dir(path: str | Path) -> Iterator[Path]:
     tmp.mkdir()
     try:
         yield tmp
+        if path.exists() and _holds_cwd(path):
+            for entry in sorted(tmp.iterdir()):
+                os.replace(entry, path / entry.name)
+            tmp.rmdir()
+            return
         if path.exists():  # an empty directory we were allowed to fill
             path.rmdir()
         os.replace(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _holds_cwd(path: Path) -> bool:
+    """Whether the working directory is ``path`` or lies inside it."""
+    cwd = os.getcwd()
+    return os.path.commonpath([cwd, str(path)]) == str(path)
 
 
 def temp_sibling(path: str | Path) -> Path:

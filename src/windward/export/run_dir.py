@@ -759,6 +759,7 @@ def write_run_dir(result, directory: str | Path, *, figures: bool = True, replay
         outputs); it names each failed output with its exception.
     """
     outputs = _outputs(figures, replay, log)
+    directory = Path(os.path.abspath(directory))  # "." too: staging goes beside it, not in it
     if isinstance(workers, OutputWorkers):
         return _write(result, directory, outputs, workers, timings)
     n = min(1 if workers is None else workers, MAX_WORKERS, len(outputs))
