@@ -494,10 +494,11 @@ def test_a_run_directory_that_fails_to_appear_leaves_nothing_staged(result, tmp_
 
 
 def test_an_interrupt_keeps_the_outputs_its_workers_were_writing(result, serial, tmp_path,
-                                                                 monkeypatch):
+                                                                 monkeypatch, caplog):
     """Ctrl-C while the workers write (planted as the first wait begins): the outputs they
-    were writing are waited for and kept, the same bytes; the list names the rest as
-    missing, and nothing staged is left beside the run directory."""
+    were writing are waited for and kept, the same bytes, and the wait is announced (with
+    how to stop at once); the list names the rest as missing, and nothing staged is left
+    beside the run directory."""
     from windward.export import run_dir
 
     def interrupted(self):
@@ -515,6 +516,9 @@ def test_an_interrupt_keeps_the_outputs_its_workers_were_writing(result, serial,
     assert "not written: KeyboardInterrupt" in note
     assert not any(f"  {name}\n" in note for name in kept)
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
+    said = [r.getMessage() for r in caplog.records if r.message.startswith("interrupted")]
+    assert said == [f"interrupted: keeping the 2 output(s) being drawn ({', '.join(sorted(kept))})"
+                    "; Ctrl-C again stops at once"]
 
 
 def test_no_workers_where_the_pool_hides_its_processes(result, serial, tmp_path, monkeypatch):

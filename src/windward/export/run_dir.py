@@ -597,6 +597,10 @@ class _Handout:
             # Ctrl-C: nothing more is handed out and the running outputs (each a few
             # seconds) finish, within the hang guard, and are moved in before the caller
             # goes on (the staging directory is removed after)
+            if self.running:
+                log.warning("interrupted: keeping the %d output(s) being drawn (%s); Ctrl-C "
+                            "again stops at once", len(self.running),
+                            ", ".join(sorted(t.name for t in self.running.values())))
             finished, _ = wait(self.running, timeout=self.workers.stall_s)
             for f in finished:
                 self.collect(f)
