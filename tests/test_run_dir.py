@@ -450,12 +450,15 @@ def test_closing_workers_never_waits_for_ever(monkeypatch):
 def test_an_interrupt_while_closing_kills_the_workers_at_once(monkeypatch):
     """Ctrl-C again while closing waits for a stuck worker (the hang guard an hour away):
     the workers are killed at once and the interrupt rises, instead of waiting out the
-    guard. A real SIGINT, sent to the main thread (where Ctrl-C's interrupts the wait)."""
+    guard. A real SIGINT, sent to the main thread (where Ctrl-C's interrupts the wait),
+    handled as in a terminal: a process started in the background of a shell inherits it
+    ignored, and the wait would then sit out the hour."""
     import signal
     import threading
 
     workers, procs = _stuck_workers(monkeypatch, stall_s=3600.0)
     main = threading.main_thread().ident
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(1.0, signal.pthread_kill, (main, signal.SIGINT))
     timer.start()
     try:
@@ -463,6 +466,7 @@ def test_an_interrupt_while_closing_kills_the_workers_at_once(monkeypatch):
             workers.close()
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, previous)
         for p in procs:  # a failed run must not leave the stuck workers behind
             p.kill()
     assert procs and not any(p.is_alive() for p in procs)
