@@ -518,3 +518,69 @@ def test_compiled_sampling_refuses_guides_of_no_points():
     for guides in (np.zeros((2, 0, 2)), np.zeros((2, 3, 1))):
         with pytest.raises(ValueError, match="draw_samples: "):
             tree_kernels.draw_samples(guides, rngs, 4, 0.5, 0.1, np.zeros((2, 2)))
+
+
+def test_rollout_checked_equals_the_rollout_and_feasibility_it_fuses():
+    """``rollout_checked`` (a branch simulated up to its first violation of its own limits)
+    against ``rollout_soa`` then ``branch_feasibility``: among obstacles and near moving
+    others, with saturating thrust, saturation runs carried in, floors above and below
+    zero and branches of no steps, the same verdicts, end runs and feasible branches'
+    states, bit for bit, and the same draws (the generator's state after them)."""
+    from windward.planning.rollout_kernel import rollout_checked, rollout_soa
+    from windward.quadrotor import QuadrotorParams
+
+    rng = np.random.default_rng(31)
+    rects = tuple(Rect(y_min=y, y_max=y + w, z_min=z, z_max=z + h) for y, z, w, h in
+                  rng.uniform([0, 0, 0.2, 0.2], [18, 9, 3, 1.5], (12, 4)))
+    checker = ValidityChecker(Rect(y_min=0, y_max=20, z_min=0, z_max=10), rects, 0.2, 0.6)
+    bounds, obstacles = checker.packed
+    cells, counts, cell = obstacle_index(checker)
+    params = QuadrotorParams(0.5, 0.0025, 4.0, 3.0, 0.5, 0.06, 7.0, 0.5).as_array()
+    a = rng.normal(0, 0.7, (20, 10, 2, 2))
+    cov = np.ascontiguousarray(a @ np.swapaxes(a, -1, -2) + 0.05 * np.eye(2))
+    mean = rng.normal(0, 1.0, (20, 10, 2))
+    lo, hi, origin = np.array([0.0, 0.0]), np.array([20.0, 10.0]), np.zeros(2)
+    n_req, per = 4, 250
+    n = n_req * per
+    x0 = np.zeros((n, 6))
+    x0[:, :2] = rng.uniform([1.0, 1.0], [19.0, 9.0], (n, 2))
+    x0[:, 3:5] = rng.normal(0, 1.0, (n, 2))
+    x0[:, 2] = rng.normal(0, 0.2, n)
+    start = np.ascontiguousarray(x0[:, :2] + rng.normal(0, 0.5, (n, 2)))
+    vel = rng.normal(0, 2.0, (n, 2))
+    n_steps = rng.integers(1, 21, n).astype(np.int64)
+    n_steps[:7] = 0
+    run0 = rng.choice([0.0, 0.1, 0.3, 0.6], n)
+    floor = rng.choice([0.25, 0.0, -0.1], n)
+    owner = np.repeat(np.arange(n_req, dtype=np.int64), per)
+    t0 = rng.integers(0, 40, n).astype(np.int64)
+    others, n_others, sep = _others(rng, n_req, 6, 50)
+    others = np.ascontiguousarray(others + [10.0, 5.0])
+    boxes = kernels.others_boxes(others, n_others, kernels.BOX_STEPS)
+    out = []
+    for fused in (True, False):
+        r = np.random.default_rng(32)
+        handle = tree_kernels.rng_handle(r)
+        args = (params, x0, start, vel, n_steps)
+        tail = (0.05, lo, hi, handle, mean, cov, origin, 1.0, True)
+        check = (bounds, obstacles, 0.2, 0.6, 0.5, floor, t0, owner, others, n_others, sep)
+        index = (boxes, cells, counts, cell)
+        if fused:
+            xs, valid, run = rollout_checked(*args, run0, *tail, *check, *index)
+        else:
+            xs, sat = rollout_soa(*args, *tail)
+            valid, run, _ = kernels.branch_feasibility(xs, sat, n_steps, run0, 0.05,
+                                                       *check[:-3], others, n_others, sep,
+                                                       0.0, *index)
+        out.append((xs[:, valid], valid, run[valid], r.random()))
+    _assert_same(out[0], out[1])
+    valid = out[1][1]
+    assert 0.1 < valid.mean() < 0.9 and valid[:7].any() and not valid[:7].all()
+    # every kind of violation stops some branch: collision or clearance, pitch, saturation
+    xs, sat = rollout_soa(params, x0, start, vel, n_steps, 0.05, lo, hi,
+                          tree_kernels.rng_handle(np.random.default_rng(32)), mean, cov,
+                          origin, 1.0, True)
+    steps = np.arange(1, xs.shape[0])[:, None] <= n_steps[None, :]
+    pitch = (np.abs(xs[1:, :, 2]) > 0.6) & steps
+    assert (pitch.any(axis=0) & ~valid).any() and (sat & steps).any()
+    assert (run0[~valid] > 0.5).any() and (n_others > 0).all()

@@ -644,12 +644,10 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     n = states.shape[1]
     t_len = others.shape[2]
     first = min(1, states.shape[0] - 1)
-    ny, nz = cell_counts.shape[0], cell_counts.shape[1]
-    valid = np.empty(n, dtype=np.bool_)
     run_end = np.empty(n)
     violation = np.empty(n)
-    near = np.empty(others.shape[1], dtype=np.int64)
     r2 = radius * radius
+    ny, nz = cell_counts.shape[0], cell_counts.shape[1]
     inv_cell = 1.0 / cell
     # the first pass's verdicts and each branch's box (y0, y1, z0, z1) and first step
     ok_own = np.empty(n, dtype=np.bool_)
@@ -677,7 +675,8 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
             y0, y1 = min(y0, y), max(y1, y)
             z0, z1 = min(z0, z), max(z1, z)
             # collides_point and _clearance over the cell's obstacles (the same results; as
-            # a helper function this runs 1.5-2x slower)
+            # a helper function, inlined or not, this runs 1.4-2x slower; as in
+            # rollout_kernel.rollout_checked)
             hit = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
             c = _walls(bounds, radius, y, z)
             ci, cj = _cell_of(bounds, inv_cell, ny, nz, y, z)
@@ -703,14 +702,33 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
         run_end[b] = run
         box[b, 0], box[b, 1], box[b, 2], box[b, 3] = y0, y1, z0, z1
         j_first[b] = min(t0_step[b] + 1, t_len - 1)
-    # the others near each request's branches at all (most are far from all of them),
-    # then, per branch, those near its box: a second pass over its steps (rare)
-    cand, n_cand = _request_others(box, j_first, owner, boxes, n_others, sep_floor)
+    separation(states, n_steps, t0_step, owner, others, n_others, sep_floor, boxes, box,
+               j_first, np.arange(n), ok_own, worst_own)
     for b in range(n):
+        violation[b] = worst_own[b] + (unsafe_penalty if unsafe[b] else 0.0)
+    return ok_own, run_end, violation
+
+
+@_jit
+def separation(states, n_steps, t0_step, owner, others, n_others, sep_floor, boxes, box,
+               j_first, rows, ok, worst):
+    """The second pass of :func:`branch_feasibility` over the branches ``rows``: for each
+    b of them, in place, ``ok[b]`` False if a state of steps 1..n_steps[b] (``states``
+    (S + 1, B, 6)) comes closer than ``sep_floor[p, q]`` to an other vehicle q of its
+    request p = ``owner[b]``, and ``worst[b]`` the largest of itself and the deficits.
+    ``box`` (B, 4) is each branch's box of those states, ``j_first`` (B,) its first step
+    on the others' time (``min(t0_step[b] + 1, T - 1)``).
+
+    The others near the rows' branches of a request at all (most are far from all of
+    them, :func:`_request_others`, over the rows' boxes alone: exact for them), then, per
+    branch, those near its box (:func:`_near_others`) and their distances (rare)."""
+    t_len = others.shape[2]
+    near = np.empty(others.shape[1], dtype=np.int64)
+    cand, n_cand = _request_others(box[rows], j_first[rows], owner[rows], boxes, n_others,
+                                   sep_floor)
+    for b in rows:
         p = owner[b]
         ns = n_steps[b]
-        ok = ok_own[b]
-        worst = worst_own[b]
         n_near = 0
         if n_cand[p] > 0:
             j1 = min(t0_step[b] + ns, t_len - 1)
@@ -724,11 +742,8 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
                 dz = states[k, b, 1] - others[p, q, j, 1]
                 s = math.sqrt(dy * dy + dz * dz)
                 if not (s >= sep_floor[p, q]):
-                    ok = False
-                worst = max(worst, sep_floor[p, q] - s)
-        valid[b] = ok
-        violation[b] = worst + (unsafe_penalty if unsafe[b] else 0.0)
-    return valid, run_end, violation
+                    ok[b] = False
+                worst[b] = max(worst[b], sep_floor[p, q] - s)
 
 
 @_jit

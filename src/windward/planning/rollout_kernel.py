@@ -25,8 +25,15 @@ from numba.core.compiler_lock import global_compiler_lock
 
 from windward.jit import jit
 from windward.planning.detmath import atan2, select, sincos
+from windward.planning.kernels import (
+    _cell_of,
+    _signed_distance,
+    _touches,
+    _walls,
+    separation,
+)
 
-__all__ = ["rollout_soa", "draw_order"]
+__all__ = ["rollout_soa", "rollout_checked", "draw_order"]
 
 # fastmath off (IEEE arithmetic, no contraction into FMA); error_model "numpy": a float
 # division by zero gives inf / nan as in numpy instead of raising (no branch in the loop).
@@ -69,9 +76,10 @@ def _deriv(pr, x0, x1, x2, x3, x4, x5, py, pz, vy, vz, dy, dz):
 
 
 @_jit
-def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov, chol, made):
+def _draws(xs, dd, e, e_off, pos, n_act, lo, hi, org, cell, mean, cov, chol, made):
     """D of the first ``n_act`` branches (``dd[2 i + r]``): ``belief.sample`` at the
-    clipped point of each with the normals ``e[e_off + i]`` (``DisturbanceBelief.sample``'s
+    clipped point of each with the normals ``e[e_off + pos[i]]`` (``pos[i]``: the branch's
+    place in the draw order; ``DisturbanceBelief.sample``'s
     arithmetic, the closed-form 2x2 Cholesky factor). ``chol`` (ny nz, 3): the cells'
     Cholesky factors l11, l21, l22, computed at a cell's first use in the call (``made``
     (ny nz,) False until then; the same operations, so the same bits, as at every draw).
@@ -93,8 +101,8 @@ def _draws(xs, dd, e, e_off, n_act, lo, hi, org, cell, mean, cov, chol, made):
         n_bad += 1 if (nonfinite or ci < 0 or cj < 0) else 0
         ci = max(ci, 0)
         cj = max(cj, 0)
-        e0 = e[2 * (e_off + i)]
-        e1 = e[2 * (e_off + i) + 1]
+        e0 = e[2 * (e_off + pos[i])]
+        e1 = e[2 * (e_off + pos[i]) + 1]
         cc = ci * (nz1 + 1) + cj
         if not made[cc]:
             l11 = math.sqrt(cov[ci, cj, 0, 0])
@@ -232,6 +240,61 @@ def _draw_order(n_steps):
 
 
 @_jit
+def _packed(params, x0s, ref_start, ref_vel, n_steps, dt, rngs, mean, aware):
+    """The set-up of :func:`rollout_soa` and :func:`rollout_checked`: the draw order
+    ``perm`` and ``n_active``, the normals (``aware``: sum(n_steps) pairs, drawn at once),
+    the states (S + 1, B, 6) with row 0 filled, the branches' states, references and
+    disturbances packed in the draw order (``xs``, ``ref``, ``dd``, and ``nxt`` for the
+    step's results), each packed branch's place in the draw order (``pos``: 0, 1, ..),
+    the Cholesky cache (``chol``, ``made``) and the parameters as a tuple."""
+    n = x0s.shape[0]
+    if n == 0 or n_steps.shape[0] != n or ref_start.shape[0] != n or ref_vel.shape[0] != n:
+        raise ValueError("rollout: x0s, ref_start, ref_vel and n_steps need the same B >= 1")
+    perm, n_active = _draw_order(n_steps)
+    e_flat = rngs[0].standard_normal(2 * n_active.sum()) if aware else np.zeros(2)
+    s_max = n_active.shape[0]
+    states = np.empty((s_max + 1, n, 6))
+    # _LANES - 1 lanes past the B for the step's last vector (zeros: finite states)
+    xs = np.zeros(6 * (n + _LANES - 1))
+    nxt = np.empty(7 * (n + _LANES - 1))
+    ref = np.zeros(5 * (n + _LANES - 1))
+    dd = np.zeros(2 * (n + _LANES - 1))
+    pos = np.arange(n)
+    # the factors made at a cell's first use: flags of one byte to clear, not the factors
+    n_cells = mean.shape[0] * mean.shape[1] if aware else 1
+    chol = np.empty((n_cells, 3))
+    made = np.zeros(n_cells, dtype=np.bool_)
+    pr = (params[0], params[1], params[2], params[3], params[4], params[5], params[6],
+          params[7], params[8])
+    for i in range(n):
+        b = perm[i]
+        for c in range(6):
+            xs[6 * i + c] = x0s[b, c]
+            states[0, b, c] = x0s[b, c]
+        ref[5 * i] = ref_start[b, 0]
+        ref[5 * i + 1] = ref_start[b, 1]
+        ref[5 * i + 2] = ref_vel[b, 0]
+        ref[5 * i + 3] = ref_vel[b, 1]
+        ref[5 * i + 4] = n_steps[b] * dt
+    return perm, n_active, e_flat, states, xs, nxt, ref, dd, pos, chol, made, pr
+
+
+@_jit
+def _advance(pr, xs, nxt, ref, dd, e_flat, e_off, pos, m, k, dt, lo, hi, origin, cell_size,
+             mean, cov, chol, made, aware):
+    """Step k of the first ``m`` packed branches: their draws (:func:`_draws`, raising on a
+    point not finite or off the grid), then the RK4 step into ``nxt``
+    (:func:`_step_impl`)."""
+    if aware and _draws(xs, dd, e_flat, e_off, pos, m, lo, hi, origin, cell_size, mean, cov,
+                        chol, made) > 0:
+        raise ValueError("rollout: a sample point is not finite or off the belief grid")
+    r = m % _LANES
+    hdt = 0.5 * dt
+    _step(pr, xs, nxt, ref, dd, m + (_LANES - r if r >= _PAD_FROM else 0), (2 * k) * hdt,
+          (2 * k + 1) * hdt, (2 * k + 2) * hdt, dt)
+
+
+@_jit
 def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rngs, mean, cov, origin,
                 cell_size, aware):
     """Roll out B branches along straight references (``NumpyBackend.rollout``).
@@ -250,45 +313,16 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rngs, mean
     is not finite or off the belief grid, or if there is no branch or the arrays disagree
     on B (the loops read without bounds checks).
     """
+    perm, n_active, e_flat, states, xs, nxt, ref, dd, pos, chol, made, pr = _packed(
+        params, x0s, ref_start, ref_vel, n_steps, dt, rngs, mean, aware)
     n = x0s.shape[0]
-    if n == 0 or n_steps.shape[0] != n or ref_start.shape[0] != n or ref_vel.shape[0] != n:
-        raise ValueError("rollout: x0s, ref_start, ref_vel and n_steps need the same B >= 1")
-    perm, n_active = _draw_order(n_steps)
-    e_flat = rngs[0].standard_normal(2 * n_active.sum()) if aware else np.zeros(2)
     s_max = n_active.shape[0]
-    states = np.empty((s_max + 1, n, 6))
     saturated = np.zeros((s_max, n), dtype=np.bool_)
-    # _LANES - 1 lanes past the B for the step's last vector (zeros: finite states)
-    xs = np.zeros(6 * (n + _LANES - 1))
-    nxt = np.empty(7 * (n + _LANES - 1))
-    ref = np.zeros(5 * (n + _LANES - 1))
-    dd = np.zeros(2 * (n + _LANES - 1))
-    # the factors made at a cell's first use: flags of one byte to clear, not the factors
-    n_cells = mean.shape[0] * mean.shape[1] if aware else 1
-    chol = np.empty((n_cells, 3))
-    made = np.zeros(n_cells, dtype=np.bool_)
-    pr = (params[0], params[1], params[2], params[3], params[4], params[5], params[6],
-          params[7], params[8])
-    for i in range(n):
-        b = perm[i]
-        for c in range(6):
-            xs[6 * i + c] = x0s[b, c]
-            states[0, b, c] = x0s[b, c]
-        ref[5 * i] = ref_start[b, 0]
-        ref[5 * i + 1] = ref_start[b, 1]
-        ref[5 * i + 2] = ref_vel[b, 0]
-        ref[5 * i + 3] = ref_vel[b, 1]
-        ref[5 * i + 4] = n_steps[b] * dt
-    hdt = 0.5 * dt
     e_off = 0
     for k in range(s_max):
         m = n_active[k]
-        if aware and _draws(xs, dd, e_flat, e_off, m, lo, hi, origin, cell_size, mean, cov,
-                            chol, made) > 0:
-            raise ValueError("rollout: a sample point is not finite or off the belief grid")
-        r = m % _LANES
-        _step(pr, xs, nxt, ref, dd, m + (_LANES - r if r >= _PAD_FROM else 0), (2 * k) * hdt,
-              (2 * k + 1) * hdt, (2 * k + 2) * hdt, dt)
+        _advance(pr, xs, nxt, ref, dd, e_flat, e_off, pos, m, k, dt, lo, hi, origin,
+                 cell_size, mean, cov, chol, made, aware)
         e_off += m
         for i in range(m):
             b = perm[i]
@@ -301,3 +335,128 @@ def rollout_soa(params, x0s, ref_start, ref_vel, n_steps, dt, lo, hi, rngs, mean
             for c in range(6):
                 states[k + 1, b, c] = xs[6 * i + c]
     return states, saturated
+
+
+@_jit
+def rollout_checked(params, x0s, ref_start, ref_vel, n_steps, run0, dt, lo, hi, rngs, mean,
+                    cov, origin, cell_size, aware, bounds, obstacles, radius, max_pitch,
+                    max_saturation, clear_floor, t0_step, owner, others, n_others, sep_floor,
+                    boxes, cells, cell_counts, cell):
+    """:func:`rollout_soa` and the verdicts of
+    :func:`windward.planning.kernels.branch_feasibility` (arguments ``run0`` and ``bounds``
+    .. ``cell`` as its) in one pass, a branch simulated only up to its first step that
+    breaks the feasibility test's own limits (walls, obstacles, pitch, clearance floor,
+    saturation run: a verdict no later step changes): CL-RRT's rounds read the states of
+    the feasible branches alone.
+
+    The draws are those of :func:`rollout_soa` (the normals drawn at once, sum(n_steps)
+    pairs; a branch's pair of step k the same, whether others stopped before it or not), so
+    are the feasible branches' states (each branch's arithmetic is its own) and, after the
+    others' pass (:func:`windward.planning.kernels.separation`, over the branches that kept
+    their own limits), the verdicts. A branch stopped before its end draws no more
+    disturbance: a point of its later steps that is not finite or off the belief grid
+    raises no ValueError.
+
+    Returns states (S + 1, B, 6) (the rows of the feasible branches: those of
+    :func:`rollout_soa`; of the others unspecified), valid (B,) and the saturation run at
+    the end (B,) (of the feasible branches; NaN for the others).
+    """
+    perm, n_active, e_flat, states, xs, nxt, ref, dd, pos, chol, made, pr = _packed(
+        params, x0s, ref_start, ref_vel, n_steps, dt, rngs, mean, aware)
+    n = x0s.shape[0]
+    s_max = n_active.shape[0]
+    t_len = others.shape[2]
+    r2 = radius * radius
+    inv_cell = 1.0 / cell
+    ny, nz = cell_counts.shape[0], cell_counts.shape[1]
+    limit = max_saturation + 1e-12
+    ok = np.zeros(n, dtype=np.bool_)
+    run = np.full(n, np.nan)
+    box = np.empty((n, 4))
+    j_first = np.empty(n, dtype=np.int64)
+    # per packed branch: its saturation run, longest run, box (y0, y1, z0, z1), floor, steps
+    trk = np.empty((n, 8))
+    for b in range(n):
+        j_first[b] = min(t0_step[b] + 1, t_len - 1)
+        if n_steps[b] == 0:  # no steps: its start held (rollout_soa's), its box
+            ok[b] = run0[b] <= limit
+            run[b] = run0[b]
+            box[b, 0] = box[b, 1] = x0s[b, 0]
+            box[b, 2] = box[b, 3] = x0s[b, 1]
+            for k in range(1, s_max + 1):
+                for c in range(6):
+                    states[k, b, c] = x0s[b, c]
+    for i in range(n):
+        b = perm[i]
+        trk[i, 0] = run0[b]
+        trk[i, 1] = run0[b]
+        trk[i, 6] = clear_floor[b]
+        trk[i, 7] = n_steps[b]
+    # packed: the branches still running and within their limits, in the draw order
+    live = n_active[0] if s_max > 0 else 0
+    e_off = 0
+    for k in range(s_max):
+        m = live
+        if m == 0:
+            break
+        _advance(pr, xs, nxt, ref, dd, e_flat, e_off, pos, m, k, dt, lo, hi, origin,
+                 cell_size, mean, cov, chol, made, aware)
+        e_off += n_active[k]
+        live = 0
+        for i in range(m):
+            b = perm[pos[i]]
+            y = nxt[7 * i]
+            z = nxt[7 * i + 1]
+            for c in range(6):
+                states[k + 1, b, c] = nxt[7 * i + c]
+            if k == 0:
+                y0 = y1 = y
+                z0 = z1 = z
+            else:
+                y0, y1, z0, z1 = trk[i, 2], trk[i, 3], trk[i, 4], trk[i, 5]
+            y0, y1 = min(y0, y), max(y1, y)
+            z0, z1 = min(z0, z), max(z1, z)
+            hit = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
+            clear = _walls(bounds, radius, y, z)
+            ci, cj = _cell_of(bounds, inv_cell, ny, nz, y, z)
+            if ci < 0:
+                for o in range(obstacles.shape[0]):
+                    hit = hit or _touches(obstacles, o, r2, y, z)
+                    clear = min(clear, _signed_distance(obstacles, o, radius, y, z))
+            else:
+                for r in range(cell_counts[ci, cj]):
+                    o = cells[ci, cj, r]
+                    hit = hit or _touches(obstacles, o, r2, y, z)
+                    clear = min(clear, _signed_distance(obstacles, o, radius, y, z))
+            rn = trk[i, 0] + dt if nxt[7 * i + 6] != 0.0 else 0.0
+            worst_run = max(trk[i, 1], rn)
+            if (hit or not (abs(nxt[7 * i + 2]) <= max_pitch) or not (clear >= trk[i, 6])
+                    or not worst_run <= limit):
+                continue  # infeasible: ok[b] stays False
+            if trk[i, 7] == k + 1:  # its end: held there in the later rows
+                ok[b] = True
+                run[b] = rn
+                box[b, 0], box[b, 1], box[b, 2], box[b, 3] = y0, y1, z0, z1
+                for kk in range(k + 2, s_max + 1):
+                    for c in range(6):
+                        states[kk, b, c] = nxt[7 * i + c]
+                continue
+            for c in range(6):
+                xs[6 * live + c] = nxt[7 * i + c]
+            for c in range(5):
+                ref[5 * live + c] = ref[5 * i + c]
+            trk[live, 0] = rn
+            trk[live, 1] = worst_run
+            trk[live, 2], trk[live, 3], trk[live, 4], trk[live, 5] = y0, y1, z0, z1
+            trk[live, 6] = trk[i, 6]
+            trk[live, 7] = trk[i, 7]
+            pos[live] = pos[i]
+            live += 1
+    rows = np.flatnonzero(ok)
+    dummy = np.zeros(n)
+    separation(states, n_steps, t0_step, owner, others, n_others, sep_floor, boxes, box,
+               j_first, rows, ok, dummy)
+    for b in range(n):
+        if not ok[b]:
+            run[b] = np.nan
+    return states, ok, run

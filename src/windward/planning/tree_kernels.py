@@ -34,7 +34,7 @@ from windward.planning.kernels import (
     steer_branches,
     tail_shortfall,
 )
-from windward.planning.rollout_kernel import rollout_soa
+from windward.planning.rollout_kernel import rollout_checked, rollout_soa
 
 __all__ = ["place_samples", "draw_samples", "rng_handle", "branch_roots", "grow",
            "stop_candidates", "brake", "first_stops", "choose", "plan_chains", "settle",
@@ -207,10 +207,6 @@ def grow(guides, goals, expansions, batch_size, std, goal_bias, max_len, step_le
         par, start, vel, n_steps = steer_branches(ref, count, samples, max_len, step_len, dt,
                                                   max_steps)
         x0, t0, run0 = branch_roots(state, node_t, sat_run, par, dt)
-        flat_steps = n_steps.reshape(n_req * b)
-        xs, sat = rollout_soa(params, x0, start.reshape(n_req * b, 2),
-                              vel.reshape(n_req * b, 2), flat_steps, dt, lo, hi, rngs, mean,
-                              cov, origin, cell_size, aware)
         if b != n_b:  # the owner request and clearance floor of every branch
             n_b = b
             owner = np.empty(n_req * b, dtype=np.int64)
@@ -218,10 +214,14 @@ def grow(guides, goals, expansions, batch_size, std, goal_bias, max_len, step_le
             for f in range(n_req * b):
                 owner[f] = f // b
                 floor[f] = clear_floor[f // b]
-        valid, run, _ = branch_feasibility(xs, sat, flat_steps, run0, dt, bounds, obstacles,
-                                           radius, max_pitch, max_saturation, floor, t0, owner,
-                                           others, n_others, sep_floor, 0.0, boxes, cells,
-                                           cell_counts, cell)  # violation unused: no penalty
+        # the rollout and the feasibility test in one pass (the infeasible branches'
+        # states, never appended, are not simulated past their first violation)
+        xs, valid, run = rollout_checked(params, x0, start.reshape(n_req * b, 2),
+                                         vel.reshape(n_req * b, 2), n_steps.reshape(n_req * b),
+                                         run0, dt, lo, hi, rngs, mean, cov, origin, cell_size,
+                                         aware, bounds, obstacles, radius, max_pitch,
+                                         max_saturation, floor, t0, owner, others, n_others,
+                                         sep_floor, boxes, cells, cell_counts, cell)
         append_branches(valid.reshape(n_req, b), run.reshape(n_req, b), par, start, vel,
                         n_steps, xs, dt, ref, state, node_t, parent, sat_run, paths, steps,
                         count)
