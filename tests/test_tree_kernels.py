@@ -123,15 +123,20 @@ def test_plan_chains_equal_the_numpy_chains():
     assert chains[off[0]] == 0 and chains[off[1] - 1] == 29 and off[2] == off[1]
 
 
+def _random_obstacles(rng, k):
+    """``k`` random rectangles in a 20 x 10 m room (margin 0.2 m, pitch limit 0.6 rad):
+    them, the packed bounds and obstacles and their per-cell index."""
+    rects = tuple(Rect(y_min=y, y_max=y + w, z_min=z, z_max=z + h) for y, z, w, h in
+                  rng.uniform([0, 0, 0.2, 0.2], [18, 9, 3, 1.5], (k, 4)))
+    checker = ValidityChecker(Rect(y_min=0, y_max=20, z_min=0, z_max=10), rects, 0.2, 0.6)
+    return (rects, *checker.packed, *obstacle_index(checker))
+
+
 def test_obstacle_index_keeps_the_deciding_obstacles_bit_for_bit():
     """Feasibility with the per-cell obstacle lists equals it with every obstacle in every
     cell (no broad phase): points on cell borders, near corners, outside the bounds."""
     rng = np.random.default_rng(4)
-    rects = tuple(Rect(y_min=y, y_max=y + w, z_min=z, z_max=z + h) for y, z, w, h in
-                  rng.uniform([0, 0, 0.2, 0.2], [18, 9, 3, 1.5], (25, 4)))
-    checker = ValidityChecker(Rect(y_min=0, y_max=20, z_min=0, z_max=10), rects, 0.2, 0.6)
-    bounds, obstacles = checker.packed
-    cells, counts, cell = obstacle_index(checker)
+    rects, bounds, obstacles, cells, counts, cell = _random_obstacles(rng, 25)
     assert counts.size <= MAX_CELLS + 200 and counts.max() < len(rects)
     n, s = 3000, 12
     xs = np.zeros((s + 1, n, 6))
@@ -530,11 +535,7 @@ def test_rollout_checked_equals_the_rollout_and_feasibility_it_fuses():
     from windward.quadrotor import QuadrotorParams
 
     rng = np.random.default_rng(31)
-    rects = tuple(Rect(y_min=y, y_max=y + w, z_min=z, z_max=z + h) for y, z, w, h in
-                  rng.uniform([0, 0, 0.2, 0.2], [18, 9, 3, 1.5], (12, 4)))
-    checker = ValidityChecker(Rect(y_min=0, y_max=20, z_min=0, z_max=10), rects, 0.2, 0.6)
-    bounds, obstacles = checker.packed
-    cells, counts, cell = obstacle_index(checker)
+    _, bounds, obstacles, cells, counts, cell = _random_obstacles(rng, 12)
     params = QuadrotorParams(0.5, 0.0025, 4.0, 3.0, 0.5, 0.06, 7.0, 0.5).as_array()
     a = rng.normal(0, 0.7, (20, 10, 2, 2))
     cov = np.ascontiguousarray(a @ np.swapaxes(a, -1, -2) + 0.05 * np.eye(2))
