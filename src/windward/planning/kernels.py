@@ -618,6 +618,35 @@ def _request_others(box, first, owner, boxes, n_others, sep_floor):
 
 
 @_jit
+def points_check(points, m, bounds, obstacles, radius, cells, cell_counts, cell, hit, clear):
+    """``collides_point`` and ``_clearance`` (the same results) of the first ``m`` rows of
+    ``points`` (columns 0, 1: y, z) over their cells' obstacles of :func:`obstacle_cells`
+    (``cells``, ``cell_counts``, ``cell`` m), all of them outside ``bounds``: into ``hit``
+    and ``clear`` (m,). A loop over points, not a function of one (called per point, inlined
+    or not, the feasibility test ran 1.4-2x slower)."""
+    r2 = radius * radius
+    inv_cell = 1.0 / cell
+    ny, nz = cell_counts.shape[0], cell_counts.shape[1]
+    for i in range(m):
+        y = points[i, 0]
+        z = points[i, 1]
+        h = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
+        c = _walls(bounds, radius, y, z)
+        ci, cj = _cell_of(bounds, inv_cell, ny, nz, y, z)
+        if ci < 0:
+            for o in range(obstacles.shape[0]):
+                h = h or _touches(obstacles, o, r2, y, z)
+                c = min(c, _signed_distance(obstacles, o, radius, y, z))
+        else:
+            for r in range(cell_counts[ci, cj]):
+                o = cells[ci, cj, r]
+                h = h or _touches(obstacles, o, r2, y, z)
+                c = min(c, _signed_distance(obstacles, o, radius, y, z))
+        hit[i] = h
+        clear[i] = c
+
+
+@_jit
 def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, radius,
                        max_pitch, max_saturation, clear_floor, t0_step, owner, others, n_others,
                        sep_floor, unsafe_penalty, boxes, cells, cell_counts, cell):
@@ -646,9 +675,8 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     first = min(1, states.shape[0] - 1)
     run_end = np.empty(n)
     violation = np.empty(n)
-    r2 = radius * radius
-    ny, nz = cell_counts.shape[0], cell_counts.shape[1]
-    inv_cell = 1.0 / cell
+    hits = np.empty(max(states.shape[0] - 1, 0), dtype=np.bool_)
+    clear = np.empty(max(states.shape[0] - 1, 0))
     # the first pass's verdicts and each branch's box (y0, y1, z0, z1) and first step
     ok_own = np.empty(n, dtype=np.bool_)
     unsafe = np.empty(n, dtype=np.bool_)
@@ -669,26 +697,15 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
         # saturation run and the branch's bounding box
         y0 = y1 = states[first, b, 0]
         z0 = z1 = states[first, b, 1]
+        points_check(states[1:, b], ns, bounds, obstacles, radius, cells, cell_counts, cell,
+                     hits, clear)
         for k in range(1, ns + 1):
             y = states[k, b, 0]
             z = states[k, b, 1]
             y0, y1 = min(y0, y), max(y1, y)
             z0, z1 = min(z0, z), max(z1, z)
-            # collides_point and _clearance over the cell's obstacles (the same results; as
-            # a helper function, inlined or not, this runs 1.4-2x slower; as in
-            # rollout_kernel.rollout_checked)
-            hit = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
-            c = _walls(bounds, radius, y, z)
-            ci, cj = _cell_of(bounds, inv_cell, ny, nz, y, z)
-            if ci < 0:
-                for o in range(obstacles.shape[0]):
-                    hit = hit or _touches(obstacles, o, r2, y, z)
-                    c = min(c, _signed_distance(obstacles, o, radius, y, z))
-            else:
-                for r in range(cell_counts[ci, cj]):
-                    o = cells[ci, cj, r]
-                    hit = hit or _touches(obstacles, o, r2, y, z)
-                    c = min(c, _signed_distance(obstacles, o, radius, y, z))
+            hit = hits[k - 1]
+            c = clear[k - 1]
             if hit or not (abs(states[k, b, 2]) <= max_pitch) or not (c >= floor):
                 ok = False
             if hit and c < floor:

@@ -25,13 +25,7 @@ from numba.core.compiler_lock import global_compiler_lock
 
 from windward.jit import jit
 from windward.planning.detmath import atan2, select, sincos
-from windward.planning.kernels import (
-    _cell_of,
-    _signed_distance,
-    _touches,
-    _walls,
-    separation,
-)
+from windward.planning.kernels import points_check, separation
 
 __all__ = ["rollout_soa", "rollout_checked", "draw_order"]
 
@@ -366,10 +360,10 @@ def rollout_checked(params, x0s, ref_start, ref_vel, n_steps, run0, dt, lo, hi, 
     n = x0s.shape[0]
     s_max = n_active.shape[0]
     t_len = others.shape[2]
-    r2 = radius * radius
-    inv_cell = 1.0 / cell
-    ny, nz = cell_counts.shape[0], cell_counts.shape[1]
     limit = max_saturation + 1e-12
+    steps_out = nxt.reshape((nxt.shape[0] // 7, 7))  # the step's results, a row a branch
+    hits = np.empty(n, dtype=np.bool_)
+    clear = np.empty(n)
     ok = np.zeros(n, dtype=np.bool_)
     run = np.full(n, np.nan)
     box = np.empty((n, 4))
@@ -402,6 +396,8 @@ def rollout_checked(params, x0s, ref_start, ref_vel, n_steps, run0, dt, lo, hi, 
         _advance(pr, xs, nxt, ref, dd, e_flat, e_off, pos, m, k, dt, lo, hi, origin,
                  cell_size, mean, cov, chol, made, aware)
         e_off += n_active[k]
+        points_check(steps_out, m, bounds, obstacles, radius, cells, cell_counts, cell, hits,
+                     clear)
         live = 0
         for i in range(m):
             b = perm[pos[i]]
@@ -416,21 +412,9 @@ def rollout_checked(params, x0s, ref_start, ref_vel, n_steps, run0, dt, lo, hi, 
                 y0, y1, z0, z1 = trk[i, 2], trk[i, 3], trk[i, 4], trk[i, 5]
             y0, y1 = min(y0, y), max(y1, y)
             z0, z1 = min(z0, z), max(z1, z)
-            hit = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
-            clear = _walls(bounds, radius, y, z)
-            ci, cj = _cell_of(bounds, inv_cell, ny, nz, y, z)
-            if ci < 0:
-                for o in range(obstacles.shape[0]):
-                    hit = hit or _touches(obstacles, o, r2, y, z)
-                    clear = min(clear, _signed_distance(obstacles, o, radius, y, z))
-            else:
-                for r in range(cell_counts[ci, cj]):
-                    o = cells[ci, cj, r]
-                    hit = hit or _touches(obstacles, o, r2, y, z)
-                    clear = min(clear, _signed_distance(obstacles, o, radius, y, z))
             rn = trk[i, 0] + dt if nxt[7 * i + 6] != 0.0 else 0.0
             worst_run = max(trk[i, 1], rn)
-            if (hit or not (abs(nxt[7 * i + 2]) <= max_pitch) or not (clear >= trk[i, 6])
+            if (hits[i] or not (abs(nxt[7 * i + 2]) <= max_pitch) or not (clear[i] >= trk[i, 6])
                     or not worst_run <= limit):
                 continue  # infeasible: ok[b] stays False
             if trk[i, 7] == k + 1:  # its end: held there in the later rows
