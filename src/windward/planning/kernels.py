@@ -618,6 +618,35 @@ def _request_others(box, first, owner, boxes, n_others, sep_floor):
 
 
 @_jit
+def points_check(points, m, bounds, obstacles, radius, cells, cell_counts, cell, hit, clear):
+    """``collides_point`` and ``_clearance`` (the same results) of the first ``m`` rows of
+    ``points`` (columns 0, 1: y, z) over their cells' obstacles of :func:`obstacle_cells`
+    (``cells``, ``cell_counts``, ``cell`` m), all of them outside ``bounds``: into ``hit``
+    and ``clear`` (m,). A loop over points, not a function of one (called per point, inlined
+    or not, the feasibility test ran 1.4-2x slower)."""
+    r2 = radius * radius
+    inv_cell = 1.0 / cell
+    ny, nz = cell_counts.shape[0], cell_counts.shape[1]
+    for i in range(m):
+        y = points[i, 0]
+        z = points[i, 1]
+        h = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
+        c = _walls(bounds, radius, y, z)
+        ci, cj = _cell_of(bounds, inv_cell, ny, nz, y, z)
+        if ci < 0:
+            for o in range(obstacles.shape[0]):
+                h = h or _touches(obstacles, o, r2, y, z)
+                c = min(c, _signed_distance(obstacles, o, radius, y, z))
+        else:
+            for r in range(cell_counts[ci, cj]):
+                o = cells[ci, cj, r]
+                h = h or _touches(obstacles, o, r2, y, z)
+                c = min(c, _signed_distance(obstacles, o, radius, y, z))
+        hit[i] = h
+        clear[i] = c
+
+
+@_jit
 def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, radius,
                        max_pitch, max_saturation, clear_floor, t0_step, owner, others, n_others,
                        sep_floor, unsafe_penalty, boxes, cells, cell_counts, cell):
@@ -644,13 +673,10 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
     n = states.shape[1]
     t_len = others.shape[2]
     first = min(1, states.shape[0] - 1)
-    ny, nz = cell_counts.shape[0], cell_counts.shape[1]
-    valid = np.empty(n, dtype=np.bool_)
     run_end = np.empty(n)
     violation = np.empty(n)
-    near = np.empty(others.shape[1], dtype=np.int64)
-    r2 = radius * radius
-    inv_cell = 1.0 / cell
+    hits = np.empty(max(states.shape[0] - 1, 0), dtype=np.bool_)
+    clear = np.empty(max(states.shape[0] - 1, 0))
     # the first pass's verdicts and each branch's box (y0, y1, z0, z1) and first step
     ok_own = np.empty(n, dtype=np.bool_)
     unsafe = np.empty(n, dtype=np.bool_)
@@ -671,25 +697,15 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
         # saturation run and the branch's bounding box
         y0 = y1 = states[first, b, 0]
         z0 = z1 = states[first, b, 1]
+        points_check(states[1:, b], ns, bounds, obstacles, radius, cells, cell_counts, cell,
+                     hits, clear)
         for k in range(1, ns + 1):
             y = states[k, b, 0]
             z = states[k, b, 1]
             y0, y1 = min(y0, y), max(y1, y)
             z0, z1 = min(z0, z), max(z1, z)
-            # collides_point and _clearance over the cell's obstacles (the same results; as
-            # a helper function this runs 1.5-2x slower)
-            hit = y < bounds[0] or y > bounds[1] or z < bounds[2] or z > bounds[3]
-            c = _walls(bounds, radius, y, z)
-            ci, cj = _cell_of(bounds, inv_cell, ny, nz, y, z)
-            if ci < 0:
-                for o in range(obstacles.shape[0]):
-                    hit = hit or _touches(obstacles, o, r2, y, z)
-                    c = min(c, _signed_distance(obstacles, o, radius, y, z))
-            else:
-                for r in range(cell_counts[ci, cj]):
-                    o = cells[ci, cj, r]
-                    hit = hit or _touches(obstacles, o, r2, y, z)
-                    c = min(c, _signed_distance(obstacles, o, radius, y, z))
+            hit = hits[k - 1]
+            c = clear[k - 1]
             if hit or not (abs(states[k, b, 2]) <= max_pitch) or not (c >= floor):
                 ok = False
             if hit and c < floor:
@@ -703,14 +719,33 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
         run_end[b] = run
         box[b, 0], box[b, 1], box[b, 2], box[b, 3] = y0, y1, z0, z1
         j_first[b] = min(t0_step[b] + 1, t_len - 1)
-    # the others near each request's branches at all (most are far from all of them),
-    # then, per branch, those near its box: a second pass over its steps (rare)
-    cand, n_cand = _request_others(box, j_first, owner, boxes, n_others, sep_floor)
+    separation(states, n_steps, t0_step, owner, others, n_others, sep_floor, boxes, box,
+               j_first, np.arange(n), ok_own, worst_own)
     for b in range(n):
+        violation[b] = worst_own[b] + (unsafe_penalty if unsafe[b] else 0.0)
+    return ok_own, run_end, violation
+
+
+@_jit
+def separation(states, n_steps, t0_step, owner, others, n_others, sep_floor, boxes, box,
+               j_first, rows, ok, worst):
+    """The second pass of :func:`branch_feasibility` over the branches ``rows``: for each
+    b of them, in place, ``ok[b]`` False if a state of steps 1..n_steps[b] (``states``
+    (S + 1, B, 6)) comes closer than ``sep_floor[p, q]`` to an other vehicle q of its
+    request p = ``owner[b]``, and ``worst[b]`` the largest of itself and the deficits.
+    ``box`` (B, 4) is each branch's box of those states, ``j_first`` (B,) its first step
+    on the others' time (``min(t0_step[b] + 1, T - 1)``).
+
+    The others near the rows' branches of a request at all (most are far from all of
+    them, :func:`_request_others`, over the rows' boxes alone: exact for them), then, per
+    branch, those near its box (:func:`_near_others`) and their distances (rare)."""
+    t_len = others.shape[2]
+    near = np.empty(others.shape[1], dtype=np.int64)
+    cand, n_cand = _request_others(box[rows], j_first[rows], owner[rows], boxes, n_others,
+                                   sep_floor)
+    for b in rows:
         p = owner[b]
         ns = n_steps[b]
-        ok = ok_own[b]
-        worst = worst_own[b]
         n_near = 0
         if n_cand[p] > 0:
             j1 = min(t0_step[b] + ns, t_len - 1)
@@ -724,11 +759,8 @@ def branch_feasibility(states, saturated, n_steps, run0, dt, bounds, obstacles, 
                 dz = states[k, b, 1] - others[p, q, j, 1]
                 s = math.sqrt(dy * dy + dz * dz)
                 if not (s >= sep_floor[p, q]):
-                    ok = False
-                worst = max(worst, sep_floor[p, q] - s)
-        valid[b] = ok
-        violation[b] = worst + (unsafe_penalty if unsafe[b] else 0.0)
-    return valid, run_end, violation
+                    ok[b] = False
+                worst[b] = max(worst[b], sep_floor[p, q] - s)
 
 
 @_jit
