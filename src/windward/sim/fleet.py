@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -70,6 +71,61 @@ class ReferenceCache:
     pred: np.ndarray
 
 
+class _PackedPlans(NamedTuple):
+    """Committed plans as the flat arrays of the kernels that read many plans in one call
+    (:func:`windward.sim.kernels.plans_rows` and its siblings), by :func:`_pack_plans`."""
+
+    plans: tuple  # the plans packed (None or any plan), in vehicle order
+    vehicles: np.ndarray  # (A,) int64: those the kernels read (a LocalPlan with a
+    #   PiecewiseLinearReference), in vehicle order
+    others: list  # the rest (no plan, or one the kernels do not read), in vehicle order
+    slot: np.ndarray  # (n,) int64: each vehicle's index into ``vehicles`` (-1: none)
+    knot_t: np.ndarray  # (K,) s: the references' knots, plan after plan
+    knot_p: np.ndarray  # (K, 2) m
+    knot_off: np.ndarray  # (A + 1,) int64: plan a's knots are rows knot_off[a] .. [a + 1]
+    pred_t: np.ndarray  # (M,) s: the predicted states, plan after plan
+    pred_x: np.ndarray  # (M, 6)
+    pred_off: np.ndarray  # (A + 1,) int64
+
+
+def _pack_plans(plans) -> _PackedPlans:
+    """Pack the plans (a sequence of LocalPlan or None) for the many-plan kernels."""
+    plans = tuple(plans)
+    vehicles, others = [], []
+    for i, plan in enumerate(plans):
+        if type(plan) is LocalPlan and type(plan.reference) is PiecewiseLinearReference:
+            vehicles.append(i)
+        else:
+            others.append(i)
+    kept = [plans[i] for i in vehicles]
+    slot = np.full(len(plans), -1, dtype=np.int64)
+    slot[vehicles] = np.arange(len(vehicles))
+    knot_len = [len(p.reference.times) for p in kept]
+    pred_len = [len(p.predicted_t) for p in kept]
+
+    def flat(arrays, shape):
+        return (np.ascontiguousarray(np.concatenate(arrays), dtype=float) if arrays
+                else np.zeros(shape))
+
+    return _PackedPlans(
+        plans, np.array(vehicles, dtype=np.int64), others, slot,
+        flat([p.reference.times for p in kept], (0,)),
+        flat([p.reference.points for p in kept], (0, 2)),
+        np.cumsum([0, *knot_len], dtype=np.int64),
+        flat([p.predicted_t for p in kept], (0,)),
+        flat([p.predicted_x for p in kept], (0, 6)),
+        np.cumsum([0, *pred_len], dtype=np.int64))
+
+
+def _packed(fs: FleetState) -> _PackedPlans:
+    """``fs.packed_plans``, repacked when a plan changed since it was packed."""
+    packed = fs.packed_plans
+    if (packed is None or len(packed.plans) != len(fs.plans)
+            or any(a is not b for a, b in zip(packed.plans, fs.plans, strict=True))):
+        packed = fs.packed_plans = _pack_plans(fs.plans)
+    return packed
+
+
 @dataclass
 class FleetState:
     """The changing state of n vehicles (owned by the caller; :class:`Fleet` mutates it).
@@ -112,6 +168,9 @@ class FleetState:
     references : ReferenceCache or None
         The committed references evaluated from some step to the next replan instant
         (derived from ``plans`` / ``hold``; rebuilt when they change).
+    packed_plans : _PackedPlans or None
+        ``plans`` as the flat arrays the kernels read (derived from them; repacked when
+        one of them changes).
     fallback_since : (n,) ndarray
         When each vehicle's current run of consecutive fallbacks began (s; NaN: none).
     fallback_warned : (n,) bool ndarray
@@ -140,6 +199,7 @@ class FleetState:
     replans: int = 0
     timing: dict = field(default_factory=lambda: {"replan_s": 0.0, "dynamics_s": 0.0})
     references: ReferenceCache | None = None
+    packed_plans: _PackedPlans | None = None
     fallback_since: np.ndarray | None = None
     fallback_warned: np.ndarray | None = None
     min_pair_d2: float = np.inf
@@ -380,8 +440,21 @@ class Fleet:
             return
         # the others' plans committed before this replan, time-aligned on the rollout step
         rdt = self.rollout_dt
-        future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt)
-        requests = [self._request(fs, i, _without(future, i)) for i in ids]
+        packed = _packed(fs)
+        future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt, packed)
+        others = future[_others_index(ids, fs.n)]  # (P, n - 1, T, 2): each without itself
+        # the root references of the packed plans in one call (the rest: _request's own)
+        slots = packed.slot[ids]
+        kept = slots >= 0
+        roots = [None] * len(ids)
+        if kept.any():
+            rows = slots[kept]
+            points = kernels.plans_reference_points(
+                fs.t - fs.plan_t0[packed.vehicles[rows]], packed.knot_t, packed.knot_p,
+                packed.knot_off, rows)
+            for a, point in zip(np.flatnonzero(kept).tolist(), points, strict=True):
+                roots[a] = point
+        requests = [self._request(fs, i, others[a], roots[a]) for a, i in enumerate(ids)]
         if self.aware:
             belief.apply_predictions()  # the rollouts read the covariance
         planner = self.planner
@@ -442,19 +515,19 @@ class Fleet:
         fs.replans += 1
         fs.timing["replan_s"] += time.perf_counter() - started
 
-    def _request(self, fs: FleetState, i: int, others: np.ndarray) -> PlanRequest:
+    def _request(self, fs: FleetState, i: int, others: np.ndarray,
+                 root_ref: np.ndarray | None = None) -> PlanRequest:
         """Vehicle ``i``'s CL-RRT request (its progress along its global trajectory updated):
         the guide points ``horizon_s`` ahead, the local goal the last of them, the root
         reference its committed reference now (``PiecewiseLinearReference.position`` has
-        its own compiled one-instant path)."""
+        its own compiled one-instant path; ``root_ref``: that point, found already)."""
         traj: Trajectory = fs.global_trajectories[i]
         fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], self.horizon_s)
         guide = traj.position(fs.progress_s[i] + self._ahead)
-        plan = fs.plans[i]
-        if plan is None:
-            root_ref = fs.x[i, :2].copy()
-        else:
-            root_ref = plan.reference.position(fs.t - fs.plan_t0[i])
+        if root_ref is None:
+            plan = fs.plans[i]
+            root_ref = (fs.x[i, :2].copy() if plan is None
+                        else plan.reference.position(fs.t - fs.plan_t0[i]))
         return PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide, others)
 
     @staticmethod
@@ -472,16 +545,19 @@ class Fleet:
         n = fs.n
         ref = np.zeros((len(times), n, 3, 2))
         pred = np.empty((len(times), n, 2))
-        for i in range(n):
+        rest = range(n)
+        if self._compiled:  # the plans the kernels read, in one call
+            packed = _packed(fs)
+            v = packed.vehicles
+            kernels.plans_rows(times, fs.plan_t0[v], v, packed.knot_t, packed.knot_p,
+                               packed.knot_off, packed.pred_t, packed.pred_x, packed.pred_off,
+                               ref, pred)
+            rest = packed.others
+        for i in rest:
             plan: LocalPlan | None = fs.plans[i]
             if plan is None:
                 ref[:, i, 0, :] = fs.hold[i]
                 pred[:, i] = fs.hold[i]
-            elif (self._compiled and type(plan) is LocalPlan
-                  and type(plan.reference) is PiecewiseLinearReference):
-                r = plan.reference
-                kernels.plan_rows(times, float(fs.plan_t0[i]), r.times, r.points,
-                                  plan.predicted_t, plan.predicted_x, i, ref, pred)
             else:
                 rel = times - fs.plan_t0[i]
                 ref[:, i] = plan.reference.reference(rel)
@@ -600,7 +676,8 @@ class Fleet:
                 np.reshape(obs_z, (o, n, 2)), bool(np.all(np.isfinite(x))), flown)
 
 
-def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
+def future_positions(plans, plan_t0, hold, t: float, dt: float,
+                     packed: _PackedPlans | None = None) -> np.ndarray:
     """Predicted positions (n, T, 2) of n vehicles at ``t + k dt``, k = 0 .. T - 1.
 
     Parameters
@@ -615,6 +692,8 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
         Now (s).
     dt : float
         Time step (s), the CL-RRT rollout step.
+    packed : _PackedPlans, optional
+        ``plans`` packed already (:func:`_pack_plans`; a fleet keeps its own).
 
     Returns
     -------
@@ -623,21 +702,35 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
         predicted position after its end (:meth:`LocalPlan.predicted_position`).
     """
     n = len(plans)
-    t0 = np.asarray(plan_t0, dtype=float)
-    t0 = [float(t0)] * n if t0.ndim == 0 else t0.reshape(n).tolist()  # floats: no numpy scalars
+    if packed is None:
+        packed = _pack_plans(plans)
+    t0 = np.broadcast_to(np.asarray(plan_t0, dtype=float).reshape(-1), (n,))
     hold = np.asarray(hold, dtype=float).reshape(n, 2)
-    remaining = [p.predicted_t[-1] - (t - t0[i]) for i, p in enumerate(plans) if p is not None]
+    v = packed.vehicles
+    rel0 = t - t0[v]  # (A,): how long ago the packed plans were committed
+    # their remaining time, then the others' (in vehicle order, as one list: max's order)
+    remaining = (packed.pred_t[packed.pred_off[1:] - 1] - rel0).tolist()
+    remaining += [plans[i].predicted_t[-1] - (t - float(t0[i])) for i in packed.others
+                  if plans[i] is not None]
     steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1
     tau = dt * np.arange(steps)
     out = np.empty((n, steps, 2))
-    for i, plan in enumerate(plans):
+    kernels.plans_predicted_rows(rel0, tau, v, packed.pred_t, packed.pred_x, packed.pred_off,
+                                 out)  # their predicted_position, compiled
+    for i in packed.others:
+        plan = plans[i]
         if plan is None:
             out[i] = hold[i]
-        elif type(plan) is LocalPlan:  # its predicted_position, compiled
-            kernels.predicted_rows(t - t0[i], tau, plan.predicted_t, plan.predicted_x, i, out)
         else:
-            out[i] = plan.predicted_position(t - t0[i] + tau)
+            out[i] = plan.predicted_position(t - float(t0[i]) + tau)
     return out
+
+
+def _others_index(ids: np.ndarray, n: int) -> np.ndarray:
+    """(P, n - 1) int: row a lists the n vehicles but ``ids[a]``, in order (``rows[index]``
+    stacks :func:`_without` of each id in one gather)."""
+    keep = np.arange(n - 1)
+    return keep[None, :] + (keep[None, :] >= np.asarray(ids)[:, None])
 
 
 def _without(rows: np.ndarray, i: int) -> np.ndarray:

@@ -35,7 +35,8 @@ from windward.planning.kernels import (
 )
 
 __all__ = ["field_sample", "fly_steps", "interp", "interp_at", "knot_below", "min_pair_d2",
-           "pack_field", "plan_box", "plan_rows", "predicted_rows", "reference_point"]
+           "pack_field", "plan_box", "plan_rows", "plans_predicted_rows", "plans_reference_points",
+           "plans_rows", "predicted_rows", "reference_point"]
 
 _jit = jit()
 
@@ -220,6 +221,62 @@ def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
         j = knot_below(t, pred_t)
         out[i, k, 0] = interp_at(t, pred_t, pred_x, 0, j)
         out[i, k, 1] = interp_at(t, pred_t, pred_x, 1, j)
+
+
+@_jit
+def plans_rows(times, t0, vehicles, knot_t, knot_p, knot_off, pred_t, pred_x, pred_off, ref,
+               pred):
+    """:func:`plan_rows` of the vehicles ``vehicles`` (A,) in one call, their plans packed
+    (``windward.sim.fleet._pack_plans``): plan a committed at ``t0[a]``, its knots rows
+    ``knot_off[a] .. knot_off[a + 1] - 1`` of ``knot_t`` (K,) s / ``knot_p`` (K, 2) m, its
+    predicted states rows ``pred_off[a] .. pred_off[a + 1] - 1`` of ``pred_t`` (M,) s /
+    ``pred_x`` (M, 6+). Offsets too few for the vehicles raise ValueError."""
+    _check_packed(vehicles, t0, knot_off, pred_off)
+    for a in range(vehicles.shape[0]):
+        k0, k1 = knot_off[a], knot_off[a + 1]
+        m0, m1 = pred_off[a], pred_off[a + 1]
+        plan_rows(times, t0[a], knot_t[k0:k1], knot_p[k0:k1], pred_t[m0:m1], pred_x[m0:m1],
+                  vehicles[a], ref, pred)
+
+
+@_jit
+def plans_predicted_rows(rel0, tau, vehicles, pred_t, pred_x, pred_off, out):
+    """:func:`predicted_rows` of the vehicles ``vehicles`` (A,) in one call: ``out[vehicles[a],
+    k]`` = the predicted position of packed plan a (as :func:`plans_rows`) at ``rel0[a] +
+    tau[k]`` s after it was committed."""
+    _check_packed(vehicles, rel0, pred_off, pred_off)
+    for a in range(vehicles.shape[0]):
+        m0, m1 = pred_off[a], pred_off[a + 1]
+        predicted_rows(rel0[a], tau, pred_t[m0:m1], pred_x[m0:m1], vehicles[a], out)
+
+
+@_jit
+def plans_reference_points(rel, knot_t, knot_p, knot_off, plans):
+    """(A, 2) :func:`reference_point` of the packed plans ``plans`` (A,) (indices into the
+    packing, as :func:`plans_rows`) at ``rel[a]`` s after each was committed."""
+    if rel.shape[0] != plans.shape[0]:
+        raise ValueError("plans_reference_points: one time per plan")
+    n_plans = knot_off.shape[0] - 1
+    out = np.empty((plans.shape[0], 2))
+    for a in range(plans.shape[0]):
+        b = plans[a]
+        if not 0 <= b < n_plans:
+            raise ValueError("plans_reference_points: no such packed plan")
+        point = reference_point(rel[a], knot_t[knot_off[b] : knot_off[b + 1]],
+                                knot_p[knot_off[b] : knot_off[b + 1]])
+        out[a, 0] = point[0]
+        out[a, 1] = point[1]
+    return out
+
+
+@_jit
+def _check_packed(index, values, off_a, off_b):
+    """Refuse what would read past the packing: one value per index, offsets for each."""
+    n = index.shape[0]
+    if values.shape[0] != n:
+        raise ValueError("packed plans: one time per plan")
+    if off_a.shape[0] < n + 1 or off_b.shape[0] < n + 1:
+        raise ValueError("packed plans: the offsets do not cover the plans")
 
 
 @_jit
