@@ -202,6 +202,20 @@ class _Limits(NamedTuple):
     sep_floor: np.ndarray  # (P, Q) m: min(separation_m, root distance - ESCAPE_EPS_M)
     index: object = None  # the backend's precomputed broad phase of ``others`` (others_index)
 
+class _Roots(NamedTuple):
+    """The requests' roots and goals stacked once per replan (see :meth:`CLRRT.plan`)."""
+
+    state: np.ndarray  # (P, 6): root_state
+    ref: np.ndarray  # (P, 2) m: root_ref
+    goal: np.ndarray  # (P, 2) m: goal
+
+    @classmethod
+    def of(cls, requests) -> _Roots:
+        return cls(np.array([r.root_state for r in requests], dtype=float),
+                   np.array([r.root_ref for r in requests], dtype=float),
+                   np.array([r.goal for r in requests], dtype=float))
+
+
 class _Tree(NamedTuple):
     """The padded trees of one replan over (request, node) (see :meth:`CLRRT._grow`)."""
 
@@ -391,16 +405,17 @@ class CLRRT:
         if n_req == 0:
             return []
         started = time.perf_counter()
-        limits = self._limits(requests)  # the floors of step 3
-        goals = np.array([r.goal for r in requests], dtype=float)
+        roots = _Roots.of(requests)
+        limits = self._limits(requests, roots.state)  # the floors of step 3
+        goals = roots.goal
         # goal-directed samples aim at the reference that settles the closed loop on the goal,
         # corrected by the rest error a vehicle at rest near its goal shows
-        bias = self.rest_bias(requests)  # (P, 2)
+        bias = self.rest_bias(requests, roots)  # (P, 2)
         goal_refs = self.propagator.steady_reference(goals - bias)
-        tree = self._grow(requests, goal_refs, limits, rng, started)  # steps 1 to 3
+        tree = self._grow(requests, roots, goal_refs, limits, rng, started)  # steps 1 to 3
         best, stops, score = self._choose(tree, goals, bias, limits, rng)  # step 4
         fallback = self._fallback(requests, [i for i in range(n_req) if best[i] < 0],
-                                  limits, rng)  # step 5
+                                  limits, rng, roots)  # step 5
         chains = self.ops.plan_chains(tree.parent, tree.node_t, tree.steps, tree.paths,
                                       tree.state, best, stops, self.propagator.dt)
         return [self._local_plan(tree, i, chains, score, fallback.get(i), requests[i])
@@ -414,7 +429,8 @@ class CLRRT:
             self.propagator = replace(self.propagator, disturbance=disturbance)
             self.ops = self.propagator.ops
 
-    def _grow(self, requests, goal_refs, limits: _Limits, rng, started: float) -> _Tree:
+    def _grow(self, requests, roots: _Roots, goal_refs, limits: _Limits, rng,
+              started: float) -> _Tree:
         """Steps 1 to 3: the trees rooted at the committed states, expanded in rounds."""
         n_req = len(requests)
         cap = 1 + self.expansions
@@ -427,10 +443,9 @@ class CLRRT:
             steps=np.zeros((n_req, cap), dtype=np.int64), count=np.ones(n_req, dtype=np.int64),
             tried=np.zeros(1, dtype=np.int64),
         )
-        for i, r in enumerate(requests):
-            tree.ref[i, 0] = r.root_ref
-            tree.state[i, 0] = r.root_state
-            tree.paths[i, 0, 0] = r.root_state
+        tree.ref[:, 0] = roots.ref
+        tree.state[:, 0] = roots.state
+        tree.paths[:, 0, 0] = roots.state
         guides = [np.asarray(r.guide, float) for r in requests]
         for g in guides:  # the compiled sampling reads guide points unchecked
             if g.ndim != 2 or g.shape[1] != 2 or len(g) == 0:
@@ -489,7 +504,8 @@ class CLRRT:
                          parent[i, :n].copy(), tree_paths, tree.steps[i, :n].copy(), chain,
                          tried)
 
-    def rest_bias(self, requests: Sequence[PlanRequest]) -> np.ndarray:
+    def rest_bias(self, requests: Sequence[PlanRequest], roots: _Roots | None = None
+                  ) -> np.ndarray:
         """Observed rest error (P, 2) m of each request: the planner's integral action.
 
         A vehicle at rest (speed < ``REST_SPEED_MPS``) within ``REST_NEAR_GOAL_M`` of its goal
@@ -500,14 +516,12 @@ class CLRRT:
         does observe). It is added to every predicted rest point of the request, so the goal
         reference moves upwind by it and the next rest lands on the goal (one step for a
         constant model error). Zero elsewhere and when disturbance-unaware (the ablation
-        assumes D = 0 everywhere).
+        assumes D = 0 everywhere). ``roots``: the requests' stacked already.
         """
         out = np.zeros((len(requests), 2))
         if not self.propagator.aware or len(requests) == 0:
             return out
-        x = np.array([r.root_state for r in requests], dtype=float)
-        root_ref = np.array([r.root_ref for r in requests], dtype=float)
-        goals = np.array([r.goal for r in requests], dtype=float)
+        x, root_ref, goals = _Roots.of(requests) if roots is None else roots
         off = x[:, :2] - goals
         at_rest = ((_length(x[:, 3], x[:, 4]) < REST_SPEED_MPS)
                    & (_length(off[:, 0], off[:, 1]) < REST_NEAR_GOAL_M))
@@ -551,10 +565,12 @@ class CLRRT:
         v = self.nominal_speed
         return v * self.segment_s, v * self.propagator.dt, self.max_edge_steps
 
-    def _limits(self, requests) -> _Limits:
-        """The clearance floor of every request and the other vehicles it keeps apart from."""
+    def _limits(self, requests, roots: np.ndarray | None = None) -> _Limits:
+        """The clearance floor of every request and the other vehicles it keeps apart from
+        (``roots``: their root states stacked already)."""
         n_req = len(requests)
-        roots = np.array([r.root_state for r in requests], dtype=float)
+        if roots is None:
+            roots = np.array([r.root_state for r in requests], dtype=float)
         if roots.shape != (n_req, 6) or not np.isfinite(roots).all():
             raise ValueError("root_state must be finite (6,) states")
         eps = ESCAPE_EPS_M
@@ -616,7 +632,7 @@ class CLRRT:
                                  limits.n_others, limits.sep_floor, UNSAFE_PENALTY_M,
                                  limits.index)
 
-    def _fallback(self, requests, ids, limits: _Limits, rng):
+    def _fallback(self, requests, ids, limits: _Limits, rng, roots: _Roots | None = None):
         """Fallback plans for the requests ``ids``: {i: (reference, t, x, violation)}.
 
         Candidates per request, all rolled out in one call: brake and hover at its
@@ -627,10 +643,13 @@ class CLRRT:
         shortfall of its end below the full margins (``clearance_m``; ``separation_m`` from
         the others while it holds there), so that among equally safe ways a way out of the
         margin beats staying in it; the hover on full ties. Pitch and saturation limits
-        are not enforced in this emergency manoeuvre.
+        are not enforced in this emergency manoeuvre. ``roots``: the requests' stacked
+        already.
         """
         if not ids:
             return {}
+        if roots is None:
+            roots = _Roots.of(requests)
         dt = self.propagator.dt
         v = self.nominal_speed
         n_escape = self.max_edge_steps
@@ -638,8 +657,8 @@ class CLRRT:
         angle = 2 * np.pi * np.arange(ESCAPE_DIRECTIONS) / ESCAPE_DIRECTIONS
         headings = np.vstack([np.zeros((1, 2)),
                               v * np.column_stack([np.cos(angle), np.sin(angle)])])
-        hold = np.stack([np.asarray(requests[i].root_ref, dtype=float) for i in ids])
-        x0 = np.repeat(np.stack([requests[i].root_state for i in ids]), n_cand, axis=0)
+        hold = roots.ref[ids]
+        x0 = np.repeat(roots.state[ids], n_cand, axis=0)
         start = np.repeat(hold, n_cand, axis=0)
         vel = np.tile(headings, (len(ids), 1))
         steps = np.tile(np.r_[1, np.full(ESCAPE_DIRECTIONS, n_escape)], len(ids))
