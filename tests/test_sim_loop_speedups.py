@@ -9,7 +9,7 @@ broad phase of a replan's conflicts (numpy's min / max boxes, one box against th
 """
 
 import copy
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -159,6 +159,61 @@ def test_reference_cache_and_predictions_equal_the_numpy_plan_methods(scenario, 
                 fs.t - t0[i] + rdt * np.arange(got.shape[1]))
             assert_array_equal(got[i], np.broadcast_to(want, got[i].shape))
 
+
+
+def _long_plan(plan, k_knots, m_states):
+    """``plan`` stretched to ``k_knots`` knots and ``m_states`` predicted states (more than a
+    packed row holds at first: the rows widen)."""
+    r = plan.reference
+    times = np.linspace(0.0, 4.0, k_knots)
+    points = r.points[0] + np.column_stack([np.sin(times), times / 3.0])
+    pt = np.linspace(0.0, 5.0, m_states)
+    px = np.zeros((m_states, 6))
+    px[:, :2] = plan.predicted_x[0, :2] + np.column_stack([np.cos(pt), pt / 5.0])
+    return replace(plan, reference=PiecewiseLinearReference(times, points), predicted_t=pt,
+                   predicted_x=px)
+
+
+def test_packed_plans_follow_every_change_of_the_plans():
+    # oracle: the plans' numpy methods (np.interp) after each change of fs.plans, with the
+    # fleet's packed rows synced, never rebuilt: a plan swapped for another vehicle's, a
+    # longer one (the rows widen), one gone, one of a type the kernels do not read
+    fleet, fs = _flown(130)
+    times = fs.t + np.linspace(-0.02, 3.0, 200)
+    rdt = fleet.rollout_dt
+    changes = [lambda p: p[::-1], lambda p: [_long_plan(p[0], 40, 700), *p[1:]],
+               lambda p: [None, *p[1:]],
+               lambda p: [p[0], _OtherPlan(**{f.name: getattr(p[1], f.name)
+                                              for f in fields(p[1])}), *p[2:]]]
+    for change in changes:
+        fleet._references(fs, times)  # packs the plans as they are
+        fs.plans = list(change(fs.plans))
+        for got, want in zip(fleet._references(fs, times), _numpy_references(fs, times),
+                             strict=True):
+            assert_array_equal(got, want, strict=True)
+        got = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt, fs.packed_plans)
+        for i, p in enumerate(fs.plans):
+            want = fs.hold[i] if p is None else p.predicted_position(
+                fs.t - fs.plan_t0[i] + rdt * np.arange(got.shape[1]))
+            assert_array_equal(got[i], np.broadcast_to(want, got[i].shape))
+        v = fs.packed_plans.vehicles
+        roots = kernels.plans_reference_points(fs.t - fs.plan_t0[v], v,
+                                               fs.packed_plans.knot_t, fs.packed_plans.knot_p,
+                                               fs.packed_plans.knot_len)
+        for a, i in enumerate(v):
+            assert_array_equal(roots[a], fs.plans[i].reference.position(fs.t - fs.plan_t0[i]))
+    assert fs.packed_plans.pred_t.shape[1] >= 700  # widened
+
+
+def test_the_many_plan_kernels_refuse_a_vehicle_without_a_row():
+    rows, lens = np.zeros((2, 3)), np.array([3, 1])
+    points = np.zeros((2, 3, 2))
+    for vehicles, lengths in (([2], lens), ([-1], lens), ([0], np.array([4, 1]))):
+        with pytest.raises(ValueError):
+            kernels.plans_reference_points(np.zeros(1), np.array(vehicles), rows, points,
+                                           lengths)
+    with pytest.raises(ValueError):  # one time per vehicle
+        kernels.plans_reference_points(np.zeros(2), np.array([0]), rows, points, lens)
 
 
 @pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning",

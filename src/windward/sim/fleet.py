@@ -17,7 +17,6 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
 
 import numpy as np
 
@@ -71,59 +70,70 @@ class ReferenceCache:
     pred: np.ndarray
 
 
-class _PackedPlans(NamedTuple):
-    """Committed plans as the flat arrays of the kernels that read many plans in one call
-    (:func:`windward.sim.kernels.plans_rows` and its siblings), by :func:`_pack_plans`."""
+class _PackedPlans:
+    """Committed plans in the padded rows of the kernels that read many plans in one call
+    (:func:`windward.sim.kernels.plans_rows` and its siblings): row i holds vehicle i's plan
+    when it is a LocalPlan with a PiecewiseLinearReference (``vehicles``), the others are
+    read by their own methods. :meth:`sync` repacks only the rows whose plan changed."""
 
-    plans: tuple  # the plans packed (None or any plan), in vehicle order
-    vehicles: np.ndarray  # (A,) int64: those the kernels read (a LocalPlan with a
-    #   PiecewiseLinearReference), in vehicle order
-    others: list  # the rest (no plan, or one the kernels do not read), in vehicle order
-    slot: np.ndarray  # (n,) int64: each vehicle's index into ``vehicles`` (-1: none)
-    knot_t: np.ndarray  # (K,) s: the references' knots, plan after plan
-    knot_p: np.ndarray  # (K, 2) m
-    knot_off: np.ndarray  # (A + 1,) int64: plan a's knots are rows knot_off[a] .. [a + 1]
-    pred_t: np.ndarray  # (M,) s: the predicted states, plan after plan
-    pred_x: np.ndarray  # (M, 6)
-    pred_off: np.ndarray  # (A + 1,) int64
+    def __init__(self, n: int):
+        self.plans: list = [None] * n  # the plan each row holds (None: none)
+        self.in_rows = np.zeros(n, dtype=bool)  # row i holds its plan (read by the kernels)
+        self.vehicles = np.zeros(0, dtype=np.int64)  # (A,) the packed rows, in order
+        self.others: list = list(range(n))  # the rest, in order
+        self.knot_t = np.zeros((n, 8))  # (n, K) s: the reference knots, row after row
+        self.knot_p = np.zeros((n, 8, 2))  # (n, K, 2) m
+        self.knot_len = np.zeros(n, dtype=np.int64)
+        self.pred_t = np.zeros((n, 128))  # (n, M) s: the predicted states
+        self.pred_x = np.zeros((n, 128, 2))  # (n, M, 2) m: their positions
+        self.pred_len = np.zeros(n, dtype=np.int64)
+
+    def sync(self, plans) -> _PackedPlans:
+        """Pack the rows whose plan is not the one packed; returns self."""
+        changed = False
+        for i, plan in enumerate(plans):
+            if plan is self.plans[i]:
+                continue
+            changed = True
+            self.plans[i] = plan
+            self.in_rows[i] = (type(plan) is LocalPlan
+                               and type(plan.reference) is PiecewiseLinearReference)
+            if self.in_rows[i]:
+                self._put(i, plan)
+        if changed:
+            self.vehicles = np.flatnonzero(self.in_rows)
+            self.others = np.flatnonzero(~self.in_rows).tolist()
+        return self
+
+    def _put(self, i: int, plan: LocalPlan) -> None:
+        r = plan.reference
+        k, m = len(r.times), len(plan.predicted_t)
+        if k > self.knot_t.shape[1]:
+            self.knot_t = _wider(self.knot_t, k)
+            self.knot_p = _wider(self.knot_p, k)
+        if m > self.pred_t.shape[1]:
+            self.pred_t = _wider(self.pred_t, m)
+            self.pred_x = _wider(self.pred_x, m)
+        self.knot_t[i, :k] = r.times
+        self.knot_p[i, :k] = r.points
+        self.knot_len[i] = k
+        self.pred_t[i, :m] = plan.predicted_t
+        self.pred_x[i, :m] = plan.predicted_x[:, :2]
+        self.pred_len[i] = m
 
 
-def _pack_plans(plans) -> _PackedPlans:
-    """Pack the plans (a sequence of LocalPlan or None) for the many-plan kernels."""
-    plans = tuple(plans)
-    vehicles, others = [], []
-    for i, plan in enumerate(plans):
-        if type(plan) is LocalPlan and type(plan.reference) is PiecewiseLinearReference:
-            vehicles.append(i)
-        else:
-            others.append(i)
-    kept = [plans[i] for i in vehicles]
-    slot = np.full(len(plans), -1, dtype=np.int64)
-    slot[vehicles] = np.arange(len(vehicles))
-    knot_len = [len(p.reference.times) for p in kept]
-    pred_len = [len(p.predicted_t) for p in kept]
-
-    def flat(arrays, shape):
-        return (np.ascontiguousarray(np.concatenate(arrays), dtype=float) if arrays
-                else np.zeros(shape))
-
-    return _PackedPlans(
-        plans, np.array(vehicles, dtype=np.int64), others, slot,
-        flat([p.reference.times for p in kept], (0,)),
-        flat([p.reference.points for p in kept], (0, 2)),
-        np.cumsum([0, *knot_len], dtype=np.int64),
-        flat([p.predicted_t for p in kept], (0,)),
-        flat([p.predicted_x for p in kept], (0, 6)),
-        np.cumsum([0, *pred_len], dtype=np.int64))
+def _wider(rows: np.ndarray, columns: int) -> np.ndarray:
+    """``rows`` (n, C, ...) copied into rows of at least ``columns`` (twice as many)."""
+    out = np.zeros((rows.shape[0], max(columns, 2 * rows.shape[1]), *rows.shape[2:]))
+    out[:, : rows.shape[1]] = rows
+    return out
 
 
 def _packed(fs: FleetState) -> _PackedPlans:
-    """``fs.packed_plans``, repacked when a plan changed since it was packed."""
-    packed = fs.packed_plans
-    if (packed is None or len(packed.plans) != len(fs.plans)
-            or any(a is not b for a, b in zip(packed.plans, fs.plans, strict=True))):
-        packed = fs.packed_plans = _pack_plans(fs.plans)
-    return packed
+    """``fs.packed_plans`` with the rows of the plans changed since synced."""
+    if fs.packed_plans is None or len(fs.packed_plans.plans) != len(fs.plans):
+        fs.packed_plans = _PackedPlans(len(fs.plans))
+    return fs.packed_plans.sync(fs.plans)
 
 
 @dataclass
@@ -169,8 +179,8 @@ class FleetState:
         The committed references evaluated from some step to the next replan instant
         (derived from ``plans`` / ``hold``; rebuilt when they change).
     packed_plans : _PackedPlans or None
-        ``plans`` as the flat arrays the kernels read (derived from them; repacked when
-        one of them changes).
+        ``plans`` in the padded rows the kernels read (derived from them; a row is
+        repacked when its plan changes).
     fallback_since : (n,) ndarray
         When each vehicle's current run of consecutive fallbacks began (s; NaN: none).
     fallback_warned : (n,) bool ndarray
@@ -444,15 +454,13 @@ class Fleet:
         future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt, packed)
         others = future[_others_index(ids, fs.n)]  # (P, n - 1, T, 2): each without itself
         # the root references of the packed plans in one call (the rest: _request's own)
-        slots = packed.slot[ids]
-        kept = slots >= 0
+        kept = np.flatnonzero(packed.in_rows[ids])
         roots = [None] * len(ids)
-        if kept.any():
-            rows = slots[kept]
-            points = kernels.plans_reference_points(
-                fs.t - fs.plan_t0[packed.vehicles[rows]], packed.knot_t, packed.knot_p,
-                packed.knot_off, rows)
-            for a, point in zip(np.flatnonzero(kept).tolist(), points, strict=True):
+        if len(kept):
+            v = ids[kept]
+            points = kernels.plans_reference_points(fs.t - fs.plan_t0[v], v, packed.knot_t,
+                                                    packed.knot_p, packed.knot_len)
+            for a, point in zip(kept.tolist(), points, strict=True):
                 roots[a] = point
         requests = [self._request(fs, i, others[a], roots[a]) for a, i in enumerate(ids)]
         if self.aware:
@@ -550,7 +558,7 @@ class Fleet:
             packed = _packed(fs)
             v = packed.vehicles
             kernels.plans_rows(times, fs.plan_t0[v], v, packed.knot_t, packed.knot_p,
-                               packed.knot_off, packed.pred_t, packed.pred_x, packed.pred_off,
+                               packed.knot_len, packed.pred_t, packed.pred_x, packed.pred_len,
                                ref, pred)
             rest = packed.others
         for i in rest:
@@ -693,7 +701,7 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float,
     dt : float
         Time step (s), the CL-RRT rollout step.
     packed : _PackedPlans, optional
-        ``plans`` packed already (:func:`_pack_plans`; a fleet keeps its own).
+        ``plans`` packed already (a fleet keeps its own).
 
     Returns
     -------
@@ -703,19 +711,19 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float,
     """
     n = len(plans)
     if packed is None:
-        packed = _pack_plans(plans)
+        packed = _PackedPlans(n).sync(plans)
     t0 = np.broadcast_to(np.asarray(plan_t0, dtype=float).reshape(-1), (n,))
     hold = np.asarray(hold, dtype=float).reshape(n, 2)
     v = packed.vehicles
     rel0 = t - t0[v]  # (A,): how long ago the packed plans were committed
     # their remaining time, then the others' (in vehicle order, as one list: max's order)
-    remaining = (packed.pred_t[packed.pred_off[1:] - 1] - rel0).tolist()
+    remaining = (packed.pred_t[v, packed.pred_len[v] - 1] - rel0).tolist()
     remaining += [plans[i].predicted_t[-1] - (t - float(t0[i])) for i in packed.others
                   if plans[i] is not None]
     steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1
     tau = dt * np.arange(steps)
     out = np.empty((n, steps, 2))
-    kernels.plans_predicted_rows(rel0, tau, v, packed.pred_t, packed.pred_x, packed.pred_off,
+    kernels.plans_predicted_rows(rel0, tau, v, packed.pred_t, packed.pred_x, packed.pred_len,
                                  out)  # their predicted_position, compiled
     for i in packed.others:
         plan = plans[i]

@@ -224,59 +224,61 @@ def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
 
 
 @_jit
-def plans_rows(times, t0, vehicles, knot_t, knot_p, knot_off, pred_t, pred_x, pred_off, ref,
+def plans_rows(times, t0, vehicles, knot_t, knot_p, knot_len, pred_t, pred_x, pred_len, ref,
                pred):
-    """:func:`plan_rows` of the vehicles ``vehicles`` (A,) in one call, their plans packed
-    (``windward.sim.fleet._pack_plans``): plan a committed at ``t0[a]``, its knots rows
-    ``knot_off[a] .. knot_off[a + 1] - 1`` of ``knot_t`` (K,) s / ``knot_p`` (K, 2) m, its
-    predicted states rows ``pred_off[a] .. pred_off[a + 1] - 1`` of ``pred_t`` (M,) s /
-    ``pred_x`` (M, 6+). Offsets too few for the vehicles raise ValueError."""
-    _check_packed(vehicles, t0, knot_off, pred_off)
+    """:func:`plan_rows` of the vehicles ``vehicles`` (A,) in one call, their plans packed in
+    padded rows (``windward.sim.fleet._PackedPlans``): vehicle i's plan, committed at
+    ``t0[a]``, has the knots ``knot_t[i, :knot_len[i]]`` s / ``knot_p[i, :knot_len[i]]`` m
+    and the predicted states ``pred_t[i, :pred_len[i]]`` s / ``pred_x[i, :pred_len[i]]``.
+    A vehicle without a row, or a length past its row, raises ValueError."""
+    _check_rows(vehicles, t0, knot_t, knot_len)
+    _check_rows(vehicles, t0, pred_t, pred_len)
     for a in range(vehicles.shape[0]):
-        k0, k1 = knot_off[a], knot_off[a + 1]
-        m0, m1 = pred_off[a], pred_off[a + 1]
-        plan_rows(times, t0[a], knot_t[k0:k1], knot_p[k0:k1], pred_t[m0:m1], pred_x[m0:m1],
-                  vehicles[a], ref, pred)
+        i = vehicles[a]
+        k = knot_len[i]
+        m = pred_len[i]
+        plan_rows(times, t0[a], knot_t[i, :k], knot_p[i, :k], pred_t[i, :m], pred_x[i, :m], i,
+                  ref, pred)
 
 
 @_jit
-def plans_predicted_rows(rel0, tau, vehicles, pred_t, pred_x, pred_off, out):
-    """:func:`predicted_rows` of the vehicles ``vehicles`` (A,) in one call: ``out[vehicles[a],
-    k]`` = the predicted position of packed plan a (as :func:`plans_rows`) at ``rel0[a] +
-    tau[k]`` s after it was committed."""
-    _check_packed(vehicles, rel0, pred_off, pred_off)
+def plans_predicted_rows(rel0, tau, vehicles, pred_t, pred_x, pred_len, out):
+    """:func:`predicted_rows` of the vehicles ``vehicles`` (A,) in one call: ``out[i, k]``
+    = the predicted position of vehicle i = ``vehicles[a]``'s packed plan (as
+    :func:`plans_rows`) ``rel0[a] + tau[k]`` s after it was committed."""
+    _check_rows(vehicles, rel0, pred_t, pred_len)
     for a in range(vehicles.shape[0]):
-        m0, m1 = pred_off[a], pred_off[a + 1]
-        predicted_rows(rel0[a], tau, pred_t[m0:m1], pred_x[m0:m1], vehicles[a], out)
+        i = vehicles[a]
+        m = pred_len[i]
+        predicted_rows(rel0[a], tau, pred_t[i, :m], pred_x[i, :m], i, out)
 
 
 @_jit
-def plans_reference_points(rel, knot_t, knot_p, knot_off, plans):
-    """(A, 2) :func:`reference_point` of the packed plans ``plans`` (A,) (indices into the
-    packing, as :func:`plans_rows`) at ``rel[a]`` s after each was committed."""
-    if rel.shape[0] != plans.shape[0]:
-        raise ValueError("plans_reference_points: one time per plan")
-    n_plans = knot_off.shape[0] - 1
-    out = np.empty((plans.shape[0], 2))
-    for a in range(plans.shape[0]):
-        b = plans[a]
-        if not 0 <= b < n_plans:
-            raise ValueError("plans_reference_points: no such packed plan")
-        point = reference_point(rel[a], knot_t[knot_off[b] : knot_off[b + 1]],
-                                knot_p[knot_off[b] : knot_off[b + 1]])
+def plans_reference_points(rel, vehicles, knot_t, knot_p, knot_len):
+    """(A, 2) :func:`reference_point` of the packed plans of ``vehicles`` (A,) (as
+    :func:`plans_rows`) ``rel[a]`` s after each was committed."""
+    _check_rows(vehicles, rel, knot_t, knot_len)
+    out = np.empty((vehicles.shape[0], 2))
+    for a in range(vehicles.shape[0]):
+        i = vehicles[a]
+        k = knot_len[i]
+        point = reference_point(rel[a], knot_t[i, :k], knot_p[i, :k])
         out[a, 0] = point[0]
         out[a, 1] = point[1]
     return out
 
 
 @_jit
-def _check_packed(index, values, off_a, off_b):
-    """Refuse what would read past the packing: one value per index, offsets for each."""
-    n = index.shape[0]
-    if values.shape[0] != n:
-        raise ValueError("packed plans: one time per plan")
-    if off_a.shape[0] < n + 1 or off_b.shape[0] < n + 1:
-        raise ValueError("packed plans: the offsets do not cover the plans")
+def _check_rows(vehicles, values, rows, lengths):
+    """Refuse what would read past the packed rows: one value per vehicle, each vehicle a
+    row of ``rows`` (n, C) with a length within it."""
+    if values.shape[0] != vehicles.shape[0]:
+        raise ValueError("packed plans: one time per vehicle")
+    n = min(rows.shape[0], lengths.shape[0])
+    for a in range(vehicles.shape[0]):
+        i = vehicles[a]
+        if not (0 <= i < n and 0 <= lengths[i] <= rows.shape[1]):
+            raise ValueError("packed plans: a vehicle without a packed row")
 
 
 @_jit
