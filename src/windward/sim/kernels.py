@@ -182,17 +182,21 @@ def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
     (M, 6+)): ``PiecewiseLinearReference.reference`` and ``LocalPlan.predicted_position``
     of :mod:`windward.planning.clrrt` at ``times - t0``. One search per row and array: the
     knot below serves both coordinates and the piece of the slope. Knots that are empty or
-    do not match their points, or rows too few for ``times``, raise ValueError."""
+    do not match their points, or rows too few for ``times``, raise ValueError. Times in
+    order (the cache's) walk the knots forward (:func:`_knot_from`)."""
     check_knots(knot_t, knot_p, 2)
     check_knots(pred_t, pred_x, 2)
     if ref.shape[0] < times.shape[0] or pred.shape[0] < times.shape[0] or not (
             -ref.shape[1] <= i < ref.shape[1] and -pred.shape[1] <= i < pred.shape[1]):
         raise ValueError("plan_rows: the rows do not hold vehicle i at every time")
     k = knot_t.shape[0]
+    jk = jp = -1
+    before = math.nan
     for r in range(times.shape[0]):
         t = times[r] - t0
-        jk = knot_below(t, knot_t)
-        jp = knot_below(t, pred_t)
+        jk = _knot_from(t, knot_t, jk, before)
+        jp = _knot_from(t, pred_t, jp, before)
+        before = t
         for c in range(2):
             ref[r, i, 1, c] = 0.0
             ref[r, i, 2, c] = 0.0
@@ -209,6 +213,18 @@ def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
 
 
 @_jit
+def _knot_from(x, xp, j, before):
+    """``knot_below(x, xp)`` of the sorted knots ``xp``, given ``j = knot_below(before, xp)``:
+    walked forward from j when ``x >= before`` (rows in time order: a step or two, not a
+    search), searched otherwise (the first row, NaN, times out of order)."""
+    if not x >= before:
+        return knot_below(x, xp)
+    while j + 1 < xp.shape[0] and x >= xp[j + 1]:
+        j += 1
+    return j
+
+
+@_jit
 def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
     """``out[i, k]`` (n, T, 2) = ``LocalPlan.predicted_position(rel0 + tau[k])`` of a plan
     with predicted states ``pred_x`` (M, 6+) at relative times ``pred_t`` (M,) (empty or
@@ -216,9 +232,12 @@ def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
     check_knots(pred_t, pred_x, 2)
     if out.shape[1] < tau.shape[0] or not -out.shape[0] <= i < out.shape[0]:
         raise ValueError("predicted_rows: out does not hold vehicle i at every time")
+    j = -1
+    before = math.nan
     for k in range(tau.shape[0]):
         t = rel0 + tau[k]
-        j = knot_below(t, pred_t)
+        j = _knot_from(t, pred_t, j, before)
+        before = t
         out[i, k, 0] = interp_at(t, pred_t, pred_x, 0, j)
         out[i, k, 1] = interp_at(t, pred_t, pred_x, 1, j)
 
