@@ -60,6 +60,27 @@ def test_nearest_index_is_numpys_argmin_of_the_norm(seed):
     assert still.nearest_index([0.0, 1.0, 2.0], [5.0, 5.0]) == 0
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_track_is_nearest_time_then_position(seed):
+    # oracle: the two calls Fleet._progress made before Trajectory.track fused them
+    rng = np.random.default_rng(seed)
+    w = np.cumsum(rng.normal(0, 2.0, (int(rng.integers(2, 9)), 2)), axis=0)
+    ahead = np.linspace(0.0, 3.0, _GUIDE_POINTS)
+    for traj in (Trajectory.through_waypoints(w, 1.0, 1.0), Trajectory.stationary(w[0])):
+        d = traj.duration
+        for _ in range(30):
+            start = rng.uniform(-1.0, d + 1.0)
+            stop = start + rng.choice([-0.5, 0.0, rng.uniform(0.0, 6.0)])  # empty ranges too
+            p = w[0] + rng.normal(0, 3.0, 2)
+            t = traj.nearest_time(start, stop, _PROGRESS_STEP_S, p)
+            want_t = float(min(start, d)) if t is None else t
+            got_t, got = traj.track(start, stop, _PROGRESS_STEP_S, p, ahead)
+            assert got_t == want_t
+            assert_array_equal(got, traj.position(want_t + ahead), strict=True)
+    with pytest.raises(ValueError):
+        traj.track(0.0, np.inf, 0.05, [0.0, 0.0], ahead)
+
+
 def _old_request(fleet, fs, i):
     """The request loop of ``Fleet._replan`` before ``Fleet._request``."""
     traj = fs.global_trajectories[i]

@@ -288,6 +288,16 @@ def _nearest_time(c, x, duration, start, stop, step, p0, p1):
 
 
 @_jit
+def _track(c, x, duration, start, stop, step, p0, p1, otherwise, offsets):
+    """``_nearest_time(c, x, duration, start, stop, step, p0, p1)`` (``otherwise`` when that
+    range is empty) and the positions (r, 2) at that time plus ``offsets`` (r,) s."""
+    t = _nearest_time(c, x, duration, start, stop, step, p0, p1)
+    if math.isnan(t):
+        t = otherwise
+    return t, _evaluate_clipped(c, x, duration, t + offsets, 0)
+
+
+@_jit
 def _space_samples(waypoints, spacing):
     """Step 1 of ``through_waypoints``: samples (n, 2) of the natural spline in space by
     chord length, its first and second derivatives there, and their norm ``|d1|``; the
@@ -522,6 +532,23 @@ class Trajectory:
         t = _nearest_time(self._c, self.knot_times, self.duration, float(start), float(stop),
                           float(step), float(p[0]), float(p[1]))
         return None if math.isnan(t) else float(t)
+
+    def track(self, start: float, stop: float, step: float, point, offsets
+              ) -> tuple[float, np.ndarray]:
+        """:meth:`nearest_time` (``min(start, duration)`` when its range is empty) and the
+        :meth:`position` (r, 2) m at that time plus ``offsets`` (r,) s, bit for bit, in
+        one compiled call: where a vehicle is along the trajectory and the points ahead."""
+        if self._c is None or not (math.isfinite(start) and math.isfinite(stop)
+                                   and math.isfinite(step) and step != 0
+                                   and abs((stop - start) / step) < 2.0**63):
+            t = self.nearest_time(start, stop, step, point)  # raises as it does
+            t = float(min(start, self.duration)) if t is None else t
+            return t, self.position(t + np.asarray(offsets, dtype=float))
+        p = np.asarray(point, dtype=float).reshape(2)
+        t, at = _track(self._c, self.knot_times, self.duration, float(start), float(stop),
+                       float(step), float(p[0]), float(p[1]), float(min(start, self.duration)),
+                       np.ascontiguousarray(offsets, dtype=float).reshape(-1))
+        return float(t), at
 
     def velocity(self, t) -> np.ndarray:
         """Velocity (..., 2) m/s at times ``t`` (...,) s; zero outside ``[0, duration]``."""

@@ -530,8 +530,8 @@ class Fleet:
         reference its committed reference now (``PiecewiseLinearReference.position`` has
         its own compiled one-instant path; ``root_ref``: that point, found already)."""
         traj: Trajectory = fs.global_trajectories[i]
-        fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], self.horizon_s)
-        guide = traj.position(fs.progress_s[i] + self._ahead)
+        fs.progress_s[i], guide = self._progress(traj, fs.x[i, :2], fs.progress_s[i],
+                                                 self.horizon_s, self._ahead)
         if root_ref is None:
             plan = fs.plans[i]
             root_ref = (fs.x[i, :2].copy() if plan is None
@@ -539,12 +539,13 @@ class Fleet:
         return PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide, others)
 
     @staticmethod
-    def _progress(traj: Trajectory, position, previous: float, horizon: float) -> float:
+    def _progress(traj: Trajectory, position, previous: float, horizon: float,
+                  ahead: np.ndarray) -> tuple[float, np.ndarray]:
         """Time along ``traj`` of the point nearest ``position``, searched forward of
-        ``previous`` within two horizons (monotone, so loops do not jump back)."""
-        t = traj.nearest_time(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
-                              _PROGRESS_STEP_S, position)
-        return float(min(previous, traj.duration)) if t is None else t
+        ``previous`` within two horizons (monotone, so loops do not jump back), and the
+        points of ``traj`` ``ahead`` (G,) s after it (G, 2)."""
+        return traj.track(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
+                          _PROGRESS_STEP_S, position, ahead)
 
     def _references(self, fs: FleetState, times: np.ndarray):
         """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times
