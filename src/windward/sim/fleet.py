@@ -70,6 +70,72 @@ class ReferenceCache:
     pred: np.ndarray
 
 
+class _PackedPlans:
+    """Committed plans in the padded rows of the kernels that read many plans in one call
+    (:func:`windward.sim.kernels.plans_rows` and its siblings): row i holds vehicle i's plan
+    when it is a LocalPlan with a PiecewiseLinearReference (``vehicles``), the others are
+    read by their own methods. :meth:`sync` repacks only the rows whose plan changed."""
+
+    def __init__(self, n: int):
+        self.plans: list = [None] * n  # the plan each row holds (None: none)
+        self.in_rows = np.zeros(n, dtype=bool)  # row i holds its plan (read by the kernels)
+        self.vehicles = np.zeros(0, dtype=np.int64)  # (A,) the packed rows, in order
+        self.others: list = list(range(n))  # the rest, in order
+        self.knot_t = np.zeros((n, 8))  # (n, K) s: the reference knots, row after row
+        self.knot_p = np.zeros((n, 8, 2))  # (n, K, 2) m
+        self.knot_len = np.zeros(n, dtype=np.int64)
+        self.pred_t = np.zeros((n, 128))  # (n, M) s: the predicted states
+        self.pred_x = np.zeros((n, 128, 2))  # (n, M, 2) m: their positions
+        self.pred_len = np.zeros(n, dtype=np.int64)
+
+    def sync(self, plans) -> _PackedPlans:
+        """Pack the rows whose plan is not the one packed; returns self."""
+        changed = False
+        for i, plan in enumerate(plans):
+            if plan is self.plans[i]:
+                continue
+            changed = True
+            self.plans[i] = plan
+            self.in_rows[i] = (type(plan) is LocalPlan
+                               and type(plan.reference) is PiecewiseLinearReference)
+            if self.in_rows[i]:
+                self._put(i, plan)
+        if changed:
+            self.vehicles = np.flatnonzero(self.in_rows)
+            self.others = np.flatnonzero(~self.in_rows).tolist()
+        return self
+
+    def _put(self, i: int, plan: LocalPlan) -> None:
+        r = plan.reference
+        k, m = len(r.times), len(plan.predicted_t)
+        if k > self.knot_t.shape[1]:
+            self.knot_t = _wider(self.knot_t, k)
+            self.knot_p = _wider(self.knot_p, k)
+        if m > self.pred_t.shape[1]:
+            self.pred_t = _wider(self.pred_t, m)
+            self.pred_x = _wider(self.pred_x, m)
+        self.knot_t[i, :k] = r.times
+        self.knot_p[i, :k] = r.points
+        self.knot_len[i] = k
+        self.pred_t[i, :m] = plan.predicted_t
+        self.pred_x[i, :m] = plan.predicted_x[:, :2]
+        self.pred_len[i] = m
+
+
+def _wider(rows: np.ndarray, columns: int) -> np.ndarray:
+    """``rows`` (n, C, ...) copied into rows of at least ``columns`` (twice as many)."""
+    out = np.zeros((rows.shape[0], max(columns, 2 * rows.shape[1]), *rows.shape[2:]))
+    out[:, : rows.shape[1]] = rows
+    return out
+
+
+def _packed(fs: FleetState) -> _PackedPlans:
+    """``fs.packed_plans`` with the rows of the plans changed since synced."""
+    if fs.packed_plans is None or len(fs.packed_plans.plans) != len(fs.plans):
+        fs.packed_plans = _PackedPlans(len(fs.plans))
+    return fs.packed_plans.sync(fs.plans)
+
+
 @dataclass
 class FleetState:
     """The changing state of n vehicles (owned by the caller; :class:`Fleet` mutates it).
@@ -112,6 +178,9 @@ class FleetState:
     references : ReferenceCache or None
         The committed references evaluated from some step to the next replan instant
         (derived from ``plans`` / ``hold``; rebuilt when they change).
+    packed_plans : _PackedPlans or None
+        ``plans`` in the padded rows the kernels read (derived from them; a row is
+        repacked when its plan changes).
     fallback_since : (n,) ndarray
         When each vehicle's current run of consecutive fallbacks began (s; NaN: none).
     fallback_warned : (n,) bool ndarray
@@ -140,6 +209,7 @@ class FleetState:
     replans: int = 0
     timing: dict = field(default_factory=lambda: {"replan_s": 0.0, "dynamics_s": 0.0})
     references: ReferenceCache | None = None
+    packed_plans: _PackedPlans | None = None
     fallback_since: np.ndarray | None = None
     fallback_warned: np.ndarray | None = None
     min_pair_d2: float = np.inf
@@ -380,8 +450,19 @@ class Fleet:
             return
         # the others' plans committed before this replan, time-aligned on the rollout step
         rdt = self.rollout_dt
-        future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt)
-        requests = [self._request(fs, i, _without(future, i)) for i in ids]
+        packed = _packed(fs)
+        future = future_positions(fs.plans, fs.plan_t0, fs.hold, fs.t, rdt, packed)
+        others = future[_others_index(ids, fs.n)]  # (P, n - 1, T, 2): each without itself
+        # the root references of the packed plans in one call (the rest: _request's own)
+        kept = np.flatnonzero(packed.in_rows[ids])
+        roots = [None] * len(ids)
+        if len(kept):
+            v = ids[kept]
+            points = kernels.plans_reference_points(fs.t - fs.plan_t0[v], v, packed.knot_t,
+                                                    packed.knot_p, packed.knot_len)
+            for a, point in zip(kept.tolist(), points, strict=True):
+                roots[a] = point
+        requests = [self._request(fs, i, others[a], roots[a]) for a, i in enumerate(ids)]
         if self.aware:
             belief.apply_predictions()  # the rollouts read the covariance
         planner = self.planner
@@ -442,28 +523,29 @@ class Fleet:
         fs.replans += 1
         fs.timing["replan_s"] += time.perf_counter() - started
 
-    def _request(self, fs: FleetState, i: int, others: np.ndarray) -> PlanRequest:
+    def _request(self, fs: FleetState, i: int, others: np.ndarray,
+                 root_ref: np.ndarray | None = None) -> PlanRequest:
         """Vehicle ``i``'s CL-RRT request (its progress along its global trajectory updated):
         the guide points ``horizon_s`` ahead, the local goal the last of them, the root
         reference its committed reference now (``PiecewiseLinearReference.position`` has
-        its own compiled one-instant path)."""
+        its own compiled one-instant path; ``root_ref``: that point, found already)."""
         traj: Trajectory = fs.global_trajectories[i]
-        fs.progress_s[i] = self._progress(traj, fs.x[i, :2], fs.progress_s[i], self.horizon_s)
-        guide = traj.position(fs.progress_s[i] + self._ahead)
-        plan = fs.plans[i]
-        if plan is None:
-            root_ref = fs.x[i, :2].copy()
-        else:
-            root_ref = plan.reference.position(fs.t - fs.plan_t0[i])
+        fs.progress_s[i], guide = self._progress(traj, fs.x[i, :2], fs.progress_s[i],
+                                                 self.horizon_s, self._ahead)
+        if root_ref is None:
+            plan = fs.plans[i]
+            root_ref = (fs.x[i, :2].copy() if plan is None
+                        else plan.reference.position(fs.t - fs.plan_t0[i]))
         return PlanRequest(fs.x[i].copy(), root_ref, guide[-1], guide, others)
 
     @staticmethod
-    def _progress(traj: Trajectory, position, previous: float, horizon: float) -> float:
+    def _progress(traj: Trajectory, position, previous: float, horizon: float,
+                  ahead: np.ndarray) -> tuple[float, np.ndarray]:
         """Time along ``traj`` of the point nearest ``position``, searched forward of
-        ``previous`` within two horizons (monotone, so loops do not jump back)."""
-        t = traj.nearest_time(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
-                              _PROGRESS_STEP_S, position)
-        return float(min(previous, traj.duration)) if t is None else t
+        ``previous`` within two horizons (monotone, so loops do not jump back), and the
+        points of ``traj`` ``ahead`` (G,) s after it (G, 2)."""
+        return traj.track(previous, min(previous + 2 * horizon, traj.duration) + 1e-9,
+                          _PROGRESS_STEP_S, position, ahead)
 
     def _references(self, fs: FleetState, times: np.ndarray):
         """Reference rows (T, n, 3, 2) and predicted positions (T, n, 2) at absolute times
@@ -472,16 +554,19 @@ class Fleet:
         n = fs.n
         ref = np.zeros((len(times), n, 3, 2))
         pred = np.empty((len(times), n, 2))
-        for i in range(n):
+        rest = range(n)
+        if self._compiled:  # the plans the kernels read, in one call
+            packed = _packed(fs)
+            v = packed.vehicles
+            kernels.plans_rows(times, fs.plan_t0[v], v, packed.knot_t, packed.knot_p,
+                               packed.knot_len, packed.pred_t, packed.pred_x, packed.pred_len,
+                               ref, pred)
+            rest = packed.others
+        for i in rest:
             plan: LocalPlan | None = fs.plans[i]
             if plan is None:
                 ref[:, i, 0, :] = fs.hold[i]
                 pred[:, i] = fs.hold[i]
-            elif (self._compiled and type(plan) is LocalPlan
-                  and type(plan.reference) is PiecewiseLinearReference):
-                r = plan.reference
-                kernels.plan_rows(times, float(fs.plan_t0[i]), r.times, r.points,
-                                  plan.predicted_t, plan.predicted_x, i, ref, pred)
             else:
                 rel = times - fs.plan_t0[i]
                 ref[:, i] = plan.reference.reference(rel)
@@ -600,7 +685,8 @@ class Fleet:
                 np.reshape(obs_z, (o, n, 2)), bool(np.all(np.isfinite(x))), flown)
 
 
-def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
+def future_positions(plans, plan_t0, hold, t: float, dt: float,
+                     packed: _PackedPlans | None = None) -> np.ndarray:
     """Predicted positions (n, T, 2) of n vehicles at ``t + k dt``, k = 0 .. T - 1.
 
     Parameters
@@ -615,6 +701,8 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
         Now (s).
     dt : float
         Time step (s), the CL-RRT rollout step.
+    packed : _PackedPlans, optional
+        ``plans`` packed already (a fleet keeps its own).
 
     Returns
     -------
@@ -623,21 +711,35 @@ def future_positions(plans, plan_t0, hold, t: float, dt: float) -> np.ndarray:
         predicted position after its end (:meth:`LocalPlan.predicted_position`).
     """
     n = len(plans)
-    t0 = np.asarray(plan_t0, dtype=float)
-    t0 = [float(t0)] * n if t0.ndim == 0 else t0.reshape(n).tolist()  # floats: no numpy scalars
+    if packed is None:
+        packed = _PackedPlans(n).sync(plans)
+    t0 = np.broadcast_to(np.asarray(plan_t0, dtype=float).reshape(-1), (n,))
     hold = np.asarray(hold, dtype=float).reshape(n, 2)
-    remaining = [p.predicted_t[-1] - (t - t0[i]) for i, p in enumerate(plans) if p is not None]
+    v = packed.vehicles
+    rel0 = t - t0[v]  # (A,): how long ago the packed plans were committed
+    # their remaining time, then the others' (in vehicle order, as one list: max's order)
+    remaining = (packed.pred_t[v, packed.pred_len[v] - 1] - rel0).tolist()
+    remaining += [plans[i].predicted_t[-1] - (t - float(t0[i])) for i in packed.others
+                  if plans[i] is not None]
     steps = int(np.ceil(max([0.0, *remaining]) / dt - 1e-9)) + 1
     tau = dt * np.arange(steps)
     out = np.empty((n, steps, 2))
-    for i, plan in enumerate(plans):
+    kernels.plans_predicted_rows(rel0, tau, v, packed.pred_t, packed.pred_x, packed.pred_len,
+                                 out)  # their predicted_position, compiled
+    for i in packed.others:
+        plan = plans[i]
         if plan is None:
             out[i] = hold[i]
-        elif type(plan) is LocalPlan:  # its predicted_position, compiled
-            kernels.predicted_rows(t - t0[i], tau, plan.predicted_t, plan.predicted_x, i, out)
         else:
-            out[i] = plan.predicted_position(t - t0[i] + tau)
+            out[i] = plan.predicted_position(t - float(t0[i]) + tau)
     return out
+
+
+def _others_index(ids: np.ndarray, n: int) -> np.ndarray:
+    """(P, n - 1) int: row a lists the n vehicles but ``ids[a]``, in order (``rows[index]``
+    stacks :func:`_without` of each id in one gather)."""
+    keep = np.arange(n - 1)
+    return keep[None, :] + (keep[None, :] >= np.asarray(ids)[:, None])
 
 
 def _without(rows: np.ndarray, i: int) -> np.ndarray:

@@ -35,7 +35,8 @@ from windward.planning.kernels import (
 )
 
 __all__ = ["field_sample", "fly_steps", "interp", "interp_at", "knot_below", "min_pair_d2",
-           "pack_field", "plan_box", "plan_rows", "predicted_rows", "reference_point"]
+           "pack_field", "plan_box", "plan_rows", "plans_predicted_rows", "plans_reference_points",
+           "plans_rows", "predicted_rows", "reference_point"]
 
 _jit = jit()
 
@@ -181,17 +182,21 @@ def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
     (M, 6+)): ``PiecewiseLinearReference.reference`` and ``LocalPlan.predicted_position``
     of :mod:`windward.planning.clrrt` at ``times - t0``. One search per row and array: the
     knot below serves both coordinates and the piece of the slope. Knots that are empty or
-    do not match their points, or rows too few for ``times``, raise ValueError."""
+    do not match their points, or rows too few for ``times``, raise ValueError. Times in
+    order (the cache's) walk the knots forward (:func:`_knot_from`)."""
     check_knots(knot_t, knot_p, 2)
     check_knots(pred_t, pred_x, 2)
     if ref.shape[0] < times.shape[0] or pred.shape[0] < times.shape[0] or not (
             -ref.shape[1] <= i < ref.shape[1] and -pred.shape[1] <= i < pred.shape[1]):
         raise ValueError("plan_rows: the rows do not hold vehicle i at every time")
     k = knot_t.shape[0]
+    jk = jp = -1
+    before = math.nan
     for r in range(times.shape[0]):
         t = times[r] - t0
-        jk = knot_below(t, knot_t)
-        jp = knot_below(t, pred_t)
+        jk = _knot_from(t, knot_t, jk, before)
+        jp = _knot_from(t, pred_t, jp, before)
+        before = t
         for c in range(2):
             ref[r, i, 1, c] = 0.0
             ref[r, i, 2, c] = 0.0
@@ -208,6 +213,18 @@ def plan_rows(times, t0, knot_t, knot_p, pred_t, pred_x, i, ref, pred):
 
 
 @_jit
+def _knot_from(x, xp, j, before):
+    """``knot_below(x, xp)`` of the sorted knots ``xp``, given ``j = knot_below(before, xp)``:
+    walked forward from j when ``x >= before`` (rows in time order: a step or two, not a
+    search), searched otherwise (the first row, NaN, times out of order)."""
+    if not x >= before:
+        return knot_below(x, xp)
+    while j + 1 < xp.shape[0] and x >= xp[j + 1]:
+        j += 1
+    return j
+
+
+@_jit
 def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
     """``out[i, k]`` (n, T, 2) = ``LocalPlan.predicted_position(rel0 + tau[k])`` of a plan
     with predicted states ``pred_x`` (M, 6+) at relative times ``pred_t`` (M,) (empty or
@@ -215,11 +232,72 @@ def predicted_rows(rel0, tau, pred_t, pred_x, i, out):
     check_knots(pred_t, pred_x, 2)
     if out.shape[1] < tau.shape[0] or not -out.shape[0] <= i < out.shape[0]:
         raise ValueError("predicted_rows: out does not hold vehicle i at every time")
+    j = -1
+    before = math.nan
     for k in range(tau.shape[0]):
         t = rel0 + tau[k]
-        j = knot_below(t, pred_t)
+        j = _knot_from(t, pred_t, j, before)
+        before = t
         out[i, k, 0] = interp_at(t, pred_t, pred_x, 0, j)
         out[i, k, 1] = interp_at(t, pred_t, pred_x, 1, j)
+
+
+@_jit
+def plans_rows(times, t0, vehicles, knot_t, knot_p, knot_len, pred_t, pred_x, pred_len, ref,
+               pred):
+    """:func:`plan_rows` of the vehicles ``vehicles`` (A,) in one call, their plans packed in
+    padded rows (``windward.sim.fleet._PackedPlans``): vehicle i's plan, committed at
+    ``t0[a]``, has the knots ``knot_t[i, :knot_len[i]]`` s / ``knot_p[i, :knot_len[i]]`` m
+    and the predicted states ``pred_t[i, :pred_len[i]]`` s / ``pred_x[i, :pred_len[i]]``.
+    A vehicle without a row, or a length past its row, raises ValueError."""
+    _check_rows(vehicles, t0, knot_t, knot_len)
+    _check_rows(vehicles, t0, pred_t, pred_len)
+    for a in range(vehicles.shape[0]):
+        i = vehicles[a]
+        k = knot_len[i]
+        m = pred_len[i]
+        plan_rows(times, t0[a], knot_t[i, :k], knot_p[i, :k], pred_t[i, :m], pred_x[i, :m], i,
+                  ref, pred)
+
+
+@_jit
+def plans_predicted_rows(rel0, tau, vehicles, pred_t, pred_x, pred_len, out):
+    """:func:`predicted_rows` of the vehicles ``vehicles`` (A,) in one call: ``out[i, k]``
+    = the predicted position of vehicle i = ``vehicles[a]``'s packed plan (as
+    :func:`plans_rows`) ``rel0[a] + tau[k]`` s after it was committed."""
+    _check_rows(vehicles, rel0, pred_t, pred_len)
+    for a in range(vehicles.shape[0]):
+        i = vehicles[a]
+        m = pred_len[i]
+        predicted_rows(rel0[a], tau, pred_t[i, :m], pred_x[i, :m], i, out)
+
+
+@_jit
+def plans_reference_points(rel, vehicles, knot_t, knot_p, knot_len):
+    """(A, 2) :func:`reference_point` of the packed plans of ``vehicles`` (A,) (as
+    :func:`plans_rows`) ``rel[a]`` s after each was committed."""
+    _check_rows(vehicles, rel, knot_t, knot_len)
+    out = np.empty((vehicles.shape[0], 2))
+    for a in range(vehicles.shape[0]):
+        i = vehicles[a]
+        k = knot_len[i]
+        point = reference_point(rel[a], knot_t[i, :k], knot_p[i, :k])
+        out[a, 0] = point[0]
+        out[a, 1] = point[1]
+    return out
+
+
+@_jit
+def _check_rows(vehicles, values, rows, lengths):
+    """Refuse what would read past the packed rows: one value per vehicle, each vehicle a
+    row of ``rows`` (n, C) with a length within it."""
+    if values.shape[0] != vehicles.shape[0]:
+        raise ValueError("packed plans: one time per vehicle")
+    n = min(rows.shape[0], lengths.shape[0])
+    for a in range(vehicles.shape[0]):
+        i = vehicles[a]
+        if not (0 <= i < n and 0 <= lengths[i] <= rows.shape[1]):
+            raise ValueError("packed plans: a vehicle without a packed row")
 
 
 @_jit
