@@ -233,34 +233,85 @@ def mark_changed(src, dst, d, changed, lo, nz, step, fresh, geo, src_rows, dst_r
 def full_field(indptr, nbr, length, cost, beta, source, dist, parent, heap_k, heap_c):
     """Fill ``dist`` with the cost from ``source`` to every cell (inf: unreachable) and
     ``parent`` with the cell each was reached from (-1: the source, unreachable): a Dijkstra
-    over the whole grid, the arithmetic of :func:`dijkstra_to`. The heap needs
-    len(nbr) + len(dist) + 1 slots."""
+    over the whole grid, the arithmetic of :func:`dijkstra_to`. ``heap_k`` / ``heap_c``
+    (len(nbr) + len(dist) + 1 slots) hold :func:`_settle`'s queue."""
     dist[:] = np.inf
     parent[:] = -1
     dist[source] = 0.0
-    size = heap_push(heap_k, heap_c, 0, 0.0, source)
-    _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, size)
+    seeds = np.full(1, source, np.int64)
+    _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, seeds)
 
 
 @_jit
-def _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, size):
-    """Run the heap empty: pop the least key, relax its steps (a key above the cell's
-    label is stale). Every label is a path-order float sum along its parent chain."""
+def _settle(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds):
+    """Dijkstra from the ``seeds`` (cells, sorted by label) until no label drops: a bucket
+    queue (Dial's) of width w_min / 2, w_min = the least step cost on this map, whose
+    entries live in ``pool_k`` (key) / ``pool_c`` (cell), one slot per push.
+
+    A step raises a label by at least two widths, so every step from a cell lands in a
+    later bucket than the cell's: a bucket's cells are final when it is reached, in any
+    order (label-setting, at most one push per step and seed). A key above the cell's
+    label is stale. Every label is a path-order float sum along its parent chain, and at
+    the end ``d[v] <= d[u] + w(u, v)`` on every step, so each is the least path-order float
+    sum over all paths: the bits of any Dijkstra, whatever order it settles ties in (only
+    ``parent`` may name another of equally cheap cells)."""
     half = beta * 0.5
-    while size > 0:
-        d = heap_k[0]
-        u = heap_c[0]
-        size = heap_pop(heap_k, heap_c, size)
-        if d > dist[u]:
-            continue
-        cu = cost[u]
-        for e in range(indptr[u], indptr[u + 1]):
-            v = nbr[e]
-            nd = d + length[e] * (1.0 + half * (cu + cost[v]))
-            if nd < dist[v]:
-                dist[v] = nd
-                parent[v] = u
-                size = heap_push(heap_k, heap_c, size, nd, v)
+    n_seeds = len(seeds)
+    if n_seeds == 0 or len(nbr) == 0:
+        return
+    c_lo, c_hi = cost.min(), cost.max()
+    l_lo, l_hi = length.min(), length.max()
+    width = 0.5 * l_lo * (1.0 + beta * c_lo)
+    inv_w = 1.0 / width
+    # live keys span at most the dearest step: a ring of buckets covering it
+    ring = int(l_hi * (1.0 + beta * c_hi) * inv_w) + 3
+    head = np.full(ring, -1, np.int64)
+    nxt = np.empty(len(pool_k), np.int64)
+    used = 0
+    live = 0
+    k = 0  # seeds queued
+    b = int(dist[seeds[0]] * inv_w)
+    while live > 0 or k < n_seeds:
+        if live == 0:  # skip the empty buckets to the next seed
+            b = max(b, int(dist[seeds[k]] * inv_w))
+        while k < n_seeds and int(dist[seeds[k]] * inv_w) <= b:
+            if used == len(pool_k):
+                raise RuntimeError("bucket queue overflow")
+            slot = b % ring
+            pool_k[used] = dist[seeds[k]]
+            pool_c[used] = seeds[k]
+            nxt[used] = head[slot]
+            head[slot] = used
+            used += 1
+            live += 1
+            k += 1
+        slot = b % ring
+        while head[slot] != -1:
+            i = head[slot]
+            head[slot] = nxt[i]
+            live -= 1
+            d = pool_k[i]
+            u = pool_c[i]
+            if d > dist[u]:
+                continue
+            cu = cost[u]
+            for e in range(indptr[u], indptr[u + 1]):
+                v = nbr[e]
+                nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+                if nd < dist[v]:
+                    dist[v] = nd
+                    parent[v] = u
+                    if used == len(pool_k):
+                        raise RuntimeError("bucket queue overflow")
+                    bv = max(int(nd * inv_w), b)  # later than b (see above); b at worst
+                    sv = bv % ring
+                    pool_k[used] = nd
+                    pool_c[used] = v
+                    nxt[used] = head[sv]
+                    head[sv] = used
+                    used += 1
+                    live += 1
+        b += 1
 
 
 @_jit
@@ -327,12 +378,10 @@ def repair_field(indptr, nbr, length, cost, beta, source, changed, dist, parent,
         dist[v] = np.inf
         parent[v] = -1
     half = beta * 0.5
-    size = 0
     for k in range(n_gone):  # seeds: the best step in from a kept neighbour
         v = gone[k]
         if v == source:
             dist[v] = 0.0
-            size = heap_push(heap_k, heap_c, size, 0.0, v)
             continue
         cv = cost[v]
         for e in range(indptr[v], indptr[v + 1]):
@@ -344,11 +393,11 @@ def repair_field(indptr, nbr, length, cost, beta, source, changed, dist, parent,
             if nd < dist[v]:
                 dist[v] = nd
                 parent[v] = u
-        if dist[v] < np.inf:
-            size = heap_push(heap_k, heap_c, size, dist[v], v)
     for k in range(n_gone):
         inv[gone[k]] = False
-    _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, size)
+    seeds = gone[:n_gone][dist[gone[:n_gone]] < np.inf]
+    seeds = seeds[np.argsort(dist[seeds])]
+    _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, seeds)
     return n_gone
 
 
