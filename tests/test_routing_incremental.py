@@ -100,6 +100,39 @@ def test_reuse_is_local():
     assert g._cache.searched == before
 
 
+def test_a_rise_beside_its_path_keeps_a_pair():
+    """Costs that rose beside a pair's path, not on it, leave the pair stored (the path still
+    sums to its cost and no path got cheaper); a rise on the path, or a drop beside it,
+    has it searched again; the numbers stay the full search's throughout."""
+    g, rng = make_graph(3)
+    cost = rng.gamma(2.0, 0.3, g.grid.shape)
+    check_against_full(g, cost, np.zeros((0, 2)))
+    c = g._cache
+    k = int(np.argmax(c._plen))  # the longest path an A* stored
+    key, path = c._keys[k], c._paths[k, :c._plen[k]].copy()
+    assert len(path) >= 4
+    ny, nz = g.grid.shape
+    beside = sorted({y * nz + z for p in path.tolist()
+                     for y in range(max(p // nz - 1, 0), min(p // nz + 2, ny))
+                     for z in range(max(p % nz - 1, 0), min(p % nz + 2, nz))} - set(path.tolist()))
+
+    def stored_after(new):
+        c._forget_changed(new.ravel())
+        stored = key in c._keys
+        check_against_full(g, new, np.zeros((0, 2)))
+        return stored
+
+    up = cost.copy()
+    up.ravel()[beside] += 1.0
+    assert stored_after(up)
+    on = up.copy()
+    on.ravel()[path[len(path) // 2]] += 1.0
+    assert not stored_after(on)
+    down = on.copy()
+    down.ravel()[beside] -= 0.5
+    assert not stored_after(down)
+
+
 @pytest.mark.parametrize(("many", "anchored"), [(1, False), (3, False), (1000, False),
                                                (1000, True), (3, True)])
 def test_pair_costs_equal_scipy_dijkstra(many, anchored):

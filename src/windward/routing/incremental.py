@@ -43,6 +43,8 @@ __all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed
 # float64 C-contiguous arrays, int64 indices; fastmath off so the arithmetic is numpy's
 _jit = jit()
 
+PATH_CELLS = 64  # the longest path kept per pair (cells); a longer one is searched again
+
 
 @_jit
 def _octile_yz(a, yq, zq, cy, cz, step, diag):
@@ -122,7 +124,7 @@ def _lower_bound(u, yq, zq, cy, cz, step, diag, lo, geo, gi):
 
 @_jit
 def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
-          dist, done, touched, heap_k, heap_c, cy, cz, geo, gi):
+          dist, done, touched, heap_k, heap_c, cy, cz, geo, gi, parent):
     """Cost from ``source`` to ``target`` (inf: unreachable): A* with the lower bound
     ``octile * lo`` (``lo = 1 + beta min(cost)``, every step costs at least its length
     times lo), or ``geo[gi] * lo`` (the length of the shortest free path to the target,
@@ -132,11 +134,14 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
     open key is within a relative 1e-9 of the target's cost, which float rounding of the
     keys cannot bridge: the result is the least path-order float sum over all paths, the
     value a Dijkstra computes, whichever lower bound ordered the search. Scratch as
-    :func:`dijkstra_to`.
+    :func:`dijkstra_to`; ``parent`` (N) gets the cell each touched cell was last reached from
+    (-1 at the source): the chain from ``target`` is a path whose path-order float sum is
+    the result (a label is never below its chain's sum, and the result is the least sum).
     """
     diag = step * math.sqrt(2.0)
     half = beta * 0.5
     dist[source] = 0.0
+    parent[source] = -1
     touched[0] = source
     n_touched = 1
     yq, zq = target // nz, target % nz
@@ -167,6 +172,7 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
                     _reset(touched, n_touched, dist, done)
                     return np.nan
                 dist[v] = nd
+                parent[v] = u
                 done[v] = False
                 size = heap_push(heap_k, heap_c, size,
                                  nd + _lower_bound(v, yq, zq, cy, cz, step, diag, lo, geo, gi),
@@ -177,12 +183,52 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
 
 
 @_jit
+def _chain(parent, source, target, d, row):
+    """Write the parent chain from ``source`` to ``target`` into ``row``; its length, or -1
+    when ``d`` is inf or the chain is longer than the row."""
+    if d == np.inf:
+        return -1
+    n = 1
+    x = target
+    while x != source:
+        x = parent[x]
+        n += 1
+        if n > len(row):
+            return -1
+    x = target
+    for i in range(n - 1, -1, -1):
+        row[i] = x
+        x = parent[x]
+    return n
+
+
+@_jit
+def path_cost(indptr, nbr, length, cost, beta, path):
+    """The path-order float sum of the steps of ``path`` (cells, from the search's source)
+    on ``cost``, each step weighted as the searches weigh it; inf if a step is missing."""
+    half = beta * 0.5
+    d = 0.0
+    for i in range(len(path) - 1):
+        u, v = path[i], path[i + 1]
+        w = np.inf
+        for e in range(indptr[u], indptr[u + 1]):
+            if nbr[e] == v:
+                w = length[e] * (1.0 + half * (cost[u] + cost[v]))
+                break
+        d = d + w
+    return d
+
+
+@_jit
 def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz, step,
-                out, dist, done, isq, touched, heap_k, heap_c, cy, cz, geo, rows):
+                out, dist, done, isq, touched, heap_k, heap_c, cy, cz, geo, rows,
+                parent, paths, plen):
     """Costs of the pairs ``(src[k], dst[k])``, grouped by source (group g =
     ``starts[g]:starts[g + 1]``): one :func:`dijkstra_to` for a group of at least ``many``
     pairs, one :func:`astar` per pair otherwise (bounded by ``geo[rows[k]]`` where
-    ``rows[k]`` >= 0)."""
+    ``rows[k]`` >= 0). An A* pair's path, from ``src[k]``, goes to ``paths[k, :plen[k]]``
+    (``plen[k]`` = -1: none kept, the pair unreachable, longer than a row or not by A*);
+    ``parent`` (N) is scratch."""
     for g in range(len(starts) - 1):
         a, b = starts[g], starts[g + 1]
         if b - a >= many:
@@ -191,21 +237,31 @@ def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz,
         else:
             for k in range(a, b):
                 out[k] = astar(indptr, nbr, length, cost, beta, lo, src[k], dst[k], nz, step,
-                               dist, done, touched, heap_k, heap_c, cy, cz, geo, rows[k])
+                               dist, done, touched, heap_k, heap_c, cy, cz, geo, rows[k],
+                               parent)
                 if np.isnan(out[k]):
                     dijkstra_to(indptr, nbr, length, cost, beta, src[k], dst[k:k + 1],
                                 out[k:k + 1], dist, done, isq, touched, heap_k, heap_c)
+                else:
+                    plen[k] = _chain(parent, src[k], dst[k], out[k], paths[k])
 
 
 @_jit
-def mark_changed(src, dst, d, changed, lo, nz, step, fresh, geo, src_rows, dst_rows):
+def mark_changed(src, dst, d, changed, lo, nz, step, fresh, geo, src_rows, dst_rows,
+                 fell, paths, plen, indptr, nbr, length, cost, beta):
     """Clear ``fresh[k]`` for each stored cost ``d[k]`` (src -> dst) that a change of the
     ``changed`` cells may have altered: a path through c costs at least
     ``(octile(src, c) + octile(c, dst)) lo``, and a stored path through c costs no more
     than d (``lo`` valid for the maps before and after). An unreachable pair stays so.
     An end with a row of shortest free path lengths (``src_rows[k]``, ``dst_rows[k]`` >=
     0: an anchor's ``geo`` row) uses that length where it exceeds the octile distance
-    (checked only where the octile bound admits c, so the rows are seldom read)."""
+    (checked only where the octile bound admits c, so the rows are seldom read).
+
+    A pair that only cells whose cost rose (``fell[i]`` False) may touch keeps its cost
+    when its stored path (``paths[k, :plen[k]]``, ``plen[k]`` >= 0) still sums to d on the
+    new ``cost``: no path got cheaper (a path avoiding the cells whose cost dropped sums to
+    no less than before, float rounding being monotone, and none through them undercuts d
+    by the bound above), and that one still costs d."""
     diag = step * math.sqrt(2.0)
     yc, zc = changed // nz, changed % nz
     for k in range(len(src)):
@@ -215,6 +271,7 @@ def mark_changed(src, dst, d, changed, lo, nz, step, fresh, geo, src_rows, dst_r
         ys, zs, yq, zq = s // nz, s % nz, q // nz, q % nz
         rs, rq = src_rows[k], dst_rows[k]
         bound = d[k] * (1.0 + 1e-9) / lo
+        rose = False  # a cell whose cost rose may touch the pair
         for i in range(len(changed)):
             to_s = _octile_yz(i, ys, zs, yc, zc, step, diag)
             to_q = _octile_yz(i, yq, zq, yc, zc, step, diag)
@@ -225,8 +282,12 @@ def mark_changed(src, dst, d, changed, lo, nz, step, fresh, geo, src_rows, dst_r
             if rq >= 0:
                 to_q = max(to_q, geo[rq, changed[i]])
             if to_s + to_q <= bound:
-                fresh[k] = False
-                break
+                if fell[i] or plen[k] < 0:
+                    fresh[k] = False
+                    break
+                rose = True
+        if fresh[k] and rose:
+            fresh[k] = path_cost(indptr, nbr, length, cost, beta, paths[k, :plen[k]]) == d[k]
 
 
 @_jit
@@ -460,6 +521,11 @@ class EdgeCostCache:
         self._cost: np.ndarray | None = None
         self._keys = np.zeros(0, np.int64)  # stored pairs, src * N + dst, sorted
         self._vals = np.zeros(0)
+        # each stored pair's path (cells from its source) where an A* found it: a pair only
+        # cells whose cost rose can touch keeps its cost if that path still sums to it
+        self._paths = np.zeros((0, PATH_CELLS), np.int32)
+        self._plen = np.zeros(0, np.int64)  # -1: none
+        self._parent = np.zeros(n, np.int64)
         self.searched = 0  # pairs searched (for benchmarks and tests)
         self.reused = 0  # pairs answered from the store
         anchors = np.unique(np.asarray(anchors, np.int64))
@@ -476,13 +542,13 @@ class EdgeCostCache:
         """Drop the stored costs that the change from the previous map may have altered."""
         prev, self._cost = self._cost, cost.copy()
         if prev is None or prev.shape != cost.shape:
-            self._keys, self._vals = self._keys[:0], self._vals[:0]
+            self._keep(np.zeros(len(self._keys), bool))
             return
         changed = np.flatnonzero(cost != prev).astype(np.int64)
         if len(changed) == 0 or len(self._keys) == 0:
             return
         if len(changed) > cost.size // 8:  # a new map rather than a belief update
-            self._keys, self._vals = self._keys[:0], self._vals[:0]
+            self._keep(np.zeros(len(self._keys), bool))
             return
         lo = 1.0 + self.beta * min(float(prev.min()), float(cost.min()))
         n = cost.size
@@ -491,8 +557,15 @@ class EdgeCostCache:
         src_rows, dst_rows = self._anchor_row[src], self._anchor_row[dst]
         self._path_lengths(np.concatenate([src_rows, dst_rows]))
         mark_changed(src, dst, self._vals, changed, lo, self.shape[1], self.step, fresh,
-                     self._geo, src_rows, dst_rows)
+                     self._geo, src_rows, dst_rows, cost[changed] < prev[changed],
+                     self._paths, self._plen, self._indptr, self._nbr, self._len, cost,
+                     self.beta)
+        self._keep(fresh)
+
+    def _keep(self, fresh: np.ndarray) -> None:
+        """Keep the stored pairs where ``fresh``."""
         self._keys, self._vals = self._keys[fresh], self._vals[fresh]
+        self._paths, self._plen = self._paths[fresh], self._plen[fresh]
 
     def costs(self, cost_flat, src, dst) -> np.ndarray:
         """Traversal cost of each pair ``src[k] -> dst[k]`` of flat cells.
@@ -516,24 +589,32 @@ class EdgeCostCache:
         keys = np.asarray(src, np.int64) * n + np.asarray(dst, np.int64)
         uniq, inverse = np.unique(keys, return_inverse=True)
         vals = np.empty(len(uniq))
+        paths = np.empty((len(uniq), PATH_CELLS), np.int32)
+        plen = np.empty(len(uniq), np.int64)
         at = np.minimum(np.searchsorted(self._keys, uniq), max(len(self._keys) - 1, 0))
         hit = (self._keys[at] == uniq) if len(self._keys) else np.zeros(len(uniq), bool)
         vals[hit] = self._vals[at[hit]]
+        paths[hit] = self._paths[at[hit]]
+        plen[hit] = self._plen[at[hit]]
         todo = uniq[~hit]  # sorted, so grouped by source
         if len(todo):
-            vals[~hit] = self._search(cost, todo // n, todo % n)
+            vals[~hit], paths[~hit], plen[~hit] = self._search(cost, todo // n, todo % n)
         self.searched += int(len(todo))
         self.reused += int(hit.sum())
-        self._keys, self._vals = uniq, vals
+        self._keys, self._vals, self._paths, self._plen = uniq, vals, paths, plen
         return vals[inverse.ravel()]
 
-    def _search(self, cost: np.ndarray, s: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def _search(self, cost: np.ndarray, s: np.ndarray,
+                q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Costs of the pairs s[k] -> q[k] (sorted by source): a source with at least
-        ``many`` pairs from its kept field, the others by A*."""
+        ``many`` pairs from its kept field, the others by A*; and the pairs' paths (as
+        :func:`solve_pairs` gives them; none from a field)."""
         starts = np.flatnonzero(np.r_[True, s[1:] != s[:-1], True]).astype(np.int64)
         big = [g for g in np.flatnonzero(np.diff(starts) >= self.many)
                if self._far(int(s[starts[g]]), q[starts[g]:starts[g + 1]])]
         out = np.empty(len(s))
+        paths = np.empty((len(s), PATH_CELLS), np.int32)
+        plen = np.full(len(s), -1, np.int64)
         small = np.ones(len(s), bool)
         for g in big:
             a, b = starts[g], starts[g + 1]
@@ -543,15 +624,17 @@ class EdgeCostCache:
             ss, qs = s[small], q[small]
             st = np.flatnonzero(np.r_[True, ss[1:] != ss[:-1], True]).astype(np.int64)
             res = np.empty(len(ss))
+            res_paths = np.empty((len(ss), PATH_CELLS), np.int32)
+            res_plen = np.full(len(ss), -1, np.int64)
             lo = 1.0 + self.beta * float(cost.min())
             rows = self._anchor_row[qs]
             self._path_lengths(rows)
             solve_pairs(self._indptr, self._nbr, self._len, cost, self.beta, lo, ss, qs, st,
                         self.many, self.shape[1], self.step, res, self._dist, self._done,
                         self._isq, self._touched, self._heap_k, self._heap_c, self._cy,
-                        self._cz, self._geo, rows)
-            out[small] = res
-        return out
+                        self._cz, self._geo, rows, self._parent, res_paths, res_plen)
+            out[small], paths[small], plen[small] = res, res_paths, res_plen
+        return out, paths, plen
 
     def _path_lengths(self, rows: np.ndarray) -> None:
         """Search the anchors' rows of shortest free path lengths not yet found: a
