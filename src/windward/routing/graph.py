@@ -106,6 +106,7 @@ class NavigationGraph:
         self._target_flat = grid.flat_index(self.target_cells)
         self._edges = grid_edges(self.free, grid.cell_size)
         self._tree = cKDTree(t)
+        self._last_neighbors: tuple = (None, None)  # (positions key, vehicle_neighbors)
         kt = min(self.k, self.m - 1)
         if kt > 0:
             # query k + 1: the nearest target of a target is itself
@@ -141,9 +142,12 @@ class NavigationGraph:
     def vehicle_neighbors(self, vehicle_positions) -> np.ndarray:
         """(n, min(k, m)) indices of the nearest targets of each vehicle (Euclidean)."""
         p = self._positions(vehicle_positions)
-        kv = min(self.k, self.m)
-        _, idx = self._tree.query(p, k=kv)
-        return np.asarray(idx, dtype=np.intp).reshape(len(p), kv)
+        key = (p.shape, p.tobytes())  # a routing event asks for the same positions again
+        if self._last_neighbors[0] != key:
+            kv = min(self.k, self.m)
+            _, idx = self._tree.query(p, k=kv)
+            self._last_neighbors = (key, np.asarray(idx, dtype=np.intp).reshape(len(p), kv))
+        return self._last_neighbors[1].copy()
 
     def _positions(self, vehicle_positions) -> np.ndarray:
         p = np.asarray(vehicle_positions, dtype=float)

@@ -588,14 +588,15 @@ class EdgeCostCache:
         self._forget_changed(cost)
         keys = np.asarray(src, np.int64) * n + np.asarray(dst, np.int64)
         uniq, inverse = np.unique(keys, return_inverse=True)
-        vals = np.empty(len(uniq))
-        paths = np.empty((len(uniq), PATH_CELLS), np.int32)
-        plen = np.empty(len(uniq), np.int64)
-        at = np.minimum(np.searchsorted(self._keys, uniq), max(len(self._keys) - 1, 0))
-        hit = (self._keys[at] == uniq) if len(self._keys) else np.zeros(len(uniq), bool)
-        vals[hit] = self._vals[at[hit]]
-        paths[hit] = self._paths[at[hit]]
-        plen[hit] = self._plen[at[hit]]
+        if len(self._keys):
+            at = np.minimum(np.searchsorted(self._keys, uniq), len(self._keys) - 1)
+            hit = self._keys[at] == uniq
+            vals, paths, plen = self._vals[at], self._paths[at], self._plen[at]
+        else:
+            hit = np.zeros(len(uniq), bool)
+            vals = np.empty(len(uniq))
+            paths = np.empty((len(uniq), PATH_CELLS), np.int32)
+            plen = np.empty(len(uniq), np.int64)
         todo = uniq[~hit]  # sorted, so grouped by source
         if len(todo):
             vals[~hit], paths[~hit], plen[~hit] = self._search(cost, todo // n, todo % n)
@@ -633,6 +634,8 @@ class EdgeCostCache:
                         self.many, self.shape[1], self.step, res, self._dist, self._done,
                         self._isq, self._touched, self._heap_k, self._heap_c, self._cy,
                         self._cz, self._geo, rows, self._parent, res_paths, res_plen)
+            if not big:
+                return res, res_paths, res_plen
             out[small], paths[small], plen[small] = res, res_paths, res_plen
         return out, paths, plen
 
