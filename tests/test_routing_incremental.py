@@ -230,6 +230,29 @@ def test_repaired_field_equals_new_search(seed):
     assert 0 < cleared < 24 * n / 2  # repairs searched again a part of the floor, not all
 
 
+@pytest.mark.parametrize("dear", [30.0, 1e7, 1e12, 1e300])
+def test_a_field_with_dear_cells_equals_scipy(dear):
+    """A valid map with a few cells far dearer than the rest (the bucket ring of the
+    cheapest step would not fit: the heap settles it): scipy's bits, full and repaired."""
+    rng, free, cost, c = random_field_problem(1)
+    n = free.size
+    source = int(np.flatnonzero(free.ravel())[0])
+    cells = rng.choice(np.flatnonzero(free.ravel()), 5, replace=False)
+    cost[cells] = dear
+    dist, parent = np.empty(n), np.empty(n, np.int32)
+    args = (c._indptr, c._nbr, c._len)
+    inc.full_field(*args, cost, c.beta, source, dist, parent, c._heap_k, c._heap_c)
+    np.testing.assert_array_equal(dist, scipy_field(free, cost, source))
+    old = cost.copy()
+    cost[cells[:2]] = 0.0
+    cost[rng.integers(0, n, 4)] = dear
+    changed = np.flatnonzero(old != cost).astype(np.int64)
+    stack, gone, child, child_ptr = c._scratch
+    inc.repair_field(*args, cost, c.beta, source, changed, dist, parent, c._done, stack, gone,
+                     child_ptr, child, c._heap_k, c._heap_c)
+    np.testing.assert_array_equal(dist, scipy_field(free, cost, source))
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_far_pairs_from_kept_fields_equal_full_search(seed):
     """The routing fallback's pairs (every start to every goal, across the floor) come from

@@ -44,6 +44,7 @@ __all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed
 _jit = jit()
 
 PATH_CELLS = 64  # the longest path kept per pair (cells); a longer one is searched again
+RING_SLACK = 64  # _settle's bucket ring: at most len(dist) + this buckets, else a heap
 
 
 @_jit
@@ -304,10 +305,37 @@ def full_field(indptr, nbr, length, cost, beta, source, dist, parent, heap_k, he
 
 
 @_jit
+def _settle_heap(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, seeds):
+    """:func:`_settle` with a binary heap (``heap_k`` / ``heap_c``, one slot per push):
+    for maps whose dearest step spans more buckets than the grid has cells. The same labels
+    (the least path-order float sums, whatever order ties settle in)."""
+    half = beta * 0.5
+    size = 0
+    for s in seeds:
+        size = heap_push(heap_k, heap_c, size, dist[s], s)
+    while size > 0:
+        d = heap_k[0]
+        u = heap_c[0]
+        size = heap_pop(heap_k, heap_c, size)
+        if d > dist[u]:
+            continue
+        cu = cost[u]
+        for e in range(indptr[u], indptr[u + 1]):
+            v = nbr[e]
+            nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+            if nd < dist[v]:
+                dist[v] = nd
+                parent[v] = u
+                size = heap_push(heap_k, heap_c, size, nd, v)
+
+
+@_jit
 def _settle(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds):
     """Dijkstra from the ``seeds`` (cells, sorted by label) until no label drops: a bucket
     queue (Dial's) of width w_min / 2, w_min = the least step cost on this map, whose
-    entries live in ``pool_k`` (key) / ``pool_c`` (cell), one slot per push.
+    entries live in ``pool_k`` (key) / ``pool_c`` (cell), one slot per push; a binary heap
+    (:func:`_settle_heap`) where the dearest step spans more than ``len(dist) + RING_SLACK``
+    buckets (the ring would not fit: a finite cost map may hold 1e12 beside 0).
 
     A step raises a label by at least two widths, so every step from a cell lands in a
     later bucket than the cell's: a bucket's cells are final when it is reached, in any
@@ -325,7 +353,11 @@ def _settle(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds
     width = 0.5 * l_lo * (1.0 + beta * c_lo)
     inv_w = 1.0 / width
     # live keys span at most the dearest step: a ring of buckets covering it
-    ring = int(l_hi * (1.0 + beta * c_hi) * inv_w) + 3
+    span = l_hi * (1.0 + beta * c_hi) * inv_w
+    if not span < len(dist) + RING_SLACK:  # dear steps beside cheap ones: too many buckets
+        _settle_heap(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds)
+        return
+    ring = int(span) + 3
     head = np.full(ring, -1, np.int64)
     nxt = np.empty(len(pool_k), np.int64)
     used = 0
