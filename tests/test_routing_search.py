@@ -328,3 +328,45 @@ def test_branch_and_bound_against_brute_force_on_many_instances_and_upper_bounds
             assert float(C[np.arange(len(C)), col].sum()) == pytest.approx(want, rel=1e-12)
         checked += 1
     assert checked >= 20
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_splice_cycles_puts_each_cycle_where_it_costs_least(seed):
+    """Subtours of unvisited interior vertices (as the assignment closes them), spliced one
+    after another: each goes to the cheapest of all (routed edge, break point) positions
+    when that beats leaving it out, against every position tried by rebuilding the routes
+    and pricing the system whole."""
+    from windward.routing.assignment import splice_cycles
+
+    rng = np.random.default_rng(seed)
+    N = 14
+    A, P, interior = random_state(seed, N=N, n=2, p_edge=0.8)
+    free = [v for v in interior if P.route[v] < 0]
+    rng.shuffle(free)
+    cycles, k = [], 0
+    while len(free) - k >= 2:
+        size = int(rng.integers(2, min(4, len(free) - k) + 1))
+        cycles.append([int(v) for v in free[k : k + size]])
+        k += size
+    for cyc in cycles:  # the cycle's own edges exist, as in a matching
+        for x, y in zip(cyc, cyc[1:] + cyc[:1], strict=True):
+            if not math.isfinite(A[x, y]):
+                A[x, y] = rng.uniform(0.5, 10.0)
+    routes = P.paths()
+    P = PlanState(A, P.starts, sorted(P.goals), interior)
+    for r, path in enumerate(routes):
+        P.set_route(r, path)
+    for cyc in cycles:
+        before = system_cost(A, routes, interior)
+        best = before
+        for r, path in enumerate(routes):
+            for p in range(len(path) - 1):
+                for t in range(len(cyc)):
+                    chain = cyc[t + 1 :] + cyc[: t + 1]  # enter at c[t+1], leave from c[t]
+                    trial = [list(q) for q in routes]
+                    trial[r] = path[: p + 1] + chain + path[p + 1 :]
+                    if feasible(A, trial):
+                        best = min(best, system_cost(A, trial, interior))
+        assert splice_cycles(P, [cyc], A) == (best < before - P.eps)
+        routes = check_state(A, P, interior)
+        assert system_cost(A, routes, interior) == pytest.approx(best, rel=1e-12)

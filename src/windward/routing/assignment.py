@@ -20,6 +20,7 @@ import logging
 
 import numpy as np
 
+from windward.jit import jit
 from windward.routing.problem import (
     NoRouteError,
     RoutePlan,
@@ -32,6 +33,7 @@ from windward.routing.problem import (
 from windward.routing.search import (
     PlanState,
     branch_and_bound,
+    has_edge,
     kick_descent,
     local_search,
 )
@@ -42,6 +44,7 @@ __all__ = ["assignment_plan", "splice_cycles", "RoutePlan", "NoRouteError", "pla
            "route_cost"]
 
 log = logging.getLogger(__name__)
+_jit = jit()
 
 _KICK_MAX_INTERIOR = 30  # perturbation rounds (one local search per vertex) up to this size
 _BNB_MAX_INTERIOR = 60  # exact branch and bound on subtours up to this size ...
@@ -55,33 +58,39 @@ def splice_cycles(P: PlanState, cycles: list[list[int]], a: np.ndarray) -> int:
     diag = np.diag(a)
     for cyc in cycles:
         c = np.asarray(cyc)
-        entries = np.roll(c, -1)  # break the cycle at edge c[t] -> c[t+1]: enter at c[t+1]
+        # break the cycle at edge c[t] -> c[t+1]: enter at c[t+1]
+        entries = np.concatenate((c[1:], c[:1]))
         cyc_cost = float(a[c, entries].sum())
-        inner = (cyc_cost - a[c, entries]).tolist()  # (L,) cost of the path c[t+1] .. c[t]
+        inner = cyc_cost - a[c, entries]  # (L,) cost of the path c[t+1] .. c[t]
         unvisited_cost = float(diag[c].sum())
-        # the cheapest routed edge u -> v to put the path between: only the routed
-        # in-neighbours u of an entry can take it (other insertions cost inf); ties go to
-        # the smallest u, then the smallest t
-        best, best_u, best_t = np.inf, -1, -1
-        for t, (x, y) in enumerate(zip(entries.tolist(), cyc, strict=True)):
-            out_y = P.out[y]  # y = c[t] exits to v
-            for u, w_ux in P.inn[x].items():
-                v = P.nxt[u]
-                if P.route[u] < 0 or v == -1:
-                    continue
-                w_yv = out_y.get(v)
-                if w_yv is None:
-                    continue
-                d = w_ux + inner[t] + w_yv - P.out[u][v]
-                if d < best or (d == best and (u, t) < (best_u, best_t)):
-                    best, best_u, best_t = d, u, t
+        best, best_u, best_t = _cheapest_splice(P.a, P.inn_ptr, P.inn_idx, P.nxt, P.route, c,
+                                                entries, inner)
         if best < unvisited_cost - P.eps:
-            u = best_u
+            u = int(best_u)
             for x in np.roll(c, -(best_t + 1)).tolist():  # c[t+1], ..., c[t]
                 P.insert(x, u)
                 u = x
             spliced += 1
     return spliced
+
+
+@_jit
+def _cheapest_splice(a, inn_ptr, inn_idx, nxt, route, cyc, entries, inner):
+    """The cheapest routed edge u -> v to put the path ``entries[t]`` .. ``cyc[t]`` of a
+    cycle between (its cost added, t): only the routed in-neighbours u of an entry can take
+    it (other insertions cost inf); ties go to the smallest u, then the smallest t."""
+    best, best_u, best_t = np.inf, -1, -1
+    for t in range(len(cyc)):
+        x, y = entries[t], cyc[t]  # enter at x, exit from y to v
+        for k in range(inn_ptr[x], inn_ptr[x + 1]):
+            u = inn_idx[k]
+            v = nxt[u]
+            if route[u] < 0 or v == -1 or not has_edge(a, y, v):
+                continue
+            d = a[u, x] + inner[t] + a[y, v] - a[u, v]
+            if d < best or (d == best and (u < best_u or (u == best_u and t < best_t))):
+                best, best_u, best_t = d, u, t
+    return best, best_u, best_t
 
 
 def assignment_plan(

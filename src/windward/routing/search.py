@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from windward.jit import jit
 from windward.routing.problem import solve_assignment
 
 __all__ = [
     "PlanState",
+    "has_edge",
     "insertion_cost",
     "local_search",
     "kick_descent",
@@ -26,92 +28,158 @@ __all__ = [
 ]
 
 _EPS = 1e-9  # a move must gain more than this (relative to the cost scale) to be taken
+_NONE, _REMOVE, _RELOCATE, _SWAP, _EXCHANGE = range(5)  # the moves of a routed vertex
+
+_jit = jit()
 
 
 class PlanState:
-    """Routes as doubly linked lists over the vertices, with the edge weights in dicts.
+    """Routes as doubly linked lists over the vertices, the edges as compressed rows.
 
     ``nxt[v]`` / ``prv[v]`` = successor / predecessor on its route (-1 at the
-    ends), ``route[v]`` = route id or -1 (unvisited interior vertex).
+    ends), ``route[v]`` = route id or -1 (unvisited interior vertex): int64 arrays, which
+    the compiled moves below edit in place. An edge u -> v is a finite ``a[u, v]`` off the
+    diagonal; ``out_ptr`` / ``out_idx`` list each vertex's successors in increasing order,
+    ``inn_ptr`` / ``inn_idx`` its predecessors, the order in which every move scans them.
     """
 
     def __init__(self, a: np.ndarray, starts, goals, interior):
+        a = np.ascontiguousarray(a, dtype=float)
         N = len(a)
         self.N = N
+        self.a = a
         finite = np.isfinite(a)
         np.fill_diagonal(finite, False)
-        ri, ci = np.nonzero(finite)
-        w = a[ri, ci]
-        self.out: list[dict[int, float]] = [{} for _ in range(N)]
-        self.inn: list[dict[int, float]] = [{} for _ in range(N)]
-        for u, v, x in zip(ri.tolist(), ci.tolist(), w.tolist(), strict=True):
-            self.out[u][v] = x
-            self.inn[v][u] = x
-        self.vertex_weights = np.diag(a).tolist()
-        self.is_interior = [False] * N
-        for v in interior:
-            self.is_interior[v] = True
-        self.starts = list(starts)
-        self.goals = set(goals)
-        self.nxt = [-1] * N
-        self.prv = [-1] * N
-        self.route = [-1] * N
-        scale = float(np.max(np.abs(w))) if len(w) else 1.0
+        ri, ci = np.nonzero(finite)  # row-major: each row's columns increasing
+        self.out_ptr = np.searchsorted(ri, np.arange(N + 1)).astype(np.int64)
+        self.out_idx = ci.astype(np.int64)
+        order = np.argsort(ci, kind="stable")  # each column's rows increasing
+        self.inn_ptr = np.searchsorted(ci[order], np.arange(N + 1)).astype(np.int64)
+        self.inn_idx = ri[order].astype(np.int64)
+        self.vertex_weights = np.diag(a).copy()
+        self.is_interior = np.zeros(N, dtype=np.bool_)
+        self.is_interior[np.asarray(list(interior), dtype=np.int64)] = True
+        self.starts = [int(s) for s in starts]
+        self.goals = {int(g) for g in goals}
+        self.nxt = np.full(N, -1, dtype=np.int64)
+        self.prv = np.full(N, -1, dtype=np.int64)
+        self.route = np.full(N, -1, dtype=np.int64)
+        scale = float(np.max(np.abs(a[ri, ci]))) if len(ri) else 1.0
         self.eps = _EPS * max(scale, 1.0)
 
+    def _state(self):
+        """The arguments every compiled move takes, in its order."""
+        return (self.a, self.out_ptr, self.out_idx, self.inn_ptr, self.inn_idx,
+                self.vertex_weights, self.is_interior, self.nxt, self.prv, self.route)
+
     def set_route(self, rid: int, path: list[int]) -> None:
-        for k, v in enumerate(path):
-            self.route[v] = rid
-            self.prv[v] = path[k - 1] if k else -1
-            self.nxt[v] = path[k + 1] if k + 1 < len(path) else -1
+        p = np.asarray(path, dtype=np.int64)
+        self.route[p] = rid
+        self.prv[p[1:]] = p[:-1]
+        self.nxt[p[:-1]] = p[1:]
+        self.prv[p[0]] = self.nxt[p[-1]] = -1
 
     def paths(self) -> list[list[int]]:
+        nxt = self.nxt.tolist()
         out = []
         for s in self.starts:
             p = [s]
-            while self.nxt[p[-1]] != -1:
-                p.append(self.nxt[p[-1]])
+            while nxt[p[-1]] != -1:
+                p.append(nxt[p[-1]])
             out.append(p)
         return out
 
     def cost(self) -> float:
-        total = 0.0
-        for v in range(self.N):
-            if self.route[v] >= 0:
-                if self.nxt[v] != -1:
-                    total += self.out[v][self.nxt[v]]
-            elif self.is_interior[v]:
-                total += self.vertex_weights[v]
-        return total
+        return _cost(*self._state())
 
-    def snapshot(self) -> tuple[list[int], list[int], list[int]]:
-        return self.nxt[:], self.prv[:], self.route[:]
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.nxt.copy(), self.prv.copy(), self.route.copy()
 
-    def restore(self, state: tuple[list[int], list[int], list[int]]) -> None:
-        self.nxt, self.prv, self.route = (x[:] for x in state)
+    def restore(self, state: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self.nxt, self.prv, self.route = (x.copy() for x in state)
 
     # -- elementary edits (callers check feasibility and gain) -----------------
 
-    def _link(self, u: int, v: int) -> None:
-        self.nxt[u] = v
-        self.prv[v] = u
-
     def insert(self, i: int, u: int) -> None:
         """Insert unvisited i after u."""
-        v = self.nxt[u]
-        self._link(u, i)
-        self._link(i, v)
-        self.route[i] = self.route[u]
+        _insert(self.nxt, self.prv, self.route, i, u)
 
     def remove(self, i: int) -> None:
-        u, v = self.prv[i], self.nxt[i]
-        self._link(u, v)
-        self.nxt[i] = self.prv[i] = self.route[i] = -1
+        _remove(self.nxt, self.prv, self.route, i)
 
-    def relabel_from(self, v: int, rid: int) -> None:
-        while v != -1:
-            self.route[v] = rid
-            v = self.nxt[v]
+
+# --------------------------------------------------------------------------- compiled moves
+# Each scans the edges in the order of the rows (increasing vertex) and sums in the order
+# written: the same moves, in the same order, to the same bits, whatever calls them.
+
+
+@_jit
+def has_edge(a, u, v):
+    """Whether the edge u -> v exists (u, v may be -1: no vertex)."""
+    return u >= 0 and v >= 0 and u != v and np.isfinite(a[u, v])
+
+
+@_jit
+def _weight_or_inf(a, u, v):
+    return a[u, v] if has_edge(a, u, v) else np.inf
+
+
+@_jit
+def _link(nxt, prv, u, v):
+    nxt[u] = v
+    prv[v] = u
+
+
+@_jit
+def _insert(nxt, prv, route, i, u):
+    v = nxt[u]
+    _link(nxt, prv, u, i)
+    _link(nxt, prv, i, v)
+    route[i] = route[u]
+
+
+@_jit
+def _remove(nxt, prv, route, i):
+    u, v = prv[i], nxt[i]
+    _link(nxt, prv, u, v)
+    nxt[i] = -1
+    prv[i] = -1
+    route[i] = -1
+
+
+@_jit
+def _relabel_from(nxt, route, v, rid):
+    while v != -1:
+        route[v] = rid
+        v = nxt[v]
+
+
+@_jit
+def _cost(a, out_ptr, out_idx, inn_ptr, inn_idx, vw, interior, nxt, prv, route):
+    total = 0.0
+    for v in range(len(a)):
+        if route[v] >= 0:
+            if nxt[v] != -1:
+                total += a[v, nxt[v]]
+        elif interior[v]:
+            total += vw[v]
+    return total
+
+
+@_jit
+def _insertion_cost(a, inn_ptr, inn_idx, nxt, route, i, skip_u):
+    best, best_u = np.inf, -1
+    for k in range(inn_ptr[i], inn_ptr[i + 1]):
+        u = inn_idx[k]
+        if route[u] < 0 or u == skip_u:
+            continue
+        v = nxt[u]
+        if v == -1 or not has_edge(a, i, v):
+            continue
+        d = a[u, i] + a[i, v] - _weight_or_inf(a, u, v)
+        if d < best:
+            best, best_u = d, u
+    return best, best_u
 
 
 def insertion_cost(P: PlanState, i: int, skip_u: int = -1) -> tuple[float, int]:
@@ -119,221 +187,228 @@ def insertion_cost(P: PlanState, i: int, skip_u: int = -1) -> tuple[float, int]:
 
     For a routed i, pass ``skip_u = prv[i]``: the pairs touching i are then not considered.
     """
-    best, best_u = np.inf, -1
-    out_i = P.out[i]
-    for u, wui in P.inn[i].items():
-        if P.route[u] < 0 or u == skip_u:
-            continue
-        v = P.nxt[u]
-        if v == -1:
-            continue
-        wiv = out_i.get(v)
-        if wiv is None:
-            continue
-        d = wui + wiv - P.out[u].get(v, np.inf)
-        if d < best:
-            best, best_u = d, u
-    return best, best_u
+    d, u = _insertion_cost(P.a, P.inn_ptr, P.inn_idx, P.nxt, P.route, i, skip_u)
+    return float(d), int(u)
 
 
-def _try_vertex_moves(P: PlanState, i: int) -> bool:
+@_jit
+def _try_vertex_moves(a, out_ptr, out_idx, inn_ptr, inn_idx, vw, interior, nxt, prv, route,
+                      i, eps):
     """Best improving move for interior vertex i; applies it. True if one was applied."""
-    eps = P.eps
-    if P.route[i] < 0:
+    if route[i] < 0:
         # insertion of an unvisited vertex, alone or followed by an unvisited successor j
-        d, u = insertion_cost(P, i)
-        best, move = d - P.vertex_weights[i], (u, -1)
-        for j, wij in P.out[i].items():
-            if P.route[j] >= 0 or not P.is_interior[j]:
+        d, u = _insertion_cost(a, inn_ptr, inn_idx, nxt, route, i, -1)
+        best, move_x, move_j = d - vw[i], u, -1
+        for kj in range(out_ptr[i], out_ptr[i + 1]):
+            j = out_idx[kj]
+            if route[j] >= 0 or not interior[j]:
                 continue
-            out_j = P.out[j]
-            for x, wxi in P.inn[i].items():
-                if P.route[x] < 0:
+            wij = a[i, j]
+            for kx in range(inn_ptr[i], inn_ptr[i + 1]):
+                x = inn_idx[kx]
+                if route[x] < 0:
                     continue
-                y = P.nxt[x]
-                wjy = out_j.get(y)
-                if wjy is None:
+                y = nxt[x]
+                if not has_edge(a, j, y):
                     continue
-                d2 = wxi + wij + wjy - P.out[x][y] - P.vertex_weights[i] - P.vertex_weights[j]
+                d2 = a[x, i] + wij + a[j, y] - a[x, y] - vw[i] - vw[j]
                 if d2 < best:
-                    best, move = d2, (x, j)
-        if move[0] >= 0 and best < -eps:
-            P.insert(i, move[0])
-            if move[1] >= 0:
-                P.insert(move[1], i)
+                    best, move_x, move_j = d2, x, j
+        if move_x >= 0 and best < -eps:
+            _insert(nxt, prv, route, i, move_x)
+            if move_j >= 0:
+                _insert(nxt, prv, route, move_j, i)
             return True
         return False
-    u, v = P.prv[i], P.nxt[i]
-    removal_gain = P.out[u][i] + P.out[i][v]
-    wuv = P.out[u].get(v)
-    best, move = -eps, None
-    if wuv is not None:
+    u, v = prv[i], nxt[i]
+    removal_gain = a[u, i] + a[i, v]
+    best, kind, arg = -eps, _NONE, -1
+    if has_edge(a, u, v):
+        wuv = a[u, v]
         # removal: leave i unvisited
-        d = wuv + P.vertex_weights[i] - removal_gain
+        d = wuv + vw[i] - removal_gain
         if d < best:
-            best, move = d, ("remove",)
+            best, kind = d, _REMOVE
         # relocation to the cheapest other position
-        ins, x = insertion_cost(P, i, skip_u=u)
+        ins, x = _insertion_cost(a, inn_ptr, inn_idx, nxt, route, i, u)
         if x >= 0:
             d = wuv - removal_gain + ins
             if d < best:
-                best, move = d, ("relocate", x)
+                best, kind, arg = d, _RELOCATE, x
     # swap with an unvisited vertex j taking i's place
-    out_u = P.out[u]
-    for j, wuj in out_u.items():
-        if j == i or P.route[j] >= 0 or not P.is_interior[j]:
+    for kj in range(out_ptr[u], out_ptr[u + 1]):
+        j = out_idx[kj]
+        if j == i or route[j] >= 0 or not interior[j] or not has_edge(a, j, v):
             continue
-        wjv = P.out[j].get(v)
-        if wjv is None:
-            continue
-        d = wuj + wjv + P.vertex_weights[i] - removal_gain - P.vertex_weights[j]
+        d = a[u, j] + a[j, v] + vw[i] - removal_gain - vw[j]
         if d < best:
-            best, move = d, ("swap", j)
+            best, kind, arg = d, _SWAP, j
     # exchange with a visited interior vertex j (not adjacent to i)
-    for j, wuj in out_u.items():
-        if j == i or j == v or P.route[j] < 0 or not P.is_interior[j]:
+    for kj in range(out_ptr[u], out_ptr[u + 1]):
+        j = out_idx[kj]
+        if j == i or j == v or route[j] < 0 or not interior[j]:
             continue
-        u2, v2 = P.prv[j], P.nxt[j]
+        u2, v2 = prv[j], nxt[j]
         if u2 == i or v2 == i:
             continue
-        wjv = P.out[j].get(v)
-        wu2i = P.out[u2].get(i)
-        wiv2 = P.out[i].get(v2)
-        if wjv is None or wu2i is None or wiv2 is None:
+        if not (has_edge(a, j, v) and has_edge(a, u2, i) and has_edge(a, i, v2)):
             continue
-        d = wuj + wjv + wu2i + wiv2 - removal_gain - P.out[u2][j] - P.out[j][v2]
+        d = a[u, j] + a[j, v] + a[u2, i] + a[i, v2] - removal_gain - a[u2, j] - a[j, v2]
         if d < best:
-            best, move = d, ("exchange", j)
-    if move is None:
+            best, kind, arg = d, _EXCHANGE, j
+    if kind == _NONE:
         return False
-    kind = move[0]
-    if kind == "remove":
-        P.remove(i)
-    elif kind == "relocate":
-        P.remove(i)
-        P.insert(i, move[1])
-    elif kind == "swap":
-        j = move[1]
-        P.remove(i)
-        P.insert(j, u)
+    if kind == _REMOVE:
+        _remove(nxt, prv, route, i)
+    elif kind == _RELOCATE:
+        _remove(nxt, prv, route, i)
+        _insert(nxt, prv, route, i, arg)
+    elif kind == _SWAP:
+        _remove(nxt, prv, route, i)
+        _insert(nxt, prv, route, arg, u)
     else:
-        j = move[1]
-        u2 = P.prv[j]
-        P.remove(i)
-        P.remove(j)
-        P.insert(j, u)
-        P.insert(i, u2)
+        u2 = prv[arg]
+        _remove(nxt, prv, route, i)
+        _remove(nxt, prv, route, arg)
+        _insert(nxt, prv, route, arg, u)
+        _insert(nxt, prv, route, i, u2)
     return True
 
 
-def _try_tail_exchange(P: PlanState, a: int, force: bool = False) -> bool:
-    """2-opt* between routes: a -> b and c -> d become a -> d and c -> b (tails swapped).
+@_jit
+def _try_tail_exchange(a, out_ptr, out_idx, nxt, prv, route, a_, force, eps):
+    """2-opt* between routes: a_ -> b and c -> d become a_ -> d and c -> b (tails swapped).
 
     With ``force`` the best exchange is applied even when it does not improve (a kick).
     """
-    b = P.nxt[a]
+    b = nxt[a_]
     if b == -1:
         return False
-    ra = P.route[a]
-    wab = P.out[a][b]
-    best, best_d = (np.inf if force else -P.eps), -1
-    for d, wad in P.out[a].items():
-        rd = P.route[d]
+    ra = route[a_]
+    wab = a[a_, b]
+    best, best_d = (np.inf if force else -eps), -1
+    for kd in range(out_ptr[a_], out_ptr[a_ + 1]):
+        d = out_idx[kd]
+        rd = route[d]
         if rd < 0 or rd == ra:
             continue
-        c = P.prv[d]
-        if c == -1:
+        c = prv[d]
+        if c == -1 or not has_edge(a, c, b):
             continue
-        wcb = P.out[c].get(b)
-        if wcb is None:
-            continue
-        gain = wad + wcb - wab - P.out[c][d]
+        gain = a[a_, d] + a[c, b] - wab - a[c, d]
         if gain < best:
             best, best_d = gain, d
     if best_d < 0:
         return False
     d = best_d
-    c = P.prv[d]
-    rd = P.route[d]
-    P._link(a, d)
-    P._link(c, b)
-    P.relabel_from(d, ra)
-    P.relabel_from(b, rd)
+    c = prv[d]
+    rd = route[d]
+    _link(nxt, prv, a_, d)
+    _link(nxt, prv, c, b)
+    _relabel_from(nxt, route, d, ra)
+    _relabel_from(nxt, route, b, rd)
     return True
 
 
-def _try_or_opt(P: PlanState, i: int, length: int) -> bool:
+@_jit
+def _try_or_opt(a, inn_ptr, inn_idx, vw, interior, nxt, prv, route, i, length, eps):
     """Move the segment of ``length`` interior vertices starting at i elsewhere (same
     orientation), or drop it when that is cheaper."""
-    seg = [i]
-    while len(seg) < length:
-        x = P.nxt[seg[-1]]
-        if x == -1 or not P.is_interior[x]:
+    seg = np.empty(length, dtype=np.int64)
+    seg[0] = i
+    n = 1
+    while n < length:
+        x = nxt[seg[n - 1]]
+        if x == -1 or not interior[x]:
             return False
-        seg.append(x)
-    first, last = seg[0], seg[-1]
-    u, v = P.prv[first], P.nxt[last]
-    wuv = P.out[u].get(v)
-    if wuv is None:
+        seg[n] = x
+        n += 1
+    first, last = seg[0], seg[length - 1]
+    u, v = prv[first], nxt[last]
+    if not has_edge(a, u, v):
         return False
-    inner = sum(P.out[seg[k]][seg[k + 1]] for k in range(length - 1))
-    removal_gain = P.out[u][first] + inner + P.out[last][v] - wuv
-    best, best_x = -P.eps, -1
-    out_last = P.out[last]
-    segset = set(seg)
-    for x, wxf in P.inn[first].items():
-        if P.route[x] < 0 or x in segset or x == u:
+    wuv = a[u, v]
+    inner = 0.0
+    for k in range(length - 1):
+        inner += a[seg[k], seg[k + 1]]
+    removal_gain = a[u, first] + inner + a[last, v] - wuv
+    best, best_x = -eps, -1
+    for kx in range(inn_ptr[first], inn_ptr[first + 1]):
+        x = inn_idx[kx]
+        if route[x] < 0 or x == u or _holds(seg, x):
             continue
-        y = P.nxt[x]
-        if y == -1 or y in segset:
+        y = nxt[x]
+        if y == -1 or _holds(seg, y) or not has_edge(a, last, y):
             continue
-        wly = out_last.get(y)
-        if wly is None:
-            continue
-        d = wxf + inner + wly - P.out[x].get(y, np.inf) - removal_gain
+        d = a[x, first] + inner + a[last, y] - _weight_or_inf(a, x, y) - removal_gain
         if d < best:
             best, best_x = d, x
-    drop = sum(P.vertex_weights[s] for s in seg) - removal_gain
+    drop = 0.0
+    for k in range(length):
+        drop += vw[seg[k]]
+    drop -= removal_gain
     if drop < best:
         # dropping the whole segment (a single removal may not pay, the pair may)
-        P._link(u, v)
-        for s in seg:
-            P.nxt[s] = P.prv[s] = P.route[s] = -1
+        _link(nxt, prv, u, v)
+        for k in range(length):
+            nxt[seg[k]] = -1
+            prv[seg[k]] = -1
+            route[seg[k]] = -1
         return True
     if best_x < 0:
         return False
     x = best_x
-    y = P.nxt[x]
-    P._link(u, v)
-    P._link(x, first)
-    P._link(last, y)
-    rid = P.route[x]
-    for s in seg:
-        P.route[s] = rid
+    y = nxt[x]
+    _link(nxt, prv, u, v)
+    _link(nxt, prv, x, first)
+    _link(nxt, prv, last, y)
+    rid = route[x]
+    for k in range(length):
+        route[seg[k]] = rid
     return True
 
 
-def local_search(P: PlanState, interior: list[int], max_passes: int = 50) -> int:
-    """First-improvement descent over all move types until no move improves."""
+@_jit
+def _holds(seg, x):
+    for k in range(len(seg)):
+        if seg[k] == x:
+            return True
+    return False
+
+
+@_jit
+def _local_search(a, out_ptr, out_idx, inn_ptr, inn_idx, vw, interior, nxt, prv, route,
+                  order, eps, max_passes):
     passes = 0
     while passes < max_passes:
         passes += 1
         improved = False
-        for i in interior:
-            while _try_vertex_moves(P, i):
+        for i in order:
+            while _try_vertex_moves(a, out_ptr, out_idx, inn_ptr, inn_idx, vw, interior, nxt,
+                                    prv, route, i, eps):
                 improved = True
-        for i in interior:
-            if P.route[i] >= 0:
+        for i in order:
+            if route[i] >= 0:
                 for length in (2, 3):
-                    if _try_or_opt(P, i, length):
+                    if _try_or_opt(a, inn_ptr, inn_idx, vw, interior, nxt, prv, route, i,
+                                   length, eps):
                         improved = True
-        for v in range(P.N):
-            if P.route[v] >= 0 and P.nxt[v] != -1:
-                while _try_tail_exchange(P, v):
+        for v in range(len(a)):
+            if route[v] >= 0 and nxt[v] != -1:
+                while _try_tail_exchange(a, out_ptr, out_idx, nxt, prv, route, v, False, eps):
                     improved = True
         if not improved:
             break
     return passes
+
+
+def local_search(P: PlanState, interior: list[int], max_passes: int = 50) -> int:
+    """First-improvement descent over all move types until no move improves: insertion,
+    removal, relocation, swap with an unvisited vertex, exchange of two visited ones (per
+    vertex of ``interior``, in its order), or-opt of segments of 2 and 3, tail exchange
+    between routes. Returns the passes made."""
+    order = np.asarray(list(interior), dtype=np.int64)
+    return int(_local_search(*P._state(), order, P.eps, max_passes))
 
 
 def kick_descent(P: PlanState, interior: list[int]) -> int:
@@ -349,7 +424,8 @@ def kick_descent(P: PlanState, interior: list[int]) -> int:
     kicks = [("vertex", i) for i in interior] + [("tails", v) for v in range(P.N)]
     for kind, i in kicks:
         if kind == "tails":
-            if P.route[i] < 0 or not _try_tail_exchange(P, i, force=True):
+            if P.route[i] < 0 or not _try_tail_exchange(P.a, P.out_ptr, P.out_idx, P.nxt, P.prv,
+                                                        P.route, i, True, P.eps):
                 continue
         elif P.route[i] < 0:
             d, u = insertion_cost(P, i)
@@ -357,8 +433,7 @@ def kick_descent(P: PlanState, interior: list[int]) -> int:
                 continue
             P.insert(i, u)
         else:
-            u, v = P.prv[i], P.nxt[i]
-            if v not in P.out[u]:
+            if not has_edge(P.a, P.prv[i], P.nxt[i]):
                 continue
             P.remove(i)
         local_search(P, interior)
