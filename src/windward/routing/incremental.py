@@ -42,6 +42,7 @@ __all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed
 
 # float64 C-contiguous arrays, int64 indices; fastmath off so the arithmetic is numpy's
 _jit = jit()
+_inline = jit(inline="always")
 
 PATH_CELLS = 64  # the longest path kept per pair (cells); a longer one is searched again
 RING_SLACK = 64  # _settle's bucket ring: at most len(dist) + this buckets, else a heap
@@ -304,6 +305,24 @@ def full_field(indptr, nbr, length, cost, beta, source, dist, parent, heap_k, he
     _settle(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, seeds)
 
 
+@_inline
+def _relax(indptr, nbr, length, cost, half, dist, parent, u, d, dropped):
+    """The steps from ``u`` (settled at ``d``): every neighbour whose label they lower gets
+    the new label and ``u`` as its parent, and is listed in ``dropped``, in the order of
+    the steps; returns how many. The one relaxation of :func:`_settle`'s two queues."""
+    n = 0
+    cu = cost[u]
+    for e in range(indptr[u], indptr[u + 1]):
+        v = nbr[e]
+        nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+        if nd < dist[v]:
+            dist[v] = nd
+            parent[v] = u
+            dropped[n] = v
+            n += 1
+    return n
+
+
 @_jit
 def _settle_heap(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, seeds):
     """:func:`_settle` with a binary heap (``heap_k`` / ``heap_c``, one slot per push):
@@ -311,6 +330,7 @@ def _settle_heap(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, 
     (the least path-order float sums, whatever order ties settle in)."""
     half = beta * 0.5
     size = 0
+    dropped = np.empty((indptr[1:] - indptr[:-1]).max(), np.int64)  # one cell's steps
     for s in seeds:
         size = heap_push(heap_k, heap_c, size, dist[s], s)
     while size > 0:
@@ -319,14 +339,9 @@ def _settle_heap(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, 
         size = heap_pop(heap_k, heap_c, size)
         if d > dist[u]:
             continue
-        cu = cost[u]
-        for e in range(indptr[u], indptr[u + 1]):
-            v = nbr[e]
-            nd = d + length[e] * (1.0 + half * (cu + cost[v]))
-            if nd < dist[v]:
-                dist[v] = nd
-                parent[v] = u
-                size = heap_push(heap_k, heap_c, size, nd, v)
+        for j in range(_relax(indptr, nbr, length, cost, half, dist, parent, u, d, dropped)):
+            v = dropped[j]
+            size = heap_push(heap_k, heap_c, size, dist[v], v)
 
 
 @_jit
@@ -359,6 +374,7 @@ def _settle(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds
         return
     ring = int(span) + 3
     head = np.full(ring, -1, np.int64)
+    dropped = np.empty((indptr[1:] - indptr[:-1]).max(), np.int64)  # one cell's steps
     nxt = np.empty(len(pool_k), np.int64)
     used = 0
     live = 0
@@ -387,23 +403,19 @@ def _settle(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds
             u = pool_c[i]
             if d > dist[u]:
                 continue
-            cu = cost[u]
-            for e in range(indptr[u], indptr[u + 1]):
-                v = nbr[e]
-                nd = d + length[e] * (1.0 + half * (cu + cost[v]))
-                if nd < dist[v]:
-                    dist[v] = nd
-                    parent[v] = u
-                    if used == len(pool_k):
-                        raise RuntimeError("bucket queue overflow")
-                    bv = max(int(nd * inv_w), b)  # later than b (see above); b at worst
-                    sv = bv % ring
-                    pool_k[used] = nd
-                    pool_c[used] = v
-                    nxt[used] = head[sv]
-                    head[sv] = used
-                    used += 1
-                    live += 1
+            for j in range(_relax(indptr, nbr, length, cost, half, dist, parent, u, d, dropped)):
+                v = dropped[j]
+                nd = dist[v]
+                if used == len(pool_k):
+                    raise RuntimeError("bucket queue overflow")
+                bv = max(int(nd * inv_w), b)  # later than b (see above); b at worst
+                sv = bv % ring
+                pool_k[used] = nd
+                pool_c[used] = v
+                nxt[used] = head[sv]
+                head[sv] = used
+                used += 1
+                live += 1
         b += 1
 
 
