@@ -646,3 +646,22 @@ def test_a_failed_run_in_the_working_directory_leaves_it_empty(tmp_path, monkeyp
         (tmp / "summary.json").write_text("{}")
         raise RuntimeError("the mission failed")
     assert list(here.iterdir()) == [] and [p.name for p in tmp_path.iterdir()] == ["here"]
+
+
+def test_the_working_directory_named_through_a_symlink_stays(tmp_path, monkeypatch):
+    """``--out`` naming the (empty) working directory by a path through a symlink (a
+    shell's logical ``$PWD``): it is still the working directory, filled in place, not
+    removed and made anew (which strands this process and its shell in a deleted one)."""
+    from windward.io import atomic_run_dir
+
+    real = tmp_path / "real"
+    here = real / "here"
+    here.mkdir(parents=True)
+    (tmp_path / "link").symlink_to(real)
+    monkeypatch.chdir(here)
+    before = os.stat(".").st_ino
+    with atomic_run_dir(tmp_path / "link" / "here") as tmp:
+        (tmp / "summary.json").write_text("{}")
+    assert os.stat(".").st_ino == before and os.path.samefile(os.getcwd(), here)
+    assert [p.name for p in here.iterdir()] == ["summary.json"]
+    assert [p.name for p in real.iterdir()] == ["here"]

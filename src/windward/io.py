@@ -205,9 +205,11 @@ def atomic_run_dir(path: str | Path) -> Iterator[Path]:
 
 
 def _holds_cwd(path: Path) -> bool:
-    """Whether the working directory is ``path`` or lies inside it."""
-    cwd = os.getcwd()
-    return os.path.commonpath([cwd, str(path)]) == str(path)
+    """Whether the working directory is ``path`` or lies inside it (resolved: a path
+    through a symlink, as a shell's logical ``$PWD``, names it too)."""
+    cwd = os.path.realpath(os.getcwd())
+    target = os.path.realpath(path)
+    return os.path.commonpath([cwd, target]) == target
 
 
 def temp_sibling(path: str | Path) -> Path:
