@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -665,3 +666,32 @@ def test_the_working_directory_named_through_a_symlink_stays(tmp_path, monkeypat
     assert os.stat(".").st_ino == before and os.path.samefile(os.getcwd(), here)
     assert [p.name for p in here.iterdir()] == ["summary.json"]
     assert [p.name for p in real.iterdir()] == ["here"]
+
+
+def test_filling_the_working_directory_moves_all_or_nothing(tmp_path, monkeypatch):
+    """Filling the working directory in place: a name written there during the run is
+    refused, not replaced, and a rename that fails halfway moves the entries before it
+    back; either way the directory is as it was and the error rises."""
+    from windward import io
+
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)
+    with pytest.raises(FileExistsError, match="b.json"), io.atomic_run_dir(".") as tmp:
+        for name in ("a.json", "b.json", "c.json"):
+            (tmp / name).write_text(name)
+        (here / "b.json").write_text("theirs")
+    assert {p.name: p.read_text() for p in here.iterdir()} == {"b.json": "theirs"}
+    (here / "b.json").unlink()
+    real_replace = os.replace
+
+    def fails_on_the_second(src, dst):
+        if Path(dst).name == "b.json":
+            raise OSError(28, "No space left on device", str(dst))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(io.os, "replace", fails_on_the_second)
+    with pytest.raises(OSError, match="No space"), io.atomic_run_dir(".") as tmp:
+        for name in ("a.json", "b.json", "c.json"):
+            (tmp / name).write_text(name)
+    assert list(here.iterdir()) == [] and [p.name for p in tmp_path.iterdir()] == ["here"]

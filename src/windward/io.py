@@ -192,8 +192,7 @@ def atomic_run_dir(path: str | Path) -> Iterator[Path]:
     try:
         yield tmp
         if path.exists() and _holds_cwd(path):
-            for entry in sorted(tmp.iterdir()):
-                os.replace(entry, path / entry.name)
+            _move_entries(tmp, path)
             tmp.rmdir()
             return
         if path.exists():  # an empty directory we were allowed to fill
@@ -201,6 +200,26 @@ def atomic_run_dir(path: str | Path) -> Iterator[Path]:
         os.replace(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _move_entries(src: Path, dst: Path) -> None:
+    """Move every entry of ``src`` into ``dst``, one rename each, or none: a name ``dst``
+    holds already (written there during the run) is refused, not replaced, and a rename
+    that fails moves the ones before it back, so ``dst`` is as it was."""
+    entries = sorted(src.iterdir())
+    for entry in entries:
+        if os.path.lexists(dst / entry.name):
+            raise FileExistsError(errno.EEXIST, "appeared during the run, not replaced",
+                                  str(dst / entry.name))
+    moved = []
+    try:
+        for entry in entries:
+            os.replace(entry, dst / entry.name)
+            moved.append(entry)
+    except BaseException:
+        for entry in reversed(moved):
+            os.replace(dst / entry.name, entry)
         raise
 
 
