@@ -498,32 +498,37 @@ def test_a_run_directory_that_fails_to_appear_leaves_nothing_staged(result, tmp_
     assert [p.name for p in out.iterdir()] == ["intruder"]
 
 
+@pytest.mark.parametrize("error, raised, said_first, hint", [
+    (KeyboardInterrupt, "KeyboardInterrupt", "interrupted", "Ctrl-C again"),
+    (RuntimeError, "OutputsError", "stopped by RuntimeError", "Ctrl-C")])
 def test_an_interrupt_keeps_the_outputs_its_workers_were_writing(result, serial, tmp_path,
-                                                                 monkeypatch, caplog):
-    """Ctrl-C while the workers write (planted as the first wait begins): the outputs they
-    were writing are waited for and kept, the same bytes, and the wait is announced (with
-    how to stop at once); the list names the rest as missing, and nothing staged is left
-    beside the run directory."""
+                                                                 monkeypatch, caplog, error,
+                                                                 raised, said_first, hint):
+    """Ctrl-C (or an error) while the workers write (planted as the first wait begins): the
+    outputs they were writing are waited for and kept, the same bytes, and the wait is
+    announced for what it is (with how to stop at once); the list names the rest as
+    missing, and nothing staged is left beside the run directory."""
     from windward.export import run_dir
 
     def interrupted(self):
-        raise KeyboardInterrupt
+        raise error
 
     monkeypatch.setattr(run_dir._Handout, "until_stall", interrupted)
     out = tmp_path / "run"
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(BaseException) as caught:
         run_dir.write_run_dir(result, out, workers=2)
+    assert type(caught.value).__name__ == raised  # an error as any output error, at the end
     files = _files(out)
     kept = set(files) - set(run_dir.output_names()[:4]) - {run_dir.INCOMPLETE}
     assert len(kept) == 2  # the two handed out first, one per worker
     assert all(files[name] == serial[0][name] for name in kept)
     note = files[run_dir.INCOMPLETE].decode()
-    assert "not written: KeyboardInterrupt" in note
+    assert f"not written: {error.__name__}" in note
     assert not any(f"  {name}\n" in note for name in kept)
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
-    said = [r.getMessage() for r in caplog.records if r.message.startswith("interrupted")]
-    assert said == [f"interrupted: keeping the 2 output(s) being drawn ({', '.join(sorted(kept))})"
-                    "; Ctrl-C again stops at once"]
+    said = [r.getMessage() for r in caplog.records if "output(s) being drawn" in r.message]
+    assert said == [f"{said_first}: keeping the 2 output(s) being drawn "
+                    f"({', '.join(sorted(kept))}); {hint} stops at once"]
 
 
 def test_no_workers_where_the_pool_hides_its_processes(result, serial, tmp_path, monkeypatch):

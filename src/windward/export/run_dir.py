@@ -593,14 +593,16 @@ class _Handout:
                     self.collect(f)
                 self.stop_stalled()
                 self.dispatch()
-        except BaseException:
-            # Ctrl-C: nothing more is handed out and the running outputs (each a few
-            # seconds) finish, within the hang guard, and are moved in before the caller
-            # goes on (the staging directory is removed after)
+        except BaseException as exc:
+            # Ctrl-C (or an error here): nothing more is handed out and the running outputs
+            # (each a few seconds) finish, within the hang guard, and are moved in before
+            # the caller goes on (the staging directory is removed after)
             if self.running:
-                log.warning("interrupted: keeping the %d output(s) being drawn (%s); Ctrl-C "
-                            "again stops at once", len(self.running),
-                            ", ".join(sorted(t.name for t in self.running.values())))
+                why, hint = (("interrupted", "Ctrl-C again") if isinstance(exc, KeyboardInterrupt)
+                             else (f"stopped by {type(exc).__name__}", "Ctrl-C"))
+                log.warning("%s: keeping the %d output(s) being drawn (%s); %s stops at once",
+                            why, len(self.running),
+                            ", ".join(sorted(t.name for t in self.running.values())), hint)
             finished, _ = wait(self.running, timeout=self.workers.stall_s)
             for f in finished:
                 self.collect(f)
