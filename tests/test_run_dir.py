@@ -432,11 +432,20 @@ def _sleep_an_hour(early):
 def _stuck_workers(monkeypatch, stall_s: float):
     """Two workers started with the paper mission, each stuck drawing ahead (a sleep for
     an hour), their hang guard ``stall_s``; the workers and their processes."""
+    import time
+
     from windward.export import run_dir
 
     monkeypatch.setattr(run_dir, "_AHEAD", dict.fromkeys(run_dir._AHEAD, _sleep_an_hour))
     workers = run_dir.OutputWorkers.start(_paper_mission(), workers=2)
     workers.stall_s = stall_s
+    # the draws ahead, submitted first, one per worker, taken up: still queued (a loaded
+    # machine starts the workers late) they would be cancelled by closing, not waited for
+    ahead = workers.futures[: len(run_dir._AHEAD)]
+    deadline = time.monotonic() + 120.0
+    while not all(f.running() for f in ahead):
+        assert time.monotonic() < deadline, "the workers never took up their draws ahead"
+        time.sleep(0.01)
     return workers, [p for pool in workers.pools for p in run_dir._processes(pool)]
 
 
