@@ -202,6 +202,7 @@ class _Limits(NamedTuple):
     sep_floor: np.ndarray  # (P, Q) m: min(separation_m, root distance - ESCAPE_EPS_M)
     index: object = None  # the backend's precomputed broad phase of ``others`` (others_index)
 
+
 class _Roots(NamedTuple):
     """The requests' roots and goals stacked once per replan (see :meth:`CLRRT.plan`)."""
 

@@ -48,6 +48,13 @@ PATH_CELLS = 64  # the longest path kept per pair (cells); a longer one is searc
 RING_SLACK = 64  # _settle's bucket ring: at most len(dist) + this buckets, else a heap
 
 
+@_inline
+def _step_cost(length, c_u, c_v, half):
+    """The cost of a step of ``length`` between cells of cost ``c_u`` and ``c_v`` (``half`` =
+    beta / 2): :func:`~windward.routing.costs.weighted_graph`'s weight, in its arithmetic."""
+    return length * (1.0 + half * (c_u + c_v))
+
+
 @_jit
 def _octile_yz(a, yq, zq, cy, cz, step, diag):
     """Length (m) of the shortest 8-connected path, no obstacle, from flat cell a (its row
@@ -100,7 +107,7 @@ def dijkstra_to(indptr, nbr, length, cost, beta, source, queries, out,
             if done[v]:
                 continue
             # weighted_graph's weight, in its order of operations
-            nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+            nd = d + _step_cost(length[e], cu, cost[v], half)
             if nd < dist[v]:
                 if dist[v] == np.inf:
                     touched[n_touched] = v
@@ -165,7 +172,7 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
         cu = cost[u]
         for e in range(indptr[u], indptr[u + 1]):
             v = nbr[e]
-            nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+            nd = d + _step_cost(length[e], cu, cost[v], half)
             if nd < dist[v]:
                 if dist[v] == np.inf:
                     touched[n_touched] = v
@@ -215,7 +222,7 @@ def path_cost(indptr, nbr, length, cost, beta, path):
         w = np.inf
         for e in range(indptr[u], indptr[u + 1]):
             if nbr[e] == v:
-                w = length[e] * (1.0 + half * (cost[u] + cost[v]))
+                w = _step_cost(length[e], cost[u], cost[v], half)
                 break
         d = d + w
     return d
@@ -314,7 +321,7 @@ def _relax(indptr, nbr, length, cost, half, dist, parent, u, d, dropped):
     cu = cost[u]
     for e in range(indptr[u], indptr[u + 1]):
         v = nbr[e]
-        nd = d + length[e] * (1.0 + half * (cu + cost[v]))
+        nd = d + _step_cost(length[e], cu, cost[v], half)
         if nd < dist[v]:
             dist[v] = nd
             parent[v] = u
@@ -324,13 +331,14 @@ def _relax(indptr, nbr, length, cost, half, dist, parent, u, d, dropped):
 
 
 @_jit
-def _settle_heap(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, seeds):
+def _settle_heap(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, seeds,
+                 dropped):
     """:func:`_settle` with a binary heap (``heap_k`` / ``heap_c``, one slot per push):
     for maps whose dearest step spans more buckets than the grid has cells. The same labels
-    (the least path-order float sums, whatever order ties settle in)."""
+    (the least path-order float sums, whatever order ties settle in); ``dropped``: scratch
+    of a cell's steps, as :func:`_relax` takes it."""
     half = beta * 0.5
     size = 0
-    dropped = np.empty((indptr[1:] - indptr[:-1]).max(), np.int64)  # one cell's steps
     for s in seeds:
         size = heap_push(heap_k, heap_c, size, dist[s], s)
     while size > 0:
@@ -369,12 +377,13 @@ def _settle(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds
     inv_w = 1.0 / width
     # live keys span at most the dearest step: a ring of buckets covering it
     span = l_hi * (1.0 + beta * c_hi) * inv_w
+    dropped = np.empty((indptr[1:] - indptr[:-1]).max(), np.int64)  # one cell's steps
     if not span < len(dist) + RING_SLACK:  # dear steps beside cheap ones: too many buckets
-        _settle_heap(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds)
+        _settle_heap(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds,
+                     dropped)
         return
     ring = int(span) + 3
     head = np.full(ring, -1, np.int64)
-    dropped = np.empty((indptr[1:] - indptr[:-1]).max(), np.int64)  # one cell's steps
     nxt = np.empty(len(pool_k), np.int64)
     used = 0
     live = 0
@@ -494,7 +503,7 @@ def repair_field(indptr, nbr, length, cost, beta, source, changed, dist, parent,
             if inv[u] or dist[u] == np.inf:
                 continue
             # the step u -> v in dijkstra_to's order of operations (cost[u] first)
-            nd = dist[u] + length[e] * (1.0 + half * (cost[u] + cv))
+            nd = dist[u] + _step_cost(length[e], cost[u], cv, half)
             if nd < dist[v]:
                 dist[v] = nd
                 parent[v] = u
