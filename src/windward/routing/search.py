@@ -90,7 +90,7 @@ class PlanState:
         return out
 
     def cost(self) -> float:
-        return _cost(*self._state())
+        return _cost(self.a, self.vertex_weights, self.is_interior, self.nxt, self.route)
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.nxt.copy(), self.prv.copy(), self.route.copy()
@@ -155,7 +155,7 @@ def _relabel_from(nxt, route, v, rid):
 
 
 @_jit
-def _cost(a, out_ptr, out_idx, inn_ptr, inn_idx, vw, interior, nxt, prv, route):
+def _cost(a, vw, interior, nxt, route):
     total = 0.0
     for v in range(len(a)):
         if route[v] >= 0:
