@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/compare_commits.py BEFORE [AFTER] [--runs 3] [--duration 600]
-        [--what mission,routing] [--scenario paper]
+        [--what mission,routing] [--scenario paper] [--before-scenario NAME]
 
 Each commit is exported with ``git archive`` into a temporary directory and run in a
 fresh interpreter with ``PYTHONPATH`` pointing at its ``src``, pinned to one core,
@@ -15,6 +15,10 @@ run. ``mission``: one adaptive mission of ``--scenario`` (default ``paper``) of
 random k-NN instances (the generator of this tree's ``benchmarks/routing.py``, handed to
 both commits so that they see the same instances).
 Results that must be equal (the mission summary, the total routing cost) are compared.
+``--before-scenario`` flies another scenario on BEFORE (e.g. ``552f63e``'s ``paper``
+against HEAD's ``warehouse``): no results to compare, but each side's real-time factor
+(simulated / CPU seconds) measured in the same minutes, so that a target stated on
+another machine ("20x where 552f63e's paper runs at 29x") scales by their ratio.
 """
 
 from __future__ import annotations
@@ -123,18 +127,23 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--what", default="mission,routing")
     ap.add_argument("--scenario", default="paper", help="the mission's scenario")
+    ap.add_argument("--before-scenario", default=None,
+                    help="BEFORE's scenario when it differs from --scenario (results then not "
+                    "compared; real-time factors printed)")
     args = ap.parse_args()
+    scenarios = {"before": args.before_scenario or args.scenario, "after": args.scenario}
     with tempfile.TemporaryDirectory() as tmp:
         trees = {label: export(getattr(args, label), Path(tmp) / label)
                  for label in ("before", "after")}
         for what in args.what.split(","):
-            code, extra = ((MISSION, [str(args.duration), args.scenario]) if what == "mission" else
-                           (ROUTING.replace("INSTANCE_SOURCE", instance_source()), []))
+            mission = what == "mission"
+            code = MISSION if mission else ROUTING.replace("INSTANCE_SOURCE", instance_source())
             cpu = {"before": [], "after": []}
             checks = {}
             for i in range(args.runs):
                 for label in ("before", "after"):
                     load = os.getloadavg()[0]
+                    extra = [str(args.duration), scenarios[label]] if mission else []
                     res = run(trees[label], code, *extra)
                     cpu[label].append(res["cpu_s"])
                     checks[label] = res["check"]
@@ -142,10 +151,19 @@ def main() -> None:
                                        for k, v in res.get("cases", {}).items())
                     print(f"{what} {label} run {i + 1}: cpu {res['cpu_s']:.3f} s "
                           f"(load {load:.1f}) {detail}", flush=True)
-            ratio = statistics.median(cpu["before"]) / statistics.median(cpu["after"])
+            med = {label: statistics.median(cpu[label]) for label in cpu}
+            ratio = med["before"] / med["after"]
+            if mission and scenarios["before"] != scenarios["after"]:
+                rtf = {label: args.duration / med[label] for label in med}
+                print(f"{what}: median cpu before ({scenarios['before']}) {med['before']:.3f} s "
+                      f"= {rtf['before']:.1f}x real time, after ({scenarios['after']}) "
+                      f"{med['after']:.3f} s = {rtf['after']:.1f}x real time; after / before "
+                      f"real-time factor {rtf['after'] / rtf['before']:.3f} (results of "
+                      "different scenarios: not compared)")
+                continue
             same = checks["before"] == checks["after"]
-            print(f"{what}: median cpu before {statistics.median(cpu['before']):.3f} s, after "
-                  f"{statistics.median(cpu['after']):.3f} s -> after is {ratio:.2f}x as fast; "
+            print(f"{what}: median cpu before {med['before']:.3f} s, after "
+                  f"{med['after']:.3f} s -> after is {ratio:.2f}x as fast; "
                   f"results {'identical' if same else 'DIFFER'}")
 
 
