@@ -195,11 +195,12 @@ def speed(seed, instances=3, m=1000, n=50):
 
 def edge_costs(duration, scenario="warehouse", check_every=10):
     """The edge costs of a mission's routing events (:meth:`NavigationGraph.edge_costs`,
-    the bulk of a warehouse routing event): fly ``duration`` s of ``scenario`` (adaptive,
-    seed 0) recording each call's cost map, positions and extra edges, then replay them on
-    a fresh graph, pinned to one core: CPU seconds of the plain calls and of the fallback
-    ones (direct start -> goal edges), pairs searched and reused, cells of kept fields
-    searched again; every ``check_every``-th call checked bit for bit against
+    the bulk of a warehouse routing event, and the fallback's
+    :meth:`NavigationGraph.added_edge_costs`): fly ``duration`` s of ``scenario``
+    (adaptive, seed 0) recording each call's cost map, positions and extra edges, then
+    replay them on a fresh graph, pinned to one core: CPU seconds of the plain calls and of
+    the fallback ones (direct start -> goal edges), pairs searched and reused, cells of kept
+    fields searched again; every ``check_every``-th call checked bit for bit against
     :meth:`NavigationGraph.vertex_costs` (one full scipy Dijkstra from the targets)."""
 
     from windward import load_scenario
@@ -208,38 +209,47 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
 
     pin_to_one_core()
     sc = load_scenario(scenario)
-    calls, plain = [], NavigationGraph.edge_costs
+    calls = []
+    methods = {name: getattr(NavigationGraph, name) for name in ("edge_costs", "added_edge_costs")}
 
-    def recording(self, cost_map, vehicle_positions, extra_edges=(), direct_edges=()):
-        calls.append((np.array(cost_map, float), np.array(vehicle_positions, float),
-                      list(extra_edges), list(direct_edges)))
-        return plain(self, cost_map, vehicle_positions, extra_edges, direct_edges)
+    def recorder(name):
+        def recording(self, cost_map, vehicle_positions, extra_edges=(), direct_edges=()):
+            calls.append((name, np.array(cost_map, float), np.array(vehicle_positions, float),
+                          list(extra_edges), list(direct_edges)))
+            return methods[name](self, cost_map, vehicle_positions, extra_edges, direct_edges)
+        return recording
 
-    NavigationGraph.edge_costs = recording
+    for name in methods:
+        setattr(NavigationGraph, name, recorder(name))
     try:
         run_mission(sc, "adaptive", 0, duration=duration)
     finally:
-        NavigationGraph.edge_costs = plain
+        for name, method in methods.items():
+            setattr(NavigationGraph, name, method)
     warm = NavigationGraph.from_scenario(sc)  # compile once, off the clock
-    for cm, p, ex, dx in calls[:3] + [c for c in calls if c[2] or c[3]][:2]:
-        warm.edge_costs(cm, p, ex, dx)
+    for name, cm, p, ex, dx in calls[:3] + [c for c in calls if c[3] or c[4]][:2]:
+        getattr(warm, name)(cm, p, ex, dx)
     g = NavigationGraph.from_scenario(sc)
     cpu = {False: 0.0, True: 0.0}
     checked = 0
-    for i, (cm, p, ex, dx) in enumerate(calls):
+    for i, (name, cm, p, ex, dx) in enumerate(calls):
         t = time.process_time()
-        got = g.edge_costs(cm, p, ex, dx)
+        got = getattr(g, name)(cm, p, ex, dx)
         cpu[bool(ex or dx)] += time.process_time() - t
         if i % check_every == 0:
-            asked = ~np.isnan(got)
-            if dx:  # searched from the start's cell: equal to float rounding only
-                asked[tuple(np.array(dx).T)] = False
             want = g.vertex_costs(cm, p)
-            if not np.array_equal(got[asked], want[asked]):
+            if name == "added_edge_costs":  # the extra edges' entries, then the direct ones
+                got, want = got[:len(ex)], want[tuple(np.array(ex, int).reshape(-1, 2).T)]
+            else:
+                asked = ~np.isnan(got)
+                if dx:  # searched from the start's cell: equal to float rounding only
+                    asked[tuple(np.array(dx).T)] = False
+                got, want = got[asked], want[asked]
+            if not np.array_equal(got, want):
                 raise AssertionError(f"call {i}: edge costs differ from the full search")
             checked += 1
     c = g._cache
-    n_fb = sum(bool(x[2] or x[3]) for x in calls)
+    n_fb = sum(bool(x[3] or x[4]) for x in calls)
     print(f"\n## edge costs: {scenario}, {duration:g} s adaptive seed 0, {len(calls)} calls "
           f"({n_fb} with the fallback's direct edges), replayed pinned, CPU time")
     print("| plain calls s | fallback calls s | pairs searched | reused | field cells "

@@ -87,6 +87,28 @@ def test_direct_edges_are_searched_from_the_vertex(seed):
         g.edge_costs(cost_map, vehicles, direct_edges=[(0, m)])
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_added_edge_costs_are_the_entries_of_edge_costs(seed):
+    """added_edge_costs after a plain edge_costs: bit for bit the entries edge_costs gives
+    for the same extra and direct edges; the plain call's pairs stay stored (the next
+    plain call on the same map searches nothing)."""
+    g, rng = make_graph(seed)
+    cost_map = rng.random(g.grid.shape) * 2
+    vehicles = g.grid.centers()[g.free][rng.choice(int(g.free.sum()), 3, replace=False)]
+    m = g.m
+    extra = [(m + 1, j) for j in range(0, m, 3)]
+    direct = [(m + v, j) for v in (0, 2) for j in range(m)]
+    plain = g.edge_costs(cost_map, vehicles)
+    added = g.added_edge_costs(cost_map, vehicles, extra, direct)
+    searched = g._cache.searched
+    np.testing.assert_array_equal(g.edge_costs(cost_map, vehicles), plain)
+    assert g._cache.searched == searched
+    want = g.edge_costs(cost_map, vehicles, extra, direct)
+    i, j = np.array(extra + direct).T
+    np.testing.assert_array_equal(added, want[i, j])
+    assert len(g.added_edge_costs(cost_map, vehicles)) == 0
+
+
 def test_vehicle_in_blocked_cell_starts_from_nearest_free_cell():
     grid = Grid((0.0, 0.0), (6, 6), 1.0)
     free = np.ones(grid.shape, bool)

@@ -211,10 +211,8 @@ class NavigationGraph:
         starts to every goal); the same costs up to float rounding (the step cost is
         symmetric, the sums run in the other order).
         """
-        mp = self._checked_map(cost_map)
         p = self._positions(vehicle_positions) if len(vehicle_positions) else np.zeros((0, 2))
         n, m = len(p), self.m
-        veh = self.vehicle_cells(p) if n else np.zeros(0, np.intp)
         rows = [np.repeat(np.arange(m), self.neighbors.shape[1])]
         cols = [self.neighbors.ravel()]
         if n:
@@ -226,14 +224,36 @@ class NavigationGraph:
         rows.append(extra[:, 0])
         cols.append(extra[:, 1])
         r, c = np.concatenate(rows), np.concatenate(cols)
-        cells = np.concatenate([self._target_flat, veh])
-        src = np.concatenate([self._target_flat[c], cells[direct[:, 0]]])
-        dst = np.concatenate([cells[r], self._target_flat[direct[:, 1]]])
-        found = self._cache.costs(mp.ravel(), src, dst)
+        found = self._searched_costs(cost_map, p, r, c, direct, keep=False)
         costs = np.full((m + n, m), np.nan)
         costs[r, c] = found[: len(r)]
         costs[direct[:, 0], direct[:, 1]] = found[len(r):]
         return costs
+
+    def added_edge_costs(self, cost_map, vehicle_positions, extra_edges=(),
+                         direct_edges=()) -> np.ndarray:
+        """The entries :meth:`edge_costs` gives for the ``extra_edges`` and then the
+        ``direct_edges`` (their order), as a (P_extra + P_direct,) array, without the k-NN
+        ones: for a caller that holds :meth:`edge_costs` on the same cost map and positions
+        and wants more edges (the routing fallback). The same bits; the pairs the
+        previous call searched stay stored (:class:`EdgeCostCache` ``keep``).
+        """
+        p = self._positions(vehicle_positions) if len(vehicle_positions) else np.zeros((0, 2))
+        extra = self._edge_array(extra_edges, self.m + len(p))
+        direct = self._edge_array(direct_edges, self.m + len(p))
+        return self._searched_costs(cost_map, p, extra[:, 0], extra[:, 1], direct, keep=True)
+
+    def _searched_costs(self, cost_map, positions, rows, cols, direct, *,
+                        keep) -> np.ndarray:
+        """Costs of the edges ``rows[k] -> cols[k]``, searched from target ``cols[k]``'s
+        cell, then of the ``direct`` edges, from their vertex's cell (the cache's ``keep``
+        passed on)."""
+        mp = self._checked_map(cost_map)
+        veh = self.vehicle_cells(positions) if len(positions) else np.zeros(0, np.intp)
+        cells = np.concatenate([self._target_flat, veh])
+        src = np.concatenate([self._target_flat[cols], cells[direct[:, 0]]])
+        dst = np.concatenate([cells[rows], self._target_flat[direct[:, 1]]])
+        return self._cache.costs(mp.ravel(), src, dst, keep=keep)
 
     def _edge_array(self, edges, n_vertices: int) -> np.ndarray:
         """(P, 2) int array of edges (vertex i -> target j), checked."""

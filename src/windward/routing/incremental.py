@@ -620,7 +620,7 @@ class EdgeCostCache:
         self._keys, self._vals = self._keys[fresh], self._vals[fresh]
         self._paths, self._plen = self._paths[fresh], self._plen[fresh]
 
-    def costs(self, cost_flat, src, dst) -> np.ndarray:
+    def costs(self, cost_flat, src, dst, keep: bool = False) -> np.ndarray:
         """Traversal cost of each pair ``src[k] -> dst[k]`` of flat cells.
 
         Parameters
@@ -629,6 +629,9 @@ class EdgeCostCache:
             The validated cost map, flat (N).
         src, dst : (P,) int
             Flat cells.
+        keep : bool
+            Keep the stored pairs this call does not ask for (a call that adds pairs to
+            the previous one's, on the same map); by default they are forgotten.
 
         Returns
         -------
@@ -655,8 +658,17 @@ class EdgeCostCache:
             vals[~hit], paths[~hit], plen[~hit] = self._search(cost, todo // n, todo % n)
         self.searched += int(len(todo))
         self.reused += int(hit.sum())
+        found = vals[inverse.ravel()]
+        if keep and len(self._keys):
+            old = np.ones(len(self._keys), bool)
+            old[at[hit]] = False
+            keys = np.concatenate([uniq, self._keys[old]])
+            order = np.argsort(keys)
+            uniq, vals = keys[order], np.concatenate([vals, self._vals[old]])[order]
+            paths = np.concatenate([paths, self._paths[old]])[order]
+            plen = np.concatenate([plen, self._plen[old]])[order]
         self._keys, self._vals, self._paths, self._plen = uniq, vals, paths, plen
-        return vals[inverse.ravel()]
+        return found
 
     def _search(self, cost: np.ndarray, s: np.ndarray,
                 q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -385,27 +385,29 @@ class _RoutedStrategy(_Strategy):
                 pairs = np.array([(s, goal) for s in exc.unserved for goal in goals
                                   if not np.isfinite(A[s, goal])], dtype=np.intp)
                 try:
-                    return self._direct(pairs, positions, weights, cost_map, starts, goals,
+                    return self._direct(A, pairs, positions, cost_map, starts, goals,
                                         from_starts=True)
                 except NoRouteError:
                     pass  # an unserved start walled off from a free goal
             # direct edges from every start to every goal, which always admit one
             log.info("routing: %s; adding direct start -> goal edges", exc)
             pairs = np.array([(s, goal) for s in starts for goal in goals], dtype=np.intp)
-            return self._direct(pairs, positions, weights, cost_map, starts, goals,
+            return self._direct(A, pairs, positions, cost_map, starts, goals,
                                 from_starts=False)
 
-    def _direct(self, pairs, positions, weights, cost_map, starts, goals, *,
+    def _direct(self, A, pairs, positions, cost_map, starts, goals, *,
                 from_starts) -> tuple[RoutePlan, np.ndarray]:
-        """The plan with the direct edges ``pairs`` (start, goal) added to the k-NN graph;
-        their costs searched from the starts' cells (``from_starts``: few starts, many
-        goals) or, as the k-NN edges, from the goals'."""
-        g = self.graph
+        """The plan on the k-NN adjacency ``A`` with the direct edges ``pairs`` (start, goal)
+        added; their costs searched from the starts' cells (``from_starts``: few starts,
+        many goals) or, as the k-NN edges, from the goals'. The adjacency
+        :meth:`~NavigationGraph.adjacency_from_costs` gives with these extra edges, without
+        building it again."""
         pairs = pairs.reshape(-1, 2)
         edges = {"direct_edges" if from_starts else "extra_edges": pairs}
-        costs = g.edge_costs(cost_map, positions, **edges)
-        extra = pairs[np.isfinite(costs[pairs[:, 0], pairs[:, 1]])]
-        A = g.adjacency_from_costs(costs, positions, weights, extra_edges=extra)
+        found = self.graph.added_edge_costs(cost_map, positions, **edges)
+        reachable = np.isfinite(found)
+        A = A.copy()
+        A[pairs[reachable, 0], pairs[reachable, 1]] = found[reachable]
         return self._solve(A, starts, goals), A
 
     def _solve(self, A, starts, goals) -> RoutePlan:
