@@ -115,10 +115,10 @@ def validate_problem(A, starts, goals) -> tuple[np.ndarray, list[int], list[int]
     a = np.asarray(A, dtype=float)
     if a.ndim != 2 or a.shape[0] != a.shape[1]:
         raise ValueError(f"A must be a square (N, N) matrix, got shape {a.shape}")
-    if np.isnan(a).any():
-        i, j = np.argwhere(np.isnan(a))[0]
-        raise ValueError(f"A holds NaN (first at A[{i}, {j}])")
-    if (a < 0).any():
+    if not (a >= 0).all():  # NaN or negative: one pass where neither is
+        if np.isnan(a).any():
+            i, j = np.argwhere(np.isnan(a))[0]
+            raise ValueError(f"A holds NaN (first at A[{i}, {j}])")
         i, j = np.argwhere(a < 0)[0]
         raise ValueError(f"A must be >= 0 (inf = no edge); A[{i}, {j}] = {a[i, j]:g}")
     N = len(a)
@@ -163,7 +163,7 @@ def bipartite_matrix(a: np.ndarray, starts, goals, interior) -> tuple[np.ndarray
     interior + goals, C[i, i] = the vertex weight; returns (C, row vertices, column vertices)."""
     rows = interior + starts
     cols = interior + goals
-    return a[np.ix_(rows, cols)], rows, cols
+    return a.take(rows, axis=0).take(cols, axis=1), rows, cols  # a[np.ix_(rows, cols)], faster
 
 
 def solve_assignment(C: np.ndarray) -> np.ndarray | None:
@@ -212,7 +212,13 @@ def route_matching(C: np.ndarray, n: int) -> np.ndarray:
     vertex-disjoint routes to goals, as many as exist: the unmatched starts are those a
     maximum route system leaves unserved.
     """
-    col = maximum_bipartite_matching(sp.csr_matrix(np.isfinite(C)), perm_type="column")
+    finite = np.isfinite(C)
+    # the pattern's CSR built directly (sp.csr_matrix(finite) goes through COO, slower)
+    indptr = np.zeros(len(C) + 1, dtype=np.int32)
+    np.cumsum(finite.sum(axis=1), out=indptr[1:])
+    indices = (np.flatnonzero(finite) % C.shape[1]).astype(np.int32)
+    pattern = sp.csr_matrix((np.ones(len(indices), bool), indices, indptr), shape=C.shape)
+    col = maximum_bipartite_matching(pattern, perm_type="column")
     return cover_interior(col, len(C) - n)
 
 

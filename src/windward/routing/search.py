@@ -50,7 +50,8 @@ class PlanState:
         self.a = a
         finite = np.isfinite(a)
         np.fill_diagonal(finite, False)
-        ri, ci = np.nonzero(finite)  # row-major: each row's columns increasing
+        # row-major: each row's columns increasing (np.nonzero's order, in a third the time)
+        ri, ci = np.divmod(np.flatnonzero(finite), N)
         self.out_ptr = np.searchsorted(ri, np.arange(N + 1)).astype(np.int64)
         self.out_idx = ci.astype(np.int64)
         order = np.argsort(ci, kind="stable")  # each column's rows increasing
