@@ -118,8 +118,10 @@ class NavigationGraph:
         else:
             self.neighbors = np.zeros((self.m, 0), dtype=np.intp)
         self.edge_mask = np.zeros((self.m, self.m), dtype=bool)
-        rows = np.repeat(np.arange(self.m), self.neighbors.shape[1])
-        self.edge_mask[rows, self.neighbors.ravel()] = True
+        # the k-NN edges' rows and columns, in the order edge_costs lists them
+        self._edge_rows = np.repeat(np.arange(self.m), self.neighbors.shape[1])
+        self._edge_cols = self.neighbors.ravel()
+        self.edge_mask[self._edge_rows, self._edge_cols] = True
         self._free_centres = grid.centers()[self.free]
         self._free_flat = np.flatnonzero(self.free.ravel())
         # the targets are the queries of the k-NN edges' searches
@@ -213,8 +215,7 @@ class NavigationGraph:
         """
         p = self._positions(vehicle_positions) if len(vehicle_positions) else np.zeros((0, 2))
         n, m = len(p), self.m
-        rows = [np.repeat(np.arange(m), self.neighbors.shape[1])]
-        cols = [self.neighbors.ravel()]
+        rows, cols = [self._edge_rows], [self._edge_cols]
         if n:
             vn = self.vehicle_neighbors(p)
             rows.append(np.repeat(np.arange(m, m + n), vn.shape[1]))
@@ -306,7 +307,7 @@ class NavigationGraph:
         if not np.all(np.isfinite(w)) or np.any(w < 0):
             raise ValueError("vertex_weights must be finite and >= 0")
         A = np.full((m + n, m + n), np.inf)
-        A[:m, :m] = np.where(self.edge_mask, c[:m], np.inf)
+        A[self._edge_rows, self._edge_cols] = c[self._edge_rows, self._edge_cols]
         if n:
             vn = self.vehicle_neighbors(p)
             rows = np.repeat(np.arange(m, m + n), vn.shape[1])

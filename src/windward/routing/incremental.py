@@ -707,6 +707,8 @@ class EdgeCostCache:
     def _path_lengths(self, rows: np.ndarray) -> None:
         """Search the anchors' rows of shortest free path lengths not yet found: a
         :func:`full_field` on a zero cost map, whose steps cost their lengths exactly."""
+        if self._geo_ready.all():  # every row found (the first routing events find them)
+            return
         todo = np.unique(rows[rows >= 0])
         todo = todo[~self._geo_ready[todo]]
         if len(todo) == 0:

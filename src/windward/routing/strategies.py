@@ -295,8 +295,9 @@ class _Strategy:
 
     def _sitting(self, positions: np.ndarray) -> np.ndarray:
         """(m,) bool: targets some vehicle is sitting on (within the visit radius)."""
-        d = np.linalg.norm(self.graph.targets[:, None] - positions[None], axis=-1)
-        return np.any(d <= self.visit_radius_m, axis=1)
+        d = self.graph.targets[:, None] - positions[None]
+        d *= d  # np.linalg.norm(..., axis=-1)'s sum of squares, in half the time
+        return np.any(np.sqrt(d[..., 0] + d[..., 1]) <= self.visit_radius_m, axis=1)
 
 
 class _RoutedStrategy(_Strategy):
@@ -422,11 +423,12 @@ class AdaptiveStrategy(_RoutedStrategy):
     """
 
     def _new_goals(self, count, kept, previous, trace, sitting) -> list[int]:
-        kept_set = set(kept)
-        candidates = [i for i in range(self.m) if i not in kept_set]
-        # not sitting first, then the largest trace(Sigma_D), ties by index
-        candidates.sort(key=lambda i: (bool(sitting[i]), -trace[i], i))
-        return candidates[:count]
+        candidates = np.ones(self.m, bool)
+        candidates[kept] = False
+        candidates = np.flatnonzero(candidates)
+        # not sitting first, then the largest trace(Sigma_D), ties by index (a stable sort)
+        order = np.lexsort((-trace[candidates], sitting[candidates]))
+        return candidates[order[:count]].tolist()
 
 
 class RandomStrategy(_RoutedStrategy):
