@@ -118,8 +118,10 @@ class NavigationGraph:
         else:
             self.neighbors = np.zeros((self.m, 0), dtype=np.intp)
         self.edge_mask = np.zeros((self.m, self.m), dtype=bool)
-        rows = np.repeat(np.arange(self.m), self.neighbors.shape[1])
-        self.edge_mask[rows, self.neighbors.ravel()] = True
+        # the k-NN edges' rows and columns, in the order edge_costs lists them
+        self._edge_rows = np.repeat(np.arange(self.m), self.neighbors.shape[1])
+        self._edge_cols = self.neighbors.ravel()
+        self.edge_mask[self._edge_rows, self._edge_cols] = True
         self._free_centres = grid.centers()[self.free]
         self._free_flat = np.flatnonzero(self.free.ravel())
         # the targets are the queries of the k-NN edges' searches
@@ -211,12 +213,9 @@ class NavigationGraph:
         starts to every goal); the same costs up to float rounding (the step cost is
         symmetric, the sums run in the other order).
         """
-        mp = self._checked_map(cost_map)
         p = self._positions(vehicle_positions) if len(vehicle_positions) else np.zeros((0, 2))
         n, m = len(p), self.m
-        veh = self.vehicle_cells(p) if n else np.zeros(0, np.intp)
-        rows = [np.repeat(np.arange(m), self.neighbors.shape[1])]
-        cols = [self.neighbors.ravel()]
+        rows, cols = [self._edge_rows], [self._edge_cols]
         if n:
             vn = self.vehicle_neighbors(p)
             rows.append(np.repeat(np.arange(m, m + n), vn.shape[1]))
@@ -226,14 +225,36 @@ class NavigationGraph:
         rows.append(extra[:, 0])
         cols.append(extra[:, 1])
         r, c = np.concatenate(rows), np.concatenate(cols)
-        cells = np.concatenate([self._target_flat, veh])
-        src = np.concatenate([self._target_flat[c], cells[direct[:, 0]]])
-        dst = np.concatenate([cells[r], self._target_flat[direct[:, 1]]])
-        found = self._cache.costs(mp.ravel(), src, dst)
+        found = self._searched_costs(cost_map, p, r, c, direct, keep=False)
         costs = np.full((m + n, m), np.nan)
         costs[r, c] = found[: len(r)]
         costs[direct[:, 0], direct[:, 1]] = found[len(r):]
         return costs
+
+    def added_edge_costs(self, cost_map, vehicle_positions, extra_edges=(),
+                         direct_edges=()) -> np.ndarray:
+        """The entries :meth:`edge_costs` gives for the ``extra_edges`` and then the
+        ``direct_edges`` (their order), as a (P_extra + P_direct,) array, without the k-NN
+        ones: for a caller that holds :meth:`edge_costs` on the same cost map and positions
+        and wants more edges (the routing fallback). The same bits; the pairs the
+        previous call searched stay stored (:class:`EdgeCostCache` ``keep``).
+        """
+        p = self._positions(vehicle_positions) if len(vehicle_positions) else np.zeros((0, 2))
+        extra = self._edge_array(extra_edges, self.m + len(p))
+        direct = self._edge_array(direct_edges, self.m + len(p))
+        return self._searched_costs(cost_map, p, extra[:, 0], extra[:, 1], direct, keep=True)
+
+    def _searched_costs(self, cost_map, positions, rows, cols, direct, *,
+                        keep) -> np.ndarray:
+        """Costs of the edges ``rows[k] -> cols[k]``, searched from target ``cols[k]``'s
+        cell, then of the ``direct`` edges, from their vertex's cell (the cache's ``keep``
+        passed on)."""
+        mp = self._checked_map(cost_map)
+        veh = self.vehicle_cells(positions) if len(positions) else np.zeros(0, np.intp)
+        cells = np.concatenate([self._target_flat, veh])
+        src = np.concatenate([self._target_flat[cols], cells[direct[:, 0]]])
+        dst = np.concatenate([cells[rows], self._target_flat[direct[:, 1]]])
+        return self._cache.costs(mp.ravel(), src, dst, keep=keep)
 
     def _edge_array(self, edges, n_vertices: int) -> np.ndarray:
         """(P, 2) int array of edges (vertex i -> target j), checked."""
@@ -286,7 +307,7 @@ class NavigationGraph:
         if not np.all(np.isfinite(w)) or np.any(w < 0):
             raise ValueError("vertex_weights must be finite and >= 0")
         A = np.full((m + n, m + n), np.inf)
-        A[:m, :m] = np.where(self.edge_mask, c[:m], np.inf)
+        A[self._edge_rows, self._edge_cols] = c[self._edge_rows, self._edge_cols]
         if n:
             vn = self.vehicle_neighbors(p)
             rows = np.repeat(np.arange(m, m + n), vn.shape[1])
