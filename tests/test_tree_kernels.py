@@ -321,6 +321,35 @@ def test_settled_and_steady_reference_kernels_equal_the_numpy_fixed_point(bounds
     np.testing.assert_array_equal(fast.steady_reference(pts), ref.steady_reference(pts))
 
 
+def test_append_writes_whole_paths_over_unwritten_trees():
+    """append (the kernel and the numpy reference) writes an appended node's whole path,
+    its rollout's S + 1 states then 0, so the trees' paths need not start zeroed (CLRRT
+    allocates them unwritten): trees of garbage and zeroed ones end equal in the grown rows."""
+    rng = np.random.default_rng(11)
+    n_req, b, cap, s_max, dt = 3, 5, 12, 6, 0.05
+    valid = rng.random((n_req, b)) < 0.6
+    run = rng.random((n_req, b))
+    par = rng.integers(0, 2, (n_req, b))
+    start, vel = rng.normal(size=(n_req, b, 2)), rng.normal(size=(n_req, b, 2))
+    n_steps = rng.integers(1, 4, (n_req, b))
+    xs = rng.normal(size=(4, n_req * b, 6))  # S + 1 = 4 < s_max + 1 path states
+    out = []
+    for ops in (FAST, REF):
+        for fill in (np.zeros, lambda shape: np.full(shape, np.nan)):
+            trees = [np.zeros((n_req, cap, 2)), np.zeros((n_req, cap, 6)), np.zeros((n_req, cap)),
+                     np.full((n_req, cap), -1, dtype=np.int64), np.zeros((n_req, cap)),
+                     fill((n_req, cap, s_max + 1, 6)), np.zeros((n_req, cap), dtype=np.int64),
+                     np.ones(n_req, dtype=np.int64)]
+            ops.append(valid, run, par, start, vel, n_steps, xs, dt, trees)
+            grown = np.arange(cap)[None, :] < trees[-1][:, None]
+            grown[:, 0] = False
+            out.append(trees[5][grown])
+    assert len(out[0]) == valid.sum() and np.isfinite(out[0]).all()
+    for got in out[1:]:
+        np.testing.assert_array_equal(got, out[0])
+    assert (out[0][:, 4:] == 0).all() and (out[0][:, :4] != 0).any()
+
+
 def test_first_stops_keep_the_first_safe_candidate_of_each_request():
     rng = np.random.default_rng(9)
     for _ in range(20):

@@ -113,7 +113,8 @@ class NumpyBackend:
         """Append the feasible branches (``valid`` (P, B)) to the trees, in sample order.
 
         ``trees`` = (ref, state, node_t, parent, sat_run, paths, steps, count), the padded
-        (P, N, ...) tree arrays, updated in place; ``xs`` (S + 1, P B, 6) the rollout.
+        (P, N, ...) tree arrays, updated in place; ``xs`` (S + 1, P B, 6) the rollout (an
+        appended node's path is 0 after its S + 1 states).
         """
         ref, state, node_t, parent, sat_run, paths, steps, count = trees
         b = valid.shape[1]
@@ -129,6 +130,7 @@ class NumpyBackend:
         sat_run[pi, slot] = run[pi, bi]
         edge = np.swapaxes(xs[:, flat], 0, 1)  # (F, S+1, 6)
         paths[pi, slot, : edge.shape[1]] = edge
+        paths[pi, slot, edge.shape[1] :] = 0.0
         steps[pi, slot] = ns
         count += valid.sum(axis=1)
 

@@ -225,7 +225,7 @@ class _Tree(NamedTuple):
     node_t: np.ndarray  # (P, N) s from the root
     parent: np.ndarray  # (P, N) int64, -1 for the root
     sat_run: np.ndarray  # (P, N) s: thrust-saturation run at the node
-    paths: np.ndarray  # (P, N, S + 1, 6): the states along each node's incoming edge
+    paths: np.ndarray  # (P, N, S + 1, 6): the states along each grown node's incoming edge
     steps: np.ndarray  # (P, N) int64: valid length of each edge
     count: np.ndarray  # (P,) int64: nodes so far
     tried: np.ndarray  # (1,) int64: samples tried
@@ -435,17 +435,19 @@ class CLRRT:
         """Steps 1 to 3: the trees rooted at the committed states, expanded in rounds."""
         n_req = len(requests)
         cap = 1 + self.expansions
-        # ---- 1. the trees, padded arrays over (request, node)
+        # ---- 1. the trees, padded arrays over (request, node); the paths (the largest) are
+        # written as nodes are appended (ops.append), the root's here
         tree = _Tree(
             ref=np.zeros((n_req, cap, 2)), state=np.zeros((n_req, cap, 6)),
             node_t=np.zeros((n_req, cap)), parent=np.full((n_req, cap), -1, dtype=np.int64),
             sat_run=np.zeros((n_req, cap)),
-            paths=np.zeros((n_req, cap, self.max_edge_steps + 1, 6)),
+            paths=np.empty((n_req, cap, self.max_edge_steps + 1, 6)),
             steps=np.zeros((n_req, cap), dtype=np.int64), count=np.ones(n_req, dtype=np.int64),
             tried=np.zeros(1, dtype=np.int64),
         )
         tree.ref[:, 0] = roots.ref
         tree.state[:, 0] = roots.state
+        tree.paths[:, 0] = 0.0
         tree.paths[:, 0, 0] = roots.state
         guides = [np.asarray(r.guide, float) for r in requests]
         for g in guides:  # the compiled sampling reads guide points unchecked

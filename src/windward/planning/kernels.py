@@ -311,7 +311,8 @@ def append_branches(valid, run, par, start, vel, n_steps, xs, dt, ref, state, no
                     sat_run, paths, steps, count):
     """Append the feasible branches of a round to the padded trees, in sample order
     (``NumpyBackend.append``): ``valid``, ``run`` (P, B); rollout ``xs`` (S + 1, P B, 6); the tree
-    arrays (P, N, ...) and ``count`` (P,) are updated in place."""
+    arrays (P, N, ...) and ``count`` (P,) are updated in place; an appended node's path
+    is 0 after the rollout's S + 1 states (the trees' paths need not be zeroed)."""
     n_req = valid.shape[0]
     n_b = valid.shape[1]
     s1 = xs.shape[0]
@@ -333,6 +334,9 @@ def append_branches(valid, run, par, start, vel, n_steps, xs, dt, ref, state, no
             for k in range(s1):
                 for c in range(6):
                     paths[p, slot, k, c] = xs[k, flat, c]
+            for k in range(s1, paths.shape[2]):
+                for c in range(6):
+                    paths[p, slot, k, c] = 0.0
             steps[p, slot] = ns
 
 
