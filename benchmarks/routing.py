@@ -247,13 +247,13 @@ def edge_costs(duration, scenario="warehouse", check_every=10):
                 got, want = got[asked], want[asked]
             if not np.array_equal(got, want):
                 raise AssertionError(f"call {i}: edge costs differ from the full search")
-            checked += 1
+            checked += bool(len(got))  # a call of direct edges alone has none to compare
     c = g._cache
     n_fb = sum(bool(x[3] or x[4]) for x in calls)
     print(f"\n## edge costs: {scenario}, {duration:g} s adaptive seed 0, {len(calls)} calls "
           f"({n_fb} with the fallback's direct edges), replayed pinned, CPU time")
-    print("| plain calls s | fallback calls s | pairs searched | reused | field cells "
-          "searched again | checked calls (bit for bit) |")
+    print("| plain calls s | fallback calls s (the added edges alone) | pairs searched | "
+          "reused | field cells searched again | checked calls (bit for bit) |")
     print("|---|---|---|---|---|---|")
     print(f"| {cpu[False]:.3f} | {cpu[True]:.3f} | {c.searched} | {c.reused} | "
           f"{c.repaired} | {checked} |")

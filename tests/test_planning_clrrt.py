@@ -145,6 +145,26 @@ def test_same_seed_same_plan_and_batch_of_requests(scenario):
     assert not np.array_equal(a[0].reference.points, c[0].reference.points)
 
 
+
+def test_tree_paths_are_written_where_the_trees_start_unwritten(scenario, monkeypatch):
+    """The trees' paths are allocated unwritten (np.empty): with every np.empty of the
+    plan filled with NaN, each plan's tree paths are all finite, the root's row is its
+    state then zeros, and the plans are those of trees that started zeroed."""
+    belief = build_belief(scenario)
+    planner = _planner(scenario, sampler=belief.sample)
+    reqs = [_request([2.0, 5.0], [5.0, 6.0]), _request([9.0, 3.0], [12.0, 5.0])]
+    clean = planner.plan(reqs, np.random.default_rng(3))
+    empty = np.empty
+    monkeypatch.setattr(np, "empty", lambda *a, **k: np.full_like(empty(*a, **k), np.nan))
+    dirty = planner.plan(reqs, np.random.default_rng(3))
+    monkeypatch.undo()
+    for a, b in zip(clean, dirty, strict=True):
+        assert np.isfinite(b.tree_paths).all()
+        np.testing.assert_array_equal(b.tree_paths[0, 0], b.predicted_x[0, :2])
+        assert (b.tree_paths[0, 1:] == 0).all()
+        np.testing.assert_array_equal(a.tree_paths, b.tree_paths)
+        np.testing.assert_array_equal(a.predicted_x, b.predicted_x)
+
 def test_disturbance_sampler_moves_the_prediction(scenario):
     """With a belief of constant D the predicted branch is displaced, relative to the
     zero-disturbance rollout of the same reference, toward D/kp (the closed loop's offset)."""

@@ -414,3 +414,54 @@ def test_bad_arguments(paper):
     with pytest.raises(ValueError, match=">= 0"):
         vertex_weights([-1.0, 1.0], 1.0)
     assert vertex_weights([0.0, 0.0], 4.0).tolist() == [2.0, 2.0]
+
+
+def _with_edges(g, cost_map, pos, w, pairs, kind):
+    """``adjacency_from_costs`` on ``edge_costs`` with the edges ``pairs`` (searched as
+    ``kind``), the reachable ones added as ``extra_edges``."""
+    costs = g.edge_costs(cost_map, pos, **{kind: pairs})
+    finite = pairs[np.isfinite(costs[pairs[:, 0], pairs[:, 1]])]
+    return g.adjacency_from_costs(costs, pos, w, extra_edges=finite)
+
+
+@pytest.mark.parametrize("fallback", ["all", "unserved"])
+def test_fallback_adjacency_is_adjacency_from_costs_with_the_direct_edges(fallback):
+    """The fallback writes its direct edges' costs into the k-NN adjacency it holds: the
+    very bits of ``adjacency_from_costs`` on ``edge_costs`` with those edges
+    (``extra_edges``: searched from the goals, fallback ``all``; ``direct_edges``: from the
+    unserved starts, fallback ``unserved``), on a cost map that is not flat."""
+    from windward.routing.problem import NoRouteError, plan_routes
+
+    cases = 0
+    for seed in range(8):
+        s = load_scenario("paper", ["routing.k_nearest=1", f"routing.fallback={fallback}"])
+        g = NavigationGraph.from_scenario(s)
+        rng = np.random.default_rng(seed)
+        trace = rng.random(g.m) + 0.1
+        cost_map = rng.random(g.grid.shape) * 2.0
+        pos = np.array(s.team.starts, float)
+        starts = list(range(g.m, g.m + 3))
+        d = make_strategy("adaptive", s, g, np.random.default_rng(seed)).route(
+            pos, np.ones(3, bool), trace, cost_map)
+        w = vertex_weights(trace, s.routing.delta)
+        knn = g.adjacency(cost_map, pos, w)
+        try:
+            plan_routes(knn, starts, d.goals)
+            continue  # no fallback
+        except NoRouteError as exc:
+            unserved = exc.unserved
+        cases += 1
+        every = np.array([(v, j) for v in starts for j in d.goals])
+        want = _with_edges(g, cost_map, pos, w, every, "extra_edges")
+        if fallback == "unserved":
+            pairs = np.array([(v, j) for v in unserved for j in d.goals
+                              if not np.isfinite(knn[v, j])]).reshape(-1, 2)
+            first = _with_edges(g, cost_map, pos, w, pairs, "direct_edges")
+            try:
+                plan_routes(first, starts, d.goals)
+                want = first
+            except NoRouteError:
+                pass  # the retry from every start, as fallback "all"
+        np.testing.assert_array_equal(d.adjacency, want)
+        assert not np.array_equal(d.adjacency, knn)
+    assert cases >= 2

@@ -209,9 +209,10 @@ class NavigationGraph:
         settled, redone only where the cost map changed since the last call
         (:class:`~windward.routing.incremental.EdgeCostCache`): the very bits of
         :meth:`vertex_costs`. The ``direct_edges`` (i, j) are searched the other way, from
-        vertex i's cell (one field for a vertex with many: the routing fallback's few
-        starts to every goal); the same costs up to float rounding (the step cost is
-        symmetric, the sums run in the other order).
+        vertex i's cell (one field for a vertex with many: few starts to every goal); the
+        same costs up to float rounding (the step cost is symmetric, the sums run in the
+        other order). A pair in both lists gets the ``direct_edges`` value. The routing
+        fallback adds its edges by :meth:`added_edge_costs`.
         """
         p = self._positions(vehicle_positions) if len(vehicle_positions) else np.zeros((0, 2))
         n, m = len(p), self.m
@@ -233,11 +234,26 @@ class NavigationGraph:
 
     def added_edge_costs(self, cost_map, vehicle_positions, extra_edges=(),
                          direct_edges=()) -> np.ndarray:
-        """The entries :meth:`edge_costs` gives for the ``extra_edges`` and then the
-        ``direct_edges`` (their order), as a (P_extra + P_direct,) array, without the k-NN
-        ones: for a caller that holds :meth:`edge_costs` on the same cost map and positions
-        and wants more edges (the routing fallback). The same bits; the pairs the
-        previous call searched stay stored (:class:`EdgeCostCache` ``keep``).
+        """The costs of further edges besides the k-NN ones, for a caller that holds
+        :meth:`edge_costs` on the same cost map and positions (the routing fallback).
+
+        Parameters
+        ----------
+        cost_map : (ny, nz) array_like
+            The cost map, as for :meth:`edge_costs`.
+        vehicle_positions : (n, 2) array_like
+            Vehicle positions (m), as for :meth:`edge_costs`.
+        extra_edges, direct_edges : (P, 2) array_like of int
+            Edges i -> j (vertex indices, j < m), searched as :meth:`edge_costs` searches
+            its ``extra_edges`` and ``direct_edges``; no pair in both lists.
+
+        Returns
+        -------
+        (P_extra + P_direct,) ndarray
+            The entries :meth:`edge_costs` gives for them, ``extra_edges`` first, each list
+            in its order (inf: unreachable): the same bits. Only a speed-up depends on the
+            previous call: the pairs it searched stay stored (:class:`EdgeCostCache`
+            ``keep``), so none is searched again.
         """
         p = self._positions(vehicle_positions) if len(vehicle_positions) else np.zeros((0, 2))
         extra = self._edge_array(extra_edges, self.m + len(p))
@@ -286,9 +302,10 @@ class NavigationGraph:
         vertex_weights : (m,)
             delta_i, the diagonal of A for the targets (Sect. 3.1, eq. 5).
         extra_edges : (P, 2) array_like of int
-            Further edges i -> j (vertex indices, j < m) weighted by ``costs[i, j]``;
-            used to add direct start -> goal edges when the k-NN graph has no
-            vertex-disjoint route system.
+            Further edges i -> j (vertex indices, j < m) weighted by ``costs[i, j]``, such
+            as direct start -> goal edges when the k-NN graph has no vertex-disjoint route
+            system (the routing fallback writes those into its k-NN adjacency itself, the
+            same entries: ``tests/test_routing_strategies.py``).
 
         Returns
         -------

@@ -543,7 +543,8 @@ class EdgeCostCache:
     Notes
     -----
     The results are a function of (cost map, pairs) alone: the cache only decides which
-    searches to redo. Pairs not asked for in a call are forgotten. Not thread-safe.
+    searches to redo. Pairs not asked for in a call are forgotten (unless it passes
+    ``keep``). Not thread-safe.
     """
 
     def __init__(self, free, cell_size: float, beta: float, many: int = 8,
