@@ -423,41 +423,45 @@ def test_a_stalled_worker_is_stopped_and_its_output_written_again(result, serial
     assert all(" was stopped after " in r.getMessage() for r in caplog.records)
 
 
-def _sleep_an_hour(early):
+def _sleep_an_hour(early, started: Path):
+    """A draw ahead stuck for an hour, once it has said so (a file in ``started``)."""
     import time
 
+    (started / str(os.getpid())).touch()
     time.sleep(3600)
 
 
-def _stuck_workers(monkeypatch, stall_s: float):
+def _stuck_workers(monkeypatch, stall_s: float, started: Path):
     """Two workers started with the paper mission, each stuck drawing ahead (a sleep for
-    an hour), their hang guard ``stall_s``; the workers and their processes."""
+    an hour, begun: a file each in ``started``), their hang guard ``stall_s``; the workers
+    and their processes."""
+    import functools
     import time
 
     from windward.export import run_dir
 
-    monkeypatch.setattr(run_dir, "_AHEAD", dict.fromkeys(run_dir._AHEAD, _sleep_an_hour))
+    stuck = functools.partial(_sleep_an_hour, started=started)
+    monkeypatch.setattr(run_dir, "_AHEAD", dict.fromkeys(run_dir._AHEAD, stuck))
     workers = run_dir.OutputWorkers.start(_paper_mission(), workers=2)
     workers.stall_s = stall_s
-    # the draws ahead, submitted first, one per worker, taken up: still queued (a loaded
-    # machine starts the workers late) they would be cancelled by closing, not waited for
-    ahead = workers.futures[: len(run_dir._AHEAD)]
+    # the draws ahead (one per worker) begun: still queued (a loaded machine starts the
+    # workers late) they would be cancelled by closing, not waited for
     deadline = time.monotonic() + 120.0
-    while not all(f.running() for f in ahead):
-        assert time.monotonic() < deadline, "the workers never took up their draws ahead"
+    while len(list(started.iterdir())) < len(run_dir._AHEAD):
+        assert time.monotonic() < deadline, "the workers never began their draws ahead"
         time.sleep(0.01)
     return workers, [p for pool in workers.pools for p in run_dir._processes(pool)]
 
 
-def test_closing_workers_never_waits_for_ever(monkeypatch):
+def test_closing_workers_never_waits_for_ever(monkeypatch, tmp_path):
     """A worker stuck drawing ahead (a sleep for an hour) when the workers close: it is
     killed after the hang guard, and closing returns."""
-    workers, procs = _stuck_workers(monkeypatch, stall_s=2.0)
+    workers, procs = _stuck_workers(monkeypatch, stall_s=2.0, started=tmp_path)
     workers.close()
     assert procs and not any(p.is_alive() for p in procs)
 
 
-def test_an_interrupt_while_closing_kills_the_workers_at_once(monkeypatch):
+def test_an_interrupt_while_closing_kills_the_workers_at_once(monkeypatch, tmp_path):
     """Ctrl-C again while closing waits for a stuck worker (the hang guard an hour away):
     the workers are killed at once and the interrupt rises, instead of waiting out the
     guard. A real SIGINT, sent to the main thread (where Ctrl-C's interrupts the wait),
@@ -466,7 +470,7 @@ def test_an_interrupt_while_closing_kills_the_workers_at_once(monkeypatch):
     import signal
     import threading
 
-    workers, procs = _stuck_workers(monkeypatch, stall_s=3600.0)
+    workers, procs = _stuck_workers(monkeypatch, stall_s=3600.0, started=tmp_path)
     main = threading.main_thread().ident
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(1.0, signal.pthread_kill, (main, signal.SIGINT))
