@@ -9,7 +9,7 @@ Usage::
 Every point (n vehicles, m targets) is a generated scenario
 (:func:`windward.generate.generate_scenario`, default floor size, seed 0) flown for
 ``--duration`` simulated seconds in its own subprocess, pinned to one core (BLAS threads
-1), under a per-point timeout, after one short mission has filled numba's cache (so
+1), under a per-point timeout, after the first point flown once has filled numba's cache (so
 that no point measures the compilation). From the mission's own timers (``summary['time_*']``) it
 records the wall time per simulated second of routing, the global planner, the local
 planner, the true dynamics and belief, and bookkeeping (the rest of the mission's wall
@@ -73,13 +73,17 @@ def run_point(n: int, m: int, duration: float, seed: int) -> dict:
     }
 
 
-def warm_up(seed: int) -> None:
-    """Fill numba's on-disk cache with one short mission, outside every point's timeout, so
-    that no point (the first above all) measures the compilation: on a fresh tree that is
-    tens of seconds, more than a smoke point's whole budget."""
-    print("warming numba's cache (a 1 s mission) ...", file=sys.stderr, flush=True)
-    subprocess.run([sys.executable, __file__, "--point", "1", "3", "--duration", "1",
-                    "--seed", str(seed)], capture_output=True, check=True,
+def warm_up(seed: int, n: int, m: int, duration: float) -> None:
+    """Fill numba's on-disk cache with the grid's first point (``n`` vehicles, ``m``
+    targets) flown once for ``duration`` s, outside every point's timeout, so that no point
+    (the first above all) measures the compilation: on a fresh tree that is tens of
+    seconds, more than a smoke point's whole budget; a kernel compiles at its first use,
+    and a shorter mission misses some (after an edit of the routing modules a 1 s mission
+    left the routing fallback's to the first point: 3 s of its 60)."""
+    print(f"warming numba's cache (the {n} x {m} point, {duration:g} s) ...", file=sys.stderr,
+          flush=True)
+    subprocess.run([sys.executable, __file__, "--point", str(n), str(m), "--duration",
+                    str(duration), "--seed", str(seed)], capture_output=True, check=True,
                    env={**os.environ, "PYTHONHASHSEED": "0"})
 
 
@@ -246,7 +250,9 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     meta = {"date": time.strftime("%Y-%m-%d"), "commit": _git_commit(), "duration": duration,
             "timeout": timeout, "retry_duration": args.retry_duration, "seed": args.seed}
-    warm_up(args.seed)
+    first = next(((n, m) for m in targets for n in vehicles if n < m), None)
+    if first is not None:
+        warm_up(args.seed, *first, duration)
     rows = []
     for m in targets:
         for n in vehicles:
