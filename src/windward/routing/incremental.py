@@ -330,6 +330,19 @@ def _relax(indptr, nbr, length, cost, half, dist, parent, u, d, dropped):
     return n
 
 
+@_inline
+def _bucket_push(pool_k, pool_c, nxt, head, used, slot, key, cell):
+    """Queue ``cell`` at ``key`` into the bucket ``slot`` of :func:`_settle`'s ring (the
+    entry ``used`` of the pool, put at the head of the bucket's list); the entries used."""
+    if used == len(pool_k):
+        raise RuntimeError("bucket queue overflow")
+    pool_k[used] = key
+    pool_c[used] = cell
+    nxt[used] = head[slot]
+    head[slot] = used
+    return used + 1
+
+
 @_jit
 def _settle_heap(indptr, nbr, length, cost, beta, dist, parent, heap_k, heap_c, seeds,
                  dropped):
@@ -393,14 +406,8 @@ def _settle(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds
         if live == 0:  # skip the empty buckets to the next seed
             b = max(b, int(dist[seeds[k]] * inv_w))
         while k < n_seeds and int(dist[seeds[k]] * inv_w) <= b:
-            if used == len(pool_k):
-                raise RuntimeError("bucket queue overflow")
-            slot = b % ring
-            pool_k[used] = dist[seeds[k]]
-            pool_c[used] = seeds[k]
-            nxt[used] = head[slot]
-            head[slot] = used
-            used += 1
+            used = _bucket_push(pool_k, pool_c, nxt, head, used, b % ring, dist[seeds[k]],
+                                seeds[k])
             live += 1
             k += 1
         slot = b % ring
@@ -415,15 +422,8 @@ def _settle(indptr, nbr, length, cost, beta, dist, parent, pool_k, pool_c, seeds
             for j in range(_relax(indptr, nbr, length, cost, half, dist, parent, u, d, dropped)):
                 v = dropped[j]
                 nd = dist[v]
-                if used == len(pool_k):
-                    raise RuntimeError("bucket queue overflow")
                 bv = max(int(nd * inv_w), b)  # later than b (see above); b at worst
-                sv = bv % ring
-                pool_k[used] = nd
-                pool_c[used] = v
-                nxt[used] = head[sv]
-                head[sv] = used
-                used += 1
+                used = _bucket_push(pool_k, pool_c, nxt, head, used, bv % ring, nd, v)
                 live += 1
         b += 1
 
