@@ -415,8 +415,8 @@ class CLRRT:
         goal_refs = self.propagator.steady_reference(goals - bias)
         tree = self._grow(requests, roots, goal_refs, limits, rng, started)  # steps 1 to 3
         best, stops, score = self._choose(tree, goals, bias, limits, rng)  # step 4
-        fallback = self._fallback(requests, [i for i in range(n_req) if best[i] < 0],
-                                  limits, rng, roots)  # step 5
+        fallback = self._fallback([i for i in range(n_req) if best[i] < 0], limits, rng,
+                                  roots)  # step 5
         chains = self.ops.plan_chains(tree.parent, tree.node_t, tree.steps, tree.paths,
                                       tree.state, best, stops, self.propagator.dt)
         return [self._local_plan(tree, i, chains, score, fallback.get(i), requests[i])
@@ -635,8 +635,9 @@ class CLRRT:
                                  limits.n_others, limits.sep_floor, UNSAFE_PENALTY_M,
                                  limits.index)
 
-    def _fallback(self, requests, ids, limits: _Limits, rng, roots: _Roots | None = None):
-        """Fallback plans for the requests ``ids``: {i: (reference, t, x, violation)}.
+    def _fallback(self, ids, limits: _Limits, rng, roots: _Roots):
+        """Fallback plans for the requests ``ids`` (of the stacked ``roots``):
+        {i: (reference, t, x, violation)}.
 
         Candidates per request, all rolled out in one call: brake and hover at its
         committed reference point ``root_ref`` (``fallback_horizon_s``), and
@@ -646,13 +647,10 @@ class CLRRT:
         shortfall of its end below the full margins (``clearance_m``; ``separation_m`` from
         the others while it holds there), so that among equally safe ways a way out of the
         margin beats staying in it; the hover on full ties. Pitch and saturation limits
-        are not enforced in this emergency manoeuvre. ``roots``: the requests' stacked
-        already.
+        are not enforced in this emergency manoeuvre.
         """
         if not ids:
             return {}
-        if roots is None:
-            roots = _Roots.of(requests)
         dt = self.propagator.dt
         v = self.nominal_speed
         n_escape = self.max_edge_steps
