@@ -152,7 +152,6 @@ def main() -> None:
                     print(f"{what} {label} run {i + 1}: cpu {res['cpu_s']:.3f} s "
                           f"(load {load:.1f}) {detail}", flush=True)
             med = {label: statistics.median(cpu[label]) for label in cpu}
-            ratio = med["before"] / med["after"]
             if mission and scenarios["before"] != scenarios["after"]:
                 rtf = {label: args.duration / med[label] for label in med}
                 print(f"{what}: median cpu before ({scenarios['before']}) {med['before']:.3f} s "
@@ -163,7 +162,7 @@ def main() -> None:
                 continue
             same = checks["before"] == checks["after"]
             print(f"{what}: median cpu before {med['before']:.3f} s, after "
-                  f"{med['after']:.3f} s -> after is {ratio:.2f}x as fast; "
+                  f"{med['after']:.3f} s -> after is {med['before'] / med['after']:.2f}x as fast; "
                   f"results {'identical' if same else 'DIFFER'}")
 
 
