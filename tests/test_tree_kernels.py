@@ -99,8 +99,8 @@ def test_stop_candidates_equal_the_numpy_scores_and_stable_sort(q, accel):
     bias = rng.normal(0, 0.1, (n_req, 2))
     goals = rng.normal(0, 3, (n_req, 2))
     goals[2] = rest[2, 3] + bias[2]  # a node resting on its goal: d = 0
-    args = [rest, bias, goals, t["node_t"], t["count"], t["state"], t["ref"], t["sat_run"],
-            0.05, 1.2, 0.0 if accel is None else accel, accel is not None, 8, others,
+    args = [rest, bias, goals, t["node_t"], t["count"], t["state"], t["ref"], 0.05, 1.2,
+            0.0 if accel is None else accel, accel is not None, 8, others,
             n_others, sep]
     want = REF.stop_candidates(*args, None)
     _assert_same(FAST.stop_candidates(*args, FAST.others_index(others, n_others)), want)
@@ -481,12 +481,11 @@ def test_fused_brake_equals_the_stepwise_kernels_bit_for_bit():
     x_end[20:40, 3] = rng.uniform(-0.9, -0.4, 20)
     ref_end[20:40] = x_end[20:40, :2] - [0.8, 0.0]
     t0 = rng.integers(0, 25, n).astype(np.int64)  # the others move on after the brake
-    run0 = np.zeros(n)
     out = []
     for ops in (FAST, _Stepwise()):
         r = np.random.default_rng(13)
         out.append((*ops.brake(planner.propagator, planner.checker, x_end, ref_end, t0, owner,
-                               run0, limits, r, 20, 0.5, 1e3), r.random()))
+                               limits, r, 20, 0.5, 1e3), r.random()))
     _assert_same(out[0], out[1])
     _, safe, violation, tail = out[1][:4]
     assert ((tail > 0) & (violation <= 0)).any() and safe.any() and (violation > 1e3).any()

@@ -272,12 +272,12 @@ class NumpyBackend:
                 np.rint(node_t[rows, par] / dt).astype(np.int64).ravel(),
                 sat_run[rows, par].ravel())
 
-    def stop_candidates(self, rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed,
+    def stop_candidates(self, rest, bias, goals, node_t, count, state, ref, dt, speed,
                         accel, has_accel, k_max, others, n_others, sep_floor, index):
         """Scores (P, N) of the grown nodes (time from the root plus the time to go from
         the settled point ``rest`` (P, N, 2) + ``bias`` (P, 2) to ``goals`` (P, 2); inf where
         the vehicle held at the node falls short of the separation floor) and the ``k_max``
-        best per tree: request, node, state, reference point, step, saturation run."""
+        best per tree: request, node, state, reference point, step."""
         n_req, cap = node_t.shape
         grown = np.arange(cap)[None, :] < count[:, None]
         grown[:, 0] = False  # the root is no plan
@@ -297,7 +297,7 @@ class NumpyBackend:
         req, slot = np.nonzero(finite)  # request-major, score order within a request
         node = best_k[req, slot]
         return (score, req, node, state[req, node], ref[req, node],
-                np.rint(node_t[req, node] / dt).astype(np.int64), sat_run[req, node])
+                np.rint(node_t[req, node] / dt).astype(np.int64))
 
     def first_stops(self, req, node, ok, xs, best, stops) -> None:
         """Into ``best`` (P,) (-1: none yet) and ``stops`` (P, K, 6), in place: the first
@@ -309,7 +309,7 @@ class NumpyBackend:
                 best[i] = node[j]
                 stops[i] = xs[1:, j]
 
-    def brake(self, prop, checker, x_end, ref_end, t0, owner, run0, limits, rng, n_brake,
+    def brake(self, prop, checker, x_end, ref_end, t0, owner, limits, rng, n_brake,
               max_saturation_s, unsafe_penalty):
         """Brake to hover at ``ref_end`` (B, 2) from the states ``x_end`` (B, 6) reached at
         rollout step ``t0`` (B,) of the requests ``owner`` (B,) (``CLRRT._brake``): the
@@ -322,9 +322,11 @@ class NumpyBackend:
         n = np.full(len(x_end), n_brake, dtype=np.int64)
         xs, sat = self.rollout(prop, x_end, ref_end, np.zeros_like(ref_end), n, rng)
         floor = np.ascontiguousarray(limits.clear_floor[owner], dtype=float)
-        _, _, violation = self.feasible(xs, sat, n, run0, prop.dt, checker, max_saturation_s,
-                                        floor, t0, owner, limits.others, limits.n_others,
-                                        limits.sep_floor, unsafe_penalty, limits.index)
+        no_run = np.zeros(len(x_end))  # the violation ignores the saturation run
+        _, _, violation = self.feasible(xs, sat, n, no_run, prop.dt, checker,
+                                        max_saturation_s, floor, t0, owner, limits.others,
+                                        limits.n_others, limits.sep_floor, unsafe_penalty,
+                                        limits.index)
         tail = np.zeros(len(x_end))
         if limits.others.shape[1]:
             tail = self.tail_shortfall(xs[-1, :, :2], t0 + n, owner, limits.others,
@@ -344,17 +346,17 @@ class NumpyBackend:
         and the :meth:`first_stops`. Returns the chosen node of every request (P,) (-1:
         none), the braking states (P, ``n_brake``, 6) of the chosen ones and the (P, N)
         node scores (inf: not a candidate)."""
-        ref, state, node_t, _, sat_run, _, _, count = trees
+        ref, state, node_t, _, _, _, _, count = trees
         dt = prop.dt
-        score, req, node, x_end, ref_end, t0, run0 = self.stop_candidates(
-            rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed,
+        score, req, node, x_end, ref_end, t0 = self.stop_candidates(
+            rest, bias, goals, node_t, count, state, ref, dt, speed,
             0.0 if accel is None else accel, accel is not None, k_max, limits.others,
             limits.n_others, limits.sep_floor, limits.index)
         best = np.full(len(node_t), -1, dtype=np.int64)
         stops = np.zeros((len(node_t), n_brake, 6))
         if len(req):
-            xs, ok, _, _ = self.brake(prop, checker, x_end, ref_end, t0, req, run0, limits,
-                                      rng, n_brake, max_saturation_s, unsafe_penalty)
+            xs, ok, _, _ = self.brake(prop, checker, x_end, ref_end, t0, req, limits, rng,
+                                      n_brake, max_saturation_s, unsafe_penalty)
             self.first_stops(req, node, ok, xs, best, stops)
         return best, stops, score
 
@@ -460,28 +462,27 @@ class NumbaBackend(NumpyBackend):
                 np.ascontiguousarray(limits.sep_floor, dtype=float), index, cells, counts,
                 cell)
 
-    def brake(self, prop, checker, x_end, ref_end, t0, owner, run0, limits, rng, n_brake,
+    def brake(self, prop, checker, x_end, ref_end, t0, owner, limits, rng, n_brake,
               max_saturation_s, unsafe_penalty):
         if prop.compiled_belief is None:
-            return super().brake(prop, checker, x_end, ref_end, t0, owner, run0, limits, rng,
+            return super().brake(prop, checker, x_end, ref_end, t0, owner, limits, rng,
                                  n_brake, max_saturation_s, unsafe_penalty)
         return tree_kernels.brake(
             np.ascontiguousarray(x_end, dtype=float), np.ascontiguousarray(ref_end, dtype=float),
             np.ascontiguousarray(t0, dtype=np.int64), np.ascontiguousarray(owner, dtype=np.int64),
-            np.ascontiguousarray(run0, dtype=float), int(n_brake),
-            *self._rollout_args(prop, rng), *self._check_args(checker, limits, max_saturation_s),
-            float(unsafe_penalty))
+            int(n_brake), *self._rollout_args(prop, rng),
+            *self._check_args(checker, limits, max_saturation_s), float(unsafe_penalty))
 
     def choose(self, prop, checker, rest, bias, goals, trees, limits, rng, speed, accel,
                k_max, n_brake, max_saturation_s, unsafe_penalty):
         if prop.compiled_belief is None:
             return super().choose(prop, checker, rest, bias, goals, trees, limits, rng, speed,
                                   accel, k_max, n_brake, max_saturation_s, unsafe_penalty)
-        ref, state, node_t, _, sat_run, _, _, count = trees
+        ref, state, node_t, _, _, _, _, count = trees
         return tree_kernels.choose(
             np.ascontiguousarray(rest, dtype=float), np.ascontiguousarray(bias, dtype=float),
-            np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, sat_run,
-            float(speed), 0.0 if accel is None else float(accel), accel is not None,
+            np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, float(speed),
+            0.0 if accel is None else float(accel), accel is not None,
             int(k_max), int(n_brake), *self._rollout_args(prop, rng),
             *self._check_args(checker, limits, max_saturation_s), float(unsafe_penalty))
 
@@ -534,14 +535,14 @@ class NumbaBackend(NumpyBackend):
     def branch_roots(self, state, node_t, sat_run, par, dt):
         return tree_kernels.branch_roots(state, node_t, sat_run, par, float(dt))
 
-    def stop_candidates(self, rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed,
+    def stop_candidates(self, rest, bias, goals, node_t, count, state, ref, dt, speed,
                         accel, has_accel, k_max, others, n_others, sep_floor, index):
         if index is None:
             index = self.others_index(others, n_others)
         return tree_kernels.stop_candidates(
             np.ascontiguousarray(rest, dtype=float), np.ascontiguousarray(bias, dtype=float),
-            np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, sat_run,
-            float(dt), float(speed), float(accel), bool(has_accel), int(k_max), others,
+            np.ascontiguousarray(goals, dtype=float), node_t, count, state, ref, float(dt),
+            float(speed), float(accel), bool(has_accel), int(k_max), others,
             n_others, np.ascontiguousarray(sep_floor, dtype=float), index)
 
     def first_stops(self, req, node, ok, xs, best, stops) -> None:

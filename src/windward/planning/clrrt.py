@@ -538,7 +538,7 @@ class CLRRT:
         """Rollout steps of the braking tail of every plan (``fallback_horizon_s``)."""
         return max(1, math.ceil(self.fallback_horizon_s / self.propagator.dt - 1e-9))
 
-    def _brake(self, x_end, ref_end, t0_step, owner, run0, limits: _Limits, rng):
+    def _brake(self, x_end, ref_end, t0_step, owner, limits: _Limits, rng):
         """Brake to hover at ``ref_end`` (B, 2) from the states ``x_end`` (B, 6) reached at
         rollout step ``t0_step`` (B,) of the requests ``owner`` (B,): the rollout
         (S + 1, B, 6), safe, violation and the held end's separation shortfall
@@ -546,7 +546,7 @@ class CLRRT:
         and, held at its end, apart from the others; the pitch and saturation limits are a
         planning comfort, not safety, and do not apply to the stop)."""
         return self.ops.brake(self.propagator, self.checker, x_end, ref_end, t0_step, owner,
-                              run0, limits, rng, self.brake_steps, self.max_saturation_s,
+                              limits, rng, self.brake_steps, self.max_saturation_s,
                               UNSAFE_PENALTY_M)
 
     def _tail_shortfall(self, pos, step, owner, limits: _Limits, sep_floor) -> np.ndarray:
@@ -670,7 +670,7 @@ class CLRRT:
         lanes = np.arange(len(steps))
         end_ref = start + vel * (steps * dt)[:, None]
         xs_b, _, violation_b, tail = self._brake(xs[steps, lanes], end_ref, steps, owner,
-                                                 np.zeros(len(steps)), limits, rng)
+                                                 limits, rng)
         violation = np.maximum(np.maximum(violation, violation_b), tail)
         end = xs_b[-1, :, :2]
         full = np.full(limits.sep_floor.shape, self.checker.separation_m)

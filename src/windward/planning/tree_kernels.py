@@ -240,7 +240,7 @@ def _time_to_go(d, speed, accel, has_accel):
 
 
 @_jit
-def stop_candidates(rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed, accel,
+def stop_candidates(rest, bias, goals, node_t, count, state, ref, dt, speed, accel,
                     has_accel, k_max, others, n_others, sep_floor, boxes):
     """Score every grown node but the root and pick the ``k_max`` best of each tree.
 
@@ -251,7 +251,7 @@ def stop_candidates(rest, bias, goals, node_t, count, state, ref, sat_run, dt, s
     ``k_max`` least finite scores, ties to the lower node (a stable sort).
 
     Returns score (P, N) (inf: not a candidate), and for the C candidates their request,
-    node, state (C, 6), reference point (C, 2), step (C,) and saturation run (C,)
+    node, state (C, 6), reference point (C, 2) and step (C,)
     (``NumpyBackend.stop_candidates``).
     """
     n_req, cap = node_t.shape[0], node_t.shape[1]
@@ -292,7 +292,6 @@ def stop_candidates(rest, bias, goals, node_t, count, state, ref, sat_run, dt, s
     x_end = np.empty((n_cand, 6))
     ref_end = np.empty((n_cand, 2))
     t0 = np.empty(n_cand, dtype=np.int64)
-    run0 = np.empty(n_cand)
     for j in range(n_cand):
         p, n = req[j], node[j]
         for c in range(6):
@@ -300,12 +299,11 @@ def stop_candidates(rest, bias, goals, node_t, count, state, ref, sat_run, dt, s
         ref_end[j, 0] = ref[p, n, 0]
         ref_end[j, 1] = ref[p, n, 1]
         t0[j] = np.int64(np.rint(node_t[p, n] / dt))
-        run0[j] = sat_run[p, n]
-    return score, req[:n_cand].copy(), node[:n_cand].copy(), x_end, ref_end, t0, run0
+    return score, req[:n_cand].copy(), node[:n_cand].copy(), x_end, ref_end, t0
 
 
 @_jit
-def brake(x_end, ref_end, t0, owner, run0, n_brake, params, dt, lo, hi, rngs, mean, cov,
+def brake(x_end, ref_end, t0, owner, n_brake, params, dt, lo, hi, rngs, mean, cov,
           origin, cell_size, aware, bounds, obstacles, radius, max_pitch, max_saturation,
           clear_floor, others, n_others, sep_floor, boxes, cells, cell_counts, cell,
           unsafe_penalty):
@@ -322,7 +320,8 @@ def brake(x_end, ref_end, t0, owner, run0, n_brake, params, dt, lo, hi, rngs, me
     floor = np.empty(n_b)
     for j in range(n_b):
         floor[j] = clear_floor[owner[j]]
-    _, _, violation = branch_feasibility(xs, sat, n, run0, dt, bounds, obstacles, radius,
+    no_run = np.zeros(n_b)  # the violation ignores the saturation run: any start run
+    _, _, violation = branch_feasibility(xs, sat, n, no_run, dt, bounds, obstacles, radius,
                                          max_pitch, max_saturation, floor, t0, owner, others,
                                          n_others, sep_floor, unsafe_penalty, boxes, cells,
                                          cell_counts, cell)
@@ -361,7 +360,7 @@ def first_stops(req, node, ok, xs, best, stops):
 
 
 @_jit
-def choose(rest, bias, goals, node_t, count, state, ref, sat_run, speed, accel, has_accel,
+def choose(rest, bias, goals, node_t, count, state, ref, speed, accel, has_accel,
            k_max, n_brake, params, dt, lo, hi, rngs, mean, cov, origin, cell_size, aware,
            bounds, obstacles, radius, max_pitch, max_saturation, clear_floor, others, n_others,
            sep_floor, boxes, cells, cell_counts, cell, unsafe_penalty):
@@ -369,14 +368,14 @@ def choose(rest, bias, goals, node_t, count, state, ref, sat_run, speed, accel, 
     of the trees, their :func:`brake` in one rollout, the :func:`first_stops`. Returns the
     chosen node of every tree (P,) (-1: none), the braking states (P, n_brake, 6) of the
     chosen ones and the node scores (P, N)."""
-    score, req, node, x_end, ref_end, t0, run0 = stop_candidates(
-        rest, bias, goals, node_t, count, state, ref, sat_run, dt, speed, accel, has_accel,
+    score, req, node, x_end, ref_end, t0 = stop_candidates(
+        rest, bias, goals, node_t, count, state, ref, dt, speed, accel, has_accel,
         k_max, others, n_others, sep_floor, boxes)
     n_req = node_t.shape[0]
     best = np.full(n_req, -1, dtype=np.int64)
     stops = np.zeros((n_req, n_brake, 6))
     if req.shape[0] > 0:
-        xs, ok, _, _ = brake(x_end, ref_end, t0, req, run0, n_brake, params, dt, lo, hi, rngs,
+        xs, ok, _, _ = brake(x_end, ref_end, t0, req, n_brake, params, dt, lo, hi, rngs,
                              mean, cov, origin, cell_size, aware, bounds, obstacles, radius,
                              max_pitch, max_saturation, clear_floor, others, n_others,
                              sep_floor, boxes, cells, cell_counts, cell, unsafe_penalty)
