@@ -713,3 +713,30 @@ def test_filling_the_working_directory_moves_all_or_nothing(tmp_path, monkeypatc
         for name in ("a.json", "b.json", "c.json"):
             (tmp / name).write_text(name)
     assert list(here.iterdir()) == [] and [p.name for p in tmp_path.iterdir()] == ["here"]
+
+
+def test_fig6_drawn_in_flight_needs_no_temporary_directory(result, serial, tmp_path,
+                                                           monkeypatch, caplog):
+    """Fig. 6, drawn by a worker while the mission runs, is drawn in memory: with no usable
+    temporary directory (``tempfile``'s missing: a full or read-only /tmp) it is still drawn
+    in flight, not again after the mission, and the files are those one process writes."""
+    import logging
+    import tempfile
+
+    from windward.export import run_dir
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "no-such-tmp"))  # the workers too
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "no-such-tmp"))
+    caplog.set_level(logging.WARNING, logger=run_dir.__name__)
+    with run_dir.OutputWorkers.start(_paper_mission(), workers=2) as workers:
+        files = _files(run_dir.write_run_dir(result, tmp_path / "run", workers=workers))
+    assert not [r for r in caplog.records if "drawn again" in r.getMessage()], caplog.text
+    assert files == serial[0]
+
+
+def test_a_figure_drawn_in_memory_is_the_file_written(result, tmp_path):
+    from windward.figures import mission
+
+    for name in ("fig6_environment.png", "fig9_uncertainty.png"):
+        path = mission.write_mission_figure(result, name, tmp_path)
+        assert mission.mission_figure_bytes(result, name) == path.read_bytes(), name

@@ -271,15 +271,19 @@ def _settle() -> None:
 
 
 def _draw_early(name: str) -> tuple[bytes, float, float]:
-    """In a worker: the figure ``name`` drawn from the mission's early parts (inherited:
-    :data:`_INHERITED`; no result yet), as bytes."""
-    import tempfile
+    """In a worker: the figure ``name`` (in ``figures/``) drawn from the mission's early
+    parts (inherited: :data:`_INHERITED`; no result yet), as bytes, in memory (the run
+    directory is not known yet, and a full or read-only ``/tmp`` must not matter)."""
+    from windward.figures.mission import mission_figure_bytes
 
-    with tempfile.TemporaryDirectory() as tmp:
-        _, wall, cpu = _timed(name, _task(name), _INHERITED["early"], Path(tmp))
-        data = (Path(tmp) / name).read_bytes()
+    drawn = []
+
+    def draw(early, _directory) -> None:
+        drawn.append(mission_figure_bytes(early, name.removeprefix("figures/")))
+
+    _, wall, cpu = _timed(name, draw, _INHERITED["early"], None)
     _settle()
-    return data, wall, cpu
+    return drawn[0], wall, cpu
 
 
 def _draw_ahead(name: str) -> None:

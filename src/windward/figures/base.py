@@ -15,8 +15,8 @@ from typing import Any
 
 from windward.io import replacing
 
-__all__ = ["new_figure", "subplots", "save", "rehearse", "Rehearsal", "colormap", "vehicle_colors",
-           "target_color_scale", "expected_color_scale", "DPI"]
+__all__ = ["new_figure", "subplots", "save", "figure_bytes", "rehearse", "Rehearsal",
+           "colormap", "vehicle_colors", "target_color_scale", "expected_color_scale", "DPI"]
 
 
 def new_figure(figsize: tuple[float, float], *, constrained: bool = True):
@@ -51,15 +51,28 @@ def save(fig, path: str | Path, dpi: int = DPI, *, tight: bool = True) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fmt = path.suffix.lstrip(".") or "png"
     with replacing(path) as tmp:
-        if tight or fmt != "png" or not _write_png(fig, tmp, dpi):
-            fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None, format=fmt)
+        _write(fig, tmp, path.suffix.lstrip(".") or "png", dpi, tight)
+    return path
+
+
+def figure_bytes(fig, fmt: str = "png", dpi: int = DPI, *, tight: bool = True) -> bytes:
+    """The file :func:`save` writes of ``fig`` in the format ``fmt``, as bytes (in memory)."""
+    import io
+
+    buffer = io.BytesIO()
+    _write(fig, buffer, fmt, dpi, tight)
+    return buffer.getvalue()
+
+
+def _write(fig, target, fmt: str, dpi: int, tight: bool) -> None:
+    """:func:`save`'s drawing of ``fig`` into ``target`` (a path or a binary file)."""
+    if tight or fmt != "png" or not _write_png(fig, target, dpi):
+        fig.savefig(target, dpi=dpi, bbox_inches="tight" if tight else None, format=fmt)
     if getattr(fig.canvas, "manager", None) is not None:
         import matplotlib.pyplot as plt
 
         plt.close(fig)
-    return path
 
 
 def rehearse(fig, dpi: int = DPI, watch=()) -> Rehearsal:
@@ -210,8 +223,9 @@ def _edges(bbox, across) -> tuple | None:
     return tuple(float(points[k]) for k in across)
 
 
-def _write_png(fig, path: Path, dpi: int) -> bool:
-    """Draw ``fig`` at ``dpi`` on its Agg canvas and write it to ``path`` as an RGB PNG,
+def _write_png(fig, path, dpi: int) -> bool:
+    """Draw ``fig`` at ``dpi`` on its Agg canvas and write it to ``path`` (or a binary
+    file) as an RGB PNG,
     with the metadata ``savefig`` writes (software, dpi); False (nothing written) if the
     figure has a transparent pixel or another canvas."""
     import matplotlib

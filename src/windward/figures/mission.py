@@ -21,7 +21,14 @@ import numpy as np
 from matplotlib.collections import LineCollection
 
 from windward.figures import MISSION_FIGURE_FILES
-from windward.figures.base import colormap, rehearse, save, subplots, vehicle_colors
+from windward.figures.base import (
+    colormap,
+    figure_bytes,
+    rehearse,
+    save,
+    subplots,
+    vehicle_colors,
+)
 from windward.figures.planning import draw_planning_step
 from windward.figures.replay import replay_gif
 from windward.figures.routing import adjacency_image, draw_edge_costs, environment_figure
@@ -47,6 +54,7 @@ __all__ = [
     "final_plan_figure",
     "mission_figures",
     "write_mission_figure",
+    "mission_figure_bytes",
     "MISSION_FIGURES",
     "replay_gif",
 ]
@@ -408,6 +416,14 @@ def write_mission_figure(result, name: str, directory, canvas=None) -> Path:
     else:
         fig = dict(MISSION_FIGURES)[name](result)
     return save(fig, Path(directory) / name, tight=fig.get_layout_engine() is None)
+
+
+def mission_figure_bytes(result, name: str) -> bytes:
+    """The file :func:`write_mission_figure` writes of the figure ``name``, as bytes (drawn in
+    memory: no file, no temporary directory)."""
+    fig = dict(MISSION_FIGURES)[name](result)
+    return figure_bytes(fig, Path(name).suffix.lstrip(".") or "png",
+                        tight=fig.get_layout_engine() is None)
 
 
 def mission_figures(result, directory) -> list[Path]:
