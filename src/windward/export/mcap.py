@@ -19,7 +19,7 @@ per-tick metrics and the summary as JSON. ``docs/foxglove-layout.json`` opens it
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import fields
 from pathlib import Path
 
 import foxglove
@@ -254,7 +254,8 @@ def _event_messages(result):
             deletions=[fm.SceneEntityDeletion(timestamp=_stamp(e.t),
                                               type=fm.SceneEntityDeletionType.All)],
             entities=lines)
-        yield e.t, "routing_events", asdict(e)
+        # its fields as they are (not asdict's deep copy: to_jsonable copies them anyway)
+        yield e.t, "routing_events", {f.name: getattr(e, f.name) for f in fields(e)}
 
 
 def _static_messages(result):
