@@ -224,10 +224,9 @@ def _edges(bbox, across) -> tuple | None:
 
 
 def _write_png(fig, path, dpi: int) -> bool:
-    """Draw ``fig`` at ``dpi`` on its Agg canvas and write it to ``path`` (or a binary
-    file) as an RGB PNG,
-    with the metadata ``savefig`` writes (software, dpi); False (nothing written) if the
-    figure has a transparent pixel or another canvas."""
+    """Draw ``fig`` at ``dpi`` on its Agg canvas and write it to ``path`` (a path or a
+    binary file) as an RGB PNG, with the metadata ``savefig`` writes (software, dpi); False
+    (nothing written) if the figure has a transparent pixel or another canvas."""
     import matplotlib
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
