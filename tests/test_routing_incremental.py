@@ -161,6 +161,60 @@ def test_pair_costs_equal_scipy_dijkstra(many, anchored):
     assert np.isinf(got).any() and np.isfinite(got).any()
 
 
+@pytest.mark.parametrize(("seed", "anchored"), [(0, False), (1, True), (2, False), (3, True)])
+def test_grouped_pairs_equal_scipy_dijkstra(seed, anchored):
+    """Sources with several queries each (one A* continuing towards each in turn,
+    :func:`~windward.routing.incremental.astar_many`): scipy's bits, unreachable ones inf
+    (behind a closed wall), and each stored path a path of the grid summing to its cost."""
+    rng = np.random.default_rng(200 + seed)
+    free = rng.random((32, 36)) > 0.2
+    free[:, 18] = False
+    if anchored:
+        free[::4, 2:34] = False
+        free[::4, rng.integers(2, 34, 3)] = True
+    cost = rng.gamma(1.5, 0.5, free.shape) * (rng.random(free.shape) > 0.3)
+    cells = np.flatnonzero(free.ravel())
+    sources = rng.choice(cells, 12, replace=False)
+    src = np.repeat(sources, rng.integers(1, 9, len(sources)))
+    near = src + rng.integers(-3, 4, len(src)) * free.shape[1] + rng.integers(-3, 4, len(src))
+    dst = np.where(rng.random(len(src)) < 0.5, rng.choice(cells, len(src)),
+                   np.clip(near, 0, free.size - 1))
+    dst = np.where(free.ravel()[dst], dst, src)
+    anchors = np.unique(dst)[::2] if anchored else ()
+    cache = EdgeCostCache(free, 0.4, 2.0, many=1000, anchors=anchors)
+    graph = weighted_graph(cost.ravel(), grid_edges(free, 0.4), 2.0, free.size)
+    got = cache.costs(cost.ravel(), src, dst)
+    want = dijkstra(graph, directed=True, indices=sources)
+    row = np.searchsorted(sources, src, sorter=np.argsort(sources))
+    np.testing.assert_array_equal(got, want[np.argsort(sources)[row], dst])
+    assert np.isinf(got).any() and np.isfinite(got).any()
+    c = cache
+    n_paths = 0
+    for k, key in enumerate(c._keys):
+        if c._plen[k] < 0:
+            continue
+        path = c._paths[k, :c._plen[k]].astype(np.int64)
+        assert path[0] == key // free.size and path[-1] == key % free.size
+        assert inc.path_cost(c._indptr, c._nbr, c._len, cost.ravel(), 2.0, path) == c._vals[k]
+        n_paths += 1
+    assert n_paths > len(sources)
+
+
+def test_grouped_search_gives_up_when_its_heap_is_full():
+    """:func:`~windward.routing.incremental.astar_many` with a heap too small for its
+    pushes reports it (the caller's Dijkstra takes over), leaving its scratch as found."""
+    rng, free, cost, c = random_field_problem(0)
+    cells = np.flatnonzero(free.ravel())
+    targets = rng.choice(cells, 4, replace=False).astype(np.int64)
+    out = np.full(4, -1.0)
+    ok = inc.astar_many(c._indptr, c._nbr, c._len, cost, c.beta, 1.0 + c.beta * cost.min(),
+                        int(cells[0]), targets, np.full(4, -1, np.int64), free.shape[1],
+                        c.step, out, c._dist, c._done, c._touched, c._heap_k[:6],
+                        c._heap_c[:6], c._cy, c._cz, c._geo, c._parent)
+    assert not ok and (out == -1.0).all()
+    assert np.isinf(c._dist).all() and not c._done.any()
+
+
 def random_field_problem(seed):
     rng = np.random.default_rng(100 + seed)
     free = rng.random((30, 40)) > 0.2

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from windward.jit import jit
 
-__all__ = ["heap_push", "heap_pop"]
+__all__ = ["heap_push", "heap_pop", "heap_make"]
 
 _jit = jit()
 
@@ -55,3 +55,22 @@ def heap_pop(keys, items, size):
         items[small], items[i] = items[i], items[small]
         i = small
     return size
+
+
+@_jit
+def heap_make(keys, items, size):
+    """Order the first ``size`` entries of ``keys`` / ``items`` into a heap (bottom-up)."""
+    for top in range((size - 2) >> 1, -1, -1):
+        i = top
+        while True:
+            left = 2 * i + 1
+            if left >= size:
+                break
+            small = left
+            if left + 1 < size and keys[left + 1] < keys[left]:
+                small = left + 1
+            if keys[i] <= keys[small]:
+                break
+            keys[small], keys[i] = keys[i], keys[small]
+            items[small], items[i] = items[i], items[small]
+            i = small

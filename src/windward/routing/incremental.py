@@ -35,7 +35,7 @@ import numpy as np
 
 from windward.jit import jit
 from windward.routing.costs import grid_structure
-from windward.routing.heap import heap_pop, heap_push
+from windward.routing.heap import heap_make, heap_pop, heap_push
 
 __all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed", "full_field",
            "repair_field"]
@@ -192,6 +192,92 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
 
 
 @_jit
+def astar_many(indptr, nbr, length, cost, beta, lo, source, targets, rows, nz, step, out,
+               dist, done, touched, heap_k, heap_c, cy, cz, geo, parent):
+    """Costs ``out`` from ``source`` to the ``targets`` (inf: unreachable): the
+    :func:`astar` of each in turn (the nearest by its bound first), each one continuing
+    the last's search (its labels, and its open cells keyed again on the new target's
+    bound) instead of starting over; exact to the bit, as :func:`astar`. Returns False
+    (labels reset, ``out`` unset) where the heap would overflow, as :func:`astar`'s nan.
+
+    :func:`astar`'s argument needs only that every open cell (labelled, not expanded at
+    its label since) be queued at its label plus the current target's bound, whatever
+    expanded before: a least path's first cell whose label is its prefix's sum and not
+    yet expanded at it is then open with a key at most that sum plus its bound. The
+    keying again (the expanded cells' entries dropped) restores that at each new target,
+    and a target already expanded at its label starts with its stop. ``parent`` as
+    :func:`astar` (the chain from each target sums to its cost: labels only fall, so each
+    stays at least its chain's sum); scratch as :func:`dijkstra_to`.
+    """
+    diag = step * math.sqrt(2.0)
+    half = beta * 0.5
+    nt = len(targets)
+    first = np.empty(nt)
+    for j in range(nt):
+        first[j] = _lower_bound(source, targets[j] // nz, targets[j] % nz, cy, cz, step, diag,
+                                lo, geo, rows[j])
+    dist[source] = 0.0
+    parent[source] = -1
+    touched[0] = source
+    n_touched = 1
+    size = 0
+    ok = True
+    order = np.argsort(first)
+    for j in order:
+        target, gi = targets[j], rows[j]
+        yq, zq = target // nz, target % nz
+        if j == order[0]:
+            size = heap_push(heap_k, heap_c, 0, first[j], source)
+        else:  # the open cells keyed on this target's bound
+            kept = 0
+            for i in range(size):
+                u = heap_c[i]
+                if not done[u]:
+                    heap_c[kept] = u
+                    heap_k[kept] = dist[u] + _lower_bound(u, yq, zq, cy, cz, step, diag, lo,
+                                                          geo, gi)
+                    kept += 1
+            size = kept
+            heap_make(heap_k, heap_c, size)
+        stop = dist[target] * (1.0 + 1e-9) if done[target] else np.inf
+        while size > 0:
+            key = heap_k[0]
+            u = heap_c[0]
+            if key > stop:
+                break
+            size = heap_pop(heap_k, heap_c, size)
+            d = dist[u]
+            if done[u] or key > d + _lower_bound(u, yq, zq, cy, cz, step, diag, lo, geo, gi):
+                continue  # stale entry
+            done[u] = True
+            if u == target:
+                stop = d * (1.0 + 1e-9)
+            cu = cost[u]
+            for e in range(indptr[u], indptr[u + 1]):
+                v = nbr[e]
+                nd = d + _step_cost(length[e], cu, cost[v], half)
+                if nd < dist[v]:
+                    if dist[v] == np.inf:
+                        touched[n_touched] = v
+                        n_touched += 1
+                    if size == len(heap_k):  # cells opened again too often: Dijkstra
+                        ok = False
+                        break
+                    dist[v] = nd
+                    parent[v] = u
+                    done[v] = False
+                    size = heap_push(heap_k, heap_c, size, nd + _lower_bound(
+                        v, yq, zq, cy, cz, step, diag, lo, geo, gi), v)
+            if not ok:
+                break
+        if not ok:
+            break
+        out[j] = dist[target]
+    _reset(touched, n_touched, dist, done)
+    return ok
+
+
+@_jit
 def _chain(parent, source, target, d, row):
     """Write the parent chain from ``source`` to ``target`` into ``row``; its length, or -1
     when ``d`` is inf or the chain is longer than the row."""
@@ -234,15 +320,24 @@ def solve_pairs(indptr, nbr, length, cost, beta, lo, src, dst, starts, many, nz,
                 parent, paths, plen):
     """Costs of the pairs ``(src[k], dst[k])``, grouped by source (group g =
     ``starts[g]:starts[g + 1]``): one :func:`dijkstra_to` for a group of at least ``many``
-    pairs, one :func:`astar` per pair otherwise (bounded by ``geo[rows[k]]`` where
-    ``rows[k]`` >= 0). An A* pair's path, from ``src[k]``, goes to ``paths[k, :plen[k]]``
-    (``plen[k]`` = -1: none kept, the pair unreachable, longer than a row or not by A*);
-    ``parent`` (N) is scratch."""
+    pairs, one :func:`astar_many` for a smaller group, one :func:`astar` for a lone pair
+    (bounded by ``geo[rows[k]]`` where ``rows[k]`` >= 0). An A* pair's path, from
+    ``src[k]``, goes to ``paths[k, :plen[k]]`` (``plen[k]`` = -1: none kept, the pair
+    unreachable, longer than a row or not by A*); ``parent`` (N) is scratch."""
     for g in range(len(starts) - 1):
         a, b = starts[g], starts[g + 1]
         if b - a >= many:
             dijkstra_to(indptr, nbr, length, cost, beta, src[a], dst[a:b], out[a:b],
                         dist, done, isq, touched, heap_k, heap_c)
+        elif b - a > 1:
+            if astar_many(indptr, nbr, length, cost, beta, lo, src[a], dst[a:b], rows[a:b],
+                          nz, step, out[a:b], dist, done, touched, heap_k, heap_c, cy, cz,
+                          geo, parent):
+                for k in range(a, b):
+                    plen[k] = _chain(parent, src[k], dst[k], out[k], paths[k])
+            else:
+                dijkstra_to(indptr, nbr, length, cost, beta, src[a], dst[a:b], out[a:b],
+                            dist, done, isq, touched, heap_k, heap_c)
         else:
             for k in range(a, b):
                 out[k] = astar(indptr, nbr, length, cost, beta, lo, src[k], dst[k], nz, step,
