@@ -3,9 +3,10 @@
 The navigation graph needs the traversal cost (:mod:`windward.routing.costs`) of its k-NN
 edges only, and a vehicle's edges only to its k nearest targets: short searches, not m
 full Dijkstras over the floor. :class:`EdgeCostCache` answers a list of (source cell,
-query cell) pairs with one A* per pair (an octile lower bound, or towards a target the
-length of its shortest free path, which sees the racks), or one Dijkstra for a source with
-many nearby pairs, and keeps the answers. At the next call it keeps an answer
+query cell) pairs with A* (an octile lower bound, or towards a target the length of its
+shortest free path, which sees the racks; a source's few pairs by one A* that goes on from
+target to target, :func:`astar_many`), or one Dijkstra for a source with many nearby
+pairs, and keeps the answers. At the next call it keeps an answer
 d when no changed cell c can touch it: every path through c costs at least
 ``(octile(s, c) + octile(c, q)) (1 + beta min(cost))`` (a step costs at least its length
 times that factor; a target's shortest free path lengths in place of octile where
@@ -624,7 +625,7 @@ class EdgeCostCache:
     many : int
         A source with at least this many pairs to search gets its whole field (the cost to
         every cell), kept and repaired where the map changed (:func:`repair_field`); fewer
-        get one A* each.
+        get one A* (:func:`astar_many` for several, :func:`astar` for one).
     fields : int
         Fields kept (the ones used last): 0.12 MB each per 10^4 cells, and the map each
         is exact on (shared by the fields of one call).
