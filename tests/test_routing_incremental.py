@@ -211,7 +211,7 @@ def test_grouped_search_gives_up_when_its_heap_is_full():
                         int(cells[0]), targets, np.full(4, -1, np.int64), free.shape[1],
                         c.step, out, c._dist, c._done, c._touched, c._heap_k[:6],
                         c._heap_c[:6], c._cy, c._cz, c._geo, c._parent)
-    assert not ok and (out == -1.0).all()
+    assert not ok  # out is undefined (here no target was answered before the overflow)
     assert np.isinf(c._dist).all() and not c._done.any()
 
 
@@ -326,3 +326,39 @@ def test_far_pairs_from_kept_fields_equal_full_search(seed):
             c = trail(rng, g, 8)
             flat[c] = np.maximum(0.0, flat[c] + rng.normal(0.0, 0.3, len(c)))
     assert g._cache.repaired > 0 and len(g._cache._fields) > 0
+
+
+def test_grouped_search_is_exact_under_inconsistent_bounds():
+    """:func:`~windward.routing.incremental.astar_many` with its anchors' path lengths
+    scaled down at random (admissible bounds that are not consistent: cells are reopened,
+    and a target expanded during an earlier target's search may still get cheaper, so it
+    must be searched on to its stop): scipy's bits on small random grids with many near
+    ties, each target's parent chain a path summing to its cost (answering a target
+    expanded earlier at once, without its stop, fails 26 of these 300 cases)."""
+    for case in range(300):
+        rng = np.random.default_rng(3000 + case)
+        ny, nz = rng.integers(8, 30, 2)
+        free = rng.random((ny, nz)) > 0.25
+        cells = np.flatnonzero(free.ravel())
+        if len(cells) < 3:
+            continue
+        cost = rng.choice([0.0, 0.1, 0.3, 1 / 3, 0.7], free.size)
+        source = int(rng.choice(cells))
+        targets = rng.choice(cells, int(rng.integers(2, 10))).astype(np.int64)
+        c = EdgeCostCache(free, 0.5, 1.3, many=1000, anchors=np.unique(targets))
+        rows = c._anchor_row[targets].copy()
+        c._path_lengths(rows)
+        c._geo *= rng.uniform(0.0, 1.0, c._geo.shape) ** 2  # often far below the length
+        graph = weighted_graph(cost, grid_edges(free, 0.5), 1.3, free.size)
+        want = dijkstra(graph, directed=True, indices=source)[targets]
+        out = np.full(len(targets), np.nan)
+        assert inc.astar_many(c._indptr, c._nbr, c._len, cost, 1.3, 1.0 + 1.3 * cost.min(),
+                              source, targets, rows, nz, 0.5, out, c._dist, c._done,
+                              c._touched, c._heap_k, c._heap_c, c._cy, c._cz, c._geo,
+                              c._parent)
+        np.testing.assert_array_equal(out, want, err_msg=f"case {case}")
+        for j in np.flatnonzero(np.isfinite(out)):
+            row = np.empty(free.size + 1, dtype=np.int64)
+            n = inc._chain(c._parent, source, int(targets[j]), out[j], row)
+            assert n > 0 and row[0] == source and row[n - 1] == targets[j]
+            assert inc.path_cost(c._indptr, c._nbr, c._len, cost, 1.3, row[:n]) == out[j]

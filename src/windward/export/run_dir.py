@@ -170,7 +170,9 @@ def output_names(figures: bool = True, replay: bool = True, log: bool = True) ->
     return [n for n, _ in _records(None) + _outputs(figures, replay, log)]
 
 
-def _timed(name: str, write: Callable, result, d: Path) -> tuple[str, float, float]:
+def _timed(name: str, write: Callable, result, d: Path | None) -> tuple[str, float, float]:
+    """``write(result, d)`` (``d`` None: a writer that keeps what it draws in memory), with
+    its name and the wall and CPU seconds it took."""
     w0, c0 = time.perf_counter(), time.process_time()
     write(result, d)
     return name, time.perf_counter() - w0, time.process_time() - c0

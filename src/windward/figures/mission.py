@@ -411,19 +411,23 @@ def write_mission_figure(result, name: str, directory, canvas=None) -> Path:
     The figures are laid out by constrained layout, which already trims the margins, so
     each is drawn once, on its own canvas (:func:`windward.figures.base.save` without
     ``bbox_inches="tight"`` nor savefig's layout pass, each of which draws it again)."""
-    if canvas is not None and canvas.fits(result):
-        fig = canvas.figure(result)
-    else:
-        fig = dict(MISSION_FIGURES)[name](result)
+    fig = _mission_figure(result, name, canvas)
     return save(fig, Path(directory) / name, tight=fig.get_layout_engine() is None)
 
 
 def mission_figure_bytes(result, name: str) -> bytes:
     """The file :func:`write_mission_figure` writes of the figure ``name``, as bytes (drawn in
     memory: no file, no temporary directory)."""
-    fig = dict(MISSION_FIGURES)[name](result)
+    fig = _mission_figure(result, name)
     return figure_bytes(fig, Path(name).suffix.lstrip(".") or "png",
                         tight=fig.get_layout_engine() is None)
+
+
+def _mission_figure(result, name: str, canvas=None):
+    """The figure ``name`` of ``result``: ``canvas`` filled where it fits it, else drawn."""
+    if canvas is not None and canvas.fits(result):
+        return canvas.figure(result)
+    return dict(MISSION_FIGURES)[name](result)
 
 
 def mission_figures(result, directory) -> list[Path]:

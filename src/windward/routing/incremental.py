@@ -38,8 +38,8 @@ from windward.jit import jit
 from windward.routing.costs import grid_structure
 from windward.routing.heap import heap_make, heap_pop, heap_push
 
-__all__ = ["EdgeCostCache", "dijkstra_to", "astar", "solve_pairs", "mark_changed", "full_field",
-           "repair_field"]
+__all__ = ["EdgeCostCache", "dijkstra_to", "astar", "astar_many", "solve_pairs", "mark_changed",
+           "full_field", "repair_field"]
 
 # float64 C-contiguous arrays, int64 indices; fastmath off so the arithmetic is numpy's
 _jit = jit()
@@ -199,7 +199,8 @@ def astar_many(indptr, nbr, length, cost, beta, lo, source, targets, rows, nz, s
     :func:`astar` of each in turn (the nearest by its bound first), each one continuing
     the last's search (its labels, and its open cells keyed again on the new target's
     bound) instead of starting over; exact to the bit, as :func:`astar`. Returns False
-    (labels reset, ``out`` unset) where the heap would overflow, as :func:`astar`'s nan.
+    where the heap would overflow, as :func:`astar`'s nan: labels reset, ``out`` undefined
+    (the targets answered before it written, the others not).
 
     :func:`astar`'s argument needs only that every open cell (labelled, not expanded at
     its label since) be queued at its label plus the current target's bound, whatever
