@@ -684,5 +684,41 @@ def test_an_experiment_is_budgeted_before_it_starts(tmp_path):
     assert not out.exists()
     s = load_scenario("crossing")
     check_experiment_budget(s, 2, 2, 3.0)  # the machine's own size fits
-    with pytest.raises(UsageError, match="--workers: 100000 workers"):
-        check_experiment_budget(s, 2, 100_000, 3.0)  # 100000 x >= 512 MiB > 24 GiB
+    with pytest.raises(UsageError, match="--workers: 50000 workers"):
+        check_experiment_budget(s, 50_000, 50_000, 3.0)  # 50000 x >= 512 MiB: no machine
+    check_experiment_budget(s, 2, 100_000, 3.0)  # 2 missions: 2 run at once, not 100000
+    check_experiment_budget(s, 50_000, 50_000, 3.0, "tcp://cluster:8786")  # their memory
+
+
+def test_the_machine_memory_is_the_one_the_os_reports():
+    """The experiments' memory check is against this machine's RAM (MemTotal of
+    /proc/meminfo, within its kernel-reserved pages), not a constant."""
+    from windward.budget import machine_memory_bytes
+
+    meminfo = Path("/proc/meminfo")
+    if not meminfo.is_file():
+        pytest.skip("no /proc/meminfo here")
+    kib = next(int(line.split()[1]) for line in meminfo.read_text().splitlines()
+               if line.startswith("MemTotal:"))
+    assert kib * 1024 <= machine_memory_bytes() <= 1.1 * kib * 1024
+
+
+@pytest.mark.parametrize("command", [
+    ["compare", "paper", "--seeds", "0-1", "--duration", "1"],
+    ["paper", "--seeds", "0-1", "--duration", "1"],
+    ["sweep", "center-noise", "--seeds", "0-1"],
+])
+def test_every_experiment_command_refuses_more_missions_at_once_than_memory(
+        command, tmp_path, monkeypatch, capsys):
+    """``compare``, ``paper`` and ``sweep`` check the missions they would run at once
+    against the machine's memory (here said to be 1 GiB: two missions of >= 512 MiB
+    do not fit, one does) before they write anything: one line naming ``--workers``,
+    exit 2."""
+    import windward.budget
+
+    monkeypatch.setattr(windward.budget, "machine_memory_bytes", lambda: 1.0 * 2**30)
+    out = tmp_path / "out"
+    code = main([*command, "--workers", "2", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--workers: 2 workers x" in err[0], err
+    assert "exceed the 1 GiB of memory" in err[0] and not out.exists()

@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 __all__ = ["Budget", "DEFAULT_BUDGET", "Estimate", "BudgetError", "estimate", "check_budget",
-           "check_experiment"]
+           "check_experiment", "machine_memory_bytes"]
 
 GiB = 2**30
 
@@ -201,9 +201,24 @@ def check_budget(s, budget: Budget = DEFAULT_BUDGET, duration_s: float | None = 
     return est
 
 
-def check_experiment(est: Estimate, workers: int, total_memory_bytes: float = 24 * GiB) -> None:
+def machine_memory_bytes() -> float:
+    """This machine's physical memory (bytes), or 24 GiB (the 2-core machine the budget's
+    unit costs were measured on) where the OS does not tell."""
+    import os
+
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return 24.0 * GiB
+
+
+def check_experiment(est: Estimate, workers: int, total_memory_bytes: float | None = None
+                     ) -> None:
     """Raise :class:`BudgetError` (field ``--workers``) if ``workers`` missions of ``est`` at
-    once need more memory than ``total_memory_bytes`` (default: this 24 GiB machine)."""
+    once need more memory than ``total_memory_bytes`` (default: this machine's,
+    :func:`machine_memory_bytes`)."""
+    if total_memory_bytes is None:
+        total_memory_bytes = machine_memory_bytes()
     if workers * est.memory_bytes > total_memory_bytes:
         raise BudgetError("--workers", f"{workers} workers x {_bytes(est.memory_bytes)} per "
                           f"mission exceed the {_bytes(total_memory_bytes)} of memory")

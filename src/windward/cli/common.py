@@ -195,19 +195,25 @@ def check_workers(value: int | None) -> None:
 
 
 
-def check_experiment_budget(scenario, n_tasks: int, workers: int | None,
-                            duration_s: float | None) -> None:
+def check_experiment_budget(scenarios, n_tasks: int, workers: int | None,
+                            duration_s: float | None, scheduler: str | None = None) -> None:
     """An experiment fits before it starts: at most :data:`MAX_TASKS` missions, and the
-    missions run at once (``workers``, default one per core) fit this machine's memory."""
-    import os
-
+    missions run at once on this machine (``workers``, default one per available core, at
+    most ``n_tasks``) fit its memory, each as large as the largest of ``scenarios`` (one
+    scenario or several). On a cluster (``scheduler``) its workers' memory is theirs."""
     from windward.budget import BudgetError, check_experiment, estimate
+    from windward.export.run_dir import available_cores
 
     if n_tasks > MAX_TASKS:
         raise UsageError(f"--seeds: {n_tasks} missions exceed the {MAX_TASKS} an experiment "
                          "may hold; split it")
+    if scheduler is not None or n_tasks == 0:
+        return
+    if not isinstance(scenarios, (list, tuple)):
+        scenarios = [scenarios]
+    largest = max((estimate(s, duration_s) for s in scenarios), key=lambda e: e.memory_bytes)
     try:
-        check_experiment(estimate(scenario, duration_s), workers or os.cpu_count() or 1)
+        check_experiment(largest, min(workers or available_cores(), n_tasks))
     except BudgetError as exc:
         raise UsageError(str(exc)) from None
 

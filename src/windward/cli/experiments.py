@@ -77,7 +77,8 @@ def cmd_compare(args) -> int:
     scheduler = check_scheduler(args.scheduler)
     check_no_silent_override(args.set, args.duration)
     s = load(args)
-    check_experiment_budget(s, len(strategies) * len(seeds), args.workers, args.duration)
+    check_experiment_budget(s, len(strategies) * len(seeds), args.workers, args.duration,
+                            scheduler)
     out = Path(args.out or f"compare-{s.name}")
     bar = TaskBar(s.name)
     try:
@@ -100,7 +101,7 @@ def cmd_compare(args) -> int:
 
 def cmd_paper(args) -> int:
     """Run (or resume) the paper's experiments; 0 if every run succeeded, 1 if some failed."""
-    from windward.experiments import run_paper
+    from windward.experiments import paper_experiment, run_paper
 
     check_duration(args.duration)
     seeds = seeds_arg(args.seeds)
@@ -109,6 +110,9 @@ def cmd_paper(args) -> int:
     check_workers(args.workers)
     scheduler = check_scheduler(args.scheduler)
     check_no_silent_override(args.set, args.duration)
+    experiment, scenarios = paper_experiment(seeds, args.duration, args.set)
+    check_experiment_budget(list(scenarios.values()), len(experiment.tasks), args.workers,
+                            args.duration, scheduler)
     out = Path(args.out or "paper-results")
     bar = TaskBar("paper")
     try:
@@ -137,12 +141,16 @@ def cmd_paper(args) -> int:
 def cmd_sweep(args) -> int:
     """Run the sweep; 0 if every run in the table succeeded, 1 if any failed, 130 on Ctrl-C."""
     from windward.experiments import load_sweep, narrow_sweep, run_sweep
+    from windward.experiments.tasks import expand_tasks
 
     check_workers(args.workers)
     scheduler = check_scheduler(args.scheduler)
     spec = load_sweep(args.sweep)
     if args.seeds is not None or args.overrides:
         spec = narrow_sweep(spec, args.seeds, args.overrides)
+    tasks = expand_tasks(spec)  # validated again by run_sweep: a few ms per point
+    scenarios = list({id(t.scenario): t.scenario for t in tasks}.values())  # one per point
+    check_experiment_budget(scenarios, len(tasks), args.workers, spec.duration, scheduler)
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{spec.name}"
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out: {out} exists and is not a directory")

@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import os
 import re
 import shutil
 import signal
@@ -37,6 +36,7 @@ from windward.experiments.execute import Runner, execute_task, failed_record, ru
 from windward.experiments.lock import LOCK_NAME, OutDirError, acquire, release
 from windward.experiments.records import read_records, write_record
 from windward.experiments.tasks import RECORD_FORMAT, SweepTask, canonical
+from windward.export.run_dir import available_cores
 from windward.io import write_atomic
 
 __all__ = ["Experiment", "ExperimentDir", "EngineProgress", "SchedulerError", "open_experiment",
@@ -208,7 +208,7 @@ class ExperimentDir:
         run_dir = (lambda t: str(self.out / "runs" / t.task_id)) if keep_runs else (
             lambda t: None)
         try:
-            if pending and scheduler is None and min(workers or _available_cores(),
+            if pending and scheduler is None and min(workers or available_cores(),
                                                      len(pending)) == 1:
                 for task in pending:
                     arrived(task, *execute_task(task, runner, run_dir(task)))
@@ -237,14 +237,6 @@ class ExperimentDir:
             return not keep_runs or (self.out / "runs" / task.task_id).is_dir()
 
         return [t for t in self.experiment.tasks if not finished(t)]
-
-
-def _available_cores() -> int:
-    """Cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def check_scheduler_address(address: str) -> str:
@@ -282,7 +274,7 @@ def _dask_client(workers: int | None, scheduler: str | None, n_tasks: int,
                 log.warning("the scheduler %s has no workers yet; tasks wait for some", scheduler)
             yield client
         return
-    n = min(workers or _available_cores(), n_tasks)
+    n = min(workers or available_cores(), n_tasks)
     # Ctrl-C in a terminal signals the whole process group. The worker processes
     # ignore SIGINT (inherited at spawn) so that only this process handles it: it
     # saves what has finished and closes the cluster, instead of every worker
