@@ -16,6 +16,7 @@ from windward.jit import jit
 __all__ = ["heap_push", "heap_pop", "heap_make"]
 
 _jit = jit()
+_inline = jit(inline="always")
 
 
 @_jit
@@ -41,7 +42,20 @@ def heap_pop(keys, items, size):
     size -= 1
     keys[0] = keys[size]
     items[0] = items[size]
-    i = 0
+    _sift_down(keys, items, 0, size)
+    return size
+
+
+@_jit
+def heap_make(keys, items, size):
+    """Order the first ``size`` entries of ``keys`` / ``items`` into a heap (bottom-up)."""
+    for top in range((size - 2) >> 1, -1, -1):
+        _sift_down(keys, items, top, size)
+
+
+@_inline
+def _sift_down(keys, items, i, size):
+    """Move entry ``i`` down the heap of ``size`` entries until no child has a lesser key."""
     while True:
         left = 2 * i + 1
         if left >= size:
@@ -54,23 +68,3 @@ def heap_pop(keys, items, size):
         keys[small], keys[i] = keys[i], keys[small]
         items[small], items[i] = items[i], items[small]
         i = small
-    return size
-
-
-@_jit
-def heap_make(keys, items, size):
-    """Order the first ``size`` entries of ``keys`` / ``items`` into a heap (bottom-up)."""
-    for top in range((size - 2) >> 1, -1, -1):
-        i = top
-        while True:
-            left = 2 * i + 1
-            if left >= size:
-                break
-            small = left
-            if left + 1 < size and keys[left + 1] < keys[left]:
-                small = left + 1
-            if keys[i] <= keys[small]:
-                break
-            keys[small], keys[i] = keys[i], keys[small]
-            items[small], items[i] = items[i], items[small]
-            i = small

@@ -157,7 +157,22 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
     yq, zq = target // nz, target % nz
     size = heap_push(heap_k, heap_c, 0,
                      _lower_bound(source, yq, zq, cy, cz, step, diag, lo, geo, gi), source)
-    stop = np.inf
+    size, n_touched, ok = _search_to(indptr, nbr, length, cost, half, target, yq, zq, gi,
+                                     np.inf, size, n_touched, dist, done, touched, heap_k,
+                                     heap_c, cy, cz, step, diag, lo, geo, parent)
+    out = dist[target] if ok else np.nan  # not ok: cells opened again too often (Dijkstra)
+    _reset(touched, n_touched, dist, done)
+    return out
+
+
+@_inline
+def _search_to(indptr, nbr, length, cost, half, target, yq, zq, gi, stop, size, n_touched,
+               dist, done, touched, heap_k, heap_c, cy, cz, step, diag, lo, geo, parent):
+    """The A* loop of :func:`astar` and :func:`astar_many` towards ``target`` (row ``yq``,
+    column ``zq``, anchor row ``gi``) from the open cells queued in the heap of ``size``
+    entries, until no open key is within ``stop`` (inf until the target is expanded, then
+    its label times 1 + 1e-9). Returns the heap's size, the count of touched cells, and
+    False if a push would overflow the heap (the search given up, labels not reset)."""
     while size > 0:
         key = heap_k[0]
         u = heap_c[0]
@@ -178,18 +193,15 @@ def astar(indptr, nbr, length, cost, beta, lo, source, target, nz, step,
                 if dist[v] == np.inf:
                     touched[n_touched] = v
                     n_touched += 1
-                if size == len(heap_k):  # cells opened again too often: let Dijkstra do it
-                    _reset(touched, n_touched, dist, done)
-                    return np.nan
+                if size == len(heap_k):
+                    return size, n_touched, False
                 dist[v] = nd
                 parent[v] = u
                 done[v] = False
                 size = heap_push(heap_k, heap_c, size,
                                  nd + _lower_bound(v, yq, zq, cy, cz, step, diag, lo, geo, gi),
                                  v)
-    out = dist[target]
-    _reset(touched, n_touched, dist, done)
-    return out
+    return size, n_touched, True
 
 
 @_jit
@@ -242,37 +254,10 @@ def astar_many(indptr, nbr, length, cost, beta, lo, source, targets, rows, nz, s
             size = kept
             heap_make(heap_k, heap_c, size)
         stop = dist[target] * (1.0 + 1e-9) if done[target] else np.inf
-        while size > 0:
-            key = heap_k[0]
-            u = heap_c[0]
-            if key > stop:
-                break
-            size = heap_pop(heap_k, heap_c, size)
-            d = dist[u]
-            if done[u] or key > d + _lower_bound(u, yq, zq, cy, cz, step, diag, lo, geo, gi):
-                continue  # stale entry
-            done[u] = True
-            if u == target:
-                stop = d * (1.0 + 1e-9)
-            cu = cost[u]
-            for e in range(indptr[u], indptr[u + 1]):
-                v = nbr[e]
-                nd = d + _step_cost(length[e], cu, cost[v], half)
-                if nd < dist[v]:
-                    if dist[v] == np.inf:
-                        touched[n_touched] = v
-                        n_touched += 1
-                    if size == len(heap_k):  # cells opened again too often: Dijkstra
-                        ok = False
-                        break
-                    dist[v] = nd
-                    parent[v] = u
-                    done[v] = False
-                    size = heap_push(heap_k, heap_c, size, nd + _lower_bound(
-                        v, yq, zq, cy, cz, step, diag, lo, geo, gi), v)
-            if not ok:
-                break
-        if not ok:
+        size, n_touched, ok = _search_to(indptr, nbr, length, cost, half, target, yq, zq, gi,
+                                         stop, size, n_touched, dist, done, touched, heap_k,
+                                         heap_c, cy, cz, step, diag, lo, geo, parent)
+        if not ok:  # cells opened again too often: the caller's Dijkstra
             break
         out[j] = dist[target]
     _reset(touched, n_touched, dist, done)
