@@ -690,17 +690,90 @@ def test_an_experiment_is_budgeted_before_it_starts(tmp_path):
     check_experiment_budget(s, 50_000, 50_000, 3.0, "tcp://cluster:8786")  # their memory
 
 
-def test_the_machine_memory_is_the_one_the_os_reports():
+def test_the_machine_memory_is_the_ram_or_the_containers_limit(tmp_path, monkeypatch):
     """The experiments' memory check is against this machine's RAM (MemTotal of
-    /proc/meminfo, within its kernel-reserved pages), not a constant."""
+    /proc/meminfo, to the page), or its container's cgroup limit where lower ("max" and
+    v1's ~2^63 mean none), not a constant."""
+    import windward.budget
     from windward.budget import machine_memory_bytes
 
     meminfo = Path("/proc/meminfo")
     if not meminfo.is_file():
         pytest.skip("no /proc/meminfo here")
-    kib = next(int(line.split()[1]) for line in meminfo.read_text().splitlines()
-               if line.startswith("MemTotal:"))
-    assert kib * 1024 <= machine_memory_bytes() <= 1.1 * kib * 1024
+    ram = 1024 * next(int(line.split()[1]) for line in meminfo.read_text().splitlines()
+                      if line.startswith("MemTotal:"))
+    v2, v1 = tmp_path / "memory.max", tmp_path / "memory.limit_in_bytes"
+    monkeypatch.setattr(windward.budget, "CGROUP_LIMITS", (str(v2), str(v1)))
+    assert abs(machine_memory_bytes() - ram) <= 4096  # no cgroup files
+    v2.write_text("max\n")
+    v1.write_text("9223372036854771712\n")
+    assert abs(machine_memory_bytes() - ram) <= 4096  # no limit set
+    v1.write_text(f"{2**30}\n")
+    assert machine_memory_bytes() == 2**30
+    v2.write_text(f"{2**29}\n")
+    assert machine_memory_bytes() == 2**29  # the least of them
+    v1.unlink()
+    v2.write_text(f"{10 * ram}\n")
+    assert abs(machine_memory_bytes() - ram) <= 4096  # a limit above the RAM
+
+
+def test_the_largest_mission_and_the_default_workers_are_budgeted(monkeypatch):
+    """The missions at once are each as large as the largest scenario's, and without
+    ``--workers`` as many as the available cores (said in the message)."""
+    import windward.budget
+    import windward.export.run_dir
+    from windward.budget import estimate
+    from windward.cli.common import UsageError, check_experiment_budget
+
+    small = load_scenario("crossing")
+    big = small.model_copy(update={"world": small.world.model_copy(update={
+        "cell_size_m": 0.025})})
+    assert estimate(big, 1.0).memory_bytes > 1.2 * estimate(small, 1.0).memory_bytes
+    limit = 2.1 * estimate(small, 1.0).memory_bytes  # two small missions fit, two big not
+    monkeypatch.setattr(windward.budget, "machine_memory_bytes", lambda: limit)
+    check_experiment_budget([small, small], 4, 2, 1.0)
+    for scenarios in ([small, big], [big, small]):
+        with pytest.raises(UsageError, match="--workers: 2 workers"):
+            check_experiment_budget(scenarios, 4, 2, 1.0)
+    monkeypatch.setattr(windward.export.run_dir, "available_cores", lambda: 2)
+    with pytest.raises(UsageError, match=r"2 workers .*\(the default: one per available core"):
+        check_experiment_budget(big, 4, None, 1.0)
+    monkeypatch.setattr(windward.export.run_dir, "available_cores", lambda: 1)
+    check_experiment_budget(big, 4, None, 1.0)
+
+
+@pytest.mark.parametrize("command", [
+    ["compare", "paper", "--seeds", "0-1", "--duration", "3"],
+    ["paper", "--seeds", "0-1", "--duration", "3"],
+    ["sweep", "SWEEP"],
+])
+def test_every_experiment_command_budgets_its_own_missions(command, tmp_path, monkeypatch,
+                                                          capsys):
+    """Each command hands the check its scenarios, task count, ``--workers``, duration (the
+    sweep file's) and ``--scheduler`` (with which the check is skipped)."""
+    import windward.cli.experiments
+    from windward.cli.common import UsageError
+
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text("name: s\nbase: paper\ngrid: {routing.k_nearest: [3, 4]}\n"
+                     "seeds: 0-1\nduration: 3.0\n")
+    command = [str(sweep) if c == "SWEEP" else c for c in command]
+    seen = {}
+
+    def spy(scenarios, n_tasks, workers, duration_s, scheduler=None):
+        seen.update(scenarios=scenarios, n_tasks=n_tasks, workers=workers,
+                    duration=duration_s, scheduler=scheduler)
+        raise UsageError("--workers: spied")
+
+    monkeypatch.setattr(windward.cli.experiments, "check_experiment_budget", spy)
+    out = tmp_path / "out"
+    code = main([*command, "--workers", "3", "--scheduler", "tcp://127.0.0.1:8786",
+                 "--out", str(out)])
+    assert code == 2 and "spied" in capsys.readouterr().err and not out.exists()
+    assert seen["workers"] == 3 and seen["scheduler"] == "tcp://127.0.0.1:8786"
+    assert seen["duration"] == 3.0 and seen["n_tasks"] >= 2
+    scenarios = seen["scenarios"] if isinstance(seen["scenarios"], list) else [seen["scenarios"]]
+    assert scenarios and all(hasattr(s, "world") for s in scenarios)
 
 
 @pytest.mark.parametrize("command", [

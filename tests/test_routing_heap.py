@@ -51,6 +51,8 @@ def test_pushes_keep_the_heap_order_and_pop_in_key_order():
             assert _is_heap(k, size)
         popped = _pop_all(k, c, size)
         assert [key for key, _ in popped] == sorted(keys.tolist())
+        want = dict(zip(items.tolist(), keys.tolist(), strict=True))
+        assert all(want[int(item)] == key for key, item in popped)  # items kept their keys
 
 
 def test_heap_make_of_a_prefix_leaves_the_rest():

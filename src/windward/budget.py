@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 __all__ = ["Budget", "DEFAULT_BUDGET", "Estimate", "BudgetError", "estimate", "check_budget",
            "check_experiment", "machine_memory_bytes"]
@@ -201,15 +202,33 @@ def check_budget(s, budget: Budget = DEFAULT_BUDGET, duration_s: float | None = 
     return est
 
 
+#: The memory limits of a container (cgroup v2, v1), read as Dask's local cluster reads
+#: them (``distributed.system``) when it caps its workers: "max" or ~2^63 means none.
+CGROUP_LIMITS = ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes")
+
+
 def machine_memory_bytes() -> float:
-    """This machine's physical memory (bytes), or 24 GiB (the 2-core machine the budget's
-    unit costs were measured on) where the OS does not tell."""
+    """The memory this process's missions may use (bytes): the machine's physical memory,
+    or its container's limit (:data:`CGROUP_LIMITS`) where lower; 24 GiB (the 2-core
+    machine the budget's unit costs were measured on) where the OS tells neither. A limit
+    set on the process's own cgroup below the root is not read (nor is it by Dask)."""
     import os
 
+    limits = []
     try:
-        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        pages, page = os.sysconf("SC_PHYS_PAGES"), os.sysconf("SC_PAGE_SIZE")
+        if pages > 0 and page > 0:  # -1: indeterminate
+            limits.append(float(pages * page))
     except (AttributeError, ValueError, OSError):
-        return 24.0 * GiB
+        pass
+    for path in CGROUP_LIMITS:
+        try:
+            text = Path(path).read_text(encoding="ascii").strip()
+        except OSError:
+            continue
+        if text.isdigit() and 0 < int(text) < 2**62:
+            limits.append(float(text))
+    return min(limits) if limits else 24.0 * GiB
 
 
 def check_experiment(est: Estimate, workers: int, total_memory_bytes: float | None = None

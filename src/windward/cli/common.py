@@ -215,7 +215,8 @@ def check_experiment_budget(scenarios, n_tasks: int, workers: int | None,
     try:
         check_experiment(largest, min(workers or available_cores(), n_tasks))
     except BudgetError as exc:
-        raise UsageError(str(exc)) from None
+        default = "" if workers else " (the default: one per available core)"
+        raise UsageError(f"{exc}{default}") from None
 
 
 def budget_arg(text: str) -> float:
@@ -259,12 +260,14 @@ def add_engine_options(p: argparse.ArgumentParser, default_out: str) -> None:
     command (``compare``, ``paper``, ``sweep``) shares."""
     p.add_argument(
         "--workers", metavar="N", type=int, default=None,
-        help="worker processes of the local Dask cluster (default: one per core; "
-        "1: in this process)",
+        help="worker processes of the local Dask cluster (default: one per available core; "
+        "1: in this process); refused before anything is written when that many missions "
+        "at once (at most one per task) would not fit this machine's memory",
     )
     p.add_argument(
         "--scheduler", metavar="ADDRESS", default=None,
-        help="submit to an existing Dask scheduler, e.g. tcp://host:8786 (ignores --workers)",
+        help="submit to an existing Dask scheduler, e.g. tcp://host:8786 (ignores --workers "
+        "and its memory check: the cluster's workers have their own)",
     )
     p.add_argument(
         "--out", metavar="DIR", default=None,
