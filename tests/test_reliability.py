@@ -795,3 +795,22 @@ def test_every_experiment_command_refuses_more_missions_at_once_than_memory(
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "--workers: 2 workers x" in err[0], err
     assert "exceed the 1 GiB of memory" in err[0] and not out.exists()
+
+
+def test_paper_refuses_too_many_missions_before_building_them(tmp_path, monkeypatch, capsys):
+    """``windward paper`` counts its missions (:data:`PAPER_RUNS_PER_SEED` per seed, the
+    experiment's own count) before it builds the tasks: 0-99999 is refused at once."""
+    import windward.experiments
+    from windward.experiments.paper import PAPER_RUNS_PER_SEED, paper_experiment
+
+    experiment, _ = paper_experiment([0, 1, 2], 1.0)
+    assert len(experiment.tasks) == 3 * PAPER_RUNS_PER_SEED
+
+    def built(*_args, **_kwargs):
+        raise AssertionError("the tasks were built before they were counted")
+
+    monkeypatch.setattr(windward.experiments, "paper_experiment", built)
+    out = tmp_path / "p"
+    assert main(["paper", "--seeds", "0-99999", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--seeds: 700000 missions exceed" in err[0] and not out.exists()

@@ -22,7 +22,8 @@ from windward.scenario import MAX_SEED  # the schema's bound on mission.seed
 
 __all__ = ["EXIT_BAD_INPUT", "MAX_TASKS", "UsageError", "Progress", "TaskBar",
            "configure_logging", "load", "add_set", "add_engine_options", "engine_errors",
-           "check_duration", "check_seed", "check_workers", "check_experiment_budget",
+           "check_duration", "check_seed", "check_workers", "check_task_count",
+           "check_experiment_budget",
            "add_budget", "budget_arg", "check_scheduler", "check_out_dir",
            "check_no_silent_override", "out_file", "writing_out", "parse_strategies",
            "seeds_arg"]
@@ -195,6 +196,13 @@ def check_workers(value: int | None) -> None:
 
 
 
+def check_task_count(n_tasks: int) -> None:
+    """At most :data:`MAX_TASKS` missions in an experiment."""
+    if n_tasks > MAX_TASKS:
+        raise UsageError(f"--seeds: {n_tasks} missions exceed the {MAX_TASKS} an experiment "
+                         "may hold; split it")
+
+
 def check_experiment_budget(scenarios, n_tasks: int, workers: int | None,
                             duration_s: float | None, scheduler: str | None = None) -> None:
     """An experiment fits before it starts: at most :data:`MAX_TASKS` missions, and the
@@ -204,9 +212,7 @@ def check_experiment_budget(scenarios, n_tasks: int, workers: int | None,
     from windward.budget import BudgetError, check_experiment, estimate
     from windward.export.run_dir import available_cores
 
-    if n_tasks > MAX_TASKS:
-        raise UsageError(f"--seeds: {n_tasks} missions exceed the {MAX_TASKS} an experiment "
-                         "may hold; split it")
+    check_task_count(n_tasks)
     if scheduler is not None or n_tasks == 0:
         return
     if not isinstance(scenarios, (list, tuple)):

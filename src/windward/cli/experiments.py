@@ -25,6 +25,7 @@ from windward.cli.common import (
     check_experiment_budget,
     check_no_silent_override,
     check_scheduler,
+    check_task_count,
     check_workers,
     engine_errors,
     load,
@@ -102,6 +103,7 @@ def cmd_compare(args) -> int:
 def cmd_paper(args) -> int:
     """Run (or resume) the paper's experiments; 0 if every run succeeded, 1 if some failed."""
     from windward.experiments import paper_experiment, run_paper
+    from windward.experiments.paper import PAPER_RUNS_PER_SEED
 
     check_duration(args.duration)
     seeds = seeds_arg(args.seeds)
@@ -110,6 +112,7 @@ def cmd_paper(args) -> int:
     check_workers(args.workers)
     scheduler = check_scheduler(args.scheduler)
     check_no_silent_override(args.set, args.duration)
+    check_task_count(len(seeds) * PAPER_RUNS_PER_SEED)  # before building them all
     experiment, scenarios = paper_experiment(seeds, args.duration, args.set)
     check_experiment_budget(list(scenarios.values()), len(experiment.tasks), args.workers,
                             args.duration, scheduler)

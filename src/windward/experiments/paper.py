@@ -56,6 +56,9 @@ PAPER_STRATEGIES = {"paper": ("adaptive", "tour", "random"), "paper-center3x": (
 #: Further comparisons of the report: label -> (scenario, overrides, strategies). Claim (d)
 #: runs adaptive and tour on ``paper`` with the CL-RRT's separation margin off.
 PAPER_VARIANTS = {"paper-separation0": ("paper", (SEPARATION_OFF,), ("adaptive", "tour"))}
+#: Missions per seed of the paper's experiment (every comparison's strategies).
+PAPER_RUNS_PER_SEED = (sum(map(len, PAPER_STRATEGIES.values()))
+                       + sum(len(strategies) for _, _, strategies in PAPER_VARIANTS.values()))
 PAPER_OUTPUTS = ("results.parquet", "report.md", "paper_results.json", "fig9_paper.png",
                  "fig9_center3x_centre_vertex.png", *PAPER_STRATEGIES, *PAPER_VARIANTS)
 
