@@ -133,6 +133,19 @@ def test_a_rise_beside_its_path_keeps_a_pair():
     assert not stored_after(down)
 
 
+def _walled_floor(rng, ny, nz, blocked, anchored):
+    """Free cells (about ``blocked`` of them taken) with a closed wall down the middle
+    column and, ``anchored``, rows of racks with three gaps (where the octile bound is far
+    too low); costs of which about 30 % are zero."""
+    free = rng.random((ny, nz)) > blocked
+    free[:, nz // 2] = False
+    if anchored:
+        free[::4, 2:nz - 2] = False
+        free[::4, rng.integers(2, nz - 2, 3)] = True
+    cost = rng.gamma(1.5, 0.5, free.shape) * (rng.random(free.shape) > 0.3)
+    return free, cost
+
+
 @pytest.mark.parametrize(("many", "anchored"), [(1, False), (3, False), (1000, False),
                                                (1000, True), (3, True)])
 def test_pair_costs_equal_scipy_dijkstra(many, anchored):
@@ -140,12 +153,7 @@ def test_pair_costs_equal_scipy_dijkstra(many, anchored):
     with the anchors' path-length bound for the A* towards half the queries (racks: rows
     of walls with gaps, where the octile bound is far too low)."""
     rng = np.random.default_rng(many)
-    free = rng.random((30, 30)) > 0.25
-    free[:, 15] = False
-    if anchored:
-        free[::4, 2:28] = False
-        free[::4, rng.integers(2, 28, 3)] = True
-    cost = rng.gamma(1.5, 0.5, free.shape) * (rng.random(free.shape) > 0.3)
+    free, cost = _walled_floor(rng, 30, 30, 0.25, anchored)
     cells = np.flatnonzero(free.ravel())
     src = rng.choice(cells, 60)
     dst = np.where(rng.random(60) < 0.5, rng.choice(cells, 60), src + rng.integers(-40, 40, 60))
@@ -167,12 +175,7 @@ def test_grouped_pairs_equal_scipy_dijkstra(seed, anchored):
     :func:`~windward.routing.incremental.astar_many`): scipy's bits, unreachable ones inf
     (behind a closed wall), and each stored path a path of the grid summing to its cost."""
     rng = np.random.default_rng(200 + seed)
-    free = rng.random((32, 36)) > 0.2
-    free[:, 18] = False
-    if anchored:
-        free[::4, 2:34] = False
-        free[::4, rng.integers(2, 34, 3)] = True
-    cost = rng.gamma(1.5, 0.5, free.shape) * (rng.random(free.shape) > 0.3)
+    free, cost = _walled_floor(rng, 32, 36, 0.2, anchored)
     cells = np.flatnonzero(free.ravel())
     sources = rng.choice(cells, 12, replace=False)
     src = np.repeat(sources, rng.integers(1, 9, len(sources)))
