@@ -721,7 +721,6 @@ def test_the_largest_mission_and_the_default_workers_are_budgeted(monkeypatch):
     """The missions at once are each as large as the largest scenario's, and without
     ``--workers`` as many as the available cores (said in the message)."""
     import windward.budget
-    import windward.export.run_dir
     from windward.budget import estimate
     from windward.cli.common import UsageError, check_experiment_budget
 
@@ -735,10 +734,10 @@ def test_the_largest_mission_and_the_default_workers_are_budgeted(monkeypatch):
     for scenarios in ([small, big], [big, small]):
         with pytest.raises(UsageError, match="--workers: 2 workers"):
             check_experiment_budget(scenarios, 4, 2, 1.0)
-    monkeypatch.setattr(windward.export.run_dir, "available_cores", lambda: 2)
+    monkeypatch.setattr(windward.budget, "available_cores", lambda: 2)
     with pytest.raises(UsageError, match=r"2 workers .*\(the default: one per available core"):
         check_experiment_budget(big, 4, None, 1.0)
-    monkeypatch.setattr(windward.export.run_dir, "available_cores", lambda: 1)
+    monkeypatch.setattr(windward.budget, "available_cores", lambda: 1)
     check_experiment_budget(big, 4, None, 1.0)
 
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 __all__ = ["Budget", "DEFAULT_BUDGET", "Estimate", "BudgetError", "estimate", "check_budget",
-           "check_experiment", "machine_memory_bytes"]
+           "check_experiment", "machine_memory_bytes", "available_cores"]
 
 GiB = 2**30
 
@@ -200,6 +200,15 @@ def check_budget(s, budget: Budget = DEFAULT_BUDGET, duration_s: float | None = 
                           f"({_seconds(value)} of it from this field); the budget is "
                           f"{_seconds(budget.wall_s)} {hint}")
     return est
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its affinity where the OS has one)."""
+    import os
+
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 #: The memory limits of a container (cgroup v2, v1), read as Dask's local cluster reads

@@ -209,8 +209,7 @@ def check_experiment_budget(scenarios, n_tasks: int, workers: int | None,
     missions run at once on this machine (``workers``, default one per available core, at
     most ``n_tasks``) fit its memory, each as large as the largest of ``scenarios`` (one
     scenario or several). On a cluster (``scheduler``) its workers' memory is theirs."""
-    from windward.budget import BudgetError, check_experiment, estimate
-    from windward.export.run_dir import available_cores
+    from windward.budget import BudgetError, available_cores, check_experiment, estimate
 
     check_task_count(n_tasks)
     if scheduler is not None or n_tasks == 0:

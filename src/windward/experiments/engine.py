@@ -32,11 +32,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from windward.budget import available_cores
 from windward.experiments.execute import Runner, execute_task, failed_record, run_one_mission
 from windward.experiments.lock import LOCK_NAME, OutDirError, acquire, release
 from windward.experiments.records import read_records, write_record
 from windward.experiments.tasks import RECORD_FORMAT, SweepTask, canonical
-from windward.export.run_dir import available_cores
 from windward.io import write_atomic
 
 __all__ = ["Experiment", "ExperimentDir", "EngineProgress", "SchedulerError", "open_experiment",

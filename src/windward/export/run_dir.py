@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from windward import io
+from windward.budget import available_cores
 
 __all__ = ["write_run_dir", "OutputWorkers", "OutputsError", "INCOMPLETE", "output_names",
            "available_cores", "MAX_WORKERS"]
@@ -82,13 +83,6 @@ class OutputsError(Exception):
         super().__init__(f"the records are in {path}, but {listed}")
         self.path, self.failed = path, dict(failed)
         self.cause = next(iter(failed.values()))
-
-
-def available_cores() -> int:
-    """The cores this process may run on (its affinity where the OS has one)."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
 
 
 def _write_figure(name: str, canvas=None) -> Callable:
