@@ -20,6 +20,7 @@ through its attributes), so :mod:`windward.scenario` can call it during validati
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -204,8 +205,6 @@ def check_budget(s, budget: Budget = DEFAULT_BUDGET, duration_s: float | None = 
 
 def available_cores() -> int:
     """The cores this process may run on (its affinity where the OS has one)."""
-    import os
-
     if hasattr(os, "sched_getaffinity"):
         return len(os.sched_getaffinity(0))
     return os.cpu_count() or 1
@@ -221,8 +220,6 @@ def machine_memory_bytes() -> float:
     or its container's limit (:data:`CGROUP_LIMITS`) where lower; 24 GiB (the 2-core
     machine the budget's unit costs were measured on) where the OS tells neither. A limit
     set on the process's own cgroup below the root is not read (nor is it by Dask)."""
-    import os
-
     limits = []
     try:
         pages, page = os.sysconf("SC_PHYS_PAGES"), os.sysconf("SC_PAGE_SIZE")

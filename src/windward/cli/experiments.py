@@ -151,7 +151,7 @@ def cmd_sweep(args) -> int:
     spec = load_sweep(args.sweep)
     if args.seeds is not None or args.overrides:
         spec = narrow_sweep(spec, args.seeds, args.overrides)
-    tasks = expand_tasks(spec)  # expanded again by run_sweep: ~0.1 ms per task
+    tasks = expand_tasks(spec)  # expanded again by run_sweep (its points' overrides too)
     scenarios = list({id(t.scenario): t.scenario for t in tasks}.values())  # one per point
     check_experiment_budget(scenarios, len(tasks), args.workers, spec.duration, scheduler)
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{spec.name}"
